@@ -1,0 +1,64 @@
+cmake_minimum_required(VERSION 3.25)
+# C is enabled because find_package(HDF5 COMPONENTS C CXX) try-compiles C.
+project(granular VERSION 0.1.0 LANGUAGES C CXX)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+option(GRANULAR_SANITIZE "Build with AddressSanitizer and UBSan" OFF)
+option(GRANULAR_BUILD_TESTS "Build the test suite" ON)
+option(GRANULAR_BUILD_TOOLS "Build the granular command" ON)
+option(GRANULAR_NATIVE "Optimise for the build machine (-march=native)" OFF)
+
+add_compile_options(-Wall -Wextra)
+if(GRANULAR_NATIVE)
+  add_compile_options(-march=native)
+endif()
+if(GRANULAR_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
+include(GNUInstallDirs)
+set(CMAKE_INSTALL_RPATH "${CMAKE_INSTALL_FULL_LIBDIR}")
+list(APPEND CMAKE_MODULE_PATH ${CMAKE_CURRENT_SOURCE_DIR}/cmake)
+
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+find_package(GSL REQUIRED)
+find_package(Boost 1.74 REQUIRED)
+find_package(HDF5 REQUIRED COMPONENTS C CXX)
+find_package(Ceres REQUIRED)
+find_package(tomlplusplus REQUIRED)
+find_package(CLI11 REQUIRED)
+find_package(nlohmann_json REQUIRED)
+
+add_subdirectory(libgranular)
+add_subdirectory(estimators)
+if(GRANULAR_BUILD_TOOLS)
+  add_subdirectory(tools)
+endif()
+if(GRANULAR_BUILD_TESTS)
+  enable_testing()
+  find_package(GTest REQUIRED)
+  add_subdirectory(tests)
+endif()
+
+# --- installed CMake package: find_package(granular) -> granular::granular ---
+include(CMakePackageConfigHelpers)
+include(GNUInstallDirs)
+install(EXPORT granularTargets NAMESPACE granular::
+        DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/granular)
+configure_package_config_file(cmake/granularConfig.cmake.in
+  ${CMAKE_CURRENT_BINARY_DIR}/granularConfig.cmake
+  INSTALL_DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/granular)
+write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/granularConfigVersion.cmake
+  COMPATIBILITY SameMinorVersion)
+install(FILES ${CMAKE_CURRENT_BINARY_DIR}/granularConfig.cmake
+              ${CMAKE_CURRENT_BINARY_DIR}/granularConfigVersion.cmake
+        DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/granular)
+install(DIRECTORY data/scenes DESTINATION ${CMAKE_INSTALL_DATADIR}/granular)

@@ -1,0 +1,18 @@
+add_library(granular SHARED
+  src/scene.cpp
+  src/engine.cpp
+  src/checkpoint.cpp
+)
+add_library(granular::granular ALIAS granular)
+target_include_directories(granular PUBLIC
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
+  $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+target_compile_definitions(granular PRIVATE TOML_HEADER_ONLY=0 TOML_SHARED_LIB=1)
+target_link_libraries(granular PRIVATE tomlplusplus::tomlplusplus hdf5::hdf5 hdf5::hdf5_cpp)
+set_target_properties(granular PROPERTIES POSITION_INDEPENDENT_CODE ON)
+
+include(GNUInstallDirs)
+install(TARGETS granular EXPORT granularTargets
+        ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
+        LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR})
+install(DIRECTORY include/granular DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})

@@ -1,0 +1,128 @@
+// granular — the event-driven engine.
+//
+// Exact event-driven dynamics of inelastic hard disks (Denniston & Li 1999):
+// free flight under uniform gravity between instantaneous binary collisions,
+// wall collisions and sieve events. One pending event per grain (Smallenburg
+// 2022): each grain keeps its earliest predicted pair event and its earliest
+// boundary event (cell crossing, wall, floor); an indexed heap orders grains by
+// the earlier of the two. Stale pair events are detected by collision counters
+// and re-predicted when they surface. Grains are advanced lazily (each keeps
+// its own local time) and re-synchronised every Scene::sync_every events.
+//
+// The engine is specialised at construction for the scene's features (gravity
+// or straight flights; walls or periodic images; sieve/injection or not), so a
+// feature the scene does not use costs nothing per event. Observers are
+// notified from one place; a record nobody wants is never built.
+//
+//   granular::Engine engine(granular::load_scene("data/scenes/chute-w50-mu0.9-p0.5.toml"));
+//   engine.attach(&my_observer);
+//   auto result = engine.run({.collisions = 1'000'000});
+#pragma once
+
+#include <cstdint>
+#include <limits>
+#include <memory>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "granular/events.hpp"
+#include "granular/observer.hpp"
+#include "granular/scene.hpp"
+
+namespace granular {
+
+// What a run() call should do before returning. Limits are counted from the
+// start of the call; the first one reached stops it. 0 / infinity = no limit.
+struct RunLimits {
+  std::uint64_t collisions = 0;  // pair collisions to perform
+  std::uint64_t events = 0;      // events of any kind to process
+  double duration = std::numeric_limits<double>::infinity();  // [time]
+};
+
+enum class StopReason {
+  kCollisions,  // the collision limit was reached
+  kEvents,      // the event limit was reached
+  kTime,        // the duration was reached (the state is exactly at that time)
+  kCollapse,    // inelastic collapse detected (see RunResult::message)
+};
+
+struct RunResult {
+  StopReason reason = StopReason::kCollisions;
+  std::uint64_t collisions = 0;  // pair collisions performed in this call
+  std::uint64_t events = 0;      // events processed in this call
+  double time = 0.0;             // simulated time when the call returned
+  std::string message;           // human-readable report for kCollapse
+  // For kCollapse: the grains involved and their collision rate.
+  std::vector<std::uint32_t> collapse_grains;
+  double collapse_rate = 0.0;    // [1/time] collisions per unit time of the worst grain
+};
+
+// Cumulative counts since the engine was created (restored from checkpoints).
+struct Counters {
+  std::uint64_t events = 0;            // every event popped from the queue
+  std::uint64_t collisions = 0;        // pair collisions
+  std::uint64_t wall_collisions = 0;   // side walls, box walls, ceiling
+  std::uint64_t sieve_reflections = 0;
+  std::uint64_t sieve_escapes = 0;     // = injections
+  std::uint64_t cell_crossings = 0;
+  std::uint64_t stale_events = 0;      // pair events invalidated before they came due
+  std::uint64_t samples = 0;
+  std::uint64_t syncs = 0;
+  std::uint64_t elastic_by_model = 0;  // collisions the collapse model made elastic
+  double energy_dissipated = 0.0;      // [energy] pair + wall losses
+};
+
+// Owned copy of the state (for snapshots, checkpoints and tests).
+struct Snapshot {
+  double time = 0.0;
+  std::uint64_t collisions = 0;
+  std::vector<Vec2> r, v;
+  std::vector<double> radius, mass;
+  Sample view() const { return {time, collisions, r, v, radius, mass}; }
+};
+
+class EngineCore;  // the scene-specialised implementation (private)
+
+class Engine {
+ public:
+  // Builds the initial state described by the scene (validated first).
+  explicit Engine(const Scene& scene);
+  // Builds an engine from an explicit initial state (ids = vector order).
+  Engine(const Scene& scene, const std::vector<GrainState>& grains);
+  ~Engine();
+  Engine(Engine&&) noexcept;
+  Engine& operator=(Engine&&) noexcept;
+
+  const Scene& scene() const;
+
+  // Observers are not owned; they must outlive their attachment.
+  void attach(Observer* observer);
+  void detach_all();
+
+  // Schedule a Sample every `interval` of simulated time, starting one
+  // interval from now (0 turns sampling off).
+  void set_sample_interval(double interval);
+
+  RunResult run(const RunLimits& limits);
+
+  double time() const;
+  std::size_t grains() const;
+  const Counters& counters() const;
+  Snapshot snapshot() const;     // every grain at the current time
+  double kinetic_energy() const;  // [energy]
+  Vec2 momentum() const;         // [mass length/time]
+  double packing_fraction() const;  // grain area / domain area (chute: / area below the top grain)
+  std::uint64_t state_hash() const;  // FNV-1a of the exact bits of the state
+
+  // Checkpoint / restart (HDF5, written to a temporary file and renamed).
+  // Restoring gives a bit-identical continuation.
+  void write_checkpoint(const std::string& path) const;
+  static Engine from_checkpoint(const std::string& path);
+
+ private:
+  explicit Engine(std::unique_ptr<EngineCore> core);
+  std::unique_ptr<EngineCore> core_;
+};
+
+}  // namespace granular

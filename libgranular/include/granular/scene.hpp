@@ -1,0 +1,128 @@
+// granular — the scene: a validated description of what a simulation contains.
+//
+// A Scene is plain data with in-class defaults (one comment per field with its
+// units). It is normally read from a TOML file (docs/scenes.md lists every key)
+// by load_scene(), which refuses every bad value with a message naming the
+// file, the key, the value and the constraint:
+//
+//     scene.toml: chute.width = -3: must be > 0
+//
+// Units throughout: length in mean grain radii (mean diameter 2), mass in grain
+// masses (all grains have mass 1 unless `grains.mass` says otherwise), time in
+// the unit implied by the gravity magnitude given (sqrt(radius / |g|) when
+// |g| = 1). Coordinates: x in [-width/2, +width/2], y in [0, height].
+#pragma once
+
+#include <cstdint>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "granular/vec.hpp"
+
+namespace granular {
+
+// Thrown for every invalid scene; what() is the one-line message to print.
+class SceneError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+enum class DomainKind {
+  kChute,     // side walls at x = ±width/2, sieve floor at y = 0, elastic ceiling at y = height
+  kPeriodic,  // periodic in x and y: [-width/2, width/2) x [0, height)
+  kBox,       // four walls; every wall uses the wall rule (normal reversed, tangential * mu_wall)
+};
+
+enum class InitKind {
+  kLattice,  // triangular lattice filled row by row from the bottom
+  kRandom,   // random sequential addition (no overlaps), up to packing ~0.5
+  kFile,     // read from a text file: one grain per line "x y vx vy diameter"
+};
+
+enum class CollapseModel {
+  kNone,       // constant restitution mu always
+  kTC,         // Luding & McNamara 1998: mu -> 1 if either grain collided less than tc ago
+  kThreshold,  // mu -> 1 if the normal approach speed |(v1-v2).q| < v_threshold
+};
+
+struct Scene {
+  // --- provenance -----------------------------------------------------------
+  std::string source = "<memory>";  // file name used in messages
+  std::string text;                 // the TOML text the scene was parsed from
+  std::string name;                 // [scene] name, free text
+
+  // --- domain ---------------------------------------------------------------
+  DomainKind domain = DomainKind::kChute;
+  double width = 50.0;    // [length] chute width W (walls at ±W/2); box/periodic x extent
+  double height = 400.0;  // [length] y extent (chute: ceiling height)
+  Vec2 gravity{0.0, -1.0};  // [length/time^2] body force per unit mass
+
+  // --- grains ---------------------------------------------------------------
+  int grains = 3200;           // number of grains (constant: every escape is re-injected)
+  double eps_d = 0.1;          // polydispersity: d_i = 2 + eps_d * delta_i, delta ~ N(0,1)
+  double delta_cut = 3.0;      // delta is redrawn until |delta| <= delta_cut
+  double mass = 1.0;           // [mass] every grain's mass (equal masses, paper Eq. 1)
+
+  // --- collisions -----------------------------------------------------------
+  double mu = 0.9;             // normal restitution between grains, 0 < mu <= 1
+  double mu_wall = 0.9;        // wall rule v' = (-v_n, mu_wall * v_t); paper: mu_wall = mu
+  CollapseModel collapse_model = CollapseModel::kNone;
+  double tc = 1e-4;            // [time] TC model duration
+  double v_threshold = 1e-6;   // [length/time] restitution threshold speed
+
+  // Collapse detection (always on): a grain that suffers `collapse_count`
+  // consecutive collisions each less than `collapse_dt` after the previous one
+  // stops the run with a report (grains, time, rate).
+  int collapse_count = 10000;
+  double collapse_dt = 1e-9;   // [time]
+
+  // --- sieve and injection (chute only) --------------------------------------
+  bool sieve = true;           // false: the floor is a plain wall (wall rule)
+  double p = 0.5;              // probability that a grain hitting the floor is reflected
+  // A grain that escapes is replaced by a new grain (new diameter drawn) at
+  // height inject_height, x uniform in the chute, velocity inject_velocity;
+  // if it would overlap, x is redrawn up to inject_tries times, then the height
+  // is raised by one maximum diameter and the draw repeated, up to the ceiling.
+  double inject_height = 380.0;     // [length]
+  Vec2 inject_velocity{0.0, 0.0};   // [length/time]
+  int inject_tries = 100;
+
+  // --- initial state -----------------------------------------------------------
+  InitKind init = InitKind::kLattice;
+  std::string init_file;            // for InitKind::kFile (relative to the scene file)
+  double init_temperature = 1.0;    // [length^2/time^2] Gaussian velocities, zero mean
+  double init_spacing = 1.02;       // lattice spacing in units of the largest diameter
+  double init_fill_height = 0.0;    // [length] random init: region height (0 = auto)
+
+  // --- engine ------------------------------------------------------------------
+  std::uint64_t seed = 1;
+  // Every `sync_every` events all grains are brought to the current time and
+  // the time origin is shifted (keeps the arithmetic near t = 0).
+  std::uint64_t sync_every = 1000000;
+
+  // Derived, valid after validate():
+  double d_max() const { return 2.0 + eps_d * delta_cut; }
+  double d_min() const { return 2.0 - eps_d * delta_cut; }
+  bool has_gravity() const { return gravity.x != 0.0 || gravity.y != 0.0; }
+  bool has_injection() const { return domain == DomainKind::kChute && sieve && p < 1.0; }
+};
+
+// Reads and validates a scene file. Throws SceneError naming the file and key.
+Scene load_scene(const std::string& path);
+
+// Parses TOML text (source names it in messages). Throws SceneError.
+Scene parse_scene(const std::string& text, const std::string& source);
+
+// Checks every constraint; throws SceneError on the first violation.
+void validate(const Scene& scene);
+
+// Optional initial state for InitKind::kFile (diameters included).
+struct GrainState {
+  Vec2 r;
+  Vec2 v;
+  double diameter = 2.0;
+};
+std::vector<GrainState> load_initial_state(const Scene& scene);
+
+}  // namespace granular

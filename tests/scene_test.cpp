@@ -1,0 +1,3 @@
+#include <gtest/gtest.h>
+#include "granular/scene.hpp"
+TEST(Scene, Placeholder) { EXPECT_THROW(granular::load_scene("/nonexistent.toml"), granular::SceneError); }
