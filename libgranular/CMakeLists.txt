@@ -1,6 +1,7 @@
 add_library(granular SHARED
   src/scene.cpp
   src/engine.cpp
+  src/engine_impl.cpp
   src/checkpoint.cpp
 )
 add_library(granular::granular ALIAS granular)

@@ -20,3 +20,8 @@ function(granular_test name)
 endfunction()
 
 granular_test(scene_test SOURCES scene_test.cpp)
+if(TARGET granular_cli)  # the `granular` command, run end to end
+  granular_test(cli_test SOURCES cli_test.cpp)
+  target_link_libraries(cli_test PRIVATE nlohmann_json::nlohmann_json)
+  add_dependencies(cli_test granular_cli)
+endif()

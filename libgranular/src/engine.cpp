@@ -1,26 +1,464 @@
-// Stub: replaced by the engine.
+// granular — Engine: construction of the initial state, the cell grid, the
+// observer lists, and the accessors. The event loop is in engine_impl.cpp.
 #include "granular/engine.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <numbers>
+#include <sstream>
+#include <stdexcept>
+
+#include "engine_core.hpp"
+
 namespace granular {
-class EngineCore { public: virtual ~EngineCore() = default; };
-Engine::Engine(const Scene&) { throw std::runtime_error("engine not implemented yet"); }
-Engine::Engine(const Scene&, const std::vector<GrainState>&) { throw std::runtime_error("engine not implemented yet"); }
+
+using detail::kInf;
+
+// ---------------------------------------------------------------------------
+// EngineCore helpers
+
+void EngineCore::extrapolate(std::uint32_t i, double T, Vec2& r, Vec2& v) const {
+  const detail::Grain& a = g[i];
+  const double dt = T - a.t;
+  const Vec2 gv = scene.gravity;
+  r = {a.x + (a.vx + 0.5 * gv.x * dt) * dt, a.y + (a.vy + 0.5 * gv.y * dt) * dt};
+  v = {a.vx + gv.x * dt, a.vy + gv.y * dt};
+  if (scene.domain == DomainKind::kPeriodic) {
+    const double W = scene.width, H = scene.height;
+    r.x -= W * std::floor((r.x - x0) / W);
+    r.y -= H * std::floor(r.y / H);
+  }
+}
+
+Snapshot EngineCore::snapshot_at(double T) const {
+  Snapshot s;
+  const std::size_t n = g.size();
+  s.time = t_offset + T;
+  s.collisions = counters.collisions;
+  s.r.resize(n);
+  s.v.resize(n);
+  s.radius.resize(n);
+  s.mass.assign(n, scene.mass);
+  for (std::size_t i = 0; i < n; ++i) {
+    extrapolate(static_cast<std::uint32_t>(i), T, s.r[i], s.v[i]);
+    s.radius[i] = g[i].r;
+  }
+  return s;
+}
+
+void EngineCore::init_cells() {
+  const double dmax = scene.d_max();
+  x0 = -0.5 * scene.width;
+  nx = std::max(1, static_cast<int>(std::floor(scene.width / dmax)));
+  ny = std::max(1, static_cast<int>(std::floor(scene.height / dmax)));
+  cw = scene.width / nx;
+  ch = scene.height / ny;
+  // Capacity from an area bound: disks of radius >= r_min with centres in a
+  // cw x ch rectangle lie inside (cw + 2 r_min)(ch + 2 r_min).
+  const double rmin = 0.5 * scene.d_min();
+  const double bound = (cw + 2 * rmin) * (ch + 2 * rmin) / (std::numbers::pi * rmin * rmin);
+  cap = static_cast<std::uint32_t>(std::ceil(bound)) + 2;
+  const std::size_t ncell = static_cast<std::size_t>(nx) * static_cast<std::size_t>(ny);
+  cell_n.assign(ncell, 0);
+  cell_m.assign(ncell * cap, 0);
+}
+
+std::uint32_t EngineCore::cell_of(double x, double y) const {
+  int cx = static_cast<int>(std::floor((x - x0) / cw));
+  int cy = static_cast<int>(std::floor(y / ch));
+  cx = std::clamp(cx, 0, nx - 1);
+  cy = std::clamp(cy, 0, ny - 1);
+  return static_cast<std::uint32_t>(cy * nx + cx);
+}
+
+void EngineCore::cell_insert(std::uint32_t i, std::uint32_t c) {
+  std::uint32_t& n = cell_n[c];
+  if (n >= cap) {
+    std::ostringstream os;
+    os << "granular: cell " << c << " holds more than " << cap
+       << " grains: grains overlap (bad initial state or engine bug)";
+    throw std::logic_error(os.str());
+  }
+  cell_m[static_cast<std::size_t>(c) * cap + n++] = i;
+  g[i].cell = c;
+}
+
+void EngineCore::cell_remove(std::uint32_t i, std::uint32_t c) {
+  std::uint32_t* m = &cell_m[static_cast<std::size_t>(c) * cap];
+  std::uint32_t& n = cell_n[c];
+  for (std::uint32_t k = 0; k < n; ++k) {
+    if (m[k] == i) {
+      m[k] = m[--n];
+      return;
+    }
+  }
+  throw std::logic_error("granular: grain missing from its cell (engine bug)");
+}
+
+void EngineCore::rebuild_heap() {
+  std::vector<double> keys(ev.size());
+  for (std::size_t i = 0; i < ev.size(); ++i) keys[i] = std::min(ev[i].t_pair, ev[i].t_bound);
+  heap.build(keys);
+}
+
+// ---------------------------------------------------------------------------
+// Initial states
+
+namespace {
+
+std::string where(const Scene& s) { return s.source; }
+
+double draw_radius(const Scene& s, detail::Rng& rng) {
+  double delta;
+  do {
+    delta = rng.normal();
+  } while (std::abs(delta) > s.delta_cut);
+  return 0.5 * (2.0 + s.eps_d * delta);
+}
+
+// Triangular lattice, row by row from the bottom. In a periodic box the rows
+// and columns are spread evenly so the lattice tiles the box.
+std::vector<GrainState> lattice_state(const Scene& s) {
+  const double a = s.init_spacing * s.d_max();
+  const double rh = a * std::sqrt(3.0) / 2.0;
+  const bool per = s.domain == DomainKind::kPeriodic;
+  std::vector<GrainState> out;
+  const double half = 0.5 * s.width;
+  if (per) {
+    const int ncol = static_cast<int>(std::floor(s.width / a));
+    int nrow = static_cast<int>(std::floor(s.height / rh));
+    if (nrow % 2) --nrow;  // an even number of rows keeps the offsets periodic
+    const double dx = s.width / ncol, dy = s.height / std::max(nrow, 1);
+    for (int row = 0; row < nrow && out.size() < static_cast<std::size_t>(s.grains); ++row) {
+      for (int col = 0; col < ncol && out.size() < static_cast<std::size_t>(s.grains); ++col) {
+        out.push_back({{-half + (col + 0.25 + 0.5 * (row % 2)) * dx, (row + 0.5) * dy}, {}, 2.0});
+      }
+    }
+  } else {
+    const double r = 0.5 * s.d_max();
+    const int ncol = static_cast<int>(std::floor((s.width - 2 * r) / a)) + 1;
+    for (int row = 0; out.size() < static_cast<std::size_t>(s.grains); ++row) {
+      const double y = r + row * rh;
+      if (y > s.height - r) break;
+      const double off = (row % 2) ? 0.5 * a : 0.0;
+      for (int col = 0; col < ncol && out.size() < static_cast<std::size_t>(s.grains); ++col) {
+        const double x = -half + r + off + col * a;
+        if (x > half - r) break;
+        out.push_back({{x, y}, {}, 2.0});
+      }
+    }
+  }
+  if (out.size() < static_cast<std::size_t>(s.grains)) {
+    std::ostringstream os;
+    os << where(s) << ": grains.count = " << s.grains << ": only " << out.size()
+       << " lattice sites fit in the domain with init.spacing = " << s.init_spacing
+       << " (lower the spacing or the count, or enlarge the domain)";
+    throw SceneError(os.str());
+  }
+  return out;
+}
+
+}  // namespace
+
+// Fills grains (positions, radii, velocities) for the scene's init kind and
+// loads them into the core.
+static void load_state(EngineCore& c, std::vector<GrainState> grains, bool draw_sizes) {
+  const Scene& s = c.scene;
+  const std::size_t n = grains.size();
+  if (draw_sizes) {
+    for (auto& gs : grains) gs.diameter = 2.0 * draw_radius(s, c.rng);
+  }
+  // Random sequential addition needs the sizes first, so it is done here.
+  if (s.init == InitKind::kRandom && draw_sizes) {
+    const bool per = s.domain == DomainKind::kPeriodic;
+    const double top = s.init_fill_height > 0 ? s.init_fill_height : s.height;
+    c.g.assign(0, {});
+    c.g.resize(n);
+    c.init_cells();
+    for (std::size_t i = 0; i < n; ++i) {
+      const double r = 0.5 * grains[i].diameter;
+      bool ok = false;
+      for (int tries = 0; tries < 1000 && !ok; ++tries) {
+        const double x = per ? c.x0 + c.rng.uniform() * s.width : c.x0 + r + c.rng.uniform() * (s.width - 2 * r);
+        const double y = per ? c.rng.uniform() * top : r + c.rng.uniform() * (top - 2 * r);
+        ok = true;
+        const std::uint32_t cc = c.cell_of(x, y);
+        const int cx = static_cast<int>(cc % static_cast<std::uint32_t>(c.nx));
+        const int cy = static_cast<int>(cc / static_cast<std::uint32_t>(c.nx));
+        for (int oy = -1; oy <= 1 && ok; ++oy) {
+          for (int ox = -1; ox <= 1 && ok; ++ox) {
+            int xx = cx + ox, yy = cy + oy;
+            if (per) {
+              xx = (xx + c.nx) % c.nx;
+              yy = (yy + c.ny) % c.ny;
+            } else if (xx < 0 || yy < 0 || xx >= c.nx || yy >= c.ny) {
+              continue;
+            }
+            const std::uint32_t nc = static_cast<std::uint32_t>(yy * c.nx + xx);
+            for (std::uint32_t k = 0; k < c.cell_n[nc]; ++k) {
+              const std::uint32_t j = c.cell_m[static_cast<std::size_t>(nc) * c.cap + k];
+              double dx = c.g[j].x - x, dy = c.g[j].y - y;
+              if (per) {
+                dx -= s.width * std::round(dx / s.width);
+                dy -= s.height * std::round(dy / s.height);
+              }
+              const double sg = r + c.g[j].r;
+              if (dx * dx + dy * dy < sg * sg) ok = false;
+            }
+          }
+        }
+        if (ok) {
+          grains[i].r = {x, y};
+          c.g[i].x = x;
+          c.g[i].y = y;
+          c.g[i].r = r;
+          c.cell_insert(static_cast<std::uint32_t>(i), cc);
+        }
+      }
+      if (!ok) {
+        std::ostringstream os;
+        os << s.source << ": init.kind = \"random\": could not place grain " << i << " of " << n
+           << " without overlap after 1000 tries (random addition jams near packing 0.5; use init.kind = \"lattice\")";
+        throw SceneError(os.str());
+      }
+    }
+  }
+  if (draw_sizes && s.init_temperature > 0) {
+    const double sd = std::sqrt(s.init_temperature / s.mass);
+    Vec2 mean{};
+    for (auto& gs : grains) {
+      gs.v = {sd * c.rng.normal(), sd * c.rng.normal()};
+      mean += gs.v;
+    }
+    if (n > 1) {
+      mean *= 1.0 / static_cast<double>(n);
+      for (auto& gs : grains) gs.v -= mean;
+    }
+  }
+  // Load into the engine's records and check the state is legal.
+  c.g.assign(n, {});
+  c.init_cells();
+  const double half = 0.5 * s.width;
+  const bool per = s.domain == DomainKind::kPeriodic;
+  for (std::size_t i = 0; i < n; ++i) {
+    const GrainState& gs = grains[i];
+    const double r = 0.5 * gs.diameter;
+    if (!(gs.diameter > 0) || r > 0.5 * s.d_max() * (1 + 1e-12)) {
+      std::ostringstream os;
+      os << s.source << ": initial grain " << i << ": diameter " << gs.diameter << " outside (0, d_max = " << s.d_max() << "]";
+      throw SceneError(os.str());
+    }
+    Vec2 p = gs.r;
+    if (per) {
+      p.x -= s.width * std::floor((p.x + half) / s.width);
+      p.y -= s.height * std::floor(p.y / s.height);
+    } else if (p.x < -half + r - 1e-9 || p.x > half - r + 1e-9 || p.y < r - 1e-9 || p.y > s.height - r + 1e-9) {
+      std::ostringstream os;
+      os << s.source << ": initial grain " << i << " at (" << p.x << ", " << p.y << ") with radius " << r
+         << " lies outside the domain";
+      throw SceneError(os.str());
+    }
+    auto& a = c.g[i];
+    a.x = p.x;
+    a.y = p.y;
+    a.vx = gs.v.x;
+    a.vy = gs.v.y;
+    a.r = r;
+    a.t = 0;
+    c.cell_insert(static_cast<std::uint32_t>(i), c.cell_of(p.x, p.y));
+  }
+  c.ev.assign(n, {});
+  c.t_last.assign(n, -kInf);
+  c.streak_start.assign(n, 0.0);
+  c.streak.assign(n, 0);
+}
+
+// ---------------------------------------------------------------------------
+// Engine
+
+namespace {
+
+// Checks overlaps among the loaded grains (cells are built).
+void check_overlaps(const EngineCore& c) {
+  const Scene& s = c.scene;
+  for (std::uint32_t i = 0; i < c.g.size(); ++i) {
+    const int cx = static_cast<int>(c.g[i].cell % static_cast<std::uint32_t>(c.nx));
+    const int cy = static_cast<int>(c.g[i].cell / static_cast<std::uint32_t>(c.nx));
+    for (int oy = -1; oy <= 1; ++oy) {
+      for (int ox = -1; ox <= 1; ++ox) {
+        int xx = cx + ox, yy = cy + oy;
+        if (s.domain == DomainKind::kPeriodic) {
+          xx = (xx + c.nx) % c.nx;
+          yy = (yy + c.ny) % c.ny;
+        } else if (xx < 0 || yy < 0 || xx >= c.nx || yy >= c.ny) {
+          continue;
+        }
+        const std::uint32_t nc = static_cast<std::uint32_t>(yy * c.nx + xx);
+        for (std::uint32_t k = 0; k < c.cell_n[nc]; ++k) {
+          const std::uint32_t j = c.cell_m[static_cast<std::size_t>(nc) * c.cap + k];
+          if (j <= i) continue;
+          double dx = c.g[j].x - c.g[i].x, dy = c.g[j].y - c.g[i].y;
+          if (s.domain == DomainKind::kPeriodic) {
+            dx -= s.width * std::round(dx / s.width);
+            dy -= s.height * std::round(dy / s.height);
+          }
+          const double sg = c.g[i].r + c.g[j].r;
+          if (dx * dx + dy * dy < sg * sg * (1 - 1e-12)) {
+            std::ostringstream os;
+            os << s.source << ": initial grains " << i << " and " << j << " overlap (distance "
+               << std::sqrt(dx * dx + dy * dy) << " < " << sg << ")";
+            throw SceneError(os.str());
+          }
+        }
+      }
+    }
+  }
+}
+
+void start(EngineCore& c) {
+  check_overlaps(c);
+  c.t_now = 0;
+  c.t_offset = 0;
+  c.next_sync = c.scene.sync_every;
+  for (std::uint32_t i = 0; i < c.g.size(); ++i) c.ev[i] = {};
+  c.rebuild_heap();
+}
+
+}  // namespace
+
+Engine::Engine(const Scene& scene) {
+  validate(scene);
+  core_ = make_core(scene);
+  core_->scene = scene;
+  core_->rng.reseed(scene.seed);
+  std::vector<GrainState> grains;
+  switch (scene.init) {
+    case InitKind::kLattice: grains = lattice_state(scene); break;
+    case InitKind::kRandom: grains.resize(static_cast<std::size_t>(scene.grains)); break;
+    case InitKind::kFile: grains = load_initial_state(scene); break;
+  }
+  load_state(*core_, std::move(grains), scene.init != InitKind::kFile);
+  start(*core_);
+  core_->predict_all_grains();
+}
+
+Engine::Engine(const Scene& scene, const std::vector<GrainState>& grains) {
+  validate(scene);
+  core_ = make_core(scene);
+  core_->scene = scene;
+  core_->scene.grains = static_cast<int>(grains.size());
+  core_->rng.reseed(scene.seed);
+  load_state(*core_, grains, false);
+  start(*core_);
+  core_->predict_all_grains();
+}
+
 Engine::Engine(std::unique_ptr<EngineCore> core) : core_(std::move(core)) {}
 Engine::~Engine() = default;
 Engine::Engine(Engine&&) noexcept = default;
 Engine& Engine::operator=(Engine&&) noexcept = default;
-const Scene& Engine::scene() const { throw 1; }
-void Engine::attach(Observer*) {}
-void Engine::detach_all() {}
-void Engine::set_sample_interval(double) {}
-RunResult Engine::run(const RunLimits&) { return {}; }
-double Engine::time() const { return 0; }
-std::size_t Engine::grains() const { return 0; }
-const Counters& Engine::counters() const { static Counters c; return c; }
-Snapshot Engine::snapshot() const { return {}; }
-double Engine::kinetic_energy() const { return 0; }
-Vec2 Engine::momentum() const { return {}; }
-double Engine::packing_fraction() const { return 0; }
-std::uint64_t Engine::state_hash() const { return 0; }
-void Engine::write_checkpoint(const std::string&) const {}
-Engine Engine::from_checkpoint(const std::string&) { throw std::runtime_error("no"); }
+
+const Scene& Engine::scene() const { return core_->scene; }
+
+void Engine::attach(Observer* o) {
+  if (o == nullptr) throw std::invalid_argument("Engine::attach: observer is null");
+  auto& c = *core_;
+  c.observers.push_back(o);
+  const std::uint32_t w = o->wants();
+  if (w & kPairEvents) c.pair_obs.push_back(o);
+  if (w & kWallEvents) c.wall_obs.push_back(o);
+  if (w & kSieveEvents) c.sieve_obs.push_back(o);
+  if (w & kInjectionEvents) c.inj_obs.push_back(o);
+  if (w & kSampleEvents) c.sample_obs.push_back(o);
+  const Snapshot s = c.snapshot_at(c.t_now);
+  o->on_attach(c.scene, s.view());
+}
+
+void Engine::detach_all() {
+  auto& c = *core_;
+  c.observers.clear();
+  c.pair_obs.clear();
+  c.wall_obs.clear();
+  c.sieve_obs.clear();
+  c.inj_obs.clear();
+  c.sample_obs.clear();
+}
+
+void Engine::set_sample_interval(double interval) {
+  if (!(interval >= 0) || !std::isfinite(interval)) {
+    throw std::invalid_argument("Engine::set_sample_interval: interval must be finite and >= 0");
+  }
+  core_->sample_interval = interval;
+  core_->next_sample = interval > 0 ? core_->t_now + interval : kInf;
+}
+
+RunResult Engine::run(const RunLimits& limits) {
+  if (!(limits.duration >= 0)) throw std::invalid_argument("Engine::run: duration must be >= 0");
+  return core_->run(limits);
+}
+
+double Engine::time() const { return core_->abs_time(); }
+std::size_t Engine::grains() const { return core_->g.size(); }
+const Counters& Engine::counters() const { return core_->counters; }
+Snapshot Engine::snapshot() const { return core_->snapshot_at(core_->t_now); }
+
+double Engine::kinetic_energy() const {
+  const Snapshot s = snapshot();
+  double e = 0;
+  for (const auto& v : s.v) e += 0.5 * core_->scene.mass * norm2(v);
+  return e;
+}
+
+Vec2 Engine::momentum() const {
+  const Snapshot s = snapshot();
+  Vec2 p{};
+  for (const auto& v : s.v) p += core_->scene.mass * v;
+  return p;
+}
+
+double Engine::packing_fraction() const {
+  const auto& c = *core_;
+  double area = 0, top = 0;
+  for (const auto& a : c.g) area += std::numbers::pi * a.r * a.r;
+  if (c.scene.domain == DomainKind::kChute) {
+    // Area fraction below the top of the column: the height of the highest
+    // grain, ignoring the 1% highest (grains in free fall above the column).
+    const Snapshot s = snapshot();
+    std::vector<double> ys(s.r.size());
+    for (std::size_t i = 0; i < ys.size(); ++i) ys[i] = s.r[i].y;
+    if (ys.empty()) return 0;
+    const std::size_t k = ys.size() - 1 - ys.size() / 100;
+    std::nth_element(ys.begin(), ys.begin() + static_cast<std::ptrdiff_t>(k), ys.end());
+    top = ys[k] + 1.0;
+    return area / (c.scene.width * top);
+  }
+  return area / (c.scene.width * c.scene.height);
+}
+
+std::uint64_t Engine::state_hash() const {
+  std::uint64_t h = 1469598103934665603ULL;
+  auto mix = [&h](const void* p, std::size_t n) {
+    const auto* b = static_cast<const unsigned char*>(p);
+    for (std::size_t k = 0; k < n; ++k) {
+      h ^= b[k];
+      h *= 1099511628211ULL;
+    }
+  };
+  const auto& c = *core_;
+  for (const auto& a : c.g) {
+    mix(&a.x, sizeof a.x);
+    mix(&a.y, sizeof a.y);
+    mix(&a.vx, sizeof a.vx);
+    mix(&a.vy, sizeof a.vy);
+    mix(&a.t, sizeof a.t);
+    mix(&a.r, sizeof a.r);
+  }
+  mix(&c.t_now, sizeof c.t_now);
+  mix(&c.t_offset, sizeof c.t_offset);
+  mix(c.rng.state().data(), sizeof(std::uint64_t) * 4);
+  mix(&c.counters.collisions, sizeof c.counters.collisions);
+  mix(&c.counters.events, sizeof c.counters.events);
+  return h;
+}
+
 }  // namespace granular

@@ -1,8 +1,620 @@
-// Stub: replaced by the scene parser.
+// granular — reading and validating scenes (docs/scenes.md lists every key).
+//
+// Every error is a SceneError with a one-line message
+//
+//     FILE: KEY = VALUE: CONSTRAINT
+//
+// parse_scene() handles syntax, unknown tables/keys, types and enum names;
+// validate() holds every value constraint, so Scenes built in code are checked
+// the same way as Scenes read from TOML.
 #include "granular/scene.hpp"
+
+#include <cctype>
+#include <charconv>
+#include <cmath>
+#include <cstdint>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <limits>
+#include <numbers>
+#include <optional>
+#include <sstream>
+#include <string>
+#include <string_view>
+#include <system_error>
+#include <vector>
+
+#include <toml++/toml.h>
+
 namespace granular {
-Scene load_scene(const std::string& path) { throw SceneError(path + ": scene parsing not implemented yet"); }
-Scene parse_scene(const std::string&, const std::string& source) { throw SceneError(source + ": not implemented"); }
-void validate(const Scene&) {}
-std::vector<GrainState> load_initial_state(const Scene& s) { throw SceneError(s.source + ": not implemented"); }
+namespace {
+
+constexpr int kMaxGrains = 50'000'000;
+constexpr double kMinDiameter = 0.2;
+constexpr double kMaxPacking = 0.9069;  // hexagonal close packing of equal disks, pi / sqrt(12)
+
+// ---------------------------------------------------------------------------
+// formatting
+// ---------------------------------------------------------------------------
+
+// Shortest round-trip representation: 50, -3, 1.5, 1e-4, nan, inf.
+std::string fmt(double v) {
+  char buf[64];
+  auto res = std::to_chars(buf, buf + sizeof buf, v);
+  std::string s(buf, res.ptr);
+  // "1e-04" -> "1e-4", "1e+20" -> "1e20"
+  if (auto e = s.find('e'); e != std::string::npos) {
+    std::string mant = s.substr(0, e);
+    std::string exp = s.substr(e + 1);
+    bool neg = !exp.empty() && exp[0] == '-';
+    if (!exp.empty() && (exp[0] == '-' || exp[0] == '+')) exp.erase(0, 1);
+    while (exp.size() > 1 && exp[0] == '0') exp.erase(0, 1);
+    s = mant + "e" + (neg ? "-" : "") + exp;
+  }
+  return s;
+}
+
+// Derived quantities (bounds, areas): 10 significant digits, so 3 * 2.3 reads 6.9.
+std::string fmt_derived(double v) {
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "%.10g", v);
+  return buf;
+}
+
+std::string fmt(Vec2 v) {
+  std::string out = "[";
+  out.append(fmt(v.x)).append(", ").append(fmt(v.y)).append("]");
+  return out;
+}
+
+std::string quote(std::string_view s) {
+  std::string out = "\"";
+  for (char c : s) {
+    switch (c) {
+      case '"': out += "\\\""; break;
+      case '\\': out += "\\\\"; break;
+      case '\n': out += "\\n"; break;
+      case '\r': out += "\\r"; break;
+      case '\t': out += "\\t"; break;
+      default:
+        if (static_cast<unsigned char>(c) < 0x20 || c == 0x7f) {
+          char buf[8];
+          std::snprintf(buf, sizeof buf, "\\u%04x", static_cast<unsigned>(static_cast<unsigned char>(c)));
+          out += buf;
+        } else {
+          out += c;
+        }
+    }
+  }
+  out += '"';
+  return out;
+}
+
+// A TOML value as it would be written in the file (one line).
+std::string fmt_node(const toml::node& n) {
+  if (auto* s = n.as_string()) return quote(s->get());
+  if (auto* i = n.as_integer()) return std::to_string(i->get());
+  if (auto* f = n.as_floating_point()) {
+    std::string s = fmt(f->get());
+    if (s.find_first_not_of("-0123456789") == std::string::npos) s += ".0";
+    return s;
+  }
+  if (auto* b = n.as_boolean()) return b->get() ? "true" : "false";
+  if (auto* a = n.as_array()) {
+    std::string out = "[";
+    bool first = true;
+    for (const auto& e : *a) {
+      if (!first) out += ", ";
+      first = false;
+      out += fmt_node(e);
+    }
+    return out + "]";
+  }
+  if (auto* t = n.as_table()) {
+    std::string out = "{";
+    bool first = true;
+    for (const auto& [k, v] : *t) {
+      out += first ? " " : ", ";
+      first = false;
+      out += std::string(k.str()) + " = " + fmt_node(v);
+    }
+    return out + (first ? "}" : " }");
+  }
+  std::ostringstream os;  // date, time, date-time
+  n.visit([&](const auto& v) {
+    if constexpr (toml::is_date<decltype(v)> || toml::is_time<decltype(v)> ||
+                  toml::is_date_time<decltype(v)>) {
+      os << v;
+    }
+  });
+  return os.str();
+}
+
+std::string one_line(std::string_view s) {
+  std::string out(s);
+  for (char& c : out)
+    if (c == '\n' || c == '\r') c = ' ';
+  return out;
+}
+
+[[noreturn]] void fail(const std::string& source, std::string_view key, const std::string& value,
+                       std::string_view constraint) {
+  std::string msg = source;
+  msg += ": ";
+  msg += key;
+  msg += " = ";
+  msg += value;
+  msg += ": ";
+  msg += constraint;
+  throw SceneError(one_line(msg));
+}
+
+const char* domain_name(DomainKind k) {
+  switch (k) {
+    case DomainKind::kChute: return "chute";
+    case DomainKind::kPeriodic: return "periodic";
+    case DomainKind::kBox: return "box";
+  }
+  return "?";
+}
+
+const char* init_name(InitKind k) {
+  switch (k) {
+    case InitKind::kLattice: return "lattice";
+    case InitKind::kRandom: return "random";
+    case InitKind::kFile: return "file";
+  }
+  return "?";
+}
+
+// ---------------------------------------------------------------------------
+// schema
+// ---------------------------------------------------------------------------
+
+struct TableSchema {
+  std::string_view name;
+  std::vector<std::string_view> keys;
+};
+
+const std::vector<TableSchema>& schema() {
+  static const std::vector<TableSchema> s = {
+      {"scene", {"name", "seed"}},
+      {"domain", {"kind", "width", "height", "gravity"}},
+      {"grains", {"count", "eps_d", "delta_cut", "mass"}},
+      {"collisions",
+       {"mu", "mu_wall", "collapse_model", "tc", "v_threshold", "collapse_count", "collapse_dt"}},
+      {"sieve", {"enabled", "p"}},
+      {"injection", {"height", "velocity", "tries"}},
+      {"init", {"kind", "file", "temperature", "spacing", "fill_height"}},
+      {"engine", {"sync_every"}},
+  };
+  return s;
+}
+
+std::string join(const std::vector<std::string_view>& v) {
+  std::string out;
+  for (const auto& s : v) {
+    if (!out.empty()) out += ", ";
+    out += s;
+  }
+  return out;
+}
+
+std::vector<std::string_view> table_names() {
+  std::vector<std::string_view> names;
+  for (const auto& t : schema()) names.push_back(t.name);
+  return names;
+}
+
+// Refuses unknown tables, unknown keys and known tables given as plain values.
+void check_known(const toml::table& root, const std::string& source) {
+  for (const auto& [k, v] : root) {
+    const std::string key(k.str());
+    const TableSchema* ts = nullptr;
+    for (const auto& t : schema())
+      if (t.name == key) ts = &t;
+    if (ts == nullptr) {
+      throw SceneError(one_line(source + ": " + key + ": unknown " +
+                                (v.is_table() ? "table" : "key") + " (known tables: " +
+                                join(table_names()) + ")"));
+    }
+    const toml::table* tbl = v.as_table();
+    if (tbl == nullptr) fail(source, key, fmt_node(v), "must be a table [" + key + "]");
+    for (const auto& [k2, v2] : *tbl) {
+      const std::string key2(k2.str());
+      bool known = false;
+      for (const auto& name : ts->keys)
+        if (name == key2) known = true;
+      if (!known) {
+        throw SceneError(one_line(source + ": " + key + "." + key2 + ": unknown key (known: " +
+                                  join(ts->keys) + ")"));
+      }
+    }
+  }
+}
+
+// Typed access to [table] key with messages naming "table.key".
+class Reader {
+ public:
+  Reader(const toml::table& root, const std::string& source) : root_(root), source_(source) {}
+
+  bool has_table(std::string_view table) const { return root_.get_as<toml::table>(table) != nullptr; }
+
+  const toml::node* node(std::string_view table, std::string_view key) const {
+    const toml::table* t = root_.get_as<toml::table>(table);
+    return t == nullptr ? nullptr : t->get(key);
+  }
+
+  std::string name(std::string_view table, std::string_view key) const {
+    return std::string(table) + "." + std::string(key);
+  }
+
+  void get(std::string_view table, std::string_view key, double& out) const {
+    const toml::node* n = node(table, key);
+    if (n == nullptr) return;
+    if (!n->is_number()) fail(source_, name(table, key), fmt_node(*n), "must be a number");
+    out = *n->value<double>();
+  }
+
+  void get(std::string_view table, std::string_view key, bool& out) const {
+    const toml::node* n = node(table, key);
+    if (n == nullptr) return;
+    if (!n->is_boolean()) fail(source_, name(table, key), fmt_node(*n), "must be true or false");
+    out = n->as_boolean()->get();
+  }
+
+  void get(std::string_view table, std::string_view key, std::string& out) const {
+    const toml::node* n = node(table, key);
+    if (n == nullptr) return;
+    if (!n->is_string()) fail(source_, name(table, key), fmt_node(*n), "must be a string");
+    out = n->as_string()->get();
+  }
+
+  void get(std::string_view table, std::string_view key, Vec2& out) const {
+    const toml::node* n = node(table, key);
+    if (n == nullptr) return;
+    const toml::array* a = n->as_array();
+    if (a == nullptr || a->size() != 2 || !(*a)[0].is_number() || !(*a)[1].is_number())
+      fail(source_, name(table, key), fmt_node(*n), "must be an array of 2 numbers [x, y]");
+    out = Vec2{*(*a)[0].value<double>(), *(*a)[1].value<double>()};
+  }
+
+  // Integers: the raw 64-bit value, refused outside [lo, hi] (validate() checks
+  // the same bounds again; here they guard the narrowing).
+  std::optional<std::int64_t> integer(std::string_view table, std::string_view key, std::int64_t lo,
+                                      std::int64_t hi) const {
+    const toml::node* n = node(table, key);
+    if (n == nullptr) return std::nullopt;
+    if (!n->is_integer()) fail(source_, name(table, key), fmt_node(*n), "must be an integer");
+    const std::int64_t v = n->as_integer()->get();
+    if (v < lo) fail(source_, name(table, key), std::to_string(v), "must be >= " + std::to_string(lo));
+    if (v > hi) fail(source_, name(table, key), std::to_string(v), "must be <= " + std::to_string(hi));
+    return v;
+  }
+
+  void get_int(std::string_view table, std::string_view key, int& out, std::int64_t lo,
+               std::int64_t hi = std::numeric_limits<int>::max()) const {
+    if (auto v = integer(table, key, lo, hi)) out = static_cast<int>(*v);
+  }
+
+  void get_u64(std::string_view table, std::string_view key, std::uint64_t& out, std::int64_t lo) const {
+    if (auto v = integer(table, key, lo, std::numeric_limits<std::int64_t>::max()))
+      out = static_cast<std::uint64_t>(*v);
+  }
+
+  template <typename E>
+  void get_enum(std::string_view table, std::string_view key, E& out,
+                const std::vector<std::pair<std::string_view, E>>& choices) const {
+    const toml::node* n = node(table, key);
+    if (n == nullptr) return;
+    std::vector<std::string_view> names;
+    for (const auto& c : choices) names.push_back(c.first);
+    if (!n->is_string())
+      fail(source_, name(table, key), fmt_node(*n), "must be a string, one of " + join(names));
+    const std::string& s = n->as_string()->get();
+    for (const auto& c : choices) {
+      if (c.first == s) {
+        out = c.second;
+        return;
+      }
+    }
+    fail(source_, name(table, key), quote(s), "must be one of " + join(names));
+  }
+
+ private:
+  const toml::table& root_;
+  const std::string& source_;
+};
+
+// ---------------------------------------------------------------------------
+// validation helpers
+// ---------------------------------------------------------------------------
+
+class Checker {
+ public:
+  explicit Checker(const std::string& source) : source_(source) {}
+
+  [[noreturn]] void fail(std::string_view key, const std::string& value, std::string_view c) const {
+    granular::fail(source_, key, value, c);
+  }
+  void finite(std::string_view key, double v) const {
+    if (!std::isfinite(v)) fail(key, fmt(v), "must be finite");
+  }
+  void finite(std::string_view key, Vec2 v) const {
+    if (!std::isfinite(v.x) || !std::isfinite(v.y)) fail(key, fmt(v), "must be finite");
+  }
+  void gt(std::string_view key, double v, double lo) const {
+    finite(key, v);
+    if (!(v > lo)) fail(key, fmt(v), "must be > " + fmt(lo));
+  }
+  void ge(std::string_view key, double v, double lo) const {
+    finite(key, v);
+    if (!(v >= lo)) fail(key, fmt(v), "must be >= " + fmt(lo));
+  }
+  void ge(std::string_view key, std::int64_t v, std::int64_t lo) const {
+    if (v < lo) fail(key, std::to_string(v), "must be >= " + std::to_string(lo));
+  }
+  void le(std::string_view key, std::int64_t v, std::int64_t hi) const {
+    if (v > hi) fail(key, std::to_string(v), "must be <= " + std::to_string(hi));
+  }
+  // closed or half-open intervals: lo_open -> (lo, hi]
+  void in(std::string_view key, double v, double lo, double hi, bool lo_open) const {
+    finite(key, v);
+    const bool ok = (lo_open ? v > lo : v >= lo) && v <= hi;
+    if (!ok) fail(key, fmt(v), std::string("must be in ") + (lo_open ? "(" : "[") + fmt(lo) + ", " + fmt(hi) + "]");
+  }
+
+ private:
+  const std::string& source_;
+};
+
+std::string read_file(const std::string& path, bool& ok) {
+  ok = false;
+  std::error_code ec;
+  if (std::filesystem::is_directory(path, ec)) return {};
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return {};
+  std::ostringstream ss;
+  ss << in.rdbuf();
+  if (in.bad()) return {};
+  ok = true;
+  return ss.str();
+}
+
+}  // namespace
+
+// ---------------------------------------------------------------------------
+// public API
+// ---------------------------------------------------------------------------
+
+Scene load_scene(const std::string& path) {
+  bool ok = false;
+  std::string text = read_file(path, ok);
+  if (!ok) throw SceneError(path + ": cannot open scene file");
+  return parse_scene(text, path);
+}
+
+Scene parse_scene(const std::string& text, const std::string& source) {
+  toml::table root;
+  try {
+    root = toml::parse(text, source);
+  } catch (const toml::parse_error& err) {
+    const auto& b = err.source().begin;
+    throw SceneError(one_line(source + ":" + std::to_string(b.line) + ":" + std::to_string(b.column) +
+                              ": toml syntax error: " + std::string(err.description())));
+  }
+
+  check_known(root, source);
+  const Reader r(root, source);
+
+  Scene s;
+  s.source = source;
+  s.text = text;
+
+  r.get("scene", "name", s.name);
+  r.get_u64("scene", "seed", s.seed, 0);
+
+  r.get_enum("domain", "kind", s.domain,
+             std::vector<std::pair<std::string_view, DomainKind>>{
+                 {"chute", DomainKind::kChute}, {"periodic", DomainKind::kPeriodic}, {"box", DomainKind::kBox}});
+  r.get("domain", "width", s.width);
+  r.get("domain", "height", s.height);
+  r.get("domain", "gravity", s.gravity);
+
+  r.get_int("grains", "count", s.grains, 1, kMaxGrains);
+  r.get("grains", "eps_d", s.eps_d);
+  r.get("grains", "delta_cut", s.delta_cut);
+  r.get("grains", "mass", s.mass);
+
+  r.get("collisions", "mu", s.mu);
+  r.get("collisions", "mu_wall", s.mu_wall);
+  r.get_enum("collisions", "collapse_model", s.collapse_model,
+             std::vector<std::pair<std::string_view, CollapseModel>>{{"none", CollapseModel::kNone},
+                                                                    {"tc", CollapseModel::kTC},
+                                                                    {"threshold", CollapseModel::kThreshold}});
+  r.get("collisions", "tc", s.tc);
+  r.get("collisions", "v_threshold", s.v_threshold);
+  r.get_int("collisions", "collapse_count", s.collapse_count, 2);
+  r.get("collisions", "collapse_dt", s.collapse_dt);
+
+  r.get("sieve", "enabled", s.sieve);
+  r.get("sieve", "p", s.p);
+  // Without a [sieve] table a non-chute domain simply has no sieve.
+  if (!r.has_table("sieve") && s.domain != DomainKind::kChute) s.sieve = false;
+
+  r.get("injection", "height", s.inject_height);
+  r.get("injection", "velocity", s.inject_velocity);
+  r.get_int("injection", "tries", s.inject_tries, 1);
+
+  r.get_enum("init", "kind", s.init,
+             std::vector<std::pair<std::string_view, InitKind>>{
+                 {"lattice", InitKind::kLattice}, {"random", InitKind::kRandom}, {"file", InitKind::kFile}});
+  r.get("init", "file", s.init_file);
+  r.get("init", "temperature", s.init_temperature);
+  r.get("init", "spacing", s.init_spacing);
+  r.get("init", "fill_height", s.init_fill_height);
+
+  r.get_u64("engine", "sync_every", s.sync_every, 1);
+
+  validate(s);
+  return s;
+}
+
+void validate(const Scene& s) {
+  const Checker c(s.source);
+
+  // domain
+  c.gt("domain.width", s.width, 0.0);
+  c.gt("domain.height", s.height, 0.0);
+  c.finite("domain.gravity", s.gravity);
+
+  // grains
+  c.ge("grains.count", std::int64_t{s.grains}, 1);
+  c.le("grains.count", std::int64_t{s.grains}, kMaxGrains);
+  c.ge("grains.eps_d", s.eps_d, 0.0);
+  c.gt("grains.delta_cut", s.delta_cut, 0.0);
+  if (s.d_min() < kMinDiameter - 1e-12) {
+    c.fail("grains.eps_d", fmt(s.eps_d),
+           "no diameter may be below 0.2: need eps_d * delta_cut <= 1.8 (grains.delta_cut = " +
+               fmt(s.delta_cut) + ", eps_d * delta_cut = " + fmt_derived(s.eps_d * s.delta_cut) + ")");
+  }
+  c.gt("grains.mass", s.mass, 0.0);
+
+  // collisions
+  c.in("collisions.mu", s.mu, 0.0, 1.0, true);
+  c.in("collisions.mu_wall", s.mu_wall, 0.0, 1.0, false);
+  c.ge("collisions.tc", s.tc, 0.0);
+  c.ge("collisions.v_threshold", s.v_threshold, 0.0);
+  c.ge("collisions.collapse_count", std::int64_t{s.collapse_count}, 2);
+  c.gt("collisions.collapse_dt", s.collapse_dt, 0.0);
+
+  // sieve
+  c.in("sieve.p", s.p, 0.0, 1.0, false);
+  if (s.sieve && s.domain != DomainKind::kChute) {
+    c.fail("sieve.enabled", "true",
+           std::string("only a chute has a sieve floor (domain.kind = \"") + domain_name(s.domain) +
+               "\"): set sieve.enabled = false or leave out [sieve]");
+  }
+
+  // injection
+  c.finite("injection.height", s.inject_height);
+  c.finite("injection.velocity", s.inject_velocity);
+  c.ge("injection.tries", std::int64_t{s.inject_tries}, 1);
+
+  // init
+  c.ge("init.spacing", s.init_spacing, 1.0);
+  c.ge("init.temperature", s.init_temperature, 0.0);
+  c.ge("init.fill_height", s.init_fill_height, 0.0);
+  if (s.init_fill_height > s.height) {
+    c.fail("init.fill_height", fmt(s.init_fill_height),
+           "must be <= domain.height = " + fmt(s.height));
+  }
+  if (s.init == InitKind::kFile && s.init_file.empty()) {
+    c.fail("init.file", quote(s.init_file), std::string("must be given when init.kind = \"") +
+                                                 init_name(s.init) + "\"");
+  }
+
+  // engine
+  if (s.sync_every < 1) c.fail("engine.sync_every", std::to_string(s.sync_every), "must be >= 1");
+
+  // geometry (needs the grain sizes, checked above)
+  const double dmax = s.d_max();
+  if (s.domain == DomainKind::kPeriodic) {
+    // minimum-image convention: a cell of side >= d_max, at least 3 per direction
+    if (s.width < 3.0 * dmax)
+      c.fail("domain.width", fmt(s.width), "must be >= 3 * d_max = " + fmt_derived(3.0 * dmax) + " for a periodic domain");
+    if (s.height < 3.0 * dmax)
+      c.fail("domain.height", fmt(s.height), "must be >= 3 * d_max = " + fmt_derived(3.0 * dmax) + " for a periodic domain");
+  } else {
+    const std::string kind = domain_name(s.domain);
+    if (s.width < 2.0 * dmax)
+      c.fail("domain.width", fmt(s.width), "must be >= 2 * d_max = " + fmt_derived(2.0 * dmax) + " for a " + kind + " domain");
+    if (s.height < 2.0 * dmax)
+      c.fail("domain.height", fmt(s.height), "must be >= 2 * d_max = " + fmt_derived(2.0 * dmax) + " for a " + kind + " domain");
+  }
+  if (s.has_injection()) {
+    const double lo = dmax / 2.0;
+    const double hi = s.height - dmax / 2.0;
+    if (!(s.inject_height >= lo && s.inject_height <= hi)) {
+      c.fail("injection.height", fmt(s.inject_height),
+             "must be in [" + fmt_derived(lo) + ", " + fmt_derived(hi) +
+                 "] (d_max / 2 above the floor, d_max / 2 below domain.height)");
+    }
+  }
+
+  // the domain must be able to hold the grains at all
+  const double grain_area = std::numbers::pi * (1.0 + s.eps_d * s.eps_d / 4.0) * s.grains;
+  const double capacity = kMaxPacking * s.width * s.height;
+  if (!(grain_area < capacity)) {
+    c.fail("grains.count", std::to_string(s.grains),
+           "the domain cannot hold them: mean grain area pi * (1 + eps_d^2/4) * count = " + fmt_derived(grain_area) +
+               " must be < 0.9069 * width * height = " + fmt_derived(capacity));
+  }
+}
+
+std::vector<GrainState> load_initial_state(const Scene& scene) {
+  if (scene.init_file.empty()) {
+    fail(scene.source, "init.file", quote(scene.init_file), "must be given when init.kind = \"file\"");
+  }
+  std::filesystem::path path(scene.init_file);
+  if (path.is_relative() && scene.source != "<memory>") {
+    path = std::filesystem::path(scene.source).parent_path() / path;
+  }
+  const std::string file = path.string();
+
+  bool ok = false;
+  const std::string text = read_file(file, ok);
+  if (!ok) throw SceneError(file + ": cannot open initial state file (init.file in " + scene.source + ")");
+
+  static constexpr std::string_view kFields[5] = {"x", "y", "vx", "vy", "diameter"};
+  std::vector<GrainState> grains;
+  std::size_t line_no = 0;
+  std::size_t pos = 0;
+  while (pos <= text.size()) {
+    std::size_t end = text.find('\n', pos);
+    if (end == std::string::npos) end = text.size();
+    std::string_view line(text.data() + pos, end - pos);
+    pos = end + 1;
+    ++line_no;
+    if (auto hash = line.find('#'); hash != std::string_view::npos) line = line.substr(0, hash);
+
+    std::vector<std::string_view> tokens;
+    std::size_t i = 0;
+    while (i < line.size()) {
+      while (i < line.size() && std::isspace(static_cast<unsigned char>(line[i]))) ++i;
+      std::size_t j = i;
+      while (j < line.size() && !std::isspace(static_cast<unsigned char>(line[j]))) ++j;
+      if (j > i) tokens.push_back(line.substr(i, j - i));
+      i = j;
+    }
+    if (tokens.empty()) continue;
+
+    const std::string where = file + ":" + std::to_string(line_no) + ": ";
+    if (tokens.size() != 5) {
+      throw SceneError(where + "expected 5 numbers \"x y vx vy diameter\", got " + std::to_string(tokens.size()));
+    }
+    double v[5];
+    for (int k = 0; k < 5; ++k) {
+      std::string_view t = tokens[k];
+      std::string_view num = (t.size() > 1 && t[0] == '+') ? t.substr(1) : t;
+      auto res = std::from_chars(num.data(), num.data() + num.size(), v[k]);
+      if (res.ec != std::errc() || res.ptr != num.data() + num.size()) {
+        throw SceneError(one_line(where + std::string(kFields[k]) + " = " + std::string(t) + ": not a number"));
+      }
+      if (!std::isfinite(v[k])) {
+        throw SceneError(where + std::string(kFields[k]) + " = " + fmt(v[k]) + ": must be finite");
+      }
+    }
+    if (!(v[4] > 0.0)) throw SceneError(where + "diameter = " + fmt(v[4]) + ": must be > 0");
+    grains.push_back(GrainState{Vec2{v[0], v[1]}, Vec2{v[2], v[3]}, v[4]});
+  }
+
+  if (grains.size() != static_cast<std::size_t>(scene.grains)) {
+    throw SceneError(file + ": " + std::to_string(grains.size()) + " grains, but grains.count = " +
+                     std::to_string(scene.grains) + " (" + scene.source + ")");
+  }
+  return grains;
+}
+
 }  // namespace granular

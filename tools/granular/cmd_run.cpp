@@ -1,1 +1,373 @@
-// stub
+// granular run — simulate a scene: optional transient, a measured part, a
+// summary for people (stdout) and for programs (--summary JSON).
+//
+// The engine is driven in chunks of at most kChunk collisions so that a
+// progress line can be shown; chunking does not change the trajectory (a run()
+// stopped by its collision limit continues exactly where it stopped).
+#include <unistd.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <limits>
+#include <optional>
+#include <string>
+
+#include <nlohmann/json.hpp>
+
+#include "commands.hpp"
+#include "granular/engine.hpp"
+#include "granular/scene.hpp"
+#include "granular/version.hpp"
+
+namespace granular::cli {
+namespace {
+
+constexpr std::uint64_t kDefaultCollisions = 1'000'000;
+constexpr std::uint64_t kChunk = 200'000;
+constexpr double kInf = std::numeric_limits<double>::infinity();
+
+const char* reason_name(StopReason reason) {
+  switch (reason) {
+    case StopReason::kCollisions: return "collisions";
+    case StopReason::kEvents: return "events";
+    case StopReason::kTime: return "time";
+    case StopReason::kCollapse: return "collapse";
+  }
+  return "unknown";
+}
+
+// "1234567" -> "1.23M" (progress line only).
+std::string short_count(double n) {
+  if (n >= 1e9) return format("%.2fG", n / 1e9);
+  if (n >= 1e6) return format("%.2fM", n / 1e6);
+  if (n >= 1e3) return format("%.1fk", n / 1e3);
+  return format("%.0f", n);
+}
+
+std::string clock_time(double seconds) {
+  if (!std::isfinite(seconds) || seconds < 0) return "--:--";
+  const auto s = static_cast<long long>(seconds + 0.5);
+  if (s >= 3600) return format("%lld:%02lld:%02lld", s / 3600, s / 60 % 60, s % 60);
+  return format("%lld:%02lld", s / 60, s % 60);
+}
+
+// The progress line on stderr, rewritten in place with \r. Silent unless
+// stderr is a terminal and --quiet was not given.
+class Progress {
+ public:
+  explicit Progress(bool enabled) : enabled_(enabled) {}
+  Progress(const Progress&) = delete;
+  Progress& operator=(const Progress&) = delete;
+  ~Progress() { clear(); }
+
+  // A new phase ("transient", "run") with its targets (0 / infinity = none).
+  void start(std::string label, std::uint64_t collisions, double duration) {
+    label_ = std::move(label);
+    total_collisions_ = collisions;
+    total_time_ = duration;
+    wall0_ = wall_seconds();
+    last_shown_ = -kInf;
+  }
+
+  void update(std::uint64_t done, double simulated) {
+    if (!enabled_) return;
+    const double now = wall_seconds();
+    if (now - last_shown_ < 0.2) return;
+    last_shown_ = now;
+    const double elapsed = now - wall0_;
+    const double rate = elapsed > 0 ? static_cast<double>(done) / elapsed : 0.0;
+    double eta = kInf;
+    std::string line = label_ + ": " + short_count(static_cast<double>(done));
+    if (total_collisions_ > 0) {
+      line += " / " + short_count(static_cast<double>(total_collisions_)) +
+              format(" collisions (%.1f%%)", 100.0 * static_cast<double>(done) /
+                                                 static_cast<double>(total_collisions_));
+      if (rate > 0) eta = static_cast<double>(total_collisions_ - done) / rate;
+    } else {
+      line += " collisions";
+    }
+    line += "  " + short_count(rate) + "/s  t = " + format("%.6g", simulated);
+    if (std::isfinite(total_time_)) {
+      line += format(" / %.6g", total_time_);
+      if (simulated > 0) eta = std::min(eta, (total_time_ - simulated) * elapsed / simulated);
+    }
+    line += "  ETA " + clock_time(eta);
+    const std::size_t width = line.size();
+    if (line.size() < shown_) line.append(shown_ - line.size(), ' ');
+    shown_ = width;
+    std::fprintf(stderr, "\r%s", line.c_str());
+    std::fflush(stderr);
+  }
+
+  void clear() {
+    if (!enabled_ || shown_ == 0) return;
+    std::fprintf(stderr, "\r%s\r", std::string(shown_, ' ').c_str());
+    std::fflush(stderr);
+    shown_ = 0;
+  }
+
+ private:
+  bool enabled_;
+  std::string label_;
+  std::uint64_t total_collisions_ = 0;
+  double total_time_ = kInf;
+  double wall0_ = 0.0;
+  double last_shown_ = -kInf;
+  std::size_t shown_ = 0;  // length of the line on screen
+};
+
+// What one phase (transient or measured part) did.
+struct Phase {
+  StopReason reason = StopReason::kCollisions;
+  std::string message;  // the engine's report for kCollapse
+  Counters before, after;
+  double time_start = 0.0, time_end = 0.0;
+  double cpu = 0.0, wall = 0.0;
+
+  std::uint64_t collisions() const { return after.collisions - before.collisions; }
+  std::uint64_t events() const { return after.events - before.events; }
+};
+
+// Runs until `collisions` pair collisions (0 = no limit) or `duration` of
+// simulated time (infinity = no limit), whichever comes first, or collapse.
+Phase run_phase(Engine& engine, std::uint64_t collisions, double duration, Progress& progress) {
+  Phase phase;
+  phase.before = engine.counters();
+  phase.time_start = engine.time();
+  const double cpu0 = cpu_seconds();
+  const double wall0 = wall_seconds();
+  const double t_end = phase.time_start + duration;
+  std::uint64_t done = 0;
+  while (true) {
+    RunLimits limits;
+    limits.collisions = collisions > 0 ? std::min(kChunk, collisions - done) : kChunk;
+    if (std::isfinite(duration)) {
+      limits.duration = t_end - engine.time();
+      if (!(limits.duration > 0.0)) {  // rounding left nothing to run (0 would mean no limit)
+        phase.reason = StopReason::kTime;
+        break;
+      }
+    }
+    const RunResult result = engine.run(limits);
+    done += result.collisions;
+    progress.update(done, engine.time() - phase.time_start);
+    phase.reason = result.reason;
+    phase.message = result.message;
+    if (result.reason == StopReason::kCollapse || result.reason == StopReason::kTime) break;
+    if (collisions > 0 && done >= collisions) break;
+  }
+  phase.cpu = cpu_seconds() - cpu0;
+  phase.wall = wall_seconds() - wall0;
+  phase.after = engine.counters();
+  phase.time_end = engine.time();
+  progress.clear();
+  return phase;
+}
+
+// Creates nothing; refuses early a path whose directory does not exist, so a
+// long run does not end in a write error.
+void check_writable(const std::string& path, const std::string& option) {
+  if (path.empty()) return;
+  const std::filesystem::path parent = std::filesystem::path(path).parent_path();
+  if (!parent.empty() && !std::filesystem::is_directory(parent)) {
+    throw UsageError(option + " " + path + ": directory " + parent.string() + " does not exist");
+  }
+}
+
+double ratio(double num, double den) { return den > 0 ? num / den : 0.0; }
+
+}  // namespace
+
+CLI::App* add_run_command(CLI::App& app, RunOptions& o) {
+  CLI::App* cmd = app.add_subcommand(
+      "run",
+      "Simulate a scene and print a summary.\n"
+      "Runs --transient collisions (discarded), then --collisions and/or --time\n"
+      "(default: 1e6 collisions); the first limit reached ends the run.");
+  o.command = cmd;
+  cmd->add_option("SCENE", o.scene, "Scene file (TOML, see docs/scenes.md); optional with --resume");
+  cmd->add_option("--collisions,-n", o.collisions,
+                  "Pair collisions to measure (e.g. 1e6; default 1e6 unless --time is given)")
+      ->type_name("COUNT")
+      ->check(count_validator());
+  cmd->add_option("--time,-t", o.time, "Simulated time to measure [time units of the scene]")
+      ->type_name("T")
+      ->check(CLI::PositiveNumber);
+  cmd->add_option("--transient", o.transient,
+                  "Collisions to run first and discard (reported separately)")
+      ->type_name("COUNT")
+      ->check(count_validator());
+  cmd->add_option("--seed", o.seed, "Random seed (overrides the scene's seed)")->type_name("S");
+  cmd->add_option("--summary", o.summary, "Also write the summary as JSON to FILE")
+      ->type_name("FILE");
+  cmd->add_option("--checkpoint", o.checkpoint, "Write a checkpoint (HDF5) to FILE at the end")
+      ->type_name("FILE");
+  cmd->add_option("--resume", o.resume,
+                  "Continue from a checkpoint written by --checkpoint instead of the scene's initial state")
+      ->type_name("FILE")
+      ->check(CLI::Validator(CLI::ExistingFile).description(""));
+  cmd->add_flag("--quiet,-q", o.quiet, "No progress line on stderr");
+  return cmd;
+}
+
+int run_command(const RunOptions& o) {
+  const bool seed_given = o.command->count("--seed") > 0;
+  const bool time_given = o.command->count("--time") > 0;
+  if (o.scene.empty() && o.resume.empty()) {
+    throw UsageError("a SCENE file is required (or --resume CHECKPOINT)");
+  }
+  if (seed_given && !o.resume.empty()) {
+    throw UsageError("--seed cannot be used with --resume (the checkpoint holds the random state)");
+  }
+  if (time_given && !std::isfinite(o.time)) throw UsageError("--time must be finite");
+  std::uint64_t collisions = o.collisions.empty() ? 0 : parse_count(o.collisions, "--collisions");
+  if (!o.collisions.empty() && collisions == 0) throw UsageError("--collisions must be > 0");
+  if (o.collisions.empty() && !time_given) collisions = kDefaultCollisions;
+  const double duration = time_given ? o.time : kInf;
+  const std::uint64_t transient = parse_count(o.transient, "--transient");
+  check_writable(o.summary, "--summary");
+  check_writable(o.checkpoint, "--checkpoint");
+
+  std::optional<Scene> scene;
+  if (!o.scene.empty()) {
+    scene = load_scene(o.scene);
+    if (seed_given) scene->seed = o.seed;
+  }
+  Engine engine = o.resume.empty() ? Engine(*scene) : Engine::from_checkpoint(o.resume);
+  if (scene && engine.scene().text != scene->text) {
+    std::fprintf(stderr, "granular run: warning: %s differs from the scene stored in %s; using the checkpoint's\n",
+                 o.scene.c_str(), o.resume.c_str());
+  }
+  const Scene& used = engine.scene();
+  const std::string scene_label = !o.scene.empty() ? o.scene : o.resume;
+
+  Progress progress(!o.quiet && isatty(STDERR_FILENO));
+  Phase warm;
+  warm.before = warm.after = engine.counters();
+  warm.time_start = warm.time_end = engine.time();
+  if (transient > 0) {
+    progress.start("transient", transient, kInf);
+    warm = run_phase(engine, transient, kInf, progress);
+  }
+  Phase run;
+  if (warm.reason == StopReason::kCollapse) {
+    run = warm;  // nothing measured
+    run.before = run.after;
+    run.time_start = run.time_end;
+    run.cpu = run.wall = 0.0;
+  } else {
+    progress.start("run", collisions, duration);
+    run = run_phase(engine, collisions, duration, progress);
+  }
+  const bool collapsed = run.reason == StopReason::kCollapse;
+  if (collapsed) {
+    std::fprintf(stderr, "granular run: %s%s\n",
+                 warm.reason == StopReason::kCollapse ? "transient: " : "", run.message.c_str());
+  }
+
+  // --- the summary -------------------------------------------------------------
+  const std::size_t n = engine.grains();
+  const Snapshot snap = engine.snapshot();
+  double vy = 0.0;
+  for (const Vec2& v : snap.v) vy += v.y;
+  const double mean_vy = n > 0 ? vy / static_cast<double>(n) : 0.0;
+  const double ke = engine.kinetic_energy();
+  const double ke_per_grain = n > 0 ? ke / static_cast<double>(n) : 0.0;
+  const std::uint64_t collisions_done = run.collisions();
+  const std::uint64_t reflections = run.after.sieve_reflections - run.before.sieve_reflections;
+  const std::uint64_t escapes = run.after.sieve_escapes - run.before.sieve_escapes;
+  const std::uint64_t walls = run.after.wall_collisions - run.before.wall_collisions;
+  const double dissipated = run.after.energy_dissipated - run.before.energy_dissipated;
+  const double rate = ratio(static_cast<double>(collisions_done), run.cpu);
+  const double eta = engine.packing_fraction();
+
+  nlohmann::json j;
+  j["version"] = kVersion;
+  j["scene"] = scene_label;
+  j["scene_name"] = used.name;
+  if (!o.resume.empty()) j["resumed_from"] = o.resume;
+  j["grains"] = n;
+  j["seed"] = used.seed;
+  j["stop_reason"] = reason_name(run.reason);
+  if (collapsed) j["collapse_message"] = run.message;
+  j["transient_collisions"] = warm.collisions();
+  j["transient_events"] = warm.events();
+  j["transient_simulated_time"] = warm.time_end - warm.time_start;
+  j["transient_cpu_seconds"] = warm.cpu;
+  j["collisions"] = collisions_done;
+  j["events"] = run.events();
+  j["time_start"] = run.time_start;
+  j["time_end"] = run.time_end;
+  j["simulated_time"] = run.time_end - run.time_start;
+  j["cpu_seconds"] = run.cpu;
+  j["wall_seconds"] = run.wall;
+  j["collisions_per_cpu_second"] = rate;
+  j["packing_fraction"] = eta;
+  j["energy_dissipated"] = dissipated;
+  j["kinetic_energy"] = ke;
+  j["kinetic_energy_per_grain"] = ke_per_grain;
+  j["mean_vy"] = mean_vy;
+  j["sieve_reflections"] = reflections;
+  j["sieve_escapes"] = escapes;
+  if (reflections + escapes > 0) {
+    j["sieve_reflected_fraction"] = static_cast<double>(reflections) / static_cast<double>(reflections + escapes);
+  } else {
+    j["sieve_reflected_fraction"] = nullptr;
+  }
+  j["wall_collisions"] = walls;
+  const std::string hash = format("%016llx", static_cast<unsigned long long>(engine.state_hash()));
+  j["state_hash"] = hash;
+  if (!o.checkpoint.empty()) j["checkpoint"] = o.checkpoint;
+
+  const auto line = [](const char* key, const std::string& value) {
+    std::printf("%-27s %s\n", (std::string(key) + ":").c_str(), value.c_str());
+  };
+  const auto u64 = [](std::uint64_t v) { return std::to_string(v); };
+  line("scene", scene_label + (used.name.empty() ? "" : " (" + used.name + ")"));
+  if (!o.resume.empty()) line("resumed from", o.resume);
+  line("grains", u64(n));
+  line("seed", u64(used.seed));
+  if (warm.collisions() > 0 || transient > 0) {
+    line("transient", format("%llu collisions, %llu events, %.6g time, %.3f cpu s",
+                             static_cast<unsigned long long>(warm.collisions()),
+                             static_cast<unsigned long long>(warm.events()),
+                             warm.time_end - warm.time_start, warm.cpu));
+  }
+  line("stop reason", reason_name(run.reason));
+  line("collisions", u64(collisions_done));
+  line("events", u64(run.events()));
+  line("simulated time", format("%.6g (from %.6g to %.6g)", run.time_end - run.time_start,
+                                run.time_start, run.time_end));
+  line("cpu seconds", format("%.3f", run.cpu));
+  line("wall seconds", format("%.3f", run.wall));
+  line("collisions per cpu second", format("%.4g", rate));
+  line("packing fraction", format("%.4f", eta));
+  line("energy dissipated", format("%.6g", dissipated));
+  line("kinetic energy per grain", format("%.6g", ke_per_grain));
+  line("mean v_y", format("%.6g", mean_vy));
+  line("wall collisions", u64(walls));
+  line("sieve reflections", u64(reflections));
+  line("sieve escapes", u64(escapes));
+  line("reflected fraction", reflections + escapes > 0
+                                 ? format("%.4f", static_cast<double>(reflections) /
+                                                      static_cast<double>(reflections + escapes))
+                                 : std::string("-"));
+  line("state hash", hash);
+  if (!o.checkpoint.empty()) line("checkpoint", o.checkpoint);
+  std::fflush(stdout);
+
+  if (!o.checkpoint.empty()) engine.write_checkpoint(o.checkpoint);
+  if (!o.summary.empty()) {
+    std::ofstream out(o.summary);
+    out << j.dump(2) << '\n';
+    out.close();
+    if (!out) throw std::runtime_error("--summary " + o.summary + ": could not write the file");
+  }
+  return collapsed ? kExitCollapse : kExitOk;
+}
+
+}  // namespace granular::cli

@@ -1,2 +1,94 @@
-// stub
-int main() { return 0; }
+// granular — the command-line front end: `granular <subcommand> ...`.
+//
+// This file only parses the command line and dispatches; each subcommand is in
+// cmd_<name>.cpp (see commands.hpp). Exit codes are documented in docs/cli.md.
+#include <cstdio>
+#include <exception>
+#include <functional>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "commands.hpp"
+#include "granular/scene.hpp"
+#include "granular/version.hpp"
+
+namespace {
+
+using granular::cli::CollapseError;
+using granular::cli::UsageError;
+
+// One line, whatever the message holds.
+std::string one_line(std::string text) {
+  for (char& c : text) {
+    if (c == '\n' || c == '\r') c = ' ';
+  }
+  while (!text.empty() && text.back() == ' ') text.pop_back();
+  return text;
+}
+
+void report(const std::string& who, const std::string& what) {
+  std::fprintf(stderr, "%s: %s\n", who.c_str(), one_line(what).c_str());
+}
+
+// Runs a subcommand's body; every exception becomes one line on stderr and the
+// exit code of its kind.
+int guarded(const std::string& who, const std::function<int()>& body) {
+  try {
+    return body();
+  } catch (const granular::SceneError& e) {
+    report(who, e.what());
+    return granular::cli::kExitBadInput;
+  } catch (const UsageError& e) {
+    report(who, e.what());
+    return granular::cli::kExitBadInput;
+  } catch (const CollapseError& e) {
+    report(who, e.what());
+    return granular::cli::kExitCollapse;
+  } catch (const std::exception& e) {
+    report(who, e.what());
+    return granular::cli::kExitFailure;
+  } catch (...) {
+    report(who, "unknown error");
+    return granular::cli::kExitFailure;
+  }
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{
+      "Event-driven simulation of inelastic hard disks (Denniston & Li 1999).\n"
+      "Run `granular <command> --help` for the options of a command.",
+      "granular"};
+  app.set_version_flag("--version", std::string("granular ") + granular::kVersion,
+                       "Print the version and exit");
+  app.require_subcommand(1);
+
+  granular::cli::RunOptions run_options;
+  granular::cli::BenchOptions bench_options;
+  // The subcommands, in the order of `granular --help`.
+  const std::vector<std::pair<CLI::App*, std::function<int()>>> commands = {
+      {granular::cli::add_run_command(app, run_options),
+       [&] { return granular::cli::run_command(run_options); }},
+      {granular::cli::add_bench_command(app, bench_options),
+       [&] { return granular::cli::bench_command(bench_options); }},
+  };
+
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    if (e.get_exit_code() == 0) return app.exit(e);  // --help, --version
+    std::string who = "granular";
+    for (const auto& [command, body] : commands) {
+      if (command->parsed()) who += " " + command->get_name();
+    }
+    report(who, std::string(e.what()) + " (see " + who + " --help)");
+    return granular::cli::kExitBadInput;
+  }
+
+  for (const auto& [command, body] : commands) {
+    if (command->parsed()) return guarded("granular " + command->get_name(), body);
+  }
+  return granular::cli::kExitBadInput;  // unreachable: require_subcommand(1)
+}

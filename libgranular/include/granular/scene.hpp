@@ -5,7 +5,7 @@
 // by load_scene(), which refuses every bad value with a message naming the
 // file, the key, the value and the constraint:
 //
-//     scene.toml: chute.width = -3: must be > 0
+//     scene.toml: domain.width = -3: must be > 0
 //
 // Units throughout: length in mean grain radii (mean diameter 2), mass in grain
 // masses (all grains have mass 1 unless `grains.mass` says otherwise), time in
@@ -55,11 +55,11 @@ struct Scene {
   // --- domain ---------------------------------------------------------------
   DomainKind domain = DomainKind::kChute;
   double width = 50.0;    // [length] chute width W (walls at ±W/2); box/periodic x extent
-  double height = 400.0;  // [length] y extent (chute: ceiling height)
+  double height = 300.0;  // [length] y extent (chute: ceiling height)
   Vec2 gravity{0.0, -1.0};  // [length/time^2] body force per unit mass
 
   // --- grains ---------------------------------------------------------------
-  int grains = 3200;           // number of grains (constant: every escape is re-injected)
+  int grains = 3100;           // number of grains (constant: every escape is re-injected)
   double eps_d = 0.1;          // polydispersity: d_i = 2 + eps_d * delta_i, delta ~ N(0,1)
   double delta_cut = 3.0;      // delta is redrawn until |delta| <= delta_cut
   double mass = 1.0;           // [mass] every grain's mass (equal masses, paper Eq. 1)
@@ -78,21 +78,22 @@ struct Scene {
   double collapse_dt = 1e-9;   // [time]
 
   // --- sieve and injection (chute only) --------------------------------------
-  bool sieve = true;           // false: the floor is a plain wall (wall rule)
+  bool sieve = true;           // false: the floor is a plain wall (wall rule); must be false unless chute
   double p = 0.5;              // probability that a grain hitting the floor is reflected
-  // A grain that escapes is replaced by a new grain (new diameter drawn) at
-  // height inject_height, x uniform in the chute, velocity inject_velocity;
-  // if it would overlap, x is redrawn up to inject_tries times, then the height
-  // is raised by one maximum diameter and the draw repeated, up to the ceiling.
-  double inject_height = 380.0;     // [length]
-  Vec2 inject_velocity{0.0, 0.0};   // [length/time]
-  int inject_tries = 100;
+  // A grain that escapes is replaced by a new grain (new diameter drawn) with
+  // x uniform in [-W/2 + r, W/2 - r] and y uniform in the injection band
+  // [inject_height, height - r], velocity inject_velocity; the position is
+  // redrawn while it overlaps any grain, up to inject_tries draws (then the
+  // run stops with an error naming the time).
+  double inject_height = 250.0;     // [length] bottom of the injection band
+  Vec2 inject_velocity{0.0, -5.0};  // [length/time] (about the column's flow speed)
+  int inject_tries = 1000;
 
   // --- initial state -----------------------------------------------------------
   InitKind init = InitKind::kLattice;
   std::string init_file;            // for InitKind::kFile (relative to the scene file)
   double init_temperature = 1.0;    // [length^2/time^2] Gaussian velocities, zero mean
-  double init_spacing = 1.02;       // lattice spacing in units of the largest diameter
+  double init_spacing = 1.0;        // lattice spacing in units of the largest diameter
   double init_fill_height = 0.0;    // [length] random init: region height (0 = auto)
 
   // --- engine ------------------------------------------------------------------

@@ -1,0 +1,170 @@
+// granular — the engine's private state, shared by the scene-specialised
+// implementations (engine.cpp) and the checkpoint writer (checkpoint.cpp).
+#pragma once
+
+#include <cstdint>
+#include <limits>
+#include <vector>
+
+#include "granular/engine.hpp"
+#include "rng.hpp"
+
+namespace granular {
+
+namespace detail {
+
+inline constexpr double kInf = std::numeric_limits<double>::infinity();
+
+// The hot per-grain record: one cache line.
+struct Grain {
+  double x = 0, y = 0;    // position at local time t
+  double vx = 0, vy = 0;  // velocity at local time t
+  double t = 0;           // local time (shifted clock, see EngineCore::t_offset)
+  double r = 1;           // radius
+  std::uint32_t cell = 0;
+  std::uint32_t ncoll = 0;  // bumped on every velocity change: invalidates partners' predictions
+};
+static_assert(sizeof(Grain) == 56);
+
+// What can end a grain's current flight segment besides a pair collision.
+enum Bound : std::uint8_t {
+  kCrossXLo = 0, kCrossXHi, kCrossYLo, kCrossYHi,
+  kWallLeft, kWallRight, kFloor, kCeiling,
+  kNoBound,
+};
+
+// The one pending event of a grain: its earliest pair prediction and its
+// earliest boundary event, kept separately so that a cell crossing only has to
+// look at the newly adjacent cells.
+struct Pending {
+  double t_pair = kInf;
+  double t_bound = kInf;
+  std::uint32_t partner = 0;
+  std::uint32_t partner_ncoll = 0;
+  std::uint8_t bound = kNoBound;
+};
+
+// Indexed binary min-heap of grains keyed by (time, id): a strict total order,
+// so the pop sequence does not depend on the heap's internal layout (which is
+// what makes a restored checkpoint continue bit-identically).
+class EventHeap {
+ public:
+  struct Entry {
+    double key;
+    std::uint32_t id;
+  };
+
+  void build(const std::vector<double>& keys) {
+    const auto n = static_cast<std::uint32_t>(keys.size());
+    heap_.resize(n);
+    pos_.resize(n);
+    for (std::uint32_t i = 0; i < n; ++i) heap_[i] = {keys[i], i};
+    for (std::int64_t k = static_cast<std::int64_t>(n) / 2 - 1; k >= 0; --k) sift_down(static_cast<std::uint32_t>(k));
+    for (std::uint32_t k = 0; k < n; ++k) pos_[heap_[k].id] = k;
+  }
+  const Entry& top() const { return heap_[0]; }
+  bool empty() const { return heap_.empty(); }
+  void update(std::uint32_t id, double key) {
+    const std::uint32_t p = pos_[id];
+    const double old = heap_[p].key;
+    heap_[p].key = key;
+    if (key < old) {
+      sift_up(p);
+    } else {
+      sift_down(p);
+    }
+  }
+  double key(std::uint32_t id) const { return heap_[pos_[id]].key; }
+
+ private:
+  static bool less(const Entry& a, const Entry& b) {
+    return a.key < b.key || (a.key == b.key && a.id < b.id);
+  }
+  void sift_up(std::uint32_t p) {
+    const Entry e = heap_[p];
+    while (p > 0) {
+      const std::uint32_t parent = (p - 1) / 2;
+      if (!less(e, heap_[parent])) break;
+      heap_[p] = heap_[parent];
+      pos_[heap_[p].id] = p;
+      p = parent;
+    }
+    heap_[p] = e;
+    if (!pos_.empty()) pos_[e.id] = p;
+  }
+  void sift_down(std::uint32_t p) {
+    const auto n = static_cast<std::uint32_t>(heap_.size());
+    const Entry e = heap_[p];
+    for (;;) {
+      std::uint32_t c = 2 * p + 1;
+      if (c >= n) break;
+      if (c + 1 < n && less(heap_[c + 1], heap_[c])) ++c;
+      if (!less(heap_[c], e)) break;
+      heap_[p] = heap_[c];
+      if (!pos_.empty()) pos_[heap_[p].id] = p;
+      p = c;
+    }
+    heap_[p] = e;
+    if (!pos_.empty()) pos_[e.id] = p;
+  }
+  std::vector<Entry> heap_;
+  std::vector<std::uint32_t> pos_;
+};
+
+}  // namespace detail
+
+// Everything that defines the state of a run. Specialised subclasses
+// (engine.cpp) implement the dynamics; checkpoint.cpp reads and writes this.
+class EngineCore {
+ public:
+  virtual ~EngineCore() = default;
+  virtual RunResult run(const RunLimits& limits) = 0;
+  // Predicts every grain's pending events from scratch and rebuilds the heap.
+  virtual void predict_all_grains() = 0;
+  // Recomputes the heap from the pending events (after a restore).
+  void rebuild_heap();
+
+  Scene scene;
+  std::vector<detail::Grain> g;
+  std::vector<detail::Pending> ev;
+  // Collapse detection and the TC model (absolute times).
+  std::vector<double> t_last;        // time of the grain's last collision (-inf: none)
+  std::vector<double> streak_start;  // start of the current run of rapid collisions
+  std::vector<std::uint32_t> streak; // length of that run
+
+  // Cell grid: nx * ny cells of size cw * ch >= d_max; cell c holds
+  // cell_n[c] grains listed in cell_m[c * cap ...].
+  int nx = 1, ny = 1;
+  double cw = 1, ch = 1;
+  double x0 = 0;  // left edge (-width/2)
+  std::uint32_t cap = 8;
+  std::vector<std::uint32_t> cell_n, cell_m;
+
+  detail::EventHeap heap;
+  double t_now = 0;     // current time on the shifted clock
+  double t_offset = 0;  // absolute time = t_offset + shifted time
+  std::uint64_t next_sync = 0;  // event count at which the next re-synchronisation happens
+  double sample_interval = 0;
+  double next_sample = detail::kInf;  // shifted clock
+  Counters counters;
+  detail::Rng rng;
+
+  std::vector<Observer*> observers;
+  std::vector<Observer*> pair_obs, wall_obs, sieve_obs, inj_obs, sample_obs;
+
+  // --- helpers used by every specialisation and by Engine's accessors ---
+  double abs_time() const { return t_offset + t_now; }
+  // Position and velocity of grain i extrapolated to shifted time T (wrapped
+  // into the box for periodic domains).
+  void extrapolate(std::uint32_t i, double T, Vec2& r, Vec2& v) const;
+  Snapshot snapshot_at(double T) const;
+  void init_cells();
+  std::uint32_t cell_of(double x, double y) const;
+  void cell_insert(std::uint32_t i, std::uint32_t c);
+  void cell_remove(std::uint32_t i, std::uint32_t c);
+};
+
+// Builds the specialisation of EngineCore that fits the scene.
+std::unique_ptr<EngineCore> make_core(const Scene& scene);
+
+}  // namespace granular

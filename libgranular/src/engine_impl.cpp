@@ -1,0 +1,628 @@
+// granular — the scene-specialised event loop.
+//
+// Impl<kGravity, kPeriodic, kSieve> is chosen once per scene (make_core), so a
+// feature the scene does not use is compiled out of the event loop: without
+// gravity flights are straight lines, without walls there are no wall tests,
+// without a sieve there is no random draw or injection path.
+//
+// Numerical conventions
+// - Pair times: with d = r_j - r_i, u = v_j - v_i (relative motion is linear
+//   even under uniform gravity), b = d.u, c = |d|^2 - sigma^2, a = |u|^2, the
+//   contact time is tau = c / (-b + sqrt(b^2 - a c)) for b < 0 (the stable
+//   form: no cancellation). Overlapping (c <= 0) and approaching (b < 0) pairs,
+//   which only rounding can produce, collide now (tau = 0); receding pairs
+//   never do.
+// - Walls, floor and cell faces: the first tau >= 0 with
+//   D - w tau - a tau^2 / 2 = 0 (D distance, w speed and a acceleration toward
+//   the face), again in cancellation-free form (first_hit below).
+#include <algorithm>
+#include <cmath>
+#include <sstream>
+#include <stdexcept>
+
+#include "engine_core.hpp"
+
+namespace granular {
+namespace {
+
+using detail::Bound;
+using detail::Grain;
+using detail::kInf;
+using detail::Pending;
+
+// First tau >= 0 at which a point at distance D >= 0 from a face, moving
+// toward it with speed w and acceleration a, reaches it; kInf if never.
+inline double first_hit(double D, double w, double a) {
+  if (D <= 0.0) {  // on the face (rounding): only if moving or turning toward it
+    if (w > 0.0) return 0.0;
+    if (a > 0.0) return w == 0.0 ? 0.0 : -2.0 * w / a;
+    return kInf;
+  }
+  if (a == 0.0) return w > 0.0 ? D / w : kInf;
+  const double disc = w * w + 2.0 * a * D;
+  if (disc < 0.0) return kInf;  // turns back before the face
+  const double s = std::sqrt(disc);
+  if (w > 0.0) return 2.0 * D / (w + s);  // smallest positive root, stable
+  if (a > 0.0) return (s - w) / a;        // w <= 0: both terms positive
+  return kInf;
+}
+
+template <bool kGravity>
+inline double first_hit_g(double D, double w, double a) {
+  if constexpr (kGravity) {
+    return first_hit(D, w, a);
+  } else {
+    (void)a;
+    if (D <= 0.0) return w > 0.0 ? 0.0 : kInf;
+    return w > 0.0 ? D / w : kInf;
+  }
+}
+
+template <bool kGravity, bool kPeriodic, bool kSieve>
+class Impl final : public EngineCore {
+ public:
+  RunResult run(const RunLimits& limits) override;
+
+  void predict_all_grains() override {
+    for (std::uint32_t i = 0; i < g.size(); ++i) {
+      advance(g[i], t_now);
+      predict_pairs(i);
+      predict_bound(i);
+    }
+    rebuild_heap();
+  }
+
+ private:
+  double gx() const { return scene.gravity.x; }
+  double gy() const { return scene.gravity.y; }
+
+  void advance(Grain& a, double T) const {
+    const double dt = T - a.t;
+    if constexpr (kGravity) {
+      a.x += (a.vx + 0.5 * gx() * dt) * dt;
+      a.y += (a.vy + 0.5 * gy() * dt) * dt;
+      a.vx += gx() * dt;
+      a.vy += gy() * dt;
+    } else {
+      a.x += a.vx * dt;
+      a.y += a.vy * dt;
+    }
+    a.t = T;
+  }
+
+  void wrap(double& dx, double& dy) const {
+    if constexpr (kPeriodic) {
+      const double W = scene.width, H = scene.height;
+      if (dx > 0.5 * W) {
+        dx -= W;
+      } else if (dx < -0.5 * W) {
+        dx += W;
+      }
+      if (dy > 0.5 * H) {
+        dy -= H;
+      } else if (dy < -0.5 * H) {
+        dy += H;
+      }
+    } else {
+      (void)dx;
+      (void)dy;
+    }
+  }
+
+  // Pair prediction of grain i (at local time T == its t) against every grain
+  // of cell c; keeps the earliest in (best, partner).
+  void scan_cell(std::uint32_t i, std::uint32_t c, double& best, std::uint32_t& partner) const {
+    const Grain& a = g[i];
+    const double T = a.t;
+    const std::uint32_t n = cell_n[c];
+    const std::uint32_t* m = &cell_m[static_cast<std::size_t>(c) * cap];
+    for (std::uint32_t k = 0; k < n; ++k) {
+      const std::uint32_t j = m[k];
+      if (j == i) continue;
+      const Grain& b = g[j];
+      const double dt = T - b.t;
+      double dx, dy, ux, uy;
+      if constexpr (kGravity) {
+        dx = b.x + (b.vx + 0.5 * gx() * dt) * dt - a.x;
+        dy = b.y + (b.vy + 0.5 * gy() * dt) * dt - a.y;
+        ux = b.vx + gx() * dt - a.vx;
+        uy = b.vy + gy() * dt - a.vy;
+      } else {
+        dx = b.x + b.vx * dt - a.x;
+        dy = b.y + b.vy * dt - a.y;
+        ux = b.vx - a.vx;
+        uy = b.vy - a.vy;
+      }
+      wrap(dx, dy);
+      const double bb = dx * ux + dy * uy;
+      if (bb >= 0.0) continue;  // receding (or tangent): never
+      const double sig = a.r + b.r;
+      const double c2 = dx * dx + dy * dy - sig * sig;
+      double tau;
+      if (c2 <= 0.0) {
+        tau = 0.0;  // rounding overlap, approaching: collide now
+      } else {
+        const double aa = ux * ux + uy * uy;
+        const double disc = bb * bb - aa * c2;
+        if (disc < 0.0) continue;
+        tau = c2 / (-bb + std::sqrt(disc));
+      }
+      const double t = T + tau;
+      if (t < best) {
+        best = t;
+        partner = j;
+      }
+    }
+  }
+
+  std::uint32_t cell_at(int cx, int cy) const {
+    return static_cast<std::uint32_t>(cy * nx + cx);
+  }
+
+  // Earliest pair event of grain i against all 9 neighbouring cells.
+  void predict_pairs(std::uint32_t i) {
+    const std::uint32_t c = g[i].cell;
+    const int cx = static_cast<int>(c % static_cast<std::uint32_t>(nx));
+    const int cy = static_cast<int>(c / static_cast<std::uint32_t>(nx));
+    double best = kInf;
+    std::uint32_t partner = i;
+    for (int oy = -1; oy <= 1; ++oy) {
+      int yy = cy + oy;
+      if constexpr (kPeriodic) {
+        yy = yy < 0 ? yy + ny : (yy >= ny ? yy - ny : yy);
+      } else {
+        if (yy < 0 || yy >= ny) continue;
+      }
+      for (int ox = -1; ox <= 1; ++ox) {
+        int xx = cx + ox;
+        if constexpr (kPeriodic) {
+          xx = xx < 0 ? xx + nx : (xx >= nx ? xx - nx : xx);
+        } else {
+          if (xx < 0 || xx >= nx) continue;
+        }
+        scan_cell(i, cell_at(xx, yy), best, partner);
+      }
+    }
+    Pending& e = ev[i];
+    e.t_pair = best;
+    e.partner = partner;
+    e.partner_ncoll = g[partner].ncoll;
+  }
+
+  // After grain i entered its cell moving in direction (sx, sy) (one of them
+  // zero), scan only the three newly adjacent cells and keep the earlier of
+  // those and the pending pair event.
+  void predict_pairs_new_cells(std::uint32_t i, int sx, int sy) {
+    const std::uint32_t c = g[i].cell;
+    const int cx = static_cast<int>(c % static_cast<std::uint32_t>(nx));
+    const int cy = static_cast<int>(c / static_cast<std::uint32_t>(nx));
+    double best = kInf;
+    std::uint32_t partner = i;
+    for (int k = -1; k <= 1; ++k) {
+      int xx = sx != 0 ? cx + sx : cx + k;
+      int yy = sy != 0 ? cy + sy : cy + k;
+      if constexpr (kPeriodic) {
+        xx = xx < 0 ? xx + nx : (xx >= nx ? xx - nx : xx);
+        yy = yy < 0 ? yy + ny : (yy >= ny ? yy - ny : yy);
+      } else {
+        if (xx < 0 || xx >= nx || yy < 0 || yy >= ny) continue;
+      }
+      scan_cell(i, cell_at(xx, yy), best, partner);
+    }
+    Pending& e = ev[i];
+    if (best < e.t_pair) {
+      e.t_pair = best;
+      e.partner = partner;
+      e.partner_ncoll = g[partner].ncoll;
+    }
+  }
+
+  void predict_bound(std::uint32_t i) {
+    const Grain& a = g[i];
+    const int cx = static_cast<int>(a.cell % static_cast<std::uint32_t>(nx));
+    const int cy = static_cast<int>(a.cell / static_cast<std::uint32_t>(nx));
+    const double xlo = x0 + cx * cw, xhi = xlo + cw;
+    const double ylo = cy * ch, yhi = ylo + ch;
+    double best = kInf;
+    std::uint8_t kind = detail::kNoBound;
+    auto consider = [&](double t, std::uint8_t k) {
+      if (t < best) {
+        best = t;
+        kind = k;
+      }
+    };
+    const double ax = kGravity ? gx() : 0.0, ay = kGravity ? gy() : 0.0;
+    if (kPeriodic || cx < nx - 1) consider(first_hit_g<kGravity>(xhi - a.x, a.vx, ax), detail::kCrossXHi);
+    if (kPeriodic || cx > 0) consider(first_hit_g<kGravity>(a.x - xlo, -a.vx, -ax), detail::kCrossXLo);
+    if (kPeriodic || cy < ny - 1) consider(first_hit_g<kGravity>(yhi - a.y, a.vy, ay), detail::kCrossYHi);
+    if (kPeriodic || cy > 0) consider(first_hit_g<kGravity>(a.y - ylo, -a.vy, -ay), detail::kCrossYLo);
+    if constexpr (!kPeriodic) {
+      const double half = 0.5 * scene.width;
+      if (cx == nx - 1) consider(first_hit_g<kGravity>(half - a.r - a.x, a.vx, ax), detail::kWallRight);
+      if (cx == 0) consider(first_hit_g<kGravity>(a.x - (a.r - half), -a.vx, -ax), detail::kWallLeft);
+      if (cy == ny - 1) consider(first_hit_g<kGravity>(scene.height - a.r - a.y, a.vy, ay), detail::kCeiling);
+      if (cy == 0) consider(first_hit_g<kGravity>(a.y - a.r, -a.vy, -ay), detail::kFloor);
+    }
+    Pending& e = ev[i];
+    e.t_bound = a.t + best;
+    e.bound = kind;
+  }
+
+  void reschedule(std::uint32_t i) {
+    const Pending& e = ev[i];
+    heap.update(i, std::min(e.t_pair, e.t_bound));
+  }
+
+  void predict_all(std::uint32_t i) {
+    predict_pairs(i);
+    predict_bound(i);
+    reschedule(i);
+  }
+
+  // Collapse bookkeeping for grain i at absolute time t. Returns true when
+  // the grain has had collapse_count rapid collisions in a row.
+  bool note_collision(std::uint32_t i, double t) {
+    if (t - t_last[i] < scene.collapse_dt) {
+      if (streak[i] == 0) streak_start[i] = t_last[i];
+      if (++streak[i] >= static_cast<std::uint32_t>(scene.collapse_count)) return true;
+    } else {
+      streak[i] = 0;
+    }
+    t_last[i] = t;
+    return false;
+  }
+
+  void collapse_report(RunResult& res, std::uint32_t i, std::uint32_t j, double t) {
+    const double span = std::max(t - streak_start[i], 1e-300);
+    const double rate = static_cast<double>(streak[i]) / span;
+    std::ostringstream os;
+    os << "inelastic collapse at t = " << t << ": grain " << i << " (last partner " << j << ") had "
+       << streak[i] << " collisions in a row less than collisions.collapse_dt = " << scene.collapse_dt
+       << " apart, over " << span << " time units (rate " << rate
+       << " per unit time); set collisions.collapse_model = \"tc\" (Luding & McNamara 1998) or \"threshold\" in "
+       << scene.source;
+    res.reason = StopReason::kCollapse;
+    res.message = os.str();
+    res.collapse_grains = {i, j};
+    res.collapse_rate = rate;
+  }
+
+  // Returns false on collapse.
+  bool collide(std::uint32_t i, std::uint32_t j, double T, RunResult& res) {
+    Grain& a = g[i];
+    Grain& b = g[j];
+    advance(a, T);
+    advance(b, T);
+    double dx = b.x - a.x, dy = b.y - a.y;
+    wrap(dx, dy);
+    const double dist = std::sqrt(dx * dx + dy * dy);
+    const double qx = dx / dist, qy = dy / dist;
+    const double vn = (b.vx - a.vx) * qx + (b.vy - a.vy) * qy;  // (v2 - v1).q < 0 approaching
+    const double tabs = t_offset + T;
+    double mu = scene.mu;
+    if (scene.collapse_model == CollapseModel::kTC) {
+      if (tabs - t_last[i] < scene.tc || tabs - t_last[j] < scene.tc) mu = 1.0;
+    } else if (scene.collapse_model == CollapseModel::kThreshold) {
+      if (std::abs(vn) < scene.v_threshold) mu = 1.0;
+    }
+    if (mu != scene.mu) ++counters.elastic_by_model;
+    const Vec2 v1b{a.vx, a.vy}, v2b{b.vx, b.vy};
+    const double k = 0.5 * (1.0 + mu) * vn;
+    a.vx += k * qx;
+    a.vy += k * qy;
+    b.vx -= k * qx;
+    b.vy -= k * qy;
+    ++a.ncoll;
+    ++b.ncoll;
+    const double lost = 0.25 * (1.0 - mu * mu) * scene.mass * vn * vn;
+    counters.energy_dissipated += lost;
+    ++counters.collisions;
+    if (!pair_obs.empty()) {
+      PairCollision rec;
+      rec.time = tabs;
+      rec.i = i;
+      rec.j = j;
+      rec.r1 = {a.x, a.y};
+      rec.r2 = {b.x, b.y};
+      rec.v1_before = v1b;
+      rec.v2_before = v2b;
+      rec.v1_after = {a.vx, a.vy};
+      rec.v2_after = {b.vx, b.vy};
+      rec.q = {qx, qy};
+      rec.distance = dist;
+      rec.restitution = mu;
+      rec.energy_lost = lost;
+      for (Observer* o : pair_obs) o->on_pair(rec);
+    }
+    const bool ci = note_collision(i, tabs);
+    const bool cj = note_collision(j, tabs);
+    predict_all(i);
+    predict_all(j);
+    if (ci || cj) {
+      collapse_report(res, ci ? i : j, ci ? j : i, tabs);
+      return false;
+    }
+    return true;
+  }
+
+  void cross(std::uint32_t i, std::uint8_t kind) {
+    Grain& a = g[i];
+    advance(a, ev[i].t_bound);
+    int cx = static_cast<int>(a.cell % static_cast<std::uint32_t>(nx));
+    int cy = static_cast<int>(a.cell / static_cast<std::uint32_t>(nx));
+    int sx = 0, sy = 0;
+    switch (kind) {
+      case detail::kCrossXHi: sx = 1; break;
+      case detail::kCrossXLo: sx = -1; break;
+      case detail::kCrossYHi: sy = 1; break;
+      default: sy = -1; break;
+    }
+    cx += sx;
+    cy += sy;
+    if constexpr (kPeriodic) {
+      if (cx == nx) { cx = 0; a.x -= scene.width; }
+      if (cx < 0) { cx = nx - 1; a.x += scene.width; }
+      if (cy == ny) { cy = 0; a.y -= scene.height; }
+      if (cy < 0) { cy = ny - 1; a.y += scene.height; }
+    }
+    cell_remove(i, a.cell);
+    cell_insert(i, cell_at(cx, cy));
+    ++counters.cell_crossings;
+    predict_pairs_new_cells(i, sx, sy);
+    predict_bound(i);
+    reschedule(i);
+  }
+
+  void wall(std::uint32_t i, std::uint8_t kind) {
+    Grain& a = g[i];
+    advance(a, ev[i].t_bound);
+    const Vec2 vb{a.vx, a.vy};
+    double ft = scene.mu_wall;
+    Wall w = Wall::kLeft;
+    switch (kind) {
+      case detail::kWallLeft:
+        w = Wall::kLeft;
+        a.vx = std::abs(a.vx);
+        a.vy *= ft;
+        break;
+      case detail::kWallRight:
+        w = Wall::kRight;
+        a.vx = -std::abs(a.vx);
+        a.vy *= ft;
+        break;
+      case detail::kFloor:  // only when there is no sieve: a plain wall
+        w = Wall::kFloor;
+        a.vy = std::abs(a.vy);
+        a.vx *= ft;
+        break;
+      default:  // ceiling: specular and elastic in the chute, the wall rule in a box
+        w = Wall::kCeiling;
+        a.vy = -std::abs(a.vy);
+        if (scene.domain == DomainKind::kBox) {
+          a.vx *= ft;
+        } else {
+          ft = 1.0;
+        }
+        break;
+    }
+    const double lost = 0.5 * scene.mass * (vb.x * vb.x + vb.y * vb.y - a.vx * a.vx - a.vy * a.vy);
+    counters.energy_dissipated += lost;
+    ++counters.wall_collisions;
+    ++a.ncoll;
+    if (!wall_obs.empty()) {
+      WallCollision rec;
+      rec.time = t_offset + a.t;
+      rec.id = i;
+      rec.wall = w;
+      rec.r = {a.x, a.y};
+      rec.v_before = vb;
+      rec.v_after = {a.vx, a.vy};
+      rec.restitution_t = ft;
+      for (Observer* o : wall_obs) o->on_wall(rec);
+    }
+    predict_all(i);
+  }
+
+  bool overlaps_any(double x, double y, double r, double T) const {
+    const std::uint32_t c = cell_of(x, y);
+    const int cx = static_cast<int>(c % static_cast<std::uint32_t>(nx));
+    const int cy = static_cast<int>(c / static_cast<std::uint32_t>(nx));
+    for (int yy = std::max(cy - 1, 0); yy <= std::min(cy + 1, ny - 1); ++yy) {
+      for (int xx = std::max(cx - 1, 0); xx <= std::min(cx + 1, nx - 1); ++xx) {
+        const std::uint32_t cc = cell_at(xx, yy);
+        for (std::uint32_t k = 0; k < cell_n[cc]; ++k) {
+          Vec2 rj, vj;
+          const std::uint32_t j = cell_m[static_cast<std::size_t>(cc) * cap + k];
+          extrapolate(j, T, rj, vj);
+          const double dx = rj.x - x, dy = rj.y - y, s = r + g[j].r;
+          if (dx * dx + dy * dy < s * s) return true;
+        }
+      }
+    }
+    return false;
+  }
+
+  void sieve(std::uint32_t i) {
+    Grain& a = g[i];
+    const double T = ev[i].t_bound;
+    advance(a, T);
+    const Vec2 vb{a.vx, a.vy};
+    const bool reflect = scene.p >= 1.0 || rng.uniform() < scene.p;
+    if (reflect) {
+      a.vy = std::abs(a.vy);
+      ++a.ncoll;
+      ++counters.sieve_reflections;
+      if (!sieve_obs.empty()) {
+        SieveEvent rec{t_offset + T, i, SieveOutcome::kReflected, {a.x, a.y}, vb, {a.vx, a.vy}};
+        for (Observer* o : sieve_obs) o->on_sieve(rec);
+      }
+      predict_all(i);
+      return;
+    }
+    ++counters.sieve_escapes;
+    if (!sieve_obs.empty()) {
+      SieveEvent rec{t_offset + T, i, SieveOutcome::kEscaped, {a.x, a.y}, vb, vb};
+      for (Observer* o : sieve_obs) o->on_sieve(rec);
+    }
+    inject(i, T);
+  }
+
+  // The documented placement rule (docs/scenes.md): new diameter; x uniform
+  // in the chute and y uniform in the injection band [inject_height,
+  // height - r], redrawn until the grain overlaps nothing, up to inject_tries.
+  void inject(std::uint32_t i, double T) {
+    Grain& a = g[i];
+    cell_remove(i, a.cell);
+    double delta;
+    do {
+      delta = rng.normal();
+    } while (std::abs(delta) > scene.delta_cut);
+    const double r = 0.5 * (2.0 + scene.eps_d * delta);
+    const double half = 0.5 * scene.width;
+    const double ylo = scene.inject_height, yhi = scene.height - r;
+    std::uint32_t attempts = 0;
+    double x = 0, y = ylo;
+    bool placed = false;
+    while (!placed && attempts < static_cast<std::uint32_t>(scene.inject_tries)) {
+      ++attempts;
+      x = -half + r + rng.uniform() * (scene.width - 2.0 * r);
+      y = ylo + rng.uniform() * std::max(yhi - ylo, 0.0);
+      placed = !overlaps_any(x, y, r, T);
+    }
+    if (!placed) {
+      cell_insert(i, cell_of(a.x, a.y));  // leave the state consistent
+      std::ostringstream os;
+      os << "injection failed at t = " << t_offset + T << ": no room for a new grain in the injection band y in ["
+         << ylo << ", " << yhi << "] after " << attempts
+         << " tries (injection.tries); the column has reached the band or grains arrive faster than they fall away ("
+         << scene.source << ")";
+      throw std::runtime_error(os.str());
+    }
+    a.x = x;
+    a.y = y;
+    a.vx = scene.inject_velocity.x;
+    a.vy = scene.inject_velocity.y;
+    a.t = T;
+    a.r = r;
+    ++a.ncoll;
+    t_last[i] = -kInf;
+    streak[i] = 0;
+    cell_insert(i, cell_of(x, y));
+    if (!inj_obs.empty()) {
+      Injection rec{t_offset + T, i, {x, y}, {a.vx, a.vy}, r, scene.mass, attempts};
+      for (Observer* o : inj_obs) o->on_injection(rec);
+    }
+    predict_all(i);
+  }
+
+  void emit_sample(double T) {
+    ++counters.samples;
+    const Snapshot s = snapshot_at(T);
+    const Sample view = s.view();
+    for (Observer* o : sample_obs) o->on_sample(view);
+  }
+
+  // Brings every grain to t_now and moves the clock origin there.
+  void sync() {
+    const double T = t_now;
+    for (auto& a : g) {
+      advance(a, T);
+      a.t = 0.0;
+    }
+    for (auto& e : ev) {
+      e.t_pair -= T;
+      e.t_bound -= T;
+    }
+    if (next_sample != kInf) next_sample -= T;
+    t_offset += T;
+    t_now = 0.0;
+    ++counters.syncs;
+    rebuild_heap();
+  }
+};
+
+template <bool G, bool P, bool S>
+RunResult Impl<G, P, S>::run(const RunLimits& limits) {
+  RunResult res;
+  const std::uint64_t c0 = counters.collisions, e0 = counters.events;
+  const std::uint64_t cmax = limits.collisions ? c0 + limits.collisions : ~std::uint64_t{0};
+  const std::uint64_t emax = limits.events ? e0 + limits.events : ~std::uint64_t{0};
+  const double t_stop_abs = abs_time() + limits.duration;
+  bool running = !g.empty();
+  if (g.empty()) res.reason = StopReason::kEvents;
+  while (running) {
+    if (counters.collisions >= cmax) { res.reason = StopReason::kCollisions; break; }
+    if (counters.events >= emax) { res.reason = StopReason::kEvents; break; }
+    if (counters.events >= next_sync) {
+      sync();
+      next_sync += scene.sync_every;
+    }
+    const auto top = heap.top();
+    const double t_stop = t_stop_abs - t_offset;
+    if (next_sample <= top.key && next_sample <= t_stop) {
+      emit_sample(next_sample);
+      next_sample += sample_interval;
+      continue;
+    }
+    if (t_stop < top.key) {
+      t_now = std::max(t_now, t_stop);
+      res.reason = StopReason::kTime;
+      break;
+    }
+    const std::uint32_t i = top.id;
+    Pending& e = ev[i];
+    t_now = top.key;
+    ++counters.events;
+    if (e.t_pair <= e.t_bound) {
+      const std::uint32_t j = e.partner;
+      if (g[j].ncoll != e.partner_ncoll) {  // the partner changed course: re-predict
+        ++counters.stale_events;
+        advance(g[i], t_now);
+        predict_pairs(i);
+        reschedule(i);
+        continue;
+      }
+      if (!collide(i, j, t_now, res)) break;
+      continue;
+    }
+    const std::uint8_t kind = e.bound;
+    if (kind <= detail::kCrossYHi) {
+      cross(i, kind);
+    } else if (kind == detail::kFloor) {
+      if constexpr (S) {
+        sieve(i);
+      } else {
+        wall(i, kind);
+      }
+    } else if (kind == detail::kNoBound) {
+      throw std::logic_error("granular: a grain has no pending event (engine bug)");
+    } else {
+      wall(i, kind);
+    }
+  }
+  res.collisions = counters.collisions - c0;
+  res.events = counters.events - e0;
+  res.time = abs_time();
+  for (Observer* o : observers) o->on_run_end(res.time);
+  return res;
+}
+
+}  // namespace
+
+std::unique_ptr<EngineCore> make_core(const Scene& scene) {
+  const bool grav = scene.has_gravity();
+  const bool per = scene.domain == DomainKind::kPeriodic;
+  const bool sv = scene.domain == DomainKind::kChute && scene.sieve;
+  if (per) {
+    if (grav) return std::make_unique<Impl<true, true, false>>();
+    return std::make_unique<Impl<false, true, false>>();
+  }
+  if (grav) {
+    if (sv) return std::make_unique<Impl<true, false, true>>();
+    return std::make_unique<Impl<true, false, false>>();
+  }
+  if (sv) return std::make_unique<Impl<false, false, true>>();
+  return std::make_unique<Impl<false, false, false>>();
+}
+
+}  // namespace granular

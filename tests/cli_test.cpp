@@ -1,0 +1,212 @@
+// The `granular` command end to end: runs the built binary and checks exit
+// codes, messages, the JSON summary and the bench output (docs/cli.md).
+#include <gtest/gtest.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "granular/version.hpp"
+
+namespace {
+
+namespace fs = std::filesystem;
+
+const std::string kTool = GRANULAR_BINARY_DIR "/tools/granular";
+const std::string kChute = GRANULAR_SOURCE_DIR "/data/scenes/chute-w50-mu0.9-p0.5.toml";
+
+struct Result {
+  int rc = -1;
+  std::string out, err;
+};
+
+std::string slurp(const fs::path& path) {
+  std::ifstream in(path);
+  std::stringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+std::vector<std::string> lines(const std::string& text) {
+  std::vector<std::string> out;
+  std::istringstream in(text);
+  for (std::string line; std::getline(in, line);) out.push_back(line);
+  return out;
+}
+
+class Cli : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
+    dir_ = fs::temp_directory_path() /
+           ("granular-cli-test-" + std::to_string(getpid()) + "-" + info->name());
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+  }
+  void TearDown() override { fs::remove_all(dir_); }
+
+  fs::path path(const std::string& name) const { return dir_ / name; }
+
+  // Runs `granular ARGS` with stdout and stderr captured separately (so
+  // stderr is not a terminal and no progress line is printed).
+  Result granular(const std::string& args) const {
+    const fs::path out = path("stdout.txt"), err = path("stderr.txt");
+    const std::string command =
+        "'" + kTool + "' " + args + " >'" + out.string() + "' 2>'" + err.string() + "' </dev/null";
+    const int status = std::system(command.c_str());
+    Result r;
+    r.rc = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+    r.out = slurp(out);
+    r.err = slurp(err);
+    return r;
+  }
+
+  nlohmann::json summary(const std::string& name) const {
+    return nlohmann::json::parse(slurp(path(name)));
+  }
+
+  fs::path dir_;
+};
+
+TEST_F(Cli, HelpOfEveryCommandExitsZero) {
+  for (const std::string args : {"--help", "run --help", "bench --help"}) {
+    const Result r = granular(args);
+    EXPECT_EQ(r.rc, 0) << args << "\n" << r.err;
+    EXPECT_NE(r.out.find("Usage"), std::string::npos) << args;
+  }
+}
+
+TEST_F(Cli, VersionPrintsTheLibraryVersion) {
+  const Result r = granular("--version");
+  EXPECT_EQ(r.rc, 0);
+  EXPECT_NE(r.out.find(granular::kVersion), std::string::npos) << r.out;
+}
+
+TEST_F(Cli, BadCommandLineExitsTwoWithOneLine) {
+  for (const std::string& args : std::vector<std::string>{"", "nosuchcommand", "run " + kChute + " --bogus", "run " + kChute + " --collisions -5",
+        "run " + kChute + " --collisions 1.5", "run " + kChute + " --time -1",
+        "run --seed 3 --resume " + kChute, "run", "bench --case no-such-case"}) {
+    const Result r = granular(args);
+    EXPECT_EQ(r.rc, 2) << args << "\n" << r.err;
+    EXPECT_EQ(lines(r.err).size(), 1u) << args << "\n" << r.err;
+    EXPECT_EQ(r.err.rfind("granular", 0), 0u) << r.err;
+  }
+}
+
+TEST_F(Cli, MissingSceneFileIsNamedInOneLine) {
+  const std::string missing = path("no-such-scene.toml").string();
+  const Result r = granular("run '" + missing + "' --collisions 10");
+  EXPECT_NE(r.rc, 0);
+  ASSERT_EQ(lines(r.err).size(), 1u) << r.err;
+  EXPECT_EQ(r.err.rfind("granular run: ", 0), 0u) << r.err;
+  EXPECT_NE(r.err.find("no-such-scene.toml"), std::string::npos) << r.err;
+}
+
+TEST_F(Cli, BadSceneExitsTwoNamingTheKey) {
+  std::ofstream(path("bad.toml")) << "[domain]\nkind = \"chute\"\nwidth = -3\n";
+  const Result r = granular("run '" + path("bad.toml").string() + "' --collisions 10");
+  EXPECT_EQ(r.rc, 2) << r.err;
+  ASSERT_EQ(lines(r.err).size(), 1u) << r.err;
+  EXPECT_EQ(r.err.rfind("granular run: ", 0), 0u) << r.err;
+  EXPECT_NE(r.err.find("domain.width"), std::string::npos) << r.err;
+}
+
+TEST_F(Cli, RunWritesEveryRequiredSummaryKey) {
+  const Result r = granular("run " + kChute + " --collisions 20000 --transient 0 --summary '" +
+                            path("S.json").string() + "'");
+  ASSERT_EQ(r.rc, 0) << r.err;
+  EXPECT_EQ(r.err, "");  // stderr is not a terminal: no progress line
+  EXPECT_NE(r.out.find("collisions:"), std::string::npos) << r.out;
+  const nlohmann::json j = summary("S.json");
+  for (const char* key : {"collisions", "events", "simulated_time", "cpu_seconds", "wall_seconds",
+                          "collisions_per_cpu_second", "grains", "packing_fraction",
+                          "energy_dissipated", "seed", "transient_collisions", "sieve_reflections",
+                          "sieve_escapes", "wall_collisions", "kinetic_energy", "mean_vy"}) {
+    ASSERT_TRUE(j.contains(key)) << key;
+    ASSERT_TRUE(j[key].is_number()) << key << " = " << j[key];
+    EXPECT_TRUE(std::isfinite(j[key].get<double>())) << key << " = " << j[key];
+  }
+  for (const char* key : {"scene", "stop_reason", "version"}) {
+    ASSERT_TRUE(j.contains(key)) << key;
+    EXPECT_TRUE(j[key].is_string()) << key;
+  }
+  EXPECT_EQ(j["collisions"].get<std::uint64_t>(), 20000u);
+  EXPECT_EQ(j["transient_collisions"].get<std::uint64_t>(), 0u);
+  EXPECT_EQ(j["stop_reason"], "collisions");
+  EXPECT_EQ(j["version"], granular::kVersion);
+  EXPECT_GE(j["events"].get<std::uint64_t>(), 20000u);
+  EXPECT_GT(j["simulated_time"].get<double>(), 0.0);
+  EXPECT_GT(j["energy_dissipated"].get<double>(), 0.0);  // mu = 0.9
+  EXPECT_GT(j["packing_fraction"].get<double>(), 0.0);
+  EXPECT_LT(j["packing_fraction"].get<double>(), 0.91);  // below close packing of disks
+}
+
+TEST_F(Cli, TransientIsCountedSeparately) {
+  const Result r = granular("run " + kChute + " --transient 5000 --collisions 7000 --summary '" +
+                            path("S.json").string() + "'");
+  ASSERT_EQ(r.rc, 0) << r.err;
+  const nlohmann::json j = summary("S.json");
+  EXPECT_EQ(j["transient_collisions"].get<std::uint64_t>(), 5000u);
+  EXPECT_EQ(j["collisions"].get<std::uint64_t>(), 7000u);
+  EXPECT_GT(j["time_start"].get<double>(), 0.0);
+}
+
+TEST_F(Cli, TimeLimitStopsAtThatTime) {
+  const Result r = granular("run " + kChute + " --time 0.5 --quiet --summary '" +
+                            path("S.json").string() + "'");
+  ASSERT_EQ(r.rc, 0) << r.err;
+  const nlohmann::json j = summary("S.json");
+  EXPECT_EQ(j["stop_reason"], "time");
+  EXPECT_NEAR(j["simulated_time"].get<double>(), 0.5, 1e-9);
+}
+
+TEST_F(Cli, SeedOptionOverridesTheScene) {
+  const std::string s1 = path("s1.json").string(), s2 = path("s2.json").string();
+  ASSERT_EQ(granular("run " + kChute + " --collisions 2000 --seed 7 --summary '" + s1 + "'").rc, 0);
+  ASSERT_EQ(granular("run " + kChute + " --collisions 2000 --seed 8 --summary '" + s2 + "'").rc, 0);
+  const nlohmann::json a = summary("s1.json"), b = summary("s2.json");
+  EXPECT_EQ(a["seed"].get<std::uint64_t>(), 7u);
+  EXPECT_EQ(b["seed"].get<std::uint64_t>(), 8u);
+  EXPECT_NE(a["state_hash"], b["state_hash"]);
+}
+
+// Checkpoint after 6000 collisions and resume for 4000 more: the same state as
+// 10000 collisions in one go (the engine promises a bit-identical restart).
+TEST_F(Cli, ResumeContinuesExactly) {
+  const std::string ckpt = path("c.h5").string();
+  ASSERT_EQ(granular("run " + kChute + " --collisions 10000 --summary '" + path("whole.json").string() + "'").rc, 0);
+  ASSERT_EQ(granular("run " + kChute + " --collisions 6000 --checkpoint '" + ckpt + "'").rc, 0);
+  ASSERT_TRUE(fs::exists(ckpt));
+  const Result r = granular("run --resume '" + ckpt + "' --collisions 4000 --summary '" +
+                            path("resumed.json").string() + "'");
+  ASSERT_EQ(r.rc, 0) << r.err;
+  const nlohmann::json whole = summary("whole.json"), resumed = summary("resumed.json");
+  EXPECT_EQ(resumed["collisions"].get<std::uint64_t>(), 4000u);
+  EXPECT_EQ(resumed["state_hash"], whole["state_hash"]);
+  EXPECT_EQ(resumed["time_end"].get<double>(), whole["time_end"].get<double>());
+}
+
+TEST_F(Cli, BenchPrintsOneJsonLinePerCase) {
+  const Result r = granular("bench --quick --json --case periodic-eta0.72-n1000 --min-time 0.2");
+  ASSERT_EQ(r.rc, 0) << r.err;
+  const std::vector<std::string> out = lines(r.out);
+  ASSERT_EQ(out.size(), 1u) << r.out;
+  const nlohmann::json j = nlohmann::json::parse(out[0]);
+  EXPECT_EQ(j["case"], "periodic-eta0.72-n1000");
+  EXPECT_EQ(j["grains"].get<int>(), 1000);
+  EXPECT_NEAR(j["packing_fraction"].get<double>(), 0.72, 1e-9);
+  EXPECT_GT(j["collisions_per_cpu_second"].get<double>(), 0.0);
+  EXPECT_GE(j["cpu_seconds"].get<double>(), 0.2);
+  EXPECT_GT(j["collisions"].get<std::uint64_t>(), 0u);
+  EXPECT_GT(j["events_per_cpu_second"].get<double>(), j["collisions_per_cpu_second"].get<double>());
+}
+
+}  // namespace

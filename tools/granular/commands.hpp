@@ -1,0 +1,135 @@
+// granular command — declarations shared by main.cpp and the subcommands.
+//
+// Each subcommand lives in cmd_<name>.cpp and provides two functions:
+//   add_<name>_command(app, options)  registers the subcommand, its options
+//                                     and its --help text on the top-level app;
+//   <name>_command(options)           does the work and returns the exit code.
+// main.cpp parses the command line and calls the chosen one through guarded(),
+// which turns every exception into one line on stderr and an exit code.
+#pragma once
+
+#include <CLI/CLI.hpp>
+
+#include <cstdarg>
+#include <cstdint>
+#include <cstdio>
+#include <ctime>
+#include <limits>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+namespace granular::cli {
+
+// Exit codes of every subcommand (docs/cli.md).
+enum ExitCode : int {
+  kExitOk = 0,
+  kExitFailure = 1,   // anything else (I/O error, internal error)
+  kExitBadInput = 2,  // bad command line or bad scene
+  kExitCollapse = 3,  // the engine detected inelastic collapse
+};
+
+// Bad command-line input found after parsing (exit code 2).
+class UsageError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+// The engine stopped with StopReason::kCollapse where the command cannot go on
+// (exit code 3); what() is the engine's report.
+class CollapseError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+// --- granular run --------------------------------------------------------------
+struct RunOptions {
+  std::string scene;           // SCENE (optional with --resume)
+  std::string collisions;      // --collisions COUNT ("" = not given)
+  double time = 0.0;           // --time T [time] (0 = not given)
+  std::string transient = "0"; // --transient COUNT
+  std::uint64_t seed = 0;      // --seed (used only when given)
+  std::string summary;         // --summary FILE (JSON)
+  std::string checkpoint;      // --checkpoint FILE (HDF5, written at the end)
+  std::string resume;          // --resume FILE
+  bool quiet = false;          // --quiet: no progress line
+  CLI::App* command = nullptr; // the subcommand (to ask which options were given)
+};
+CLI::App* add_run_command(CLI::App& app, RunOptions& options);
+int run_command(const RunOptions& options);
+
+// --- granular bench ------------------------------------------------------------
+struct BenchOptions {
+  bool json = false;                // --json: one JSON object per line per case
+  bool quick = false;               // --quick: small cases only, shorter timing
+  std::vector<std::string> cases;   // --case NAME (repeatable; empty = all)
+  double min_time = 0.0;            // --min-time SECONDS (0 = default: 2, quick 0.5)
+  bool list = false;                // --list: print the case names and exit
+};
+CLI::App* add_bench_command(CLI::App& app, BenchOptions& options);
+int bench_command(const BenchOptions& options);
+
+// --- helpers -------------------------------------------------------------------
+
+// CPU time of the whole process (user + system) [s].
+inline double cpu_seconds() {
+  timespec ts{};
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+  return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
+}
+
+// Monotonic wall-clock time [s].
+inline double wall_seconds() {
+  timespec ts{};
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
+}
+
+// printf into a std::string.
+[[gnu::format(printf, 1, 2)]] inline std::string format(const char* fmt, ...) {
+  va_list args;
+  va_start(args, fmt);
+  va_list copy;
+  va_copy(copy, args);
+  const int n = std::vsnprintf(nullptr, 0, fmt, copy);
+  va_end(copy);
+  std::string out(n > 0 ? static_cast<std::size_t>(n) : 0, '\0');
+  if (n > 0) std::vsnprintf(out.data(), out.size() + 1, fmt, args);
+  va_end(args);
+  return out;
+}
+
+// Parses a count such as "200000", "1e6" or "2.5e5" (a non-negative integer,
+// possibly written in scientific notation). Throws UsageError naming `what`.
+inline std::uint64_t parse_count(const std::string& text, const std::string& what) {
+  std::size_t used = 0;
+  double value = 0.0;
+  bool ok = !text.empty() && text.find_first_of("+-") == std::string::npos;
+  if (ok) {
+    try {
+      value = std::stod(text, &used);
+    } catch (const std::exception&) {
+      ok = false;
+    }
+  }
+  ok = ok && used == text.size() && value >= 0.0 && value <= 9.0e15 &&
+       value == static_cast<double>(static_cast<std::uint64_t>(value));
+  if (!ok) throw UsageError(what + " = " + text + ": must be a non-negative integer count (e.g. 200000 or 1e6)");
+  return static_cast<std::uint64_t>(value);
+}
+
+// CLI11 check for options that take a count (same rules as parse_count).
+inline CLI::Validator count_validator() {
+  return CLI::Validator(
+      [](std::string& text) -> std::string {
+        try {
+          parse_count(text, "value");
+        } catch (const UsageError&) {
+          return "must be a non-negative integer count (e.g. 200000 or 1e6), not " + text;
+        }
+        return {};
+      },
+      "");  // the option's type name says COUNT
+}
+
+}  // namespace granular::cli
