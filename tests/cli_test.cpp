@@ -194,6 +194,34 @@ TEST_F(Cli, ResumeContinuesExactly) {
   EXPECT_EQ(resumed["time_end"].get<double>(), whole["time_end"].get<double>());
 }
 
+TEST_F(Cli, ResumeRefusesADifferentScene) {
+  const std::string ckpt = path("c.h5").string();
+  ASSERT_EQ(granular("run " + kChute + " --collisions 1000 --checkpoint '" + ckpt + "'").rc, 0);
+  const std::string other = GRANULAR_SOURCE_DIR "/data/scenes/box-inelastic.toml";
+  const Result r = granular("run " + other + " --resume '" + ckpt + "' --collisions 1000");
+  EXPECT_EQ(r.rc, 2) << r.err;
+  EXPECT_NE(r.err.find("differs"), std::string::npos) << r.err;
+  EXPECT_EQ(granular("run " + kChute + " --resume '" + ckpt + "' --collisions 1000").rc, 0);
+}
+
+// Strongly inelastic grains settling in a box with no collapse model and a
+// hair-trigger detector: the run must stop, say why, and still write the summary.
+TEST_F(Cli, CollapseExitsThreeAndStillWritesTheSummary) {
+  std::ofstream(path("collapse.toml"))
+      << "[domain]\nkind = \"box\"\nwidth = 30.0\nheight = 60.0\n"
+         "[grains]\ncount = 150\neps_d = 0.0\n"
+         "[collisions]\nmu = 0.5\nmu_wall = 0.5\ncollapse_model = \"none\"\n"
+         "collapse_count = 20\ncollapse_dt = 1e-2\n";
+  const Result r = granular("run '" + path("collapse.toml").string() +
+                            "' --collisions 1e6 --summary '" + path("S.json").string() + "'");
+  EXPECT_EQ(r.rc, 3) << r.err;
+  EXPECT_NE(r.err.find("collapse"), std::string::npos) << r.err;
+  const nlohmann::json j = summary("S.json");
+  EXPECT_EQ(j["stop_reason"], "collapse");
+  EXPECT_LT(j["collisions"].get<std::uint64_t>(), 1000000u);
+  EXPECT_TRUE(j["collapse_message"].is_string());
+}
+
 TEST_F(Cli, BenchPrintsOneJsonLinePerCase) {
   const Result r = granular("bench --quick --json --case periodic-eta0.72-n1000 --min-time 0.2");
   ASSERT_EQ(r.rc, 0) << r.err;

@@ -418,19 +418,24 @@ Vec2 Engine::momentum() const {
 
 double Engine::packing_fraction() const {
   const auto& c = *core_;
-  double area = 0, top = 0;
+  double area = 0;
   for (const auto& a : c.g) area += std::numbers::pi * a.r * a.r;
   if (c.scene.domain == DomainKind::kChute) {
-    // Area fraction below the top of the column: the height of the highest
-    // grain, ignoring the 1% highest (grains in free fall above the column).
+    // The bulk of the column: grains whose centres lie in the band
+    // [h/4, 3h/4], h = the 90th percentile of the grains' heights (so the
+    // dilute grains falling from the injection band do not count).
     const Snapshot s = snapshot();
+    if (s.r.empty()) return 0;
     std::vector<double> ys(s.r.size());
     for (std::size_t i = 0; i < ys.size(); ++i) ys[i] = s.r[i].y;
-    if (ys.empty()) return 0;
-    const std::size_t k = ys.size() - 1 - ys.size() / 100;
+    const std::size_t k = (ys.size() * 9) / 10;
     std::nth_element(ys.begin(), ys.begin() + static_cast<std::ptrdiff_t>(k), ys.end());
-    top = ys[k] + 1.0;
-    return area / (c.scene.width * top);
+    const double h = ys[k], lo = 0.25 * h, hi = 0.75 * h;
+    double band = 0;
+    for (std::size_t i = 0; i < s.r.size(); ++i) {
+      if (s.r[i].y >= lo && s.r[i].y < hi) band += std::numbers::pi * s.radius[i] * s.radius[i];
+    }
+    return hi > lo ? band / (c.scene.width * (hi - lo)) : 0.0;
   }
   return area / (c.scene.width * c.scene.height);
 }

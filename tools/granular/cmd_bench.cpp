@@ -142,7 +142,7 @@ Measurement measure(const Case& c, double min_time) {
 
   const Counters before = engine.counters();
   const double cpu0 = cpu_seconds();
-  std::uint64_t chunk = std::max<std::uint64_t>(1000, n);
+  std::uint64_t chunk = 10000;  // first guess; then ~0.1 s per chunk
   double elapsed = 0.0;
   while (true) {
     run_or_throw(engine, chunk, c.name);

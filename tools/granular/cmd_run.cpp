@@ -238,12 +238,12 @@ int run_command(const RunOptions& o) {
     if (seed_given) scene->seed = o.seed;
   }
   Engine engine = o.resume.empty() ? Engine(*scene) : Engine::from_checkpoint(o.resume);
-  if (scene && engine.scene().text != scene->text) {
-    std::fprintf(stderr, "granular run: warning: %s differs from the scene stored in %s; using the checkpoint's\n",
-                 o.scene.c_str(), o.resume.c_str());
+  if (!o.resume.empty() && scene && engine.scene().text != scene->text) {
+    throw UsageError(o.scene + " differs from the scene stored in " + o.resume +
+                     " (a resumed run continues the checkpoint's scene: give --resume alone)");
   }
   const Scene& used = engine.scene();
-  const std::string scene_label = !o.scene.empty() ? o.scene : o.resume;
+  const std::string scene_label = o.resume.empty() ? o.scene : used.source;
 
   Progress progress(!o.quiet && isatty(STDERR_FILENO));
   Phase warm;

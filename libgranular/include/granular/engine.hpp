@@ -112,7 +112,9 @@ class Engine {
   Snapshot snapshot() const;     // every grain at the current time
   double kinetic_energy() const;  // [energy]
   Vec2 momentum() const;         // [mass length/time]
-  double packing_fraction() const;  // grain area / domain area (chute: / area below the top grain)
+  // Grain area / domain area; chute: the area fraction in the bulk of the
+  // column, grains with centres in [h/4, 3h/4], h = 90th percentile of heights.
+  double packing_fraction() const;
   std::uint64_t state_hash() const;  // FNV-1a of the exact bits of the state
 
   // Checkpoint / restart (HDF5, written to a temporary file and renamed).
