@@ -217,6 +217,7 @@ void Engine::write_checkpoint(const std::string& path) const {
   dataset(eg, "partner", H5T_NATIVE_UINT32, partner);
   dataset(eg, "partner_ncoll", H5T_NATIVE_UINT32, pnc);
   dataset(eg, "bound", H5T_NATIVE_UINT32, bound);
+  dataset(eg, "id", H5T_NATIVE_UINT32, c.ext);
   dataset(eg, "t_last", H5T_NATIVE_DOUBLE, c.t_last);
   dataset(eg, "streak_start", H5T_NATIVE_DOUBLE, c.streak_start);
   dataset(eg, "streak", H5T_NATIVE_UINT32, c.streak);
@@ -294,6 +295,7 @@ Engine Engine::from_checkpoint(const std::string& path) {
   const auto x = D("x"), y = D("y"), vx = D("vx"), vy = D("vy"), t = D("t"), r = D("radius");
   const auto tp = D("t_pair"), tb = D("t_bound");
   const auto cell = U("cell"), ncoll = U("ncoll"), partner = U("partner"), pnc = U("partner_ncoll"), bound = U("bound");
+  c.ext = U("id");
   c.t_last = D("t_last");
   c.streak_start = D("streak_start");
   c.streak = U("streak");
@@ -306,7 +308,7 @@ Engine Engine::from_checkpoint(const std::string& path) {
     auto& a = c.g[i];
     a.x = x[i]; a.y = y[i]; a.vx = vx[i]; a.vy = vy[i]; a.t = t[i]; a.r = r[i];
     a.cell = cell[i]; a.ncoll = ncoll[i];
-    if (cell[i] >= c.cell_n.size() || partner[i] >= n || bound[i] > detail::kNoBound) {
+    if (cell[i] >= c.cell_n.size() || partner[i] >= n || bound[i] > detail::kNoBound || c.ext[i] >= n) {
       fail(path, "grain " + std::to_string(i) + " has an out-of-range cell, partner or event kind");
     }
     auto& e = c.ev[i];

@@ -40,10 +40,37 @@ Snapshot EngineCore::snapshot_at(double T) const {
   s.radius.resize(n);
   s.mass.assign(n, scene.mass);
   for (std::size_t i = 0; i < n; ++i) {
-    extrapolate(static_cast<std::uint32_t>(i), T, s.r[i], s.v[i]);
-    s.radius[i] = g[i].r;
+    const std::uint32_t id = ext[i];
+    extrapolate(static_cast<std::uint32_t>(i), T, s.r[id], s.v[id]);
+    s.radius[id] = g[i].r;
   }
   return s;
+}
+
+void EngineCore::reorder_spatially() {
+  const std::size_t n = g.size();
+  std::vector<std::uint32_t> order(n);  // new slot -> old slot
+  for (std::uint32_t i = 0; i < n; ++i) order[i] = i;
+  std::stable_sort(order.begin(), order.end(),
+                   [this](std::uint32_t a, std::uint32_t b) { return g[a].cell < g[b].cell; });
+  std::vector<std::uint32_t> slot(n);  // old slot -> new slot
+  for (std::uint32_t k = 0; k < n; ++k) slot[order[k]] = k;
+  auto permute = [&](auto& v) {
+    auto copy = v;
+    for (std::size_t k = 0; k < n; ++k) v[k] = copy[order[k]];
+  };
+  permute(g);
+  permute(ev);
+  permute(ext);
+  permute(t_last);
+  permute(streak_start);
+  permute(streak);
+  for (auto& e : ev) e.partner = slot[e.partner];
+  std::fill(cell_n.begin(), cell_n.end(), 0u);
+  for (std::uint32_t k = 0; k < n; ++k) {
+    const std::uint32_t c = g[k].cell;
+    cell_m[static_cast<std::size_t>(c) * cap + cell_n[c]++] = k;
+  }
 }
 
 void EngineCore::init_cells() {
@@ -268,6 +295,8 @@ static void load_state(EngineCore& c, std::vector<GrainState> grains, bool draw_
     c.cell_insert(static_cast<std::uint32_t>(i), c.cell_of(p.x, p.y));
   }
   c.ev.assign(n, {});
+  c.ext.resize(n);
+  for (std::uint32_t i = 0; i < n; ++i) c.ext[i] = i;
   c.t_last.assign(n, -kInf);
   c.streak_start.assign(n, 0.0);
   c.streak.assign(n, 0);

@@ -125,8 +125,12 @@ class EngineCore {
   void rebuild_heap();
 
   Scene scene;
+  // Grains are stored in spatial order (re-sorted by cell at every
+  // re-synchronisation) so that neighbours are close in memory; ext maps a
+  // storage slot to the grain's id (what observers and snapshots see).
   std::vector<detail::Grain> g;
   std::vector<detail::Pending> ev;
+  std::vector<std::uint32_t> ext;
   // Collapse detection and the TC model (absolute times).
   std::vector<double> t_last;        // time of the grain's last collision (-inf: none)
   std::vector<double> streak_start;  // start of the current run of rapid collisions
@@ -162,6 +166,9 @@ class EngineCore {
   std::uint32_t cell_of(double x, double y) const;
   void cell_insert(std::uint32_t i, std::uint32_t c);
   void cell_remove(std::uint32_t i, std::uint32_t c);
+  // Renumbers the storage slots in cell order (grains, pending events,
+  // partners, collapse records, cell lists); the heap must be rebuilt after.
+  void reorder_spatially();
 };
 
 // Builds the specialisation of EngineCore that fits the scene.

@@ -142,6 +142,9 @@ class Impl final : public EngineCore {
       if (c2 <= 0.0) {
         tau = 0.0;  // rounding overlap, approaching: collide now
       } else {
+        // tau >= c2 / (-2 bb): skip the square root when even that bound is
+        // no earlier than the best so far (best - T = inf never prunes).
+        if (c2 >= (best - T) * (-2.0 * bb)) continue;
         const double aa = ux * ux + uy * uy;
         const double disc = bb * bb - aa * c2;
         if (disc < 0.0) continue;
@@ -276,14 +279,14 @@ class Impl final : public EngineCore {
     const double span = std::max(t - streak_start[i], 1e-300);
     const double rate = static_cast<double>(streak[i]) / span;
     std::ostringstream os;
-    os << "inelastic collapse at t = " << t << ": grain " << i << " (last partner " << j << ") had "
+    os << "inelastic collapse at t = " << t << ": grain " << ext[i] << " (last partner " << ext[j] << ") had "
        << streak[i] << " collisions in a row less than collisions.collapse_dt = " << scene.collapse_dt
        << " apart, over " << span << " time units (rate " << rate
        << " per unit time); set collisions.collapse_model = \"tc\" (Luding & McNamara 1998) or \"threshold\" in "
        << scene.source;
     res.reason = StopReason::kCollapse;
     res.message = os.str();
-    res.collapse_grains = {i, j};
+    res.collapse_grains = {ext[i], ext[j]};
     res.collapse_rate = rate;
   }
 
@@ -320,8 +323,8 @@ class Impl final : public EngineCore {
     if (!pair_obs.empty()) {
       PairCollision rec;
       rec.time = tabs;
-      rec.i = i;
-      rec.j = j;
+      rec.i = ext[i];
+      rec.j = ext[j];
       rec.r1 = {a.x, a.y};
       rec.r2 = {b.x, b.y};
       rec.v1_before = v1b;
@@ -412,7 +415,7 @@ class Impl final : public EngineCore {
     if (!wall_obs.empty()) {
       WallCollision rec;
       rec.time = t_offset + a.t;
-      rec.id = i;
+      rec.id = ext[i];
       rec.wall = w;
       rec.r = {a.x, a.y};
       rec.v_before = vb;
@@ -453,7 +456,7 @@ class Impl final : public EngineCore {
       ++a.ncoll;
       ++counters.sieve_reflections;
       if (!sieve_obs.empty()) {
-        SieveEvent rec{t_offset + T, i, SieveOutcome::kReflected, {a.x, a.y}, vb, {a.vx, a.vy}};
+        SieveEvent rec{t_offset + T, ext[i], SieveOutcome::kReflected, {a.x, a.y}, vb, {a.vx, a.vy}};
         for (Observer* o : sieve_obs) o->on_sieve(rec);
       }
       predict_all(i);
@@ -461,7 +464,7 @@ class Impl final : public EngineCore {
     }
     ++counters.sieve_escapes;
     if (!sieve_obs.empty()) {
-      SieveEvent rec{t_offset + T, i, SieveOutcome::kEscaped, {a.x, a.y}, vb, vb};
+      SieveEvent rec{t_offset + T, ext[i], SieveOutcome::kEscaped, {a.x, a.y}, vb, vb};
       for (Observer* o : sieve_obs) o->on_sieve(rec);
     }
     inject(i, T);
@@ -509,7 +512,7 @@ class Impl final : public EngineCore {
     streak[i] = 0;
     cell_insert(i, cell_of(x, y));
     if (!inj_obs.empty()) {
-      Injection rec{t_offset + T, i, {x, y}, {a.vx, a.vy}, r, scene.mass, attempts};
+      Injection rec{t_offset + T, ext[i], {x, y}, {a.vx, a.vy}, r, scene.mass, attempts};
       for (Observer* o : inj_obs) o->on_injection(rec);
     }
     predict_all(i);
@@ -537,6 +540,7 @@ class Impl final : public EngineCore {
     t_offset += T;
     t_now = 0.0;
     ++counters.syncs;
+    reorder_spatially();
     rebuild_heap();
   }
 };
