@@ -2,6 +2,7 @@
 // implementations (engine.cpp) and the checkpoint writer (checkpoint.cpp).
 #pragma once
 
+#include <algorithm>
 #include <cstdint>
 #include <limits>
 #include <vector>
@@ -44,22 +45,26 @@ struct Pending {
   std::uint8_t bound = kNoBound;
 };
 
-// Indexed binary min-heap of grains keyed by (time, id): a strict total order,
+// Indexed 4-ary min-heap of grains keyed by (time, id): a strict total order,
 // so the pop sequence does not depend on the heap's internal layout (which is
-// what makes a restored checkpoint continue bit-identically).
+// what makes a restored checkpoint continue bit-identically). Four children
+// per node halve the depth of a binary heap and keep siblings in one cache line.
 class EventHeap {
  public:
   struct Entry {
     double key;
     std::uint32_t id;
   };
+  static constexpr std::uint32_t kArity = 4;
 
   void build(const std::vector<double>& keys) {
     const auto n = static_cast<std::uint32_t>(keys.size());
     heap_.resize(n);
     pos_.resize(n);
     for (std::uint32_t i = 0; i < n; ++i) heap_[i] = {keys[i], i};
-    for (std::int64_t k = static_cast<std::int64_t>(n) / 2 - 1; k >= 0; --k) sift_down(static_cast<std::uint32_t>(k));
+    for (std::int64_t k = n > 1 ? (static_cast<std::int64_t>(n) - 2) / kArity : -1; k >= 0; --k) {
+      sift_down(static_cast<std::uint32_t>(k));
+    }
     for (std::uint32_t k = 0; k < n; ++k) pos_[heap_[k].id] = k;
   }
   const Entry& top() const { return heap_[0]; }
@@ -83,29 +88,33 @@ class EventHeap {
   void sift_up(std::uint32_t p) {
     const Entry e = heap_[p];
     while (p > 0) {
-      const std::uint32_t parent = (p - 1) / 2;
+      const std::uint32_t parent = (p - 1) / kArity;
       if (!less(e, heap_[parent])) break;
       heap_[p] = heap_[parent];
       pos_[heap_[p].id] = p;
       p = parent;
     }
     heap_[p] = e;
-    if (!pos_.empty()) pos_[e.id] = p;
+    pos_[e.id] = p;
   }
   void sift_down(std::uint32_t p) {
     const auto n = static_cast<std::uint32_t>(heap_.size());
     const Entry e = heap_[p];
     for (;;) {
-      std::uint32_t c = 2 * p + 1;
-      if (c >= n) break;
-      if (c + 1 < n && less(heap_[c + 1], heap_[c])) ++c;
+      const std::uint32_t first = kArity * p + 1;
+      if (first >= n) break;
+      const std::uint32_t last = std::min(first + kArity, n);
+      std::uint32_t c = first;
+      for (std::uint32_t k = first + 1; k < last; ++k) {
+        if (less(heap_[k], heap_[c])) c = k;
+      }
       if (!less(heap_[c], e)) break;
       heap_[p] = heap_[c];
-      if (!pos_.empty()) pos_[heap_[p].id] = p;
+      pos_[heap_[p].id] = p;
       p = c;
     }
     heap_[p] = e;
-    if (!pos_.empty()) pos_[e.id] = p;
+    pos_[e.id] = p;
   }
   std::vector<Entry> heap_;
   std::vector<std::uint32_t> pos_;

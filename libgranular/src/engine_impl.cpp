@@ -376,7 +376,8 @@ class Impl final : public EngineCore {
     reschedule(i);
   }
 
-  void wall(std::uint32_t i, std::uint8_t kind) {
+  // Returns false when the grain is left resting on the wall (see resting()).
+  bool wall(std::uint32_t i, std::uint8_t kind, RunResult& res) {
     Grain& a = g[i];
     advance(a, ev[i].t_bound);
     const Vec2 vb{a.vx, a.vy};
@@ -424,6 +425,43 @@ class Impl final : public EngineCore {
       for (Observer* o : wall_obs) o->on_wall(rec);
     }
     predict_all(i);
+    return !resting(i, kind, res);
+  }
+
+  // A grain that meets a wall or the floor with exactly zero normal speed
+  // while the body force pushes it into that face would be reflected at zero
+  // speed forever at the same instant (a grain "resting" on a face, which
+  // hard-disk dynamics cannot represent). Only constructed states reach it
+  // (e.g. a monodisperse lattice at zero temperature on the floor of a box);
+  // it stops the run like a collapse instead of hanging.
+  bool resting(std::uint32_t i, std::uint8_t kind, RunResult& res) {
+    if constexpr (!kGravity) {
+      (void)i;
+      (void)kind;
+      (void)res;
+      return false;
+    } else {
+      const Grain& a = g[i];
+      bool stuck = false;
+      switch (kind) {
+        case detail::kWallLeft: stuck = a.vx == 0.0 && gx() < 0.0; break;
+        case detail::kWallRight: stuck = a.vx == 0.0 && gx() > 0.0; break;
+        case detail::kFloor: stuck = a.vy == 0.0 && gy() < 0.0; break;
+        case detail::kCeiling: stuck = a.vy == 0.0 && gy() > 0.0; break;
+        default: break;
+      }
+      if (!stuck) return false;
+      std::ostringstream os;
+      os << "grain " << ext[i] << " rests on a " << (kind == detail::kFloor ? "floor" : "wall") << " at t = "
+         << t_offset + a.t << " (zero normal speed with gravity pushing it into the face): event-driven "
+         << "hard-disk dynamics cannot continue; give the initial state a temperature or a gap (" << scene.source
+         << ")";
+      res.reason = StopReason::kCollapse;
+      res.message = os.str();
+      res.collapse_grains = {ext[i]};
+      res.collapse_rate = detail::kInf;
+      return true;
+    }
   }
 
   bool overlaps_any(double x, double y, double r, double T) const {
@@ -445,7 +483,7 @@ class Impl final : public EngineCore {
     return false;
   }
 
-  void sieve(std::uint32_t i) {
+  bool sieve(std::uint32_t i, RunResult& res) {
     Grain& a = g[i];
     const double T = ev[i].t_bound;
     advance(a, T);
@@ -460,7 +498,7 @@ class Impl final : public EngineCore {
         for (Observer* o : sieve_obs) o->on_sieve(rec);
       }
       predict_all(i);
-      return;
+      return !resting(i, detail::kFloor, res);
     }
     ++counters.sieve_escapes;
     if (!sieve_obs.empty()) {
@@ -468,6 +506,7 @@ class Impl final : public EngineCore {
       for (Observer* o : sieve_obs) o->on_sieve(rec);
     }
     inject(i, T);
+    return true;
   }
 
   // The documented placement rule (docs/scenes.md): new diameter; x uniform
@@ -594,14 +633,14 @@ RunResult Impl<G, P, S>::run(const RunLimits& limits) {
       cross(i, kind);
     } else if (kind == detail::kFloor) {
       if constexpr (S) {
-        sieve(i);
+        if (!sieve(i, res)) break;
       } else {
-        wall(i, kind);
+        if (!wall(i, kind, res)) break;
       }
     } else if (kind == detail::kNoBound) {
       throw std::logic_error("granular: a grain has no pending event (engine bug)");
     } else {
-      wall(i, kind);
+      if (!wall(i, kind, res)) break;
     }
   }
   res.collisions = counters.collisions - c0;
