@@ -20,6 +20,7 @@ function(granular_test name)
 endfunction()
 
 granular_test(scene_test SOURCES scene_test.cpp)
+granular_test(engine_edge_test SOURCES engine_edge_test.cpp)
 if(TARGET granular_cli)  # the `granular` command, run end to end
   granular_test(cli_test SOURCES cli_test.cpp)
   target_link_libraries(cli_test PRIVATE nlohmann_json::nlohmann_json)

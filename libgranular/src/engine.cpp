@@ -418,7 +418,13 @@ void Engine::set_sample_interval(double interval) {
     throw std::invalid_argument("Engine::set_sample_interval: interval must be finite and >= 0");
   }
   core_->sample_interval = interval;
-  core_->next_sample = interval > 0 ? core_->t_now + interval : kInf;
+  if (interval > 0) {
+    const double now = core_->abs_time();
+    const double k = std::floor(now / interval) + 1.0;  // the first multiple after now
+    core_->next_sample = k * interval - core_->t_offset;
+  } else {
+    core_->next_sample = kInf;
+  }
 }
 
 RunResult Engine::run(const RunLimits& limits) {

@@ -604,7 +604,10 @@ RunResult Impl<G, P, S>::run(const RunLimits& limits) {
     const double t_stop = t_stop_abs - t_offset;
     if (next_sample <= top.key && next_sample <= t_stop) {
       emit_sample(next_sample);
-      next_sample += sample_interval;
+      // Samples fall on absolute times k * interval: computed from k, never
+      // accumulated, so they do not drift however long the run.
+      const double k = std::round((t_offset + next_sample) / sample_interval);
+      next_sample = (k + 1.0) * sample_interval - t_offset;
       continue;
     }
     if (t_stop < top.key) {

@@ -100,8 +100,10 @@ class Engine {
   void attach(Observer* observer);
   void detach_all();
 
-  // Schedule a Sample every `interval` of simulated time, starting one
-  // interval from now (0 turns sampling off).
+  // Schedule a Sample at every absolute time k * interval (k integer) after
+  // now; 0 turns sampling off. Sample times never drift (they are computed
+  // from k, not accumulated), and runs sampled with the same interval share
+  // sample times.
   void set_sample_interval(double interval);
 
   RunResult run(const RunLimits& limits);
