@@ -602,6 +602,11 @@ RunResult Impl<G, P, S>::run(const RunLimits& limits) {
     }
     const auto top = heap.top();
     const double t_stop = t_stop_abs - t_offset;
+    if (top.key == kInf && t_stop == kInf) {  // nothing will ever happen again
+      res.reason = StopReason::kEvents;
+      res.message = "no further events: every grain is at rest";
+      break;
+    }
     if (next_sample <= top.key && next_sample <= t_stop) {
       emit_sample(next_sample);
       // Samples fall on absolute times k * interval: computed from k, never
