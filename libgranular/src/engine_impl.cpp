@@ -276,14 +276,17 @@ class Impl final : public EngineCore {
   }
 
   void collapse_report(RunResult& res, std::uint32_t i, std::uint32_t j, double t) {
-    const double span = std::max(t - streak_start[i], 1e-300);
-    const double rate = static_cast<double>(streak[i]) / span;
+    const double span = t - streak_start[i];
+    const double rate = span > 0 ? static_cast<double>(streak[i]) / span : kInf;
     std::ostringstream os;
     os << "inelastic collapse at t = " << t << ": grain " << ext[i] << " (last partner " << ext[j] << ") had "
-       << streak[i] << " collisions in a row less than collisions.collapse_dt = " << scene.collapse_dt
-       << " apart, over " << span << " time units (rate " << rate
-       << " per unit time); set collisions.collapse_model = \"tc\" (Luding & McNamara 1998) or \"threshold\" in "
-       << scene.source;
+       << streak[i] << " collisions in a row less than collisions.collapse_dt = " << scene.collapse_dt << " apart, ";
+    if (span > 0) {
+      os << "over " << span << " time units (rate " << rate << " per unit time)";
+    } else {
+      os << "all at the same instant (time no longer advances)";
+    }
+    os << "; set collisions.collapse_model = \"tc\" (Luding & McNamara 1998) or \"threshold\" in " << scene.source;
     res.reason = StopReason::kCollapse;
     res.message = os.str();
     res.collapse_grains = {ext[i], ext[j]};
