@@ -39,6 +39,7 @@ find_package(nlohmann_json REQUIRED)
 
 add_subdirectory(libgranular)
 add_subdirectory(estimators)
+add_subdirectory(estimators/fit)
 if(GRANULAR_BUILD_TOOLS)
   add_subdirectory(tools)
 endif()

@@ -3,9 +3,9 @@ include(GoogleTest)
 # One helper builds every test binary. LABELS lets ctest -L select groups
 # (unit, physics, slow).
 function(granular_test name)
-  cmake_parse_arguments(T "" "LABEL;TIMEOUT" "SOURCES" ${ARGN})
+  cmake_parse_arguments(T "" "LABEL;TIMEOUT" "SOURCES;LIBS" ${ARGN})
   add_executable(${name} ${T_SOURCES})
-  target_link_libraries(${name} PRIVATE granular::granular GTest::gtest_main GSL::gsl)
+  target_link_libraries(${name} PRIVATE granular::granular GTest::gtest_main GSL::gsl ${T_LIBS})
   target_compile_definitions(${name} PRIVATE
     GRANULAR_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
     GRANULAR_BINARY_DIR="${PROJECT_BINARY_DIR}")
@@ -26,3 +26,19 @@ if(TARGET granular_cli)  # the `granular` command, run end to end
   target_link_libraries(cli_test PRIVATE nlohmann_json::nlohmann_json)
   add_dependencies(cli_test granular_cli)
 endif()
+
+# Physics validation of the engine (docs/validation-engine.md).
+granular_test(collision_rule_test SOURCES collision_rule_test.cpp LABEL physics TIMEOUT 900)
+granular_test(elastic_gas_test SOURCES elastic_gas_test.cpp LABEL physics TIMEOUT 900)
+granular_test(haff_test SOURCES haff_test.cpp LABEL physics TIMEOUT 900)
+granular_test(chute_test SOURCES chute_test.cpp LABEL physics TIMEOUT 900)
+# restart_test writes a non-checkpoint HDF5 file itself, hence hdf5.
+granular_test(restart_test SOURCES restart_test.cpp LIBS hdf5::hdf5 LABEL physics TIMEOUT 900)
+
+
+# Fits (issue 5): power laws and conductivity on synthetic data with known
+# answers (docs/fits.md).
+granular_test(fit_powerlaw_test SOURCES fit_powerlaw_test.cpp LABEL physics)
+target_link_libraries(fit_powerlaw_test PRIVATE granular::fit)
+granular_test(fit_conductivity_test SOURCES fit_conductivity_test.cpp LABEL physics)
+target_link_libraries(fit_conductivity_test PRIVATE granular::fit)

@@ -147,9 +147,20 @@ struct Reader {
 
 }  // namespace
 
+void write_checkpoint_file(const EngineCore& c, const std::string& path, const std::string& tmp);
+
 void Engine::write_checkpoint(const std::string& path) const {
-  const EngineCore& c = *core_;
   const std::string tmp = path + ".tmp";
+  try {
+    write_checkpoint_file(*core_, path, tmp);
+  } catch (...) {
+    std::remove(tmp.c_str());  // never leave a half-written temporary behind
+    throw;
+  }
+}
+
+void write_checkpoint_file(const EngineCore& c, const std::string& path, const std::string& tmp) {
+  H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);  // errors are reported by us, in one line
   File f;
   f.id = H5Fcreate(tmp.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT);
   if (f.id < 0) fail(tmp, "cannot create checkpoint file");
