@@ -3,13 +3,17 @@ add_library(granular SHARED
   src/engine.cpp
   src/engine_impl.cpp
   src/checkpoint.cpp
+  src/stream_writer.cpp
+  src/stream_reader.cpp
 )
 add_library(granular::granular ALIAS granular)
 target_include_directories(granular PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 target_compile_definitions(granular PRIVATE TOML_HEADER_ONLY=0 TOML_SHARED_LIB=1)
-target_link_libraries(granular PRIVATE tomlplusplus::tomlplusplus hdf5::hdf5 hdf5::hdf5_cpp)
+# zlib: the stream reader inflates deflated chunks itself (stream_reader.cpp).
+find_package(ZLIB REQUIRED)
+target_link_libraries(granular PRIVATE tomlplusplus::tomlplusplus hdf5::hdf5 hdf5::hdf5_cpp ZLIB::ZLIB)
 set_target_properties(granular PROPERTIES POSITION_INDEPENDENT_CODE ON)
 
 include(GNUInstallDirs)

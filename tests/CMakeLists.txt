@@ -25,6 +25,11 @@ if(TARGET granular_cli)  # the `granular` command, run end to end
   granular_test(cli_test SOURCES cli_test.cpp)
   target_link_libraries(cli_test PRIVATE nlohmann_json::nlohmann_json)
   add_dependencies(cli_test granular_cli)
+  # Event streams (docs/format.md): record, read, replay, kill, damage; runs
+  # `granular` and /usr/bin/python3 tests/read_stream.py.
+  granular_test(stream_test SOURCES stream_test.cpp)
+  target_link_libraries(stream_test PRIVATE nlohmann_json::nlohmann_json hdf5::hdf5)
+  add_dependencies(stream_test granular_cli)
 endif()
 
 # Physics validation of the engine (docs/validation-engine.md).
@@ -35,6 +40,11 @@ granular_test(chute_test SOURCES chute_test.cpp LABEL physics TIMEOUT 900)
 # restart_test writes a non-checkpoint HDF5 file itself, hence hdf5.
 granular_test(restart_test SOURCES restart_test.cpp LIBS hdf5::hdf5 LABEL physics TIMEOUT 900)
 
+# Estimators (issue 4): the framework, the conformance suite run on every
+# registered estimator, and the physics checks (docs/estimators.md).
+granular_test(estimator_blocking_test SOURCES estimator_blocking_test.cpp LIBS granular::estimators)
+granular_test(estimator_conformance_test SOURCES estimator_conformance_test.cpp LIBS granular::estimators)
+granular_test(estimator_momentum_test SOURCES estimator_momentum_test.cpp LIBS granular::estimators LABEL physics TIMEOUT 900)
 
 # Fits (issue 5): power laws and conductivity on synthetic data with known
 # answers (docs/fits.md).
@@ -42,3 +52,5 @@ granular_test(fit_powerlaw_test SOURCES fit_powerlaw_test.cpp LABEL physics)
 target_link_libraries(fit_powerlaw_test PRIVATE granular::fit)
 granular_test(fit_conductivity_test SOURCES fit_conductivity_test.cpp LABEL physics)
 target_link_libraries(fit_conductivity_test PRIVATE granular::fit)
+granular_test(estimator_stress_test SOURCES estimator_stress_test.cpp LIBS granular::estimators LABEL physics TIMEOUT 900)
+granular_test(estimator_chute_test SOURCES estimator_chute_test.cpp LIBS granular::estimators LABEL physics TIMEOUT 900)

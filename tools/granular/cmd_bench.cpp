@@ -19,11 +19,14 @@
 #include <string>
 #include <vector>
 
+#include <unistd.h>
+
 #include <nlohmann/json.hpp>
 
 #include "commands.hpp"
 #include "granular/engine.hpp"
 #include "granular/scene.hpp"
+#include "granular/stream.hpp"
 
 namespace granular::cli {
 namespace {
@@ -164,6 +167,227 @@ Measurement measure(const Case& c, double min_time) {
   return m;
 }
 
+// --- granular bench --streams ---------------------------------------------------
+//
+// The cost of recording and the speed of replay, on the W = 50 chute: every
+// case restores the same warmed-up state (a checkpoint), records the same
+// collisions with one RecorderOptions, and is compared with the same
+// collisions unrecorded, run in this process before and after the cases.
+// Then each stream is replayed into an observer that wants every event.
+
+struct StreamCase {
+  std::string name;
+  RecorderOptions options;
+};
+
+std::vector<StreamCase> stream_cases() {
+  auto opts = [](StreamProfile p, StreamPrecision prec, int level, bool checksum) {
+    RecorderOptions o;
+    o.profile = p;
+    o.precision = prec;
+    o.compression = level;
+    o.checksum = checksum;
+    return o;
+  };
+  const auto kMin = StreamProfile::kMinimal, kFull = StreamProfile::kFull;
+  const auto k64 = StreamPrecision::kFloat64, k32 = StreamPrecision::kFloat32;
+  return {
+      {"minimal", opts(kMin, k64, 0, true)},  // the minimal profile's defaults
+      {"minimal-nochecksum", opts(kMin, k64, 0, false)},
+      {"minimal-deflate1", opts(kMin, k64, 1, true)},
+      {"full-f64", opts(kFull, k64, 0, true)},  // the full profile's defaults
+      {"full-f64-nochecksum", opts(kFull, k64, 0, false)},
+      {"full-f64-deflate1", opts(kFull, k64, 1, true)},
+      {"full-f32", opts(kFull, k32, 0, true)},
+      {"full-f32-deflate1", opts(kFull, k32, 1, true)},
+  };
+}
+
+// Wants every event and folds one field of each into a sum (as the engine
+// benchmark's observer does).
+class SumAll : public Observer {
+ public:
+  std::uint32_t wants() const override { return kAllEvents; }
+  void on_pair(const PairCollision& e) override { sum_ += e.energy_lost + e.r2.x; ++events; }
+  void on_wall(const WallCollision& e) override { sum_ += e.v_after.x; ++events; }
+  void on_sieve(const SieveEvent& e) override { sum_ += e.v_after.y; ++events; }
+  void on_injection(const Injection& e) override { sum_ += e.r.y; ++events; }
+  std::uint64_t events = 0;
+  double sum() const { return sum_; }
+ private:
+  double sum_ = 0.0;
+};
+
+struct Timed {
+  double cpu = 0.0, wall = 0.0;
+};
+
+template <typename F>
+Timed timed(F&& f) {
+  const double c0 = cpu_seconds(), w0 = wall_seconds();
+  f();
+  return {cpu_seconds() - c0, wall_seconds() - w0};
+}
+
+double median(std::vector<double> v) {
+  if (v.empty()) return 0.0;
+  std::sort(v.begin(), v.end());
+  const std::size_t n = v.size();
+  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+}
+
+int bench_streams(const BenchOptions& o) {
+  const double min_time = o.min_time > 0 ? o.min_time : (o.quick ? 0.5 : 1.0);
+  const int reps = o.quick ? 1 : 3;  // pairs (unrecorded, recorded) per case; medians reported
+  namespace fs = std::filesystem;
+  const bool keep = !o.stream_dir.empty();
+  const fs::path dir = keep ? fs::path(o.stream_dir)
+                            : fs::temp_directory_path() / ("granular-bench-streams-" + std::to_string(::getpid()));
+  fs::create_directories(dir);
+  const std::string start = (dir / "start.h5").string();
+  {
+    Engine engine(chute_w50());
+    run_or_throw(engine, static_cast<std::uint64_t>(50.0 * static_cast<double>(engine.grains())), "chute-w50");
+    engine.write_checkpoint(start);
+  }
+  // Collisions per run: about min_time CPU seconds of the unrecorded engine.
+  std::uint64_t collisions = 0;
+  {
+    Engine probe = Engine::from_checkpoint(start);
+    const Timed t = timed([&] { run_or_throw(probe, 200'000, "chute-w50"); });
+    collisions = static_cast<std::uint64_t>(std::max(2e5, 2e5 * min_time / std::max(t.cpu, 1e-3)));
+    collisions = (collisions / 200'000 + 1) * 200'000;
+  }
+  // The engine driven as granular run drives it: calls of 200 000 collisions.
+  auto drive = [&](Engine& engine) {
+    for (std::uint64_t done = 0; done < collisions; done += 200'000) run_or_throw(engine, 200'000, "chute-w50");
+  };
+  auto baseline = [&] {
+    Engine engine = Engine::from_checkpoint(start);
+    return timed([&] { drive(engine); });
+  };
+
+  struct Result {
+    std::string name;
+    const StreamCase* c;
+    std::uint64_t rows = 0, file_bytes = 0, column_bytes = 0;
+    double record_cpu = 0, record_wall = 0, base_cpu = 0, ratio = 0;
+    std::string auto_mode;
+    double replay_auto = 0, replay_columns = 0, replay_unverified = 0;  // CPU seconds
+    bool has_columns = false, has_unverified = false;
+  };
+  std::vector<Result> results;
+  std::vector<double> all_base;
+  for (const StreamCase& c : stream_cases()) {
+    if (!o.cases.empty() && std::find(o.cases.begin(), o.cases.end(), c.name) == o.cases.end()) continue;
+    Result r;
+    r.name = c.name;
+    r.c = &c;
+    const std::string path = (dir / (c.name + ".h5")).string();
+    std::vector<double> base, rec, wall, ratio;
+    for (int k = 0; k < reps; ++k) {
+      base.push_back(baseline().cpu);
+      Engine engine = Engine::from_checkpoint(start);
+      const Timed t = timed([&] {
+        Recorder recorder(path, engine, c.options);
+        engine.attach(&recorder);
+        drive(engine);
+        recorder.close();
+        r.rows = recorder.rows();
+      });
+      rec.push_back(t.cpu);
+      wall.push_back(t.wall);
+      ratio.push_back(t.cpu > 0 ? base.back() / t.cpu : 0.0);
+    }
+    all_base.insert(all_base.end(), base.begin(), base.end());
+    r.base_cpu = median(base);
+    r.record_cpu = median(rec);
+    r.record_wall = median(wall);
+    r.ratio = median(ratio);
+    StreamReader stream(path);
+    r.file_bytes = stream.info().file_bytes;
+    r.column_bytes = stream.info().event_bytes;
+    auto replay = [&](ReplayOptions ro) {
+      std::vector<double> cpu;
+      ReplayMode mode = ReplayMode::kAuto;
+      for (int k = 0; k < reps; ++k) {
+        SumAll sum;
+        const Timed t = timed([&] { mode = stream.replay({&sum}, ro).mode; });
+        if (sum.events != r.rows) throw std::runtime_error(c.name + ": replay delivered a different number of events");
+        cpu.push_back(t.cpu);
+      }
+      return std::make_pair(median(cpu), mode);
+    };
+    const auto a = replay({});
+    r.replay_auto = a.first;
+    r.auto_mode = replay_mode_name(a.second);
+    if (c.options.profile == StreamProfile::kFull && a.second != ReplayMode::kColumns) {
+      r.replay_columns = replay({.mode = ReplayMode::kColumns}).first;
+      r.has_columns = true;
+    }
+    if (c.options.profile == StreamProfile::kFull && c.options.compression == 0 && c.options.checksum) {
+      r.replay_unverified = replay({.mode = ReplayMode::kColumns, .verify_checksums = false}).first;
+      r.has_unverified = true;
+    }
+    if (!keep) fs::remove(path);
+    results.push_back(r);
+    if (!o.json) std::fprintf(stderr, "bench --streams: %s done\n", c.name.c_str());
+  }
+  if (!keep) fs::remove_all(dir);
+
+  const double base_cpu = median(all_base);
+  const double rows_ref = results.empty() ? 0.0 : static_cast<double>(results.front().rows);
+  auto rate = [](double n, double sec) { return sec > 0 ? n / sec : 0.0; };
+  if (o.json) {
+    nlohmann::json b;
+    b["case"] = "unrecorded";
+    b["collisions"] = collisions;
+    b["events_recordable"] = rows_ref;
+    b["cpu_seconds"] = base_cpu;
+    b["events_per_cpu_second"] = rate(rows_ref, base_cpu);
+    b["repetitions"] = reps;
+    std::printf("%s\n", b.dump().c_str());
+    for (const Result& r : results) {
+      const double n = static_cast<double>(r.rows);
+      nlohmann::json j;
+      j["case"] = r.name;
+      j["profile"] = r.c->options.profile == StreamProfile::kMinimal ? "minimal" : "full";
+      j["precision"] = r.c->options.precision == StreamPrecision::kFloat32 ? "float32" : "float64";
+      j["compression"] = r.c->options.compression;
+      j["checksum"] = r.c->options.checksum;
+      j["events"] = r.rows;
+      j["record_cpu_seconds"] = r.record_cpu;
+      j["record_wall_seconds"] = r.record_wall;
+      j["record_events_per_cpu_second"] = rate(n, r.record_cpu);
+      j["speed_ratio_to_unrecorded"] = r.ratio;
+      j["file_bytes"] = r.file_bytes;
+      j["bytes_per_event"] = rate(static_cast<double>(r.file_bytes), n);
+      j["column_bytes_per_event"] = rate(static_cast<double>(r.column_bytes), n);
+      j["replay_mode"] = r.auto_mode;
+      j["replay_events_per_cpu_second"] = rate(n, r.replay_auto);
+      if (r.has_columns) j["replay_columns_events_per_cpu_second"] = rate(n, r.replay_columns);
+      if (r.has_unverified) j["replay_unverified_events_per_cpu_second"] = rate(n, r.replay_unverified);
+      std::printf("%s\n", j.dump().c_str());
+    }
+    return kExitOk;
+  }
+  std::printf("W = 50 chute, %llu collisions per run (%.0f recordable events); rates per CPU second;\n"
+              "medians of %d runs, each recorded run paired with an unrecorded one\n",
+              static_cast<unsigned long long>(collisions), rows_ref, reps);
+  std::printf("unrecorded: %.4g events/cpu-s\n\n", rate(rows_ref, base_cpu));
+  std::printf("%-24s %12s %7s %9s %9s %-10s %12s %12s %12s\n", "case", "rec ev/cpu-s", "ratio", "B/event",
+              "col B/ev", "replay", "replay ev/s", "columns", "unverified");
+  for (const Result& r : results) {
+    const double n = static_cast<double>(r.rows);
+    std::printf("%-24s %12.4g %7.3f %9.2f %9.2f %-10s %12.4g %12s %12s\n", r.name.c_str(), rate(n, r.record_cpu),
+                r.ratio, rate(static_cast<double>(r.file_bytes), n), rate(static_cast<double>(r.column_bytes), n),
+                r.auto_mode.c_str(), rate(n, r.replay_auto),
+                r.has_columns ? format("%.4g", rate(n, r.replay_columns)).c_str() : "-",
+                r.has_unverified ? format("%.4g", rate(n, r.replay_unverified)).c_str() : "-");
+  }
+  return kExitOk;
+}
+
 constexpr const char* kHeader = "%-34s %8s %7s %12s %7s %13s %13s %6s\n";
 constexpr const char* kRow = "%-34s %8zu %7.4f %12llu %7.2f %13.4g %13.4g %6s\n";
 
@@ -185,10 +409,29 @@ CLI::App* add_bench_command(CLI::App& app, BenchOptions& o) {
       ->type_name("SECONDS")
       ->check(CLI::PositiveNumber);
   cmd->add_flag("--list", o.list, "Print the case names and exit");
+  cmd->add_flag("--streams", o.streams,
+                "Event streams instead: recording cost and bytes per event for each profile, precision and\n"
+                "compression, and replay speed (W = 50 chute; --case selects stream cases)");
+  cmd->add_option("--stream-dir", o.stream_dir, "With --streams: keep the streams in DIR (default: a temporary directory, removed)")
+      ->type_name("DIR");
   return cmd;
 }
 
 int bench_command(const BenchOptions& o) {
+  if (o.streams) {
+    if (o.list) {
+      for (const StreamCase& c : stream_cases()) std::printf("%s\n", c.name.c_str());
+      return kExitOk;
+    }
+    for (const std::string& name : o.cases) {
+      const auto all = stream_cases();
+      if (std::none_of(all.begin(), all.end(), [&](const StreamCase& c) { return c.name == name; })) {
+        throw UsageError("--case " + name + ": no such stream case (granular bench --streams --list shows them)");
+      }
+    }
+    return bench_streams(o);
+  }
+  if (!o.stream_dir.empty()) throw UsageError("--stream-dir needs --streams");
   const std::vector<Case> cases = all_cases();
   if (o.list) {
     std::set<std::string> listed;

@@ -21,6 +21,8 @@
 #include "commands.hpp"
 #include "granular/engine.hpp"
 #include "granular/scene.hpp"
+#include "granular/estimators/estimators.hpp"
+#include "granular/stream.hpp"
 #include "granular/version.hpp"
 
 namespace granular::cli {
@@ -211,6 +213,56 @@ CLI::App* add_run_command(CLI::App& app, RunOptions& o) {
       ->type_name("FILE")
       ->check(CLI::Validator(CLI::ExistingFile).description(""));
   cmd->add_flag("--quiet,-q", o.quiet, "No progress line on stderr");
+  // The event stream (docs/format.md).
+  const char* group = "Event stream (of the measured part; docs/format.md)";
+  cmd->add_option("--record", o.record, "Record every event of the measured part to FILE (HDF5 event stream)")
+      ->type_name("FILE")
+      ->group(group);
+  cmd->add_option("--profile", o.profile,
+                  "Columns to record: full (every column) or minimal (time, kind, i, j, outcome; replay re-simulates the rest)")
+      ->type_name("NAME")
+      ->check(CLI::IsMember({"full", "minimal"}))
+      ->group(group);
+  cmd->add_option("--columns", o.columns, "Columns recorded on top of the profile's, e.g. r1,v1_after,q")
+      ->type_name("NAME,...")
+      ->delimiter(',')
+      ->check(CLI::IsMember(granular::stream_columns()))
+      ->group(group);
+  cmd->add_option("--precision", o.precision, "Precision of the position/velocity/... columns (time stays float64)")
+      ->type_name("float64|float32")
+      ->check(CLI::IsMember({"float64", "float32"}))
+      ->group(group);
+  cmd->add_option("--flush-every", o.flush_every,
+                  "Events between flushes to disk (a killed run keeps every event up to its last flush); 0: at the end only")
+      ->type_name("COUNT")
+      ->check(count_validator())
+      ->group(group);
+  cmd->add_option("--compression", o.compression,
+                  "Deflate level 0-9 of the time and real columns (default 0: none; integer columns are always bit-packed)")
+      ->type_name("LEVEL")
+      ->check(CLI::Range(0, 9))
+      ->group(group);
+  cmd->add_flag("--no-checksum", o.no_checksum, "No Fletcher-32 checksums on the columns that are not deflated")->group(group);
+  cmd->add_option("--keyframe-every", o.keyframe_every,
+                  "Events between stored engine states (replay starts from the nearest); 0: the initial state only")
+      ->type_name("COUNT")
+      ->check(count_validator())
+      ->group(group);
+  // Estimators run online on the measured part (docs/estimators.md).
+  const char* est = "Estimators (online, on the measured part; docs/estimators.md)";
+  cmd->add_option("--estimators,-e", o.estimators,
+                  "Run these estimators (comma-separated; granular estimate --list names them) and write --out")
+      ->type_name("NAME,...")
+      ->group(est);
+  cmd->add_option("--out,-o", o.out, "Results file of --estimators (HDF5, docs/format.md)")->type_name("FILE")->group(est);
+  cmd->add_option("--set", o.set, "Estimator option KEY=VALUE, e.g. cells=25,150 window=5 slices=100 (repeatable)")
+      ->type_name("KEY=VALUE")
+      ->group(est);
+  cmd->add_option("--sample-interval", o.sample_interval,
+                  "Schedule a sample of every grain every DT of simulated time (for estimators that use samples)")
+      ->type_name("DT")
+      ->check(CLI::NonNegativeNumber)
+      ->group(est);
   return cmd;
 }
 
@@ -231,6 +283,24 @@ int run_command(const RunOptions& o) {
   const std::uint64_t transient = parse_count(o.transient, "--transient");
   check_writable(o.summary, "--summary");
   check_writable(o.checkpoint, "--checkpoint");
+  check_writable(o.record, "--record");
+  check_writable(o.out, "--out");
+  if (!o.estimators.empty() && o.out.empty()) throw UsageError("--estimators needs --out FILE (where the results go)");
+  if (o.estimators.empty() && (!o.out.empty() || !o.set.empty())) {
+    throw UsageError(std::string(o.out.empty() ? "--set" : "--out") + " needs --estimators NAME,...");
+  }
+  for (const char* option : {"--profile", "--columns", "--precision", "--flush-every", "--compression", "--no-checksum",
+                             "--keyframe-every"}) {
+    if (o.record.empty() && o.command->count(option) > 0) throw UsageError(std::string(option) + " needs --record FILE");
+  }
+  RecorderOptions record_options;
+  record_options.profile = o.profile == "minimal" ? StreamProfile::kMinimal : StreamProfile::kFull;
+  record_options.columns = o.columns;
+  record_options.precision = o.precision == "float32" ? StreamPrecision::kFloat32 : StreamPrecision::kFloat64;
+  record_options.flush_every = parse_count(o.flush_every, "--flush-every");
+  record_options.compression = o.compression;
+  record_options.checksum = !o.no_checksum;
+  record_options.keyframe_every = parse_count(o.keyframe_every, "--keyframe-every");
 
   std::optional<Scene> scene;
   if (!o.scene.empty()) {
@@ -253,6 +323,21 @@ int run_command(const RunOptions& o) {
     progress.start("transient", transient, kInf);
     warm = run_phase(engine, transient, kInf, progress);
   }
+  // The stream records the measured part: the recorder stores the state the
+  // engine is in now and every event from here on.
+  std::optional<Recorder> recorder;
+  if (!o.record.empty()) {
+    recorder.emplace(o.record, engine, record_options);
+    engine.attach(&*recorder);
+  }
+  // Estimators observe the measured part only (built before it starts, so a
+  // bad name or option is refused before any time is spent).
+  std::unique_ptr<estimators::EstimatorSet> estimator_set;
+  if (!o.estimators.empty()) {
+    estimator_set = make_estimator_set(engine.scene(), o.estimators, o.set);
+    engine.attach(estimator_set.get());
+  }
+  if (o.sample_interval > 0.0) engine.set_sample_interval(o.sample_interval);
   Phase run;
   if (warm.reason == StopReason::kCollapse) {
     run = warm;  // nothing measured
@@ -262,6 +347,13 @@ int run_command(const RunOptions& o) {
   } else {
     progress.start("run", collisions, duration);
     run = run_phase(engine, collisions, duration, progress);
+  }
+  std::uint64_t recorded = 0, record_bytes = 0;
+  if (recorder) {
+    recorder->close();
+    recorded = recorder->rows();
+    std::error_code ec;
+    record_bytes = std::filesystem::file_size(o.record, ec);
   }
   const bool collapsed = run.reason == StopReason::kCollapse;
   if (collapsed) {
@@ -322,6 +414,16 @@ int run_command(const RunOptions& o) {
   const std::string hash = format("%016llx", static_cast<unsigned long long>(engine.state_hash()));
   j["state_hash"] = hash;
   if (!o.checkpoint.empty()) j["checkpoint"] = o.checkpoint;
+  if (estimator_set) {
+    j["estimators"] = o.estimators;
+    j["results"] = o.out;
+  }
+  if (recorder) {
+    j["record"] = o.record;
+    j["record_events"] = recorded;
+    j["record_bytes"] = record_bytes;
+    j["record_columns"] = recorder->columns();
+  }
 
   const auto line = [](const char* key, const std::string& value) {
     std::printf("%-27s %s\n", (std::string(key) + ":").c_str(), value.c_str());
@@ -358,9 +460,26 @@ int run_command(const RunOptions& o) {
                                  : std::string("-"));
   line("state hash", hash);
   if (!o.checkpoint.empty()) line("checkpoint", o.checkpoint);
+  if (estimator_set) line("results", o.out + " (" + o.estimators + ")");
+  if (recorder) {
+    line("record", format("%s (%llu events, %.1f bytes/event)", o.record.c_str(), static_cast<unsigned long long>(recorded),
+                          recorded > 0 ? static_cast<double>(record_bytes) / static_cast<double>(recorded) : 0.0));
+  }
   std::fflush(stdout);
 
   if (!o.checkpoint.empty()) engine.write_checkpoint(o.checkpoint);
+  if (estimator_set) {
+    write_estimator_results(o.out, *estimator_set,
+                            {{"tool", "granular run"},
+                             {"scene", scene_label},
+                             {"seed", std::to_string(used.seed)},
+                             {"transient_collisions", std::to_string(warm.collisions())},
+                             {"collisions", std::to_string(run.collisions())},
+                             {"time_start", estimators::format_number(run.time_start)},
+                             {"time_end", estimators::format_number(run.time_end)},
+                             {"stop_reason", reason_name(run.reason)},
+                             {"estimators", o.estimators}});
+  }
   if (!o.summary.empty()) {
     std::ofstream out(o.summary);
     out << j.dump(2) << '\n';

@@ -15,9 +15,21 @@
 #include <cstdio>
 #include <ctime>
 #include <limits>
+#include <map>
+#include <memory>
 #include <stdexcept>
 #include <string>
 #include <vector>
+
+#include "granular/observer.hpp"
+#include "granular/stream.hpp"
+
+namespace granular {
+struct Scene;
+namespace estimators {
+class EstimatorSet;
+}
+}  // namespace granular
 
 namespace granular::cli {
 
@@ -53,6 +65,20 @@ struct RunOptions {
   std::string checkpoint;      // --checkpoint FILE (HDF5, written at the end)
   std::string resume;          // --resume FILE
   bool quiet = false;          // --quiet: no progress line
+  // Event stream (granular::Recorder, docs/format.md) of the measured part.
+  std::string record;          // --record FILE
+  std::string profile = "full";        // --profile minimal|full
+  std::vector<std::string> columns;    // --columns NAME,... (added to the profile's)
+  std::string precision = "float64";   // --precision float64|float32
+  std::string flush_every = "1e6";     // --flush-every COUNT
+  int compression = 0;                 // --compression LEVEL (deflate of the time and real columns)
+  bool no_checksum = false;            // --no-checksum
+  std::string keyframe_every = "1e6";  // --keyframe-every COUNT
+  // Estimators run online on the measured part (cmd_run.cpp, docs/estimators.md).
+  std::string estimators;          // --estimators NAME,... ("" = none)
+  std::string out;                 // --out FILE (results, HDF5)
+  std::vector<std::string> set;    // --set KEY=VALUE (estimator options)
+  double sample_interval = 0.0;    // --sample-interval DT (0: no samples)
   CLI::App* command = nullptr; // the subcommand (to ask which options were given)
 };
 CLI::App* add_run_command(CLI::App& app, RunOptions& options);
@@ -65,9 +91,76 @@ struct BenchOptions {
   std::vector<std::string> cases;   // --case NAME (repeatable; empty = all)
   double min_time = 0.0;            // --min-time SECONDS (0 = default: 2, quick 0.5)
   bool list = false;                // --list: print the case names and exit
+  bool streams = false;             // --streams: the event-stream benchmark instead
+  std::string stream_dir;           // --stream-dir DIR: where its files go (default: a temporary directory)
 };
 CLI::App* add_bench_command(CLI::App& app, BenchOptions& options);
 int bench_command(const BenchOptions& options);
+
+// --- granular info ---------------------------------------------------------------
+struct InfoOptions {
+  std::string stream;    // FILE
+  bool json = false;     // --json
+  bool no_check = false; // --no-check: skip reading every row
+};
+CLI::App* add_info_command(CLI::App& app, InfoOptions& options);
+int info_command(const InfoOptions& options);
+
+// --- granular replay, and the entry point that runs observers on a stream -----------
+// add_replay_options registers FILE and the range / mode options on any
+// subcommand (granular replay, granular estimate); replay_stream opens the
+// stream, replays it into the observers with a progress line on stderr (when
+// it is a terminal and not quiet) and returns what was replayed. Errors throw
+// granular::StreamError (one line, exit code 1).
+struct ReplayCliOptions {
+  std::string stream;            // FILE
+  std::string from_event, to_event;  // --from-event / --to-event COUNT ("" = not given)
+  double from_time = 0.0, to_time = 0.0;  // --from-time / --to-time T (used when given)
+  std::string mode = "auto";     // --mode auto|columns|resimulate
+  double sample_interval = 0.0;  // --sample-interval DT (0: none)
+  bool up_to_last_valid = false; // --up-to-last-valid
+  bool no_verify = false;        // --no-verify: skip checksum verification
+  bool quiet = false;            // --quiet
+  CLI::App* command = nullptr;
+};
+void add_replay_options(CLI::App* command, ReplayCliOptions& options);
+granular::ReplayResult replay_stream(const ReplayCliOptions& options, const std::vector<granular::Observer*>& observers,
+                                     const std::string& label);
+
+struct ReplayCommandOptions {
+  ReplayCliOptions replay;
+  std::string summary;  // --summary FILE (JSON)
+};
+CLI::App* add_replay_command(CLI::App& app, ReplayCommandOptions& options);
+int replay_command(const ReplayCommandOptions& options);
+
+// --- granular estimate, granular merge (cmd_estimate.cpp, cmd_merge.cpp) ------------
+struct EstimateOptions {
+  ReplayCliOptions replay;         // FILE and the range / mode / sample options
+  std::string estimators;          // --estimators NAME,... (default: every registered one)
+  std::string out;                 // --out FILE
+  std::vector<std::string> set;    // --set KEY=VALUE
+  bool list = false;               // --list: name every estimator and exit
+};
+CLI::App* add_estimate_command(CLI::App& app, EstimateOptions& options);
+int estimate_command(const EstimateOptions& options);
+
+// Shared by run and estimate: the estimators named in `list` (comma
+// separated) built for `scene` with the --set KEY=VALUE options, in one set;
+// results written to `out` with what the tool knows about the run. Bad names
+// or options throw UsageError.
+std::unique_ptr<granular::estimators::EstimatorSet> make_estimator_set(const granular::Scene& scene,
+                                                                       const std::string& list,
+                                                                       const std::vector<std::string>& set);
+void write_estimator_results(const std::string& out, const granular::estimators::EstimatorSet& set,
+                             const std::map<std::string, std::string>& run);
+
+struct MergeOptions {
+  std::vector<std::string> inputs;  // FILE FILE ...
+  std::string out;                  // --out FILE
+};
+CLI::App* add_merge_command(CLI::App& app, MergeOptions& options);
+int merge_command(const MergeOptions& options);
 
 // --- helpers -------------------------------------------------------------------
 

@@ -67,12 +67,24 @@ int main(int argc, char** argv) {
 
   granular::cli::RunOptions run_options;
   granular::cli::BenchOptions bench_options;
+  granular::cli::InfoOptions info_options;
+  granular::cli::ReplayCommandOptions replay_options;
+  granular::cli::EstimateOptions estimate_options;
+  granular::cli::MergeOptions merge_options;
   // The subcommands, in the order of `granular --help`.
   const std::vector<std::pair<CLI::App*, std::function<int()>>> commands = {
       {granular::cli::add_run_command(app, run_options),
        [&] { return granular::cli::run_command(run_options); }},
       {granular::cli::add_bench_command(app, bench_options),
        [&] { return granular::cli::bench_command(bench_options); }},
+      {granular::cli::add_info_command(app, info_options),
+       [&] { return granular::cli::info_command(info_options); }},
+      {granular::cli::add_replay_command(app, replay_options),
+       [&] { return granular::cli::replay_command(replay_options); }},
+      {granular::cli::add_estimate_command(app, estimate_options),
+       [&] { return granular::cli::estimate_command(estimate_options); }},
+      {granular::cli::add_merge_command(app, merge_options),
+       [&] { return granular::cli::merge_command(merge_options); }},
   };
 
   try {

@@ -83,6 +83,7 @@ struct Snapshot {
 };
 
 class EngineCore;  // the scene-specialised implementation (private)
+namespace detail { struct EngineAccess; }  // private access for checkpoints and event streams
 
 class Engine {
  public:
@@ -125,6 +126,7 @@ class Engine {
   static Engine from_checkpoint(const std::string& path);
 
  private:
+  friend struct detail::EngineAccess;
   explicit Engine(std::unique_ptr<EngineCore> core);
   std::unique_ptr<EngineCore> core_;
 };

@@ -1,0 +1,34 @@
+#include "granular/estimators/event_log.hpp"
+
+namespace granular::estimators {
+
+void EventLog::on_attach(const Scene& scene, const Sample& s) {
+  scene_ = scene;
+  state_.time = s.time;
+  state_.collisions = s.collisions;
+  state_.r.assign(s.r.begin(), s.r.end());
+  state_.v.assign(s.v.begin(), s.v.end());
+  state_.radius.assign(s.radius.begin(), s.radius.end());
+  state_.mass.assign(s.mass.begin(), s.mass.end());
+  events_.clear();
+}
+
+void EventLog::replay(Observer& o) const {
+  const std::uint32_t w = o.wants();
+  o.on_attach(scene_, state_.view());
+  for (const Event& e : events_) {
+    if (const auto* p = std::get_if<PairCollision>(&e)) {
+      if (w & kPairEvents) o.on_pair(*p);
+    } else if (const auto* wc = std::get_if<WallCollision>(&e)) {
+      if (w & kWallEvents) o.on_wall(*wc);
+    } else if (const auto* s = std::get_if<SieveEvent>(&e)) {
+      if (w & kSieveEvents) o.on_sieve(*s);
+    } else if (const auto* in = std::get_if<Injection>(&e)) {
+      if (w & kInjectionEvents) o.on_injection(*in);
+    } else {
+      o.on_run_end(std::get<RunEnd>(e).time);
+    }
+  }
+}
+
+}  // namespace granular::estimators

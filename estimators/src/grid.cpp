@@ -1,0 +1,193 @@
+// Common configuration: parsing and validation with messages that name the
+// estimator, the key, the value and the constraint.
+#include "granular/estimators/grid.hpp"
+
+#include <cmath>
+#include <cstdio>
+#include <sstream>
+
+namespace granular::estimators {
+namespace {
+
+[[noreturn]] void refuse(std::string_view estimator, const std::string& key, const std::string& value,
+                         const std::string& rule) {
+  throw ConfigError(std::string(estimator) + ": " + key + " = " + value + ": " + rule);
+}
+
+}  // namespace
+
+std::string format_number(double v) {
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "%.17g", v);
+  return buf;
+}
+
+double parse_number(std::string_view estimator, const std::string& key, const std::string& value) {
+  std::size_t used = 0;
+  double v = 0.0;
+  try {
+    v = std::stod(value, &used);
+  } catch (const std::exception&) {
+    refuse(estimator, key, value, "must be a number");
+  }
+  if (used != value.size() || !std::isfinite(v)) refuse(estimator, key, value, "must be a finite number");
+  return v;
+}
+
+std::vector<double> parse_numbers(std::string_view estimator, const std::string& key, const std::string& value) {
+  std::vector<double> out;
+  // 'x' separates "25x150" but is not a separator inside numbers like "1e3".
+  std::string cleaned = value;
+  for (char& c : cleaned) {
+    if (c == 'x' || c == 'X') c = ',';
+  }
+  std::string cur;
+  for (char c : cleaned + ",") {
+    if (c == ',' || c == ' ' || c == ';' || c == '[' || c == ']') {
+      if (!cur.empty()) out.push_back(parse_number(estimator, key, cur));
+      cur.clear();
+    } else {
+      cur += c;
+    }
+  }
+  return out;
+}
+
+CommonConfig parse_common(std::string_view estimator, const Scene& scene, Options& options) {
+  CommonConfig c;
+  const double half = 0.5 * scene.width;
+  c.grid.x0 = -half;
+  c.grid.x1 = half;
+  c.grid.y0 = 0.0;
+  c.grid.y1 = scene.height;
+  if (auto it = options.find("region"); it != options.end()) {
+    const std::vector<double> r = parse_numbers(estimator, "region", it->second);
+    if (r.size() != 4) refuse(estimator, "region", it->second, "must be four numbers x0,x1,y0,y1");
+    if (!(r[0] < r[1]) || !(r[2] < r[3])) {
+      refuse(estimator, "region", it->second, "must have x0 < x1 and y0 < y1");
+    }
+    c.grid.x0 = r[0];
+    c.grid.x1 = r[1];
+    c.grid.y0 = r[2];
+    c.grid.y1 = r[3];
+    options.erase(it);
+  }
+  const double w = c.grid.x1 - c.grid.x0, h = c.grid.y1 - c.grid.y0;
+  c.grid.nx = std::max(1, static_cast<int>(std::lround(w / 2.0)));
+  c.grid.ny = std::max(1, static_cast<int>(std::lround(h / 2.0)));
+  if (auto it = options.find("cells"); it != options.end()) {
+    const std::vector<double> n = parse_numbers(estimator, "cells", it->second);
+    if (n.size() != 2) refuse(estimator, "cells", it->second, "must be two counts nx,ny");
+    for (double v : n) {
+      if (!(v >= 1.0) || v != std::floor(v) || v > 1e6) {
+        refuse(estimator, "cells", it->second, "counts must be integers >= 1 (and <= 1e6)");
+      }
+    }
+    c.grid.nx = static_cast<int>(n[0]);
+    c.grid.ny = static_cast<int>(n[1]);
+    options.erase(it);
+  }
+  if (static_cast<double>(c.grid.nx) * c.grid.ny > 5e7) {
+    refuse(estimator, "cells", std::to_string(c.grid.nx) + "," + std::to_string(c.grid.ny),
+           "more than 5e7 cells");
+  }
+  if (scene.domain == DomainKind::kPeriodic) {
+    const double tol = 1e-9 * std::max(scene.width, scene.height);
+    const bool whole = std::abs(c.grid.x0 + half) <= tol && std::abs(c.grid.x1 - half) <= tol &&
+                       std::abs(c.grid.y0) <= tol && std::abs(c.grid.y1 - scene.height) <= tol;
+    if (!whole) {
+      refuse(estimator, "region",
+             format_number(c.grid.x0) + "," + format_number(c.grid.x1) + "," + format_number(c.grid.y0) + "," +
+                 format_number(c.grid.y1),
+             "in a periodic domain the region must be the whole box " + format_number(-half) + "," +
+                 format_number(half) + ",0," + format_number(scene.height));
+    }
+    c.grid.x0 = -half;
+    c.grid.x1 = half;
+    c.grid.y0 = 0.0;
+    c.grid.y1 = scene.height;
+    c.grid.periodic_x = c.grid.periodic_y = true;
+  }
+  if (auto it = options.find("window"); it != options.end()) {
+    c.window = parse_number(estimator, "window", it->second);
+    if (!(c.window > 0.0)) refuse(estimator, "window", it->second, "must be > 0 (simulated time units)");
+    options.erase(it);
+  }
+  if (auto it = options.find("t0"); it != options.end()) {
+    c.t0 = parse_number(estimator, "t0", it->second);
+    options.erase(it);
+  }
+  if (auto it = options.find("slices"); it != options.end()) {
+    c.slices = parse_numbers(estimator, "slices", it->second);
+    for (double y : c.slices) {
+      if (!(y >= c.grid.y0 && y <= c.grid.y1)) {
+        refuse(estimator, "slices", it->second,
+               "every height must lie in the region's y range [" + format_number(c.grid.y0) + ", " +
+                   format_number(c.grid.y1) + "]");
+      }
+    }
+    options.erase(it);
+  }
+  if (auto it = options.find("slice_width"); it != options.end()) {
+    c.slice_width = parse_number(estimator, "slice_width", it->second);
+    if (!(c.slice_width >= 0.0)) refuse(estimator, "slice_width", it->second, "must be >= 0 (length)");
+    options.erase(it);
+  }
+  return c;
+}
+
+Options to_options(const CommonConfig& c) {
+  Options o;
+  o["region"] = format_number(c.grid.x0) + "," + format_number(c.grid.x1) + "," + format_number(c.grid.y0) + "," +
+                format_number(c.grid.y1);
+  o["cells"] = std::to_string(c.grid.nx) + "," + std::to_string(c.grid.ny);
+  o["window"] = format_number(c.window);
+  o["t0"] = format_number(c.t0);
+  std::string s;
+  for (double y : c.slices) {
+      if (!s.empty()) s += ",";
+      s += format_number(y);
+    }
+  o["slices"] = s;
+  o["slice_width"] = format_number(c.slice_width);
+  return o;
+}
+
+Options options_for(std::string_view estimator, const Options& all) {
+  Options out;
+  for (const auto& [key, value] : all) {
+    const auto dot = key.find('.');
+    if (dot == std::string::npos) {
+      out.emplace(key, value);
+    } else if (std::string_view(key).substr(0, dot) == estimator) {
+      out[key.substr(dot + 1)] = value;  // a prefixed key overrides the plain one
+    }
+  }
+  return out;
+}
+
+void refuse_unknown(std::string_view estimator, const Options& options, const std::vector<std::string>& known) {
+  if (options.empty()) return;
+  std::string list;
+  for (const std::string& k : known) {
+      if (!list.empty()) list += ", ";
+      list += k;
+    }
+  const auto& [key, value] = *options.begin();
+  throw ConfigError(std::string(estimator) + ": " + key + " = " + value + ": unknown option (known: " + list + ")");
+}
+
+std::string scene_key(const Scene& s) {
+  std::ostringstream os;
+  os.precision(17);
+  os << "domain=" << static_cast<int>(s.domain) << " width=" << s.width << " height=" << s.height
+     << " gravity=" << s.gravity.x << "," << s.gravity.y << " grains=" << s.grains << " eps_d=" << s.eps_d
+     << " delta_cut=" << s.delta_cut << " mass=" << s.mass << " mu=" << s.mu << " mu_wall=" << s.mu_wall
+     << " collapse_model=" << static_cast<int>(s.collapse_model) << " tc=" << s.tc
+     << " v_threshold=" << s.v_threshold << " sieve=" << s.sieve << " p=" << s.p
+     << " inject_height=" << s.inject_height << " inject_velocity=" << s.inject_velocity.x << ","
+     << s.inject_velocity.y;
+  return os.str();
+}
+
+}  // namespace granular::estimators

@@ -1,0 +1,595 @@
+// The kinematics layer: see kinematics.hpp (private) and
+// granular/estimators/kinematics.hpp (what the pieces mean).
+//
+// Exactness. Between two of its events a grain moves on
+// r(s) = r0 + v0 s + g s^2 / 2. Each coordinate is monotone on at most two
+// pieces (split at the apex s* = -v/g), so the grid lines it meets are those
+// between the cell it starts in and the cell of the piece's end; each crossing
+// time solves one quadratic (cancellation-free root, clamped to the piece).
+// The cell a grain is in is *tracked*: it changes only by the crossings
+// delivered, so the content of a cell, the flux through its faces and the
+// impulses delivered in it are consistent by construction (momentum and energy
+// balance per cell hold to rounding). The engine's positions are adopted at
+// each event when they fall in the tracked cell (they always do, except within
+// rounding of a face).
+#include "kinematics.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <stdexcept>
+
+namespace granular::estimators {
+namespace {
+
+std::int32_t floor_div(std::int32_t a, std::int32_t n) {
+  std::int32_t q = a / n;
+  if ((a % n != 0) && ((a < 0) != (n < 0))) --q;
+  return q;
+}
+
+std::int32_t wrap(std::int32_t a, std::int32_t n) { return a - floor_div(a, n) * n; }
+
+// Whether the apex s* = -v/g of p(s) = p0 + v s + g s^2/2 lies in (0, S).
+inline bool apex_inside(double v, double g, double S) {
+  return g != 0.0 && ((v > 0.0) != (g > 0.0)) && v != 0.0 && std::abs(v) < std::abs(g) * S;
+}
+
+// floor(z) as an integer, z clamped to +-2e9 (the same value as std::floor
+// for every z in range, without the libm call).
+inline std::int32_t ifloor(double z) {
+  z = std::clamp(z, -2.0e9, 2.0e9);
+  const auto i = static_cast<std::int32_t>(z);
+  return i - (static_cast<double>(i) > z ? 1 : 0);
+}
+
+// A piece with its exact moments: v(s) = v + g s on [0, dt].
+[[gnu::always_inline]] inline FlightPiece make_piece(double t, double dt, Vec2 r, Vec2 v, std::int32_t cell, Vec2 g) {
+  const double d2 = 0.5 * dt * dt, d3 = dt * dt * dt / 3.0;
+  FlightPiece p;
+  p.t = t;
+  p.dt = dt;
+  p.r = r;
+  p.v = v;
+  p.cell = cell;
+  p.iv = {v.x * dt + g.x * d2, v.y * dt + g.y * d2};
+  p.ixx = v.x * v.x * dt + 2.0 * v.x * g.x * d2 + g.x * g.x * d3;
+  p.ixy = v.x * v.y * dt + (v.x * g.y + g.x * v.y) * d2 + g.x * g.y * d3;
+  p.iyy = v.y * v.y * dt + 2.0 * v.y * g.y * d2 + g.y * g.y * d3;
+  return p;
+}
+
+}  // namespace
+
+Kinematics::Kinematics(const Scene& scene, const CommonConfig& config)
+    : scene_(scene),
+      config_(config),
+      grid_(config.grid),
+      hx_(config.grid.hx()),
+      hy_(config.grid.hy()),
+      g_(scene.gravity),
+      ax_(static_cast<unsigned>(config.grid.nx), config.grid.x0, config.grid.x1),
+      ay_(static_cast<unsigned>(config.grid.ny), config.grid.y0, config.grid.y1),
+      cx_(static_cast<unsigned>(config.grid.nx), config.grid.x0, config.grid.x1),
+      cy_(static_cast<unsigned>(config.grid.ny), config.grid.y0, config.grid.y1) {
+  mass_ = scene.mass;  // every grain has the scene's mass (Scene::mass)
+  inv_hx_ = 1.0 / hx_;
+  inv_hy_ = 1.0 / hy_;
+}
+
+bool Kinematics::matches(const CommonConfig& c) const {
+  return c.grid == grid_ && c.window == config_.window && c.t0 == config_.t0;
+}
+
+void Kinematics::add(Estimator* m) {
+  if (active_) throw std::logic_error("Kinematics::add: already attached");
+  members_.push_back(m);
+  const std::uint32_t n = m->needs();
+  needs_ |= n;
+  if (n & kNeedFlights) flight_members_.push_back(m);
+  if (n & kNeedBranches) branch_members_.push_back(m);
+  if (n & kNeedPoints) point_members_.push_back(m);
+  track_ = (needs_ & kNeedFlights) != 0;
+  m->feeder_ = this;
+}
+
+std::uint32_t Kinematics::wants() const {
+  std::uint32_t w = 0;
+  if (needs_ & (kNeedFlights | kNeedBranches)) w |= kPairEvents;
+  if (needs_ & (kNeedFlights | kNeedPoints)) w |= kWallEvents | kSieveEvents | kInjectionEvents;
+  return w;
+}
+
+// --- geometry -------------------------------------------------------------------
+
+std::int32_t Kinematics::index_x(double x) const {
+  return grid_.periodic_x ? static_cast<std::int32_t>(cx_.index(x)) : static_cast<std::int32_t>(ax_.index(x));
+}
+std::int32_t Kinematics::index_y(double y) const {
+  return grid_.periodic_y ? static_cast<std::int32_t>(cy_.index(y)) : static_cast<std::int32_t>(ay_.index(y));
+}
+
+std::int32_t Kinematics::flat_xface(std::int32_t line, std::int32_t iy) const {
+  if (grid_.periodic_x) line = wrap(line, grid_.nx);
+  if (grid_.periodic_y) iy = wrap(iy, grid_.ny);
+  if (line < 0 || line > grid_.nx || iy < 0 || iy >= grid_.ny) return -1;
+  return grid_.xface(line, iy);
+}
+
+std::int32_t Kinematics::flat_yface(std::int32_t ix, std::int32_t line) const {
+  if (grid_.periodic_x) ix = wrap(ix, grid_.nx);
+  if (grid_.periodic_y) line = wrap(line, grid_.ny);
+  if (ix < 0 || ix >= grid_.nx || line < 0 || line > grid_.ny) return -1;
+  return grid_.yface(ix, line);
+}
+
+// Grid lines met by p(s) = p0 + v s + g s^2 / 2 for s in [s_lo, s_hi], starting
+// in cell idx; appended to `out` in order of s.
+void Kinematics::axis_crossings(double p0, double v, double g, double s_lo, double s_hi, std::int32_t idx,
+                                double origin, double h, double inv_h, std::vector<Cross>& out) const {
+  const auto pos = [&](double s) { return p0 + (v + 0.5 * g * s) * s; };
+  const auto solve = [&](double level, double lo, double hi) {
+    // 0.5 g s^2 + v s + c = 0, the root in [lo, hi] (exactly one exists there).
+    const double c = p0 - level;
+    double s;
+    if (g == 0.0) {
+      s = -c / v;
+    } else {
+      const double disc = std::max(v * v - 2.0 * g * c, 0.0);
+      const double q = -0.5 * (v + std::copysign(std::sqrt(disc), v));
+      if (q == 0.0) {
+        s = lo;
+      } else {
+        const double r1 = 2.0 * q / g, r2 = c / q;
+        const auto dist = [&](double r) { return r < lo ? lo - r : (r > hi ? r - hi : 0.0); };
+        s = dist(r1) <= dist(r2) ? r1 : r2;
+      }
+    }
+    return std::clamp(s, lo, hi);
+  };
+  const auto monotone = [&](double lo, double hi) {
+    const double p_lo = pos(lo), p_hi = pos(hi);
+    const std::int32_t i_end = ifloor((p_hi - origin) * inv_h);
+    if (p_hi > p_lo) {
+      for (std::int32_t line = idx + 1; line <= i_end; ++line) {
+        out.push_back({solve(origin + line * h, lo, hi), line, 1});
+      }
+      idx = std::max(idx, i_end);
+    } else if (p_hi < p_lo) {
+      for (std::int32_t line = idx; line > i_end; --line) {
+        out.push_back({solve(origin + line * h, lo, hi), line, -1});
+      }
+      idx = std::min(idx, i_end);
+    }
+  };
+  if (g != 0.0) {
+    const double apex = -v / g;
+    if (apex > s_lo && apex < s_hi) {
+      monotone(s_lo, apex);
+      monotone(apex, s_hi);
+      return;
+    }
+  }
+  monotone(s_lo, s_hi);
+}
+
+template <class Sink>
+void Kinematics::walk(const Track& g, std::uint32_t id, double t_end, Track& end, Sink&& sink) const {
+  end = g;
+  const double S = t_end - g.t;
+  if (!(S > 0.0)) return;
+  const double xe = g.x + (g.vx + 0.5 * g_.x * S) * S;
+  const double ye = g.y + (g.vy + 0.5 * g_.y * S) * S;
+  // The common case: the flight stays in one window and one cell. The test
+  // computes exactly the cell indices the general walk below would (at the
+  // end, and at the apex of each coordinate's parabola inside the flight), so
+  // both paths give the same result.
+  if (g.t >= win_lo_ && t_end < win_hi_) {
+    bool stays = ifloor((xe - grid_.x0) * inv_hx_) == g.ix && ifloor((ye - grid_.y0) * inv_hy_) == g.iy;
+    if (stays && apex_inside(g.vx, g_.x, S)) {
+      const double apex = -g.vx / g_.x;
+      if (apex > 0.0 && apex < S) stays = ifloor((g.x + (g.vx + 0.5 * g_.x * apex) * apex - grid_.x0) * inv_hx_) == g.ix;
+    }
+    if (stays && apex_inside(g.vy, g_.y, S)) {
+      const double apex = -g.vy / g_.y;
+      if (apex > 0.0 && apex < S) stays = ifloor((g.y + (g.vy + 0.5 * g_.y * apex) * apex - grid_.y0) * inv_hy_) == g.iy;
+    }
+    if (stays) {
+      const std::int32_t c = flat_cell(g.ix, g.iy);
+      if (c >= 0) {
+        one_piece_[0] = make_piece(g.t, S, {g.x, g.y}, {g.vx, g.vy}, c, g_);
+        Flight f;
+        f.id = id;
+        f.mass = mass_;
+        f.radius = g.r;
+        f.g = g_;
+        f.window = win_k_;
+        f.pieces = std::span<const FlightPiece>(one_piece_, 1);
+        sink(f);
+      }
+      end.t = t_end;
+      end.x = xe;
+      end.y = ye;
+      end.vx = g.vx + g_.x * S;
+      end.vy = g.vy + g_.y * S;
+      return;
+    }
+  }
+  std::int32_t ix = g.ix, iy = g.iy;
+  const double w = config_.window, t0 = config_.t0;
+  std::int64_t k = window_of(g.t, t0, w);
+  double s_a = 0.0;
+  for (;;) {
+    const double edge = t0 + static_cast<double>(k + 1) * w;
+    const bool last = edge >= t_end;
+    const double s_b = last ? S : edge - g.t;
+    if (s_b > s_a) {
+      xs_.clear();
+      ys_.clear();
+      axis_crossings(g.x, g.vx, g_.x, s_a, s_b, ix, grid_.x0, hx_, inv_hx_, xs_);
+      axis_crossings(g.y, g.vy, g_.y, s_a, s_b, iy, grid_.y0, hy_, inv_hy_, ys_);
+      pieces_.clear();
+      crossings_.clear();
+      double s_prev = s_a;
+      const auto piece = [&](double s0, double s1) {
+        if (!(s1 > s0)) return;
+        const std::int32_t c = flat_cell(ix, iy);
+        if (c < 0) return;
+        // The position along the flight, brought into the box in a periodic
+        // grid (consistent with the cell).
+        double px = g.x + (g.vx + 0.5 * g_.x * s0) * s0, py = g.y + (g.vy + 0.5 * g_.y * s0) * s0;
+        if (grid_.periodic_x) px -= floor_div(ix, grid_.nx) * (grid_.x1 - grid_.x0);
+        if (grid_.periodic_y) py -= floor_div(iy, grid_.ny) * (grid_.y1 - grid_.y0);
+        pieces_.push_back(make_piece(g.t + s0, s1 - s0, {px, py}, {g.vx + g_.x * s0, g.vy + g_.y * s0}, c, g_));
+      };
+      std::size_t a = 0, b = 0;
+      while (a < xs_.size() || b < ys_.size()) {
+        const bool take_x = b >= ys_.size() || (a < xs_.size() && xs_[a].s <= ys_[b].s);
+        const Cross& c = take_x ? xs_[a++] : ys_[b++];
+        const double s = std::max(c.s, s_prev);
+        piece(s_prev, s);
+        const std::int32_t f = take_x ? flat_xface(c.line, iy) : flat_yface(ix, c.line);
+        if (f >= 0) {
+          crossings_.push_back({g.t + s, {g.vx + g_.x * s, g.vy + g_.y * s}, f, take_x ? Axis::kX : Axis::kY, c.dir});
+        }
+        if (take_x) {
+          ix += c.dir;
+        } else {
+          iy += c.dir;
+        }
+        s_prev = s;
+      }
+      piece(s_prev, s_b);
+      if (!pieces_.empty() || !crossings_.empty()) {
+        Flight f;
+        f.id = id;
+        f.mass = mass_;
+        f.radius = g.r;
+        f.g = g_;
+        f.window = k;
+        f.pieces = pieces_;
+        f.crossings = crossings_;
+        sink(f);
+      }
+      s_a = s_b;
+    }
+    if (last) break;
+    ++k;
+  }
+  end.t = t_end;
+  end.x = xe;
+  end.y = ye;
+  end.vx = g.vx + g_.x * S;
+  end.vy = g.vy + g_.y * S;
+  if (grid_.periodic_x) {
+    const std::int32_t shift = floor_div(ix, grid_.nx);
+    ix -= shift * grid_.nx;
+    end.x -= shift * (grid_.x1 - grid_.x0);
+  }
+  if (grid_.periodic_y) {
+    const std::int32_t shift = floor_div(iy, grid_.ny);
+    iy -= shift * grid_.ny;
+    end.y -= shift * (grid_.y1 - grid_.y0);
+  }
+  end.ix = ix;
+  end.iy = iy;
+}
+
+void Kinematics::deliver_to(Estimator& m, const Flight& f, Sums& out) const {
+  const double since = m.since_;
+  const double start = !f.pieces.empty() ? f.pieces.front().t : f.crossings.front().t;
+  if (!(start < since)) {
+    m.on_flight(f, out);
+    return;
+  }
+  // The estimator was reset after this flight began: only the part from
+  // `since` on counts.
+  clip_pieces_.clear();
+  clip_crossings_.clear();
+  const double eps = 1e-12 * std::max(1.0, std::abs(since));  // a piece ending at `since` up to rounding
+  for (const FlightPiece& p : f.pieces) {
+    const double end = p.t + p.dt;
+    if (end <= since + eps) continue;
+    if (p.t >= since) {
+      clip_pieces_.push_back(p);
+    } else {
+      const double cut = since - p.t;
+      clip_pieces_.push_back(make_piece(since, end - since, p.r + (p.v + 0.5 * cut * f.g) * cut, p.v + f.g * cut, p.cell, f.g));
+    }
+  }
+  for (const FaceCrossing& c : f.crossings) {
+    if (c.t >= since) clip_crossings_.push_back(c);
+  }
+  if (clip_pieces_.empty() && clip_crossings_.empty()) return;
+  Flight g = f;
+  g.pieces = clip_pieces_;
+  g.crossings = clip_crossings_;
+  m.on_flight(g, out);
+}
+
+void Kinematics::deliver(const Flight& f) const {
+  for (Estimator* m : flight_members_) {
+    deliver_to(*m, f, m->sums_);
+    m->touch();
+  }
+}
+
+// --- events ---------------------------------------------------------------------------
+
+void Kinematics::attach(const Sample& s) {
+  if (active_) commit();
+  const std::size_t n = s.r.size();
+  grains_.assign(n, Track{});
+  for (std::size_t i = 0; i < n; ++i) {
+    Track& g = grains_[i];
+    g.t = s.time;
+    g.x = s.r[i].x;
+    g.y = s.r[i].y;
+    g.vx = s.v[i].x;
+    g.vy = s.v[i].y;
+    g.r = i < s.radius.size() ? s.radius[i] : 1.0;
+    g.ix = index_x(g.x);
+    g.iy = index_y(g.y);
+  }
+  now_ = s.time;
+  win_hi_ = -1.0;
+  set_now(s.time);
+  active_ = true;
+  for (Estimator* m : members_) {
+    m->since_ = now_;
+    m->touch();
+  }
+}
+
+void Kinematics::set_now(double t) {
+  now_ = std::max(now_, t);
+  if (now_ >= win_hi_ || now_ < win_lo_) {
+    win_k_ = window_of(now_, config_.t0, config_.window);
+    win_lo_ = config_.t0 + static_cast<double>(win_k_) * config_.window;
+    win_hi_ = config_.t0 + static_cast<double>(win_k_ + 1) * config_.window;
+  }
+}
+
+void Kinematics::advance(std::uint32_t id, double t) {
+  Track& g = grains_[id];
+  if (!g.alive()) return;
+  Track end;
+  walk(g, id, t, end, [&](const Flight& f) { deliver(f); });
+  g = end;
+}
+
+void Kinematics::snap(Track& g, Vec2 r) const {
+  // The engine's position is in the tracked cell (compared as the walk
+  // computes cells; periodic positions are in the box already).
+  if (ifloor((r.x - grid_.x0) * inv_hx_) == g.ix && ifloor((r.y - grid_.y0) * inv_hy_) == g.iy) {
+    g.x = r.x;
+    g.y = r.y;
+  }
+}
+
+void Kinematics::point(PointKind kind, double time, std::uint32_t id, const Track& g, Vec2 vb, Vec2 va) {
+  if (point_members_.empty()) return;
+  PointEvent p;
+  p.kind = kind;
+  p.time = time;
+  p.window = window_of(time, config_.t0, config_.window);
+  p.cell = flat_cell(g.ix, g.iy);
+  p.id = id;
+  p.mass = mass_;
+  p.r = {g.x, g.y};
+  p.v_before = vb;
+  p.v_after = va;
+  for (Estimator* m : point_members_) {
+    m->on_point(p, m->sums_);
+    m->touch();
+  }
+}
+
+void Kinematics::branch(const PairCollision& e, Vec2 r1, std::int32_t ix1, std::int32_t iy1, Vec2 r2,
+                        std::int32_t ix2, std::int32_t iy2, double m1, double m2) {
+  if (branch_members_.empty()) return;
+  // Periodic image of grain 2 nearest to grain 1.
+  if (grid_.periodic_x) {
+    const double W = grid_.x1 - grid_.x0;
+    const double k = -std::round((r2.x - r1.x) / W);
+    r2.x += k * W;
+    ix2 += static_cast<std::int32_t>(k) * grid_.nx;
+  }
+  if (grid_.periodic_y) {
+    const double H = grid_.y1 - grid_.y0;
+    const double k = -std::round((r2.y - r1.y) / H);
+    r2.y += k * H;
+    iy2 += static_cast<std::int32_t>(k) * grid_.ny;
+  }
+  xs_.clear();
+  ys_.clear();
+  const auto lines = [](double p1, double p2, std::int32_t i1, std::int32_t i2, double origin, double h,
+                        std::vector<Cross>& out) {
+    const double d = p2 - p1;
+    const auto frac = [&](std::int32_t line) {
+      if (d == 0.0) return 0.0;
+      return std::clamp((origin + line * h - p1) / d, 0.0, 1.0);
+    };
+    if (i2 > i1) {
+      for (std::int32_t line = i1 + 1; line <= i2; ++line) out.push_back({frac(line), line, 1});
+    } else {
+      for (std::int32_t line = i1; line > i2; --line) out.push_back({frac(line), line, -1});
+    }
+  };
+  lines(r1.x, r2.x, ix1, ix2, grid_.x0, hx_, xs_);
+  lines(r1.y, r2.y, iy1, iy2, grid_.y0, hy_, ys_);
+  bpieces_.clear();
+  bcross_.clear();
+  std::int32_t ix = ix1, iy = iy1;
+  double s_prev = 0.0;
+  const auto piece = [&](double s0, double s1) {
+    if (!(s1 > s0)) return;
+    const std::int32_t c = flat_cell(ix, iy);
+    if (c >= 0) bpieces_.push_back({c, s1 - s0});
+  };
+  std::size_t a = 0, b = 0;
+  while (a < xs_.size() || b < ys_.size()) {
+    const bool take_x = b >= ys_.size() || (a < xs_.size() && xs_[a].s <= ys_[b].s);
+    const Cross& c = take_x ? xs_[a++] : ys_[b++];
+    const double s = std::max(c.s, s_prev);
+    piece(s_prev, s);
+    const std::int32_t f = take_x ? flat_xface(c.line, iy) : flat_yface(ix, c.line);
+    if (f >= 0) bcross_.push_back({e.time, {}, f, take_x ? Axis::kX : Axis::kY, c.dir});
+    if (take_x) {
+      ix += c.dir;
+    } else {
+      iy += c.dir;
+    }
+    s_prev = s;
+  }
+  piece(s_prev, 1.0);
+  Branch br;
+  br.event = &e;
+  br.window = window_of(e.time, config_.t0, config_.window);
+  br.cell1 = flat_cell(ix1, iy1);
+  br.cell2 = flat_cell(ix2, iy2);
+  br.r12 = e.q * e.distance;
+  br.mass1 = m1;
+  br.mass2 = m2;
+  br.pieces = bpieces_;
+  br.crossings = bcross_;
+  for (Estimator* m : branch_members_) {
+    m->on_branch(br, m->sums_);
+    m->touch();
+  }
+}
+
+void Kinematics::pair(const PairCollision& e) {
+  if (!active_) throw std::logic_error("estimator: a pair event arrived before on_attach");
+  set_now(e.time);
+  if (track_) {
+    advance(e.i, e.time);
+    advance(e.j, e.time);
+    Track& a = grains_[e.i];
+    Track& b = grains_[e.j];
+    snap(a, e.r1);
+    snap(b, e.r2);
+    branch(e, {a.x, a.y}, a.ix, a.iy, {b.x, b.y}, b.ix, b.iy, mass_, mass_);
+    a.vx = e.v1_after.x;
+    a.vy = e.v1_after.y;
+    b.vx = e.v2_after.x;
+    b.vy = e.v2_after.y;
+  } else {
+    branch(e, e.r1, index_x(e.r1.x), index_y(e.r1.y), e.r2, index_x(e.r2.x), index_y(e.r2.y), mass_, mass_);
+  }
+}
+
+void Kinematics::wall(const WallCollision& e) {
+  if (!active_) throw std::logic_error("estimator: a wall event arrived before on_attach");
+  set_now(e.time);
+  if (track_) {
+    advance(e.id, e.time);
+    Track& g = grains_[e.id];
+    snap(g, e.r);
+    point(PointKind::kWall, e.time, e.id, g, {g.vx, g.vy}, e.v_after);
+    g.vx = e.v_after.x;
+    g.vy = e.v_after.y;
+  } else {
+    Track g;
+    g.x = e.r.x;
+    g.y = e.r.y;
+    g.ix = index_x(e.r.x);
+    g.iy = index_y(e.r.y);
+    point(PointKind::kWall, e.time, e.id, g, e.v_before, e.v_after);
+  }
+}
+
+void Kinematics::sieve(const SieveEvent& e) {
+  if (!active_) throw std::logic_error("estimator: a sieve event arrived before on_attach");
+  set_now(e.time);
+  const bool escaped = e.outcome == SieveOutcome::kEscaped;
+  const PointKind kind = escaped ? PointKind::kEscape : PointKind::kSieveReflection;
+  if (track_) {
+    advance(e.id, e.time);
+    Track& g = grains_[e.id];
+    snap(g, e.r);
+    const Vec2 vb{g.vx, g.vy};
+    point(kind, e.time, e.id, g, vb, escaped ? Vec2{} : e.v_after);
+    if (escaped) {
+      g.r = -1.0;
+    } else {
+      g.vx = e.v_after.x;
+      g.vy = e.v_after.y;
+    }
+  } else {
+    Track g;
+    g.x = e.r.x;
+    g.y = e.r.y;
+    g.ix = index_x(e.r.x);
+    g.iy = index_y(e.r.y);
+    point(kind, e.time, e.id, g, e.v_before, escaped ? Vec2{} : e.v_after);
+  }
+}
+
+void Kinematics::injection(const Injection& e) {
+  if (!active_) throw std::logic_error("estimator: an injection event arrived before on_attach");
+  set_now(e.time);
+  Track g;
+  g.t = e.time;
+  g.x = e.r.x;
+  g.y = e.r.y;
+  g.vx = e.v.x;
+  g.vy = e.v.y;
+  g.r = e.radius;
+  g.ix = index_x(e.r.x);
+  g.iy = index_y(e.r.y);
+  if (track_) grains_[e.id] = g;
+  point(PointKind::kInjection, e.time, e.id, g, {}, e.v);
+}
+
+void Kinematics::run_end(double time) {
+  if (!active_) return;
+  set_now(time);
+}
+
+void Kinematics::commit() {
+  if (!active_) return;
+  if (track_) {
+    for (std::uint32_t i = 0; i < grains_.size(); ++i) advance(i, now_);
+  }
+  for (Estimator* m : members_) {
+    if (m->since_ < now_) m->sums_.add_observed_interval(m->since_, now_, config_.t0, config_.window);
+    m->since_ = now_;
+    m->touch();
+  }
+}
+
+void Kinematics::pending(const Estimator& member, Sums& out) const {
+  if (!active_) return;
+  Estimator& m = const_cast<Estimator&>(member);  // on_flight writes only to `out`
+  if (track_ && (m.needs() & kNeedFlights)) {
+    Track end;
+    for (std::uint32_t i = 0; i < grains_.size(); ++i) {
+      const Track& g = grains_[i];
+      if (!g.alive()) continue;
+      walk(g, i, now_, end, [&](const Flight& f) { deliver_to(m, f, out); });
+    }
+  }
+  if (m.since_ < now_) out.add_observed_interval(m.since_, now_, config_.t0, config_.window);
+}
+
+}  // namespace granular::estimators

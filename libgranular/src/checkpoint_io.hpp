@@ -1,0 +1,116 @@
+// granular — the engine's state in HDF5, at any location (private).
+//
+// checkpoint.cpp writes a checkpoint file from these pieces (/scene and
+// /engine in a file of its own); the event-stream recorder (stream_writer.cpp)
+// embeds the same groups in a stream (/scene, /initial/engine) and stores
+// later states ("keyframes") row by row, and the stream reader restores an
+// Engine from any of them. Every reader here throws std::runtime_error with a
+// one-line message "WHERE: what is wrong", WHERE being the caller's prefix (the
+// file name for a checkpoint, "run.h5: /initial/engine" for a stream).
+#pragma once
+
+#include <hdf5.h>
+
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "engine_core.hpp"
+
+namespace granular::detail {
+
+// The one door into Engine's private core (a friend of Engine).
+struct EngineAccess {
+  static const EngineCore& core(const Engine& e) { return *e.core_; }
+  static EngineCore& core(Engine& e) { return *e.core_; }
+  static Engine make(std::unique_ptr<EngineCore> core) { return Engine(std::move(core)); }
+};
+
+// Every bit of an engine's state as plain arrays: exactly what a checkpoint's
+// /engine group holds (scalars as attributes there, arrays as datasets).
+struct EngineState {
+  std::uint64_t grains = 0;
+  double t_now = 0.0;
+  double t_offset = 0.0;
+  std::uint64_t next_sync = 0;
+  double sample_interval = 0.0;
+  double next_sample = 0.0;
+  double energy_dissipated = 0.0;
+  std::vector<std::uint64_t> rng_state;  // 4 words
+  std::vector<std::uint64_t> counters;   // 10 Counters fields, in declaration order
+  std::vector<double> x, y, vx, vy, t, radius, t_pair, t_bound, t_last, streak_start;
+  std::vector<std::uint32_t> cell, ncoll, partner, partner_ncoll, bound, id, streak, cell_n, cell_m;
+};
+
+// Calls f(name, value) for every scalar (value: double& or std::uint64_t&) and
+// f(name, vector&) for every array, in the checkpoint's order. The same names
+// are the attribute / dataset names of a checkpoint's /engine group.
+template <typename S, typename F>
+void visit_scalars(S& s, F&& f) {
+  f("grains", s.grains);
+  f("t_now", s.t_now);
+  f("t_offset", s.t_offset);
+  f("next_sync", s.next_sync);
+  f("sample_interval", s.sample_interval);
+  f("next_sample", s.next_sample);
+  f("energy_dissipated", s.energy_dissipated);
+}
+template <typename S, typename F>
+void visit_arrays(S& s, F&& f) {
+  f("rng_state", s.rng_state);
+  f("counters", s.counters);
+  f("x", s.x);
+  f("y", s.y);
+  f("vx", s.vx);
+  f("vy", s.vy);
+  f("t", s.t);
+  f("radius", s.radius);
+  f("cell", s.cell);
+  f("ncoll", s.ncoll);
+  f("t_pair", s.t_pair);
+  f("t_bound", s.t_bound);
+  f("partner", s.partner);
+  f("partner_ncoll", s.partner_ncoll);
+  f("bound", s.bound);
+  f("id", s.id);
+  f("t_last", s.t_last);
+  f("streak_start", s.streak_start);
+  f("streak", s.streak);
+  f("cell_n", s.cell_n);
+  f("cell_m", s.cell_m);
+}
+
+// Array lengths the scene implies: per grain, cell_n, cell_m, rng_state, counters.
+struct StateSizes {
+  std::size_t grains = 0, cells = 0, cell_slots = 0;
+  std::size_t of(const char* name) const;  // the expected length of array `name`
+};
+StateSizes state_sizes(const Scene& scene, std::size_t grains);
+
+EngineState capture_state(const EngineCore& core);
+// Builds an engine from a state read from a file: checks every index is in
+// range (messages "WHERE: grain 12 has an out-of-range cell, partner or event
+// kind") and rebuilds the event heap.
+Engine restore_engine(const Scene& scene, EngineState state, const std::string& where);
+
+// --- HDF5 helpers (every failure throws "WHERE: ...") ----------------------
+void write_attr_double(hid_t loc, const char* name, double v, const std::string& where);
+void write_attr_u64(hid_t loc, const char* name, std::uint64_t v, const std::string& where);
+void write_attr_string(hid_t loc, const char* name, const std::string& v, const std::string& where);
+bool has_attr(hid_t loc, const char* name);
+double read_attr_double(hid_t loc, const char* name, const std::string& where);
+std::uint64_t read_attr_u64(hid_t loc, const char* name, const std::string& where);
+std::string read_attr_string(hid_t loc, const char* name, const std::string& where);
+
+// /scene: every Scene field as an attribute, plus the TOML text. Reading
+// validates the scene ("WHERE: stored scene is invalid: ...").
+void write_scene_attrs(hid_t group, const Scene& scene, const std::string& where);
+Scene read_scene_attrs(hid_t group, const std::string& where);
+
+// /engine: scalars as attributes, arrays as one-dimensional datasets.
+void write_engine_group(hid_t group, const EngineState& state, const std::string& where);
+EngineState read_engine_group(hid_t group, const Scene& scene, const std::string& where);
+
+}  // namespace granular::detail

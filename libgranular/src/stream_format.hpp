@@ -1,0 +1,106 @@
+// granular — the event-stream format's names and column table, shared by the
+// writer (stream_writer.cpp) and the reader (stream_reader.cpp). The format
+// itself is specified in docs/format.md; change both together.
+#pragma once
+
+#include <hdf5.h>
+
+#include <cstdint>
+#include <string>
+
+namespace granular::detail::stream {
+
+inline constexpr int kVersionMajor = 1;
+inline constexpr int kVersionMinor = 0;
+inline constexpr const char* kCreatorName = "granular";
+inline constexpr const char* kModule = "granular_events";  // /h5md/modules/<kModule>
+inline constexpr int kH5mdVersion[2] = {1, 1};
+
+enum Col : int {
+  kTime, kKind, kI, kJ, kOutcome,  // the minimal profile (always recorded)
+  kWall, kR1, kR2, kV1b, kV2b, kV1a, kV2a, kQ, kDistance, kRestitution, kEnergyLost,
+  kNumCols,
+};
+inline constexpr int kNumMinimal = 5;
+
+enum class Type { kF64, kU8, kU32, kReal };  // kReal: float64 or float32 (the stream's precision)
+
+struct ColumnSpec {
+  const char* name;
+  Type type;
+  int comps;         // 1, or 2 for (rows, 2) vectors
+  const char* unit;  // "" for integer codes
+  const char* kinds; // the kinds whose rows use the column
+  const char* description;
+};
+
+inline constexpr ColumnSpec kColumns[kNumCols] = {
+    {"time", Type::kF64, 1, "time", "pair,wall,sieve,injection", "absolute simulated time of the event"},
+    {"kind", Type::kU8, 1, "", "pair,wall,sieve,injection", "0 pair, 1 wall, 2 sieve, 3 injection"},
+    {"i", Type::kU32, 1, "", "pair,wall,sieve,injection", "pair: grain i; other kinds: the grain"},
+    {"j", Type::kU32, 1, "", "pair,injection", "pair: grain j; injection: placements tried; else 0"},
+    {"outcome", Type::kU8, 1, "", "sieve", "sieve: 0 reflected, 1 escaped; else 0"},
+    {"wall", Type::kU8, 1, "", "wall", "wall: 0 left, 1 right, 2 floor, 3 ceiling; else 0"},
+    {"r1", Type::kReal, 2, "length", "pair,wall,sieve,injection",
+     "pair: centre of i at contact; wall, sieve: centre at contact; injection: new grain's centre"},
+    {"r2", Type::kReal, 2, "length", "pair", "pair: centre of j at contact (as stored: wrapped); else NaN"},
+    {"v1_before", Type::kReal, 2, "length/time", "pair,wall,sieve",
+     "pair: velocity of i before; wall, sieve: velocity before; injection: NaN"},
+    {"v2_before", Type::kReal, 2, "length/time", "pair", "pair: velocity of j before; else NaN"},
+    {"v1_after", Type::kReal, 2, "length/time", "pair,wall,sieve,injection",
+     "pair: velocity of i after; wall, sieve: velocity after (escape: = before); injection: new grain's velocity"},
+    {"v2_after", Type::kReal, 2, "length/time", "pair", "pair: velocity of j after; else NaN"},
+    {"q", Type::kReal, 2, "1", "pair", "pair: unit normal from i to j; else NaN"},
+    {"distance", Type::kReal, 1, "length", "pair,injection",
+     "pair: |r2 - r1| at contact; injection: new grain's radius; else NaN"},
+    {"restitution", Type::kReal, 1, "1", "pair,wall",
+     "pair: normal restitution used; wall: tangential factor used; else NaN"},
+    {"energy_lost", Type::kReal, 1, "mass*length^2/time^2", "pair", "pair: kinetic energy dissipated; else NaN"},
+};
+
+inline int column_index(const std::string& name) {
+  for (int c = 0; c < kNumCols; ++c) {
+    if (name == kColumns[c].name) return c;
+  }
+  return -1;
+}
+
+// The keyframes' engine-state arrays and scalars live under /keyframes/engine
+// with the names of a checkpoint's /engine group (checkpoint_io.hpp).
+inline constexpr const char* kCommitted = "/events/committed";  // u64[3]: rows, index entries, keyframes
+
+}  // namespace granular::detail::stream
+
+namespace granular::detail::stream {
+
+// Owns one HDF5 identifier; closes it with the function given.
+class Hid {
+ public:
+  Hid() = default;
+  Hid(hid_t id, herr_t (*close)(hid_t)) : id_(id), close_(close) {}
+  Hid(const Hid&) = delete;
+  Hid& operator=(const Hid&) = delete;
+  Hid(Hid&& o) noexcept : id_(o.id_), close_(o.close_) { o.id_ = -1; }
+  Hid& operator=(Hid&& o) noexcept {
+    if (this != &o) {
+      reset();
+      id_ = o.id_;
+      close_ = o.close_;
+      o.id_ = -1;
+    }
+    return *this;
+  }
+  ~Hid() { reset(); }
+  void reset() {
+    if (id_ >= 0 && close_ != nullptr) close_(id_);
+    id_ = -1;
+  }
+  hid_t get() const { return id_; }
+  bool ok() const { return id_ >= 0; }
+
+ private:
+  hid_t id_ = -1;
+  herr_t (*close_)(hid_t) = nullptr;
+};
+
+}  // namespace granular::detail::stream
