@@ -68,6 +68,16 @@ fs::path temp_dir() {
 }
 std::string temp_path(const std::string& name) { return (temp_dir() / name).string(); }
 
+// Removes the test's directory (a few hundred MB of streams) at the end.
+class RemoveTempDir : public ::testing::Environment {
+ public:
+  void TearDown() override {
+    std::error_code ec;
+    fs::remove_all(temp_dir(), ec);
+  }
+};
+[[maybe_unused]] ::testing::Environment* const kRemoveTempDir = ::testing::AddGlobalTestEnvironment(new RemoveTempDir);
+
 bool same(double a, double b) { return std::bit_cast<std::uint64_t>(a) == std::bit_cast<std::uint64_t>(b); }
 bool same(Vec2 a, Vec2 b) { return same(a.x, b.x) && same(a.y, b.y); }
 
@@ -211,7 +221,6 @@ const Recorded& recorded() {
     o.keyframe_every = kChunk;
     Recorder full(rec->full, engine, o);
     o.precision = StreamPrecision::kFloat32;
-    o.compression = 1;
     Recorder full32(rec->full32, engine, o);
     RecorderOptions om;
     om.profile = StreamProfile::kMinimal;

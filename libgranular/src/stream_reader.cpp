@@ -13,6 +13,9 @@
 //   bit-identical to the ones the recorded run delivered.
 #include <hdf5.h>
 #include <zlib.h>
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 
 #include <algorithm>
 #include <cmath>
@@ -147,30 +150,51 @@ class Tracker {
 
 // Fletcher-32 as HDF5 computes it (H5_checksum_fletcher32: big-endian 16-bit
 // words w, sum1 += w, sum2 += sum1, both reduced modulo 65535), compared with
-// the stored value. Eight words per step, reduced every 65536 words.
+// the stored value. Over a block of n words starting with sums (a, b):
+// a += sum w_k, b += n a + sum (n - k) w_k. With SSE2, eight words per vector
+// in 32-bit lanes l: S_l = sum_v w_vl, Q_l = sum_v S_l(after v), and then
+// sum (n - k) w_k = sum_l (8 Q_l - l S_l); blocks of 256 vectors keep Q in 32 bits.
 bool fletcher32_matches(const unsigned char* p, std::size_t len, std::uint32_t stored) {
   const std::size_t words = len / 2;
   std::uint64_t a = 0, b = 0;
   std::size_t k = 0;
-  for (std::size_t since = 0; k + 8 <= words; k += 8) {
-    std::uint64_t x, y;
-    std::memcpy(&x, p + 2 * k, 8);
-    std::memcpy(&y, p + 2 * k + 8, 8);
-    x = __builtin_bswap64(x);  // words 0..3, word 0 in the high bits
-    y = __builtin_bswap64(y);
-    const std::uint64_t w0 = x >> 48, w1 = (x >> 32) & 0xffff, w2 = (x >> 16) & 0xffff, w3 = x & 0xffff;
-    const std::uint64_t w4 = y >> 48, w5 = (y >> 32) & 0xffff, w6 = (y >> 16) & 0xffff, w7 = y & 0xffff;
-    b += 8 * a + 8 * w0 + 7 * w1 + 6 * w2 + 5 * w3 + 4 * w4 + 3 * w5 + 2 * w6 + w7;
-    a += w0 + w1 + w2 + w3 + w4 + w5 + w6 + w7;
-    if ((since += 8) == 65536) {
+#if defined(__SSE2__)
+  constexpr std::size_t kVectors = 256;
+  while (words - k >= 8 * kVectors) {
+    __m128i s_lo = _mm_setzero_si128(), s_hi = _mm_setzero_si128();
+    __m128i q_lo = _mm_setzero_si128(), q_hi = _mm_setzero_si128();
+    const __m128i zero = _mm_setzero_si128();
+    for (std::size_t v = 0; v < kVectors; ++v) {
+      __m128i x = _mm_loadu_si128(reinterpret_cast<const __m128i*>(p + 2 * (k + 8 * v)));
+      x = _mm_or_si128(_mm_slli_epi16(x, 8), _mm_srli_epi16(x, 8));  // big-endian words
+      s_lo = _mm_add_epi32(s_lo, _mm_unpacklo_epi16(x, zero));       // lanes 0..3
+      s_hi = _mm_add_epi32(s_hi, _mm_unpackhi_epi16(x, zero));       // lanes 4..7
+      q_lo = _mm_add_epi32(q_lo, s_lo);
+      q_hi = _mm_add_epi32(q_hi, s_hi);
+    }
+    alignas(16) std::uint32_t S[8], Q[8];
+    _mm_store_si128(reinterpret_cast<__m128i*>(S), s_lo);
+    _mm_store_si128(reinterpret_cast<__m128i*>(S + 4), s_hi);
+    _mm_store_si128(reinterpret_cast<__m128i*>(Q), q_lo);
+    _mm_store_si128(reinterpret_cast<__m128i*>(Q + 4), q_hi);
+    std::uint64_t sum = 0, weighted = 0;
+    for (int l = 0; l < 8; ++l) {
+      sum += S[l];
+      weighted += 8 * static_cast<std::uint64_t>(Q[l]) - static_cast<std::uint64_t>(l) * S[l];
+    }
+    b = (b + (8 * kVectors) * a + weighted) % 65535;
+    a = (a + sum) % 65535;
+    k += 8 * kVectors;
+  }
+#endif
+  for (std::size_t since = 0; k < words; ++k) {
+    a += (static_cast<std::uint64_t>(p[2 * k]) << 8) | p[2 * k + 1];
+    b += a;
+    if (++since == 65536) {
       a %= 65535;
       b %= 65535;
       since = 0;
     }
-  }
-  for (; k < words; ++k) {
-    a += (static_cast<std::uint64_t>(p[2 * k]) << 8) | p[2 * k + 1];
-    b += a;
   }
   if (len & 1) {
     a += static_cast<std::uint64_t>(p[len - 1]) << 8;

@@ -71,7 +71,7 @@ struct RecorderOptions {
   std::uint64_t flush_every = 1'000'000;
   // Deflate level 0-9 (with byte shuffling) of the time and real columns; 0:
   // none. Integer columns are always bit-packed (lossless). Costly: see
-  // docs/performance.md (minimal profile: 11 -> 8 bytes/event for +15% CPU).
+  // docs/performance.md (minimal profile: 12 -> 8.4 bytes/event for ~10% more CPU).
   int compression = 0;
   bool checksum = true;        // Fletcher-32 per chunk of every column that is not deflated (deflate has its own check)
   std::uint64_t chunk_rows = 16384;      // rows per HDF5 chunk
@@ -111,9 +111,8 @@ class Recorder final : public Observer {
   std::uint64_t rows() const;  // rows recorded so far (buffered ones included)
   std::vector<std::string> columns() const;
 
-  struct Impl;
-
  private:
+  struct Impl;
   std::unique_ptr<Impl> impl_;
 };
 
@@ -243,9 +242,8 @@ class StreamReader {
   // observer (each gets the kinds it wants()).
   ReplayResult replay(const std::vector<Observer*>& observers, const ReplayOptions& options = {});
 
-  struct Impl;
-
  private:
+  struct Impl;
   std::unique_ptr<Impl> impl_;
 };
 
