@@ -54,3 +54,7 @@ granular_test(fit_conductivity_test SOURCES fit_conductivity_test.cpp LABEL phys
 target_link_libraries(fit_conductivity_test PRIVATE granular::fit)
 granular_test(estimator_stress_test SOURCES estimator_stress_test.cpp LIBS granular::estimators LABEL physics TIMEOUT 900)
 granular_test(estimator_chute_test SOURCES estimator_chute_test.cpp LIBS granular::estimators LABEL physics TIMEOUT 900)
+if(TARGET granular_cli)
+  granular_test(estimator_cli_test SOURCES estimator_cli_test.cpp LIBS granular::estimators)
+  add_dependencies(estimator_cli_test granular_cli)
+endif()

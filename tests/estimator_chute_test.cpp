@@ -184,7 +184,7 @@ TEST(Chute, SteadyStateBalances) {
   EXPECT_LT(ze.chi2 / ze.n, 2.0);
   const NamedArray& qx = find_array(en, "slice_heat_flux_collisional");
   const NamedArray& fo = find_array(en, "slice_fourier_paper");
-  std::printf("Fig. 3d at y = 100, x = -21, -11, +11, +21: Q_x = %.3f %.3f %.3f %.3f, -rho f_c d_x<v^2>/2 = %.3f %.3f "
+  std::printf("Fig. 3d at y = 100, x = -21, -11, +11, +21: Q_x = %.3f %.3f %.3f %.3f, -rho nu d_x T = %.3f %.3f "
               "%.3f %.3f\n",
               qx.f64[2 * 2], qx.f64[2 * 7], qx.f64[2 * (nx - 8)], qx.f64[2 * (nx - 3)], fo.f64[2 * 2], fo.f64[2 * 7],
               fo.f64[2 * (nx - 8)], fo.f64[2 * (nx - 3)]);

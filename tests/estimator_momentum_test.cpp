@@ -57,7 +57,7 @@ TEST(MomentumIdentity, ExactPerCellOnTheW50Chute) {
   Engine engine(scene);
   engine.run({.collisions = 2'000'000});  // flowing, escapes and injections under way
   EstimatorSet set;
-  const Options opts{{"window", "1"}};  // default grid: 25 x 150 cells of 2 x 2
+  const Options opts{{"window", "1"}, {"cells", "25,150"}};  // cells of 2 x 2
   Estimator& stress = set.add(make_estimator("stress", scene, opts));
   Estimator& energy = set.add(make_estimator("energy", scene, opts));
   engine.attach(&set);

@@ -26,7 +26,6 @@
 
 #include "fields.hpp"
 #include "granular/estimators/estimator.hpp"
-#include "moments.hpp"
 
 namespace granular::estimators {
 namespace {
@@ -102,12 +101,11 @@ class Energy final : public Estimator {
   Energy(const Scene& scene, const Options& options)
       : Estimator("energy", scene, common(scene, options), energy_layout()) {}
 
-  std::uint32_t needs() const override { return kNeedFlights | kNeedBranches | kNeedPoints; }
+  std::uint32_t needs() const override { return kNeedFlights | kNeedBranches | kNeedPoints | kNeedEnergyFlux; }
 
   void on_flight(const Flight& f, Sums& out) override {
     const double m = f.mass;
     for (const FlightPiece& p : f.pieces) {
-      const detail::EnergyMoments em = detail::energy_moments(p.v, f.g, p.dt);
       double* c = out.cell(f.window, p.cell);
       c[kMass] += m * p.dt;
       c[kPx] += m * p.iv.x;
@@ -115,8 +113,8 @@ class Energy final : public Estimator {
       c[kPxx] += m * p.ixx;
       c[kPxy] += m * p.ixy;
       c[kPyy] += m * p.iyy;
-      c[kKEx] += m * em.ev.x;
-      c[kKEy] += m * em.ev.y;
+      c[kKEx] += m * p.ikev.x;
+      c[kKEy] += m * p.ikev.y;
     }
     for (const FaceCrossing& x : f.crossings) {
       double* r = x.axis == Axis::kX ? out.xface(f.window, x.face) : out.yface(f.window, x.face);
@@ -141,8 +139,12 @@ class Energy final : public Estimator {
       c[kFy] += p.w * etr * r.y;
       c[kW] += p.w;
     }
-    if (b.cell1 >= 0) out.cell(b.window, b.cell1)[kLoss] += 0.5 * loss;
-    if (b.cell2 >= 0) out.cell(b.window, b.cell2)[kLoss] += 0.5 * loss;
+    if (b.cell1 == b.cell2) {
+      if (b.cell1 >= 0) out.cell(b.window, b.cell1)[kLoss] += loss;
+    } else {
+      if (b.cell1 >= 0) out.cell(b.window, b.cell1)[kLoss] += 0.5 * loss;
+      if (b.cell2 >= 0) out.cell(b.window, b.cell2)[kLoss] += 0.5 * loss;
+    }
     for (const FaceCrossing& x : b.crossings) {
       double* f = x.axis == Axis::kX ? out.xface(b.window, x.face) : out.yface(b.window, x.face);
       f[kFColl] += x.dir * etr;

@@ -128,8 +128,11 @@ void Estimator::merge(const Estimator& other) {
 }
 
 void Estimator::reset() {
+  const bool live = feeder_ != nullptr && feeder_->active();
+  if (live) feeder_->flush_all();  // what the grains summed so far belongs to before the reset
   sums_.clear();
-  since_ = (feeder_ != nullptr && feeder_->active()) ? feeder_->now() : kNaN;
+  since_ = live ? feeder_->now() : kNaN;
+  if (live) feeder_->note_since(since_);
   touch();
 }
 
@@ -251,7 +254,6 @@ const std::vector<NamedArray>& Estimator::results() const {
     }
   }
   std::vector<double> series(n);
-  const std::size_t n_out = out.size();
   for (std::size_t s_i = 0; s_i < stat.size(); ++s_i) {
     const NamedArray base = out[stat[s_i]];
     const std::size_t m = base.size();
@@ -273,7 +275,6 @@ const std::vector<NamedArray>& Estimator::results() const {
     out.push_back(make_int_array(base.name + "_converged", base.shape, std::move(conv), "",
                                  "1: the blocking test passed with >= 8 blocks; 0: run too short for " + base.name));
   }
-  (void)n_out;
   out.push_back(make_scalar("observed", total.observed, "time", "observed time (all windows)"));
   out.push_back(make_int_array("windows", {}, {static_cast<std::int64_t>(n)}, "",
                                "windows with observed time > 0 (the block analysis series length)"));

@@ -73,8 +73,11 @@ CommonConfig parse_common(std::string_view estimator, const Scene& scene, Option
     options.erase(it);
   }
   const double w = c.grid.x1 - c.grid.x0, h = c.grid.y1 - c.grid.y0;
+  // Default cells: one mean diameter (2) across, two (4) along y: the paper's
+  // profiles are across x, vertical gradients in the chute are weak, and the
+  // per-window sums (and the cost per event) halve against 2 x 2 cells.
   c.grid.nx = std::max(1, static_cast<int>(std::lround(w / 2.0)));
-  c.grid.ny = std::max(1, static_cast<int>(std::lround(h / 2.0)));
+  c.grid.ny = std::max(1, static_cast<int>(std::lround(h / 4.0)));
   if (auto it = options.find("cells"); it != options.end()) {
     const std::vector<double> n = parse_numbers(estimator, "cells", it->second);
     if (n.size() != 2) refuse(estimator, "cells", it->second, "must be two counts nx,ny");

@@ -27,7 +27,6 @@ std::int32_t floor_div(std::int32_t a, std::int32_t n) {
   return q;
 }
 
-std::int32_t wrap(std::int32_t a, std::int32_t n) { return a - floor_div(a, n) * n; }
 
 // Whether the apex s* = -v/g of p(s) = p0 + v s + g s^2/2 lies in (0, S).
 inline bool apex_inside(double v, double g, double S) {
@@ -42,8 +41,10 @@ inline std::int32_t ifloor(double z) {
   return i - (static_cast<double>(i) > z ? 1 : 0);
 }
 
-// A piece with its exact moments: v(s) = v + g s on [0, dt].
-[[gnu::always_inline]] inline FlightPiece make_piece(double t, double dt, Vec2 r, Vec2 v, std::int32_t cell, Vec2 g) {
+// A piece with its exact integrals: r(s) = r + v s + g s^2/2, v(s) = v + g s
+// on [0, dt]; int (|v|^2/2) v ds only when `energy` (a quartic in dt).
+[[gnu::always_inline]] inline FlightPiece make_piece(double t, double dt, Vec2 r, Vec2 v, std::int32_t cell, Vec2 g,
+                                                     bool energy) {
   const double d2 = 0.5 * dt * dt, d3 = dt * dt * dt / 3.0;
   FlightPiece p;
   p.t = t;
@@ -55,7 +56,25 @@ inline std::int32_t ifloor(double z) {
   p.ixx = v.x * v.x * dt + 2.0 * v.x * g.x * d2 + g.x * g.x * d3;
   p.ixy = v.x * v.y * dt + (v.x * g.y + g.x * v.y) * d2 + g.x * g.y * d3;
   p.iyy = v.y * v.y * dt + 2.0 * v.y * g.y * d2 + g.y * g.y * d3;
+  p.ir = {r.x * dt + v.x * d2 + g.x * d3 * 0.5, r.y * dt + v.y * d2 + g.y * d3 * 0.5};
+  if (energy) {
+    // |v(s)|^2/2 = a + b s + c s^2;  (a + b s + c s^2)(v + g s) integrated.
+    const double a = 0.5 * dot(v, v), b = dot(v, g), c = 0.5 * dot(g, g);
+    const double d4 = 0.25 * dt * dt * dt * dt;
+    p.ikev = {a * v.x * dt + (a * g.x + b * v.x) * d2 + (b * g.x + c * v.x) * d3 + c * g.x * d4,
+              a * v.y * dt + (a * g.y + b * v.y) * d2 + (b * g.y + c * v.y) * d3 + c * g.y * d4};
+  }
   return p;
+}
+
+inline void add_to(FlightPiece& a, const FlightPiece& p) {
+  a.dt += p.dt;
+  a.iv += p.iv;
+  a.ixx += p.ixx;
+  a.ixy += p.ixy;
+  a.iyy += p.iyy;
+  a.ir += p.ir;
+  a.ikev += p.ikev;
 }
 
 }  // namespace
@@ -89,6 +108,7 @@ void Kinematics::add(Estimator* m) {
   if (n & kNeedBranches) branch_members_.push_back(m);
   if (n & kNeedPoints) point_members_.push_back(m);
   track_ = (needs_ & kNeedFlights) != 0;
+  energy_flux_ = (needs_ & kNeedEnergyFlux) != 0;
   m->feeder_ = this;
 }
 
@@ -196,7 +216,7 @@ void Kinematics::walk(const Track& g, std::uint32_t id, double t_end, Track& end
     if (stays) {
       const std::int32_t c = flat_cell(g.ix, g.iy);
       if (c >= 0) {
-        one_piece_[0] = make_piece(g.t, S, {g.x, g.y}, {g.vx, g.vy}, c, g_);
+        one_piece_[0] = make_piece(g.t, S, {g.x, g.y}, {g.vx, g.vy}, c, g_, energy_flux_);
         Flight f;
         f.id = id;
         f.mass = mass_;
@@ -239,7 +259,7 @@ void Kinematics::walk(const Track& g, std::uint32_t id, double t_end, Track& end
         double px = g.x + (g.vx + 0.5 * g_.x * s0) * s0, py = g.y + (g.vy + 0.5 * g_.y * s0) * s0;
         if (grid_.periodic_x) px -= floor_div(ix, grid_.nx) * (grid_.x1 - grid_.x0);
         if (grid_.periodic_y) py -= floor_div(iy, grid_.ny) * (grid_.y1 - grid_.y0);
-        pieces_.push_back(make_piece(g.t + s0, s1 - s0, {px, py}, {g.vx + g_.x * s0, g.vy + g_.y * s0}, c, g_));
+        pieces_.push_back(make_piece(g.t + s0, s1 - s0, {px, py}, {g.vx + g_.x * s0, g.vy + g_.y * s0}, c, g_, energy_flux_));
       };
       std::size_t a = 0, b = 0;
       while (a < xs_.size() || b < ys_.size()) {
@@ -313,7 +333,8 @@ void Kinematics::deliver_to(Estimator& m, const Flight& f, Sums& out) const {
       clip_pieces_.push_back(p);
     } else {
       const double cut = since - p.t;
-      clip_pieces_.push_back(make_piece(since, end - since, p.r + (p.v + 0.5 * cut * f.g) * cut, p.v + f.g * cut, p.cell, f.g));
+      clip_pieces_.push_back(make_piece(since, end - since, p.r + (p.v + 0.5 * cut * f.g) * cut, p.v + f.g * cut, p.cell, f.g,
+                                        energy_flux_));
     }
   }
   for (const FaceCrossing& c : f.crossings) {
@@ -327,9 +348,14 @@ void Kinematics::deliver_to(Estimator& m, const Flight& f, Sums& out) const {
 }
 
 void Kinematics::deliver(const Flight& f) const {
+  const double start = !f.pieces.empty() ? f.pieces.front().t : f.crossings.front().t;
   for (Estimator* m : flight_members_) {
-    deliver_to(*m, f, m->sums_);
-    m->touch();
+    if (start >= m->since_) {
+      m->on_flight(f, m->sums_);  // the common case: no clipping
+    } else {
+      deliver_to(*m, f, m->sums_);
+    }
+    m->results_valid_ = false;
   }
 }
 
@@ -338,9 +364,10 @@ void Kinematics::deliver(const Flight& f) const {
 void Kinematics::attach(const Sample& s) {
   if (active_) commit();
   const std::size_t n = s.r.size();
-  grains_.assign(n, Track{});
+  grains_.assign(n, Grain{});
   for (std::size_t i = 0; i < n; ++i) {
-    Track& g = grains_[i];
+    grains_[i].acc.p.cell = -1;
+    Track& g = grains_[i].track;
     g.t = s.time;
     g.x = s.r[i].x;
     g.y = s.r[i].y;
@@ -358,6 +385,7 @@ void Kinematics::attach(const Sample& s) {
     m->since_ = now_;
     m->touch();
   }
+  max_since_ = now_;
 }
 
 void Kinematics::set_now(double t) {
@@ -369,11 +397,55 @@ void Kinematics::set_now(double t) {
   }
 }
 
+void Kinematics::flush(std::uint32_t id) {
+  Grain& gr = grains_[id];
+  Acc& a = gr.acc;
+  if (a.p.cell < 0) return;
+  Flight f;
+  f.id = id;
+  f.mass = mass_;
+  f.radius = gr.track.r;
+  f.g = g_;
+  f.window = a.window;
+  f.pieces = std::span<const FlightPiece>(&a.p, 1);
+  deliver(f);
+  a.p.cell = -1;
+}
+
+void Kinematics::flush_all() {
+  for (std::uint32_t i = 0; i < grains_.size(); ++i) flush(i);
+}
+
+void Kinematics::aggregate(std::uint32_t id, std::int64_t window, const FlightPiece& p) {
+  Acc& a = grains_[id].acc;
+  if (a.p.cell == p.cell && a.window == window) {
+    add_to(a.p, p);
+    return;
+  }
+  flush(id);
+  a.p = p;
+  a.window = window;
+}
+
 void Kinematics::advance(std::uint32_t id, double t) {
-  Track& g = grains_[id];
+  Track& g = grains_[id].track;
   if (!g.alive()) return;
   Track end;
-  walk(g, id, t, end, [&](const Flight& f) { deliver(f); });
+  if (g.t < max_since_) {
+    // The flight began before a member's reset: delivered at once, clipped
+    // for that member (the summed piece was flushed at the reset).
+    flush(id);
+    walk(g, id, t, end, [&](const Flight& f) { deliver(f); });
+  } else {
+    walk(g, id, t, end, [&](const Flight& f) {
+      for (const FlightPiece& p : f.pieces) aggregate(id, f.window, p);
+      if (!f.crossings.empty()) {
+        Flight c = f;
+        c.pieces = {};
+        deliver(c);
+      }
+    });
+  }
   g = end;
 }
 
@@ -484,8 +556,8 @@ void Kinematics::pair(const PairCollision& e) {
   if (track_) {
     advance(e.i, e.time);
     advance(e.j, e.time);
-    Track& a = grains_[e.i];
-    Track& b = grains_[e.j];
+    Track& a = grains_[e.i].track;
+    Track& b = grains_[e.j].track;
     snap(a, e.r1);
     snap(b, e.r2);
     branch(e, {a.x, a.y}, a.ix, a.iy, {b.x, b.y}, b.ix, b.iy, mass_, mass_);
@@ -503,7 +575,7 @@ void Kinematics::wall(const WallCollision& e) {
   set_now(e.time);
   if (track_) {
     advance(e.id, e.time);
-    Track& g = grains_[e.id];
+    Track& g = grains_[e.id].track;
     snap(g, e.r);
     point(PointKind::kWall, e.time, e.id, g, {g.vx, g.vy}, e.v_after);
     g.vx = e.v_after.x;
@@ -525,11 +597,12 @@ void Kinematics::sieve(const SieveEvent& e) {
   const PointKind kind = escaped ? PointKind::kEscape : PointKind::kSieveReflection;
   if (track_) {
     advance(e.id, e.time);
-    Track& g = grains_[e.id];
+    Track& g = grains_[e.id].track;
     snap(g, e.r);
     const Vec2 vb{g.vx, g.vy};
     point(kind, e.time, e.id, g, vb, escaped ? Vec2{} : e.v_after);
     if (escaped) {
+      flush(e.id);
       g.r = -1.0;
     } else {
       g.vx = e.v_after.x;
@@ -557,7 +630,10 @@ void Kinematics::injection(const Injection& e) {
   g.r = e.radius;
   g.ix = index_x(e.r.x);
   g.iy = index_y(e.r.y);
-  if (track_) grains_[e.id] = g;
+  if (track_) {
+    flush(e.id);  // (flushed at the escape already)
+    grains_[e.id].track = g;
+  }
   point(PointKind::kInjection, e.time, e.id, g, {}, e.v);
 }
 
@@ -570,6 +646,7 @@ void Kinematics::commit() {
   if (!active_) return;
   if (track_) {
     for (std::uint32_t i = 0; i < grains_.size(); ++i) advance(i, now_);
+    flush_all();
   }
   for (Estimator* m : members_) {
     if (m->since_ < now_) m->sums_.add_observed_interval(m->since_, now_, config_.t0, config_.window);
@@ -584,7 +661,18 @@ void Kinematics::pending(const Estimator& member, Sums& out) const {
   if (track_ && (m.needs() & kNeedFlights)) {
     Track end;
     for (std::uint32_t i = 0; i < grains_.size(); ++i) {
-      const Track& g = grains_[i];
+      const Grain& gr = grains_[i];
+      if (gr.acc.p.cell >= 0) {  // the summed stay so far
+        Flight f;
+        f.id = i;
+        f.mass = mass_;
+        f.radius = gr.track.r;
+        f.g = g_;
+        f.window = gr.acc.window;
+        f.pieces = std::span<const FlightPiece>(&gr.acc.p, 1);
+        deliver_to(m, f, out);
+      }
+      const Track& g = gr.track;
       if (!g.alive()) continue;
       walk(g, i, now_, end, [&](const Flight& f) { deliver_to(m, f, out); });
     }

@@ -6,7 +6,9 @@
 
 #include <boost/histogram/axis/regular.hpp>
 
+#include <algorithm>
 #include <cstdint>
+#include <limits>
 #include <vector>
 
 #include "granular/estimators/estimator.hpp"
@@ -41,6 +43,10 @@ class Kinematics {
   // The flights in progress (up to now) and the observed time of `member`'s
   // open segment, delivered to `member` into `out`; nothing else changes.
   void pending(const Estimator& member, Sums& out) const;
+  // Delivers every grain's summed piece now (before a member is reset).
+  void flush_all();
+  // A member observes from `since` on (after a reset).
+  void note_since(double since) { max_since_ = std::max(max_since_, since); }
 
  private:
   // 56 bytes: the state of one grain since its last event (every grain has
@@ -50,6 +56,16 @@ class Kinematics {
     double t = 0.0, x = 0.0, y = 0.0, vx = 0.0, vy = 0.0, r = -1.0;
     std::int32_t ix = 0, iy = 0;
     bool alive() const { return r >= 0.0; }
+  };
+  // A grain's stay in one cell and window, summed over its segments so far
+  // (p.cell < 0: nothing pending).
+  struct Acc {
+    FlightPiece p;
+    std::int64_t window = 0;
+  };
+  struct Grain {
+    Track track;
+    Acc acc;
   };
   struct Cross {
     double s;           // time since the flight's start
@@ -86,7 +102,9 @@ class Kinematics {
   void walk(const Track& g, std::uint32_t id, double t_end, Track& end, Sink&& sink) const;
   void axis_crossings(double p0, double v, double g, double s_lo, double s_hi, std::int32_t idx, double origin,
                       double h, double inv_h, std::vector<Cross>& out) const;
-  void advance(std::uint32_t id, double t);      // walk + deliver to every member + update
+  void advance(std::uint32_t id, double t);      // walk + sum / deliver + update
+  void aggregate(std::uint32_t id, std::int64_t window, const FlightPiece& p);
+  void flush(std::uint32_t id);                  // deliver grain id's summed piece
   void snap(Track& g, Vec2 r) const;             // adopt the engine's position if in the same cell
   void deliver(const Flight& f) const;           // to every member that needs flights
   void deliver_to(Estimator& member, const Flight& f, Sums& out) const;  // clipped at member.since_
@@ -102,7 +120,9 @@ class Kinematics {
   bool track_ = false;  // flights are needed: grains are tracked
   std::uint32_t needs_ = 0;
   std::vector<Estimator*> members_, flight_members_, branch_members_, point_members_;
-  std::vector<Track> grains_;
+  std::vector<Grain> grains_;
+  bool energy_flux_ = false;  // compute FlightPiece::ikev
+  double max_since_ = -std::numeric_limits<double>::infinity();  // latest member reset
   bool active_ = false;
   double now_ = 0.0;
   double mass_ = 1.0;

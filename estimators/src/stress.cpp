@@ -106,7 +106,7 @@ class Stress final : public Estimator {
       c[kPxx] += m * p.ixx;
       c[kPxy] += m * p.ixy;
       c[kPyy] += m * p.iyy;
-      c[kMy] += m * (p.r.y * p.dt + (0.5 * p.v.y + f.g.y * p.dt / 6.0) * p.dt * p.dt);
+      c[kMy] += m * p.ir.y;
     }
     for (const FaceCrossing& x : f.crossings) {
       double* r = x.axis == Axis::kX ? out.xface(f.window, x.face) : out.yface(f.window, x.face);

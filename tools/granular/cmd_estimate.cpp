@@ -81,7 +81,9 @@ CLI::App* add_estimate_command(CLI::App& app, EstimateOptions& o) {
       ->type_name("NAME,...");
   cmd->add_option("--out,-o", o.out, "Results file to write (HDF5, docs/format.md)")->type_name("FILE");
   cmd->add_option("--set", o.set, "Estimator option KEY=VALUE, e.g. cells=25,150 window=5 slices=100 (repeatable)")
-      ->type_name("KEY=VALUE");
+      ->type_name("KEY=VALUE")
+      ->allow_extra_args(false)  // one KEY=VALUE per --set: a positional FILE after it stays a FILE
+      ->multi_option_policy(CLI::MultiOptionPolicy::TakeAll);
   cmd->add_flag("--list", o.list, "Name every estimator with a one-line description and exit");
   return cmd;
 }

@@ -257,6 +257,8 @@ CLI::App* add_run_command(CLI::App& app, RunOptions& o) {
   cmd->add_option("--out,-o", o.out, "Results file of --estimators (HDF5, docs/format.md)")->type_name("FILE")->group(est);
   cmd->add_option("--set", o.set, "Estimator option KEY=VALUE, e.g. cells=25,150 window=5 slices=100 (repeatable)")
       ->type_name("KEY=VALUE")
+      ->allow_extra_args(false)  // one KEY=VALUE per --set: a positional FILE after it stays a FILE
+      ->multi_option_policy(CLI::MultiOptionPolicy::TakeAll)
       ->group(est);
   cmd->add_option("--sample-interval", o.sample_interval,
                   "Schedule a sample of every grain every DT of simulated time (for estimators that use samples)")

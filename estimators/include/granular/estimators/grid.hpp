@@ -77,7 +77,8 @@ struct CommonConfig {
 
 // Reads the common keys from `options` (removing them):
 //   region = "x0,x1,y0,y1"  (default: the domain: [-W/2, W/2] x [0, H])
-//   cells  = "nx,ny"        (default: cells of about one mean diameter, 2 x 2)
+//   cells  = "nx,ny"        (default: cells of about 2 x 4: one mean diameter across,
+//                            two along y)
 //   window = T              (default 10)
 //   t0     = T              (default 0)
 //   slices = "y1,y2,..."    (default: none)

@@ -6,11 +6,16 @@
 // velocity, cell) — the observer sees every velocity change: pair
 // collisions, walls, sieve, injections — and turns the events into:
 //
-//   Flight      a grain's free flight between two of its events, split exactly
-//               at cell faces (the trajectory r(t) = r0 + v0 t + g t^2/2 is
-//               solved for each face it meets) and at window boundaries: the
-//               pieces (cell, start time, duration, velocity at the start) and
-//               the face crossings (face, direction, velocity at the crossing).
+//   Flight      a grain's free flight, split exactly at cell faces (the
+//               trajectory r(t) = r0 + v0 t + g t^2/2 is solved for each face
+//               it meets) and at window boundaries: pieces (a cell, a duration
+//               and the exact time integrals of the motion over it) and face
+//               crossings (face, direction, velocity at the crossing). The
+//               consecutive segments a grain spends in one cell and window,
+//               between however many of its events, are summed into one piece
+//               and delivered when it leaves the cell or the window (or when the
+//               state is read): the integrals are additive, and the cell's sums
+//               are then touched once per stay instead of once per collision.
 //   Branch      a pair collision with its branch vector r12 = r2 - r1 split over
 //               the cells it crosses (fraction w of its length in each cell,
 //               summing to 1) and the faces it crosses (direction from grain 1
@@ -38,17 +43,24 @@ enum Need : std::uint32_t {
   kNeedFlights = 1u << 0,   // Flight pieces and face crossings (implies grain tracking)
   kNeedBranches = 1u << 1,  // Branch for every pair collision
   kNeedPoints = 1u << 2,    // PointEvent for walls, sieve, escapes, injections
+  kNeedEnergyFlux = 1u << 3,  // FlightPiece::ikev (int (|v|^2/2) v ds) filled in
 };
 
+// Time spent in one cell, with the exact integrals of the motion over it.
+// A piece may sum several consecutive segments of one grain's flight in the
+// same cell and window: then t, r and v describe the start of the first
+// segment only, and dt and the integrals the whole.
 struct FlightPiece {
-  double t = 0.0;       // [time] absolute start of the piece
-  double dt = 0.0;      // [time] duration (> 0)
+  double t = 0.0;       // [time] absolute start of the (first) segment
+  double dt = 0.0;      // [time] total duration (> 0)
   Vec2 r;               // [length] position at t (in a periodic grid: the image inside the box)
-  Vec2 v;               // [length/time] velocity at t; v(t + s) = v + g s
+  Vec2 v;               // [length/time] velocity at t
   std::int32_t cell = 0;
   // Exact time integrals over the piece, computed once for every estimator:
   Vec2 iv;              // [length] int v ds
   double ixx = 0.0, ixy = 0.0, iyy = 0.0;  // [length^2/time] int v_a v_b ds
+  Vec2 ir;              // [length time] int r ds
+  Vec2 ikev;            // [length^3/time^2] int (|v|^2/2) v ds (only with kNeedEnergyFlux)
 };
 
 enum class Axis : std::int8_t { kX = 0, kY = 1 };
