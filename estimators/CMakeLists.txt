@@ -17,6 +17,9 @@ add_library(granular_estimators SHARED
   src/fabric.cpp
   src/stress.cpp
   src/energy.cpp
+  src/free_times.cpp
+  src/diffusion.cpp
+  src/correlation.cpp
 )
 add_library(granular::estimators ALIAS granular_estimators)
 target_include_directories(granular_estimators PUBLIC

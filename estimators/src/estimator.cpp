@@ -124,13 +124,19 @@ void Estimator::merge(const Estimator& other) {
   if (!(other.shape_ == shape_)) throw MergeError(name_ + ": cannot merge: state layouts differ");
   const Sums theirs = other.snapshot();
   sums_.add(theirs);
+  merge_extra(other);
   touch();
+}
+
+double Estimator::now() const {
+  return feeder_ != nullptr && feeder_->active() ? feeder_->now() : kNaN;
 }
 
 void Estimator::reset() {
   const bool live = feeder_ != nullptr && feeder_->active();
   if (live) feeder_->flush_all();  // what the grains summed so far belongs to before the reset
   sums_.clear();
+  reset_extra();
   since_ = live ? feeder_->now() : kNaN;
   if (live) feeder_->note_since(since_);
   touch();
@@ -165,6 +171,12 @@ std::vector<NamedArray> Estimator::state() const {
       }
     }
     out.push_back(make_array(f.name, dims, std::move(data), f.unit, f.description));
+  }
+  for (NamedArray& a : extra_state()) {
+    if (find_array_or_null(out, a.name) != nullptr) {
+      throw std::logic_error(name_ + ": extra state array " + a.name + " clashes with a sums field");
+    }
+    out.push_back(std::move(a));
   }
   return out;
 }
@@ -203,6 +215,7 @@ void Estimator::load_state(const std::vector<NamedArray>& arrays) {
       }
     }
   }
+  load_extra_state(arrays);
   sums_ = std::move(s);
   touch();
 }
@@ -324,6 +337,7 @@ std::uint32_t Estimator::wants() const {
   std::uint32_t w = 0;
   if (n & (kNeedFlights | kNeedBranches)) w |= kPairEvents;
   if (n & (kNeedFlights | kNeedPoints)) w |= kWallEvents | kSieveEvents | kInjectionEvents;
+  if (n & kNeedSamples) w |= kSampleEvents;
   return w;
 }
 
@@ -353,6 +367,9 @@ void Estimator::on_sieve(const SieveEvent& e) {
 }
 void Estimator::on_injection(const Injection& e) {
   if (own_) own_->injection(e);
+}
+void Estimator::on_sample(const Sample& s) {
+  if (own_) own_->sample(s);
 }
 void Estimator::on_run_end(double time) {
   if (own_) own_->run_end(time);

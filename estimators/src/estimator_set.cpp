@@ -66,6 +66,17 @@ void EstimatorSet::on_sieve(const SieveEvent& e) {
 void EstimatorSet::on_injection(const Injection& e) {
   for (auto& k : kinematics_) k->injection(e);
 }
+void EstimatorSet::on_sample(const Sample& s) {
+  for (auto& k : kinematics_) k->sample(s);
+}
+double EstimatorSet::sample_interval() const {
+  double dt = 0.0;
+  for (const auto& m : members_) {
+    const double d = m->sample_interval();
+    if (d > 0.0 && (dt == 0.0 || d < dt)) dt = d;
+  }
+  return dt;
+}
 void EstimatorSet::on_run_end(double time) {
   for (auto& k : kinematics_) k->run_end(time);
   for (auto& m : members_) m->touch();

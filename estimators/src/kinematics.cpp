@@ -107,6 +107,7 @@ void Kinematics::add(Estimator* m) {
   if (n & kNeedFlights) flight_members_.push_back(m);
   if (n & kNeedBranches) branch_members_.push_back(m);
   if (n & kNeedPoints) point_members_.push_back(m);
+  if (n & kNeedSamples) sample_members_.push_back(m);
   track_ = (needs_ & kNeedFlights) != 0;
   energy_flux_ = (needs_ & kNeedEnergyFlux) != 0;
   m->feeder_ = this;
@@ -116,6 +117,7 @@ std::uint32_t Kinematics::wants() const {
   std::uint32_t w = 0;
   if (needs_ & (kNeedFlights | kNeedBranches)) w |= kPairEvents;
   if (needs_ & (kNeedFlights | kNeedPoints)) w |= kWallEvents | kSieveEvents | kInjectionEvents;
+  if (needs_ & kNeedSamples) w |= kSampleEvents;
   return w;
 }
 
@@ -635,6 +637,17 @@ void Kinematics::injection(const Injection& e) {
     grains_[e.id].track = g;
   }
   point(PointKind::kInjection, e.time, e.id, g, {}, e.v);
+}
+
+void Kinematics::sample(const Sample& s) {
+  if (!active_) throw std::logic_error("estimator: a sample arrived before on_attach");
+  if (sample_members_.empty()) return;
+  set_now(s.time);
+  const std::int64_t k = window_of(s.time, config_.t0, config_.window);
+  for (Estimator* m : sample_members_) {
+    m->on_state_sample(s, k, m->sums_);
+    m->touch();
+  }
 }
 
 void Kinematics::run_end(double time) {

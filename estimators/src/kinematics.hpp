@@ -33,6 +33,7 @@ class Kinematics {
   void wall(const WallCollision& e);
   void sieve(const SieveEvent& e);
   void injection(const Injection& e);
+  void sample(const Sample& s);
   void run_end(double time);
 
   bool active() const { return active_; }
@@ -119,7 +120,7 @@ class Kinematics {
   Vec2 g_;
   bool track_ = false;  // flights are needed: grains are tracked
   std::uint32_t needs_ = 0;
-  std::vector<Estimator*> members_, flight_members_, branch_members_, point_members_;
+  std::vector<Estimator*> members_, flight_members_, branch_members_, point_members_, sample_members_;
   std::vector<Grain> grains_;
   bool energy_flux_ = false;  // compute FlightPiece::ikev
   double max_since_ = -std::numeric_limits<double>::infinity();  // latest member reset

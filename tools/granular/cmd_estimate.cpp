@@ -100,8 +100,11 @@ int estimate_command(const EstimateOptions& o) {
   const Scene scene = StreamReader(o.replay.stream).info().scene;
   const std::string names = o.estimators.empty() ? all_names() : o.estimators;
   std::unique_ptr<estimators::EstimatorSet> set = make_estimator_set(scene, names, o.set);
+  // Estimators that use samples say how often, unless --sample-interval is given.
+  ReplayCliOptions replay = o.replay;
+  if (replay.sample_interval <= 0.0) replay.sample_interval = set->sample_interval();
   const double cpu0 = cpu_seconds();
-  const ReplayResult r = replay_stream(o.replay, {set.get()}, "granular estimate");
+  const ReplayResult r = replay_stream(replay, {set.get()}, "granular estimate");
   const double cpu = cpu_seconds() - cpu0;
   std::map<std::string, std::string> run;
   run["tool"] = "granular estimate";

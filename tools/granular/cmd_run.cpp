@@ -339,7 +339,11 @@ int run_command(const RunOptions& o) {
     estimator_set = make_estimator_set(engine.scene(), o.estimators, o.set);
     engine.attach(estimator_set.get());
   }
-  if (o.sample_interval > 0.0) engine.set_sample_interval(o.sample_interval);
+  // Estimators that use samples (diffusion, correlation) say how often; the
+  // user's --sample-interval wins.
+  double sample_interval = o.sample_interval;
+  if (sample_interval <= 0.0 && estimator_set) sample_interval = estimator_set->sample_interval();
+  if (sample_interval > 0.0) engine.set_sample_interval(sample_interval);
   Phase run;
   if (warm.reason == StopReason::kCollapse) {
     run = warm;  // nothing measured

@@ -162,6 +162,16 @@ struct MergeOptions {
 CLI::App* add_merge_command(CLI::App& app, MergeOptions& options);
 int merge_command(const MergeOptions& options);
 
+// --- granular fit (cmd_fit.cpp): power laws and conductivity from a results file ----
+struct FitOptions;
+CLI::App* add_fit_command(CLI::App& app, std::shared_ptr<FitOptions>& options);
+int fit_command(const FitOptions& options);
+
+// --- granular report (cmd_report.cpp): the paper's figures and table -------------
+struct ReportOptions;
+CLI::App* add_report_command(CLI::App& app, std::shared_ptr<ReportOptions>& options);
+int report_command(const ReportOptions& options);
+
 // --- helpers -------------------------------------------------------------------
 
 // CPU time of the whole process (user + system) [s].

@@ -71,6 +71,8 @@ int main(int argc, char** argv) {
   granular::cli::ReplayCommandOptions replay_options;
   granular::cli::EstimateOptions estimate_options;
   granular::cli::MergeOptions merge_options;
+  std::shared_ptr<granular::cli::FitOptions> fit_options;        // defined in cmd_fit.cpp
+  std::shared_ptr<granular::cli::ReportOptions> report_options;  // defined in cmd_report.cpp
   // The subcommands, in the order of `granular --help`.
   const std::vector<std::pair<CLI::App*, std::function<int()>>> commands = {
       {granular::cli::add_run_command(app, run_options),
@@ -85,6 +87,10 @@ int main(int argc, char** argv) {
        [&] { return granular::cli::estimate_command(estimate_options); }},
       {granular::cli::add_merge_command(app, merge_options),
        [&] { return granular::cli::merge_command(merge_options); }},
+      {granular::cli::add_fit_command(app, fit_options),
+       [&] { return granular::cli::fit_command(*fit_options); }},
+      {granular::cli::add_report_command(app, report_options),
+       [&] { return granular::cli::report_command(*report_options); }},
   };
 
   try {

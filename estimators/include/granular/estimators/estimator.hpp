@@ -75,6 +75,29 @@ class Estimator : public Observer {
   virtual void on_flight(const Flight& /*f*/, Sums& /*out*/) {}
   virtual void on_branch(const Branch& /*b*/, Sums& /*out*/) {}
   virtual void on_point(const PointEvent& /*p*/, Sums& /*out*/) {}
+  // A scheduled sample of every grain (needs() & kNeedSamples); `window` is
+  // the window of s.time. Samples arrive only if the engine schedules them:
+  // sample_interval() says how often this estimator wants them.
+  virtual void on_state_sample(const Sample& /*s*/, std::int64_t /*window*/, Sums& /*out*/) {}
+  // [time] the sample interval this estimator needs (0: it uses no samples).
+  // Tools schedule samples at the smallest interval any estimator asks for
+  // unless the user chose one.
+  virtual double sample_interval() const { return 0.0; }
+
+  // --- state beyond the per-window sums ----------------------------------------
+  // Estimators that keep more than Sums (raw values with a size cap, per-grain
+  // tags) expose it here. extra_state() is appended to state() (names must not
+  // clash with the layout's fields), load_extra_state() receives every array
+  // of a stored state, merge_extra() is called by merge() after the checks
+  // and the sums (other is the same estimator type with equal options), and
+  // reset_extra() by reset().
+  virtual std::vector<NamedArray> extra_state() const { return {}; }
+  virtual void load_extra_state(const std::vector<NamedArray>& /*arrays*/) {}
+  virtual void merge_extra(const Estimator& /*other*/) {}
+  virtual void reset_extra() {}
+  // The current time of the feeding kinematics layer (NaN when not attached):
+  // for extra_state() to close flights still open.
+  double now() const;
 
   // --- the framework -----------------------------------------------------------
   void merge(const Estimator& other);  // throws MergeError
@@ -97,6 +120,7 @@ class Estimator : public Observer {
   void on_wall(const WallCollision& e) final;
   void on_sieve(const SieveEvent& e) final;
   void on_injection(const Injection& e) final;
+  void on_sample(const Sample& s) final;
   void on_run_end(double time) final;
 
  protected:
@@ -188,7 +212,10 @@ class EstimatorSet : public Observer {
   void on_wall(const WallCollision& e) override;
   void on_sieve(const SieveEvent& e) override;
   void on_injection(const Injection& e) override;
+  void on_sample(const Sample& s) override;
   void on_run_end(double time) override;
+  // The smallest sample_interval() > 0 of the members (0: none needs samples).
+  double sample_interval() const;
 
  private:
   std::vector<std::unique_ptr<Estimator>> members_;

@@ -44,6 +44,7 @@ enum Need : std::uint32_t {
   kNeedBranches = 1u << 1,  // Branch for every pair collision
   kNeedPoints = 1u << 2,    // PointEvent for walls, sieve, escapes, injections
   kNeedEnergyFlux = 1u << 3,  // FlightPiece::ikev (int (|v|^2/2) v ds) filled in
+  kNeedSamples = 1u << 4,   // the engine's scheduled samples (Estimator::on_state_sample)
 };
 
 // Time spent in one cell, with the exact integrals of the motion over it.

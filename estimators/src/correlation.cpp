@@ -1,0 +1,1 @@
+// correlation: placeholder (issue 5, being written).

@@ -1,0 +1,1 @@
+// diffusion: placeholder (issue 5, being written).

@@ -1,0 +1,1 @@
+// free-times: placeholder (issue 5, being written).
