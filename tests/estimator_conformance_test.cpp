@@ -10,7 +10,12 @@
 //     a stream replayed separately and merged equal the whole replay;
 //   - HDF5 results files: state read back bit-identical, results recomputed equal.
 // Scenes: a small chute (walls, sieve, escapes, injections), a periodic gas
-// (wrapping), a box under gravity (four walls).
+// (wrapping), a box under gravity (four walls). Estimators that use samples
+// (sample_interval() > 0) get them at that interval, from the engine, the
+// EventLog and the stream (re-simulated, so the samples are bit-identical).
+// Estimators that follow grains from sample to sample (tracks_across_cuts)
+// cannot merge two halves of one run in time exactly (a track that straddles
+// the cut is lost); for them the halves' merge is checked to add the sums.
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -86,11 +91,29 @@ Scene gravity_box() {
   return s;
 }
 
+// The sample-based estimators' points inside these small scenes (their
+// defaults are the paper's heights in the H = 300 chute), sampled often enough
+// for a few time units.
+Options with_sampled(Options o, const std::string& diffusion_origin, const std::string& correlation_origin) {
+  o["diffusion.origin"] = diffusion_origin;
+  o["diffusion.sample_interval"] = "0.05";
+  o["diffusion.lag_max"] = "1";
+  o["correlation.origin"] = correlation_origin;
+  o["correlation.sample_interval"] = "0.05";
+  return o;
+}
+
+// Estimators whose state depends on tracks followed across samples.
+bool tracks_across_cuts(const std::string& name) { return name == "diffusion"; }
+
 std::vector<SceneCase> scene_cases() {
   return {
-      {"chute", small_chute(), {{"cells", "5,16"}, {"window", "0.25"}, {"slices", "20,40"}}, 20000, 1.3, 2.1},
-      {"periodic", periodic_gas(), {{"cells", "4,5"}, {"window", "0.5"}, {"slices", "10"}}, 2000, 2.7, 1.9},
-      {"box", gravity_box(), {{"cells", "3,4"}, {"window", "0.4"}, {"slices", "5"}}, 2000, 1.1, 2.3},
+      {"chute", small_chute(), with_sampled({{"cells", "5,16"}, {"window", "0.25"}, {"slices", "20,40"}}, "0,50", "0,30"),
+       20000, 1.3, 2.1},
+      {"periodic", periodic_gas(), with_sampled({{"cells", "4,5"}, {"window", "0.5"}, {"slices", "10"}}, "0,20", "0,20"),
+       2000, 2.7, 1.9},
+      {"box", gravity_box(), with_sampled({{"cells", "3,4"}, {"window", "0.4"}, {"slices", "5"}}, "0,10", "0,10"),
+       2000, 1.1, 2.3},
   };
 }
 
@@ -164,10 +187,20 @@ class Conformance : public ::testing::TestWithParam<Param> {
     return cases.at(GetParam().scene);
   }
   std::unique_ptr<Estimator> make() const { return make_estimator(GetParam().estimator, sc().scene, sc().options); }
+  double sample_interval() const { return make()->sample_interval(); }
   Engine warm_engine() const {
     Engine e(sc().scene);
+    e.set_sample_interval(sample_interval());
     e.run({.collisions = sc().transient});
     return e;
+  }
+  // Stream replays deliver samples (re-simulated: bit-identical to the run's).
+  ReplayOptions replay_options(ReplayRange range = {}) const {
+    ReplayOptions o;
+    o.range = range;
+    o.sample_interval = sample_interval();
+    if (o.sample_interval > 0.0) o.mode = ReplayMode::kResimulate;
+    return o;
   }
   std::string tmp(const std::string& tag) const {
     return (std::filesystem::temp_directory_path() /
@@ -212,6 +245,15 @@ TEST_P(Conformance, MergeOfUnequalHalvesEqualsOnePass) {
   EXPECT_EQ(e1.state_hash(), e2.state_hash());
   EXPECT_GT(first->observed_time(), 0.0);
   EXPECT_GT(second->observed_time(), 0.0);
+  if (tracks_across_cuts(GetParam().estimator)) {
+    // Tracks straddling the cut are lost: merging adds the halves' sums.
+    Sums sum = first->snapshot();
+    sum.add(second->snapshot());
+    first->merge(*second);
+    EXPECT_EQ(first->snapshot().total().data, sum.total().data);
+    EXPECT_NEAR(first->observed_time(), sc().t1 + sc().t2, 1e-9);
+    return;
+  }
   first->merge(*second);
   expect_arrays_near(first->state(), whole->state(), 1e-12, "merged halves vs one pass: state");
   // Results: the same up to rounding amplified by the derived quantities.
@@ -305,7 +347,7 @@ TEST_P(Conformance, OnlineEqualsStreamReplay) {
   }
   StreamReader stream(path);
   auto offline = make();
-  const ReplayResult r = stream.replay({offline.get()});
+  const ReplayResult r = stream.replay({offline.get()}, replay_options());
   EXPECT_GT(r.events(), 100u);
   expect_arrays_equal(online->state(), offline->state(), "online vs stream replay");
   // Two unequal time ranges of the stream, replayed separately (the second
@@ -315,10 +357,12 @@ TEST_P(Conformance, OnlineEqualsStreamReplay) {
   const double split = r.time_start + (r.time_end - r.time_start) / 3.0;
   auto first = make();
   auto second = make();
-  stream.replay({first.get()}, {.range = {.to_time = split}});
-  stream.replay({second.get()}, {.range = {.from_time = split}});
+  stream.replay({first.get()}, replay_options({.to_time = split}));
+  stream.replay({second.get()}, replay_options({.from_time = split}));
   first->merge(*second);
-  expect_arrays_near(first->state(), offline->state(), 1e-12, "merged stream ranges vs whole stream");
+  if (!tracks_across_cuts(GetParam().estimator)) {
+    expect_arrays_near(first->state(), offline->state(), 1e-12, "merged stream ranges vs whole stream");
+  }
   std::filesystem::remove(path);
 }
 
@@ -381,7 +425,9 @@ std::vector<Param> params() {
 }
 
 INSTANTIATE_TEST_SUITE_P(Registry, Conformance, ::testing::ValuesIn(params()), [](const auto& info) {
-  return info.param.estimator + "_" + scene_cases()[info.param.scene].name;
+  std::string id = info.param.estimator;  // registry names may hold '-' (free-times); test names may not
+  std::replace(id.begin(), id.end(), '-', '_');
+  return id + "_" + scene_cases()[info.param.scene].name;
 });
 
 TEST(Registry, EveryIssue4EstimatorIsRegistered) {

@@ -1,2 +1,487 @@
-// placeholder (issues 5/6, being written).
+// free-times (docs/estimators.md, "free-times"): exactness against an
+// independent per-event recomputation, the physics of a dilute elastic gas
+// (mean free time identity, Enskog's mean free path), and the framework:
+// merging halves and replicas, files, options, cap, stride, censoring.
 #include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <numbers>
+#include <set>
+#include <string>
+#include <vector>
+
+#include "granular/engine.hpp"
+#include "granular/estimators/estimators.hpp"
+#include "granular/scene.hpp"
+
+namespace {
+
+using namespace granular;
+using namespace granular::estimators;
+
+constexpr double kPi = std::numbers::pi;
+
+Scene small_chute(std::uint64_t seed = 3) {
+  Scene s;  // the W = 50 chute's rules, scaled down (as in the conformance suite)
+  s.name = "small chute";
+  s.width = 20.0;
+  s.height = 80.0;
+  s.grains = 250;
+  s.inject_height = 60.0;
+  s.inject_velocity = {0.0, -3.0};
+  s.collapse_model = CollapseModel::kTC;
+  s.seed = seed;
+  return s;
+}
+
+// Elastic monodisperse disks (diameter 2) in a periodic box at area fraction eta.
+Scene elastic_gas(int n, double eta, std::uint64_t seed) {
+  Scene s;
+  s.name = "elastic gas";
+  s.domain = DomainKind::kPeriodic;
+  s.sieve = false;
+  s.gravity = {0.0, 0.0};
+  s.grains = n;
+  s.width = s.height = std::sqrt(n * kPi / eta);
+  s.eps_d = 0.0;
+  s.mu = 1.0;
+  s.mu_wall = 1.0;
+  s.init = InitKind::kRandom;
+  s.seed = seed;
+  return s;
+}
+
+// Gauss-Legendre 5 points on [0, S] split in 16: int |v + g s| ds, for the
+// independent arc length (smooth integrand: the speed vanishes only for a
+// grain moving exactly along g).
+double arc_numeric(Vec2 v, Vec2 g, double S) {
+  static const double x[5] = {-0.9061798459386640, -0.5384693101056831, 0.0, 0.5384693101056831, 0.9061798459386640};
+  static const double w[5] = {0.2369268850561891, 0.4786286704993665, 0.5688888888888889, 0.4786286704993665,
+                              0.2369268850561891};
+  double sum = 0.0;
+  const int parts = 16;
+  const double h = S / parts;
+  for (int p = 0; p < parts; ++p) {
+    for (int k = 0; k < 5; ++k) {
+      const double s = h * (p + 0.5 * (1.0 + x[k]));
+      sum += 0.5 * h * w[k] * norm(v + g * s);
+    }
+  }
+  return sum;
+}
+
+struct Ref {
+  double tau, chord, arc;
+};
+
+// The independent recomputation: every grain's last pair collision (time,
+// position), its velocity and arc since then, from the engine's records
+// alone. Injections and escapes make the start unknown.
+class Independent : public Observer {
+ public:
+  explicit Independent(const Scene& s) : g_(s.gravity), periodic_(s.domain == DomainKind::kPeriodic), L_(s.width) {}
+  std::uint32_t wants() const override { return kPairEvents | kWallEvents | kSieveEvents | kInjectionEvents; }
+  void on_attach(const Scene& s, const Sample& st) override {
+    t_attach = st.time;
+    grains_.assign(std::size_t(s.grains), G{});
+  }
+  void on_pair(const PairCollision& e) override {
+    end(e.i, e.time, e.r1, e.v1_before, e.v1_after);
+    end(e.j, e.time, e.r2, e.v2_before, e.v2_after);
+  }
+  void on_wall(const WallCollision& e) override { bend(e.id, e.time, e.v_after); }
+  void on_sieve(const SieveEvent& e) override {
+    if (e.outcome == SieveOutcome::kReflected) {
+      bend(e.id, e.time, e.v_after);
+      return;
+    }
+    G& g = grains_[e.id];
+    if (g.known) {
+      g.arc += arc_numeric(g.v, g_, e.time - g.tv);
+      escapes.push_back({e.time - g.t0, 0.0, g.arc});
+    }
+    g = G{};
+    g.dead = true;
+  }
+  void on_injection(const Injection& e) override { grains_[e.id] = G{}; }
+
+  std::vector<Ref> flights, escapes;
+  std::vector<double> first_collision;  // per grain: time of its first pair collision
+  double t_attach = 0.0;
+  int walls_in_flight = 0;  // completed flights that met a wall or the sieve
+
+ private:
+  struct G {
+    bool known = false, dead = false, seen = false, bent = false;
+    double t0 = 0, tv = 0, arc = 0;
+    Vec2 r0, v;
+  };
+  void bend(std::uint32_t id, double t, Vec2 va) {
+    G& g = grains_[id];
+    if (!g.known) return;
+    g.arc += arc_numeric(g.v, g_, t - g.tv);
+    g.tv = t;
+    g.v = va;
+    g.bent = true;
+  }
+  void end(std::uint32_t id, double t, Vec2 r, Vec2 /*vb*/, Vec2 va) {
+    G& g = grains_[id];
+    if (!g.seen) first_collision.push_back(t);
+    g.seen = true;
+    if (g.known) {
+      g.arc += arc_numeric(g.v, g_, t - g.tv);
+      Vec2 d = r - g.r0;
+      if (periodic_) {  // no gravity, no walls: the displacement is v tau exactly
+        const Vec2 disp = g.v * (t - g.t0);
+        d.x += L_ * std::round((disp.x - d.x) / L_);
+        d.y += L_ * std::round((disp.y - d.y) / L_);
+      }
+      flights.push_back({t - g.t0, norm(d), g.arc});
+      if (g.bent) ++walls_in_flight;
+    }
+    g.known = true;
+    g.bent = false;
+    g.t0 = g.tv = t;
+    g.r0 = r;
+    g.v = va;
+    g.arc = 0.0;
+  }
+  Vec2 g_;
+  bool periodic_;
+  double L_;
+  std::vector<G> grains_;
+};
+
+const std::vector<double>& f64(const std::vector<NamedArray>& a, const char* n) { return find_array(a, n).f64; }
+const std::vector<std::int64_t>& i64(const std::vector<NamedArray>& a, const char* n) { return find_array(a, n).i64; }
+double value(const Estimator& e, const char* n) { return find_array(e.results(), n).f64.at(0); }
+std::int64_t ivalue(const Estimator& e, const char* n) { return find_array(e.results(), n).i64.at(0); }
+
+// Completed (not censored) raw entries of `name`.
+std::vector<double> completed(const std::vector<NamedArray>& st, const char* name) {
+  std::vector<double> out;
+  const auto& c = i64(st, "raw_censored");
+  const auto& v = f64(st, name);
+  for (std::size_t k = 0; k < v.size(); ++k) {
+    if (c[k] == 0) out.push_back(v[k]);
+  }
+  return out;
+}
+
+std::string tmp(const std::string& tag) {
+  return (std::filesystem::temp_directory_path() / ("granular_free_times_" + tag + ".h5")).string();
+}
+
+// --- exactness ---------------------------------------------------------------------
+
+TEST(FreeTimes, ChuteEveryFlightEqualsTheIndependentRecomputation) {
+  const Scene s = small_chute();
+  Engine e(s);
+  e.run({.collisions = 20000});
+  auto est = make_estimator("free-times", s, {{"window", "0.25"}});
+  Independent ref(s);
+  e.attach(&ref);
+  e.attach(est.get());
+  e.run({.duration = 2.0});
+  const std::vector<NamedArray> st = est->state();
+  const std::vector<double> tau = completed(st, "raw_time"), chord = completed(st, "raw_chord"),
+                            arc = completed(st, "raw_path");
+  ASSERT_EQ(tau.size(), ref.flights.size());
+  ASSERT_GT(tau.size(), 5000u);
+  EXPECT_EQ(ivalue(*est, "flights"), std::int64_t(tau.size()));
+  double worst_arc = 0.0, min_excess = 1e300;
+  for (std::size_t k = 0; k < tau.size(); ++k) {
+    // Same differences of the engine's times and positions: equal bits.
+    ASSERT_EQ(tau[k], ref.flights[k].tau) << k;
+    ASSERT_EQ(chord[k], ref.flights[k].chord) << k;
+    // Closed-form arc against 80-point Gauss-Legendre quadrature.
+    worst_arc = std::max(worst_arc, std::abs(arc[k] - ref.flights[k].arc) / ref.flights[k].arc);
+    // Under gravity the arc is longer than the chord (up to the positions'
+    // rounding, ~1e-14 absolute at |r| ~ 80).
+    min_excess = std::min(min_excess, arc[k] - chord[k]);
+  }
+  std::printf("%zu flights (%d bent by walls or the sieve), %zu escapes; arc vs quadrature: %.2e relative; "
+              "min(arc - chord) = %.2e\n",
+              tau.size(), ref.walls_in_flight, ref.escapes.size(), worst_arc, min_excess);
+  EXPECT_LT(worst_arc, 1e-10);
+  EXPECT_GT(min_excess, -1e-12);
+  EXPECT_GT(ref.walls_in_flight, 100);
+  // Escapes: right-censored entries, counted in `censored`; the flights open
+  // at the end follow (raw_open of them).
+  const std::int64_t open = i64(st, "raw_open").at(0);
+  const auto& cen = i64(st, "raw_censored");
+  const std::int64_t n_censored = std::count(cen.begin(), cen.end(), 1);
+  EXPECT_EQ(ivalue(*est, "censored"), std::int64_t(ref.escapes.size()));
+  EXPECT_EQ(n_censored, std::int64_t(ref.escapes.size()) + open);
+  EXPECT_GT(ref.escapes.size(), 0u);
+  EXPECT_GT(open, 200);  // nearly every grain has collided
+  for (std::size_t k = cen.size() - std::size_t(open); k < cen.size(); ++k) EXPECT_EQ(cen[k], 1);
+}
+
+TEST(FreeTimes, PeriodicGasArcEqualsChordEqualsSpeedTimesTau) {
+  const Scene s = elastic_gas(100, 0.1, 7);
+  Engine e(s);
+  e.run({.collisions = 2000});
+  auto est = make_estimator("free-times", s, {{"window", "20"}});
+  Independent ref(s);
+  e.attach(&ref);
+  e.attach(est.get());
+  e.run({.collisions = 20000});
+  const std::vector<NamedArray> st = est->state();
+  const std::vector<double> tau = completed(st, "raw_time"), chord = completed(st, "raw_chord"),
+                            arc = completed(st, "raw_path");
+  ASSERT_EQ(tau.size(), ref.flights.size());
+  ASSERT_GT(tau.size(), 30000u);
+  double worst = 0.0, longest = 0.0;
+  for (std::size_t k = 0; k < tau.size(); ++k) {
+    ASSERT_EQ(tau[k], ref.flights[k].tau) << k;
+    // No gravity, no walls: arc = |v| tau = chord (to the positions' rounding;
+    // chords longer than half the box use the image of v tau).
+    worst = std::max(worst, std::abs(arc[k] - ref.flights[k].arc) / ref.flights[k].arc);
+    EXPECT_NEAR(chord[k], arc[k], 1e-11 * (1.0 + arc[k])) << k;
+    EXPECT_NEAR(chord[k], ref.flights[k].chord, 1e-11 * (1.0 + arc[k])) << k;
+    longest = std::max(longest, arc[k]);
+  }
+  EXPECT_LT(worst, 1e-13);
+  std::printf("longest flight %.1f (box %.1f)\n", longest, s.width);
+}
+
+// --- physics -----------------------------------------------------------------------
+
+TEST(FreeTimes, DiluteElasticGasMeanFreeTimeAndEnskogMeanFreePath) {
+  const double eta = 0.1;
+  const Scene s = elastic_gas(200, eta, 21);
+  Engine e(s);
+  e.run({.collisions = 4000});  // 40 per grain: melted from the random start
+  auto est = make_estimator("free-times", s, {{"window", "60"}});
+  Independent ref(s);
+  e.attach(&ref);
+  e.attach(est.get());
+  const double t_start = e.time();
+  const std::uint64_t c0 = e.counters().collisions;
+  e.run({.collisions = 200000});
+  const double T = e.time() - t_start;
+  const double C = double(e.counters().collisions - c0);
+  const std::vector<NamedArray> st = est->state();
+  const double n_flights = double(ivalue(*est, "flights"));
+  // Every grain collided: each collision ends two flights, the first of each
+  // grain ends none that counts.
+  ASSERT_EQ(ref.first_collision.size(), 200u);
+  EXPECT_EQ(n_flights, 2.0 * C - 200.0);
+  // The identity: N T = sum of the completed free times + the open ones (the
+  // censored raw entries) + the time from attach to each grain's first
+  // collision (independent), to rounding.
+  double sum_raw = 0.0, sum_first = 0.0;
+  for (double t : f64(st, "raw_time")) sum_raw += t;
+  for (double t : ref.first_collision) sum_first += t - ref.t_attach;
+  EXPECT_NEAR(sum_raw + sum_first, 200.0 * T, 1e-9 * 200.0 * T);
+  // Hence the mean free time is 2 N T / (2 C) up to the open and first
+  // pieces; against the independent flights it is exact.
+  double sum_ref = 0.0;
+  for (const Ref& r : ref.flights) sum_ref += r.tau;
+  const double mft = value(*est, "mean_free_time");
+  EXPECT_NEAR(mft, sum_ref / double(ref.flights.size()), 1e-12 * mft);
+  EXPECT_NEAR(mft, 200.0 * T / (2.0 * C), 0.01 * mft);
+  // Enskog: mean free path of hard disks of diameter sigma at number density
+  // n: l = <|v|> / omega_E = 1 / (2 sqrt(2) n sigma chi), with Henderson's
+  // contact value chi = (1 - 7 eta/16) / (1 - eta)^2 (as in
+  // elastic_gas_test). Tolerance: 3 error bars + 1.5% (Henderson is accurate
+  // to < 0.01% at eta = 0.1, but Enskog's molecular chaos and the
+  // finite box of 200 disks are not: elastic_gas_test allows 1% on omega).
+  const double n = 200.0 / (s.width * s.height), sigma = 2.0;
+  const double chi = (1.0 - 7.0 * eta / 16.0) / ((1.0 - eta) * (1.0 - eta));
+  const double l_enskog = 1.0 / (2.0 * std::sqrt(2.0) * n * sigma * chi);
+  const double l = value(*est, "mean_free_path"), l_err = value(*est, "mean_free_path_err");
+  // Free times: for a constant collision rate the survival would be
+  // exp(-tau/<tau>); the rate depends on the grain's speed, so it is only
+  // close to that. Measured: the fraction above <tau>.
+  const std::vector<double> tau = completed(st, "raw_time");
+  const double above = double(std::count_if(tau.begin(), tau.end(), [&](double t) { return t > mft; })) / tau.size();
+  // The density integrates to the fraction in range, the survival starts at 1.
+  const auto& d = f64(est->results(), "tau_density");
+  const auto& edges = f64(est->results(), "tau_edges");
+  double integral = 0.0;
+  for (std::size_t b = 0; b < d.size(); ++b) integral += d[b] * (edges[b + 1] - edges[b]);
+  const double under = double(find_array(est->results(), "underflow").i64[0]);
+  const double over = double(find_array(est->results(), "overflow").i64[0]);
+  EXPECT_NEAR(integral + (under + over) / n_flights, 1.0, 1e-12);
+  EXPECT_NEAR(f64(est->results(), "tau_survival")[0], 1.0 - under / n_flights, 1e-15);
+  std::printf("%.0f collisions, %.0f flights: <tau> = %.5f (N T/(2C) %.5f), <l> = %.4f +- %.4f "
+              "(Enskog %.4f, %+.2f%%), P(tau > <tau>) = %.4f (exponential: %.4f)\n",
+              C, n_flights, mft, 200.0 * T / (2.0 * C), l, l_err, l_enskog, 100.0 * (l / l_enskog - 1.0), above,
+              std::exp(-1.0));
+  EXPECT_GT(l_err, 0.0);
+  EXPECT_NEAR(l, l_enskog, 3.0 * l_err + 0.015 * l_enskog);
+  // Close to exponential at low density: stated tolerance 0.03 (measured
+  // 0.3635 against e^-1 = 0.3679 with seed 21).
+  EXPECT_NEAR(above, std::exp(-1.0), 0.03);
+  EXPECT_EQ(find_array(est->results(), "mean_free_path_converged").i64[0], 1);
+}
+
+// --- framework ---------------------------------------------------------------------
+
+// Two halves of one run (the second estimator attached where the first was
+// detached) merged equal one pass, flights open at the cut included.
+TEST(FreeTimes, MergedHalvesEqualOnePass) {
+  const Scene s = small_chute();
+  const Options o{{"window", "0.25"}};
+  Engine e1(s);
+  e1.run({.collisions = 20000});
+  Engine e2(s);
+  e2.run({.collisions = 20000});
+  auto whole = make_estimator("free-times", s, o);
+  e1.attach(whole.get());
+  e1.run({.duration = 1.7});
+  auto a = make_estimator("free-times", s, o), b = make_estimator("free-times", s, o);
+  e2.attach(a.get());
+  e2.run({.duration = 0.6});
+  e2.detach_all();
+  e2.attach(b.get());
+  e2.run({.duration = 1.1});
+  const std::int64_t fa = ivalue(*a, "flights"), fb = ivalue(*b, "flights");
+  // Through files: the merge of what two runs wrote.
+  write_results(tmp("a"), {a.get()});
+  write_results(tmp("b"), {b.get()});
+  ResultsFile ra = read_results(tmp("a")), rb = read_results(tmp("b"));
+  a->merge(*b);
+  ra.estimators[0]->merge(*rb.estimators[0]);
+  const std::int64_t fw = ivalue(*whole, "flights");
+  EXPECT_LT(fa + fb, fw);  // the flights across the cut: only the join sees them
+  for (Estimator* m : {a.get(), ra.estimators[0].get()}) {
+    EXPECT_EQ(ivalue(*m, "flights"), fw);
+    const std::vector<NamedArray> sm = m->state(), sw = whole->state();
+    for (const char* h : {"tau_hist", "path_hist", "chord_hist", "out_of_range", "completed", "censored_escapes"}) {
+      EXPECT_EQ(f64(sm, h), f64(sw, h)) << h;  // counts: bit-equal
+    }
+    for (const char* r : {"raw_censored", "raw_grain", "raw_window", "raw_open", "open_state", "open_life"}) {
+      EXPECT_EQ(i64(sm, r), i64(sw, r)) << r;
+    }
+    EXPECT_EQ(f64(sm, "raw_time"), f64(sw, "raw_time"));  // differences of the same times
+    const auto& pm = f64(sm, "raw_path");
+    const auto& pw = f64(sw, "raw_path");
+    ASSERT_EQ(pm.size(), pw.size());
+    for (std::size_t k = 0; k < pm.size(); ++k) EXPECT_NEAR(pm[k], pw[k], 1e-12 * pw[k]) << k;  // split arcs
+    EXPECT_NEAR(value(*m, "mean_free_path"), value(*whole, "mean_free_path"), 1e-13);
+  }
+  std::filesystem::remove(tmp("a"));
+  std::filesystem::remove(tmp("b"));
+}
+
+TEST(FreeTimes, ReplicasConcatenateWithDistinctGrainIds) {
+  const Options o{{"window", "0.25"}};
+  std::vector<std::unique_ptr<Estimator>> est;
+  for (std::uint64_t seed : {3u, 4u}) {
+    const Scene s = small_chute(seed);
+    Engine e(s);
+    e.run({.collisions = 20000});
+    est.push_back(make_estimator("free-times", s, o));
+    e.attach(est.back().get());
+    e.run({.duration = 0.5});
+    e.detach_all();
+  }
+  const std::vector<NamedArray> s0 = est[0]->state(), s1 = est[1]->state();
+  const std::int64_t f0 = ivalue(*est[0], "flights"), f1 = ivalue(*est[1], "flights");
+  est[0]->merge(*est[1]);
+  const std::vector<NamedArray> m = est[0]->state();
+  EXPECT_EQ(ivalue(*est[0], "flights"), f0 + f1);
+  // Raw: the first's committed entries, the second's (its open flights now
+  // censored at its end), then the first's open flights.
+  EXPECT_EQ(f64(m, "raw_time").size(), f64(s0, "raw_time").size() + f64(s1, "raw_time").size());
+  const auto& g0 = i64(s0, "raw_grain");
+  const auto& g1 = i64(s1, "raw_grain");
+  const auto& gm = i64(m, "raw_grain");
+  std::set<std::int64_t> ids0(g0.begin(), g0.end()), ids1, idsm(gm.begin(), gm.end());
+  for (std::int64_t g : g1) ids1.insert(g);
+  EXPECT_EQ(idsm.size(), ids0.size() + ids1.size());  // no id shared between the replicas
+}
+
+TEST(FreeTimes, ResetForgetsRawValues) {
+  const Scene s = small_chute();
+  Engine e(s);
+  e.run({.collisions = 20000});
+  auto est = make_estimator("free-times", s, {{"window", "0.25"}});
+  e.attach(est.get());
+  e.run({.duration = 0.3});
+  EXPECT_GT(ivalue(*est, "flights"), 0);
+  est->reset();
+  const std::vector<NamedArray> st = est->state();
+  EXPECT_EQ(f64(st, "raw_time").size(), 0u);  // no flight has begun since the reset
+  EXPECT_EQ(i64(st, "raw_dropped")[0], 0);
+  EXPECT_EQ(ivalue(*est, "flights"), 0);
+  e.run({.duration = 0.3});
+  EXPECT_GT(ivalue(*est, "flights"), 0);
+}
+
+TEST(FreeTimes, CapStrideAndAttribution) {
+  const Scene s = small_chute();
+  Engine e(s);
+  e.run({.collisions = 20000});
+  const Options base{{"window", "0.25"}};
+  Options capped = base, strided = base, centre = base, centre_end = base;
+  capped["raw_cap"] = "100";
+  strided["raw_stride"] = "3";
+  centre["region"] = "-5,5,10,40";  // the paper: near the centre of the column
+  centre_end["region"] = "-5,5,10,40";
+  centre_end["attribute"] = "end";
+  auto all = make_estimator("free-times", s, base), cap = make_estimator("free-times", s, capped),
+       str = make_estimator("free-times", s, strided), ctr = make_estimator("free-times", s, centre),
+       ctr_end = make_estimator("free-times", s, centre_end);
+  EstimatorSet set;  // shared kinematics: each estimator sees the same events
+  for (auto* p : {&all, &cap, &str, &ctr, &ctr_end}) set.add(std::move(*p));
+  e.attach(&set);
+  e.run({.duration = 0.5});
+  const std::vector<NamedArray> sa = set[0].state(), sc = set[1].state(), ss = set[2].state();
+  const auto& ta = f64(sa, "raw_time");
+  // Cap: the first 100 flight ends; the rest counted.
+  ASSERT_EQ(f64(sc, "raw_time").size(), 100u);
+  EXPECT_TRUE(std::equal(ta.begin(), ta.begin() + 100, f64(sc, "raw_time").begin()));
+  EXPECT_EQ(i64(sc, "raw_dropped")[0], std::int64_t(ta.size()) - 100);
+  // Stride: every third flight end (open flights included), in order.
+  const auto& ts = f64(ss, "raw_time");
+  ASSERT_EQ(ts.size(), (ta.size() + 2) / 3);
+  for (std::size_t k = 0; k < ts.size(); ++k) ASSERT_EQ(ts[k], ta[3 * k]) << k;
+  // Histograms do not depend on the raw options.
+  EXPECT_EQ(f64(sa, "tau_hist"), f64(sc, "tau_hist"));
+  // Region: fewer flights, and start / end attribution differ.
+  const std::int64_t fa = ivalue(set[0], "flights"), fc = ivalue(set[3], "flights"), fe = ivalue(set[4], "flights");
+  EXPECT_GT(fc, 0);
+  EXPECT_LT(fc, fa / 2);
+  EXPECT_NE(fc, fe);
+  EXPECT_NEAR(double(fc), double(fe), 0.1 * fc);  // a steady column: as many flights start as end there
+  std::printf("flights: all %lld, centre by start %lld, by end %lld\n", (long long)fa, (long long)fc, (long long)fe);
+}
+
+TEST(FreeTimes, OptionsRoundTripAndErrors) {
+  const Scene s = small_chute();
+  const Options o{{"bins_per_decade", "7"}, {"tau_range", "1e-5,10"}, {"raw_cap", "5"}, {"attribute", "end"}};
+  auto a = make_estimator("free-times", s, o);
+  EXPECT_EQ(a->grid().nx, 1);  // default cells 1,1
+  EXPECT_EQ(a->grid().ny, 1);
+  auto b = make_estimator("free-times", s, a->options());
+  EXPECT_EQ(a->options(), b->options());
+  EXPECT_NO_THROW(a->merge(*b));
+  EXPECT_EQ(find_array(a->results(), "tau_edges").size(), 43u);  // 6 decades x 7 bins + 1
+  const auto expect_message = [&](const Options& bad, const std::string& text) {
+    try {
+      make_estimator("free-times", s, bad);
+      FAIL() << text;
+    } catch (const ConfigError& e) {
+      EXPECT_NE(std::string(e.what()).find(text), std::string::npos) << e.what();
+    }
+  };
+  expect_message({{"bins_per_decade", "0"}}, "free-times: bins_per_decade = 0: must be an integer in [1, 10000]");
+  expect_message({{"tau_range", "1,0.5"}}, "free-times: tau_range = 1,0.5: must be two numbers lo,hi with 0 < lo < hi (time)");
+  expect_message({{"path_range", "0,1"}}, "free-times: path_range = 0,1: must be two numbers");
+  expect_message({{"raw_cap", "-1"}}, "free-times: raw_cap = -1: must be an integer in [0, 1e9]");
+  expect_message({{"raw_stride", "1.5"}}, "free-times: raw_stride = 1.5: must be an integer >= 1");
+  expect_message({{"attribute", "middle"}}, "free-times: attribute = middle: must be start or end");
+  expect_message({{"bogus", "1"}}, "free-times: bogus = 1: unknown option");
+  Options other = o;
+  other["raw_stride"] = "2";
+  EXPECT_THROW(a->merge(*make_estimator("free-times", s, other)), MergeError);
+}
+
+}  // namespace

@@ -1,1 +1,285 @@
-// correlation: placeholder (issue 5, being written).
+// correlation: the equal-time velocity correlation across the column,
+// <dv_a(r0) dv_a(r)> along x from a chosen point, against (x - x0)/W (paper
+// Fig. 2a; definitions in docs/estimators.md, "correlation").
+//
+// From scheduled samples (the absolute times k * sample_interval; samples at
+// other times are ignored): the grains whose centres lie in the strip
+// |y - y0| <= strip/2 are put in bins of width bin_width along x, bin k
+// covering [x0 + (k - 1/2) w, x0 + (k + 1/2) w) (so the reference bin k = 0 is
+// centred on x0 and bin centres sit at x0 + k w; the bins kept are those that
+// overlap the domain). For every sample and bin b the raw sums over the pairs
+// (i in the reference bin, j in bin b, j != i) are added to the sample's
+// window: the pair count, sum v_i, sum v_j, sum v_i v_j (x and y). With
+// <.> the average over all pairs of the run,
+//
+//     C_b = <v_i v_j> - <v_i><v_j>,
+//
+// a covariance about the run's mean velocity at each place (dv = v - <v>),
+// and a pure function of the sums, so the jackknife error bars apply. The
+// normalisation is the variance at the reference, <dv^2>(r0) over the grains
+// of the reference bin. C at b = 0 is over distinct pairs in the reference bin
+// (not the variance).
+//
+// Every sum is per sample, so merge() is exact in every case (halves of a run
+// in time, or replicas).
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <limits>
+#include <vector>
+
+#include "granular/estimators/estimator.hpp"
+
+namespace granular::estimators {
+namespace {
+
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+constexpr const char* kName = "correlation";
+
+struct CorrelationConfig {
+  double x0 = 0.0, y0 = 133.0;   // [length] the reference point (the paper: (0, 133))
+  double strip = 4.0;            // [length] height of the strip centred on y0
+  double bin_width = 2.0;        // [length] one mean diameter
+  double sample_interval = 1.0;  // [time]
+  int k_min = 0, k_max = 0;      // bins kept: k_min .. k_max (reference k = 0)
+  int bins() const { return k_max - k_min + 1; }
+};
+
+[[noreturn]] void refuse(const std::string& key, const std::string& value, const std::string& rule) {
+  throw ConfigError(std::string(kName) + ": " + key + " = " + value + ": " + rule);
+}
+
+CorrelationConfig parse_own(const Scene& scene, Options& o) {
+  CorrelationConfig c;
+  const auto take = [&](const char* key, double& into, const char* rule) {
+    auto it = o.find(key);
+    if (it == o.end()) return;
+    into = parse_number(kName, key, it->second);
+    if (!(into > 0.0)) refuse(key, it->second, rule);
+    o.erase(it);
+  };
+  std::string origin_text = "0,133";
+  if (auto it = o.find("origin"); it != o.end()) {
+    origin_text = it->second;
+    const std::vector<double> v = parse_numbers(kName, "origin", it->second);
+    if (v.size() != 2) refuse("origin", it->second, "must be two numbers x0,y0 (length)");
+    c.x0 = v[0];
+    c.y0 = v[1];
+    o.erase(it);
+  }
+  const double half = 0.5 * scene.width;
+  if (!(c.x0 >= -half && c.x0 <= half && c.y0 >= 0.0 && c.y0 <= scene.height)) {
+    refuse("origin", origin_text,
+           "must lie inside the domain [" + format_number(-half) + ", " + format_number(half) + "] x [0, " +
+               format_number(scene.height) + "]");
+  }
+  take("strip", c.strip, "must be > 0 (length)");
+  take("bin_width", c.bin_width, "must be > 0 (length)");
+  take("sample_interval", c.sample_interval, "must be > 0 (time)");
+  // In a periodic box x - x0 is taken as the minimum image, in [-W/2, W/2].
+  const double xc = scene.domain == DomainKind::kPeriodic ? 0.0 : c.x0;
+  const double lo = std::floor((-half - xc) / c.bin_width - 0.5) + 1.0;
+  const double hi = std::ceil((half - xc) / c.bin_width + 0.5) - 1.0;
+  if (hi - lo + 1.0 > 1e5) {
+    refuse("bin_width", format_number(c.bin_width), "more than 1e5 bins across the width");
+  }
+  c.k_min = static_cast<int>(lo);
+  c.k_max = static_cast<int>(hi);
+  return c;
+}
+
+// Window record offsets.
+struct Offsets {
+  int samples = 0, pairs = 0, vi = 0, vj = 0, vivj = 0, n = 0, v = 0, ref = 0;
+};
+// Reference-bin sums: grains, sum vx, sum vy, sum vx^2, sum vy^2.
+enum Ref : int { kRefN = 0, kRefVx, kRefVy, kRefVxx, kRefVyy, kRefFields };
+
+Layout correlation_layout(int nb, Offsets& off) {
+  Layout l;
+  off.samples = l.add("samples", Site::kWindow, 1, "", "samples used (times k * sample_interval)");
+  off.pairs = l.add("pair_count", Site::kWindow, nb, "", "per bin b: pairs (i in the reference bin, j in b, j != i)");
+  off.vi = l.add("pair_sum_vi", Site::kWindow, 2 * nb, "length/time", "per bin b (x, y): sum over pairs of v_i");
+  off.vj = l.add("pair_sum_vj", Site::kWindow, 2 * nb, "length/time", "per bin b (x, y): sum over pairs of v_j");
+  off.vivj = l.add("pair_sum_vivj", Site::kWindow, 2 * nb, "length^2/time^2",
+                   "per bin b (x, y): sum over pairs of v_i,a v_j,a");
+  off.n = l.add("bin_n", Site::kWindow, nb, "", "per bin: grains in the strip and bin, summed over samples");
+  off.v = l.add("bin_sum_v", Site::kWindow, 2 * nb, "length/time", "per bin (x, y): sum of v over those grains");
+  off.ref = l.add("ref_sums", Site::kWindow, kRefFields, "",
+                  "reference bin: grains, sum vx, sum vy [length/time], sum vx^2, sum vy^2 [length^2/time^2]");
+  return l;
+}
+
+class Correlation final : public Estimator {
+ public:
+  Correlation(const Scene& scene, const Options& options) : Correlation(scene, parsed(scene, options)) {}
+
+  std::uint32_t needs() const override { return kNeedSamples; }
+  double sample_interval() const override { return cfg_.sample_interval; }
+
+  Options options() const override {
+    Options o = to_options(config());
+    o["origin"] = format_number(cfg_.x0) + "," + format_number(cfg_.y0);
+    o["strip"] = format_number(cfg_.strip);
+    o["bin_width"] = format_number(cfg_.bin_width);
+    o["sample_interval"] = format_number(cfg_.sample_interval);
+    return o;
+  }
+
+  void on_state_sample(const Sample& s, std::int64_t window, Sums& out) override {
+    const double r = s.time / cfg_.sample_interval;
+    if (!(std::abs(r - std::round(r)) <= 1e-6)) return;  // not one of this estimator's sample times
+    const int nb = cfg_.bins();
+    const int ref = -cfg_.k_min;
+    n_.assign(std::size_t(nb), 0.0);
+    sx_.assign(std::size_t(nb), 0.0);
+    sy_.assign(std::size_t(nb), 0.0);
+    double rxx = 0.0, ryy = 0.0;
+    const double half = 0.5 * cfg_.strip, inv_w = 1.0 / cfg_.bin_width;
+    for (std::size_t i = 0; i < s.r.size(); ++i) {
+      const Vec2 p = s.r[i];
+      if (!(std::abs(wrap_y(p.y - cfg_.y0)) <= half)) continue;
+      const int b = static_cast<int>(std::floor(wrap_x(p.x - cfg_.x0) * inv_w + 0.5)) - cfg_.k_min;
+      if (b < 0 || b >= nb) continue;
+      const Vec2 v = s.v[i];
+      n_[std::size_t(b)] += 1.0;
+      sx_[std::size_t(b)] += v.x;
+      sy_[std::size_t(b)] += v.y;
+      if (b == ref) {
+        rxx += v.x * v.x;
+        ryy += v.y * v.y;
+      }
+    }
+    double* w = out.window(window);
+    w[off_.samples] += 1.0;
+    const double nr = n_[std::size_t(ref)], rx = sx_[std::size_t(ref)], ry = sy_[std::size_t(ref)];
+    double* q = w + off_.ref;
+    q[kRefN] += nr;
+    q[kRefVx] += rx;
+    q[kRefVy] += ry;
+    q[kRefVxx] += rxx;
+    q[kRefVyy] += ryy;
+    for (int b = 0; b < nb; ++b) {
+      const std::size_t u = std::size_t(b);
+      w[off_.n + b] += n_[u];
+      w[off_.v + 2 * b] += sx_[u];
+      w[off_.v + 2 * b + 1] += sy_[u];
+      if (nr == 0.0 || n_[u] == 0.0) continue;
+      if (b == ref) {  // distinct pairs within the reference bin
+        w[off_.pairs + b] += nr * (nr - 1.0);
+        w[off_.vi + 2 * b] += rx * (nr - 1.0);
+        w[off_.vi + 2 * b + 1] += ry * (nr - 1.0);
+        w[off_.vj + 2 * b] += rx * (nr - 1.0);
+        w[off_.vj + 2 * b + 1] += ry * (nr - 1.0);
+        w[off_.vivj + 2 * b] += rx * rx - rxx;
+        w[off_.vivj + 2 * b + 1] += ry * ry - ryy;
+      } else {
+        w[off_.pairs + b] += nr * n_[u];
+        w[off_.vi + 2 * b] += rx * n_[u];
+        w[off_.vi + 2 * b + 1] += ry * n_[u];
+        w[off_.vj + 2 * b] += nr * sx_[u];
+        w[off_.vj + 2 * b + 1] += nr * sy_[u];
+        w[off_.vivj + 2 * b] += rx * sx_[u];
+        w[off_.vivj + 2 * b + 1] += ry * sy_[u];
+      }
+    }
+  }
+
+ protected:
+  std::vector<NamedArray> evaluate(const Totals& t) const override {
+    const int nb = cfg_.bins();
+    const std::size_t B = std::size_t(nb);
+    const double* w = t.window();
+    const double* q = w + off_.ref;
+    const auto var = [](double n, double s, double ss) {
+      if (!(n > 1.0)) return kNaN;
+      const double m = s / n;
+      return ss / n - m * m;
+    };
+    const double var_x = var(q[kRefN], q[kRefVx], q[kRefVxx]);
+    const double var_y = var(q[kRefN], q[kRefVy], q[kRefVyy]);
+    std::vector<double> x(B), xi(B), cx(B), cy(B), nx(B), ny(B), occ(B), vel(2 * B);
+    std::vector<std::int64_t> pairs(B);
+    const double samples = w[off_.samples];
+    for (std::size_t b = 0; b < B; ++b) {
+      const double k = double(cfg_.k_min + int(b));
+      x[b] = cfg_.x0 + k * cfg_.bin_width;
+      xi[b] = k * cfg_.bin_width / scene().width;
+      const double P = w[off_.pairs + b];
+      pairs[b] = static_cast<std::int64_t>(std::llround(P));
+      double c[2] = {kNaN, kNaN};
+      if (P > 0.0) {
+        for (int a = 0; a < 2; ++a) {
+          const double mi = w[off_.vi + 2 * b + a] / P, mj = w[off_.vj + 2 * b + a] / P;
+          c[a] = w[off_.vivj + 2 * b + a] / P - mi * mj;
+        }
+      }
+      cx[b] = c[0];
+      cy[b] = c[1];
+      nx[b] = var_x > 0.0 ? c[0] / var_x : kNaN;
+      ny[b] = var_y > 0.0 ? c[1] / var_y : kNaN;
+      const double n = w[off_.n + b];
+      occ[b] = samples > 0.0 ? n / samples : kNaN;
+      vel[2 * b] = n > 0.0 ? w[off_.v + 2 * b] / n : kNaN;
+      vel[2 * b + 1] = n > 0.0 ? w[off_.v + 2 * b + 1] / n : kNaN;
+    }
+    std::vector<NamedArray> out;
+    const std::vector<std::size_t> s1{B}, s2{B, 2};
+    out.push_back(make_array("x", s1, x, "length", "bin centres x0 + k bin_width"));
+    out.push_back(make_array("xi", s1, xi, "", "(x - x0) / W, W the scene's width (paper Fig. 2a abscissa)"));
+    out.push_back(make_int_array("pairs", s1, pairs, "", "pairs (i in the reference bin, j in the bin, j != i)"));
+    out.push_back(make_array("cvx", s1, cx, "length^2/time^2", "<dv_x(r0) dv_x(r)>: covariance of v_x over the pairs", true));
+    out.push_back(make_array("cvy", s1, cy, "length^2/time^2", "<dv_y(r0) dv_y(r)>: covariance of v_y over the pairs", true));
+    out.push_back(make_array("cvx_norm", s1, nx, "", "cvx / <dv_x^2>(r0) (paper Fig. 2a)", true));
+    out.push_back(make_array("cvy_norm", s1, ny, "", "cvy / <dv_y^2>(r0)", true));
+    out.push_back(make_array("occupancy", s1, occ, "", "mean number of grains in the strip and bin per sample", true));
+    out.push_back(make_array("velocity", s2, vel, "length/time", "mean velocity (x, y) of the grains in the strip and bin", true));
+    out.push_back(make_array("ref_variance", {2}, {var_x, var_y}, "length^2/time^2",
+                             "<dv_x^2>, <dv_y^2> over the grains of the reference bin", true));
+    out.push_back(make_int_array("samples", {}, {static_cast<std::int64_t>(std::llround(samples))}, "", "samples used"));
+    out.push_back(make_scalar("origin_x", cfg_.x0, "length", "x0 of the reference point"));
+    out.push_back(make_scalar("origin_y", cfg_.y0, "length", "y0: the strip's centre line"));
+    out.push_back(make_scalar("width", scene().width, "length", "W, the scene's width (xi = (x - x0) / W)"));
+    return out;
+  }
+
+ private:
+  struct Parsed {
+    CommonConfig common;
+    CorrelationConfig own;
+    Offsets off;
+    Layout layout;
+  };
+  static Parsed parsed(const Scene& scene, const Options& options) {
+    Options o = options;
+    Parsed p;
+    p.common = parse_common(kName, scene, o);
+    p.own = parse_own(scene, o);
+    p.layout = correlation_layout(p.own.bins(), p.off);
+    refuse_unknown(kName, o,
+                   {"region", "cells", "window", "t0", "slices", "slice_width", "origin", "strip", "bin_width",
+                    "sample_interval"});
+    return p;
+  }
+  Correlation(const Scene& scene, Parsed p)
+      : Estimator(kName, scene, p.common, p.layout), off_(p.off), cfg_(p.own) {
+    periodic_ = scene.domain == DomainKind::kPeriodic;
+    width_ = scene.width;
+    height_ = scene.height;
+  }
+  double wrap_x(double d) const { return periodic_ ? d - width_ * std::round(d / width_) : d; }
+  double wrap_y(double d) const { return periodic_ ? d - height_ * std::round(d / height_) : d; }
+
+  Offsets off_;
+  CorrelationConfig cfg_;
+  bool periodic_ = false;
+  double width_ = 1.0, height_ = 1.0;
+  std::vector<double> n_, sx_, sy_;  // per-sample scratch
+};
+
+}  // namespace
+
+GRANULAR_REGISTER_ESTIMATOR(Correlation, "correlation",
+                            "velocity correlation <dv(r0) dv(r)> across x from a point, against (x - x0)/W (Fig. 2a)")
+
+}  // namespace granular::estimators

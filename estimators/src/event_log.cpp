@@ -13,6 +13,17 @@ void EventLog::on_attach(const Scene& scene, const Sample& s) {
   events_.clear();
 }
 
+void EventLog::on_sample(const Sample& s) {
+  Snapshot c;
+  c.time = s.time;
+  c.collisions = s.collisions;
+  c.r.assign(s.r.begin(), s.r.end());
+  c.v.assign(s.v.begin(), s.v.end());
+  c.radius.assign(s.radius.begin(), s.radius.end());
+  c.mass.assign(s.mass.begin(), s.mass.end());
+  events_.emplace_back(std::move(c));
+}
+
 void EventLog::replay(Observer& o) const {
   const std::uint32_t w = o.wants();
   o.on_attach(scene_, state_.view());
@@ -25,6 +36,8 @@ void EventLog::replay(Observer& o) const {
       if (w & kSieveEvents) o.on_sieve(*s);
     } else if (const auto* in = std::get_if<Injection>(&e)) {
       if (w & kInjectionEvents) o.on_injection(*in);
+    } else if (const auto* sn = std::get_if<Snapshot>(&e)) {
+      if (w & kSampleEvents) o.on_sample(sn->view());
     } else {
       o.on_run_end(std::get<RunEnd>(e).time);
     }

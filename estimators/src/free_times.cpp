@@ -1,1 +1,891 @@
-// free-times: placeholder (issue 5, being written).
+// free-times: the distribution of the grains' free times (time between two
+// consecutive pair collisions of one grain) and free paths (arc length and
+// chord of the flight in between), the paper's N(tau) (Denniston & Li 1999:
+// "the (unnormalized) probability that a grain survives a time tau without
+// suffering a collision, measured near the center of the dense column").
+// Definitions in docs/estimators.md ("free-times").
+//
+// A free flight of a grain runs from one of its pair collisions to the next.
+// Wall and sieve reflections bend it without ending it: its arc length is the
+// sum of the exact parabola arcs  int |v0 + g s| ds  between its velocity
+// changes (closed form, arc_length() below); its chord is |r_end - r_start|
+// (in a periodic box the image given by the integrated displacement: the
+// minimum image for flights shorter than half the box). Flights that did not
+// start at a pair collision seen by the estimator (the first after injection,
+// attach or reset) are skipped. A grain escaping through the sieve ends its
+// flight without a collision: the flight is right-censored at the escape.
+//
+// Attribution: a flight counts when its start point (attribute = start, the
+// default) or its end point (attribute = end) lies inside the region; its
+// window is the window of its end. Completed flights fill log-binned
+// histograms per window (Site::kWindow sums, so every result has block
+// error bars); censored flights never enter them. Raw values (up to raw_cap,
+// every raw_stride-th flight in order of flight ends) are kept as extra
+// state, the flights still open being reported as censored entries whenever
+// the state is read.
+//
+// Merging the two halves of one run (the second attached where the first
+// ended, same seed) joins the flights open at the cut with their ends in the
+// second half, so that the merge equals one pass; any other merge (replicas)
+// concatenates, the other's open flights becoming censored at its end.
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <stdexcept>
+
+#include "granular/estimators/estimator.hpp"
+
+namespace granular::estimators {
+namespace {
+
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+constexpr const char* kName = "free-times";
+
+// int_0^S |v + g s| ds, the arc length of a parabolic flight, in closed form
+// and without cancellation. With a = |g|^2, w = s + (v.g)/a and
+// h = |v x g| / a:  |v + g s| = sqrt(a) sqrt(w^2 + h^2), whose primitive is
+// sqrt(a)/2 (w R + h^2 asinh(w/h)), R = sqrt(w^2 + h^2). When w keeps its sign
+// on [w0, w1] the differences w1 R1 - w0 R0 and asinh(w1/h) - asinh(w0/h) are
+// rewritten as products (w1 - w0 = S):
+//   w1 R1 - w0 R0 = S (w1 + w0)(w1^2 + w0^2 + h^2) / (w1 R1 + w0 R0),
+//   asinh(w1/h) - asinh(w0/h) = asinh(S (w1 + w0) / (w1 R0 + w0 R1)).
+double arc_length(Vec2 v, Vec2 g, double S) {
+  if (!(S > 0.0)) return 0.0;
+  const double a = norm2(g);
+  if (a == 0.0) return norm(v) * S;
+  const double w0 = dot(v, g) / a, w1 = w0 + S;
+  const double h = std::abs(v.x * g.y - v.y * g.x) / a, h2 = h * h;
+  const double R0 = std::sqrt(w0 * w0 + h2), R1 = std::sqrt(w1 * w1 + h2);
+  double lin = 0.0, log_term = 0.0;
+  if (w0 >= 0.0 || w1 <= 0.0) {
+    lin = S * (w1 + w0) * (w1 * w1 + w0 * w0 + h2) / (w1 * R1 + w0 * R0);
+    if (h2 > 0.0) log_term = h2 * std::asinh(S * (w1 + w0) / (w1 * R0 + w0 * R1));
+  } else {  // the speed passes its minimum inside: both terms add
+    lin = w1 * R1 - w0 * R0;
+    if (h > 0.0) log_term = h2 * (std::asinh(w1 / h) - std::asinh(w0 / h));
+  }
+  return 0.5 * std::sqrt(a) * (lin + log_term);
+}
+
+// What is known about a grain slot's current flight.
+enum SlotState : std::int64_t {
+  kNone = 0,   // nothing seen since attach / reset (the flight began before)
+  kPre = 1,    // reflections seen since attach / reset, no pair collision yet (t0 = first event)
+  kKnown = 2,  // the flight began at a pair collision at t0, r0
+  kFresh = 3,  // injected, no pair collision yet (not a free flight)
+  kDead = 4,   // escaped, not yet re-injected
+};
+
+struct Slot {
+  std::int64_t state = kNone;
+  std::int64_t life = 0;    // unique per grain life
+  double t0 = kNaN;         // kKnown: start time; kPre: time of the first event seen
+  Vec2 r0{kNaN, kNaN};      // kKnown: position at the start (engine's)
+  double tv = kNaN;         // last velocity change (kKnown, kPre)
+  Vec2 v{kNaN, kNaN};       // velocity after it
+  double arc = 0.0;         // arc length from t0 to tv
+  Vec2 disp;                // displacement from t0 to tv
+};
+
+// The slot brought to time t (free flight under gravity g from tv).
+Slot advanced(const Slot& s, Vec2 g, double t) {
+  Slot a = s;
+  const double S = t - s.tv;
+  if (!(S > 0.0)) return a;
+  a.arc += arc_length(s.v, g, S);
+  a.disp += s.v * S + g * (0.5 * S * S);
+  a.v = s.v + g * S;
+  a.tv = t;
+  return a;
+}
+
+struct RawEntry {
+  double tau = 0, path = 0, chord = 0;
+  std::int64_t censored = 0, life = 0, window = 0;
+};
+
+// The end of a flight that began before attach / reset: joined with the other
+// half of a run by merge().
+struct Orphan {
+  std::int64_t slot = 0;
+  double t_end = 0;
+  Vec2 r_end{kNaN, kNaN};     // pair collisions: the engine's position
+  double first_t = 0;         // the first event of the slot since attach / reset
+  double arc = 0;             // from first_t to t_end
+  Vec2 disp;
+  Vec2 v_first{kNaN, kNaN};   // velocity before the first event when it was this pair collision
+  std::int64_t escape = 0;
+  std::int64_t seq = 0;       // position in the sequence of flight ends
+};
+
+struct Extra {
+  std::vector<Slot> slots;
+  std::vector<RawEntry> raw;        // committed entries
+  std::vector<Orphan> orphans;
+  std::int64_t seen = 0;            // flight ends in the raw sequence (committed)
+  std::int64_t dropped = 0;         // beyond the cap (committed)
+  std::int64_t lives = 0;           // life ids handed out
+  std::int64_t attach_base = 0;     // life id of slot 0 at attach / reset
+  double since = kNaN, until = kNaN;
+  bool empty() const { return slots.empty() && raw.empty() && orphans.empty() && seen == 0; }
+};
+
+struct Range {
+  double lo = 1e-6, hi = 1e3;
+};
+
+struct Config {
+  int bins_per_decade = 20;
+  Range tau{1e-6, 1e3}, path{1e-6, 1e3};
+  std::int64_t raw_cap = 1000000;
+  std::int64_t raw_stride = 1;
+  bool attribute_end = false;
+};
+
+[[noreturn]] void refuse(const std::string& key, const std::string& value, const std::string& rule) {
+  throw ConfigError(std::string(kName) + ": " + key + " = " + value + ": " + rule);
+}
+
+std::int64_t parse_count(const Options& o, const std::string& key, std::int64_t def, std::int64_t lo,
+                         std::int64_t hi, const std::string& rule) {
+  auto it = o.find(key);
+  if (it == o.end()) return def;
+  const double v = parse_number(kName, key, it->second);
+  if (v != std::floor(v) || v < double(lo) || v > double(hi)) refuse(key, it->second, rule);
+  return static_cast<std::int64_t>(v);
+}
+
+Range parse_range(const Options& o, const std::string& key, Range def, const std::string& unit) {
+  auto it = o.find(key);
+  if (it == o.end()) return def;
+  const std::vector<double> r = parse_numbers(kName, key, it->second);
+  if (r.size() != 2 || !(r[0] > 0.0) || !(r[1] > r[0])) {
+    refuse(key, it->second, "must be two numbers lo,hi with 0 < lo < hi (" + unit + ")");
+  }
+  return {r[0], r[1]};
+}
+
+// nb equal logarithmic bins spanning [lo, hi] exactly, nb = ceil(bpd log10(hi/lo)).
+std::vector<double> log_edges(Range r, int bpd) {
+  const double decades = std::log10(r.hi / r.lo);
+  const int nb = std::max(1, static_cast<int>(std::ceil(bpd * decades - 1e-9)));
+  std::vector<double> e(std::size_t(nb) + 1);
+  for (int i = 0; i <= nb; ++i) e[std::size_t(i)] = r.lo * std::pow(r.hi / r.lo, double(i) / nb);
+  e.front() = r.lo;
+  e.back() = r.hi;
+  return e;
+}
+
+// -1: below lo; nb: at or above hi; else the bin with e[b] <= x < e[b+1].
+int bin_of(const std::vector<double>& e, double log_lo, double inv_log_span, double x) {
+  const int nb = int(e.size()) - 1;
+  if (!(x >= e.front())) return -1;
+  if (x >= e.back()) return nb;
+  int b = std::clamp(static_cast<int>((std::log(x) - log_lo) * inv_log_span * nb), 0, nb - 1);
+  while (b > 0 && x < e[std::size_t(b)]) --b;
+  while (b < nb - 1 && x >= e[std::size_t(b) + 1]) ++b;
+  return b;
+}
+
+// Window record offsets.
+struct Offsets {
+  int tau = 0, path = 0, chord = 0, outside = 0, completed = 0, tau_sum = 0, path_sum = 0, chord_sum = 0,
+      censored = 0;
+};
+
+Layout make_layout(int nb_tau, int nb_path, Offsets& off) {
+  Layout l;
+  off.tau = l.add("tau_hist", Site::kWindow, nb_tau, "", "completed free flights per log bin of the free time");
+  off.path = l.add("path_hist", Site::kWindow, nb_path, "", "completed free flights per log bin of the arc length");
+  off.chord = l.add("chord_hist", Site::kWindow, nb_path, "", "completed free flights per log bin of the chord");
+  off.outside = l.add("out_of_range", Site::kWindow, 6, "",
+                      "completed flights below / above the range: time, time, arc, arc, chord, chord");
+  off.completed = l.add("completed", Site::kWindow, 1, "", "completed free flights (in the region)");
+  off.tau_sum = l.add("tau_total", Site::kWindow, 1, "time", "sum of the free times of completed flights");
+  off.path_sum = l.add("path_total", Site::kWindow, 1, "length", "sum of the arc lengths of completed flights");
+  off.chord_sum = l.add("chord_total", Site::kWindow, 1, "length", "sum of the chords of completed flights");
+  off.censored = l.add("censored_escapes", Site::kWindow, 1, "", "flights ended by an escape (right-censored)");
+  return l;
+}
+
+struct Parsed {
+  CommonConfig common;
+  Config own;
+};
+
+Parsed parse(const Scene& scene, const Options& options) {
+  Options o = options;
+  if (!o.count("cells")) o["cells"] = "1,1";
+  Parsed p;
+  p.common = parse_common(kName, scene, o);
+  Config& c = p.own;
+  c.bins_per_decade = int(parse_count(o, "bins_per_decade", 20, 1, 10000, "must be an integer in [1, 10000]"));
+  c.tau = parse_range(o, "tau_range", c.tau, "time");
+  c.path = parse_range(o, "path_range", c.path, "length");
+  c.raw_cap = parse_count(o, "raw_cap", 1000000, 0, 1000000000, "must be an integer in [0, 1e9] (0: keep no raw values)");
+  c.raw_stride = parse_count(o, "raw_stride", 1, 1, 1000000000, "must be an integer >= 1");
+  if (auto it = o.find("attribute"); it != o.end()) {
+    if (it->second == "start") {
+      c.attribute_end = false;
+    } else if (it->second == "end") {
+      c.attribute_end = true;
+    } else {
+      refuse("attribute", it->second, "must be start or end");
+    }
+  }
+  for (const char* k : {"bins_per_decade", "tau_range", "path_range", "raw_cap", "raw_stride", "attribute"}) o.erase(k);
+  refuse_unknown(kName, o,
+                 {"region", "cells", "window", "t0", "slices", "slice_width", "bins_per_decade", "tau_range",
+                  "path_range", "raw_cap", "raw_stride", "attribute"});
+  const double bins = c.bins_per_decade * std::max(std::log10(c.tau.hi / c.tau.lo), std::log10(c.path.hi / c.path.lo));
+  if (bins > 1e5) {
+    refuse("bins_per_decade", std::to_string(c.bins_per_decade), "more than 1e5 bins over tau_range / path_range");
+  }
+  return p;
+}
+
+class FreeTimes final : public Estimator {
+ public:
+  FreeTimes(const Scene& scene, const Options& options) : FreeTimes(scene, parse(scene, options)) {}
+
+  std::uint32_t needs() const override { return kNeedBranches | kNeedPoints; }
+
+  Options options() const override {
+    Options o = to_options(config());
+    o["bins_per_decade"] = std::to_string(cfg_.bins_per_decade);
+    o["tau_range"] = format_number(cfg_.tau.lo) + "," + format_number(cfg_.tau.hi);
+    o["path_range"] = format_number(cfg_.path.lo) + "," + format_number(cfg_.path.hi);
+    o["raw_cap"] = std::to_string(cfg_.raw_cap);
+    o["raw_stride"] = std::to_string(cfg_.raw_stride);
+    o["attribute"] = cfg_.attribute_end ? "end" : "start";
+    return o;
+  }
+
+  void on_branch(const Branch& b, Sums& out) override {
+    check_attach();
+    const PairCollision& e = *b.event;
+    pair_end(e.i, e.time, e.r1, e.v1_before, e.v1_after, b.window, out);
+    pair_end(e.j, e.time, e.r2, e.v2_before, e.v2_after, b.window, out);
+  }
+
+  // Only the engine's own values are used (time, id, v_after; the injection's
+  // position), never the tracked position or velocity before: the result is
+  // then the same bits whether or not another estimator makes the kinematics
+  // layer track grains.
+  void on_point(const PointEvent& p, Sums& out) override {
+    check_attach();
+    Slot& s = slot(p.id);
+    switch (p.kind) {
+      case PointKind::kWall:
+      case PointKind::kSieveReflection:
+        if (s.state == kKnown || s.state == kPre) {
+          s = advanced(s, g_, p.time);
+          s.v = p.v_after;
+        } else if (s.state == kNone) {
+          s.state = kPre;
+          s.t0 = s.tv = p.time;
+          s.v = p.v_after;
+          s.arc = 0.0;
+          s.disp = {};
+        }
+        break;
+      case PointKind::kEscape:
+        if (s.state == kKnown) {
+          const Slot a = advanced(s, g_, p.time);
+          censor(a, p.time, p.window, &out, x_.raw, x_.seen, x_.dropped);
+        } else if (s.state == kNone || s.state == kPre) {
+          Orphan o;
+          o.slot = p.id;
+          o.t_end = p.time;
+          o.escape = 1;
+          o.seq = x_.seen;
+          if (s.state == kPre) {
+            const Slot a = advanced(s, g_, p.time);
+            o.first_t = a.t0;
+            o.arc = a.arc;
+            o.disp = a.disp;
+          } else {
+            o.first_t = p.time;
+          }
+          x_.orphans.push_back(o);
+        }
+        s.state = kDead;
+        break;
+      case PointKind::kInjection:
+        s = Slot{};
+        s.state = kFresh;
+        s.life = x_.lives++;
+        break;
+    }
+  }
+
+  std::vector<NamedArray> extra_state() const override {
+    const Extra x = current();
+    std::vector<RawEntry> raw = x.raw;
+    std::int64_t seen = x.seen, dropped = x.dropped;
+    const std::int64_t open = close_open(x, raw, seen, dropped);
+    return to_arrays(x, raw, dropped, open);
+  }
+
+  void load_extra_state(const std::vector<NamedArray>& a) override {
+    Extra x;
+    const auto f = [&](const char* n) -> const std::vector<double>& { return find_array(a, n).f64; };
+    const auto i = [&](const char* n) -> const std::vector<std::int64_t>& { return find_array(a, n).i64; };
+    const auto scalar_i = [&](const char* n) {
+      const NamedArray& v = find_array(a, n);
+      if (!v.integer || v.i64.size() != 1) throw std::invalid_argument(std::string(kName) + ": state: " + n + " must be an integer scalar");
+      return v.i64[0];
+    };
+    const auto scalar_f = [&](const char* n) {
+      const NamedArray& v = find_array(a, n);
+      if (v.integer || v.f64.size() != 1) throw std::invalid_argument(std::string(kName) + ": state: " + n + " must be a scalar");
+      return v.f64[0];
+    };
+    const auto expect = [&](const char* n, std::size_t size, bool integer) {
+      const NamedArray& v = find_array(a, n);
+      if (v.integer != integer || v.size() != size) {
+        throw std::invalid_argument(std::string(kName) + ": state: " + n + " has " + std::to_string(v.size()) +
+                                    " values, expected " + std::to_string(size));
+      }
+    };
+    // Raw values: committed entries, then raw_open entries closed at observed_until.
+    const std::size_t nr = find_array(a, "raw_time").size();
+    for (const char* n : {"raw_path", "raw_chord"}) expect(n, nr, false);
+    for (const char* n : {"raw_censored", "raw_grain", "raw_window"}) expect(n, nr, true);
+    const std::int64_t open = scalar_i("raw_open");
+    if (open < 0 || std::size_t(open) > nr) throw std::invalid_argument(std::string(kName) + ": state: raw_open out of range");
+    const std::size_t committed = nr - std::size_t(open);
+    for (std::size_t k = 0; k < committed; ++k) {
+      x.raw.push_back({f("raw_time")[k], f("raw_path")[k], f("raw_chord")[k], i("raw_censored")[k], i("raw_grain")[k],
+                       i("raw_window")[k]});
+    }
+    x.seen = scalar_i("raw_seen");
+    x.lives = scalar_i("life_count");
+    x.attach_base = scalar_i("attach_life_base");
+    x.since = scalar_f("observed_from");
+    x.until = scalar_f("observed_until");
+    const std::size_t ns = find_array(a, "open_state").size();
+    expect("open_life", ns, true);
+    expect("open_start_time", ns, false);
+    expect("open_arc", ns, false);
+    expect("open_start_position", 2 * ns, false);
+    expect("open_displacement", 2 * ns, false);
+    expect("open_velocity", 2 * ns, false);
+    x.slots.resize(ns);
+    for (std::size_t k = 0; k < ns; ++k) {
+      Slot& s = x.slots[k];
+      s.state = i("open_state")[k];
+      if (s.state < kNone || s.state > kDead) throw std::invalid_argument(std::string(kName) + ": state: open_state out of range");
+      s.life = i("open_life")[k];
+      s.t0 = f("open_start_time")[k];
+      s.r0 = {f("open_start_position")[2 * k], f("open_start_position")[2 * k + 1]};
+      s.arc = f("open_arc")[k];
+      s.disp = {f("open_displacement")[2 * k], f("open_displacement")[2 * k + 1]};
+      s.v = {f("open_velocity")[2 * k], f("open_velocity")[2 * k + 1]};
+      s.tv = (s.state == kKnown || s.state == kPre) ? x.until : kNaN;  // stored brought to observed_until
+    }
+    const std::size_t no = find_array(a, "orphan_slot").size();
+    for (const char* n : {"orphan_end_time", "orphan_first_time", "orphan_arc"}) expect(n, no, false);
+    for (const char* n : {"orphan_end_position", "orphan_displacement", "orphan_first_velocity"}) expect(n, 2 * no, false);
+    for (const char* n : {"orphan_escape", "orphan_sequence"}) expect(n, no, true);
+    for (std::size_t k = 0; k < no; ++k) {
+      Orphan o;
+      o.slot = i("orphan_slot")[k];
+      if (o.slot < 0 || std::size_t(o.slot) >= ns) throw std::invalid_argument(std::string(kName) + ": state: orphan_slot out of range");
+      o.t_end = f("orphan_end_time")[k];
+      o.r_end = {f("orphan_end_position")[2 * k], f("orphan_end_position")[2 * k + 1]};
+      o.first_t = f("orphan_first_time")[k];
+      o.arc = f("orphan_arc")[k];
+      o.disp = {f("orphan_displacement")[2 * k], f("orphan_displacement")[2 * k + 1]};
+      o.v_first = {f("orphan_first_velocity")[2 * k], f("orphan_first_velocity")[2 * k + 1]};
+      o.escape = i("orphan_escape")[k];
+      o.seq = i("orphan_sequence")[k];
+      x.orphans.push_back(o);
+    }
+    // The dropped count stored includes the open flights' share.
+    std::vector<RawEntry> raw = x.raw;
+    std::int64_t seen = x.seen, dropped = 0;
+    const std::int64_t reopened = close_open(x, raw, seen, dropped);
+    if (reopened != open) {
+      throw std::invalid_argument(std::string(kName) + ": state: raw_open = " + std::to_string(open) +
+                                  " does not match the open flights of the per-grain table (" +
+                                  std::to_string(reopened) + ")");
+    }
+    x.dropped = scalar_i("raw_dropped") - dropped;
+    x_ = std::move(x);
+    seen_since_ = observing_since();
+    loaded_ = true;
+  }
+
+  void merge_extra(const Estimator& other) override {
+    const FreeTimes& o = dynamic_cast<const FreeTimes&>(other);
+    Extra b = o.current();
+    if (b.empty()) return;
+    Extra a = current();
+    if (a.empty()) {
+      adopt(std::move(b));
+      return;
+    }
+    if (continues(a, b, scene().seed, o.scene().seed)) {
+      adopt(join(a, b));
+    } else if (continues(b, a, o.scene().seed, scene().seed)) {
+      adopt(join(b, a));
+    } else {
+      adopt(replica(std::move(a), b));
+    }
+  }
+
+  void reset_extra() override {
+    x_ = Extra{};
+    loaded_ = false;
+    const double t = now();
+    seen_since_ = t;
+    if (std::isfinite(t)) init_slots(std::size_t(std::max(scene().grains, 0)));
+  }
+
+ protected:
+  std::vector<NamedArray> evaluate(const Totals& t) const override {
+    const double* w = t.window();
+    const double n = w[off_.completed];
+    std::vector<NamedArray> out;
+    const auto family = [&](const std::string& name, const std::vector<double>& e, int off, int out_lo, const char* unit,
+                            const char* inv_unit, const std::string& what, bool edges) {
+      const std::size_t nb = e.size() - 1;
+      if (edges) out.push_back(make_array(name + "_edges", {nb + 1}, e, unit, "log bin edges of the " + what));
+      std::vector<double> density(nb), survival(nb + 1);
+      double above = w[off_.outside + out_lo + 1];
+      survival[nb] = n > 0 ? above / n : kNaN;
+      for (std::size_t b = nb; b-- > 0;) {
+        const double c = w[off + int(b)];
+        above += c;
+        density[b] = n > 0 ? c / (n * (e[b + 1] - e[b])) : kNaN;
+        survival[b] = n > 0 ? above / n : kNaN;
+      }
+      out.push_back(make_array(name + "_density", {nb}, std::move(density), inv_unit,
+                               "probability density of the " + what + " (counts / (completed flights x bin width))", true));
+      out.push_back(make_array(name + "_survival", {nb + 1}, std::move(survival), "",
+                               "fraction of completed flights with " + what + " >= edge (1 at the bottom edge less the underflow)",
+                               true));
+    };
+    family("tau", tau_edges_, off_.tau, 0, "time", "1/time", "free time", true);
+    family("path", path_edges_, off_.path, 2, "length", "1/length", "arc length", true);
+    family("chord", path_edges_, off_.chord, 4, "length", "1/length", "chord (edges: path_edges)", false);
+    out.push_back(make_int_array("flights", {}, {std::llround(n)}, "", "completed free flights in the region"));
+    out.push_back(make_scalar("mean_free_time", n > 0 ? w[off_.tau_sum] / n : kNaN, "time",
+                              "mean free time of completed flights", true));
+    out.push_back(make_scalar("mean_free_path", n > 0 ? w[off_.path_sum] / n : kNaN, "length",
+                              "mean arc length of completed flights", true));
+    out.push_back(make_scalar("mean_chord", n > 0 ? w[off_.chord_sum] / n : kNaN, "length",
+                              "mean chord of completed flights", true));
+    std::vector<std::int64_t> under(3), over(3);
+    for (int k = 0; k < 3; ++k) {
+      under[std::size_t(k)] = std::llround(w[off_.outside + 2 * k]);
+      over[std::size_t(k)] = std::llround(w[off_.outside + 2 * k + 1]);
+    }
+    out.push_back(make_int_array("underflow", {3}, under, "", "completed flights below the range: time, arc, chord"));
+    out.push_back(make_int_array("overflow", {3}, over, "", "completed flights at or above the range: time, arc, chord"));
+    out.push_back(make_int_array("censored", {}, {std::llround(w[off_.censored])}, "",
+                                 "flights right-censored by an escape (open flights at the end: raw_open)"));
+    return out;
+  }
+
+ private:
+  FreeTimes(const Scene& scene, Parsed p)
+      : Estimator(kName, scene, p.common, layout_for(p.own)),
+        cfg_(p.own),
+        g_(scene.gravity),
+        tau_edges_(log_edges(cfg_.tau, cfg_.bins_per_decade)),
+        path_edges_(log_edges(cfg_.path, cfg_.bins_per_decade)) {
+    tau_log_lo_ = std::log(cfg_.tau.lo);
+    tau_inv_span_ = 1.0 / std::log(cfg_.tau.hi / cfg_.tau.lo);
+    path_log_lo_ = std::log(cfg_.path.lo);
+    path_inv_span_ = 1.0 / std::log(cfg_.path.hi / cfg_.path.lo);
+    make_layout(int(tau_edges_.size()) - 1, int(path_edges_.size()) - 1, off_);  // the offsets of layout_for's fields
+  }
+  static Layout layout_for(const Config& c) {
+    Offsets off;
+    return make_layout(int(log_edges(c.tau, c.bins_per_decade).size()) - 1,
+                       int(log_edges(c.path, c.bins_per_decade).size()) - 1, off);
+  }
+
+  // --- the per-grain table -----------------------------------------------------
+
+  void init_slots(std::size_t n) {
+    x_.slots.assign(n, Slot{});
+    x_.attach_base = x_.lives;
+    for (std::size_t k = 0; k < n; ++k) x_.slots[k].life = x_.lives + std::int64_t(k);
+    x_.lives += std::int64_t(n);
+  }
+
+  // A new attach (or the first event after it): what happened between is not
+  // known, so every slot starts over (flights open then are dropped).
+  void check_attach() {
+    const double s = observing_since();
+    if (s == seen_since_ && !x_.slots.empty()) return;
+    if (!(s == seen_since_) || loaded_) {
+      x_.orphans.clear();
+      x_.since = x_.until = kNaN;
+      loaded_ = false;
+    }
+    seen_since_ = s;
+    init_slots(std::size_t(std::max(scene().grains, 0)));
+  }
+
+  Slot& slot(std::uint32_t id) {
+    if (id >= x_.slots.size()) {
+      const std::size_t old = x_.slots.size();
+      x_.slots.resize(std::size_t(id) + 1);
+      for (std::size_t k = old; k < x_.slots.size(); ++k) x_.slots[k].life = x_.lives++;
+    }
+    return x_.slots[id];
+  }
+
+  Vec2 wrap(Vec2 r) const {
+    const Grid& gr = grid();
+    if (gr.periodic_x) r.x -= (gr.x1 - gr.x0) * std::floor((r.x - gr.x0) / (gr.x1 - gr.x0));
+    if (gr.periodic_y) r.y -= (gr.y1 - gr.y0) * std::floor((r.y - gr.y0) / (gr.y1 - gr.y0));
+    return r;
+  }
+  bool inside(Vec2 r) const {
+    const Grid& gr = grid();
+    if (gr.periodic_x && gr.periodic_y) return true;  // the region is the whole box
+    r = wrap(r);
+    return r.x >= gr.x0 && r.x <= gr.x1 && r.y >= gr.y0 && r.y <= gr.y1;
+  }
+  // |d| for d = r_end - r_start, with the periodic image closest to the
+  // integrated displacement `disp`.
+  double chord_of(Vec2 d, Vec2 disp) const {
+    const Grid& gr = grid();
+    if (gr.periodic_x) {
+      const double L = gr.x1 - gr.x0;
+      d.x += L * std::round((disp.x - d.x) / L);
+    }
+    if (gr.periodic_y) {
+      const double L = gr.y1 - gr.y0;
+      d.y += L * std::round((disp.y - d.y) / L);
+    }
+    return norm(d);
+  }
+
+  void record(const RawEntry& e, std::vector<RawEntry>& raw, std::int64_t& seen, std::int64_t& dropped) const {
+    const bool take = seen % cfg_.raw_stride == 0;
+    ++seen;
+    if (!take) return;
+    if (std::int64_t(raw.size()) < cfg_.raw_cap) {
+      raw.push_back(e);
+    } else {
+      ++dropped;
+    }
+  }
+
+  void fill(Sums& out, std::int64_t window, double tau, double path, double chord) const {
+    double* w = out.window(window);
+    const auto put = [&](const std::vector<double>& e, double lo, double inv, int off, int out_lo, double x) {
+      const int b = bin_of(e, lo, inv, x);
+      if (b < 0) {
+        w[off_.outside + out_lo] += 1.0;
+      } else if (b >= int(e.size()) - 1) {
+        w[off_.outside + out_lo + 1] += 1.0;
+      } else {
+        w[off + b] += 1.0;
+      }
+    };
+    put(tau_edges_, tau_log_lo_, tau_inv_span_, off_.tau, 0, tau);
+    put(path_edges_, path_log_lo_, path_inv_span_, off_.path, 2, path);
+    put(path_edges_, path_log_lo_, path_inv_span_, off_.chord, 4, chord);
+    w[off_.completed] += 1.0;
+    w[off_.tau_sum] += tau;
+    w[off_.path_sum] += path;
+    w[off_.chord_sum] += chord;
+  }
+
+  // A completed flight (start r0 at t0, end r at t).
+  void complete(const Slot& a, double t, Vec2 r, std::int64_t window, Sums& out, std::vector<RawEntry>& raw,
+                std::int64_t& seen, std::int64_t& dropped) const {
+    if (!inside(cfg_.attribute_end ? r : a.r0)) return;
+    const double tau = t - a.t0, chord = chord_of(r - a.r0, a.disp);
+    fill(out, window, tau, a.arc, chord);
+    record({tau, a.arc, chord, 0, a.life, window}, raw, seen, dropped);
+  }
+
+  // A flight right-censored at t (a = the slot brought to t); `out`: an
+  // escape, counted in the sums (nullptr: an open flight closed at the end).
+  void censor(const Slot& a, double t, std::int64_t window, Sums* out, std::vector<RawEntry>& raw, std::int64_t& seen,
+              std::int64_t& dropped) const {
+    if (!inside(cfg_.attribute_end ? a.r0 + a.disp : a.r0)) return;
+    if (out != nullptr) out->window(window)[off_.censored] += 1.0;
+    record({t - a.t0, a.arc, norm(a.disp), 1, a.life, window}, raw, seen, dropped);
+  }
+
+  void pair_end(std::uint32_t id, double t, Vec2 r, Vec2 vb, Vec2 va, std::int64_t window, Sums& out) {
+    Slot& s = slot(id);
+    if (s.state == kKnown) {
+      complete(advanced(s, g_, t), t, r, window, out, x_.raw, x_.seen, x_.dropped);
+    } else if (s.state == kNone || s.state == kPre) {
+      Orphan o;
+      o.slot = id;
+      o.t_end = t;
+      o.r_end = r;
+      o.seq = x_.seen;
+      if (s.state == kPre) {
+        const Slot a = advanced(s, g_, t);
+        o.first_t = a.t0;
+        o.arc = a.arc;
+        o.disp = a.disp;
+      } else {
+        o.first_t = t;
+        o.v_first = vb;
+      }
+      x_.orphans.push_back(o);
+    }
+    const std::int64_t life = s.life;
+    s = Slot{};
+    s.state = kKnown;
+    s.life = life;
+    s.t0 = s.tv = t;
+    s.r0 = r;
+    s.v = va;
+  }
+
+  // --- extra state as a value ----------------------------------------------------
+
+  double end_time() const {
+    const double t = now();
+    if (std::isnan(t)) return x_.until;
+    return std::isnan(x_.until) ? t : std::max(t, x_.until);
+  }
+
+  // The extra state with since / until resolved (attached or not).
+  Extra current() const {
+    Extra x = x_;
+    if (std::isnan(x.since)) x.since = observing_since();
+    x.until = end_time();
+    return x;
+  }
+
+  void adopt(Extra x) {
+    x_ = std::move(x);
+    loaded_ = true;
+  }
+
+  // Appends the open flights (kKnown slots), closed at x.until, as censored
+  // entries; returns how many were kept.
+  std::int64_t close_open(const Extra& x, std::vector<RawEntry>& raw, std::int64_t& seen, std::int64_t& dropped) const {
+    if (x.slots.empty() || std::isnan(x.until)) return 0;
+    const std::size_t before = raw.size();
+    const std::int64_t window = window_of(x.until, config().t0, config().window);
+    for (const Slot& s : x.slots) {
+      if (s.state != kKnown) continue;
+      censor(advanced(s, g_, x.until), x.until, window, nullptr, raw, seen, dropped);
+    }
+    return std::int64_t(raw.size() - before);
+  }
+
+  std::vector<NamedArray> to_arrays(const Extra& x, const std::vector<RawEntry>& raw, std::int64_t dropped,
+                                    std::int64_t open) const {
+    const std::size_t nr = raw.size(), ns = x.slots.size(), no = x.orphans.size();
+    std::vector<double> rt(nr), rp(nr), rc(nr);
+    std::vector<std::int64_t> rcen(nr), rg(nr), rw(nr);
+    for (std::size_t k = 0; k < nr; ++k) {
+      rt[k] = raw[k].tau, rp[k] = raw[k].path, rc[k] = raw[k].chord;
+      rcen[k] = raw[k].censored, rg[k] = raw[k].life, rw[k] = raw[k].window;
+    }
+    std::vector<NamedArray> out;
+    out.push_back(make_array("raw_time", {nr}, rt, "time", "free time of each kept flight (censored: time observed so far)"));
+    out.push_back(make_array("raw_path", {nr}, rp, "length", "arc length of each kept flight"));
+    out.push_back(make_array("raw_chord", {nr}, rc, "length", "chord |r_end - r_start| of each kept flight"));
+    out.push_back(make_int_array("raw_censored", {nr}, rcen, "", "1: right-censored (escape, or still open at observed_until)"));
+    out.push_back(make_int_array("raw_grain", {nr}, rg, "", "life id of the grain (unique per grain life; for group resampling)"));
+    out.push_back(make_int_array("raw_window", {nr}, rw, "", "window of the flight's end"));
+    out.push_back(make_int_array("raw_dropped", {}, {dropped}, "", "flights selected by raw_stride but beyond raw_cap"));
+    out.push_back(make_int_array("raw_open", {}, {open}, "", "the last raw_open entries: flights open at observed_until"));
+    out.push_back(make_int_array("raw_seen", {}, {x.seen}, "", "flight ends in the raw sequence before the open ones"));
+    out.push_back(make_int_array("life_count", {}, {x.lives}, "", "life ids handed out"));
+    out.push_back(make_int_array("attach_life_base", {}, {x.attach_base}, "", "life id of slot 0 at attach / reset"));
+    out.push_back(make_scalar("observed_from", x.since, "time", "attach or reset time (NaN: never attached)"));
+    out.push_back(make_scalar("observed_until", x.until, "time", "time the open flights are closed at"));
+    std::vector<std::int64_t> st(ns), life(ns);
+    std::vector<double> t0(ns), arc(ns), r0(2 * ns), disp(2 * ns), vel(2 * ns);
+    for (std::size_t k = 0; k < ns; ++k) {
+      const Slot& s0 = x.slots[k];
+      const bool moving = s0.state == kKnown || s0.state == kPre;
+      const Slot s = moving ? advanced(s0, g_, x.until) : s0;
+      st[k] = s.state, life[k] = s.life;
+      t0[k] = moving ? s.t0 : kNaN;
+      arc[k] = moving ? s.arc : kNaN;
+      r0[2 * k] = s.state == kKnown ? s.r0.x : kNaN;
+      r0[2 * k + 1] = s.state == kKnown ? s.r0.y : kNaN;
+      disp[2 * k] = moving ? s.disp.x : kNaN;
+      disp[2 * k + 1] = moving ? s.disp.y : kNaN;
+      vel[2 * k] = moving ? s.v.x : kNaN;
+      vel[2 * k + 1] = moving ? s.v.y : kNaN;
+    }
+    out.push_back(make_int_array("open_state", {ns}, st, "",
+                                 "per grain slot: 0 nothing seen, 1 reflections only, 2 flight from a pair collision, "
+                                 "3 injected, 4 escaped"));
+    out.push_back(make_int_array("open_life", {ns}, life, "", "life id per grain slot"));
+    out.push_back(make_array("open_start_time", {ns}, t0, "time", "start of the open flight (state 1: first event seen)"));
+    out.push_back(make_array("open_start_position", {ns, 2}, r0, "length", "position at the start of the open flight"));
+    out.push_back(make_array("open_arc", {ns}, arc, "length", "arc length of the open flight up to observed_until"));
+    out.push_back(make_array("open_displacement", {ns, 2}, disp, "length", "displacement of the open flight up to observed_until"));
+    out.push_back(make_array("open_velocity", {ns, 2}, vel, "length/time", "velocity at observed_until"));
+    std::vector<std::int64_t> os(no), oe(no), oq(no);
+    std::vector<double> ot(no), of(no), oa(no), orr(2 * no), od(2 * no), ov(2 * no);
+    for (std::size_t k = 0; k < no; ++k) {
+      const Orphan& o = x.orphans[k];
+      os[k] = o.slot, oe[k] = o.escape, oq[k] = o.seq;
+      ot[k] = o.t_end, of[k] = o.first_t, oa[k] = o.arc;
+      orr[2 * k] = o.r_end.x, orr[2 * k + 1] = o.r_end.y;
+      od[2 * k] = o.disp.x, od[2 * k + 1] = o.disp.y;
+      ov[2 * k] = o.v_first.x, ov[2 * k + 1] = o.v_first.y;
+    }
+    out.push_back(make_int_array("orphan_slot", {no}, os, "", "flights begun before observed_from: grain slot"));
+    out.push_back(make_array("orphan_end_time", {no}, ot, "time", "their end (pair collision or escape)"));
+    out.push_back(make_array("orphan_end_position", {no, 2}, orr, "length", "position at the ending pair collision"));
+    out.push_back(make_array("orphan_first_time", {no}, of, "time", "first event of the slot seen"));
+    out.push_back(make_array("orphan_arc", {no}, oa, "length", "arc length from the first event seen to the end"));
+    out.push_back(make_array("orphan_displacement", {no, 2}, od, "length", "displacement from the first event seen to the end"));
+    out.push_back(make_array("orphan_first_velocity", {no, 2}, ov, "length/time",
+                             "velocity before the ending collision when it was the first event seen"));
+    out.push_back(make_int_array("orphan_escape", {no}, oe, "", "1: ended by an escape"));
+    out.push_back(make_int_array("orphan_sequence", {no}, oq, "", "position in the sequence of flight ends"));
+    return out;
+  }
+
+  // --- merging ---------------------------------------------------------------------
+
+  // b continues a: attached where a ended, same seed and grains, and the
+  // velocities at b's first collisions follow from a's table.
+  bool continues(const Extra& a, const Extra& b, std::uint64_t seed_a, std::uint64_t seed_b) const {
+    if (seed_a != seed_b || !std::isfinite(a.until) || !(a.until == b.since)) return false;
+    if (a.slots.size() != b.slots.size() || a.slots.empty()) return false;
+    for (const Orphan& o : b.orphans) {
+      const Slot& s = a.slots[std::size_t(o.slot)];
+      if (!(s.state == kKnown || s.state == kPre) || std::isnan(o.v_first.x)) continue;
+      const Vec2 v = advanced(s, g_, o.first_t).v;
+      if (!(norm(v - o.v_first) <= 1e-6 * (1.0 + norm(o.v_first)))) return false;
+    }
+    return true;
+  }
+
+  // a followed by b (b.since == a.until): flights open in a at the cut are
+  // completed by their ends in b (added to the sums here), or stay open.
+  Extra join(const Extra& a, const Extra& b) {
+    Sums& sums = own_sums();
+    const std::int64_t n = std::int64_t(a.slots.size()), base = b.attach_base;
+    const auto remap = [&](std::int64_t id) {
+      if (id >= base && id < base + n) return a.slots[std::size_t(id - base)].life;
+      if (id < base) return id + a.lives;
+      return id - (base + n) + a.lives + base;
+    };
+    Extra j;
+    j.since = a.since;
+    j.until = b.until;
+    j.lives = a.lives + b.lives - n;
+    j.attach_base = a.attach_base;
+    j.raw = a.raw;
+    j.seen = a.seen;
+    j.dropped = a.dropped + b.dropped;
+    j.orphans = a.orphans;
+    std::int64_t joined = 0;  // b's sequence position -> j's: + a.seen + joined
+    const auto orphan = [&](const Orphan& o) {
+      const Slot& s = a.slots[std::size_t(o.slot)];
+      const std::int64_t window = window_of(o.t_end, config().t0, config().window);
+      j.seen = a.seen + joined + o.seq;  // b's flight ends before this one, and the joined ones
+      if (s.state == kKnown) {
+        Slot f = advanced(s, g_, o.first_t);
+        f.arc += o.arc;
+        f.disp += o.disp;
+        const std::int64_t before = j.seen;
+        if (o.escape) {
+          censor(f, o.t_end, window, &sums, j.raw, j.seen, j.dropped);
+        } else {
+          complete(f, o.t_end, o.r_end, window, sums, j.raw, j.seen, j.dropped);
+        }
+        joined += j.seen - before;
+      } else if (s.state == kPre || s.state == kNone) {
+        Orphan m = o;
+        if (s.state == kPre) {
+          const Slot f = advanced(s, g_, o.first_t);
+          m.first_t = f.t0;
+          m.arc = f.arc + o.arc;
+          m.disp = f.disp + o.disp;
+          m.v_first = {kNaN, kNaN};
+        }
+        m.seq = j.seen;
+        j.orphans.push_back(m);
+      }
+    };
+    std::size_t next = 0;
+    for (std::size_t k = 0; k < b.raw.size(); ++k) {
+      const std::int64_t seq = std::int64_t(k) * cfg_.raw_stride;
+      while (next < b.orphans.size() && b.orphans[next].seq <= seq) orphan(b.orphans[next++]);
+      RawEntry e = b.raw[k];
+      e.life = remap(e.life);
+      if (std::int64_t(j.raw.size()) < cfg_.raw_cap) {
+        j.raw.push_back(e);
+      } else {
+        ++j.dropped;
+      }
+    }
+    while (next < b.orphans.size()) orphan(b.orphans[next++]);
+    j.seen = a.seen + joined + b.seen;
+    j.slots.resize(std::size_t(n));
+    for (std::size_t k = 0; k < std::size_t(n); ++k) {
+      const Slot& sa = a.slots[k];
+      const Slot& sb = b.slots[k];
+      Slot& s = j.slots[k];
+      if (sb.state == kNone) {
+        s = sa;
+      } else if (sb.state == kPre && (sa.state == kKnown || sa.state == kPre)) {
+        s = advanced(sa, g_, sb.t0);
+        s.arc += sb.arc;
+        s.disp += sb.disp;
+        s.tv = sb.tv;
+        s.v = sb.v;
+      } else if (sb.state == kPre && sa.state == kFresh) {
+        s = sa;
+      } else {
+        s = sb;
+        s.life = remap(sb.life);
+      }
+    }
+    return j;
+  }
+
+  // Independent runs: concatenated; b's open flights become censored at b's end.
+  Extra replica(Extra a, const Extra& b) const {
+    std::vector<RawEntry> braw = b.raw;
+    std::int64_t bseen = b.seen, bdropped = b.dropped;
+    close_open(b, braw, bseen, bdropped);
+    for (RawEntry e : braw) {
+      e.life += a.lives;
+      if (std::int64_t(a.raw.size()) < cfg_.raw_cap) {
+        a.raw.push_back(e);
+      } else {
+        ++a.dropped;
+      }
+    }
+    a.seen += bseen;
+    a.dropped += bdropped;
+    a.lives += b.lives;
+    return a;
+  }
+
+  Offsets off_;
+  Config cfg_;
+  Vec2 g_;
+  std::vector<double> tau_edges_, path_edges_;
+  double tau_log_lo_ = 0, tau_inv_span_ = 1, path_log_lo_ = 0, path_inv_span_ = 1;
+  Extra x_;
+  double seen_since_ = kNaN;  // the attach / reset time the table belongs to
+  bool loaded_ = false;       // x_ came from a file or a merge (since / until stored)
+};
+
+}  // namespace
+
+GRANULAR_REGISTER_ESTIMATOR(FreeTimes, "free-times",
+                            "free times and free paths (arc, chord) between pair collisions: N(tau), densities, raw "
+                            "values with censoring (paper's alpha)")
+
+}  // namespace granular::estimators

@@ -129,6 +129,15 @@ class Estimator : public Observer {
   // function of `totals`.
   virtual std::vector<NamedArray> evaluate(const Totals& totals) const = 0;
 
+  // For estimators with extra state: the time this estimator observes from
+  // (its attach or latest reset; NaN before), and its own sums (merge_extra()
+  // may add to them, e.g. flights completed by joining two halves of a run).
+  double observing_since() const { return since_; }
+  Sums& own_sums() {
+    touch();
+    return sums_;
+  }
+
   // Helpers for evaluate(): grid coordinates as arrays.
   std::vector<NamedArray> grid_arrays() const;
   // Rows whose cells overlap slice s (CommonConfig::slices).

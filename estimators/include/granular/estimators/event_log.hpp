@@ -1,5 +1,6 @@
 // granular estimators — an in-memory recording of a run that replays into
-// observers: the state at attach, every event in order, and every run end.
+// observers: the state at attach, every event and scheduled sample in order,
+// and every run end.
 // Replaying delivers copies of the very records the engine built, so an
 // estimator fed by replay() ends with exactly the sums (every bit) of one
 // attached to the engine. For runs too long to keep in memory, record to an
@@ -18,15 +19,18 @@ namespace granular::estimators {
 
 class EventLog final : public Observer {
  public:
-  std::uint32_t wants() const override { return kPairEvents | kWallEvents | kSieveEvents | kInjectionEvents; }
+  std::uint32_t wants() const override {
+    return kPairEvents | kWallEvents | kSieveEvents | kInjectionEvents | kSampleEvents;
+  }
   void on_attach(const Scene& scene, const Sample& state) override;
   void on_pair(const PairCollision& e) override { events_.emplace_back(e); }
   void on_wall(const WallCollision& e) override { events_.emplace_back(e); }
   void on_sieve(const SieveEvent& e) override { events_.emplace_back(e); }
   void on_injection(const Injection& e) override { events_.emplace_back(e); }
+  void on_sample(const Sample& s) override;  // a copy (only if the engine schedules samples)
   void on_run_end(double time) override { events_.emplace_back(RunEnd{time}); }
 
-  // Delivers on_attach, the events and the run ends to `observer` (each kind
+  // Delivers on_attach, the events, the samples and the run ends to `observer` (each kind
   // only if the observer wants it; run ends always).
   void replay(Observer& observer) const;
 
@@ -38,7 +42,7 @@ class EventLog final : public Observer {
   struct RunEnd {
     double time;
   };
-  using Event = std::variant<PairCollision, WallCollision, SieveEvent, Injection, RunEnd>;
+  using Event = std::variant<PairCollision, WallCollision, SieveEvent, Injection, RunEnd, Snapshot>;
   Scene scene_;
   Snapshot state_;
   std::vector<Event> events_;
