@@ -1,2 +1,503 @@
-// placeholder (issues 5/6, being written).
+// `granular fit` end to end (docs/cli.md "granular fit", docs/fits.md): a
+// synthetic results file written here with the HDF5 C API in the documented
+// layout (docs/format.md "Results files"; the free-times group as agreed with
+// its estimator: state/raw_time, raw_path, raw_chord, raw_censored, raw_grain,
+// raw_window, raw_dropped; results/tau_edges, tau_density, ..., flights) and
+// an energy group whose Q_x = -kappa dT/dx is built in, run through the
+// `granular` binary with --json. Known truths:
+//   free times: Pareto with density exponent a = 2.75 above x_min = 1, so the
+//     survival exponent (the reported `alpha`, the paper's convention) is 1.75;
+//     30% of the flights uniform below 1 (a short-time cut-off), 2% cut by an
+//     independent censoring time; free paths = 2 x free times (same exponent,
+//     x_min = 2);
+//   energy: rho nu = 0.75 (+- 0.01), slice y = 100: kappa = 4 rho nu = 3,
+//     slice y = 50: kappa = rho nu = 0.75; Q and dT/dx with Gaussian noise of
+//     the stated errors.
+// Plus the refusals: missing file, not HDF5, HDF5 but not a results file,
+// neither estimator, bad options (one line naming the file or option, exit 2).
 #include <gtest/gtest.h>
+#include <hdf5.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <random>
+#include <sstream>
+#include <string>
+#include <vector>
+
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+const std::string kTool = GRANULAR_BINARY_DIR "/tools/granular";
+
+struct Result {
+  int rc = -1;
+  std::string out, err;
+};
+
+std::string slurp(const fs::path& p) {
+  std::ifstream in(p);
+  std::stringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+std::size_t lines(const std::string& s) {
+  std::size_t n = 0;
+  for (char c : s) n += c == '\n';
+  return n;
+}
+
+// Uniform in [0, 1) from 53 bits (the standard distributions are implementation-defined).
+double uniform(std::mt19937_64& rng) { return static_cast<double>(rng() >> 11) * 0x1.0p-53; }
+double normal(std::mt19937_64& rng) {
+  const double u1 = 1.0 - uniform(rng), u2 = uniform(rng);
+  return std::sqrt(-2.0 * std::log(u1)) * std::cos(2.0 * M_PI * u2);
+}
+
+// A minimal writer of the results layout (docs/format.md).
+class Writer {
+ public:
+  explicit Writer(const std::string& path, bool results_format = true) {
+    file_ = H5Fcreate(path.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT);
+    EXPECT_GE(file_, 0) << path;
+    if (results_format) {
+      attr_string(file_, "format", "granular-results");
+      attr_int(file_, "format_version_major", 1);
+      attr_int(file_, "format_version_minor", 0);
+      attr_string(file_, "creator", "fit_cli_test");
+    }
+  }
+  ~Writer() { H5Fclose(file_); }
+  void group(const std::string& path) {
+    const hid_t lcpl = H5Pcreate(H5P_LINK_CREATE);
+    H5Pset_create_intermediate_group(lcpl, 1);
+    const hid_t g = H5Gcreate2(file_, path.c_str(), lcpl, H5P_DEFAULT, H5P_DEFAULT);
+    EXPECT_GE(g, 0) << path;
+    H5Gclose(g);
+    H5Pclose(lcpl);
+  }
+  void f64(const std::string& path, std::vector<hsize_t> shape, const std::vector<double>& data,
+           const std::string& unit = "", const std::string& description = "test") {
+    write(path, shape, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, data.data(), data.size(), unit, description);
+  }
+  void i64(const std::string& path, std::vector<hsize_t> shape, const std::vector<std::int64_t>& data,
+           const std::string& unit = "", const std::string& description = "test") {
+    write(path, shape, H5T_STD_I64LE, H5T_NATIVE_INT64, data.data(), data.size(), unit, description);
+  }
+  void f64(const std::string& path, const std::vector<double>& data, const std::string& unit = "") {
+    f64(path, {data.size()}, data, unit);
+  }
+  void i64(const std::string& path, const std::vector<std::int64_t>& data) { i64(path, {data.size()}, data); }
+
+ private:
+  static void attr_string(hid_t loc, const char* name, const std::string& value) {
+    const hid_t t = H5Tcopy(H5T_C_S1);
+    H5Tset_size(t, H5T_VARIABLE);
+    H5Tset_cset(t, H5T_CSET_UTF8);  // as granular::estimators writes them
+    const hid_t sp = H5Screate(H5S_SCALAR);
+    const hid_t a = H5Acreate2(loc, name, t, sp, H5P_DEFAULT, H5P_DEFAULT);
+    const char* p = value.c_str();
+    EXPECT_GE(H5Awrite(a, t, &p), 0);
+    H5Aclose(a), H5Sclose(sp), H5Tclose(t);
+  }
+  static void attr_int(hid_t loc, const char* name, std::int64_t v) {
+    const hid_t sp = H5Screate(H5S_SCALAR);
+    const hid_t a = H5Acreate2(loc, name, H5T_STD_I64LE, sp, H5P_DEFAULT, H5P_DEFAULT);
+    EXPECT_GE(H5Awrite(a, H5T_NATIVE_INT64, &v), 0);
+    H5Aclose(a), H5Sclose(sp);
+  }
+  void write(const std::string& path, const std::vector<hsize_t>& shape, hid_t file_type, hid_t mem_type,
+             const void* data, std::size_t n, const std::string& unit, const std::string& description) {
+    std::size_t size = 1;
+    for (hsize_t d : shape) size *= d;
+    ASSERT_EQ(size, n) << path;
+    const hid_t sp = shape.empty() ? H5Screate(H5S_SCALAR)
+                                   : H5Screate_simple(static_cast<int>(shape.size()), shape.data(), nullptr);
+    const hid_t d = H5Dcreate2(file_, path.c_str(), file_type, sp, H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
+    ASSERT_GE(d, 0) << path;
+    if (n > 0) {
+      EXPECT_GE(H5Dwrite(d, mem_type, H5S_ALL, H5S_ALL, H5P_DEFAULT, data), 0) << path;
+    }
+    attr_string(d, "unit", unit);
+    attr_string(d, "description", description);
+    H5Dclose(d), H5Sclose(sp);
+  }
+  hid_t file_ = -1;
+};
+
+// Free times: 30% uniform in (0, 1), 70% Pareto with density exponent 2.75
+// above 1; 2% censored at an independent time uniform in (0, 20); 400 grains.
+struct FreeTimes {
+  std::vector<double> time, path;
+  std::vector<std::int64_t> censored, grain, window;
+};
+
+FreeTimes make_free_times(std::size_t n, std::uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  FreeTimes f;
+  for (std::size_t i = 0; i < n; ++i) {
+    double x = uniform(rng) < 0.3 ? 1.0 - uniform(rng) : std::pow(1.0 - uniform(rng), -1.0 / 1.75);
+    std::int64_t c = 0;
+    if (uniform(rng) < 0.02) {
+      const double cut = 20.0 * uniform(rng);
+      if (x > cut && cut > 0.0) x = cut, c = 1;
+    }
+    f.time.push_back(x);
+    f.path.push_back(2.0 * x);
+    f.censored.push_back(c);
+    f.grain.push_back(static_cast<std::int64_t>(i % 400));
+    f.window.push_back(static_cast<std::int64_t>(i % 10));
+  }
+  return f;
+}
+
+// Log-binned histogram of the completed flights: edges, density (per flight and
+// unit x), survival at the edges.
+void histogram(const std::vector<double>& x, const std::vector<std::int64_t>& cens, double lo, double hi,
+               std::size_t nb, std::vector<double>& edges, std::vector<double>& density, std::vector<double>& survival,
+               double& flights) {
+  edges.assign(nb + 1, 0.0);
+  for (std::size_t i = 0; i <= nb; ++i) edges[i] = lo * std::pow(hi / lo, double(i) / double(nb));
+  std::vector<double> count(nb, 0.0);
+  flights = 0.0;
+  for (std::size_t k = 0; k < x.size(); ++k) {
+    if (cens[k] != 0) continue;
+    flights += 1.0;
+    const auto it = std::upper_bound(edges.begin(), edges.end(), x[k]);
+    if (it != edges.begin() && it != edges.end()) count[static_cast<std::size_t>(it - edges.begin()) - 1] += 1.0;
+  }
+  density.assign(nb, 0.0);
+  survival.assign(nb + 1, 0.0);
+  for (std::size_t i = 0; i < nb; ++i) density[i] = count[i] / ((edges[i + 1] - edges[i]) * flights);
+  for (std::size_t i = nb + 1; i-- > 0;) survival[i] = (i < nb ? survival[i + 1] + count[i] : 0.0);
+  for (double& s : survival) s /= flights;
+}
+
+void write_free_times(Writer& w, const FreeTimes& f, bool raw) {
+  const std::string s = "/estimators/free-times/state/", r = "/estimators/free-times/results/";
+  w.group("/estimators/free-times/state");
+  w.group("/estimators/free-times/results");
+  const FreeTimes none;
+  const FreeTimes& v = raw ? f : none;
+  w.f64(s + "raw_time", v.time, "time");
+  w.f64(s + "raw_path", v.path, "length");
+  w.f64(s + "raw_chord", v.path, "length");
+  w.i64(s + "raw_censored", v.censored);
+  w.i64(s + "raw_grain", v.grain);
+  w.i64(s + "raw_window", v.window);
+  w.i64(s + "raw_dropped", {}, std::vector<std::int64_t>{0});
+  std::vector<double> e, d, sv;
+  double flights = 0;
+  histogram(f.time, f.censored, 0.01, 1e6, 80, e, d, sv, flights);
+  w.f64(r + "tau_edges", e, "time");
+  w.f64(r + "tau_density", d, "1/time");
+  w.f64(r + "tau_survival", sv);
+  histogram(f.path, f.censored, 0.02, 2e6, 80, e, d, sv, flights);
+  w.f64(r + "path_edges", e, "length");
+  w.f64(r + "path_density", d, "1/length");
+  w.f64(r + "path_survival", sv);
+  w.f64(r + "flights", {}, std::vector<double>{flights});
+}
+
+// Energy results with Q_x = -c rho_nu dT/dx built in: c = 4 at slice y = 100,
+// c = 1 at y = 50. Cell 5 of each slice has no error bar (left out).
+void write_energy(Writer& w, std::uint64_t seed) {
+  const std::string r = "/estimators/energy/results/";
+  w.group("/estimators/energy/results");
+  const std::size_t nx = 40, ns = 2;
+  std::vector<double> x(nx), ys{100.0, 50.0};
+  for (std::size_t i = 0; i < nx; ++i) x[i] = -19.5 + double(i);
+  std::mt19937_64 rng(seed);
+  const double c_of[2] = {4.0, 1.0}, rho_nu = 0.75, s_rho = 0.01, s_g = 0.001;
+  std::vector<double> q(ns * nx * 2), qe(ns * nx * 2), g(ns * nx), ge(ns * nx), rn(ns * nx), re(ns * nx);
+  for (std::size_t k = 0; k < ns; ++k) {
+    const double kappa = c_of[k] * rho_nu, s_q = 0.001 * kappa;
+    for (std::size_t i = 0; i < nx; ++i) {
+      const std::size_t j = k * nx + i;
+      const double g_true = 0.01 * x[i];
+      q[2 * j] = -kappa * g_true + s_q * normal(rng);
+      q[2 * j + 1] = 0.0;
+      qe[2 * j] = s_q, qe[2 * j + 1] = s_q;
+      g[j] = g_true + s_g * normal(rng);
+      ge[j] = s_g;
+      rn[j] = rho_nu + s_rho * normal(rng);
+      re[j] = s_rho;
+    }
+    qe[2 * (k * nx + 5)] = std::nan("");
+  }
+  w.f64(r + "x", x, "length");
+  w.f64(r + "slice_y", ys, "length");
+  w.f64(r + "slice_heat_flux_collisional", {ns, nx, 2}, q, "mass length/time^3");
+  w.f64(r + "slice_heat_flux_collisional_err", {ns, nx, 2}, qe, "mass length/time^3");
+  w.f64(r + "slice_temperature_gradient_x", {ns, nx}, g, "length/time^2");
+  w.f64(r + "slice_temperature_gradient_x_err", {ns, nx}, ge, "length/time^2");
+  w.f64(r + "slice_rho_nu", {ns, nx}, rn, "mass/(length^2 time)");
+  w.f64(r + "slice_rho_nu_err", {ns, nx}, re, "mass/(length^2 time)");
+}
+
+class FitCli : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::temp_directory_path() / ("granular-fit-cli-" + std::to_string(getpid()) + "-" +
+                                        ::testing::UnitTest::GetInstance()->current_test_info()->name());
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+  }
+  void TearDown() override { fs::remove_all(dir_); }
+  std::string path(const std::string& n) const { return (dir_ / n).string(); }
+  Result granular(const std::string& args) const {
+    const std::string o = path("stdout.txt"), e = path("stderr.txt");
+    const int status = std::system(("'" + kTool + "' " + args + " >'" + o + "' 2>'" + e + "' </dev/null").c_str());
+    return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, slurp(o), slurp(e)};
+  }
+  json read_json(const std::string& p) const { return json::parse(slurp(p)); }
+  fs::path dir_;
+};
+
+constexpr std::size_t kSamples = 20000;
+
+TEST_F(FitCli, RecoversPowerLawAndConductivity) {
+  const std::string file = path("results.h5"), out = path("fit.json");
+  {
+    Writer w(file);
+    write_free_times(w, make_free_times(kSamples, 20261213), true);
+    // Energy seed 2: the pulls (kappa - 3)/sigma over seeds 1..20 have mean 0.21 and standard
+    // deviation 1.17 (kappa/(rho nu): 0.23, 0.73); seed 7 is a 2.1 sigma draw whose 90%
+    // interval misses 3 as 10% of draws do. The 3 sigma checks are what must hold at any seed.
+    write_energy(w, 2);
+  }
+  const Result r = granular("fit '" + file + "' --json '" + out + "' --bootstrap 100 --gof 20 --threads 2");
+  ASSERT_EQ(r.rc, 0) << r.err << r.out;
+  EXPECT_EQ(r.err, "");
+  EXPECT_NE(r.out.find("survival exponent"), std::string::npos) << r.out;  // the convention is stated
+  EXPECT_NE(r.out.find("kappa (Q_x = -kappa dT/dx)"), std::string::npos) << r.out;
+  const json j = read_json(out);
+  // Free time. Truth: survival exponent 1.75 (density 2.75), x_min = 1.
+  const double a = j["alpha"], lo = j["alpha_low"], hi = j["alpha_high"], s = j["alpha_sigma"];
+  EXPECT_NEAR(a, 1.75, 3.0 * s);
+  EXPECT_LE(lo, 1.75);  // the 90% group-bootstrap interval covers the truth
+  EXPECT_GE(hi, 1.75);
+  EXPECT_LT(lo, a);
+  EXPECT_GT(hi, a);
+  // sigma = (a - 1)/sqrt(n_tail) ~ 1.75/sqrt(14000) = 0.015 for the known tail size
+  EXPECT_NEAR(s, 0.015, 0.003);
+  EXPECT_NEAR(double(j["alpha_density"]), a + 1.0, 1e-12);
+  EXPECT_NEAR(double(j["alpha_density_low"]), lo + 1.0, 1e-12);
+  EXPECT_NEAR(double(j["alpha_xmin"]), 1.0, 0.1);
+  EXPECT_EQ(j["alpha_source"], "raw");
+  EXPECT_TRUE(j["alpha_converged"]);
+  ASSERT_TRUE(j["alpha_p_value"].is_number());
+  EXPECT_GT(double(j["alpha_p_value"]), 0.1);  // Pareto data: the power law is not ruled out
+  const json& ft = j["fits"]["free_time"];
+  EXPECT_EQ(ft["n"], kSamples);
+  EXPECT_EQ(ft["n_groups"], 400);
+  EXPECT_GT(int(ft["window"]["n_tail_censored"]), 0);
+  EXPECT_EQ(ft["bootstrap_replicates"], 100);
+  ASSERT_EQ(ft["comparisons"].size(), 3u);
+  for (const json& c : ft["comparisons"]) {
+    EXPECT_TRUE(c["alternative"].is_string());
+    EXPECT_NE(c["verdict"], "alternative") << c.dump();  // none beats the true law
+  }
+  EXPECT_EQ(ft["comparisons"][1]["alternative"], "exponential");
+  EXPECT_EQ(ft["comparisons"][1]["verdict"], "power law");
+  // Free path = 2 x free time: same exponent, x_min near 2.
+  const double pa = j["path_alpha"];
+  EXPECT_NEAR(pa, 1.75, 3.0 * double(j["path_alpha_sigma"]));
+  EXPECT_NEAR(double(j["path_alpha_xmin"]), 2.0, 0.2);
+  // The paper's model: a Lomax law is not what was drawn; only that it ran and says its window.
+  EXPECT_TRUE(j["fits"]["paper_model"]["window"]["points"].is_number());
+  // Conductivity, slice y = 100 (the first): kappa = 3, kappa/(rho nu) = 4.
+  const double k = j["kappa"], ks = j["kappa_sigma"];
+  EXPECT_NEAR(k, 3.0, 3.0 * ks);
+  EXPECT_LE(double(j["kappa_low"]), 3.0);
+  EXPECT_GE(double(j["kappa_high"]), 3.0);
+  const double c = j["kappa_over_rho_fc"];
+  EXPECT_NEAR(c, 4.0, 3.0 * double(j["kappa_over_rho_fc_sigma"]));
+  EXPECT_LE(double(j["kappa_over_rho_fc_low"]), 4.0);
+  EXPECT_GE(double(j["kappa_over_rho_fc_high"]), 4.0);
+  const json& cd = j["fits"]["conductivity"];
+  EXPECT_EQ(cd["slice_y"], 100.0);
+  EXPECT_EQ(cd["cells_left_out"], 1);  // cell 5 has no error bar
+  EXPECT_EQ(cd["window"]["cells"], 39);
+  EXPECT_EQ(cd["kappa_unit"], "mass/time");
+  EXPECT_EQ(cd["ratio_unit"], "length^2");
+  EXPECT_GE(int(cd["cells_fail"]), 30);  // kappa = 4 rho nu: Q = -rho nu dT/dx fails nearly everywhere
+  EXPECT_TRUE(j["missing"].empty());
+}
+
+TEST_F(FitCli, SliceOptionAndWindow) {
+  const std::string file = path("energy.h5"), out = path("fit.json");
+  {
+    Writer w(file);
+    write_energy(w, 8);
+  }
+  const Result r = granular("fit '" + file + "' --json '" + out + "' --slice 55 --kappa-window=-15,15 --quick");
+  ASSERT_EQ(r.rc, 0) << r.err << r.out;
+  const json j = read_json(out);
+  // Slice y = 50: kappa = rho nu = 0.75, the paper's relation holds.
+  EXPECT_EQ(j["fits"]["conductivity"]["slice_y"], 50.0);
+  EXPECT_NEAR(double(j["kappa"]), 0.75, 3.0 * double(j["kappa_sigma"]));
+  EXPECT_NEAR(double(j["kappa_over_rho_fc"]), 1.0, 3.0 * double(j["kappa_over_rho_fc_sigma"]));
+  const json& cd = j["fits"]["conductivity"];
+  // x in [-15, 15]: cells x = -14.5 ... 14.5, less cell 5 (x = -14.5, no error bar).
+  EXPECT_EQ(cd["window"]["x_lo"], -13.5);
+  EXPECT_EQ(cd["window"]["x_hi"], 14.5);
+  EXPECT_EQ(cd["window"]["cells"], 29);
+  // |z| <= 2 has probability 0.954 per cell: of 29 tested cells, expect ~1.3 fails; 5 is > 3 sigma out.
+  EXPECT_LE(int(cd["cells_fail"]), 5);
+  EXPECT_GE(int(cd["cells_hold"]) + int(cd["cells_unresolved"]), 24);
+  // The free-times estimator is absent: said, and its keys are null.
+  EXPECT_TRUE(j["alpha"].is_null());
+  EXPECT_TRUE(j["path_alpha"].is_null());
+  EXPECT_TRUE(j["alpha_p_value"].is_null());
+  ASSERT_EQ(j["missing"].size(), 1u);
+  EXPECT_EQ(j["missing"][0], "free-times: not in " + file);
+  EXPECT_NE(r.out.find("free-times: not in " + file), std::string::npos) << r.out;
+}
+
+TEST_F(FitCli, FallsBackToTheHistogram) {
+  const std::string file = path("binned.h5"), out = path("fit.json");
+  {
+    Writer w(file);
+    write_free_times(w, make_free_times(50000, 99), false);  // raw arrays empty
+  }
+  const Result r = granular("fit '" + file + "' --json '" + out + "' --bootstrap 50");
+  ASSERT_EQ(r.rc, 0) << r.err << r.out;
+  EXPECT_NE(r.out.find("fitted the histogram"), std::string::npos) << r.out;
+  const json j = read_json(out);
+  EXPECT_EQ(j["alpha_source"], "binned");
+  // The binned likelihood's sigma is close to the continuous one (docs/fits.md):
+  // within 4 sigma as in tests/fit_powerlaw_test.cpp (censored flights are not in the histogram).
+  EXPECT_NEAR(double(j["alpha"]), 1.75, 4.0 * double(j["alpha_sigma"]));
+  EXPECT_NEAR(double(j["alpha_density"]), double(j["alpha"]) + 1.0, 1e-12);
+  // x_min is an edge (10 per decade): the cut-off's edge 1 or the next, 1.259.
+  EXPECT_GE(double(j["alpha_xmin"]), 0.99);
+  EXPECT_LE(double(j["alpha_xmin"]), 1.26);
+  EXPECT_TRUE(j["alpha_p_value"].is_null());        // no goodness of fit without raw values
+  EXPECT_TRUE(j["fits"]["free_time"]["comparisons"].empty());
+  EXPECT_TRUE(j["kappa"].is_null());
+  EXPECT_EQ(j["missing"][0], "energy: not in " + file);
+}
+
+// A results file written by the library: `granular run` with the energy
+// estimator on a short chute run (no free-times estimator in it). The fit
+// must read the real layout; the numbers of so short a run are not checked.
+TEST_F(FitCli, ReadsAResultsFileOfARun) {
+  const std::string file = path("run.h5"), out = path("fit.json");
+  const std::string chute = GRANULAR_SOURCE_DIR "/data/scenes/chute-w50-mu0.9-p0.5.toml";
+  Result r = granular("run '" + chute + "' --transient 1e5 --collisions 3e5 --estimators energy --set cells=25,75 "
+                      "--set window=2 --set slices=100 --out '" + file + "' --quiet");
+  ASSERT_EQ(r.rc, 0) << r.err;
+  r = granular("fit '" + file + "' --json '" + out + "' --quick");
+  ASSERT_EQ(r.rc, 0) << r.err << r.out;
+  const json j = read_json(out);
+  EXPECT_EQ(j["fits"]["conductivity"]["slice_y"], 100.0);
+  EXPECT_TRUE(j["kappa"].is_number()) << j["fits"]["conductivity"].dump();
+  EXPECT_EQ(j["fits"]["conductivity"]["kappa_unit"], "mass/time");
+  EXPECT_TRUE(j["alpha"].is_null());
+  EXPECT_EQ(j["missing"][0], "free-times: not in " + file);
+}
+
+TEST_F(FitCli, RefusesBadInputWithOneLine) {
+  // Missing file.
+  Result r = granular("fit '" + path("nope.h5") + "'");
+  EXPECT_EQ(r.rc, 2);
+  EXPECT_EQ(lines(r.err), 1u) << r.err;
+  EXPECT_NE(r.err.find("nope.h5: no such file"), std::string::npos) << r.err;
+  // Not HDF5.
+  { std::ofstream(path("text.h5")) << "not hdf5\n"; }
+  r = granular("fit '" + path("text.h5") + "'");
+  EXPECT_EQ(r.rc, 2);
+  EXPECT_EQ(lines(r.err), 1u) << r.err;
+  EXPECT_NE(r.err.find("text.h5: not an HDF5 file"), std::string::npos) << r.err;
+  // HDF5 but not a results file.
+  { Writer w(path("other.h5"), false); w.f64("/data", std::vector<double>{1.0}); }
+  r = granular("fit '" + path("other.h5") + "'");
+  EXPECT_EQ(r.rc, 2);
+  EXPECT_EQ(lines(r.err), 1u) << r.err;
+  EXPECT_NE(r.err.find("other.h5: not a granular results file"), std::string::npos) << r.err;
+  // A results file with neither estimator.
+  {
+    Writer w(path("stress.h5"));
+    w.group("/estimators/stress/results");
+    w.f64("/estimators/stress/results/x", std::vector<double>{0.5});
+  }
+  r = granular("fit '" + path("stress.h5") + "'");
+  EXPECT_EQ(r.rc, 2);
+  EXPECT_EQ(lines(r.err), 1u) << r.err;
+  EXPECT_NE(r.err.find("stress.h5: holds neither free-times nor energy"), std::string::npos) << r.err;
+  // An energy group without the slices it needs, and no free-times: nothing to fit.
+  {
+    Writer w(path("noslices.h5"));
+    w.group("/estimators/energy/results");
+    w.f64("/estimators/energy/results/x", std::vector<double>{0.5});
+  }
+  r = granular("fit '" + path("noslices.h5") + "'");
+  EXPECT_EQ(r.rc, 2);
+  EXPECT_EQ(lines(r.err), 1u) << r.err;
+  EXPECT_NE(r.err.find("noslices.h5: nothing to fit"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("slice_heat_flux_collisional"), std::string::npos) << r.err;
+  // Inconsistent free-times arrays name the dataset.
+  {
+    Writer w(path("bad.h5"));
+    w.group("/estimators/free-times/state");
+    w.f64("/estimators/free-times/state/raw_time", std::vector<double>{1.0, 2.0}, "time");
+    w.i64("/estimators/free-times/state/raw_censored", std::vector<std::int64_t>{0, 3});
+  }
+  r = granular("fit '" + path("bad.h5") + "'");
+  EXPECT_EQ(r.rc, 2);
+  EXPECT_EQ(lines(r.err), 1u) << r.err;
+  EXPECT_NE(r.err.find("raw_censored[1] = 3: must be 0 or 1"), std::string::npos) << r.err;
+}
+
+TEST_F(FitCli, RefusesBadOptions) {
+  const std::string file = path("energy.h5");
+  {
+    Writer w(file);
+    write_energy(w, 9);
+  }
+  const std::vector<std::pair<std::string, std::string>> cases = {
+      {"--level 1.5", "--level 1.5: must be in (0, 1)"},
+      {"--bootstrap 1", "--bootstrap 1: use 0 (none) or at least 2"},
+      {"--gof -3", "--gof"},
+      {"--xmin-range 3,1", "--xmin-range 3,1: need LO < HI"},
+      {"--xmin-range 3", "--xmin-range 3: must be LO,HI"},
+      {"--kappa-window=a,b", "--kappa-window a,b: must be LO,HI"},
+      {"--slice abc", "--slice"},
+      {"--frobnicate", "frobnicate"},
+  };
+  for (const auto& [opt, expect] : cases) {
+    const Result r = granular("fit '" + file + "' " + opt);
+    EXPECT_EQ(r.rc, 2) << opt;
+    EXPECT_EQ(lines(r.err), 1u) << opt << ": " << r.err;
+    EXPECT_NE(r.err.find(expect), std::string::npos) << opt << ": " << r.err;
+    EXPECT_EQ(r.err.rfind("granular fit: ", 0), 0u) << opt << ": " << r.err;
+  }
+}
+
+// Not a test: writes the synthetic results file for timing the command, e.g.
+//   GRANULAR_FIT_BENCH_FILE=/tmp/ft.h5 GRANULAR_FIT_BENCH_N=1e7 fit_cli_test --gtest_filter=*WriteBenchmarkFile*
+//   time granular fit /tmp/ft.h5 --json /tmp/ft.json
+// (docs/cli.md "granular fit", cost). Skipped unless the variable is set.
+TEST(FitCliBench, WriteBenchmarkFile) {
+  const char* file = std::getenv("GRANULAR_FIT_BENCH_FILE");
+  if (file == nullptr) GTEST_SKIP() << "set GRANULAR_FIT_BENCH_FILE (and GRANULAR_FIT_BENCH_N) to write one";
+  const char* n = std::getenv("GRANULAR_FIT_BENCH_N");
+  const auto samples = static_cast<std::size_t>(n != nullptr ? std::atof(n) : 1e7);
+  Writer w(file);
+  write_free_times(w, make_free_times(samples, 20261213), true);
+  const char* seed = std::getenv("GRANULAR_FIT_BENCH_SEED");
+  write_energy(w, seed != nullptr ? std::strtoull(seed, nullptr, 10) : 7);
+}
+
+}  // namespace

@@ -2,9 +2,11 @@
 // paper's W = 50 chute (docs/performance.md, "Estimators").
 //
 // Every case restores the same warmed-up state (a checkpoint) and runs the
-// same collisions: the engine alone (before and after the cases: the
-// baseline), each estimator attached on its own, and all of issue 4's in one
-// EstimatorSet (what `granular run --estimators` does). Reported: collisions
+// same collisions: the engine alone (the baseline), each registered
+// estimator attached on its own (with the engine's samples scheduled at the
+// estimator's own sample_interval() when it uses samples), and all of them in
+// one EstimatorSet (what `granular run --estimators` does).
+// Options apply as on the command line: --set free-times.raw_stride=100. Reported: collisions
 // per CPU second, the ratio to the baseline, and the added CPU time per event
 // and per collision.
 //
@@ -97,18 +99,25 @@ int main(int argc, char** argv) {
       r.events = e.counters().events - e0;
       return r;
     };
-    const std::vector<std::string> names = {"profiles", "fabric", "stress", "energy"};
+    std::vector<std::string> names;
+    for (const RegistryEntry& r : registered_estimators()) names.push_back(r.name);
     std::vector<Result> results(names.size() + 2);
     for (int rep = 0; rep < repeat; ++rep) {
       std::vector<Result> now;
       now.push_back(run_case("engine alone", [](Engine&) {}));
       for (const std::string& name : names) {
         std::unique_ptr<Estimator> est = make_estimator(name, scene, options);
-        now.push_back(run_case(name, [&](Engine& e) { e.attach(est.get()); }));
+        now.push_back(run_case(name, [&](Engine& e) {
+          e.attach(est.get());
+          if (est->sample_interval() > 0.0) e.set_sample_interval(est->sample_interval());
+        }));
       }
       EstimatorSet set;
       for (const std::string& name : names) set.add(make_estimator(name, scene, options));
-      now.push_back(run_case("all four (one EstimatorSet)", [&](Engine& e) { e.attach(&set); }));
+      now.push_back(run_case("all (one EstimatorSet)", [&](Engine& e) {
+        e.attach(&set);
+        if (set.sample_interval() > 0.0) e.set_sample_interval(set.sample_interval());
+      }));
       for (std::size_t i = 0; i < now.size(); ++i) {
         if (rep == 0 || now[i].cpu < results[i].cpu) results[i] = now[i];
       }

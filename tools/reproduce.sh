@@ -1,0 +1,245 @@
+#!/usr/bin/env bash
+# Reproduce Denniston & Li (1999): run the paper's scenes with every estimator
+# the figures need, fit, and build the report (docs/reproduce.md).
+#
+#   tools/reproduce.sh [--quick] [--out DIR] [--jobs N] [--granular EXE]
+#   tools/reproduce.sh --vary [--out DIR] [--jobs N] [--collisions N] [--transient N]
+#   (also --seed S: every run with this seed instead of the scenes' own)
+#
+# Full mode: the paper's statistics, 1e8 collisions discarded + 1e9 tracked,
+# for W = 50 (mu = 0.9, p = 0.5) and for W = 100 (Fig. 2a).
+# --quick: 2e6 + 3e6 (W = 50) and 2e6 + 1.5e6 (W = 100): a few minutes on two
+# cores, every figure and a table of finite numbers (not the paper's precision).
+# --vary: short runs of the W = 50 chute with the parameters the paper does
+# not state changed one at a time (gravity, injection velocity and height,
+# grain count = column height, ceiling), each reported, tabulated in DIR/vary.md.
+#
+# DIR/report.md gets the exact commands and their wall times; DIR/index.html,
+# DIR/table.json and DIR/*.png are written by `granular report`.
+set -euo pipefail
+
+ROOT=$(cd "$(dirname "$0")/.." && pwd)
+MODE=full
+OUT=""
+JOBS=2
+GRANULAR=${GRANULAR:-}
+VARY_COLLISIONS=""
+VARY_TRANSIENT=""
+SEED=()
+FT_STRIDE=1
+
+die() { echo "reproduce.sh: $*" >&2; exit 2; }
+while [[ $# -gt 0 ]]; do
+  case "$1" in
+    --quick) MODE=quick ;;
+    --vary) MODE=vary ;;
+    --out) [[ $# -ge 2 ]] || die "--out needs a directory"; OUT=$2; shift ;;
+    --jobs) [[ $# -ge 2 && $2 =~ ^[1-9][0-9]*$ ]] || die "--jobs needs a positive integer"; JOBS=$2; shift ;;
+    --granular) [[ $# -ge 2 ]] || die "--granular needs the executable"; GRANULAR=$2; shift ;;
+    --collisions) [[ $# -ge 2 ]] || die "--collisions needs a count"; VARY_COLLISIONS=$2; shift ;;
+    --seed) [[ $# -ge 2 && $2 =~ ^[0-9]+$ ]] || die "--seed needs an unsigned integer"; SEED=(--seed "$2"); shift ;;
+    --transient) [[ $# -ge 2 ]] || die "--transient needs a count"; VARY_TRANSIENT=$2; shift ;;
+    -h|--help) sed -n '2,18p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    *) die "unknown argument $1 (see --help)" ;;
+  esac
+  shift
+done
+OUT=${OUT:-reproduce-$MODE}
+if [[ -z "$GRANULAR" ]]; then
+  for c in "$ROOT/build/tools/granular" "$(command -v granular || true)"; do
+    if [[ -n "$c" && -x "$c" ]]; then GRANULAR=$c; break; fi
+  done
+fi
+[[ -n "$GRANULAR" && -x "$GRANULAR" ]] || die "no granular executable (build it, or pass --granular EXE)"
+mkdir -p "$OUT"
+OUT=$(cd "$OUT" && pwd)
+SCENES="$ROOT/data/scenes"
+
+# Every estimator the figures use; those this build lacks are skipped with a
+# note (their figures then say "not measured").
+WANTED=(profiles stress fabric energy free-times diffusion correlation)
+AVAILABLE=$("$GRANULAR" estimate --list | awk '{print $1}')
+ESTIMATORS=""
+for e in "${WANTED[@]}"; do
+  if grep -qx -- "$e" <<<"$AVAILABLE"; then ESTIMATORS+="${ESTIMATORS:+,}$e"
+  else echo "reproduce.sh: note: estimator '$e' is not in this build; its figures will say 'not measured'" >&2; fi
+done
+
+MD="$OUT/report.md"
+: >"$OUT/commands.log"
+# run NAME CMD...: runs the command with its output in NAME.log, records it and its wall time.
+run() {
+  local name=$1; shift
+  local t0 t1 rc=0
+  t0=$(date +%s.%N)
+  "$@" >"$OUT/$name.log" 2>&1 || rc=$?
+  t1=$(date +%s.%N)
+  if [[ $rc -ne 0 ]]; then
+    echo "reproduce.sh: $name failed (exit status $rc): $OUT/$name.log:" >&2
+    tail -n 3 "$OUT/$name.log" >&2
+    return 1
+  fi
+  printf '%s\t%s\t%s\n' "$name" "$(awk -v a="$t0" -v b="$t1" 'BEGIN{printf "%.1f", b - a}')" "$*" >>"$OUT/commands.log"
+}
+
+# simulate TAG SCENE TRANSIENT COLLISIONS WINDOW: one run with every estimator.
+simulate() {
+  local tag=$1 scene=$2 transient=$3 collisions=$4 window=$5
+  run "run-$tag" "$GRANULAR" run "$scene" --transient "$transient" --collisions "$collisions" \
+    --estimators "$ESTIMATORS" --set slices=100 --set window="$window" \
+    --set free-times.region=-10,10,60,130 --set free-times.raw_stride="$FT_STRIDE" \
+    --out "$OUT/$tag.h5" --checkpoint "$OUT/$tag-state.h5" --summary "$OUT/$tag-summary.json" "${SEED[@]}" --quiet
+}
+
+# parallel: runs the given functions' command lines, at most JOBS at a time.
+parallel() {
+  local pids=() status=0
+  for cmd in "$@"; do
+    eval "$cmd" & pids+=($!)
+    if [[ ${#pids[@]} -ge $JOBS ]]; then wait "${pids[0]}" || status=1; pids=("${pids[@]:1}"); fi
+  done
+  for p in "${pids[@]}"; do wait "$p" || status=1; done
+  return $status
+}
+
+write_md_table() {  # table.json -> markdown rows
+  /usr/bin/python3 - "$1" <<'EOF'
+import json, sys
+t = json.load(open(sys.argv[1]))
+f = lambda v: "—" if v is None else (f"{v:.4g}" if isinstance(v, float) else str(v))
+print("| quantity | paper | ours | error | agrees |\n|---|---|---|---|---|")
+for r in t:
+    print(f"| {r['name']} | {f(r['paper'])} | {f(r['value'])} | {f(r['error'])} | {f(r['agrees'])} |")
+EOF
+}
+
+T_START=$(date +%s)
+if [[ $MODE == full || $MODE == quick ]]; then
+  if [[ $MODE == full ]]; then
+    # free-times: flights starting near the centre of the dense column
+    # (x in [-10, 10], y in [60, 130]: ~15% of all flights); every 400th kept
+    # raw (about 7.5e5 of the ~3e8 in 1e9 collisions) for the ML fit.
+    T50=1e8; C50=1e9; W50WIN=5; T100=1e8; C100=1e9; W100WIN=5; FITQ=(); FT_STRIDE=400
+  else
+    T50=2e6; C50=3e6; W50WIN=0.5; T100=2e6; C100=1.5e6; W100WIN=0.5; FITQ=(--quick); FT_STRIDE=1
+  fi
+  echo "== $MODE: W = 50 ($T50 + $C50) and W = 100 ($T100 + $C100), estimators $ESTIMATORS, into $OUT" >&2
+  parallel "simulate w50 '$SCENES/chute-w50-mu0.9-p0.5.toml' $T50 $C50 $W50WIN" \
+           "simulate w100 '$SCENES/chute-w100-mu0.9-p0.5.toml' $T100 $C100 $W100WIN"
+  if [[ $MODE == quick ]]; then
+    run fit "$GRANULAR" fit "$OUT/w50.h5" --json "$OUT/fit.json" --quick || true
+  else
+    run fit "$GRANULAR" fit "$OUT/w50.h5" --json "$OUT/fit.json" || true
+  fi
+  FIT=()
+  [[ -s "$OUT/fit.json" ]] && FIT=(--fit "$OUT/fit.json")
+  run report "$GRANULAR" report "$OUT/w50.h5" --compare "$OUT/w100.h5" --checkpoint "$OUT/w50-state.h5" \
+    --summary "$OUT/w50-summary.json" "${FIT[@]}" --out "$OUT"
+  {
+    echo "# Denniston & Li (1999) reproduced ($MODE mode)"
+    echo
+    echo "Page: [index.html](index.html); numbers: [table.json](table.json). $(date -u +%Y-%m-%dT%H:%MZ), $("$GRANULAR" --version), $(nproc) cores."
+    echo
+    echo "## Commands and wall times"
+    echo
+    echo '| step | wall s | command |'
+    echo '|---|---|---|'
+    awk -F'\t' '{printf "| %s | %s | `%s` |\n", $1, $2, $3}' "$OUT/commands.log"
+    echo
+    echo "Total wall time: $(( $(date +%s) - T_START )) s."
+    echo
+    echo "## Table"
+    echo
+    write_md_table "$OUT/table.json"
+    echo
+    echo "## Figures"
+    echo
+    for f in "$OUT"/fig*.png; do echo "![$(basename "$f" .png)]($(basename "$f"))"; done
+  } >"$MD"
+  echo "== done in $(( $(date +%s) - T_START )) s: $OUT/index.html, $MD" >&2
+  exit 0
+fi
+
+# --- --vary: the parameters the paper does not state -----------------------------------
+VT=${VARY_TRANSIENT:-2e6}
+VC=${VARY_COLLISIONS:-3e6}
+BASE="$SCENES/chute-w50-mu0.9-p0.5.toml"
+mkdir -p "$OUT/scenes"
+# variant NAME PYTHON-EDITS: a copy of the base scene with keys changed (section.key = value).
+variant() {
+  local name=$1; shift
+  /usr/bin/python3 - "$BASE" "$OUT/scenes/$name.toml" "$name" "$@" <<'EOF'
+import re, sys
+base, out, name, edits = sys.argv[1], sys.argv[2], sys.argv[3], sys.argv[4:]
+text = open(base).read()
+for e in edits:
+    key, value = e.split("=", 1)
+    section, k = key.split(".")
+    # replace `k = ...` inside [section]
+    m = re.search(r"(?ms)^\[" + re.escape(section) + r"\]\n(.*?)(?=^\[|\Z)", text)
+    body = m.group(1)
+    new, n = re.subn(r"(?m)^(" + re.escape(k) + r"\s*=\s*)[^#\n]*?(\s*(#.*)?)$", lambda g: g.group(1) + value + g.group(2), body, count=1)
+    if n != 1:
+        sys.exit(f"reproduce.sh: {base}: no key {key} to vary")
+    text = text[:m.start(1)] + new + text[m.end(1):]
+text = re.sub(r'(?m)^name = "[^"]*"', f'name = "vary {name}"', text, count=1)
+open(out, "w").write(text)
+EOF
+}
+variant base
+variant g0.5 "domain.gravity=[0.0, -0.5]"
+variant g2 "domain.gravity=[0.0, -2.0]"
+variant inject-v0 "injection.velocity=[0.0, 0.0]"
+variant inject-v10 "injection.velocity=[0.0, -10.0]"
+variant inject-h200 "injection.height=200.0"
+variant grains2600 "grains.count=2600"
+variant grains3150 "grains.count=3150"   # the most the initial lattice holds at init.spacing = 1
+variant ceiling350 "domain.height=350.0" "injection.height=300.0"
+NAMES=(base g0.5 g2 inject-v0 inject-v10 inject-h200 grains2600 grains3150 ceiling350)
+echo "== vary: ${#NAMES[@]} variants of the W = 50 chute, $VT + $VC collisions each, into $OUT" >&2
+vary_one() {
+  local n=$1
+  simulate "$n" "$OUT/scenes/$n.toml" "$VT" "$VC" 0.5 &&
+    run "report-$n" "$GRANULAR" report "$OUT/$n.h5" --checkpoint "$OUT/$n-state.h5" \
+      --summary "$OUT/$n-summary.json" --out "$OUT/$n" --quiet
+}
+cmds=()
+for n in "${NAMES[@]}"; do cmds+=("vary_one $n"); done
+parallel "${cmds[@]}" || echo "reproduce.sh: some variants failed (see their logs; vary.md marks them)" >&2
+/usr/bin/python3 - "$OUT" "${NAMES[@]}" >"$OUT/vary.md" <<'EOF'
+import json, sys, os
+out, names = sys.argv[1], sys.argv[2:]
+tables, failed = {}, {}
+for n in names:
+    p = os.path.join(out, n, "table.json")
+    if os.path.exists(p):
+        tables[n] = {r["name"]: r for r in json.load(open(p))}
+    else:
+        log = os.path.join(out, f"run-{n}.log")
+        failed[n] = open(log).read().strip().splitlines()[-1] if os.path.exists(log) else "not run"
+ref = next(iter(tables.values()), None)
+if ref is None:
+    sys.exit("reproduce.sh: every variant failed")
+keys = [k for k in ref if not k.startswith(("collisions", "passes"))] + ["passes_through_system"]
+def f(n, k):
+    if n not in tables:
+        return "failed"
+    r = tables[n][k]
+    return "—" if r["value"] is None else (f"{r['value']:.3g}" + (f" ± {r['error']:.2g}" if r["error"] is not None else ""))
+print("| quantity | paper | " + " | ".join(names) + " |")
+print("|---|---|" + "---|" * len(names))
+for k in keys:
+    print(f"| {k} | {ref[k]['paper']} | " + " | ".join(f(n, k) for n in names) + " |")
+for n, why in failed.items():
+    print(f"\n{n} failed: {why}")
+EOF
+{
+  echo "# Unstated parameters varied ($VT + $VC collisions each)"
+  echo
+  cat "$OUT/vary.md"
+  echo
+  echo '| step | wall s | command |'
+  echo '|---|---|---|'
+  awk -F'\t' '{printf "| %s | %s | `%s` |\n", $1, $2, $3}' "$OUT/commands.log"
+} >"$MD"
+echo "== done in $(( $(date +%s) - T_START )) s: $OUT/vary.md" >&2
