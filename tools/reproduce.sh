@@ -187,15 +187,15 @@ open(out, "w").write(text)
 EOF
 }
 variant base
-variant g0.5 "domain.gravity=[0.0, -0.5]"
-variant g2 "domain.gravity=[0.0, -2.0]"
-variant inject-v0 "injection.velocity=[0.0, 0.0]"
+# g only sets the time unit once the injection speed and the TC time scale
+# with it (v ~ sqrt(g), t ~ 1/sqrt(g)): g2-scaled must agree with base.
+variant g2-scaled "domain.gravity=[0.0, -2.0]" "injection.velocity=[0.0, -7.0710678118654755]" "collisions.tc=7.0710678118654755e-05"
 variant inject-v10 "injection.velocity=[0.0, -10.0]"
 variant inject-h200 "injection.height=200.0"
+variant ceiling400 "domain.height=400.0" "injection.height=300.0"   # the W = 100 geometry
 variant grains2600 "grains.count=2600"
-variant grains3150 "grains.count=3150"   # the most the initial lattice holds at init.spacing = 1
-variant ceiling350 "domain.height=350.0" "injection.height=300.0"
-NAMES=(base g0.5 g2 inject-v0 inject-v10 inject-h200 grains2600 grains3150 ceiling350)
+variant grains2200 "grains.count=2200"
+NAMES=(base g2-scaled inject-v10 inject-h200 ceiling400 grains2600 grains2200)
 echo "== vary: ${#NAMES[@]} variants of the W = 50 chute, $VT + $VC collisions each, into $OUT" >&2
 vary_one() {
   local n=$1
