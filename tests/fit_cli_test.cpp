@@ -5,8 +5,8 @@
 // raw_window, raw_dropped; results/tau_edges, tau_density, ..., flights) and
 // an energy group whose Q_x = -kappa dT/dx is built in, run through the
 // `granular` binary with --json. Known truths:
-//   free times: Pareto with density exponent a = 2.75 above x_min = 1, so the
-//     survival exponent (the reported `alpha`, the paper's convention) is 1.75;
+//   free times: Pareto with density exponent a = 2.75 above x_min = 1 (the
+//     reported `alpha`, the paper's convention), so `alpha_survival` is 1.75;
 //     30% of the flights uniform below 1 (a short-time cut-off), 2% cut by an
 //     independent censoring time; free paths = 2 x free times (same exponent,
 //     x_min = 2);
@@ -279,20 +279,25 @@ TEST_F(FitCli, RecoversPowerLawAndConductivity) {
   const Result r = granular("fit '" + file + "' --json '" + out + "' --bootstrap 100 --gof 20 --threads 2");
   ASSERT_EQ(r.rc, 0) << r.err << r.out;
   EXPECT_EQ(r.err, "");
-  EXPECT_NE(r.out.find("survival exponent"), std::string::npos) << r.out;  // the convention is stated
+  EXPECT_NE(r.out.find("alpha is the density exponent"), std::string::npos) << r.out;  // the convention is stated
   EXPECT_NE(r.out.find("kappa (Q_x = -kappa dT/dx)"), std::string::npos) << r.out;
   const json j = read_json(out);
-  // Free time. Truth: survival exponent 1.75 (density 2.75), x_min = 1.
+  // Free time. Truth (the generator): density exponent 2.75 (survival 1.75), x_min = 1.
   const double a = j["alpha"], lo = j["alpha_low"], hi = j["alpha_high"], s = j["alpha_sigma"];
-  EXPECT_NEAR(a, 1.75, 3.0 * s);
-  EXPECT_LE(lo, 1.75);  // the 90% group-bootstrap interval covers the truth
-  EXPECT_GE(hi, 1.75);
+  EXPECT_NEAR(a, 2.75, 3.0 * s);
+  EXPECT_LE(lo, 2.75);  // the 90% group-bootstrap interval covers the truth
+  EXPECT_GE(hi, 2.75);
   EXPECT_LT(lo, a);
   EXPECT_GT(hi, a);
   // sigma = (a - 1)/sqrt(n_tail) ~ 1.75/sqrt(14000) = 0.015 for the known tail size
   EXPECT_NEAR(s, 0.015, 0.003);
-  EXPECT_NEAR(double(j["alpha_density"]), a + 1.0, 1e-12);
-  EXPECT_NEAR(double(j["alpha_density_low"]), lo + 1.0, 1e-12);
+  EXPECT_NEAR(double(j["alpha_survival"]), a - 1.0, 1e-12);
+  EXPECT_NEAR(double(j["alpha_survival_low"]), lo - 1.0, 1e-12);
+  EXPECT_NEAR(double(j["alpha_survival_high"]), hi - 1.0, 1e-12);
+  EXPECT_NEAR(double(j["alpha_survival_sigma"]), s, 1e-12);
+  EXPECT_NEAR(double(j["alpha_density"]), a, 1e-12);  // the older key repeats alpha
+  EXPECT_NEAR(double(j["fits"]["free_time"]["alpha_density"]["value"]), a, 1e-12);
+  EXPECT_NEAR(double(j["fits"]["free_time"]["alpha_survival"]["value"]), a - 1.0, 1e-12);
   EXPECT_NEAR(double(j["alpha_xmin"]), 1.0, 0.1);
   EXPECT_EQ(j["alpha_source"], "raw");
   EXPECT_TRUE(j["alpha_converged"]);
@@ -312,10 +317,16 @@ TEST_F(FitCli, RecoversPowerLawAndConductivity) {
   EXPECT_EQ(ft["comparisons"][1]["verdict"], "power law");
   // Free path = 2 x free time: same exponent, x_min near 2.
   const double pa = j["path_alpha"];
-  EXPECT_NEAR(pa, 1.75, 3.0 * double(j["path_alpha_sigma"]));
+  EXPECT_NEAR(pa, 2.75, 3.0 * double(j["path_alpha_sigma"]));
+  EXPECT_NEAR(double(j["path_alpha_survival"]), pa - 1.0, 1e-12);
   EXPECT_NEAR(double(j["path_alpha_xmin"]), 2.0, 0.2);
-  // The paper's model: a Lomax law is not what was drawn; only that it ran and says its window.
+  // The paper's model: a Lomax law is not what was drawn; only that it ran and says its window,
+  // and that the reported alpha_paper_model is its density exponent (alpha_survival + 1).
   EXPECT_TRUE(j["fits"]["paper_model"]["window"]["points"].is_number());
+  if (j["alpha_paper_model"].is_number()) {
+    EXPECT_NEAR(double(j["alpha_paper_model"]),
+                double(j["fits"]["paper_model"]["alpha_survival"]["value"]) + 1.0, 1e-12);
+  }
   // Conductivity, slice y = 100 (the first): kappa = 3, kappa/(rho nu) = 4.
   const double k = j["kappa"], ks = j["kappa_sigma"];
   EXPECT_NEAR(k, 3.0, 3.0 * ks);
@@ -378,8 +389,8 @@ TEST_F(FitCli, FallsBackToTheHistogram) {
   EXPECT_EQ(j["alpha_source"], "binned");
   // The binned likelihood's sigma is close to the continuous one (docs/fits.md):
   // within 4 sigma as in tests/fit_powerlaw_test.cpp (censored flights are not in the histogram).
-  EXPECT_NEAR(double(j["alpha"]), 1.75, 4.0 * double(j["alpha_sigma"]));
-  EXPECT_NEAR(double(j["alpha_density"]), double(j["alpha"]) + 1.0, 1e-12);
+  EXPECT_NEAR(double(j["alpha"]), 2.75, 4.0 * double(j["alpha_sigma"]));  // density exponent of the generator
+  EXPECT_NEAR(double(j["alpha_survival"]), double(j["alpha"]) - 1.0, 1e-12);
   // x_min is an edge (10 per decade): the cut-off's edge 1 or the next, 1.259.
   EXPECT_GE(double(j["alpha_xmin"]), 0.99);
   EXPECT_LE(double(j["alpha_xmin"]), 1.26);

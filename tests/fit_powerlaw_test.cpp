@@ -1,6 +1,6 @@
 // Power-law fits (issue 5) on synthetic data with known answers: Pareto
-// samples with alpha_density = 2.75 (the issue's convention, see
-// docs/fits.md), with and without a short-time cut-off and right-censoring;
+// samples with alpha_density = 2.75 (the issue's and the paper's convention:
+// the paper's alpha is the density exponent, see docs/fits.md), with and without a short-time cut-off and right-censoring;
 // bootstrap coverage; the least-squares bias the issue reports; binned
 // likelihood; goodness of fit; likelihood ratios; the survival model.
 // Every generator has a fixed seed.
@@ -83,7 +83,7 @@ TEST(PowerLaw, CeresAgreesWithClosedFormAndConventionIsExplicit) {
   EXPECT_NEAR(f.alpha_closed_form, closed, 1e-12);
   EXPECT_NEAR(f.alpha_density.value, closed, 1e-9);
   EXPECT_DOUBLE_EQ(f.alpha_survival.value, f.alpha_density.value - 1.0);
-  EXPECT_DOUBLE_EQ(f.paper_alpha(), f.alpha_survival.value);
+  EXPECT_DOUBLE_EQ(f.paper_alpha(), f.alpha_density.value);  // the paper's alpha is the density exponent
   EXPECT_NEAR(f.alpha_density.sigma, (f.alpha_density.value - 1.0) / std::sqrt(5000.0), 1e-12);
   EXPECT_EQ(f.n_tail, 5000u);
   EXPECT_EQ(f.x_min.value, 1.0);
@@ -399,6 +399,7 @@ TEST(PowerLawBinned, RecoversAlphaFromLogBinnedHistogram) {
   EXPECT_NEAR(f.alpha_density.value, kAlpha, 4.0 * f.alpha_density.sigma) << f.report();
   EXPECT_NEAR(f.x_min.value, 1.0, 0.3);
   EXPECT_DOUBLE_EQ(f.alpha_survival.value, f.alpha_density.value - 1.0);
+  EXPECT_DOUBLE_EQ(f.paper_alpha(), f.alpha_density.value);
   // Its error is close to the continuous one (binning loses little).
   EXPECT_LT(f.alpha_density.sigma, 1.5 * (kAlpha - 1.0) / std::sqrt(f.n_tail));
 }
@@ -557,7 +558,9 @@ TEST(PowerLawCompare, UpperIncompleteGamma) {
 // The paper's survival model with its short-time cut-off.
 
 TEST(SurvivalModel, RecoversLomaxParameters) {
-  // N(tau) = n (1 + tau/tau0)^-alpha with the paper's alpha = 2.75 (survival).
+  // N(tau) = n (1 + tau/tau0)^-alpha with survival exponent alpha = 2.75: a test
+  // of the model's parameter (alpha_survival). The number compared with the
+  // paper is the density exponent alpha + 1 (paper_alpha()).
   std::mt19937_64 rng(120);
   const double alpha = 2.75, tau0 = 0.5;
   std::vector<double> x(100000);
@@ -576,6 +579,7 @@ TEST(SurvivalModel, RecoversLomaxParameters) {
   EXPECT_NEAR(f.tau0.value, tau0, 0.05) << f.report();
   EXPECT_NEAR(f.amplitude.value, 1e5, 500.0);
   EXPECT_DOUBLE_EQ(f.alpha_density.value, f.alpha_survival.value + 1.0);
+  EXPECT_DOUBLE_EQ(f.paper_alpha(), f.alpha_density.value);
   EXPECT_GE(f.points, 20u);
   // From a histogram of the same samples (no bootstrap: covariance interval).
   std::vector<double> edges = gf::log_edges(1e-3, 1e3, 60), counts(60, 0.0);

@@ -67,21 +67,7 @@ DiffusionConfig parse_own(const Scene& scene, Options& o) {
     if (!ok(into)) refuse(key, it->second, rule);
     o.erase(it);
   };
-  std::string origin_text = "0,180";
-  if (auto it = o.find("origin"); it != o.end()) {
-    origin_text = it->second;
-    const std::vector<double> v = parse_numbers(kName, "origin", it->second);
-    if (v.size() != 2) refuse("origin", it->second, "must be two numbers x0,y0 (length)");
-    c.x0 = v[0];
-    c.y0 = v[1];
-    o.erase(it);
-  }
-  const double half = 0.5 * scene.width;
-  if (!(c.x0 >= -half && c.x0 <= half && c.y0 >= 0.0 && c.y0 <= scene.height)) {
-    refuse("origin", origin_text,
-           "must lie inside the domain [" + format_number(-half) + ", " + format_number(half) + "] x [0, " +
-               format_number(scene.height) + "]");
-  }
+  parse_point(kName, scene, o, "origin", c.x0, c.y0);
   take("tag_width", c.tag_width, "must be > 0 (length)", [](double v) { return v > 0.0; });
   take("lag_max", c.lag_max, "must be > 0 (time)", [](double v) { return v > 0.0; });
   take("sample_interval", c.sample_interval, "must be > 0 (time)", [](double v) { return v > 0.0; });

@@ -53,6 +53,27 @@ std::vector<double> parse_numbers(std::string_view estimator, const std::string&
   return out;
 }
 
+void parse_point(std::string_view estimator, const Scene& scene, Options& options, const std::string& key, double& x,
+                 double& y) {
+  std::string text = format_number(x) + "," + format_number(y);
+  if (auto it = options.find(key); it != options.end()) {
+    text = it->second;
+    const std::vector<double> v = parse_numbers(estimator, key, it->second);
+    if (v.size() != 2) {
+      throw ConfigError(std::string(estimator) + ": " + key + " = " + text + ": must be two numbers x0,y0 (length)");
+    }
+    x = v[0];
+    y = v[1];
+    options.erase(it);
+  }
+  const double half = 0.5 * scene.width;
+  if (!(x >= -half && x <= half && y >= 0.0 && y <= scene.height)) {
+    throw ConfigError(std::string(estimator) + ": " + key + " = " + text + ": must lie inside the domain [" +
+                      format_number(-half) + ", " + format_number(half) + "] x [0, " + format_number(scene.height) +
+                      "]");
+  }
+}
+
 CommonConfig parse_common(std::string_view estimator, const Scene& scene, Options& options) {
   CommonConfig c;
   const double half = 0.5 * scene.width;

@@ -12,12 +12,15 @@
 //       goodness of fit (power_law_gof), likelihood ratios against lognormal,
 //       exponential and truncated power law (compare_power_law); without raw
 //       values, the binned likelihood on the histogram (fit_power_law_binned);
-//   free time, for comparison with the paper's figure: N(tau) = A (1 + tau/tau0)^-alpha
-//       by weighted least squares (fit_survival_model);
+//   free time, for comparison with the paper's figure: the Lomax survival
+//       N(tau) = A (1 + tau/tau0)^-alpha_s by weighted least squares
+//       (fit_survival_model); its density exponent alpha_s + 1 is the paper's alpha;
 //   conductivity: Q_x = -kappa dT/dx with errors in both, and Q_x = -c rho f_c dT/dx
 //       cell by cell (fit_conductivity).
-// The convention: alpha is the SURVIVAL exponent (N(tau) = P(T > tau) ~ tau^-alpha,
-// the paper's 2.75); alpha_density = alpha + 1 is the exponent of the density.
+// The convention: alpha is the DENSITY exponent (the paper's N(tau) is the
+// unnormalised histogram of free times, N(tau) ~ tau^-alpha, alpha = 2.75 +- 0.05);
+// alpha_survival = alpha - 1 is the exponent of the survival function P(T > tau).
+// docs/fits.md "The exponent convention" gives the evidence.
 #include <hdf5.h>
 
 #include <algorithm>
@@ -70,8 +73,9 @@ constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 constexpr double kInf = std::numeric_limits<double>::infinity();
 
 const char* const kConvention =
-    "alpha is the survival exponent: N(tau) = P(T > tau) ~ tau^-alpha (the paper's alpha = 2.75 +- 0.05); "
-    "alpha_density = alpha + 1 is the exponent of the density p(tau) ~ tau^-(alpha+1)";
+    "alpha is the density exponent: p(tau) ~ tau^-alpha, the paper's N(tau) (an unnormalised histogram of free "
+    "times; alpha = 2.75 +- 0.05); alpha_survival = alpha - 1 is the exponent of the survival function "
+    "P(T > tau) ~ tau^-(alpha-1)";
 
 // --- small helpers ---------------------------------------------------------------
 
@@ -244,8 +248,9 @@ struct TailFit {
   double seconds = 0.0;      // wall seconds: all of this fit
   double seconds_fit = 0.0, seconds_gof = 0.0, seconds_compare = 0.0;
   // unified view
-  const gf::Estimate& alpha() const { return data->source == "raw" ? ml.alpha_survival : binned.alpha_survival; }
-  const gf::Estimate& alpha_density() const { return data->source == "raw" ? ml.alpha_density : binned.alpha_density; }
+  // alpha() is the density exponent (the paper's alpha); alpha_survival() = alpha() - 1.
+  const gf::Estimate& alpha() const { return data->source == "raw" ? ml.alpha_density : binned.alpha_density; }
+  const gf::Estimate& alpha_survival() const { return data->source == "raw" ? ml.alpha_survival : binned.alpha_survival; }
   const gf::Estimate& x_min() const { return data->source == "raw" ? ml.x_min : binned.x_min; }
   bool converged() const { return data->source == "raw" ? ml.converged : binned.converged; }
   const std::string& message() const { return data->source == "raw" ? ml.message : binned.message; }
@@ -398,8 +403,8 @@ json tail_json(const TailFit& t, const std::string& missing_line) {
   j["note"] = d.note;
   j["converged"] = t.converged();
   j["message"] = t.message();
-  j["alpha_survival"] = estimate_json(t.alpha());
-  j["alpha_density"] = estimate_json(t.alpha_density());
+  j["alpha_density"] = estimate_json(t.alpha());
+  j["alpha_survival"] = estimate_json(t.alpha_survival());
   j["x_min"] = estimate_json(t.x_min());
   j["seconds"] = {{"total", t.seconds}, {"fit_and_bootstrap", t.seconds_fit}, {"gof", t.seconds_gof},
                   {"comparisons", t.seconds_compare}};
@@ -477,8 +482,8 @@ void print_tail(const TailFit& t) {
   const std::string n = d.source == "raw" ? std::to_string(t.ml.n_tail) + "/" + std::to_string(t.ml.n_total)
                                           : format("%.0f/%.0f", t.binned.n_tail, t.binned.n_total);
   row(name, pm(a.value, a.sigma), interval(a.low, a.high), window, n, status_of(t.converged(), t.message()));
-  const gf::Estimate& ad = t.alpha_density();
-  row("  alpha_density = alpha + 1", pm(ad.value, ad.sigma), interval(ad.low, ad.high), "", "", "");
+  const gf::Estimate& as = t.alpha_survival();
+  row("  alpha_survival = alpha - 1", pm(as.value, as.sigma), interval(as.low, as.high), "", "", "");
   if (!d.note.empty()) std::printf("  note: %s\n", d.note.c_str());
   if (d.source == "raw" && t.ml.n_tail_censored > 0)
     std::printf("  %zu of the tail's flights censored (still open at the end of their window)\n", t.ml.n_tail_censored);
@@ -511,7 +516,7 @@ CLI::App* add_fit_command(CLI::App& app, std::shared_ptr<FitOptions>& options) {
   CLI::App* cmd = app.add_subcommand(
       "fit",
       "Fit the power laws of free times and free paths and the conductivity kappa from a results file.\n"
-      "alpha is the survival exponent (N(tau) = P(T > tau) ~ tau^-alpha, the paper's 2.75); alpha_density = alpha + 1.\n"
+      "alpha is the density exponent (p(tau) ~ tau^-alpha, the paper's N(tau) and its 2.75); alpha_survival = alpha - 1.\n"
       "Reads /estimators/free-times and /estimators/energy; fits what is there (docs/cli.md, docs/fits.md).");
   o.command = cmd;
   cmd->add_option("FILE", o.file, "Results file (granular run --out, granular estimate, granular merge)")->required();
@@ -735,11 +740,14 @@ int fit_command(const FitOptions& o) {
   row("fit", "estimate ± sigma", format("%g%% interval", 100.0 * o.level), "window", "n", "status");
   if (tau_fit.done) print_tail(tau_fit);
   if (sm_done) {
-    row("alpha (free time, paper's model)", pm(sm.alpha_survival.value, sm.alpha_survival.sigma),
-        interval(sm.alpha_survival.low, sm.alpha_survival.high),
+    row("alpha (free time, paper's model)", pm(sm.alpha_density.value, sm.alpha_density.sigma),
+        interval(sm.alpha_density.low, sm.alpha_density.high),
         "tau in [" + g6(sm.tau_lo) + ", " + g6(sm.tau_hi) + "]", std::to_string(sm.points) + " pts",
         status_of(sm.converged, sm.message));
-    std::printf("  N(tau) = A (1 + tau/tau0)^-alpha by weighted least squares (comparison only; ML above is primary): "
+    row("  alpha_survival = alpha - 1", pm(sm.alpha_survival.value, sm.alpha_survival.sigma),
+        interval(sm.alpha_survival.low, sm.alpha_survival.high), "", "", "");
+    std::printf("  survival N(tau) = A (1 + tau/tau0)^-alpha_survival, density ~ (1 + tau/tau0)^-alpha, by weighted "
+                "least squares (comparison only; ML above is primary): "
                 "tau0 = %s, chi2/ndf = %s/%d%s; from %s\n",
                 pm(sm.tau0.value, sm.tau0.sigma).c_str(), g6(sm.chi2).c_str(), sm.ndf,
                 sm.ndf > 0 && sm.chi2 > 3.0 * sm.ndf ? " (the model does not describe these points)" : "",
@@ -776,9 +784,14 @@ int fit_command(const FitOptions& o) {
     j[p + "_sigma"] = ok ? num(t.alpha().sigma) : json(nullptr);
     j[p + "_low"] = ok ? num(t.alpha().low) : json(nullptr);
     j[p + "_high"] = ok ? num(t.alpha().high) : json(nullptr);
-    j[p + "_density"] = ok ? num(t.alpha_density().value) : json(nullptr);
-    j[p + "_density_low"] = ok ? num(t.alpha_density().low) : json(nullptr);
-    j[p + "_density_high"] = ok ? num(t.alpha_density().high) : json(nullptr);
+    // p is the density exponent; p_density* repeat it (kept for older readers).
+    j[p + "_density"] = ok ? num(t.alpha().value) : json(nullptr);
+    j[p + "_density_low"] = ok ? num(t.alpha().low) : json(nullptr);
+    j[p + "_density_high"] = ok ? num(t.alpha().high) : json(nullptr);
+    j[p + "_survival"] = ok ? num(t.alpha_survival().value) : json(nullptr);
+    j[p + "_survival_sigma"] = ok ? num(t.alpha_survival().sigma) : json(nullptr);
+    j[p + "_survival_low"] = ok ? num(t.alpha_survival().low) : json(nullptr);
+    j[p + "_survival_high"] = ok ? num(t.alpha_survival().high) : json(nullptr);
     j[p + "_xmin"] = ok ? num(t.x_min().value) : json(nullptr);
     j[p + "_xmin_low"] = ok ? num(t.x_min().low) : json(nullptr);
     j[p + "_xmin_high"] = ok ? num(t.x_min().high) : json(nullptr);
@@ -801,9 +814,11 @@ int fit_command(const FitOptions& o) {
     j["seed"] = o.seed;
     top_tail(j, tau_fit, "alpha");
     top_tail(j, path_fit, "path_alpha");
-    j["alpha_paper_model"] = sm_done ? num(sm.alpha_survival.value) : json(nullptr);
-    j["alpha_paper_model_low"] = sm_done ? num(sm.alpha_survival.low) : json(nullptr);
-    j["alpha_paper_model_high"] = sm_done ? num(sm.alpha_survival.high) : json(nullptr);
+    // The survival model's density exponent (alpha_survival + 1), comparable with the paper.
+    j["alpha_paper_model"] = sm_done ? num(sm.alpha_density.value) : json(nullptr);
+    j["alpha_paper_model_low"] = sm_done ? num(sm.alpha_density.low) : json(nullptr);
+    j["alpha_paper_model_high"] = sm_done ? num(sm.alpha_density.high) : json(nullptr);
+    j["alpha_paper_model_survival"] = sm_done ? num(sm.alpha_survival.value) : json(nullptr);
     j["kappa"] = kappa_done ? num(cond.kappa.slope.value) : json(nullptr);
     j["kappa_sigma"] = kappa_done ? num(cond.kappa.slope.sigma) : json(nullptr);
     j["kappa_low"] = kappa_done ? num(cond.kappa.slope.low) : json(nullptr);
@@ -820,7 +835,8 @@ int fit_command(const FitOptions& o) {
     if (sm_done) {
       fits["paper_model"] = {
           {"quantity", "free time"},
-          {"model", "N(tau) = A (1 + tau/tau0)^-alpha"},
+          {"model", "survival N(tau) = A (1 + tau/tau0)^-alpha_survival; density ~ (1 + tau/tau0)^-alpha_density, "
+                    "alpha_density = alpha_survival + 1 (the paper's alpha)"},
           {"method", "weighted least squares on ln N (Poisson weights), Ceres; for comparison with the paper's figure"},
           {"source", sm_source},
           {"points_note", sm_note},

@@ -299,40 +299,84 @@ def fig_correlation(figs, res, compare):
 
 
 def fig_power_law(figs, res, fit, kind):
+    """Fig. 2b: the paper's N(tau) is the (unnormalised) histogram of free times, i.e. the density
+    `{kind}_density`, and its alpha = 2.75 the density exponent (docs/fits.md, "The exponent
+    convention"). Left: the density, log-log, with the fitted tau^-alpha (alpha = fit.json `alpha`,
+    the density exponent) over the fitted window [x_min, inf), normalised to the data: the model
+    density S(x_min) (alpha - 1)/x_min (x/x_min)^-alpha, S(x_min) the measured fraction of flights
+    at or above x_min. Right: the survival function S = P(T > tau), with (x/x_min)^-(alpha - 1)."""
     if kind == "tau":
-        name, title, xlabel = "fig2b_free_times.png", "Fig. 2b: free-time survival N(τ)", "τ [time]"
-        ylabel, alpha_key = r"$N(\tau)$ (fraction of flights longer than $\tau$)", "alpha"
+        name, title, xlabel = "fig2b_free_times.png", "Fig. 2b: free-time distribution N(τ)", "τ [time]"
+        ylabel, alpha_key, sym = r"$N(\tau)$: density of free times [1/time]", "alpha", r"\tau"
+        what = "free times"
     else:
-        name, title, xlabel = "fig2b_free_paths.png", "Fig. 2b': free-path survival", f"l [{U_LEN}]"
-        ylabel, alpha_key = "fraction of flights longer than l", "path_alpha"
-    missing = need(res, "free-times", [f"{kind}_edges", f"{kind}_survival"])
-    fig, ax = figs.new()
+        name, title, xlabel = "fig2b_free_paths.png", "Fig. 2b': free-path distribution", f"l [{U_LEN}]"
+        ylabel, alpha_key, sym = f"density of free paths [1/{U_LEN}]", "path_alpha", "l"
+        what = "free paths (arc length)"
+    missing = need(res, "free-times", [f"{kind}_edges", f"{kind}_density"])
+    fig, (ax, ax_s) = plt.subplots(1, 2, figsize=(9.0, 3.6), dpi=110)
     if not missing:
         x = res.arr("free-times", f"{kind}_edges")[0]
-        s, e = res.arr("free-times", f"{kind}_survival")
-        ok = (x > 0) & (s > 0)
-        ax.errorbar(x[ok], s[ok], yerr=np.where(np.isfinite(e[ok]), e[ok], 0), fmt="o", ms=3, lw=0.8,
-                    label="measured")
+        d, de = res.arr("free-times", f"{kind}_density")
+        de = de if de is not None else np.full_like(d, np.nan)
+        centres = np.sqrt(x[:-1] * x[1:])
+        ok = (centres > 0) & np.isfinite(d) & (d > 0)
+        ax.errorbar(centres[ok], d[ok], yerr=np.where(np.isfinite(de[ok]), de[ok], 0), fmt="o", ms=3, lw=0.8,
+                    label="measured (±1 s.e.)")
+        have_s = res.has("free-times", f"{kind}_survival")
+        if have_s:
+            sv, se = res.arr("free-times", f"{kind}_survival")
+            se = se if se is not None else np.full_like(sv, np.nan)
+            oks = (x > 0) & np.isfinite(sv) & (sv > 0)
         a = fit.get(alpha_key)
         xmin = fit.get(alpha_key + "_xmin")
-        if a is not None and xmin is not None and np.any(ok):
-            s0 = np.interp(xmin, x[ok], s[ok])
-            xs = np.geomspace(xmin, x[ok].max(), 50)
-            ax.plot(xs, s0 * (xs / xmin) ** (-a), "r-", label=rf"fit $\propto x^{{-{a:.2f}}}$ (x ≥ {xmin:.3g})")
-            ax.plot(xs, s0 * (xs / xmin) ** (-2.75), "k--", lw=0.8, label=r"paper $\propto x^{-2.75}$")
+        if a is not None and xmin is not None and a > 1 and xmin > 0 and np.any(ok):
+            # The fraction of flights at or above x_min (log-interpolated survival), else matched at x_min.
+            s0 = None
+            if have_s and np.sum(oks) >= 2 and x[oks].min() <= xmin <= x[oks].max():
+                s0 = float(np.exp(np.interp(np.log(xmin), np.log(x[oks]), np.log(sv[oks]))))
+            hi = max(float(x[x > 0].max()), xmin * 1.01)
+            xs = np.geomspace(xmin, hi, 50)
+            if s0 is not None:
+                amp = lambda al: s0 * (al - 1.0) / xmin
+            else:
+                d0 = float(np.exp(np.interp(np.log(xmin), np.log(centres[ok]), np.log(d[ok]))))
+                amp = lambda al: d0
+            ax.plot(xs, amp(a) * (xs / xmin) ** (-a), "r-",
+                    label=rf"fit $\propto {sym}^{{-\alpha}}$, $\alpha$ = {a:.2f} (${sym} \geq$ {xmin:.3g})")
+            ax.plot(xs, amp(2.75) * (xs / xmin) ** (-2.75), "k--", lw=0.8, label=r"paper $\alpha$ = 2.75")
+            if have_s and s0 is not None:
+                ax_s.plot(xs, s0 * (xs / xmin) ** (-(a - 1.0)), "r-",
+                          label=rf"$\propto {sym}^{{-(\alpha-1)}}$ = ${sym}^{{-{a - 1.0:.2f}}}$")
         if np.any(ok):
             ax.set_xscale("log")
             ax.set_yscale("log")
-            ax.legend(fontsize=8)
+            ax.legend(fontsize=7)
         else:
-            missing.append(f"free-times: no positive {kind} survival yet (run longer)")
+            missing.append(f"free-times: no positive {kind} density yet (run longer)")
+        if have_s and np.any(oks):
+            ax_s.errorbar(x[oks], sv[oks], yerr=np.where(np.isfinite(se[oks]), se[oks], 0), fmt="o", ms=2.5,
+                          lw=0.8, color="gray", label="measured")
+            ax_s.set_xscale("log")
+            ax_s.set_yscale("log")
+            ax_s.legend(fontsize=7)
+        else:
+            ax_s.text(0.5, 0.5, "no survival function", transform=ax_s.transAxes, ha="center", va="center",
+                      color="gray", fontsize=9)
     if missing:
         note_missing(ax, missing)
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
-    figs.save(fig, name, title, "Survival function of the times (lengths) between a grain's collisions near the "
-              f"centre of the column, log-log, with the power law fitted above x_min ({fit.get('source', '')}).",
-              missing)
+    ax.set_title("density (the paper's N, exponent α)", fontsize=9)
+    ax_s.set_xlabel(xlabel)
+    ax_s.set_ylabel(r"survival $P(T > \tau)$" if kind == "tau" else "survival P(L > l)")
+    ax_s.set_title("survival function (exponent α − 1)", fontsize=9)
+    figs.save(fig, name, title, f"Left: the distribution (density, ±1 s.e.) of the {what} between a grain's "
+              "collisions near the centre of the column, log-log: the paper's N(τ) up to normalisation, with the "
+              "power law τ^-α fitted above x_min (α the density exponent; "
+              f"{fit.get(alpha_key + '_source', fit.get('source', ''))}) and the paper's α = 2.75, both normalised "
+              "to the fraction of flights above x_min. Right: the survival function P(T > τ), whose exponent is "
+              "α − 1.", missing)
 
 
 def fig_diffusion(figs, res):
@@ -514,10 +558,12 @@ def load_fit(path, res, height, fit_error):
 
 
 def fallback_alpha(res, kind):
-    """Survival exponent from the binned survival: ML of a continuous power law with the samples at
-    their bins' geometric centres (Clauset, Shalizi & Newman 2009, Sec. 3.1), x_min the bin edge
-    minimising the KS distance between the tail's conditional survival and the fitted law (their
-    Sec. 3.3), tails of at least 50 flights. Error a/sqrt(n_tail) at fixed x_min."""
+    """Density exponent alpha (the paper's, as fit.json `alpha`) from the binned survival: ML of a
+    continuous power law with the samples at their bins' geometric centres (Clauset, Shalizi &
+    Newman 2009, Sec. 3.1), alpha = 1 + n / sum ln(x / x_min), x_min the bin edge minimising the
+    KS distance between the tail's conditional survival and the fitted (x/x_min)^-(alpha - 1)
+    (their Sec. 3.3), tails of at least 50 flights. Error (alpha - 1)/sqrt(n_tail) at fixed x_min.
+    Returns (alpha, sigma, x_min)."""
     if not res.has("free-times", f"{kind}_survival") or not res.has("free-times", f"{kind}_edges"):
         return None
     x = res.arr("free-times", f"{kind}_edges")[0]
@@ -535,11 +581,11 @@ def fallback_alpha(res, kind):
         m = np.sum(counts_all[i:] * np.log(centres_all[i:] / x[i])) / n
         if m <= 0:
             continue
-        a = 1.0 / m
+        a_s = 1.0 / m                     # survival exponent alpha - 1
         cond = s[i:] / s[i]
-        ks = np.max(np.abs(cond - (x[i:] / x[i]) ** (-a)))
+        ks = np.max(np.abs(cond - (x[i:] / x[i]) ** (-a_s)))
         if best is None or ks < best[0]:
-            best = (ks, a, a / math.sqrt(n), float(x[i]))
+            best = (ks, 1.0 + a_s, a_s / math.sqrt(n), float(x[i]))
     return None if best is None else best[1:]
 
 

@@ -93,6 +93,7 @@ int main(int argc, char** argv) {
   Timer t3;
   const gf::SurvivalModelFit sm = gf::fit_survival_model(gf::Samples{x}, tau, so);
   std::printf("survival model (curve from samples + WLS): %.2f s wall, %.2f s CPU   alpha_survival = %.4f (1.75), "
-              "tau0 = %.4f (0.1)\n", t3.wall_s(), t3.cpu_s(), sm.alpha_survival.value, sm.tau0.value);
+              "alpha_density = %.4f (2.75, the paper's alpha), tau0 = %.4f (0.1)\n", t3.wall_s(), t3.cpu_s(),
+              sm.alpha_survival.value, sm.alpha_density.value, sm.tau0.value);
   return f0.converged && f1.converged ? 0 : 1;
 }

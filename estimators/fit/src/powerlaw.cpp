@@ -174,8 +174,8 @@ std::string PowerLawFit::report() const {
   std::ostringstream os;
   os << "power law (ML, continuous" << (n_tail_censored ? ", censored" : "") << "): "
      << (converged ? "converged" : "NOT converged: " + message) << "\n"
-     << "  alpha_density  = " << format(alpha_density) << "\n"
-     << "  alpha_survival = " << format(alpha_survival) << "   <- compare with the paper's 2.75\n"
+     << "  alpha_density  = " << format(alpha_density) << "   <- compare with the paper's 2.75\n"
+     << "  alpha_survival = " << format(alpha_survival) << "   (= alpha_density - 1)\n"
      << "  window x >= x_min = " << format(x_min) << "; " << n_tail << " of " << n_total
      << " samples in the tail (" << n_tail_censored << " censored), " << n_candidates
      << " candidates\n"

@@ -254,8 +254,8 @@ BinnedPowerLawFit fit_power_law_binned(const Histogram& hist, const PowerLawOpti
 std::string BinnedPowerLawFit::report() const {
   std::ostringstream os;
   os << "power law (ML, binned multinomial): " << (converged ? "converged" : "NOT converged: " + message)
-     << "\n  alpha_density  = " << format(alpha_density) << "\n  alpha_survival = " << format(alpha_survival)
-     << "   <- compare with the paper's 2.75\n  window x >= x_min = " << format(x_min) << " (bin "
+     << "\n  alpha_density  = " << format(alpha_density) << "   <- compare with the paper's 2.75"
+     << "\n  alpha_survival = " << format(alpha_survival) << "   (= alpha_density - 1)\n  window x >= x_min = " << format(x_min) << " (bin "
      << bin_min << ", " << n_bins_tail << " tail bins, " << fmt(n_tail) << " of " << fmt(n_total)
      << " counts), KS = " << fmt(ks) << "\n";
   return os.str();

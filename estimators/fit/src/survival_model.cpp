@@ -282,8 +282,9 @@ SurvivalModelFit fit_survival_model(const Samples& samples, std::span<const doub
 std::string SurvivalModelFit::report() const {
   std::ostringstream os;
   os << "survival model N = A (1 + tau/tau0)^-alpha (weighted LS): "
-     << (converged ? "converged" : "NOT converged: " + message) << "\n  alpha_survival = "
-     << format(alpha_survival) << "   <- compare with the paper's 2.75\n  tau0 = " << format(tau0)
+     << (converged ? "converged" : "NOT converged: " + message) << "\n  alpha_density  = "
+     << format(alpha_density) << "   <- compare with the paper's 2.75 (density A alpha/tau0 (1 + tau/tau0)^-(alpha+1))"
+     << "\n  alpha_survival = " << format(alpha_survival) << "   (the model's alpha)\n  tau0 = " << format(tau0)
      << ", A = " << format(amplitude) << "\n  window tau in [" << fmt(tau_lo) << ", " << fmt(tau_hi)
      << "], " << points << " points, chi2/ndf = " << fmt(chi2) << "/" << ndf << ", interval: "
      << alpha_survival.interval_method << "\n";

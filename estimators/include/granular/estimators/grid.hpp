@@ -101,6 +101,13 @@ double parse_number(std::string_view estimator, const std::string& key, const st
 std::vector<double> parse_numbers(std::string_view estimator, const std::string& key, const std::string& value);
 std::string format_number(double v);  // %.17g
 
+// Reads `key` = "x,y" (removing it from `options`) into x, y (left unchanged
+// when the key is absent: the caller's default). The point, given or
+// default, must lie inside the scene's domain [-W/2, W/2] x [0, height];
+// otherwise ConfigError "estimator: key = x,y: must lie inside the domain ...".
+void parse_point(std::string_view estimator, const Scene& scene, Options& options, const std::string& key, double& x,
+                 double& y);
+
 // Window index of time t: floor((t - t0) / window).
 inline std::int64_t window_of(double t, double t0, double window) {
   return static_cast<std::int64_t>(std::floor((t - t0) / window));

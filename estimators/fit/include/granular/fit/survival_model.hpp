@@ -8,10 +8,14 @@
 //
 //   tau << tau0: N -> A (the number of flights, or of grains at tau = 0);
 //   tau >> tau0: N ~ A tau0^alpha tau^-alpha.
-// Its alpha is a *survival* exponent, directly comparable with the paper's.
-// (The density -dN/dtau = A alpha/tau0 (1 + tau/tau0)^-(alpha+1) also tends to
-// a constant at tau -> 0, so the model is consistent with either reading of
-// the paper's figure; see docs/fits.md.)
+// Its alpha (`alpha_survival`) is the exponent of this survival curve. The
+// paper's N(tau) is the unnormalised histogram (density) of free times, and
+// the paper's model read that way is the Lomax density
+//     -dN/dtau = A alpha/tau0 (1 + tau/tau0)^-(alpha+1),
+// which also tends to a constant as tau -> 0 (the paper's short-time
+// cut-off) and decays with the density exponent alpha + 1. So the number
+// comparable with the paper's 2.75 is `alpha_density` = alpha_survival + 1
+// (`paper_alpha()`); see docs/fits.md, "The exponent convention".
 //
 // The fit is weighted least squares on ln N at the points tau_j:
 //     r_j = sqrt(N_j) (ln N_j - ln A + alpha ln(1 + tau_j / tau0)),
@@ -61,8 +65,8 @@ struct SurvivalModelOptions {
 };
 
 struct SurvivalModelFit {
-  Estimate alpha_survival;     // alpha of the model (compare with the paper's 2.75)
-  Estimate alpha_density;      // alpha_survival + 1
+  Estimate alpha_survival;     // alpha of the model's survival curve
+  Estimate alpha_density;      // alpha_survival + 1: compare with the paper's 2.75
   Estimate tau0;               // the cut-off time
   Estimate amplitude;          // A
   double tau_lo = kNaN;        // the window actually used (first / last point)
@@ -74,7 +78,7 @@ struct SurvivalModelFit {
   std::vector<double> bootstrap_alpha;
   bool converged = false;
   std::string message;
-  double paper_alpha() const { return alpha_survival.value; }
+  double paper_alpha() const { return alpha_density.value; }  // the paper's alpha (density)
   std::string report() const;
 };
 
