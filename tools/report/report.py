@@ -335,18 +335,19 @@ def fig_power_law(figs, res, fit, kind):
             s0 = None
             if have_s and np.sum(oks) >= 2 and x[oks].min() <= xmin <= x[oks].max():
                 s0 = float(np.exp(np.interp(np.log(xmin), np.log(x[oks]), np.log(sv[oks]))))
-            hi = max(float(x[x > 0].max()), xmin * 1.01)
+            # Up to the upper edge of the last non-empty bin (the data's reach).
+            hi = max(float(x[1:][ok].max()), xmin * 1.01)
             xs = np.geomspace(xmin, hi, 50)
             if s0 is not None:
                 amp = lambda al: s0 * (al - 1.0) / xmin
             else:
                 d0 = float(np.exp(np.interp(np.log(xmin), np.log(centres[ok]), np.log(d[ok]))))
                 amp = lambda al: d0
-            ax.plot(xs, amp(a) * (xs / xmin) ** (-a), "r-",
+            ax.plot(xs, amp(a) * (xs / xmin) ** (-a), "r-", zorder=3,
                     label=rf"fit $\propto {sym}^{{-\alpha}}$, $\alpha$ = {a:.2f} (${sym} \geq$ {xmin:.3g})")
-            ax.plot(xs, amp(2.75) * (xs / xmin) ** (-2.75), "k--", lw=0.8, label=r"paper $\alpha$ = 2.75")
+            ax.plot(xs, amp(2.75) * (xs / xmin) ** (-2.75), "k--", lw=0.8, zorder=3, label=r"paper $\alpha$ = 2.75")
             if have_s and s0 is not None:
-                ax_s.plot(xs, s0 * (xs / xmin) ** (-(a - 1.0)), "r-",
+                ax_s.plot(xs, s0 * (xs / xmin) ** (-(a - 1.0)), "r-", zorder=3,
                           label=rf"$\propto {sym}^{{-(\alpha-1)}}$ = ${sym}^{{-{a - 1.0:.2f}}}$")
         if np.any(ok):
             ax.set_xscale("log")
