@@ -195,7 +195,10 @@ variant inject-h200 "injection.height=200.0"
 variant ceiling400 "domain.height=400.0" "injection.height=300.0"   # the W = 100 geometry
 variant grains2600 "grains.count=2600"
 variant grains2200 "grains.count=2200"
-NAMES=(base g2-scaled inject-v10 inject-h200 ceiling400 grains2600 grains2200)
+# A column about 270 high, so that (0, 133) is its middle and (0, 180) near
+# its top, as the paper describes them (the lattice start needs the ceiling).
+variant tall4200 "grains.count=4200" "domain.height=500.0" "injection.height=400.0"
+NAMES=(base g2-scaled inject-v10 inject-h200 ceiling400 grains2600 grains2200 tall4200)
 echo "== vary: ${#NAMES[@]} variants of the W = 50 chute, $VT + $VC collisions each, into $OUT" >&2
 vary_one() {
   local n=$1
