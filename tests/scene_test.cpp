@@ -156,16 +156,18 @@ TEST(SceneDefaults, PaperChuteScenes) {
     double width;
     int grains;
     double mu;
+    double height, inject_height;
   };
-  for (const Case& c : {Case{"chute-w50-mu0.9-p0.5.toml", 50, 3100, 0.9},
-                        Case{"chute-w50-mu0.95-p0.5.toml", 50, 3100, 0.95},
-                        Case{"chute-w100-mu0.9-p0.5.toml", 100, 6200, 0.9},
-                        Case{"chute-w100-mu0.95-p0.5.toml", 100, 6200, 0.95}}) {
+  // W = 100: more grains, a higher ceiling and band (docs/physics.md).
+  for (const Case& c : {Case{"chute-w50-mu0.9-p0.5.toml", 50, 3100, 0.9, 300, 250},
+                        Case{"chute-w50-mu0.95-p0.5.toml", 50, 3100, 0.95, 300, 250},
+                        Case{"chute-w100-mu0.9-p0.5.toml", 100, 8000, 0.9, 500, 400},
+                        Case{"chute-w100-mu0.95-p0.5.toml", 100, 8000, 0.95, 500, 400}}) {
     SCOPED_TRACE(c.file);
     const Scene s = granular::load_scene(kScenes + "/" + c.file);
     EXPECT_EQ(s.domain, DomainKind::kChute);
     EXPECT_DOUBLE_EQ(s.width, c.width);
-    EXPECT_DOUBLE_EQ(s.height, 300.0);
+    EXPECT_DOUBLE_EQ(s.height, c.height);
     EXPECT_EQ(s.gravity, (granular::Vec2{0.0, -1.0}));
     EXPECT_EQ(s.grains, c.grains);
     EXPECT_DOUBLE_EQ(s.eps_d, 0.1);
@@ -175,7 +177,7 @@ TEST(SceneDefaults, PaperChuteScenes) {
     EXPECT_DOUBLE_EQ(s.p, 0.5);
     EXPECT_EQ(s.collapse_model, CollapseModel::kTC);
     EXPECT_DOUBLE_EQ(s.tc, 1e-4);
-    EXPECT_DOUBLE_EQ(s.inject_height, 250.0);
+    EXPECT_DOUBLE_EQ(s.inject_height, c.inject_height);
     EXPECT_EQ(s.init, InitKind::kLattice);
     EXPECT_DOUBLE_EQ(s.init_temperature, 1.0);
     EXPECT_DOUBLE_EQ(s.init_spacing, 1.0);

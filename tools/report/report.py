@@ -386,6 +386,13 @@ def fig_diffusion(figs, res):
     if not missing:
         t = res.arr("diffusion", "lag")[0]
         ok = t > 0
+        # Lags that few tracers reach (the longest lives in the column) are
+        # averages over a handful of grains: shown only while a tenth of the
+        # tracers measured at the first lag are still there.
+        if res.has("diffusion", "tracers"):
+            n_t = np.asarray(res.arr("diffusion", "tracers")[0], dtype=float)
+            if n_t.size == t.size and n_t.size > 1 and n_t[1] > 0:
+                ok = ok & (n_t >= 0.1 * n_t[1])
         for n, style, label in (("mean_abs_dx", "-", r"$\langle|x(t)-x(0)|\rangle$ single grain"),
                                 ("pair_separation_x", "--", "pair separation (started as neighbours)"),
                                 ("sqrt_reference", "-.", r"$\propto t^{1/2}$")):
@@ -407,7 +414,8 @@ def fig_diffusion(figs, res):
     ax.set_ylabel(f"distance in x [{U_LEN}]")
     figs.save(fig, "fig2c_diffusion.png", "Fig. 2c: tracer motion",
               "Mean |x(t) - x(0)| of grains starting near the estimator's origin (the paper: (0, 180)), the x "
-              "separation of pairs that started as nearest neighbours, and t^(1/2); bands ±1 s.e.", missing)
+              "separation of pairs that started as nearest neighbours, and t^(1/2); bands ±1 s.e.; lags reached by fewer "
+              "than a tenth of the tracers are not drawn.", missing)
 
 
 def fig_stress(figs, res, height):
