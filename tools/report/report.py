@@ -394,7 +394,9 @@ def fig_diffusion(figs, res):
             if n_t.size == t.size and n_t.size > 1 and n_t[1] > 0:
                 ok = ok & (n_t >= 0.1 * n_t[1])
         for n, style, label in (("mean_abs_dx", "-", r"$\langle|x(t)-x(0)|\rangle$ single grain"),
-                                ("pair_separation_x", "--", "pair separation (started as neighbours)"),
+                                # The paper: "distance between two particles which started out as
+                                # nearest neighbors" -- the centre distance, not its x part.
+                                ("pair_distance", "--", r"$|r_i - r_j|$ of grains that started as nearest neighbours"),
                                 ("sqrt_reference", "-.", r"$\propto t^{1/2}$")):
             if res.has("diffusion", n):
                 v, e = res.arr("diffusion", n)
@@ -411,10 +413,10 @@ def fig_diffusion(figs, res):
     else:
         note_missing(ax, missing)
     ax.set_xlabel("t [time]")
-    ax.set_ylabel(f"distance in x [{U_LEN}]")
+    ax.set_ylabel(f"distance [{U_LEN}]")
     figs.save(fig, "fig2c_diffusion.png", "Fig. 2c: tracer motion",
-              "Mean |x(t) - x(0)| of grains starting near the estimator's origin (the paper: (0, 180)), the x "
-              "separation of pairs that started as nearest neighbours, and t^(1/2); bands ±1 s.e.; lags reached by fewer "
+              "Mean |x(t) - x(0)| of grains starting near the estimator's origin (the paper: (0, 180)), the centre "
+              "distance of pairs that started as nearest neighbours, and t^(1/2); bands ±1 s.e.; lags reached by fewer "
               "than a tenth of the tracers are not drawn.", missing)
 
 
@@ -478,7 +480,9 @@ def fig_stress(figs, res, height):
     ax.set_title(f"y = {height:g}", fontsize=9)
     figs.save(fig, "fig3c_balance.png", "Fig. 3c: momentum balance", "The weight per area -ρ g_y and the "
               "stress divergence that carries it (Eq. 4 in the steady state: they are equal); "
-              "the band of the sum adds the two errors in quadrature.", missing)
+              "the band of the sum adds the two errors in quadrature. In the columns next to the walls the "
+              "walls' impulses carry the rest of the weight (the stress estimator's exact per-cell `balance` "
+              "includes them; the central differences drawn here do not).", missing)
 
 
 def fig_heat(figs, res, height, fit):
