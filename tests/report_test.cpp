@@ -121,14 +121,22 @@ class QuickReproduce : public ::testing::Test {
   static inline fs::path dir_, out_;
   static inline Result result_;
   static inline std::set<std::string> registered_;
+  // The checks below share one quick reproduction. Under ctest every TEST is
+  // its own process, so they are one TEST (EndToEnd) calling each in turn:
+  // the reproduction (~40 s) runs once, not once per check.
+  void RunsAndWritesEveryFigureAsPng();
+  void TableHasTheFiveKeysAndFiniteNumbers();
+  void CountsAreTheRunsOwn();
+  void EveryFigureHasDataUnlessItsEstimatorIsMissingFromTheBuild();
+  void PageEmbedsEveryFigureAndReportMdHasTheCommands();
 };
 
-TEST_F(QuickReproduce, RunsAndWritesEveryFigureAsPng) {
+void QuickReproduce::RunsAndWritesEveryFigureAsPng() {
   ASSERT_EQ(result_.rc, 0) << result_.err;
   for (const auto& f : kFigures) expect_png(out_ / f);
 }
 
-TEST_F(QuickReproduce, TableHasTheFiveKeysAndFiniteNumbers) {
+void QuickReproduce::TableHasTheFiveKeysAndFiniteNumbers() {
   ASSERT_EQ(result_.rc, 0) << result_.err;
   const json t = json::parse(slurp(out_ / "table.json"));  // throws on NaN/Infinity: not JSON
   ASSERT_TRUE(t.is_array());
@@ -157,7 +165,7 @@ TEST_F(QuickReproduce, TableHasTheFiveKeysAndFiniteNumbers) {
   }
 }
 
-TEST_F(QuickReproduce, CountsAreTheRunsOwn) {
+void QuickReproduce::CountsAreTheRunsOwn() {
   ASSERT_EQ(result_.rc, 0) << result_.err;
   const json t = json::parse(slurp(out_ / "table.json"));
   auto value = [&](const std::string& n) {
@@ -178,7 +186,7 @@ TEST_F(QuickReproduce, CountsAreTheRunsOwn) {
   }
 }
 
-TEST_F(QuickReproduce, EveryFigureHasDataUnlessItsEstimatorIsMissingFromTheBuild) {
+void QuickReproduce::EveryFigureHasDataUnlessItsEstimatorIsMissingFromTheBuild() {
   ASSERT_EQ(result_.rc, 0) << result_.err;
   const json figs = json::parse(slurp(out_ / "figures.json"));
   ASSERT_EQ(figs.size(), kFigures.size());
@@ -195,7 +203,7 @@ TEST_F(QuickReproduce, EveryFigureHasDataUnlessItsEstimatorIsMissingFromTheBuild
   }
 }
 
-TEST_F(QuickReproduce, PageEmbedsEveryFigureAndReportMdHasTheCommands) {
+void QuickReproduce::PageEmbedsEveryFigureAndReportMdHasTheCommands() {
   ASSERT_EQ(result_.rc, 0) << result_.err;
   const std::string page = slurp(out_ / "index.html");
   for (const auto& f : kFigures) EXPECT_NE(page.find("<img src=\"" + f + "\""), std::string::npos) << f;
@@ -205,6 +213,29 @@ TEST_F(QuickReproduce, PageEmbedsEveryFigureAndReportMdHasTheCommands) {
   EXPECT_NE(md.find("granular run "), std::string::npos);
   EXPECT_NE(md.find("--transient 2e6 --collisions 3e6"), std::string::npos);
   EXPECT_NE(md.find("granular report "), std::string::npos);
+}
+
+TEST_F(QuickReproduce, EndToEnd) {
+  {
+    SCOPED_TRACE("RunsAndWritesEveryFigureAsPng");
+    RunsAndWritesEveryFigureAsPng();
+  }
+  {
+    SCOPED_TRACE("TableHasTheFiveKeysAndFiniteNumbers");
+    TableHasTheFiveKeysAndFiniteNumbers();
+  }
+  {
+    SCOPED_TRACE("CountsAreTheRunsOwn");
+    CountsAreTheRunsOwn();
+  }
+  {
+    SCOPED_TRACE("EveryFigureHasDataUnlessItsEstimatorIsMissingFromTheBuild");
+    EveryFigureHasDataUnlessItsEstimatorIsMissingFromTheBuild();
+  }
+  {
+    SCOPED_TRACE("PageEmbedsEveryFigureAndReportMdHasTheCommands");
+    PageEmbedsEveryFigureAndReportMdHasTheCommands();
+  }
 }
 
 class ReportInputs : public ::testing::Test {
