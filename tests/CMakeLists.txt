@@ -65,6 +65,9 @@ granular_test(estimator_correlation_test SOURCES estimator_correlation_test.cpp 
 if(TARGET granular_cli)
   granular_test(fit_cli_test SOURCES fit_cli_test.cpp LIBS granular::estimators granular::fit nlohmann_json::nlohmann_json hdf5::hdf5)
   add_dependencies(fit_cli_test granular_cli)
+  # Not a test: writes the 10^7-flight file that times `granular fit` (docs/fits.md).
+  add_executable(fit_bench_file fit_bench_file.cpp)
+  target_link_libraries(fit_bench_file PRIVATE hdf5::hdf5)
   # `granular report` and tools/reproduce.sh --quick (issue 6; docs/reproduce.md).
   granular_test(report_test SOURCES report_test.cpp LIBS nlohmann_json::nlohmann_json LABEL slow TIMEOUT 1200)
   add_dependencies(report_test granular_cli)
