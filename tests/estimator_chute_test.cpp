@@ -108,6 +108,25 @@ TEST(Chute, SteadyStateBalances) {
   std::printf("y = 100: sigma_yy(x=0) = %.3f, sigma_xy at x = -23, -13, 0, 13, 23: %.3f %.3f %.3f %.3f %.3f\n",
               ssig.f64[3 * (nx / 2) + 2], ssig.f64[3 * 1 + 1], ssig.f64[3 * 6 + 1], ssig.f64[3 * (nx / 2) + 1],
               ssig.f64[3 * (nx - 7) + 1], ssig.f64[3 * (nx - 2) + 1]);
+  // The estimator's own bulk means (columns with centres more than
+  // Estimator::kBulkMargin = 5 inside the walls: x = -18 .. 18, ix = 3 .. 21)
+  // are exactly these averages, with error bars of their own.
+  {
+    const std::size_t b0 = 3, b1 = nx - 3;
+    const double dy = find_array(st, "slice_bulk_dy_sigma_yy").f64[0];
+    const double dx = find_array(st, "slice_bulk_dx_sigma_xy").f64[0];
+    const double rg = find_array(st, "slice_bulk_rho_g").f64[0];
+    EXPECT_NEAR(dy, slice_mean(sdy, nx, b0, b1), 1e-12 * std::abs(rg));
+    EXPECT_NEAR(dx, slice_mean(sdx, nx, b0, b1), 1e-12 * std::abs(rg));
+    EXPECT_NEAR(rg, slice_mean(srg, nx, b0, b1), 1e-12 * std::abs(rg));
+    EXPECT_NEAR(find_array(st, "slice_bulk_shear_fraction").f64[0], dx / -rg, 1e-12);
+    EXPECT_GT(find_array(st, "slice_bulk_dy_sigma_yy_err").f64[0], 0.0);
+    const NamedArray& sphi = find_array(pr, "slice_packing_fraction");
+    EXPECT_NEAR(find_array(pr, "slice_bulk_packing_fraction").f64[0], slice_mean(sphi, nx, b0, b1), 1e-12);
+    std::printf("bulk (|x| < 20) at y = 100: d_y sigma_yy = %.4f +- %.4f, shear fraction %.3f +- %.3f\n", dy,
+                find_array(st, "slice_bulk_dy_sigma_yy_err").f64[0], find_array(st, "slice_bulk_shear_fraction").f64[0],
+                find_array(st, "slice_bulk_shear_fraction_err").f64[0]);
+  }
   // Most of the weight is carried by shear (paper: d_y sigma_yy ~ 0.014).
   const double weight = std::abs(slice_mean(srg, nx, lo, hi));
   EXPECT_LT(std::abs(slice_mean(sdy, nx, lo, hi)), 0.2 * weight);

@@ -313,6 +313,16 @@ std::vector<NamedArray> Estimator::grid_arrays() const {
   return out;
 }
 
+std::vector<int> Estimator::bulk_columns() const {
+  const Grid& g = config_.grid;
+  std::vector<int> cols;
+  for (int ix = 0; ix < g.nx; ++ix) {
+    const double x = g.x_centre(ix);
+    if (x > g.x0 + kBulkMargin && x < g.x1 - kBulkMargin) cols.push_back(ix);
+  }
+  return cols;
+}
+
 std::vector<int> Estimator::slice_rows(std::size_t s) const {
   const Grid& g = config_.grid;
   const double y = config_.slices.at(s);

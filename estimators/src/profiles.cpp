@@ -142,6 +142,16 @@ class Profiles final : public Estimator {
     out.push_back(make_array("slice_velocity_fluctuation", q2, sdv, "length/time",
                              "delta v_x, delta v_y across x at each slice (paper Fig. 1c)", true));
     out.push_back(make_array("slice_temperature", q1, stemp, "length^2/time^2", "temperature across x at each slice", true));
+    // Bulk mean packing fraction of each slice (columns more than kBulkMargin from the edges).
+    const std::vector<int> bulk = bulk_columns();
+    std::vector<double> bphi(ns, std::numeric_limits<double>::quiet_NaN());
+    for (std::size_t k = 0; k < ns && !bulk.empty(); ++k) {
+      double a = 0;
+      for (int ix : bulk) a += sphi[k * nx + std::size_t(ix)];
+      bphi[k] = a / double(bulk.size());
+    }
+    out.push_back(make_array("slice_bulk_packing_fraction", {ns}, bphi, "",
+                             "packing fraction averaged over the bulk columns of each slice (paper: ~90% of close packing)", true));
     return out;
   }
 

@@ -352,6 +352,26 @@ class Stress final : public Estimator {
     out.push_back(make_array("slice_dx_sigma_xy", q1, sdx, du, "d_x sigma_xy across x at each slice", true));
     out.push_back(make_array("slice_dy_sigma_yy", q1, sdy, du, "d_y sigma_yy across x at each slice", true));
     out.push_back(make_array("slice_rho_g", q1, srhog, du, "rho g_y across x at each slice", true));
+    // Bulk means of each slice (columns more than kBulkMargin from the edges).
+    const std::vector<int> bulk = bulk_columns();
+    std::vector<double> bdx(ns, kNaN), bdy(ns, kNaN), brg(ns, kNaN), bsf(ns, kNaN);
+    for (std::size_t k = 0; k < ns && !bulk.empty(); ++k) {
+      double a_dx = 0, a_dy = 0, a_rg = 0;
+      for (int ix : bulk) {
+        const std::size_t i = k * sx + std::size_t(ix);
+        a_dx += sdx[i], a_dy += sdy[i], a_rg += srhog[i];
+      }
+      const double nb = double(bulk.size());
+      bdx[k] = a_dx / nb, bdy[k] = a_dy / nb, brg[k] = a_rg / nb;
+      bsf[k] = brg[k] != 0.0 ? bdx[k] / -brg[k] : kNaN;
+    }
+    const std::vector<std::size_t> b1{ns};
+    out.push_back(make_array("slice_bulk_dx_sigma_xy", b1, bdx, du, "d_x sigma_xy averaged over the bulk columns of each slice", true));
+    out.push_back(make_array("slice_bulk_dy_sigma_yy", b1, bdy, du,
+                             "d_y sigma_yy averaged over the bulk columns of each slice (paper: ~0.014)", true));
+    out.push_back(make_array("slice_bulk_rho_g", b1, brg, du, "rho g_y averaged over the bulk columns of each slice", true));
+    out.push_back(make_array("slice_bulk_shear_fraction", b1, bsf, "",
+                             "bulk d_x sigma_xy / (-rho g_y): the share of the weight carried by shear", true));
     return out;
   }
 

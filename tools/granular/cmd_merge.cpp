@@ -18,7 +18,8 @@ CLI::App* add_merge_command(CLI::App& app, MergeOptions& o) {
   CLI::App* cmd = app.add_subcommand(
       "merge",
       "Merge results files of runs of the same scene (halves of one run, or replicas) exactly.\n"
-      "Every file must hold the same estimators with the same options (grid, windows, ...).");
+      "Every file must hold the same estimators with the same options (grid, windows, ...).\n"
+      "With one file: rewrites its results from its state with this build's estimators.");
   cmd->add_option("FILES", o.inputs, "Results files (written by granular run --out or granular estimate)")
       ->required()
       ->check(CLI::ExistingFile);
@@ -27,7 +28,9 @@ CLI::App* add_merge_command(CLI::App& app, MergeOptions& o) {
 }
 
 int merge_command(const MergeOptions& o) {
-  if (o.inputs.size() < 2) throw UsageError("give at least two results files to merge");
+  // One file is allowed: its results are recomputed from its raw sums (e.g.
+  // to get results a newer build adds, without re-running).
+  if (o.inputs.empty()) throw UsageError("give the results files to merge");
   std::vector<estimators::ResultsFile> files;
   for (const std::string& path : o.inputs) files.push_back(estimators::read_results(path));
   estimators::ResultsFile& base = files.front();
@@ -55,6 +58,9 @@ int merge_command(const MergeOptions& o) {
     }
   }
   std::map<std::string, std::string> run;
+  // One file: the same run, its results recomputed; what it recorded about
+  // the run (collisions, times, seed, ...) stays true and is kept.
+  if (files.size() == 1) run = base.run;
   run["tool"] = "granular merge";
   std::string from;
   for (const std::string& p : o.inputs) {

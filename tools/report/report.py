@@ -652,8 +652,18 @@ def agrees(ref, value, error, low, high):
 
 
 def slice_bulk_mean(res, est, name, height, comp=None):
-    """Mean over the bulk cells (|x| < W/2 - 5) of a slice, and its error taken as the mean of the cells'
-    errors (neighbouring cells are correlated: this is the fully correlated, conservative bound)."""
+    """Mean over the bulk cells (|x| < W/2 - 5) of a slice, with its error. The estimators compute
+    `slice_bulk_<name>` themselves (the same columns), whose block-averaged error accounts for the
+    correlation between neighbouring cells; files without it fall back to the mean of the cells'
+    errors (the fully correlated, conservative bound)."""
+    bulk_name = name.replace("slice_", "slice_bulk_", 1)
+    if comp is None and res.has(est, bulk_name):
+        i, why = res.slice_index(est, height)
+        if i is None:
+            return None, None, why
+        v, e = res.arr(est, bulk_name)
+        if np.isfinite(v[i]):
+            return float(v[i]), finite_or_none(e[i]), None
     miss = []
     s = slice_arrays(res, est, [name], height, miss)
     if s is None:
@@ -713,8 +723,11 @@ def build_table(res, ref, fit, summary, height):
         note += f"; rho g_y = {rg:.4f} there, |g| = {math.hypot(float(res.scene.get('gravity_x', 0)), float(res.scene.get('gravity_y', -1))):g}"
     add("dy_sigma_yy", v, e, note=note, unit="mass/(length time^2)")
 
+    f, fe, _ = slice_bulk_mean(res, "stress", "slice_shear_fraction", height)
     a, ae, why = slice_bulk_mean(res, "stress", "slice_dx_sigma_xy", height)
-    if a is not None and rg:
+    if f is not None:  # computed, with its error, by the stress estimator
+        add("shear_carries_weight", f, fe, note=f"d_x sigma_xy / (-rho g_y), bulk mean at y = {height:g}")
+    elif a is not None and rg:
         frac = a / -rg
         add("shear_carries_weight", frac, None if ae is None else ae / abs(rg),
             note=f"d_x sigma_xy / (-rho g_y), bulk mean at y = {height:g}")

@@ -142,6 +142,11 @@ class Estimator : public Observer {
   std::vector<NamedArray> grid_arrays() const;
   // Rows whose cells overlap slice s (CommonConfig::slices).
   std::vector<int> slice_rows(std::size_t s) const;
+  // The "bulk" across a chute: columns whose cell centres lie more than
+  // kBulkMargin (2.5 mean diameters) inside the grid's left and right edges.
+  // Slice results averaged over them (slice_bulk_*) get their own error bars.
+  static constexpr double kBulkMargin = 5.0;  // [length]
+  std::vector<int> bulk_columns() const;
 
  private:
   friend class Kinematics;
