@@ -14,9 +14,14 @@
 #include <sstream>
 #include <string>
 
+#include "estimator_test_util.hpp"
 #include "granular/estimators/estimators.hpp"
 
 namespace {
+
+using granular::estimators::test::expect_close_arrays;
+using granular::estimators::test::expect_config_error;
+using granular::estimators::test::expect_same_arrays;
 
 namespace fs = std::filesystem;
 using namespace granular::estimators;
@@ -56,23 +61,6 @@ class EstimatorCli : public ::testing::Test {
   fs::path dir_;
 };
 
-void expect_same_arrays(const std::vector<NamedArray>& a, const std::vector<NamedArray>& b, double tol,
-                        const std::string& what) {
-  ASSERT_EQ(a.size(), b.size()) << what;
-  for (std::size_t i = 0; i < a.size(); ++i) {
-    ASSERT_EQ(a[i].name, b[i].name) << what;
-    ASSERT_EQ(a[i].shape, b[i].shape) << what << " " << a[i].name;
-    EXPECT_EQ(a[i].i64, b[i].i64) << what << " " << a[i].name;
-    double scale = 1e-300, worst = 0;
-    for (std::size_t k = 0; k < a[i].f64.size(); ++k) {
-      const double u = a[i].f64[k], v = b[i].f64[k];
-      if (std::isnan(u) && std::isnan(v)) continue;
-      scale = std::max(scale, std::abs(u));
-      worst = std::max(worst, std::abs(u - v));
-    }
-    EXPECT_LE(worst, tol * scale) << what << " " << a[i].name;
-  }
-}
 
 TEST_F(EstimatorCli, ListNamesEveryEstimator) {
   const Result r = granular("estimate --list");
@@ -95,9 +83,9 @@ TEST_F(EstimatorCli, OnlineEqualsOfflineAndMergeEqualsOneRun) {
   ASSERT_EQ(r.rc, 0) << r.err;
   for (const char* n : {"profiles", "stress", "fabric", "energy"}) {
     const std::string g = std::string("/estimators/") + n;
-    expect_same_arrays(read_arrays(path("online.h5"), g + "/state"), read_arrays(path("offline.h5"), g + "/state"), 0.0,
+    expect_close_arrays(read_arrays(path("online.h5"), g + "/state"), read_arrays(path("offline.h5"), g + "/state"), 0.0,
                        std::string("online vs offline state: ") + n);
-    expect_same_arrays(read_arrays(path("online.h5"), g + "/results"),
+    expect_close_arrays(read_arrays(path("online.h5"), g + "/results"),
                        read_arrays(path("offline.h5"), g + "/results"), 0.0, std::string("online vs offline: ") + n);
   }
   // Two halves (the second resumed from a checkpoint of the first) merged
@@ -116,7 +104,7 @@ TEST_F(EstimatorCli, OnlineEqualsOfflineAndMergeEqualsOneRun) {
   ASSERT_EQ(r.rc, 0) << r.err;
   for (const char* n : {"stress", "energy"}) {
     const std::string g = std::string("/estimators/") + n + "/state";
-    expect_same_arrays(read_arrays(path("ab.h5"), g), read_arrays(path("whole.h5"), g), 1e-12,
+    expect_close_arrays(read_arrays(path("ab.h5"), g), read_arrays(path("whole.h5"), g), 1e-12,
                        std::string("merged halves vs one run: ") + n);
   }
   // A merge of results with different estimators or options is refused.

@@ -25,12 +25,17 @@
 #include <string>
 #include <vector>
 
+#include "estimator_test_util.hpp"
 #include "granular/engine.hpp"
 #include "granular/estimators/estimators.hpp"
 #include "granular/scene.hpp"
 #include "granular/stream.hpp"
 
 namespace {
+
+using granular::estimators::test::expect_close_arrays;
+using granular::estimators::test::expect_config_error;
+using granular::estimators::test::expect_same_arrays;
 
 using namespace granular;
 using namespace granular::estimators;
@@ -447,12 +452,7 @@ TEST(Registry, UnknownNamesAndBadOptionsAreRefusedWithTheKey) {
     EXPECT_NE(std::string(e.what()).find("known: "), std::string::npos) << e.what();
   }
   const auto expect_message = [&](const Options& o, const std::string& text) {
-    try {
-      make_estimator("profiles", s, o);
-      FAIL() << text;
-    } catch (const ConfigError& e) {
-      EXPECT_NE(std::string(e.what()).find(text), std::string::npos) << e.what();
-    }
+    expect_config_error("profiles", s, o, text);
   };
   expect_message({{"window", "-1"}}, "profiles: window = -1: must be > 0");
   expect_message({{"cells", "0,3"}}, "profiles: cells = 0,3: counts must be integers >= 1");

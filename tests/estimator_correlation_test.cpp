@@ -18,10 +18,15 @@
 #include <string>
 #include <vector>
 
+#include "estimator_test_util.hpp"
 #include "granular/estimators/estimators.hpp"
 #include "granular/scene.hpp"
 
 namespace {
+
+using granular::estimators::test::expect_close_arrays;
+using granular::estimators::test::expect_config_error;
+using granular::estimators::test::expect_same_arrays;
 
 using namespace granular;
 using namespace granular::estimators;
@@ -57,19 +62,6 @@ struct Feed {
 
 const NamedArray& get(const Estimator& e, const std::string& name) { return find_array(e.results(), name); }
 
-void expect_same(const std::vector<NamedArray>& a, const std::vector<NamedArray>& b, const std::string& what) {
-  ASSERT_EQ(a.size(), b.size()) << what;
-  for (std::size_t i = 0; i < a.size(); ++i) {
-    ASSERT_EQ(a[i].name, b[i].name) << what;
-    EXPECT_EQ(a[i].shape, b[i].shape) << what << ": " << a[i].name;
-    EXPECT_EQ(a[i].i64, b[i].i64) << what << ": " << a[i].name;
-    ASSERT_EQ(a[i].f64.size(), b[i].f64.size()) << what << ": " << a[i].name;
-    for (std::size_t k = 0; k < a[i].f64.size(); ++k) {
-      if (std::isnan(a[i].f64[k]) && std::isnan(b[i].f64[k])) continue;
-      ASSERT_EQ(a[i].f64[k], b[i].f64[k]) << what << ": " << a[i].name << "[" << k << "]";
-    }
-  }
-}
 
 // Velocities of sample k: v_x = common * A_k + noise, v_y independent, N(0, 1).
 // Grains outside the strip get huge velocities (they must not count).
@@ -206,15 +198,15 @@ TEST(Correlation, MergeOfHalvesResetAndRoundTrip) {
   second->on_attach(f.scene, f.at(399.0));
   run(f, *second, r2, 1.0, 399, 1000);
   first->merge(*second);
-  expect_same(first->state(), whole->state(), "merged halves vs one pass: state");
-  expect_same(first->results(), whole->results(), "merged halves vs one pass: results");
+  expect_same_arrays(first->state(), whole->state(), "merged halves vs one pass: state");
+  expect_same_arrays(first->results(), whole->results(), "merged halves vs one pass: results");
   // Reset at 399 against a fresh estimator attached at 399.
   auto reset = make_estimator("correlation", f.scene, o);
   run(f, *reset, r3, 1.0, 0, 399);
   reset->reset();
   EXPECT_EQ(find_array(reset->state(), "window_index").size(), 0u);
   run(f, *reset, r3, 1.0, 399, 1000);
-  expect_same(reset->state(), second->state(), "reset then observe vs fresh");
+  expect_same_arrays(reset->state(), second->state(), "reset then observe vs fresh");
   // Results file round trip.
   const std::string path = (std::filesystem::temp_directory_path() /
                             ("granular-correlation-" + std::to_string(getpid()) + ".h5")).string();
@@ -222,9 +214,9 @@ TEST(Correlation, MergeOfHalvesResetAndRoundTrip) {
   ResultsFile file = read_results(path);
   ASSERT_EQ(file.estimators.size(), 1u);
   EXPECT_EQ(file.estimators[0]->options(), whole->options());
-  expect_same(file.estimators[0]->state(), whole->state(), "file state");
-  expect_same(file.estimators[0]->results(), whole->results(), "recomputed results");
-  expect_same(read_arrays(path, "/estimators/correlation/results"), whole->results(), "stored results");
+  expect_same_arrays(file.estimators[0]->state(), whole->state(), "file state");
+  expect_same_arrays(file.estimators[0]->results(), whole->results(), "recomputed results");
+  expect_same_arrays(read_arrays(path, "/estimators/correlation/results"), whole->results(), "stored results");
   std::filesystem::remove(path);
 }
 
@@ -242,19 +234,14 @@ TEST(Correlation, SamplesAtOtherTimesAreIgnored) {
     busy->on_sample(f.at(0.5 * k));
     if (k % 2 == 0) plain->on_sample(f.at(0.5 * k));
   }
-  expect_same(plain->state(), busy->state(), "every 0.5 vs every 1");
+  expect_same_arrays(plain->state(), busy->state(), "every 0.5 vs every 1");
   EXPECT_EQ(find_array(busy->results(), "samples").i64[0], 100);
 }
 
 TEST(Correlation, BadOptionsAreRefusedWithTheKey) {
   Scene s;
   const auto expect_message = [&](const Scene& scene, const Options& o, const std::string& text) {
-    try {
-      make_estimator("correlation", scene, o);
-      FAIL() << text;
-    } catch (const ConfigError& e) {
-      EXPECT_NE(std::string(e.what()).find(text), std::string::npos) << e.what();
-    }
+    expect_config_error("correlation", scene, o, text);
   };
   expect_message(s, {{"origin", "30,133"}}, "correlation: origin = 30,133: must lie inside the domain [-25, 25] x [0, 300]");
   expect_message(s, {{"origin", "0;1;2"}}, "correlation: origin = 0;1;2: must be two numbers x0,y0");

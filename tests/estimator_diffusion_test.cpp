@@ -26,10 +26,15 @@
 #include <string>
 #include <vector>
 
+#include "estimator_test_util.hpp"
 #include "granular/estimators/estimators.hpp"
 #include "granular/scene.hpp"
 
 namespace {
+
+using granular::estimators::test::expect_close_arrays;
+using granular::estimators::test::expect_config_error;
+using granular::estimators::test::expect_same_arrays;
 
 using namespace granular;
 using namespace granular::estimators;
@@ -74,19 +79,6 @@ const NamedArray& get(const Estimator& e, const std::string& name) { return find
 double at(const Estimator& e, const std::string& name, std::size_t k = 0) { return get(e, name).f64.at(k); }
 std::int64_t count(const Estimator& e, const std::string& name, std::size_t k = 0) { return get(e, name).i64.at(k); }
 
-void expect_same(const std::vector<NamedArray>& a, const std::vector<NamedArray>& b, const std::string& what) {
-  ASSERT_EQ(a.size(), b.size()) << what;
-  for (std::size_t i = 0; i < a.size(); ++i) {
-    ASSERT_EQ(a[i].name, b[i].name) << what;
-    EXPECT_EQ(a[i].shape, b[i].shape) << what << ": " << a[i].name;
-    EXPECT_EQ(a[i].i64, b[i].i64) << what << ": " << a[i].name;
-    ASSERT_EQ(a[i].f64.size(), b[i].f64.size()) << what << ": " << a[i].name;
-    for (std::size_t k = 0; k < a[i].f64.size(); ++k) {
-      if (std::isnan(a[i].f64[k]) && std::isnan(b[i].f64[k])) continue;
-      ASSERT_EQ(a[i].f64[k], b[i].f64[k]) << what << ": " << a[i].name << "[" << k << "]";
-    }
-  }
-}
 
 // Ballistic: grain i falls at speed V and crosses y = 180 at T_i
 // (between the samples at multiples of 0.5), with x = u_i (t - T_i), u_i = +-u.
@@ -379,8 +371,8 @@ TEST(Diffusion, MergeOfHalvesCutBetweenTracksEqualsOnePass) {
   EXPECT_EQ(count(*whole, "exits"), count(*whole, "tracers", 0));  // every track ends at the sieve
   EXPECT_GT(count(*second, "exits"), 0);
   first->merge(*second);
-  expect_same(first->state(), whole->state(), "merged halves vs one pass: state");
-  expect_same(first->results(), whole->results(), "merged halves vs one pass: results");
+  expect_same_arrays(first->state(), whole->state(), "merged halves vs one pass: state");
+  expect_same_arrays(first->results(), whole->results(), "merged halves vs one pass: results");
   // Replicas merge too (same windows, sums added).
   Waves c;
   c.rng.seed(99);
@@ -405,7 +397,7 @@ TEST(Diffusion, ResetAndResultsFileRoundTrip) {
   reset->on_run_end(300.0);
   auto fresh = make_estimator("diffusion", b.f.scene, o);
   drive(b, {{fresh.get(), 120.0, 300.0}}, 0.0, 300.0);
-  expect_same(reset->state(), fresh->state(), "reset then observe vs fresh");
+  expect_same_arrays(reset->state(), fresh->state(), "reset then observe vs fresh");
   // Results file round trip: state, options and recomputed results.
   const std::string path = (std::filesystem::temp_directory_path() /
                             ("granular-diffusion-" + std::to_string(getpid()) + ".h5")).string();
@@ -413,8 +405,8 @@ TEST(Diffusion, ResetAndResultsFileRoundTrip) {
   ResultsFile file = read_results(path);
   ASSERT_EQ(file.estimators.size(), 1u);
   EXPECT_EQ(file.estimators[0]->options(), fresh->options());
-  expect_same(file.estimators[0]->state(), fresh->state(), "file state");
-  expect_same(file.estimators[0]->results(), fresh->results(), "recomputed results");
+  expect_same_arrays(file.estimators[0]->state(), fresh->state(), "file state");
+  expect_same_arrays(file.estimators[0]->results(), fresh->results(), "recomputed results");
   EXPECT_GT(count(*file.estimators[0], "exits"), 10);
   std::filesystem::remove(path);
 }
@@ -438,7 +430,7 @@ TEST(Diffusion, SamplesAtOtherTimesAreIgnored) {
     }
     b.f.sample(*busy, t);  // in between: the positions of the last multiple of 0.5
   }
-  expect_same(plain->state(), busy->state(), "sampled every 0.25 vs 0.5");
+  expect_same_arrays(plain->state(), busy->state(), "sampled every 0.25 vs 0.5");
   EXPECT_EQ(count(*busy, "samples"), 400);
   EXPECT_GT(count(*busy, "tracers", 0), 5);
 }
@@ -446,12 +438,7 @@ TEST(Diffusion, SamplesAtOtherTimesAreIgnored) {
 TEST(Diffusion, BadOptionsAreRefusedWithTheKey) {
   const Scene s = chute(10);
   const auto expect_message = [&](const Options& o, const std::string& text) {
-    try {
-      make_estimator("diffusion", s, o);
-      FAIL() << text;
-    } catch (const ConfigError& e) {
-      EXPECT_NE(std::string(e.what()).find(text), std::string::npos) << e.what();
-    }
+    expect_config_error("diffusion", s, o, text);
   };
   expect_message({{"origin", "0,400"}}, "diffusion: origin = 0,400: must lie inside the domain [-25, 25] x [0, 300]");
   expect_message({{"origin", "3"}}, "diffusion: origin = 3: must be two numbers x0,y0");

@@ -13,11 +13,16 @@
 #include <string>
 #include <vector>
 
+#include "estimator_test_util.hpp"
 #include "granular/engine.hpp"
 #include "granular/estimators/estimators.hpp"
 #include "granular/scene.hpp"
 
 namespace {
+
+using granular::estimators::test::expect_close_arrays;
+using granular::estimators::test::expect_config_error;
+using granular::estimators::test::expect_same_arrays;
 
 using namespace granular;
 using namespace granular::estimators;
@@ -465,12 +470,7 @@ TEST(FreeTimes, OptionsRoundTripAndErrors) {
   EXPECT_NO_THROW(a->merge(*b));
   EXPECT_EQ(find_array(a->results(), "tau_edges").size(), 43u);  // 6 decades x 7 bins + 1
   const auto expect_message = [&](const Options& bad, const std::string& text) {
-    try {
-      make_estimator("free-times", s, bad);
-      FAIL() << text;
-    } catch (const ConfigError& e) {
-      EXPECT_NE(std::string(e.what()).find(text), std::string::npos) << e.what();
-    }
+    expect_config_error("free-times", s, bad, text);
   };
   expect_message({{"bins_per_decade", "0"}}, "free-times: bins_per_decade = 0: must be an integer in [1, 10000]");
   expect_message({{"tau_range", "1,0.5"}}, "free-times: tau_range = 1,0.5: must be two numbers lo,hi with 0 < lo < hi (time)");

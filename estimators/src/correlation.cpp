@@ -45,9 +45,6 @@ struct CorrelationConfig {
   int bins() const { return k_max - k_min + 1; }
 };
 
-[[noreturn]] void refuse(const std::string& key, const std::string& value, const std::string& rule) {
-  throw ConfigError(std::string(kName) + ": " + key + " = " + value + ": " + rule);
-}
 
 CorrelationConfig parse_own(const Scene& scene, Options& o) {
   CorrelationConfig c;
@@ -55,7 +52,7 @@ CorrelationConfig parse_own(const Scene& scene, Options& o) {
     auto it = o.find(key);
     if (it == o.end()) return;
     into = parse_number(kName, key, it->second);
-    if (!(into > 0.0)) refuse(key, it->second, rule);
+    if (!(into > 0.0)) refuse_option(kName, key, it->second, rule);
     o.erase(it);
   };
   parse_point(kName, scene, o, "origin", c.x0, c.y0);
@@ -68,7 +65,7 @@ CorrelationConfig parse_own(const Scene& scene, Options& o) {
   const double lo = std::floor((-half - xc) / c.bin_width - 0.5) + 1.0;
   const double hi = std::ceil((half - xc) / c.bin_width + 0.5) - 1.0;
   if (hi - lo + 1.0 > 1e5) {
-    refuse("bin_width", format_number(c.bin_width), "more than 1e5 bins across the width");
+    refuse_option(kName, "bin_width", format_number(c.bin_width), "more than 1e5 bins across the width");
   }
   c.k_min = static_cast<int>(lo);
   c.k_max = static_cast<int>(hi);
@@ -244,7 +241,7 @@ class Correlation final : public Estimator {
     p.own = parse_own(scene, o);
     p.layout = correlation_layout(p.own.bins(), p.off);
     refuse_unknown(kName, o,
-                   {"region", "cells", "window", "t0", "slices", "slice_width", "origin", "strip", "bin_width",
+                   {"origin", "strip", "bin_width",
                     "sample_interval"});
     return p;
   }

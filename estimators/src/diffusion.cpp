@@ -54,9 +54,6 @@ struct DiffusionConfig {
   int lags = 0;                 // lag_max / sample_interval + 1
 };
 
-[[noreturn]] void refuse(const std::string& key, const std::string& value, const std::string& rule) {
-  throw ConfigError(std::string(kName) + ": " + key + " = " + value + ": " + rule);
-}
 
 DiffusionConfig parse_own(const Scene& scene, Options& o) {
   DiffusionConfig c;
@@ -64,7 +61,7 @@ DiffusionConfig parse_own(const Scene& scene, Options& o) {
     auto it = o.find(key);
     if (it == o.end()) return;
     into = parse_number(kName, key, it->second);
-    if (!ok(into)) refuse(key, it->second, rule);
+    if (!ok(into)) refuse_option(kName, key, it->second, rule);
     o.erase(it);
   };
   parse_point(kName, scene, o, "origin", c.x0, c.y0);
@@ -74,7 +71,7 @@ DiffusionConfig parse_own(const Scene& scene, Options& o) {
   take("pair_distance", c.pair_distance, "must be >= 0 (length; 0: no pairs)", [](double v) { return v >= 0.0; });
   const double n = std::floor(c.lag_max / c.sample_interval * (1.0 + 1e-12)) + 1.0;
   if (n > 1e5) {
-    refuse("lag_max", format_number(c.lag_max),
+    refuse_option(kName, "lag_max", format_number(c.lag_max),
            "lag_max / sample_interval = " + format_number(n - 1) + ": more than 1e5 lags");
   }
   c.lags = static_cast<int>(n);
@@ -318,7 +315,7 @@ class Diffusion final : public Estimator {
     p.own = parse_own(scene, o);
     p.layout = diffusion_layout(p.own.lags, p.off);
     refuse_unknown(kName, o,
-                   {"region", "cells", "window", "t0", "slices", "slice_width", "origin", "tag_width", "lag_max",
+                   {"origin", "tag_width", "lag_max",
                     "sample_interval", "pair_distance"});
     return p;
   }

@@ -99,7 +99,7 @@ Cell derive(const double* s, double at) {
 class Energy final : public Estimator {
  public:
   Energy(const Scene& scene, const Options& options)
-      : Estimator("energy", scene, common(scene, options), energy_layout()) {}
+      : Estimator("energy", scene, parse_common_only("energy", scene, options), energy_layout()) {}
 
   std::uint32_t needs() const override { return kNeedFlights | kNeedBranches | kNeedPoints | kNeedEnergyFlux; }
 
@@ -288,14 +288,6 @@ class Energy final : public Estimator {
     out.push_back(make_array("slice_dissipation", q1, sd, pu, "I across x at each slice", true));
     out.push_back(make_array("slice_rho_nu", q1, srf, "mass/(length^2 time)", "rho nu across x at each slice", true));
     return out;
-  }
-
- private:
-  static CommonConfig common(const Scene& scene, const Options& options) {
-    Options o = options;
-    CommonConfig c = parse_common("energy", scene, o);
-    refuse_unknown("energy", o, {"region", "cells", "window", "t0", "slices", "slice_width"});
-    return c;
   }
 };
 

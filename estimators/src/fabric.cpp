@@ -85,7 +85,7 @@ Derived derive(const double* s, double area, double duration) {
 class Fabric final : public Estimator {
  public:
   Fabric(const Scene& scene, const Options& options)
-      : Estimator("fabric", scene, common(scene, options), fabric_layout()) {}
+      : Estimator("fabric", scene, parse_common_only("fabric", scene, options), fabric_layout()) {}
 
   std::uint32_t needs() const override { return kNeedBranches; }
 
@@ -185,14 +185,6 @@ class Fabric final : public Estimator {
     out.push_back(make_array("slice_sigma", q3, ssig, "mass/time^2", "direct collisional stress across x at each slice", true));
     out.push_back(make_array("slice_sigma_factorised", q3, sfac, "mass/time^2", "factorised stress across x at each slice", true));
     return out;
-  }
-
- private:
-  static CommonConfig common(const Scene& scene, const Options& options) {
-    Options o = options;
-    CommonConfig c = parse_common("fabric", scene, o);
-    refuse_unknown("fabric", o, {"region", "cells", "window", "t0", "slices", "slice_width"});
-    return c;
   }
 };
 

@@ -142,16 +142,13 @@ struct Config {
   bool attribute_end = false;
 };
 
-[[noreturn]] void refuse(const std::string& key, const std::string& value, const std::string& rule) {
-  throw ConfigError(std::string(kName) + ": " + key + " = " + value + ": " + rule);
-}
 
 std::int64_t parse_count(const Options& o, const std::string& key, std::int64_t def, std::int64_t lo,
                          std::int64_t hi, const std::string& rule) {
   auto it = o.find(key);
   if (it == o.end()) return def;
   const double v = parse_number(kName, key, it->second);
-  if (v != std::floor(v) || v < double(lo) || v > double(hi)) refuse(key, it->second, rule);
+  if (v != std::floor(v) || v < double(lo) || v > double(hi)) refuse_option(kName, key, it->second, rule);
   return static_cast<std::int64_t>(v);
 }
 
@@ -160,7 +157,7 @@ Range parse_range(const Options& o, const std::string& key, Range def, const std
   if (it == o.end()) return def;
   const std::vector<double> r = parse_numbers(kName, key, it->second);
   if (r.size() != 2 || !(r[0] > 0.0) || !(r[1] > r[0])) {
-    refuse(key, it->second, "must be two numbers lo,hi with 0 < lo < hi (" + unit + ")");
+    refuse_option(kName, key, it->second, "must be two numbers lo,hi with 0 < lo < hi (" + unit + ")");
   }
   return {r[0], r[1]};
 }
@@ -230,16 +227,16 @@ Parsed parse(const Scene& scene, const Options& options) {
     } else if (it->second == "end") {
       c.attribute_end = true;
     } else {
-      refuse("attribute", it->second, "must be start or end");
+      refuse_option(kName, "attribute", it->second, "must be start or end");
     }
   }
   for (const char* k : {"bins_per_decade", "tau_range", "path_range", "raw_cap", "raw_stride", "attribute"}) o.erase(k);
   refuse_unknown(kName, o,
-                 {"region", "cells", "window", "t0", "slices", "slice_width", "bins_per_decade", "tau_range",
+                 {"bins_per_decade", "tau_range",
                   "path_range", "raw_cap", "raw_stride", "attribute"});
   const double bins = c.bins_per_decade * std::max(std::log10(c.tau.hi / c.tau.lo), std::log10(c.path.hi / c.path.lo));
   if (bins > 1e5) {
-    refuse("bins_per_decade", std::to_string(c.bins_per_decade), "more than 1e5 bins over tau_range / path_range");
+    refuse_option(kName, "bins_per_decade", std::to_string(c.bins_per_decade), "more than 1e5 bins over tau_range / path_range");
   }
   return p;
 }

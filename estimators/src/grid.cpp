@@ -7,14 +7,10 @@
 #include <sstream>
 
 namespace granular::estimators {
-namespace {
-
-[[noreturn]] void refuse(std::string_view estimator, const std::string& key, const std::string& value,
-                         const std::string& rule) {
+[[noreturn]] void refuse_option(std::string_view estimator, const std::string& key, const std::string& value,
+                                const std::string& rule) {
   throw ConfigError(std::string(estimator) + ": " + key + " = " + value + ": " + rule);
 }
-
-}  // namespace
 
 std::string format_number(double v) {
   char buf[64];
@@ -28,9 +24,9 @@ double parse_number(std::string_view estimator, const std::string& key, const st
   try {
     v = std::stod(value, &used);
   } catch (const std::exception&) {
-    refuse(estimator, key, value, "must be a number");
+    refuse_option(estimator, key, value, "must be a number");
   }
-  if (used != value.size() || !std::isfinite(v)) refuse(estimator, key, value, "must be a finite number");
+  if (used != value.size() || !std::isfinite(v)) refuse_option(estimator, key, value, "must be a finite number");
   return v;
 }
 
@@ -83,9 +79,9 @@ CommonConfig parse_common(std::string_view estimator, const Scene& scene, Option
   c.grid.y1 = scene.height;
   if (auto it = options.find("region"); it != options.end()) {
     const std::vector<double> r = parse_numbers(estimator, "region", it->second);
-    if (r.size() != 4) refuse(estimator, "region", it->second, "must be four numbers x0,x1,y0,y1");
+    if (r.size() != 4) refuse_option(estimator, "region", it->second, "must be four numbers x0,x1,y0,y1");
     if (!(r[0] < r[1]) || !(r[2] < r[3])) {
-      refuse(estimator, "region", it->second, "must have x0 < x1 and y0 < y1");
+      refuse_option(estimator, "region", it->second, "must have x0 < x1 and y0 < y1");
     }
     c.grid.x0 = r[0];
     c.grid.x1 = r[1];
@@ -101,10 +97,10 @@ CommonConfig parse_common(std::string_view estimator, const Scene& scene, Option
   c.grid.ny = std::max(1, static_cast<int>(std::lround(h / 4.0)));
   if (auto it = options.find("cells"); it != options.end()) {
     const std::vector<double> n = parse_numbers(estimator, "cells", it->second);
-    if (n.size() != 2) refuse(estimator, "cells", it->second, "must be two counts nx,ny");
+    if (n.size() != 2) refuse_option(estimator, "cells", it->second, "must be two counts nx,ny");
     for (double v : n) {
       if (!(v >= 1.0) || v != std::floor(v) || v > 1e6) {
-        refuse(estimator, "cells", it->second, "counts must be integers >= 1 (and <= 1e6)");
+        refuse_option(estimator, "cells", it->second, "counts must be integers >= 1 (and <= 1e6)");
       }
     }
     c.grid.nx = static_cast<int>(n[0]);
@@ -112,7 +108,7 @@ CommonConfig parse_common(std::string_view estimator, const Scene& scene, Option
     options.erase(it);
   }
   if (static_cast<double>(c.grid.nx) * c.grid.ny > 5e7) {
-    refuse(estimator, "cells", std::to_string(c.grid.nx) + "," + std::to_string(c.grid.ny),
+    refuse_option(estimator, "cells", std::to_string(c.grid.nx) + "," + std::to_string(c.grid.ny),
            "more than 5e7 cells");
   }
   if (scene.domain == DomainKind::kPeriodic) {
@@ -120,7 +116,7 @@ CommonConfig parse_common(std::string_view estimator, const Scene& scene, Option
     const bool whole = std::abs(c.grid.x0 + half) <= tol && std::abs(c.grid.x1 - half) <= tol &&
                        std::abs(c.grid.y0) <= tol && std::abs(c.grid.y1 - scene.height) <= tol;
     if (!whole) {
-      refuse(estimator, "region",
+      refuse_option(estimator, "region",
              format_number(c.grid.x0) + "," + format_number(c.grid.x1) + "," + format_number(c.grid.y0) + "," +
                  format_number(c.grid.y1),
              "in a periodic domain the region must be the whole box " + format_number(-half) + "," +
@@ -134,7 +130,7 @@ CommonConfig parse_common(std::string_view estimator, const Scene& scene, Option
   }
   if (auto it = options.find("window"); it != options.end()) {
     c.window = parse_number(estimator, "window", it->second);
-    if (!(c.window > 0.0)) refuse(estimator, "window", it->second, "must be > 0 (simulated time units)");
+    if (!(c.window > 0.0)) refuse_option(estimator, "window", it->second, "must be > 0 (simulated time units)");
     options.erase(it);
   }
   if (auto it = options.find("t0"); it != options.end()) {
@@ -145,7 +141,7 @@ CommonConfig parse_common(std::string_view estimator, const Scene& scene, Option
     c.slices = parse_numbers(estimator, "slices", it->second);
     for (double y : c.slices) {
       if (!(y >= c.grid.y0 && y <= c.grid.y1)) {
-        refuse(estimator, "slices", it->second,
+        refuse_option(estimator, "slices", it->second,
                "every height must lie in the region's y range [" + format_number(c.grid.y0) + ", " +
                    format_number(c.grid.y1) + "]");
       }
@@ -154,7 +150,7 @@ CommonConfig parse_common(std::string_view estimator, const Scene& scene, Option
   }
   if (auto it = options.find("slice_width"); it != options.end()) {
     c.slice_width = parse_number(estimator, "slice_width", it->second);
-    if (!(c.slice_width >= 0.0)) refuse(estimator, "slice_width", it->second, "must be >= 0 (length)");
+    if (!(c.slice_width >= 0.0)) refuse_option(estimator, "slice_width", it->second, "must be >= 0 (length)");
     options.erase(it);
   }
   return c;
@@ -190,15 +186,19 @@ Options options_for(std::string_view estimator, const Options& all) {
   return out;
 }
 
-void refuse_unknown(std::string_view estimator, const Options& options, const std::vector<std::string>& known) {
+void refuse_unknown(std::string_view estimator, const Options& options, const std::vector<std::string>& own) {
   if (options.empty()) return;
-  std::string list;
-  for (const std::string& k : known) {
-      if (!list.empty()) list += ", ";
-      list += k;
-    }
+  std::string list = "region, cells, window, t0, slices, slice_width";
+  for (const std::string& k : own) list += ", " + k;
   const auto& [key, value] = *options.begin();
   throw ConfigError(std::string(estimator) + ": " + key + " = " + value + ": unknown option (known: " + list + ")");
+}
+
+CommonConfig parse_common_only(std::string_view estimator, const Scene& scene, const Options& options) {
+  Options o = options;
+  CommonConfig c = parse_common(estimator, scene, o);
+  refuse_unknown(estimator, o);
+  return c;
 }
 
 std::string scene_key(const Scene& s) {

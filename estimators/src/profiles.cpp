@@ -61,7 +61,7 @@ Profile derive(const double* s, double mass, double area, double duration) {
 class Profiles final : public Estimator {
  public:
   Profiles(const Scene& scene, const Options& options)
-      : Estimator("profiles", scene, common(scene, options), profiles_layout()) {}
+      : Estimator("profiles", scene, parse_common_only("profiles", scene, options), profiles_layout()) {}
 
   std::uint32_t needs() const override { return kNeedFlights; }
 
@@ -153,14 +153,6 @@ class Profiles final : public Estimator {
     out.push_back(make_array("slice_bulk_packing_fraction", {ns}, bphi, "",
                              "packing fraction averaged over the bulk columns of each slice (paper: ~90% of close packing)", true));
     return out;
-  }
-
- private:
-  static CommonConfig common(const Scene& scene, const Options& options) {
-    Options o = options;
-    CommonConfig c = parse_common("profiles", scene, o);
-    refuse_unknown("profiles", o, {"region", "cells", "window", "t0", "slices", "slice_width"});
-    return c;
   }
 };
 

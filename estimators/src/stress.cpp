@@ -92,7 +92,7 @@ Cell derive(const double* s, double at) {
 class Stress final : public Estimator {
  public:
   Stress(const Scene& scene, const Options& options)
-      : Estimator("stress", scene, common(scene, options), stress_layout()) {}
+      : Estimator("stress", scene, parse_common_only("stress", scene, options), stress_layout()) {}
 
   std::uint32_t needs() const override { return kNeedFlights | kNeedBranches | kNeedPoints; }
 
@@ -373,14 +373,6 @@ class Stress final : public Estimator {
     out.push_back(make_array("slice_bulk_shear_fraction", b1, bsf, "",
                              "bulk d_x sigma_xy / (-rho g_y): the share of the weight carried by shear", true));
     return out;
-  }
-
- private:
-  static CommonConfig common(const Scene& scene, const Options& options) {
-    Options o = options;
-    CommonConfig c = parse_common("stress", scene, o);
-    refuse_unknown("stress", o, {"region", "cells", "window", "t0", "slices", "slice_width"});
-    return c;
   }
 };
 

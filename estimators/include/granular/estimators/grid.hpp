@@ -94,7 +94,17 @@ Options to_options(const CommonConfig& config);
 Options options_for(std::string_view estimator, const Options& all);
 
 // Throws ConfigError listing `known` if `options` still holds a key.
-void refuse_unknown(std::string_view estimator, const Options& options, const std::vector<std::string>& known);
+// Throws ConfigError if `options` still holds a key; the message lists the
+// common keys (parse_common) and then `own`.
+void refuse_unknown(std::string_view estimator, const Options& options, const std::vector<std::string>& own = {});
+
+// For estimators with no keys of their own: parse_common on a copy of
+// `options`, refusing anything else.
+CommonConfig parse_common_only(std::string_view estimator, const Scene& scene, const Options& options);
+
+// Throws ConfigError "estimator: key = value: rule" (the message convention).
+[[noreturn]] void refuse_option(std::string_view estimator, const std::string& key, const std::string& value,
+                                const std::string& rule);
 
 // Number parsing helpers with the ConfigError message convention.
 double parse_number(std::string_view estimator, const std::string& key, const std::string& value);
