@@ -237,4 +237,91 @@ TEST_F(Cli, BenchPrintsOneJsonLinePerCase) {
   EXPECT_GT(j["events_per_cpu_second"].get<double>(), j["collisions_per_cpu_second"].get<double>());
 }
 
+// The collapse model's accounting in the summary: with tc = 1e-3 on the
+// W = 50 chute the TC model makes far more than 5% of the collisions elastic
+// (docs/tradeoffs.md), so the default --guard-warn 0.05 warns, naming the key.
+TEST_F(Cli, RunReportsWhatTheCollapseModelChanged) {
+  const Result r = granular("run " + kChute + " --scene-set collisions.collapse_model=tc --scene-set collisions.tc=1e-3 " +
+                            "--transient 2e5 --collisions 2e5 -q --summary '" + path("S.json").string() + "'");
+  ASSERT_EQ(r.rc, 0) << r.err;
+  const nlohmann::json j = summary("S.json");
+  EXPECT_EQ(j["collapse_model"], "tc");
+  const double f = j["elastic_by_model_fraction"].get<double>();
+  EXPECT_GT(f, 0.05);
+  EXPECT_LT(f, 1.0);
+  EXPECT_EQ(static_cast<double>(j["elastic_by_model"].get<std::uint64_t>()),
+            f * static_cast<double>(j["collisions"].get<std::uint64_t>()));
+  // The mean restitution of f elastic collisions and 1 - f at mu = 0.9.
+  EXPECT_NEAR(j["effective_mu"].get<double>(), 0.9 * (1 - f) + f, 1e-15);
+  const double kept = j["energy_kept_by_model_fraction"].get<double>();
+  EXPECT_GT(kept, 0.0);
+  EXPECT_LT(kept, 1.0);
+  EXPECT_NEAR(j["simulated_time_per_cpu_second"].get<double>(),
+              j["simulated_time"].get<double>() / j["cpu_seconds"].get<double>(), 1e-9);
+  ASSERT_EQ(j["warnings"].size(), 1u);
+  EXPECT_NE(r.err.find("warning"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("collisions.tc = 0.001"), std::string::npos) << r.err;
+  EXPECT_NE(r.out.find("collapse model"), std::string::npos) << r.out;
+  EXPECT_EQ(j["scene_set"].size(), 2u);
+  // Above the threshold only: --guard-warn 1 never warns.
+  const Result quiet = granular("run " + kChute + " --scene-set collisions.collapse_model=tc --scene-set collisions.tc=1e-3 " +
+                                "--collisions 2e4 -q --guard-warn 1 --summary '" + path("Q.json").string() + "'");
+  ASSERT_EQ(quiet.rc, 0) << quiet.err;
+  EXPECT_EQ(summary("Q.json")["warnings"].size(), 0u);
+  EXPECT_EQ(quiet.err.find("warning"), std::string::npos) << quiet.err;
+}
+
+TEST_F(Cli, SceneSetIsValidatedLikeTheFile) {
+  Result r = granular("run " + kChute + " --collisions 10 --scene-set collisions.mu=2");
+  EXPECT_EQ(r.rc, 2);
+  EXPECT_NE(r.err.find("collisions.mu = 2"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("set on the command line: collisions.mu=2"), std::string::npos) << r.err;
+  r = granular("run " + kChute + " --collisions 10 --scene-set nosuch.key=1");
+  EXPECT_EQ(r.rc, 2);
+  EXPECT_NE(r.err.find("unknown table nosuch"), std::string::npos) << r.err;
+  r = granular("run " + kChute + " --collisions 10 --scene-set collisions.nosuch=1");
+  EXPECT_EQ(r.rc, 2);
+  EXPECT_NE(r.err.find("unknown key collisions.nosuch"), std::string::npos) << r.err;
+  r = granular("run " + kChute + " --collisions 10 --scene-set mu");
+  EXPECT_EQ(r.rc, 2);
+  EXPECT_NE(r.err.find("TABLE.KEY=VALUE"), std::string::npos) << r.err;
+  // A valid one changes the scene: grains.count = 1000 gives 1000 grains.
+  r = granular("run " + kChute + " --collisions 1000 -q --scene-set grains.count=1000 --summary '" + path("S.json").string() + "'");
+  ASSERT_EQ(r.rc, 0) << r.err;
+  EXPECT_EQ(summary("S.json")["grains"].get<int>(), 1000);
+}
+
+TEST_F(Cli, TradeoffWritesJsonTableAndFigure) {
+  const Result bad = granular("tradeoff " + kChute + " --knob nosuch=1,2 --out '" + path("T").string() + "'");
+  EXPECT_EQ(bad.rc, 2);
+  EXPECT_NE(bad.err.find("unknown knob"), std::string::npos) << bad.err;
+  const Result badvalue = granular("tradeoff " + kChute + " --knob collisions.mu=0.9,2 --out '" + path("T").string() + "'");
+  EXPECT_EQ(badvalue.rc, 2);
+  EXPECT_NE(badvalue.err.find("collisions.mu = 2"), std::string::npos) << badvalue.err;
+  const Result r = granular("tradeoff " + kChute + " --knob tc=0,1e-3 --time 1 --transient 3e5 --out '" + path("T").string() + "'");
+  ASSERT_EQ(r.rc, 0) << r.err;
+  const nlohmann::json j = nlohmann::json::parse(slurp(path("T") / "tradeoff.json"));
+  ASSERT_EQ(j["rows"].size(), 2u);
+  const nlohmann::json& ref = j["rows"][0];
+  const nlohmann::json& tc = j["rows"][1];
+  EXPECT_EQ(ref["value"], "0");
+  EXPECT_TRUE(ref["reference"].get<bool>());
+  EXPECT_EQ(ref["elastic_by_model_fraction"].get<double>(), 0.0);  // no model: nothing changed
+  EXPECT_GT(tc["elastic_by_model_fraction"].get<double>(), 0.05);
+  for (const char* name : {"packing_fraction", "vy_centre", "vy_wall", "temperature_centre", "sigma_yy_centre",
+                           "dissipation_rate"}) {
+    ASSERT_TRUE(tc["observables"].contains(name)) << name;
+    EXPECT_EQ(ref["observables"][name]["deviation_sigma"].get<double>(), 0.0) << name;
+    EXPECT_TRUE(tc["observables"][name]["value"].is_number()) << name;
+  }
+  for (const nlohmann::json& row : j["rows"]) {
+    EXPECT_GT(row["simulated_time_per_cpu_second"].get<double>(), 0.0);
+    EXPECT_GT(row["engine_simulated_time_per_cpu_second"].get<double>(), 0.0);
+    EXPECT_NEAR(row["simulated_time"].get<double>(), 1.0, 1e-9);
+  }
+  EXPECT_TRUE(fs::exists(path("T") / "tradeoff.md"));
+  EXPECT_GT(fs::file_size(path("T") / "tradeoff.png"), 1000u);
+  EXPECT_TRUE(fs::exists(path("T") / "steady.h5"));
+}
+
 }  // namespace

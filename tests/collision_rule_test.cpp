@@ -408,6 +408,40 @@ INSTANTIATE_TEST_SUITE_P(
       return std::string(info.index == 0 ? "TcWithinTc" : info.index == 1 ? "TcAfterTc" : "NoModel");
     });
 
+// The accounting of the same three collisions (gap 2e-5, tc model), by hand:
+// collision 1 (A at 1 on B at rest) uses mu = 0.5 and loses
+// (1 - 0.25)/4 * 1^2 = 0.1875; collision 2 (B at 0.75 on C, elastic) would
+// have lost 0.1875 * 0.75^2 = 0.10546875; collision 3 (A at 0.25 on the
+// stopped B, elastic) 0.1875 * 0.25^2 = 0.01171875.
+TEST(TcModelAccounting, CountsAndEnergyKeptByHand) {
+  Scene s = flat_scene(DomainKind::kBox, 60, 20, 3, 0.5);
+  s.collapse_model = CollapseModel::kTC;
+  s.tc = 1e-4;
+  s.source = "three.toml";
+  const double gap = 2e-5;
+  Engine e(s, {{{-3, 10}, {1, 0}, 2.0}, {{0, 10}, {0, 0}, 2.0}, {{2.0 + 0.75 * gap, 10}, {0, 0}, 2.0}});
+  const Counters before = e.counters();
+  ASSERT_EQ(e.run({.collisions = 3}).reason, StopReason::kCollisions);
+  const Counters& after = e.counters();
+  EXPECT_EQ(after.elastic_by_model, 2u);
+  EXPECT_NEAR(after.energy_kept_by_model, 0.10546875 + 0.01171875, 1e-15);
+  EXPECT_NEAR(after.energy_dissipated, 0.1875, 1e-15);
+  const GuardStats g = guard_stats(s, before, after);
+  EXPECT_EQ(g.collisions, 3u);
+  EXPECT_EQ(g.elastic_by_model, 2u);
+  EXPECT_DOUBLE_EQ(g.elastic_fraction, 2.0 / 3.0);
+  EXPECT_DOUBLE_EQ(g.effective_mu, (0.5 + 1.0 + 1.0) / 3.0);  // the mean of the restitutions applied
+  EXPECT_NEAR(g.energy_kept_fraction, 0.1171875 / (0.1875 + 0.1171875), 1e-15);
+  // The warning names the file, the key and its value, only above the threshold.
+  const std::string w = guard_warning(s, g, 0.05);
+  EXPECT_NE(w.find("three.toml"), std::string::npos) << w;
+  EXPECT_NE(w.find("collisions.tc = 0.0001"), std::string::npos) << w;
+  EXPECT_NE(w.find("66.67%"), std::string::npos) << w;
+  EXPECT_EQ(guard_warning(s, g, 0.7), "");
+  s.collapse_model = CollapseModel::kNone;  // no model, no advice (nothing was changed by one)
+  EXPECT_EQ(guard_warning(s, g, 0.0), "");
+}
+
 // ---------------------------------------------------------------------------
 // Every event of real runs.
 

@@ -44,6 +44,41 @@ double slice_mean(const NamedArray& a, std::size_t nx, std::size_t from, std::si
   return s / static_cast<double>(to - from);
 }
 
+// fabric's guarded fraction counts what the engine counts: every collision's
+// branch weights sum to 1 over the cells of a grid that covers the chute, so
+// the raw sums of w and of w [restitution != mu] over all cells and windows
+// are the engine's collision count and its Counters::elastic_by_model (to
+// the rounding of the weights).
+TEST(Chute, FabricGuardedFractionMatchesTheEngineCount) {
+  Scene scene = load_scene(std::string(GRANULAR_SOURCE_DIR) + "/data/scenes/chute-w50-mu0.9-p0.5.toml");
+  scene.collapse_model = CollapseModel::kTC;
+  scene.tc = 1e-3;
+  Engine engine(scene);
+  engine.run({.collisions = 200'000});
+  EstimatorSet set;
+  set.add(make_estimator("fabric", scene, Options{{"window", "0.5"}}));
+  engine.attach(&set);
+  const Counters before = engine.counters();
+  engine.run({.collisions = 200'000});
+  const Counters& after = engine.counters();
+  const std::vector<NamedArray> st = set.find("fabric")->state();
+  double w = 0, guarded = 0;
+  for (double x : find_array(st, "collisions").f64) w += x;
+  for (double x : find_array(st, "guarded").f64) guarded += x;
+  const double n = double(after.collisions - before.collisions), e = double(after.elastic_by_model - before.elastic_by_model);
+  ASSERT_GT(e, 1000.0);  // tc = 1e-3 guards several percent of the chute's collisions
+  EXPECT_NEAR(w, n, 1e-9 * n);
+  EXPECT_NEAR(guarded, e, 1e-9 * n);
+  // The result: the fraction per cell, between 0 and 1 where collisions happened.
+  const NamedArray& f = find_array(set.find("fabric")->results(), "guarded_fraction");
+  for (double x : f.f64) {
+    if (std::isfinite(x)) {
+      EXPECT_GE(x, 0.0);
+      EXPECT_LE(x, 1.0);
+    }
+  }
+}
+
 TEST(Chute, SteadyStateBalances) {
   const Scene scene = load_scene(std::string(GRANULAR_SOURCE_DIR) + "/data/scenes/chute-w50-mu0.9-p0.5.toml");
   Engine engine(scene);

@@ -8,6 +8,8 @@ add_executable(granular_cli
   granular/cmd_merge.cpp
   granular/cmd_fit.cpp
   granular/cmd_report.cpp
+  granular/cmd_tradeoff.cpp
+  granular/process.cpp
 )
 set_target_properties(granular_cli PROPERTIES OUTPUT_NAME granular)
 target_link_libraries(granular_cli PRIVATE granular::granular granular::estimators granular::fit CLI11::CLI11 nlohmann_json::nlohmann_json hdf5::hdf5)
@@ -17,5 +19,7 @@ install(TARGETS granular_cli RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 # `granular report` runs tools/report/report.py: from the source tree in a build,
 # from <prefix>/share/granular when installed (with the paper's reference values).
 target_compile_definitions(granular_cli PRIVATE GRANULAR_REPORT_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/report/report.py")
-install(PROGRAMS report/report.py DESTINATION ${CMAKE_INSTALL_DATADIR}/granular)
+install(PROGRAMS report/report.py report/tradeoff.py DESTINATION ${CMAKE_INSTALL_DATADIR}/granular)
+# `granular tradeoff` draws its figure with tools/report/tradeoff.py (found the same way).
+target_compile_definitions(granular_cli PRIVATE GRANULAR_SCRIPT_DIR="${CMAKE_CURRENT_SOURCE_DIR}/report")
 install(FILES ${PROJECT_SOURCE_DIR}/data/reference/denniston-li-1999.toml DESTINATION ${CMAKE_INSTALL_DATADIR}/granular)

@@ -23,7 +23,7 @@ namespace {
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
 enum : int {
-  kW = 0, kQxx, kQxy, kQyy, kVn, kVn2, kB, kBxx, kBxy, kByy, kD, kMu, kRecord
+  kW = 0, kQxx, kQxy, kQyy, kVn, kVn2, kB, kBxx, kBxy, kByy, kD, kMu, kGuarded, kRecord
 };
 
 Layout fabric_layout() {
@@ -36,11 +36,12 @@ Layout fabric_layout() {
   l.add("bqq", Site::kCell, 3, "mass length^2/time", "sum w b q_a q_b (xx, xy, yy)");
   l.add("distance", Site::kCell, 1, "length", "sum w |r12|");
   l.add("restitution", Site::kCell, 1, "", "sum w mu (restitution used)");
+  l.add("guarded", Site::kCell, 1, "", "sum w over the collisions the collapse model made elastic");
   return l;
 }
 
 struct Derived {
-  double fc, qxx, qxy, qyy, vn, vn_rms, b, d, mu;
+  double fc, qxx, qxy, qyy, vn, vn_rms, b, d, mu, guarded;
   double sxx, sxy, syy;     // direct collisional stress
   double fxx, fxy, fyy;     // factorised
   double angle, aniso;      // principal direction of <q q> [rad], lambda1 - lambda2
@@ -63,6 +64,7 @@ Derived derive(const double* s, double area, double duration) {
     d.b = s[kB] / w;
     d.d = s[kD] / w;
     d.mu = s[kMu] / w;
+    d.guarded = s[kGuarded] / w;
     d.fxx = -d.fc * d.b * d.qxx;
     d.fxy = -d.fc * d.b * d.qxy;
     d.fyy = -d.fc * d.b * d.qyy;
@@ -76,7 +78,7 @@ Derived derive(const double* s, double area, double duration) {
     d.angle = a;
     d.aniso = es.eigenvalues()(1) - es.eigenvalues()(0);
   } else {
-    d.qxx = d.qxy = d.qyy = d.vn = d.vn_rms = d.b = d.d = d.mu = kNaN;
+    d.qxx = d.qxy = d.qyy = d.vn = d.vn_rms = d.b = d.d = d.mu = d.guarded = kNaN;
     d.fxx = d.fxy = d.fyy = d.angle = d.aniso = kNaN;
   }
   return d;
@@ -95,6 +97,7 @@ class Fabric final : public Estimator {
     const double vn = dot(e.v1_before - e.v2_before, q);
     const double b = br.mass2 * dot(e.v2_after - e.v2_before, q) * e.distance;
     const double qxx = q.x * q.x, qxy = q.x * q.y, qyy = q.y * q.y;
+    const double guarded = e.restitution != scene().mu ? 1.0 : 0.0;
     for (const BranchPiece& p : br.pieces) {
       double* c = out.cell(br.window, p.cell);
       const double w = p.w;
@@ -110,6 +113,7 @@ class Fabric final : public Estimator {
       c[kByy] += w * b * qyy;
       c[kD] += w * e.distance;
       c[kMu] += w * e.restitution;
+      c[kGuarded] += w * guarded;
     }
   }
 
@@ -118,7 +122,7 @@ class Fabric final : public Estimator {
     const Grid& g = grid();
     const std::size_t nx = std::size_t(g.nx), ny = std::size_t(g.ny), nc = nx * ny;
     const double T = t.duration();
-    std::vector<double> fc(nc), qq(3 * nc), vn(nc), vnr(nc), b(nc), dist(nc), mu(nc), sig(3 * nc), fac(3 * nc),
+    std::vector<double> fc(nc), qq(3 * nc), vn(nc), vnr(nc), b(nc), dist(nc), mu(nc), gd(nc), sig(3 * nc), fac(3 * nc),
         res(3 * nc), ang(nc), ani(nc);
     const auto fill = [](std::vector<double>& v, std::size_t i, double a, double b2, double c) {
       v[3 * i] = a;
@@ -134,6 +138,7 @@ class Fabric final : public Estimator {
       b[c] = d.b;
       dist[c] = d.d;
       mu[c] = d.mu;
+      gd[c] = d.guarded;
       fill(sig, c, d.sxx, d.sxy, d.syy);
       fill(fac, c, d.fxx, d.fxy, d.fyy);
       fill(res, c, d.sxx - d.fxx, d.sxy - d.fxy, d.syy - d.fyy);
@@ -151,6 +156,8 @@ class Fabric final : public Estimator {
                              "<b>, b = (p_c . q)|r12| = (1 + mu)/2 m (v1 - v2).q |r12| for equal masses", true));
     out.push_back(make_array("distance", s1, dist, "length", "<|r12|> (sum of radii)", true));
     out.push_back(make_array("restitution", s1, mu, "", "<mu> used (the collapse model may set 1)", true));
+    out.push_back(make_array("guarded_fraction", s1, gd, "",
+                             "fraction of the collisions the collapse model made elastic (restitution 1 instead of mu)", true));
     out.push_back(make_array("sigma", s3, sig, "mass/time^2",
                              "collisional stress -(1/(A T)) sum w b q_a q_b (xx, xy, yy) (paper Eq. 6)", true));
     out.push_back(make_array("sigma_factorised", s3, fac, "mass/time^2",
@@ -160,7 +167,7 @@ class Fabric final : public Estimator {
     out.push_back(make_array("fabric_angle", s1, ang, "rad", "direction of the major axis of <q q> from +x, in [-pi/2, pi/2)", true));
     out.push_back(make_array("fabric_anisotropy", s1, ani, "", "lambda_max - lambda_min of <q q>", true));
     const std::size_t ns = config().slices.size();
-    std::vector<double> sfc(ns * nx), sqq(3 * ns * nx), ssig(3 * ns * nx), sfac(3 * ns * nx), svn(ns * nx);
+    std::vector<double> sfc(ns * nx), sqq(3 * ns * nx), ssig(3 * ns * nx), sfac(3 * ns * nx), svn(ns * nx), sgd(ns * nx);
     for (std::size_t s = 0; s < ns; ++s) {
       const std::vector<int> rows = slice_rows(s);
       for (std::size_t ix = 0; ix < nx; ++ix) {
@@ -173,6 +180,7 @@ class Fabric final : public Estimator {
         const std::size_t i = s * nx + ix;
         sfc[i] = d.fc;
         svn[i] = d.vn;
+        sgd[i] = d.guarded;
         fill(sqq, i, d.qxx, d.qxy, d.qyy);
         fill(ssig, i, d.sxx, d.sxy, d.syy);
         fill(sfac, i, d.fxx, d.fxy, d.fyy);
@@ -180,6 +188,7 @@ class Fabric final : public Estimator {
     }
     const std::vector<std::size_t> q1{ns, nx}, q3{ns, nx, 3};
     out.push_back(make_array("slice_collision_frequency", q1, sfc, "1/(length^2 time)", "f_c across x at each slice", true));
+    out.push_back(make_array("slice_guarded_fraction", q1, sgd, "", "fraction of collisions made elastic by the collapse model across x at each slice", true));
     out.push_back(make_array("slice_normal_velocity", q1, svn, "length/time", "<(v1 - v2).q> across x at each slice", true));
     out.push_back(make_array("slice_q_q", q3, sqq, "", "<q_a q_b> across x at each slice (paper Fig. 3b, right axis: xy)", true));
     out.push_back(make_array("slice_sigma", q3, ssig, "mass/time^2", "direct collisional stress across x at each slice", true));

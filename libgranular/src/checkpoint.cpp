@@ -244,6 +244,7 @@ EngineState capture_state(const EngineCore& c) {
   s.counters = {k.events, k.collisions, k.wall_collisions, k.sieve_reflections, k.sieve_escapes,
                 k.cell_crossings, k.stale_events, k.samples, k.syncs, k.elastic_by_model};
   s.energy_dissipated = k.energy_dissipated;
+  s.energy_kept_by_model = k.energy_kept_by_model;
   for (auto* v : {&s.x, &s.y, &s.vx, &s.vy, &s.t, &s.radius, &s.t_pair, &s.t_bound}) v->resize(n);
   for (auto* v : {&s.cell, &s.ncoll, &s.partner, &s.partner_ncoll, &s.bound}) v->resize(n);
   for (std::size_t i = 0; i < n; ++i) {
@@ -289,6 +290,7 @@ Engine restore_engine(const Scene& s, EngineState st, const std::string& where) 
   k.sieve_escapes = cnt[4]; k.cell_crossings = cnt[5]; k.stale_events = cnt[6]; k.samples = cnt[7];
   k.syncs = cnt[8]; k.elastic_by_model = cnt[9];
   k.energy_dissipated = st.energy_dissipated;
+  k.energy_kept_by_model = st.energy_kept_by_model;
   c.ext = std::move(st.id);
   c.t_last = std::move(st.t_last);
   c.streak_start = std::move(st.streak_start);
@@ -328,6 +330,7 @@ void write_engine_group(hid_t eg, const EngineState& st, const std::string& wher
   write_dataset(eg, "rng_state", st.rng_state, where);
   write_dataset(eg, "counters", st.counters, where);
   write_attr_double(eg, "energy_dissipated", st.energy_dissipated, where);
+  write_attr_double(eg, "energy_kept_by_model", st.energy_kept_by_model, where);
   bool past_counters = false;
   visit_arrays(st, [&](const char* name, const auto& v) {
     if (past_counters) write_dataset(eg, name, v, where);
@@ -347,6 +350,9 @@ EngineState read_engine_group(hid_t eg, const Scene& scene, const std::string& w
   st.rng_state = read_dataset<std::uint64_t>(eg, "rng_state", 4, where);
   st.counters = read_dataset<std::uint64_t>(eg, "counters", kCounters, where);
   st.energy_dissipated = read_attr_double(eg, "energy_dissipated", where);
+  if (!optional_scalar("energy_kept_by_model") || has_attr(eg, "energy_kept_by_model")) {
+    st.energy_kept_by_model = read_attr_double(eg, "energy_kept_by_model", where);
+  }
   bool past_counters = false;
   visit_arrays(st, [&](const char* name, auto& v) {
     if (past_counters) v = read_dataset<typename std::decay_t<decltype(v)>::value_type>(eg, name, z.of(name), where);

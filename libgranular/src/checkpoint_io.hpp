@@ -14,6 +14,7 @@
 #include <cstdint>
 #include <memory>
 #include <string>
+#include <string_view>
 #include <utility>
 #include <vector>
 
@@ -38,6 +39,7 @@ struct EngineState {
   double sample_interval = 0.0;
   double next_sample = 0.0;
   double energy_dissipated = 0.0;
+  double energy_kept_by_model = 0.0;
   std::vector<std::uint64_t> rng_state;  // 4 words
   std::vector<std::uint64_t> counters;   // 10 Counters fields, in declaration order
   std::vector<double> x, y, vx, vy, t, radius, t_pair, t_bound, t_last, streak_start;
@@ -47,6 +49,11 @@ struct EngineState {
 // Calls f(name, value) for every scalar (value: double& or std::uint64_t&) and
 // f(name, vector&) for every array, in the checkpoint's order. The same names
 // are the attribute / dataset names of a checkpoint's /engine group.
+// Scalars that states written by earlier versions lack; a reader that does
+// not find one leaves it at its default (0): the counters are cumulative, so
+// a continuation's own share of them is still exact.
+inline bool optional_scalar(std::string_view name) { return name == "energy_kept_by_model"; }
+
 template <typename S, typename F>
 void visit_scalars(S& s, F&& f) {
   f("grains", s.grains);
@@ -56,6 +63,7 @@ void visit_scalars(S& s, F&& f) {
   f("sample_interval", s.sample_interval);
   f("next_sample", s.next_sample);
   f("energy_dissipated", s.energy_dissipated);
+  f("energy_kept_by_model", s.energy_kept_by_model);
 }
 template <typename S, typename F>
 void visit_arrays(S& s, F&& f) {

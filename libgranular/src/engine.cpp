@@ -501,4 +501,44 @@ std::uint64_t Engine::state_hash() const {
   return h;
 }
 
+// --- collapse-model accounting ------------------------------------------------------
+
+const char* collapse_model_name(CollapseModel model) {
+  switch (model) {
+    case CollapseModel::kNone: return "none";
+    case CollapseModel::kTC: return "tc";
+    case CollapseModel::kThreshold: return "threshold";
+  }
+  return "unknown";
+}
+
+GuardStats guard_stats(const Scene& scene, const Counters& before, const Counters& after) {
+  GuardStats g;
+  g.collisions = after.collisions - before.collisions;
+  g.elastic_by_model = after.elastic_by_model - before.elastic_by_model;
+  g.elastic_fraction = g.collisions > 0 ? static_cast<double>(g.elastic_by_model) / static_cast<double>(g.collisions) : 0.0;
+  g.effective_mu = scene.mu * (1.0 - g.elastic_fraction) + g.elastic_fraction;
+  g.energy_dissipated = after.energy_dissipated - before.energy_dissipated;
+  g.energy_kept = after.energy_kept_by_model - before.energy_kept_by_model;
+  const double total = g.energy_dissipated + g.energy_kept;
+  g.energy_kept_fraction = total > 0.0 ? g.energy_kept / total : 0.0;
+  return g;
+}
+
+std::string guard_warning(const Scene& scene, const GuardStats& g, double threshold) {
+  if (scene.collapse_model == CollapseModel::kNone || !(g.elastic_fraction > threshold)) return {};
+  const bool tc = scene.collapse_model == CollapseModel::kTC;
+  std::ostringstream os;
+  os.precision(4);
+  os << "the collapse model made " << 100.0 * g.elastic_fraction << "% of the pair collisions elastic ("
+     << scene.source << ": collisions.collapse_model = \"" << collapse_model_name(scene.collapse_model) << "\", "
+     << (tc ? "collisions.tc = " : "collisions.v_threshold = ") << (tc ? scene.tc : scene.v_threshold)
+     << "): the restitution applied averages " << g.effective_mu << ", not mu = " << scene.mu << ", and "
+     << 100.0 * g.energy_kept_fraction << "% of the dissipation was removed; lower "
+     << (tc ? "collisions.tc" : "collisions.v_threshold")
+     << " (docs/tradeoffs.md measures what each value changes), or set collisions.collapse_model = \"none\" if the "
+        "scene does not collapse without it";
+  return os.str();
+}
+
 }  // namespace granular

@@ -311,7 +311,10 @@ class Impl final : public EngineCore {
     } else if (scene.collapse_model == CollapseModel::kThreshold) {
       if (std::abs(vn) < scene.v_threshold) mu = 1.0;
     }
-    if (mu != scene.mu) ++counters.elastic_by_model;
+    if (mu != scene.mu) {  // rare, and predicted not taken without a collapse model
+      ++counters.elastic_by_model;
+      counters.energy_kept_by_model += 0.25 * (1.0 - scene.mu * scene.mu) * scene.mass * vn * vn;
+    }
     const Vec2 v1b{a.vx, a.vy}, v2b{b.vx, b.vy};
     const double k = 0.5 * (1.0 + mu) * vn;
     a.vx += k * qx;

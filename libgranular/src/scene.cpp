@@ -9,6 +9,7 @@
 // the same way as Scenes read from TOML.
 #include "granular/scene.hpp"
 
+#include <algorithm>
 #include <cctype>
 #include <charconv>
 #include <cmath>
@@ -459,6 +460,56 @@ Scene parse_scene(const std::string& text, const std::string& source) {
 
   validate(s);
   return s;
+}
+
+Scene set_scene_keys(const Scene& scene, const std::vector<std::string>& assignments) {
+  if (assignments.empty()) return scene;
+  if (scene.text.empty()) throw SceneError(scene.source + ": the scene has no TOML text to set keys in");
+  toml::table root;
+  try {
+    root = toml::parse(scene.text, scene.source);
+  } catch (const toml::parse_error& err) {
+    throw SceneError(one_line(scene.source + ": toml syntax error: " + std::string(err.description())));
+  }
+  for (const std::string& a : assignments) {
+    const std::size_t eq = a.find('=');
+    const std::size_t dot = a.find('.');
+    if (eq == std::string::npos || dot == std::string::npos || dot > eq || dot == 0 || dot + 1 == eq) {
+      throw SceneError(scene.source + ": " + a + ": a scene key is set as TABLE.KEY=VALUE, e.g. collisions.mu=0.95");
+    }
+    const std::string table = a.substr(0, dot), key = a.substr(dot + 1, eq - dot - 1), value = a.substr(eq + 1);
+    const TableSchema* ts = nullptr;
+    for (const auto& t : schema())
+      if (t.name == table) ts = &t;
+    if (ts == nullptr) {
+      throw SceneError(scene.source + ": " + a + ": unknown table " + table + " (known tables: " + join(table_names()) + ")");
+    }
+    if (std::find(ts->keys.begin(), ts->keys.end(), key) == ts->keys.end()) {
+      throw SceneError(scene.source + ": " + a + ": unknown key " + table + "." + key + " (known: " + join(ts->keys) + ")");
+    }
+    // VALUE is a TOML value (0.95, 4200, [0.0, -5.0], "tc", true); a bare word
+    // that is not one is taken as a string, so collapse_model=tc needs no quotes.
+    toml::table parsed;
+    try {
+      parsed = toml::parse("v = " + value);
+    } catch (const toml::parse_error&) {
+      parsed = toml::table{{"v", value}};
+    }
+    if (!root.contains(table)) root.insert(table, toml::table{});
+    toml::table* t = root.get_as<toml::table>(table);
+    if (t == nullptr) throw SceneError(scene.source + ": " + table + ": is not a table");
+    t->insert_or_assign(key, *parsed.get("v"));
+  }
+  std::ostringstream text;
+  text << root << '\n';
+  try {
+    Scene out = parse_scene(text.str(), scene.source);
+    return out;
+  } catch (const SceneError& e) {
+    std::string all;
+    for (const std::string& a : assignments) all += (all.empty() ? "" : " ") + a;
+    throw SceneError(std::string(e.what()) + " (set on the command line: " + all + ")");
+  }
 }
 
 void validate(const Scene& s) {

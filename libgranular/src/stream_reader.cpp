@@ -828,6 +828,7 @@ Engine StreamReader::Impl::engine_at(int keyframe) const {
   };
   detail::visit_scalars(st, [&](const char* name, auto& v) {
     const bool dbl = std::is_same_v<std::decay_t<decltype(v)>, double>;
+    if (detail::optional_scalar(name) && H5Lexists(eg.get(), name, H5P_DEFAULT) <= 0) return;
     read_row(name, dbl ? H5T_NATIVE_DOUBLE : H5T_NATIVE_UINT64, &v, 0);
   });
   const detail::StateSizes z = as_stream_error([&] { return detail::state_sizes(info.scene, st.grains); });

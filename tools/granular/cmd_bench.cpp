@@ -111,6 +111,13 @@ std::vector<Case> all_cases() {
   }
   cases.push_back({"chute-w50", "chute-w50", true, chute_w50, 50.0});
   cases.push_back({"chute-w50-observer", "chute-w50", true, chute_w50, 50.0, true});
+  // The collapse model at its default tc: what the guard and its accounting cost
+  // per collision (its effect on the physics: granular tradeoff, docs/tradeoffs.md).
+  cases.push_back({"chute-w50-tc", "chute-w50", true, [] {
+                     Scene s = chute_w50();
+                     s.collapse_model = CollapseModel::kTC;
+                     return s;
+                   }, 50.0});
   // The gravity group repeats its baseline so that the group is self-contained;
   // a case measured already is not measured again.
   cases.push_back({"periodic-eta0.72-n10000", "gravity", true,
@@ -125,8 +132,10 @@ struct Measurement {
   double packing_fraction = 0.0;
   std::uint64_t collisions = 0;
   std::uint64_t events = 0;
+  double simulated = 0.0;  // [time] simulated time of the timed part
   double cpu = 0.0;
   double rate() const { return cpu > 0 ? static_cast<double>(collisions) / cpu : 0.0; }
+  double time_rate() const { return cpu > 0 ? simulated / cpu : 0.0; }
   double event_rate() const { return cpu > 0 ? static_cast<double>(events) / cpu : 0.0; }
 };
 
@@ -144,6 +153,7 @@ Measurement measure(const Case& c, double min_time) {
   if (c.observer) engine.attach(&observer);
 
   const Counters before = engine.counters();
+  const double t0 = engine.time();
   const double cpu0 = cpu_seconds();
   std::uint64_t chunk = 10000;  // first guess; then ~0.1 s per chunk
   double elapsed = 0.0;
@@ -163,6 +173,7 @@ Measurement measure(const Case& c, double min_time) {
   m.packing_fraction = engine.packing_fraction();
   m.collisions = after.collisions - before.collisions;
   m.events = after.events - before.events;
+  m.simulated = engine.time() - t0;
   m.cpu = elapsed;
   return m;
 }
@@ -388,8 +399,8 @@ int bench_streams(const BenchOptions& o) {
   return kExitOk;
 }
 
-constexpr const char* kHeader = "%-34s %8s %7s %12s %7s %13s %13s %6s\n";
-constexpr const char* kRow = "%-34s %8zu %7.4f %12llu %7.2f %13.4g %13.4g %6s\n";
+constexpr const char* kHeader = "%-34s %8s %7s %12s %7s %13s %13s %12s %6s\n";
+constexpr const char* kRow = "%-34s %8zu %7.4f %12llu %7.2f %13.4g %13.4g %12.4g %6s\n";
 
 }  // namespace
 
@@ -453,7 +464,7 @@ int bench_command(const BenchOptions& o) {
 
   if (!o.json) {
     std::printf(kHeader, "case", "grains", "eta", "collisions", "cpu s", "coll/cpu-s", "events/cpu-s",
-                "ratio");
+                "time/cpu-s", "ratio");
     std::fflush(stdout);
   }
   std::map<std::string, std::string> group_first;  // group -> name of its first case
@@ -481,13 +492,15 @@ int bench_command(const BenchOptions& o) {
       j["cpu_seconds"] = m.cpu;
       j["collisions_per_cpu_second"] = m.rate();
       j["events_per_cpu_second"] = m.event_rate();
+      j["simulated_time"] = m.simulated;
+      j["simulated_time_per_cpu_second"] = m.time_rate();
       j["ratio"] = has_ratio ? nlohmann::json(ratio) : nlohmann::json(nullptr);
       j["min_time"] = min_time;
       std::printf("%s\n", j.dump().c_str());
     } else {
       if (!last_group.empty() && c.group != last_group) std::printf("\n");
       std::printf(kRow, c.name.c_str(), m.grains, m.packing_fraction,
-                  static_cast<unsigned long long>(m.collisions), m.cpu, m.rate(), m.event_rate(),
+                  static_cast<unsigned long long>(m.collisions), m.cpu, m.rate(), m.event_rate(), m.time_rate(),
                   has_ratio ? format("%.3f", ratio).c_str() : "-");
     }
     last_group = c.group;

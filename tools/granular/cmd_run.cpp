@@ -204,6 +204,11 @@ CLI::App* add_run_command(CLI::App& app, RunOptions& o) {
       ->type_name("COUNT")
       ->check(count_validator());
   cmd->add_option("--seed", o.seed, "Random seed (overrides the scene's seed)")->type_name("S");
+  cmd->add_option("--scene-set", o.scene_set,
+                  "Set a scene key, e.g. collisions.mu=0.95 or collisions.collapse_model=tc (repeatable; validated as in the file)")
+      ->type_name("TABLE.KEY=VALUE")
+      ->allow_extra_args(false)
+      ->multi_option_policy(CLI::MultiOptionPolicy::TakeAll);
   cmd->add_option("--summary", o.summary, "Also write the summary as JSON to FILE")
       ->type_name("FILE");
   cmd->add_option("--checkpoint", o.checkpoint, "Write a checkpoint (HDF5) to FILE at the end")
@@ -213,6 +218,11 @@ CLI::App* add_run_command(CLI::App& app, RunOptions& o) {
       ->type_name("FILE")
       ->check(CLI::Validator(CLI::ExistingFile).description(""));
   cmd->add_flag("--quiet,-q", o.quiet, "No progress line on stderr");
+  cmd->add_option("--guard-warn", o.guard_warn,
+                  "Warn when the collapse model made more than this fraction of the measured collisions elastic")
+      ->type_name("FRACTION")
+      ->default_val(0.05)
+      ->check(CLI::Range(0.0, 1.0));
   // The event stream (docs/format.md).
   const char* group = "Event stream (of the measured part; docs/format.md)";
   cmd->add_option("--record", o.record, "Record every event of the measured part to FILE (HDF5 event stream)")
@@ -274,6 +284,9 @@ int run_command(const RunOptions& o) {
   if (o.scene.empty() && o.resume.empty()) {
     throw UsageError("a SCENE file is required (or --resume CHECKPOINT)");
   }
+  if (!o.scene_set.empty() && !o.resume.empty()) {
+    throw UsageError("--scene-set cannot be used with --resume (the checkpoint holds the scene)");
+  }
   if (seed_given && !o.resume.empty()) {
     throw UsageError("--seed cannot be used with --resume (the checkpoint holds the random state)");
   }
@@ -306,7 +319,7 @@ int run_command(const RunOptions& o) {
 
   std::optional<Scene> scene;
   if (!o.scene.empty()) {
-    scene = load_scene(o.scene);
+    scene = set_scene_keys(load_scene(o.scene), o.scene_set);
     if (seed_given) scene->seed = o.seed;
   }
   Engine engine = o.resume.empty() ? Engine(*scene) : Engine::from_checkpoint(o.resume);
@@ -381,13 +394,17 @@ int run_command(const RunOptions& o) {
   const std::uint64_t walls = run.after.wall_collisions - run.before.wall_collisions;
   const double dissipated = run.after.energy_dissipated - run.before.energy_dissipated;
   const double rate = ratio(static_cast<double>(collisions_done), run.cpu);
+  const double time_rate = ratio(run.time_end - run.time_start, run.cpu);
   const double eta = engine.packing_fraction();
+  const GuardStats guard = guard_stats(used, run.before, run.after);
+  const std::string guard_advice = guard_warning(used, guard, o.guard_warn);
 
   nlohmann::json j;
   j["version"] = kVersion;
   j["scene"] = scene_label;
   j["scene_name"] = used.name;
   if (!o.resume.empty()) j["resumed_from"] = o.resume;
+  j["scene_set"] = o.scene_set;
   j["grains"] = n;
   j["seed"] = used.seed;
   j["stop_reason"] = reason_name(run.reason);
@@ -404,8 +421,19 @@ int run_command(const RunOptions& o) {
   j["cpu_seconds"] = run.cpu;
   j["wall_seconds"] = run.wall;
   j["collisions_per_cpu_second"] = rate;
+  j["simulated_time_per_cpu_second"] = time_rate;
   j["packing_fraction"] = eta;
   j["energy_dissipated"] = dissipated;
+  j["collapse_model"] = collapse_model_name(used.collapse_model);
+  j["mu"] = used.mu;
+  j["elastic_by_model"] = guard.elastic_by_model;
+  j["elastic_by_model_fraction"] = collisions_done > 0 ? nlohmann::json(guard.elastic_fraction) : nlohmann::json(nullptr);
+  j["effective_mu"] = collisions_done > 0 ? nlohmann::json(guard.effective_mu) : nlohmann::json(nullptr);
+  j["energy_kept_by_model"] = guard.energy_kept;
+  j["energy_kept_by_model_fraction"] = guard.energy_kept_fraction;
+  j["guard_warn"] = o.guard_warn;
+  j["warnings"] = nlohmann::json::array();
+  if (!guard_advice.empty()) j["warnings"].push_back(guard_advice);
   j["kinetic_energy"] = ke;
   j["kinetic_energy_per_grain"] = ke_per_grain;
   j["mean_vy"] = mean_vy;
@@ -437,6 +465,7 @@ int run_command(const RunOptions& o) {
   const auto u64 = [](std::uint64_t v) { return std::to_string(v); };
   line("scene", scene_label + (used.name.empty() ? "" : " (" + used.name + ")"));
   if (!o.resume.empty()) line("resumed from", o.resume);
+  for (const std::string& a : o.scene_set) line("scene key set", a);
   line("grains", u64(n));
   line("seed", u64(used.seed));
   if (warm.collisions() > 0 || transient > 0) {
@@ -453,8 +482,16 @@ int run_command(const RunOptions& o) {
   line("cpu seconds", format("%.3f", run.cpu));
   line("wall seconds", format("%.3f", run.wall));
   line("collisions per cpu second", format("%.4g", rate));
+  line("time per cpu second", format("%.4g", time_rate));
   line("packing fraction", format("%.4f", eta));
   line("energy dissipated", format("%.6g", dissipated));
+  if (used.collapse_model != CollapseModel::kNone) {
+    line("collapse model", format("%s: %llu collisions made elastic (%.3g%%), effective mu %.5g (mu = %.5g), "
+                                  "%.3g%% of the dissipation removed",
+                                  collapse_model_name(used.collapse_model),
+                                  static_cast<unsigned long long>(guard.elastic_by_model), 100.0 * guard.elastic_fraction,
+                                  guard.effective_mu, used.mu, 100.0 * guard.energy_kept_fraction));
+  }
   line("kinetic energy per grain", format("%.6g", ke_per_grain));
   line("mean v_y", format("%.6g", mean_vy));
   line("wall collisions", u64(walls));
@@ -472,12 +509,19 @@ int run_command(const RunOptions& o) {
                           recorded > 0 ? static_cast<double>(record_bytes) / static_cast<double>(recorded) : 0.0));
   }
   std::fflush(stdout);
+  if (!guard_advice.empty()) {
+    std::fprintf(stderr, "granular run: warning: %s (--guard-warn %g sets this threshold)\n", guard_advice.c_str(),
+                 o.guard_warn);
+  }
 
   if (!o.checkpoint.empty()) engine.write_checkpoint(o.checkpoint);
   if (estimator_set) {
+    std::string scene_set;
+    for (const std::string& a : o.scene_set) scene_set += (scene_set.empty() ? "" : " ") + a;
     write_estimator_results(o.out, *estimator_set,
                             {{"tool", "granular run"},
                              {"scene", scene_label},
+                             {"scene_set", scene_set},
                              {"seed", std::to_string(used.seed)},
                              {"transient_collisions", std::to_string(warm.collisions())},
                              {"collisions", std::to_string(run.collisions())},

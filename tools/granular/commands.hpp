@@ -61,10 +61,12 @@ struct RunOptions {
   double time = 0.0;           // --time T [time] (0 = not given)
   std::string transient = "0"; // --transient COUNT
   std::uint64_t seed = 0;      // --seed (used only when given)
+  std::vector<std::string> scene_set;  // --scene-set TABLE.KEY=VALUE (repeatable)
   std::string summary;         // --summary FILE (JSON)
   std::string checkpoint;      // --checkpoint FILE (HDF5, written at the end)
   std::string resume;          // --resume FILE
   bool quiet = false;          // --quiet: no progress line
+  double guard_warn = 0.05;    // --guard-warn F: warn when the collapse model made more than F of the collisions elastic
   // Event stream (granular::Recorder, docs/format.md) of the measured part.
   std::string record;          // --record FILE
   std::string profile = "full";        // --profile minimal|full
@@ -172,7 +174,20 @@ struct ReportOptions;
 CLI::App* add_report_command(CLI::App& app, std::shared_ptr<ReportOptions>& options);
 int report_command(const ReportOptions& options);
 
+// --- granular tradeoff (cmd_tradeoff.cpp): the speed-accuracy trade, measured -----
+struct TradeoffOptions;
+CLI::App* add_tradeoff_command(CLI::App& app, std::shared_ptr<TradeoffOptions>& options);
+int tradeoff_command(const TradeoffOptions& options);
+
 // --- helpers -------------------------------------------------------------------
+
+// Runs args[0] (a path) with the arguments, waits, and returns its exit
+// status (127: it could not be started); stdout and stderr go to `log` when
+// it is not empty (process.cpp).
+int spawn_process(const std::vector<std::string>& args, const std::string& log = "");
+// <prefix>/share/granular/NAME beside the installed command, else
+// SOURCE_TREE_DIR/NAME (a build tree); throws naming where it looked.
+std::string find_installed_file(const std::string& name, const std::string& source_tree_dir);
 
 // CPU time of the whole process (user + system) [s].
 inline double cpu_seconds() {

@@ -71,7 +71,38 @@ struct Counters {
   std::uint64_t syncs = 0;
   std::uint64_t elastic_by_model = 0;  // collisions the collapse model made elastic
   double energy_dissipated = 0.0;      // [energy] pair + wall losses
+  // [energy] what the collisions counted in elastic_by_model would have lost
+  // at the scene's mu: sum of (1 - mu^2)/4 m ((v1 - v2).q)^2 over them. Next to
+  // energy_dissipated it says how much dissipation the collapse model removed
+  // (to first order: the trajectory itself differs once a collision is changed).
+  double energy_kept_by_model = 0.0;
 };
+
+// What the collapse model (Scene::collapse_model) did between two readings of
+// the counters: how far the restitution actually applied departs from the
+// scene's mu. A model changes the physics by exactly this much, so every
+// summary reports it.
+struct GuardStats {
+  std::uint64_t collisions = 0;        // pair collisions in the interval
+  std::uint64_t elastic_by_model = 0;  // of them, made elastic by the collapse model
+  double elastic_fraction = 0.0;       // elastic_by_model / collisions (0 when there were none)
+  // Mean restitution actually applied: mu (1 - f) + 1 f, f = elastic_fraction.
+  double effective_mu = 0.0;
+  double energy_dissipated = 0.0;      // [energy] pair + wall losses in the interval
+  double energy_kept = 0.0;            // [energy] losses the model prevented (Counters::energy_kept_by_model)
+  // energy_kept / (energy_dissipated + energy_kept): the share of the
+  // dissipation at the scene's mu that the model removed (0 when nothing was lost).
+  double energy_kept_fraction = 0.0;
+};
+GuardStats guard_stats(const Scene& scene, const Counters& before, const Counters& after);
+
+// The scene key that sets the model's strength and the advice for a run whose
+// elastic_fraction exceeds `threshold`, as one sentence naming the scene file
+// and the key to change; empty when the fraction is within the threshold.
+std::string guard_warning(const Scene& scene, const GuardStats& stats, double threshold);
+
+// "none", "tc", "threshold": the TOML spelling of collisions.collapse_model.
+const char* collapse_model_name(CollapseModel model);
 
 // Owned copy of the state (for snapshots, checkpoints and tests).
 struct Snapshot {

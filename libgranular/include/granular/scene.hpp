@@ -115,6 +115,13 @@ Scene load_scene(const std::string& path);
 // Parses TOML text (source names it in messages). Throws SceneError.
 Scene parse_scene(const std::string& text, const std::string& source);
 
+// The scene with keys changed, each assignment "TABLE.KEY=VALUE" (VALUE in
+// TOML syntax; a bare word is a string: collisions.collapse_model=tc). The
+// result is parsed and validated exactly like a file (its text is the edited
+// TOML); an unknown key or a bad value throws SceneError naming the source,
+// the key and the assignment.
+Scene set_scene_keys(const Scene& scene, const std::vector<std::string>& assignments);
+
 // Checks every constraint; throws SceneError on the first violation.
 void validate(const Scene& scene);
 
