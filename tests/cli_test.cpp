@@ -298,7 +298,15 @@ TEST_F(Cli, TradeoffWritesJsonTableAndFigure) {
   const Result badvalue = granular("tradeoff " + kChute + " --knob collisions.mu=0.9,2 --out '" + path("T").string() + "'");
   EXPECT_EQ(badvalue.rc, 2);
   EXPECT_NE(badvalue.err.find("collisions.mu = 2"), std::string::npos) << badvalue.err;
-  const Result r = granular("tradeoff " + kChute + " --knob tc=0,1e-3 --time 1 --transient 3e5 --out '" + path("T").string() + "'");
+  // A chute of 1200 grains: its column (about 110 high) stays clear of the
+  // injection band after a short transient, so no run can fail to inject.
+  std::string text = slurp(kChute);
+  const std::size_t at = text.find("count = 3100");
+  ASSERT_NE(at, std::string::npos);
+  text.replace(at, 12, "count = 1200");
+  std::ofstream(path("small.toml")) << text;
+  const Result r = granular("tradeoff '" + path("small.toml").string() +
+                            "' --knob tc=0,1e-3 --time 1 --at 40 --transient 3e5 --out '" + path("T").string() + "'");
   ASSERT_EQ(r.rc, 0) << r.err;
   const nlohmann::json j = nlohmann::json::parse(slurp(path("T") / "tradeoff.json"));
   ASSERT_EQ(j["rows"].size(), 2u);

@@ -47,7 +47,7 @@ struct TradeoffOptions {
   std::string scene;
   std::vector<std::string> knobs;  // --knob KEY=V1,V2,...
   double time = 0.0;               // --time T (0: 40, quick 8)
-  std::string transient;           // --transient COUNT ("" : 2e7, quick 2e6)
+  std::string transient;           // --transient COUNT ("" : 2e7, quick 7e6)
   double window = 0.0;             // --window DT (0: T / 200)
   double at = 100.0;               // --at Y: the height of the profiles
   bool quick = false;
@@ -195,6 +195,7 @@ struct Row {
   double simulated = 0.0, cpu = 0.0;  // of the run that gave the observables
   double engine_rate = kNaN, engine_time_rate = kNaN;  // scene knobs: engine alone
   GuardStats guard;
+  std::string error;  // the run failed (e.g. injection failure): why; nothing else is set
   double bytes_per_event = kNaN, replay_cpu = kNaN;    // stream knobs
   double fit_cpu = kNaN;                                // fit knobs
   std::vector<Observable> observables;
@@ -429,7 +430,7 @@ CLI::App* add_tradeoff_command(CLI::App& app, std::shared_ptr<TradeoffOptions>& 
       ->allow_extra_args(false)
       ->multi_option_policy(CLI::MultiOptionPolicy::TakeAll);
   cmd->add_option("--time,-t", o.time, "Simulated time of every run (default 40; --quick 8)")->type_name("T")->check(CLI::PositiveNumber);
-  cmd->add_option("--transient", o.transient, "Collisions run once to reach the steady state (default 2e7; --quick 2e6)")
+  cmd->add_option("--transient", o.transient, "Collisions run once to reach the steady state (default 2e7; --quick 7e6)")
       ->type_name("COUNT")
       ->check(count_validator());
   cmd->add_option("--window", o.window, "Estimator window (default: --time / 200)")->type_name("DT")->check(CLI::PositiveNumber);
@@ -462,7 +463,7 @@ int tradeoff_command(const TradeoffOptions& o) {
   fs::create_directories(s.dir, ec);
   if (ec || !fs::is_directory(s.dir)) throw std::runtime_error("--out " + o.out + ": cannot create the directory");
   const std::uint64_t transient =
-      o.transient.empty() ? (o.quick ? 2'000'000 : 20'000'000) : parse_count(o.transient, "--transient");
+      o.transient.empty() ? (o.quick ? 7'000'000 : 20'000'000) : parse_count(o.transient, "--transient");
 
   std::fprintf(stderr, "granular tradeoff: transient of %llu collisions\n", static_cast<unsigned long long>(transient));
   const double cpu_transient0 = cpu_seconds();
@@ -500,19 +501,35 @@ int tradeoff_command(const TradeoffOptions& o) {
     for (std::size_t vi = 0; vi < k.values.size(); ++vi) {
       std::fprintf(stderr, "granular tradeoff: %s = %s (%zu of %zu)\n", k.name.c_str(), k.values[vi].c_str(), vi + 1,
                    k.values.size());
-      rows.push_back(run_value(s, k, vi));
+      try {
+        rows.push_back(run_value(s, k, vi));
+      } catch (const UsageError&) {
+        throw;
+      } catch (const std::exception& e) {  // one value failing does not lose the others
+        Row failed;
+        failed.knob = k.name;
+        failed.value = k.values[vi];
+        failed.reference = vi == k.reference;
+        failed.error = e.what();
+        std::fprintf(stderr, "granular tradeoff: %s = %s failed: %s\n", k.name.c_str(), k.values[vi].c_str(), e.what());
+        rows.push_back(failed);
+      }
     }
     const Row& ref = rows[k.reference];
+    const Row* shape = &ref;  // a row that has observables (for the table's columns)
+    for (const Row& r : rows) {
+      if (shape->observables.empty() && !r.observables.empty()) shape = &r;
+    }
     md += "\n## " + k.name + " (reference ★: " + k.rule + ")\n\n";
     md += "| value | coll/cpu-s | time/cpu-s |";
     const bool scene_knob = k.kind == KnobKind::kScene;
     if (scene_knob) md += " engine time/cpu-s | elastic by model | effective mu |";
     if (k.kind == KnobKind::kStream) md += " bytes/event | replay cpu s |";
     if (k.kind == KnobKind::kFit) md += " fit cpu s |";
-    for (const Observable& ob : ref.observables) md += " " + ob.name + " |";
+    for (const Observable& ob : shape->observables) md += " " + ob.name + " |";
     md += "\n|";
     const std::size_t columns = 3 + (scene_knob ? 3 : 0) + (k.kind == KnobKind::kStream ? 2 : 0) +
-                                (k.kind == KnobKind::kFit ? 1 : 0) + ref.observables.size();
+                                (k.kind == KnobKind::kFit ? 1 : 0) + shape->observables.size();
     for (std::size_t c = 0; c < columns; ++c) md += "---|";
     md += "\n";
     for (const Row& r : rows) {
@@ -520,6 +537,12 @@ int tradeoff_command(const TradeoffOptions& o) {
       row["knob"] = r.knob;
       row["value"] = r.value;
       row["reference"] = r.reference;
+      if (!r.error.empty()) {
+        row["error"] = r.error;
+        j["rows"].push_back(row);
+        md += "| " + r.value + (r.reference ? " ★" : "") + " | failed: " + r.error + " |\n";
+        continue;
+      }
       row["collisions"] = r.collisions;
       row["simulated_time"] = r.simulated;
       row["cpu_seconds"] = r.cpu;
@@ -545,7 +568,7 @@ int tradeoff_command(const TradeoffOptions& o) {
       nlohmann::json obs = nlohmann::json::object();
       for (std::size_t q = 0; q < r.observables.size(); ++q) {
         const Observable& ob = r.observables[q];
-        const double dev = r.reference ? 0.0 : deviation(ob, ref.observables.at(q));
+        const double dev = r.reference ? 0.0 : q < ref.observables.size() ? deviation(ob, ref.observables[q]) : kNaN;
         obs[ob.name] = {{"value", num(ob.value)},         {"error", num(ob.error)},
                         {"converged", ob.converged},      {"deviation_sigma", num(dev)},
                         {"unit", ob.unit},                {"description", ob.description}};
@@ -577,7 +600,9 @@ int tradeoff_command(const TradeoffOptions& o) {
   }
   std::printf("%s", md.c_str());
   std::printf("\nwritten: %s, %s%s\n", json_path.c_str(), md_path.c_str(), rc == 0 ? (", " + png_path.string()).c_str() : "");
-  return rc == 0 ? kExitOk : kExitFailure;
+  bool failed = false;
+  for (const auto& row : j["rows"]) failed = failed || row.contains("error");
+  return rc == 0 && !failed ? kExitOk : kExitFailure;
 }
 
 }  // namespace granular::cli
