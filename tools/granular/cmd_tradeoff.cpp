@@ -177,7 +177,7 @@ std::vector<std::string> scene_assignments(const Knob& k, const std::string& v) 
     return {std::string("collisions.collapse_model=") + (k.name == "tc" ? "tc" : "threshold"), "collisions." + k.name + "=" + v};
   }
   if (k.name == "collapse_model") return {"collisions.collapse_model=" + v};
-  if (k.name == "sync_every") return {"engine.sync_every=" + v};
+  if (k.name == "sync_every") return {"engine.sync_every=" + std::to_string(parse_count(v, "--knob sync_every"))};
   return {k.name + "=" + v};
 }
 
@@ -406,7 +406,7 @@ std::string cell(const Observable& o, double dev) {
   if (!std::isfinite(o.value)) return "–";
   std::string s = format("%.4g ± %.2g", o.value, o.error);
   if (!o.converged) s += " (nc)";
-  if (std::isfinite(dev)) s += format(" [%+.1fσ]", dev);
+  if (std::isfinite(dev)) s += std::abs(dev) < 0.05 && dev != 0.0 ? format(" [%+.1eσ]", dev) : format(" [%+.1fσ]", dev);
   return s;
 }
 
