@@ -20,6 +20,7 @@ add_library(granular_estimators SHARED
   src/free_times.cpp
   src/diffusion.cpp
   src/correlation.cpp
+  src/planning.cpp
 )
 add_library(granular::estimators ALIAS granular_estimators)
 target_include_directories(granular_estimators PUBLIC

@@ -62,6 +62,9 @@ endif()
 granular_test(estimator_free_times_test SOURCES estimator_free_times_test.cpp LIBS granular::estimators LABEL physics TIMEOUT 900)
 granular_test(estimator_diffusion_test SOURCES estimator_diffusion_test.cpp LIBS granular::estimators LABEL physics TIMEOUT 900)
 granular_test(estimator_correlation_test SOURCES estimator_correlation_test.cpp LIBS granular::estimators LABEL physics TIMEOUT 900)
+# How long to run (planning.hpp) and whether the error bars are honest: a small chute's
+# short run predicts a 4x longer one; replicas' spread against their errors (docs/validation.md).
+granular_test(estimator_planning_test SOURCES estimator_planning_test.cpp LIBS granular::estimators LABEL physics)
 if(TARGET granular_cli)
   granular_test(fit_cli_test SOURCES fit_cli_test.cpp LIBS granular::estimators granular::fit nlohmann_json::nlohmann_json hdf5::hdf5)
   add_dependencies(fit_cli_test granular_cli)

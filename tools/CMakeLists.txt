@@ -8,6 +8,7 @@ add_executable(granular_cli
   granular/cmd_merge.cpp
   granular/cmd_fit.cpp
   granular/cmd_report.cpp
+  granular/cmd_plan.cpp
 )
 set_target_properties(granular_cli PROPERTIES OUTPUT_NAME granular)
 target_link_libraries(granular_cli PRIVATE granular::granular granular::estimators granular::fit CLI11::CLI11 nlohmann_json::nlohmann_json hdf5::hdf5)

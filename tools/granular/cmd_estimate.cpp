@@ -11,6 +11,7 @@
 
 #include "commands.hpp"
 #include "granular/estimators/estimators.hpp"
+#include "granular/estimators/planning.hpp"
 #include "granular/stream.hpp"
 #include "granular/version.hpp"
 
@@ -26,6 +27,13 @@ std::string all_names() {
   }
   return s;
 }
+
+// Counts the pair collisions replayed (recorded in /run for granular plan).
+struct PairCounter : Observer {
+  std::uint64_t count = 0;
+  std::uint32_t wants() const override { return kPairEvents; }
+  void on_pair(const PairCollision&) override { ++count; }
+};
 
 }  // namespace
 
@@ -67,6 +75,13 @@ void write_estimator_results(const std::string& out, const estimators::Estimator
   std::vector<const estimators::Estimator*> list;
   for (std::size_t i = 0; i < set.size(); ++i) list.push_back(&set[i]);
   estimators::write_results(out, list, run);
+  // The closing line: which results did not converge and how much longer to
+  // run (planning.hpp); silent when every error converged.
+  const std::string line = estimators::convergence_line(list, estimators::run_cost(run), out);
+  if (!line.empty()) {
+    auto tool = run.find("tool");
+    std::fprintf(stderr, "%s: %s\n", tool != run.end() ? tool->second.c_str() : "granular", line.c_str());
+  }
 }
 
 CLI::App* add_estimate_command(CLI::App& app, EstimateOptions& o) {
@@ -104,7 +119,8 @@ int estimate_command(const EstimateOptions& o) {
   ReplayCliOptions replay = o.replay;
   if (replay.sample_interval <= 0.0) replay.sample_interval = set->sample_interval();
   const double cpu0 = cpu_seconds();
-  const ReplayResult r = replay_stream(replay, {set.get()}, "granular estimate");
+  PairCounter pairs;
+  const ReplayResult r = replay_stream(replay, {set.get(), &pairs}, "granular estimate");
   const double cpu = cpu_seconds() - cpu0;
   std::map<std::string, std::string> run;
   run["tool"] = "granular estimate";
@@ -114,6 +130,10 @@ int estimate_command(const EstimateOptions& o) {
   run["end_event"] = std::to_string(r.end_event);
   run["time_start"] = estimators::format_number(r.time_start);
   run["time_end"] = estimators::format_number(r.time_end);
+  // What `granular plan` scales by; the CPU time of the simulation is not
+  // known from a stream (the replay's is not it), so cpu_seconds stays absent.
+  run["simulated_time"] = estimators::format_number(r.time_end - r.time_start);
+  run["collisions"] = std::to_string(pairs.count);
   run["estimators"] = names;
   write_estimator_results(o.out, *set, run);
   std::printf("%-27s %s\n", "stream:", o.replay.stream.c_str());

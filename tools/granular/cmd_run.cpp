@@ -483,6 +483,8 @@ int run_command(const RunOptions& o) {
                              {"collisions", std::to_string(run.collisions())},
                              {"time_start", estimators::format_number(run.time_start)},
                              {"time_end", estimators::format_number(run.time_end)},
+                             {"simulated_time", estimators::format_number(run.time_end - run.time_start)},
+                             {"cpu_seconds", estimators::format_number(run.cpu)},
                              {"stop_reason", reason_name(run.reason)},
                              {"estimators", o.estimators}});
   }

@@ -172,6 +172,11 @@ struct ReportOptions;
 CLI::App* add_report_command(CLI::App& app, std::shared_ptr<ReportOptions>& options);
 int report_command(const ReportOptions& options);
 
+// --- granular plan (cmd_plan.cpp): how long to run for a target error -------------
+struct PlanOptions;
+CLI::App* add_plan_command(CLI::App& app, std::shared_ptr<PlanOptions>& options);
+int plan_command(const PlanOptions& options);
+
 // --- helpers -------------------------------------------------------------------
 
 // CPU time of the whole process (user + system) [s].

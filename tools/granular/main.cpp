@@ -73,6 +73,7 @@ int main(int argc, char** argv) {
   granular::cli::MergeOptions merge_options;
   std::shared_ptr<granular::cli::FitOptions> fit_options;        // defined in cmd_fit.cpp
   std::shared_ptr<granular::cli::ReportOptions> report_options;  // defined in cmd_report.cpp
+  std::shared_ptr<granular::cli::PlanOptions> plan_options;      // defined in cmd_plan.cpp
   // The subcommands, in the order of `granular --help`.
   const std::vector<std::pair<CLI::App*, std::function<int()>>> commands = {
       {granular::cli::add_run_command(app, run_options),
@@ -91,6 +92,8 @@ int main(int argc, char** argv) {
        [&] { return granular::cli::fit_command(*fit_options); }},
       {granular::cli::add_report_command(app, report_options),
        [&] { return granular::cli::report_command(*report_options); }},
+      {granular::cli::add_plan_command(app, plan_options),
+       [&] { return granular::cli::plan_command(*plan_options); }},
   };
 
   try {
