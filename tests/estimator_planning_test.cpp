@@ -45,7 +45,9 @@ Scene small_chute(std::uint64_t seed) {
   return s;
 }
 
-constexpr std::uint64_t kTransient = 300'000;  // ~1000 collisions per grain: steady column (see the printout)
+// 1000 collisions per grain, ~150 time units: the flow (v_y ~ -5.4) passes
+// the 90-high column about 9 times, and the initial lattice is long gone.
+constexpr std::uint64_t kTransient = 300'000;
 
 const Options kBulk{{"region", "-5,5,15,40"}, {"cells", "1,1"}, {"window", "0.25"}};
 
@@ -169,6 +171,10 @@ TEST(Planning, ShortRunPredictsTheErrorOfALongerRun) {
 // sum z^2 tested two-sided against chi^2 with kReplicas - 1 degrees of
 // freedom at significance 1% (for each of the three quantities): too large a
 // sum means the errors are too small, too small a sum that they are too large.
+// Each replica measures 1e6 collisions (~500 time units, 2000 windows): with
+// 4e5 (~200 time units) the errors of the packing fraction and v_y were too
+// small (chi2 = 27.5 and 33.9 for 9 dof), a slow tail of the correlation
+// that 800 windows do not resolve (docs/validation.md).
 TEST(Calibration, ReplicaSpreadMatchesReportedErrors) {
   constexpr int kReplicas = 8;
   constexpr std::uint64_t kMeasured = 1'000'000;
