@@ -178,6 +178,10 @@ int report_command(const ReportOptions& options);
 struct TradeoffOptions;
 CLI::App* add_tradeoff_command(CLI::App& app, std::shared_ptr<TradeoffOptions>& options);
 int tradeoff_command(const TradeoffOptions& options);
+// --- granular plan (cmd_plan.cpp): how long to run for a target error -------------
+struct PlanOptions;
+CLI::App* add_plan_command(CLI::App& app, std::shared_ptr<PlanOptions>& options);
+int plan_command(const PlanOptions& options);
 
 // --- helpers -------------------------------------------------------------------
 

@@ -74,6 +74,7 @@ int main(int argc, char** argv) {
   std::shared_ptr<granular::cli::FitOptions> fit_options;        // defined in cmd_fit.cpp
   std::shared_ptr<granular::cli::ReportOptions> report_options;  // defined in cmd_report.cpp
   std::shared_ptr<granular::cli::TradeoffOptions> tradeoff_options;  // defined in cmd_tradeoff.cpp
+  std::shared_ptr<granular::cli::PlanOptions> plan_options;      // defined in cmd_plan.cpp
   // The subcommands, in the order of `granular --help`.
   const std::vector<std::pair<CLI::App*, std::function<int()>>> commands = {
       {granular::cli::add_run_command(app, run_options),
@@ -94,6 +95,8 @@ int main(int argc, char** argv) {
        [&] { return granular::cli::report_command(*report_options); }},
       {granular::cli::add_tradeoff_command(app, tradeoff_options),
        [&] { return granular::cli::tradeoff_command(*tradeoff_options); }},
+      {granular::cli::add_plan_command(app, plan_options),
+       [&] { return granular::cli::plan_command(*plan_options); }},
   };
 
   try {
