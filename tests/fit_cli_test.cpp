@@ -164,6 +164,69 @@ TEST_F(FitCli, RecoversPowerLawAndConductivity) {
   EXPECT_EQ(cd["ratio_unit"], "length^2");
   EXPECT_GE(int(cd["cells_fail"]), 30);  // kappa = 4 rho nu: Q = -rho nu dT/dx fails nearly everywhere
   EXPECT_TRUE(j["missing"].empty());
+  // Every reported quantity has its flag. Here each rests on enough data: 14000 tail values
+  // from 400 grains, 100 bootstrap replicates (the 100 a 90% percentile interval needs: 5
+  // beyond each end), 39 cells whose input errors are flagged converged by the writer.
+  for (const char* key : {"alpha", "alpha_density", "alpha_survival", "alpha_xmin", "path_alpha",
+                          "path_alpha_density", "path_alpha_survival", "path_alpha_xmin", "kappa",
+                          "kappa_over_rho_fc"}) {
+    ASSERT_TRUE(j.contains(std::string(key) + "_converged")) << key;
+    EXPECT_EQ(j[std::string(key) + "_converged"], true) << key << ": " << j["convergence"].dump();
+  }
+  for (const char* key : {"alpha_p_value", "path_alpha_p_value", "alpha_paper_model", "alpha_paper_model_survival"})
+    EXPECT_TRUE(j[std::string(key) + "_converged"].is_boolean()) << key;
+  EXPECT_EQ(j["convergence"]["alpha"]["why"], "");
+  // The table's closing line names what did not converge: at most the p-values (20 goodness-of-fit
+  // replicates leave a p near 0.3 within 2 binomial sigma of 0.1), never alpha or kappa.
+  const std::size_t at = r.out.find("\nconverged: ");
+  ASSERT_NE(at, std::string::npos) << r.out;
+  const std::string closing = r.out.substr(at + 1, r.out.find('\n', at + 1) - at - 1);
+  for (const char* key : {" alpha,", " alpha ", "alpha_xmin", " path_alpha,", " path_alpha ", "kappa", "paper_model"})
+    EXPECT_EQ(closing.find(key), std::string::npos) << closing;
+}
+
+// The converged flags say when an error cannot be used, and why: too few bootstrap
+// replicates for a 90% percentile interval (20 < 100), input errors of the conductivity
+// whose block averaging did not converge (the file's *_converged = 0), and a file that
+// does not say (no *_converged arrays).
+TEST_F(FitCli, ConvergedFlagsSayWhenAnErrorCannotBeUsed) {
+  const std::string file = path("unconverged.h5"), out = path("fit.json");
+  {
+    Writer w(file);
+    write_free_times(w, make_free_times(kSamples, 20261213), true);
+    write_energy(w, 2, 0);
+  }
+  Result r = granular("fit '" + file + "' --json '" + out + "' --bootstrap 20 --gof 0 --threads 2");
+  ASSERT_EQ(r.rc, 0) << r.err << r.out;  // the fits themselves converged
+  json j = read_json(out);
+  EXPECT_TRUE(j["alpha"].is_number());
+  for (const char* key : {"alpha", "alpha_density", "alpha_survival", "alpha_xmin", "alpha_p_value", "path_alpha",
+                          "alpha_paper_model", "kappa", "kappa_over_rho_fc"})
+    EXPECT_EQ(j[std::string(key) + "_converged"], false) << key;
+  EXPECT_NE(j["convergence"]["alpha"]["why"].get<std::string>().find("20 successful bootstrap replicates, fewer than the 100"),
+            std::string::npos) << j["convergence"].dump();
+  EXPECT_NE(j["convergence"]["alpha_p_value"]["why"].get<std::string>().find("skipped (--gof 0)"), std::string::npos);
+  // 39 cells fitted (40 less cell 5, without an error bar), every one flagged 0.
+  EXPECT_NE(j["convergence"]["kappa"]["why"].get<std::string>().find("39 of 39 fitted cells"), std::string::npos)
+      << j["convergence"].dump();
+  EXPECT_NE(r.out.find("NOT CONVERGED: 39 of 39 fitted cells"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("converged: all but alpha"), std::string::npos) << r.out;
+  EXPECT_EQ(j["fits_converged"], 4);  // the solver's count is unchanged
+
+  // The same energy results without the flags: convergence unknown, so not converged.
+  const std::string bare = path("noflags.h5");
+  {
+    Writer w(bare);
+    write_energy(w, 2, -1);
+  }
+  r = granular("fit '" + bare + "' --json '" + out + "' --quick");
+  ASSERT_EQ(r.rc, 0) << r.err << r.out;
+  j = read_json(out);
+  EXPECT_TRUE(j["kappa"].is_number());
+  EXPECT_EQ(j["kappa_converged"], false);
+  EXPECT_NE(j["convergence"]["kappa"]["why"].get<std::string>().find("convergence is unknown"), std::string::npos)
+      << j["convergence"].dump();
+  EXPECT_EQ(j["alpha_converged"], false);  // not fitted: no free-times
 }
 
 TEST_F(FitCli, SliceOptionAndWindow) {

@@ -22,8 +22,8 @@ inline void require(bool ok, const std::string& what) {
   if (!ok) throw std::runtime_error("synthetic results file: " + what);
 }
 
-double uniform(std::mt19937_64& rng) { return static_cast<double>(rng() >> 11) * 0x1.0p-53; }
-double normal(std::mt19937_64& rng) {
+inline double uniform(std::mt19937_64& rng) { return static_cast<double>(rng() >> 11) * 0x1.0p-53; }
+inline double normal(std::mt19937_64& rng) {
   const double u1 = 1.0 - uniform(rng), u2 = uniform(rng);
   return std::sqrt(-2.0 * std::log(u1)) * std::cos(2.0 * M_PI * u2);
 }
@@ -62,6 +62,13 @@ class Writer {
     f64(path, {data.size()}, data, unit);
   }
   void i64(const std::string& path, const std::vector<std::int64_t>& data) { i64(path, {data.size()}, data); }
+  // A string attribute of an existing group or dataset (e.g. /scene's width).
+  void attr(const std::string& object, const char* name, const std::string& value) {
+    const hid_t o = H5Oopen(file_, object.c_str(), H5P_DEFAULT);
+    require(o >= 0, "cannot open " + object);
+    attr_string(o, name, value);
+    H5Oclose(o);
+  }
 
  private:
   static void attr_string(hid_t loc, const char* name, const std::string& value) {
@@ -106,7 +113,7 @@ struct FreeTimes {
   std::vector<std::int64_t> censored, grain, window;
 };
 
-FreeTimes make_free_times(std::size_t n, std::uint64_t seed) {
+inline FreeTimes make_free_times(std::size_t n, std::uint64_t seed) {
   std::mt19937_64 rng(seed);
   FreeTimes f;
   for (std::size_t i = 0; i < n; ++i) {
@@ -127,7 +134,7 @@ FreeTimes make_free_times(std::size_t n, std::uint64_t seed) {
 
 // Log-binned histogram of the completed flights: edges, density (per flight and
 // unit x), survival at the edges.
-void histogram(const std::vector<double>& x, const std::vector<std::int64_t>& cens, double lo, double hi,
+inline void histogram(const std::vector<double>& x, const std::vector<std::int64_t>& cens, double lo, double hi,
                std::size_t nb, std::vector<double>& edges, std::vector<double>& density, std::vector<double>& survival,
                double& flights) {
   edges.assign(nb + 1, 0.0);
@@ -147,7 +154,7 @@ void histogram(const std::vector<double>& x, const std::vector<std::int64_t>& ce
   for (double& s : survival) s /= flights;
 }
 
-void write_free_times(Writer& w, const FreeTimes& f, bool raw) {
+inline void write_free_times(Writer& w, const FreeTimes& f, bool raw) {
   const std::string s = "/estimators/free-times/state/", r = "/estimators/free-times/results/";
   w.group("/estimators/free-times/state");
   w.group("/estimators/free-times/results");
@@ -174,8 +181,10 @@ void write_free_times(Writer& w, const FreeTimes& f, bool raw) {
 }
 
 // Energy results with Q_x = -c rho_nu dT/dx built in: c = 4 at slice y = 100,
-// c = 1 at y = 50. Cell 5 of each slice has no error bar (left out).
-void write_energy(Writer& w, std::uint64_t seed) {
+// c = 1 at y = 50. Cell 5 of each slice has no error bar (left out). The
+// block-averaging flags of the inputs (slice_*_converged, as the estimator
+// writes them) are `converged` (1 or 0) everywhere; converged < 0 leaves them out.
+inline void write_energy(Writer& w, std::uint64_t seed, int converged = 1) {
   const std::string r = "/estimators/energy/results/";
   w.group("/estimators/energy/results");
   const std::size_t nx = 40, ns = 2;
@@ -207,6 +216,11 @@ void write_energy(Writer& w, std::uint64_t seed) {
   w.f64(r + "slice_temperature_gradient_x_err", {ns, nx}, ge, "length/time^2");
   w.f64(r + "slice_rho_nu", {ns, nx}, rn, "mass/(length^2 time)");
   w.f64(r + "slice_rho_nu_err", {ns, nx}, re, "mass/(length^2 time)");
+  if (converged >= 0) {
+    w.i64(r + "slice_heat_flux_collisional_converged", {ns, nx, 2}, std::vector<std::int64_t>(ns * nx * 2, converged));
+    w.i64(r + "slice_temperature_gradient_x_converged", {ns, nx}, std::vector<std::int64_t>(ns * nx, converged));
+    w.i64(r + "slice_rho_nu_converged", {ns, nx}, std::vector<std::int64_t>(ns * nx, converged));
+  }
 }
 
 }  // namespace

@@ -385,6 +385,93 @@ TailFit fit_tail(const TailData& d, const gf::PowerLawOptions& po, std::size_t g
   return t;
 }
 
+// --- whether a reported number's error can be used ------------------------------------
+//
+// A quantity is `converged` when its fit converged AND its error and interval
+// are finite AND they rest on enough data: at least kMinTail uncensored values
+// in a power-law tail, bootstrap replicates enough for a percentile interval
+// (at least 5 beyond each end: 10 / (1 - level) successful, at most 10%
+// failed), bootstrap groups (grains) at least kMinGroups, and, for the
+// conductivity, input errors (Q_x, dT/dx, rho nu) whose block averaging
+// converged in every fitted cell (the energy estimator's *_converged arrays).
+// docs/cli.md "granular fit", "Converged flags", lists the rule of each key.
+struct Verdict {
+  bool converged = false;
+  std::string why;  // when !converged: what is missing, one phrase
+};
+
+constexpr std::size_t kMinTail = 50;    // uncensored values in a tail (the x_min scan's own minimum)
+constexpr std::size_t kMinGroups = 20;  // grains for a bootstrap over grains
+constexpr std::size_t kMinCells = 3;    // cells of a proportional fit (ndf >= 2)
+
+Verdict yes() { return {true, ""}; }
+Verdict no(std::string why) { return {false, std::move(why)}; }
+
+// Successful replicates a percentile interval at `level` needs: 5 beyond each end.
+std::size_t min_replicates(double level) {
+  return static_cast<std::size_t>(std::ceil(10.0 / (1.0 - level) - 1e-9));
+}
+
+// The bootstrap behind an interval: `requested` replicates, `ok` of them successful.
+Verdict bootstrap_verdict(std::size_t requested, std::size_t ok, double level, const char* option) {
+  const std::size_t need = min_replicates(level);
+  if (requested == 0)
+    return no(std::string("no bootstrap (") + option + " 0): the interval is asymptotic; use " + option + " " +
+              std::to_string(std::max<std::size_t>(need, 200)));
+  if (ok < need)
+    return no(std::to_string(ok) + " successful bootstrap replicates, fewer than the " + std::to_string(need) +
+              " a " + format("%g", 100.0 * level) + "% percentile interval needs (" + option + " " +
+              std::to_string(std::max<std::size_t>(need, 200)) + ")");
+  if (10 * (requested - std::min(requested, ok)) > requested)
+    return no(std::to_string(requested - ok) + " of " + std::to_string(requested) +
+              " bootstrap replicates failed (no admissible x_min): the interval is biased");
+  return yes();
+}
+
+bool finite_estimate(const gf::Estimate& e) {
+  return std::isfinite(e.value) && std::isfinite(e.sigma) && e.has_interval();
+}
+
+// alpha (and alpha_survival, alpha_density: the same fit).
+Verdict tail_verdict(const TailFit& t, std::size_t boot, double level) {
+  if (!t.done) return no("not fitted: " + (t.data->missing.empty() ? std::string("no data") : t.data->missing));
+  if (!t.converged()) return no("the fit failed: " + t.message());
+  if (!finite_estimate(t.alpha())) return no("its error or interval is not finite");
+  const bool raw = t.data->source == "raw";
+  const double observed = raw ? static_cast<double>(t.ml.n_tail - t.ml.n_tail_censored) : t.binned.n_tail;
+  if (observed < static_cast<double>(kMinTail))
+    return no(format("%.0f uncensored values in the tail, fewer than %zu", observed, kMinTail));
+  if (raw && !t.data->groups.empty() && t.ml.n_groups < kMinGroups)
+    return no(std::to_string(t.ml.n_groups) + " grains for the bootstrap over grains, fewer than " +
+              std::to_string(kMinGroups));
+  const std::size_t ok = raw ? t.ml.bootstrap_alpha.size() : t.binned.bootstrap_alpha.size();
+  return bootstrap_verdict(boot, ok, level, "--bootstrap");
+}
+
+// x_min: the fit's, with the bootstrap spread of the re-selected x_min as its interval.
+Verdict xmin_verdict(const Verdict& alpha, const TailFit& t) {
+  if (!alpha.converged) return alpha;
+  if (!t.x_min().has_interval()) return no("x_min has no bootstrap interval");
+  return yes();
+}
+
+// The goodness-of-fit p: converged when its verdict (p <= 0.1 rules the power
+// law out) holds within 2 binomial standard errors, sqrt(max(p(1-p), 1/N)/N)
+// over N successful replicates (the 1/N floor: p = 0 or 1 from few replicates).
+Verdict p_verdict(const TailFit& t, std::size_t gof) {
+  if (!t.done || !t.converged()) return no("no power-law fit");
+  if (!t.gof_done) return no(t.gof_note.empty() ? "not computed" : t.gof_note);
+  if (!t.gof.converged) return no("the goodness of fit failed: " + t.gof.message);
+  const double p = t.gof.p_value, n = static_cast<double>(t.gof.replicates);
+  if (!std::isfinite(p) || n < 1.0) return no("p is not finite");
+  if (10 * t.gof.failed > gof) return no(std::to_string(t.gof.failed) + " of " + std::to_string(gof) + " replicates failed");
+  const double s = std::sqrt(std::max(p * (1.0 - p), 1.0 / n) / n);
+  if (std::abs(p - 0.1) < 2.0 * s)
+    return no(format("p = %.3g within 2 sigma (%.2g) of 0.1 with %.0f replicates: the verdict is undetermined (--gof %.0f)",
+                     p, s, n, std::max(4.0 * n, 200.0)));
+  return yes();
+}
+
 json tail_json(const TailFit& t, const std::string& missing_line) {
   json j;
   const TailData& d = *t.data;
@@ -469,11 +556,13 @@ void row(const std::string& what, const std::string& est, const std::string& iv,
               status.c_str());
 }
 
-std::string status_of(bool converged, const std::string& message) {
-  return converged ? "converged" : "FAILED: " + message;
+// The status column: the fit and whether its error can be used.
+std::string status_of(bool fit_converged, const std::string& message, const Verdict& v) {
+  if (!fit_converged) return "FAILED: " + message;
+  return v.converged ? "converged" : "NOT CONVERGED: " + v.why;
 }
 
-void print_tail(const TailFit& t) {
+void print_tail(const TailFit& t, const Verdict& v, const Verdict& v_xmin, const Verdict& v_p) {
   const TailData& d = *t.data;
   const std::string name = d.prefix + " (" + d.label + (d.source == "raw" ? ", ML" : ", binned ML") + ")";
   const gf::Estimate& a = t.alpha();
@@ -481,17 +570,21 @@ void print_tail(const TailFit& t) {
   const std::string window = d.symbol + " >= " + g6(x.value) + " " + interval(x.low, x.high, 3);
   const std::string n = d.source == "raw" ? std::to_string(t.ml.n_tail) + "/" + std::to_string(t.ml.n_total)
                                           : format("%.0f/%.0f", t.binned.n_tail, t.binned.n_total);
-  row(name, pm(a.value, a.sigma), interval(a.low, a.high), window, n, status_of(t.converged(), t.message()));
+  row(name, pm(a.value, a.sigma), interval(a.low, a.high), window, n, status_of(t.converged(), t.message(), v));
   const gf::Estimate& as = t.alpha_survival();
-  row("  alpha_survival = alpha - 1", pm(as.value, as.sigma), interval(as.low, as.high), "", "", "");
+  row("  alpha_survival = alpha - 1", pm(as.value, as.sigma), interval(as.low, as.high), "", "",
+      v.converged ? "converged" : "NOT CONVERGED (as alpha)");
+  if (v.converged && !v_xmin.converged) std::printf("  x_min: NOT CONVERGED: %s\n", v_xmin.why.c_str());
   if (!d.note.empty()) std::printf("  note: %s\n", d.note.c_str());
   if (d.source == "raw" && t.ml.n_tail_censored > 0)
     std::printf("  %zu of the tail's flights censored (still open at the end of their window)\n", t.ml.n_tail_censored);
   if (t.gof_done) {
     row("  goodness of fit", format("p = %.3g ± %.2g", t.gof.p_value, t.gof.p_sigma), "", "",
-        std::to_string(t.gof.replicates), t.gof.converged ? (t.gof.p_value <= 0.1 ? "power law ruled out (p <= 0.1)"
-                                                                                  : "power law not ruled out")
-                                                          : "FAILED: " + t.gof.message);
+        std::to_string(t.gof.replicates),
+        !t.gof.converged ? "FAILED: " + t.gof.message
+        : !v_p.converged ? "NOT CONVERGED: " + v_p.why
+        : t.gof.p_value <= 0.1 ? "power law ruled out (p <= 0.1)"
+                               : "power law not ruled out");
   } else {
     row("  goodness of fit", "-", "", "", "", t.gof_note);
   }
@@ -653,6 +746,8 @@ int fit_command(const FitOptions& o) {
   double slice_y = kNaN;
   std::size_t slice_index = 0, cells_dropped = 0, cells_no_rho = 0;
   std::string q_unit, g_unit, r_unit, kappa_unit = "(Q unit)/(dT/dx unit)", ratio_unit = "";
+  std::vector<bool> cell_inputs_converged, cell_rho_converged;  // per fitted cell, input order
+  std::string inputs_unknown;  // *_converged arrays the file lacks
   if (contents.energy) {
     const std::vector<ge::NamedArray> er = ge::read_arrays(file, "/estimators/energy/results");
     std::string absent;
@@ -689,6 +784,22 @@ int fit_command(const FitOptions& o) {
         slice_y = ys[slice_index];
         const std::vector<double> q = values_of(Q), qe = values_of(Qe), gg = values_of(G), ge_ = values_of(Ge),
                                   rr = values_of(R), re = values_of(Re);
+        // The block-averaging flags of the inputs' errors (1: converged); an array
+        // absent from the file leaves its cells' convergence unknown (not converged).
+        const auto flags = [&](const char* name, std::size_t comps) -> std::vector<double> {
+          const ge::NamedArray* a = find(er, name);
+          if (a == nullptr) {
+            inputs_unknown += (inputs_unknown.empty() ? "" : ", ") + std::string(name);
+            return {};
+          }
+          if (a->size() != ns * nx * comps)
+            throw UsageError(file + ": /estimators/energy/results/" + name + " has " + std::to_string(a->size()) +
+                             " values, expected " + std::to_string(ns * nx * comps));
+          return values_of(*a);
+        };
+        const std::vector<double> qc = flags("slice_heat_flux_collisional_converged", 2),
+                                  gc = flags("slice_temperature_gradient_x_converged", 1),
+                                  rc = flags("slice_rho_nu_converged", 1);
         std::vector<gf::ConductivityCell> cells;
         for (std::size_t ix = 0; ix < nx; ++ix) {
           const std::size_t i = slice_index * nx + ix;
@@ -710,6 +821,9 @@ int fit_command(const FitOptions& o) {
             ++cells_no_rho;
           }
           cells.push_back(c);
+          const bool qg_ok = !qc.empty() && !gc.empty() && qc[2 * i] == 1.0 && gc[i] == 1.0;
+          cell_inputs_converged.push_back(qg_ok);
+          cell_rho_converged.push_back(qg_ok && !rc.empty() && rc[i] == 1.0);
         }
         gf::ConductivityOptions co;
         co.x_lo = kw.first;
@@ -731,6 +845,43 @@ int fit_command(const FitOptions& o) {
   }
   if (!energy_missing.empty()) missing.push_back(energy_missing);
 
+  // ---- convergence of every reported quantity ----
+  const Verdict v_alpha = tail_verdict(tau_fit, boot, o.level), v_path = tail_verdict(path_fit, boot, o.level);
+  const Verdict v_alpha_xmin = xmin_verdict(v_alpha, tau_fit), v_path_xmin = xmin_verdict(v_path, path_fit);
+  const Verdict v_alpha_p = p_verdict(tau_fit, gof), v_path_p = p_verdict(path_fit, gof);
+  Verdict v_sm = no("not fitted: " + (tau.missing.empty() ? std::string("too few points") : tau.missing));
+  if (sm_done) {
+    if (!sm.converged) v_sm = no("the fit failed: " + sm.message);
+    else if (!finite_estimate(sm.alpha_density)) v_sm = no("its error or interval is not finite");
+    else if (sm.ndf < 1) v_sm = no(std::to_string(sm.points) + " points for 3 parameters");
+    else if (tau.source != "raw")
+      v_sm = no("interval from the covariance of correlated survival points (a histogram): too narrow");
+    else v_sm = bootstrap_verdict(boot, sm.bootstrap_alpha.size(), o.level, "--bootstrap");
+  }
+  // kappa and kappa/(rho f_c): the fit, and the inputs of every fitted cell.
+  const auto cond_verdict = [&](const gf::ProportionalFit& f, const std::vector<bool>& inputs, bool ratio) {
+    if (!kappa_done) return no(energy_missing.empty() ? std::string("not fitted") : energy_missing);
+    if (!f.converged) return no("the fit failed: " + f.message);
+    if (!finite_estimate(f.slope)) return no("its error or interval is not finite");
+    if (f.cells < kMinCells)
+      return no(std::to_string(f.cells) + " cells, fewer than " + std::to_string(kMinCells));
+    if (!inputs_unknown.empty())
+      return no(file + " has no " + inputs_unknown + ": the input errors' convergence is unknown");
+    std::size_t used = 0, bad = 0;
+    for (std::size_t k = 0; k < cond.cells.size() && k < inputs.size(); ++k) {
+      if (cond.cells[k].verdict == gf::CellVerdict::outside_window) continue;
+      if (ratio && !std::isfinite(cond.cells[k].rho_fc)) continue;
+      ++used;
+      if (!inputs[k]) ++bad;
+    }
+    if (bad > 0)
+      return no(std::to_string(bad) + " of " + std::to_string(used) + " fitted cells have input errors (Q_x, dT/dx" +
+                (ratio ? ", rho nu" : "") + ") whose block averaging did not converge: run longer");
+    return yes();
+  };
+  const Verdict v_kappa = cond_verdict(cond.kappa, cell_inputs_converged, false);
+  const Verdict v_ratio = cond_verdict(cond.ratio, cell_rho_converged, true);
+
   // ---- the table ----
   std::printf("granular fit: %s\n", file.c_str());
   std::printf("convention: %s\n", kConvention);
@@ -738,14 +889,15 @@ int fit_command(const FitOptions& o) {
               100.0 * o.level, boot, gof, static_cast<unsigned long long>(o.seed));
   std::printf("window: the range fitted; after x_min, its bootstrap interval. n: in the tail / in all.\n");
   row("fit", "estimate ± sigma", format("%g%% interval", 100.0 * o.level), "window", "n", "status");
-  if (tau_fit.done) print_tail(tau_fit);
+  if (tau_fit.done) print_tail(tau_fit, v_alpha, v_alpha_xmin, v_alpha_p);
   if (sm_done) {
     row("alpha (free time, paper's model)", pm(sm.alpha_density.value, sm.alpha_density.sigma),
         interval(sm.alpha_density.low, sm.alpha_density.high),
         "tau in [" + g6(sm.tau_lo) + ", " + g6(sm.tau_hi) + "]", std::to_string(sm.points) + " pts",
-        status_of(sm.converged, sm.message));
+        status_of(sm.converged, sm.message, v_sm));
     row("  alpha_survival = alpha - 1", pm(sm.alpha_survival.value, sm.alpha_survival.sigma),
-        interval(sm.alpha_survival.low, sm.alpha_survival.high), "", "", "");
+        interval(sm.alpha_survival.low, sm.alpha_survival.high), "", "",
+        v_sm.converged ? "converged" : "NOT CONVERGED (as alpha)");
     std::printf("  survival N(tau) = A (1 + tau/tau0)^-alpha_survival, density ~ (1 + tau/tau0)^-alpha, by weighted "
                 "least squares (comparison only; ML above is primary): "
                 "tau0 = %s, chi2/ndf = %s/%d%s; from %s\n",
@@ -753,21 +905,21 @@ int fit_command(const FitOptions& o) {
                 sm.ndf > 0 && sm.chi2 > 3.0 * sm.ndf ? " (the model does not describe these points)" : "",
                 sm_source.c_str());
   }
-  if (path_fit.done) print_tail(path_fit);
+  if (path_fit.done) print_tail(path_fit, v_path, v_path_xmin, v_path_p);
   if (std::isfinite(dropped_flights) && dropped_flights > 0)
     std::printf("free-times: %.0f flights not recorded (raw_dropped: the estimator's raw-value cap)\n", dropped_flights);
   if (kappa_done) {
     const gf::ProportionalFit& k = cond.kappa;
     row("kappa (Q_x = -kappa dT/dx)", pm(k.slope.value, k.slope.sigma), interval(k.slope.low, k.slope.high),
         "x in [" + g6(cond.x_lo) + ", " + g6(cond.x_hi) + "]", std::to_string(k.cells) + " cells",
-        status_of(k.converged, k.message));
+        status_of(k.converged, k.message, v_kappa));
     std::printf("  slice y = %s; kappa in %s; chi2/ndf = %s/%d (p = %s%s); bootstrap over cells %s\n", g6(slice_y).c_str(),
                 kappa_unit.c_str(), g6(k.chi2).c_str(), k.ndf, g6(k.p_value).c_str(),
                 k.p_value < 0.01 ? ": one kappa does not describe the window" : "",
                 interval(k.slope_bootstrap.low, k.slope_bootstrap.high).c_str());
     const gf::ProportionalFit& r = cond.ratio;
     row("kappa/(rho f_c) (paper: 1)", pm(r.slope.value, r.slope.sigma), interval(r.slope.low, r.slope.high), "",
-        std::to_string(r.cells) + " cells", status_of(r.converged, r.message));
+        std::to_string(r.cells) + " cells", status_of(r.converged, r.message, v_ratio));
     std::printf("  Q_x = -c rho nu dT/dx, c in %s; chi2/ndf = %s/%d (p = %s)\n", ratio_unit.c_str(), g6(r.chi2).c_str(),
                 r.ndf, g6(r.p_value).c_str());
     std::printf("  cells: %s\n", cond.summary.c_str());
@@ -776,6 +928,23 @@ int fit_command(const FitOptions& o) {
     if (cells_no_rho > 0) std::printf("  %zu cells without rho nu (no comparison there)\n", cells_no_rho);
   }
   for (const std::string& m : missing) std::printf("%s\n", m.c_str());
+
+  // Every reported quantity and its flag (the JSON's <key>_converged), in table order.
+  const std::vector<std::pair<std::string, const Verdict*>> verdicts = {
+      {"alpha", &v_alpha},          {"alpha_xmin", &v_alpha_xmin},   {"alpha_p_value", &v_alpha_p},
+      {"alpha_paper_model", &v_sm}, {"path_alpha", &v_path},         {"path_alpha_xmin", &v_path_xmin},
+      {"path_alpha_p_value", &v_path_p}, {"kappa", &v_kappa},        {"kappa_over_rho_fc", &v_ratio}};
+  {
+    std::string bad;
+    for (const auto& [key, v] : verdicts) {
+      const bool attempted_here = key.rfind("kappa", 0) == 0 ? kappa_done
+                                  : key.rfind("path", 0) == 0 ? path_fit.done
+                                  : key == "alpha_paper_model" ? sm_done
+                                                              : tau_fit.done;
+      if (attempted_here && !v->converged) bad += (bad.empty() ? "" : ", ") + key;
+    }
+    std::printf("\nconverged: %s\n", bad.empty() ? "every fitted quantity" : ("all but " + bad + " (see the status column)").c_str());
+  }
 
   // ---- JSON ----
   const auto top_tail = [&](json& j, const TailFit& t, const std::string& p) {
@@ -796,9 +965,10 @@ int fit_command(const FitOptions& o) {
     j[p + "_xmin_low"] = ok ? num(t.x_min().low) : json(nullptr);
     j[p + "_xmin_high"] = ok ? num(t.x_min().high) : json(nullptr);
     j[p + "_p_value"] = t.gof_done ? num(t.gof.p_value) : json(nullptr);
-    j[p + "_converged"] = ok && t.converged();
     j[p + "_source"] = ok ? json(t.data->source) : json(nullptr);
   };
+  // <key>_converged for every reported key (the same flag for keys of one fit).
+  const auto flag = [](json& j, const std::string& key, const Verdict& v) { j[key + "_converged"] = v.converged; };
   const std::size_t converged_fits = (tau_fit.done && tau_fit.converged() ? 1 : 0) +
                                      (path_fit.done && path_fit.converged() ? 1 : 0) +
                                      (sm_done && sm.converged ? 1 : 0) + (kappa_done && cond.kappa.converged ? 1 : 0);
@@ -827,7 +997,30 @@ int fit_command(const FitOptions& o) {
     j["kappa_over_rho_fc_sigma"] = kappa_done ? num(cond.ratio.slope.sigma) : json(nullptr);
     j["kappa_over_rho_fc_low"] = kappa_done ? num(cond.ratio.slope.low) : json(nullptr);
     j["kappa_over_rho_fc_high"] = kappa_done ? num(cond.ratio.slope.high) : json(nullptr);
-    j["kappa_converged"] = kappa_done && cond.kappa.converged;
+    for (const char* p : {"alpha", "path_alpha"}) {
+      const bool path_p = std::strcmp(p, "path_alpha") == 0;
+      const Verdict& v = path_p ? v_path : v_alpha;
+      flag(j, p, v);
+      flag(j, std::string(p) + "_density", v);
+      flag(j, std::string(p) + "_survival", v);
+      flag(j, std::string(p) + "_xmin", path_p ? v_path_xmin : v_alpha_xmin);
+      flag(j, std::string(p) + "_p_value", path_p ? v_path_p : v_alpha_p);
+    }
+    flag(j, "alpha_paper_model", v_sm);
+    flag(j, "alpha_paper_model_survival", v_sm);
+    flag(j, "kappa", v_kappa);
+    flag(j, "kappa_over_rho_fc", v_ratio);
+    // Why each family is not converged ("" when it is).
+    json conv = json::object();
+    for (const auto& [key, v] : verdicts) conv[key] = {{"converged", v->converged}, {"why", v->why}};
+    j["convergence"] = conv;
+    j["convergence_rule"] =
+        "converged: the fit converged, its error and interval are finite, and they rest on enough data: >= " +
+        std::to_string(kMinTail) + " uncensored values in a tail, >= " + std::to_string(min_replicates(o.level)) +
+        " successful bootstrap replicates (5 beyond each end of the " + format("%g", 100.0 * o.level) +
+        "% interval) with <= 10% failed, >= " + std::to_string(kMinGroups) + " grains, >= " +
+        std::to_string(kMinCells) + " cells whose input errors (energy *_converged) converged; p: its verdict at 0.1 "
+        "holds within 2 binomial sigma";
     json fits;
     fits["free_time"] = tail_json(tau_fit, tau.missing.empty() ? "" : "free time: " + tau.missing);
     fits["free_path"] = tail_json(path_fit, path.missing.empty() ? "" : "free path: " + path.missing);
