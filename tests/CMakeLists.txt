@@ -71,4 +71,7 @@ if(TARGET granular_cli)
   # `granular report` and tools/reproduce.sh --quick (issue 6; docs/reproduce.md).
   granular_test(report_test SOURCES report_test.cpp LIBS nlohmann_json::nlohmann_json LABEL slow TIMEOUT 1200)
   add_dependencies(report_test granular_cli)
+  # The report's error bars on synthetic results files (docs/reproduce.md "Table entries").
+  granular_test(report_errors_test SOURCES report_errors_test.cpp LIBS nlohmann_json::nlohmann_json hdf5::hdf5)
+  add_dependencies(report_errors_test granular_cli)
 endif()

@@ -151,6 +151,11 @@ void QuickReproduce::TableHasTheFiveKeysAndFiniteNumbers() {
     if (r["value"].is_null()) {
       EXPECT_TRUE(r["agrees"].is_null()) << name << ": no value, yet agrees is set";
     }
+    // Every row says whether its error converged, and an unconverged one never decides.
+    ASSERT_TRUE(r.contains("converged") && r["converged"].is_boolean()) << r.dump();
+    if (!r["converged"].get<bool>()) {
+      EXPECT_TRUE(r["agrees"].is_null()) << name << ": error not converged, yet agrees is set";
+    }
     if (r["error"].is_number()) {
       EXPECT_GE(r["error"].get<double>(), 0.0) << name;
     }
@@ -191,6 +196,10 @@ void QuickReproduce::EveryFigureHasDataUnlessItsEstimatorIsMissingFromTheBuild()
   const json figs = json::parse(slurp(out_ / "figures.json"));
   ASSERT_EQ(figs.size(), kFigures.size());
   for (const auto& f : figs) {
+    // tools/reproduce.sh --quick passes --quick: every figure says so on itself.
+    bool quick = false;
+    for (const auto& n : f["notes"]) quick = quick || n.get<std::string>().rfind("quick run", 0) == 0;
+    EXPECT_TRUE(quick) << f.dump();
     if (f["measured"].get<bool>()) continue;
     for (const auto& note : f["missing"]) {
       const std::string n = note;

@@ -107,9 +107,10 @@ write_md_table() {  # table.json -> markdown rows
 import json, sys
 t = json.load(open(sys.argv[1]))
 f = lambda v: "—" if v is None else (f"{v:.4g}" if isinstance(v, float) else str(v))
-print("| quantity | paper | ours | error | agrees |\n|---|---|---|---|---|")
+print("| quantity | paper | ours | error | converged | agrees |\n|---|---|---|---|---|---|")
 for r in t:
-    print(f"| {r['name']} | {f(r['paper'])} | {f(r['value'])} | {f(r['error'])} | {f(r['agrees'])} |")
+    print(f"| {r['name']} | {f(r['paper'])} | {f(r['value'])} | {f(r['error'])} | {f(r.get('converged'))} "
+          f"| {r.get('verdict', f(r['agrees']))} |")
 EOF
 }
 
@@ -133,6 +134,7 @@ if [[ $MODE == full || $MODE == quick ]]; then
   fi
   FIT=()
   [[ -s "$OUT/fit.json" ]] && FIT=(--fit "$OUT/fit.json")
+  [[ $MODE == quick ]] && FIT+=(--quick)
   run report "$GRANULAR" report "$OUT/w50.h5" --compare "$OUT/w100.h5" --checkpoint "$OUT/w50-state.h5" \
     --summary "$OUT/w50-summary.json" "${FIT[@]}" --out "$OUT"
   {

@@ -32,6 +32,7 @@ struct ReportOptions {
   std::string python;      // --python EXE
   std::string script;      // --script FILE
   bool quiet = false;
+  bool quick = false;      // --quick: a quick run (fit with few replicates; every figure says so)
 };
 
 namespace {
@@ -160,6 +161,8 @@ CLI::App* add_report_command(CLI::App& app, std::shared_ptr<ReportOptions>& opti
   cmd->add_option("--python", o.python, "Python interpreter with matplotlib, h5py, numpy (default /usr/bin/python3)");
   cmd->add_option("--script", o.script, "The plotting script (default: the installed or source-tree report.py)");
   cmd->add_flag("-q,--quiet", o.quiet, "No progress lines");
+  cmd->add_flag("--quick", o.quick,
+                "RESULTS come from a quick run: granular fit with --quick, and every figure notes it");
   return cmd;
 }
 
@@ -188,7 +191,9 @@ int report_command(const ReportOptions& o) {
     const std::string json = (fs::path(o.out) / "fit.json").string();
     const std::string log = (fs::path(o.out) / "fit.log").string();
     fs::remove(json, ec);
-    const int rc = spawn({self_executable().string(), "fit", o.results, "--json", json}, log);
+    std::vector<std::string> fit_args{self_executable().string(), "fit", o.results, "--json", json};
+    if (o.quick) fit_args.emplace_back("--quick");
+    const int rc = spawn(fit_args, log);
     if (rc == 0 && fs::exists(json)) {
       fit = json;
     } else {
@@ -209,6 +214,7 @@ int report_command(const ReportOptions& o) {
   add("--fit", fit);
   add("--fit-error", fit_error);
   if (o.height > 0) add("--height", format("%.17g", o.height));
+  if (o.quick) args.emplace_back("--quick");
   const int rc = spawn(args, "");
   if (rc == 127) throw std::runtime_error("cannot run " + python + " " + script);
   // The script printed its own one-line error ("granular report: FILE: what").

@@ -11,12 +11,15 @@ python3-numpy):
         [--reference data/reference/denniston-li-1999.toml]
 
 Writes DIR/*.png (one file per figure panel, docs/reproduce.md lists them),
-DIR/table.json (a list of {name, paper, value, error, agrees, ...}),
-DIR/figures.json (each figure, whether it has data and what is missing) and
-DIR/index.html (the page embedding both). A quantity whose estimator is not
-in the results file is still drawn as a figure with a "not measured" note
-and its table entry has value null and agrees null. Errors: one line on
-stderr, "granular report: FILE: what", exit code 1.
+DIR/table.json (a list of {name, paper, value, error, low, high, error_kind,
+converged, agrees, verdict, ...}), DIR/figures.json (each figure, whether it
+has data, what is missing and the notes written on it) and DIR/index.html
+(the page embedding both). A quantity whose estimator is not in the results
+file is still drawn as a figure with a "not measured" note and its table
+entry has value null and agrees null. A row whose error is not converged,
+NaN or missing has agrees null ("undetermined"); the interval a row shows is
+the one that decides it. Errors: one line on stderr, "granular report: FILE:
+what", exit code 1.
 """
 
 import argparse
@@ -24,7 +27,9 @@ import html
 import json
 import math
 import os
+import statistics
 import sys
+import textwrap
 import tomllib
 
 import numpy as np
@@ -108,6 +113,13 @@ class Results:
         e = np.asarray(r[name + "_err"][()], dtype=float) if name + "_err" in r else np.full_like(v, np.nan)
         return v, e
 
+    def conv(self, est, name):
+        """The block-averaging flag `name_converged` (1: the error converged) as an array of 0/1, or
+        None when the file has none (an array without an error, or a file older than the flags)."""
+        if not self.has(est, name + "_converged"):
+            return None
+        return np.asarray(self.f[f"estimators/{est}/results"][name + "_converged"][()], dtype=float)
+
     def option(self, est, key):
         g = f"estimators/{est}"
         if g not in self.f:
@@ -136,22 +148,82 @@ class Results:
 
 # --- figures -------------------------------------------------------------------------
 
+class PointStats:
+    """What the figure being drawn shows: its points, those without an error bar (NaN error) and
+    those whose error did not converge (the estimators' `X_converged` = 0) or whose convergence the
+    file does not say, and fitted lines whose error did not converge. `Figures.save` turns it into
+    the notes written on the figure."""
+
+    def __init__(self):
+        self.reset()
+
+    def reset(self):
+        self.drawn = self.no_error = self.unconverged = self.unknown = 0
+        self.fits = []  # "fitted alpha: why"
+
+    def add(self, y, e, c):
+        y = np.asarray(y, dtype=float)
+        ok = np.isfinite(y)
+        self.drawn += int(ok.sum())
+        if e is None:
+            self.no_error += int(ok.sum())
+            return
+        e = np.broadcast_to(np.asarray(e, dtype=float), y.shape)
+        self.no_error += int((ok & ~np.isfinite(e)).sum())
+        if c is None:
+            self.unknown += int((ok & np.isfinite(e)).sum())
+        else:
+            c = np.broadcast_to(np.asarray(c, dtype=float), y.shape)
+            self.unconverged += int((ok & (c != 1)).sum())
+
+    def notes(self, quick):
+        n = []
+        if quick:
+            n.append("quick run: short statistics, not the paper's (tools/reproduce.sh --quick)")
+        if self.unconverged:
+            n.append(f"errors not converged at {self.unconverged} of {self.drawn} points: run longer")
+        if self.unknown:
+            n.append(f"error convergence unknown at {self.unknown} of {self.drawn} points (no *_converged in the file)")
+        if self.no_error:
+            n.append(f"hollow markers: {self.no_error} points without an error bar (NaN: one window or too few samples)")
+        n += self.fits
+        return n
+
+
+STATS = PointStats()
+
+
 class Figures:
-    def __init__(self, out):
+    def __init__(self, out, quick=False):
         self.out = out
+        self.quick = quick
         self.items = []
 
     def new(self, size=(5.0, 3.6)):
+        STATS.reset()
         fig, ax = plt.subplots(figsize=size, dpi=110)
         return fig, ax
 
     def save(self, fig, name, title, caption, missing):
         path = os.path.join(self.out, name)
+        notes = STATS.notes(self.quick)
         fig.tight_layout()
+        if notes:
+            # Written on the figure itself, below the axes, so that a copied PNG keeps them;
+            # wrapped to the figure's width (about 15 bold 7-point characters per inch).
+            width = max(30, int(15 * fig.get_figwidth()))
+            lines = [w for n in notes for w in textwrap.wrap(n, width, subsequent_indent="  ")]
+            line = 0.14 / fig.get_figheight()  # one 7-point line, in figure fractions
+            fig.subplots_adjust(bottom=min(0.6, fig.subplotpars.bottom + line * len(lines)))
+            fig.text(0.01, 0.005, "\n".join(lines), ha="left", va="bottom", fontsize=7, color="darkorange",
+                     weight="bold")
         fig.savefig(path)
         plt.close(fig)
+        converged = STATS.unconverged == 0 and STATS.unknown == 0 and STATS.no_error == 0 and not STATS.fits
         self.items.append({"file": name, "title": title, "caption": caption,
-                           "measured": not missing, "missing": missing})
+                           "measured": not missing, "missing": missing,
+                           "converged": bool(converged and not missing), "quick": self.quick, "notes": notes})
+        STATS.reset()
 
 
 def note_missing(ax, missing):
@@ -160,11 +232,47 @@ def note_missing(ax, missing):
             bbox=dict(boxstyle="round", fc="white", ec="firebrick"))
 
 
-def band(ax, x, y, e, label, style="-", color=None, marker=None):
+def hollow(ax, x, y, color, marker="o", ms=4):
+    """Points without an error bar: hollow markers (never a zero-length bar), one legend entry per axes."""
+    if not np.any(np.isfinite(y)):
+        return
+    first = not getattr(ax, "_granular_hollow", False)
+    ax.plot(x, y, marker, ls="none", mfc="none", mec=color, ms=ms,
+            label="no error bar (NaN)" if first else None)
+    ax._granular_hollow = True
+
+
+def band(ax, x, y, e, label, style="-", color=None, marker=None, conv=None):
+    """y(x) with a ±e band; points whose e is NaN get no band (a gap) and a hollow marker."""
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
     line, = ax.plot(x, y, style, color=color, marker=marker, ms=3, label=label)
-    if e is not None and np.any(np.isfinite(e)):
-        ax.fill_between(x, y - e, y + e, color=line.get_color(), alpha=0.25, lw=0)
+    STATS.add(y, e, conv)
+    if e is not None:
+        e = np.asarray(e, dtype=float)
+        if np.any(np.isfinite(e)):
+            ax.fill_between(x, y - e, y + e, color=line.get_color(), alpha=0.25, lw=0)  # NaN: left out
+        bad = np.isfinite(y) & ~np.isfinite(e)
+        if bad.any():
+            hollow(ax, x[bad], y[bad], line.get_color())
     return line
+
+
+def points(ax, x, y, e, conv, fmt, label, ms=4, color=None, **kw):
+    """Points with ±e error bars where e is finite, hollow markers where it is NaN."""
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    e = np.full_like(y, np.nan) if e is None else np.asarray(e, dtype=float)
+    STATS.add(y, e, conv)
+    good = np.isfinite(e)
+    h = ax.errorbar(x[good], y[good], yerr=e[good], fmt=fmt, ms=ms, label=label, color=color, **kw)
+    c = h[0].get_color()
+    if (~good).any():
+        hollow(ax, x[~good], y[~good], c, marker=fmt, ms=ms)
+    return h
+
+
+def at(c, *index):
+    """c[index], or None when c is None."""
+    return None if c is None else c[index]
 
 
 def need(res, est, names, extra=""):
@@ -186,10 +294,12 @@ def slice_arrays(res, est, names, height, missing):
     if i is None:
         missing.append(why)
         return None
-    out = {"x": res.arr(est, "x")[0]}
+    out = {"x": res.arr(est, "x")[0], "conv": {}}
     for n in names:
         v, e = res.arr(est, n)
         out[n] = (v[i], e[i])
+        c = res.conv(est, n)
+        out["conv"][n] = None if c is None or c.shape != v.shape else c[i]
     return out
 
 
@@ -256,9 +366,10 @@ def fig_profiles(figs, res, height):
         if s is not None:
             for arr, comp, label, style in curves:
                 v, e = s[arr]
+                c = s["conv"][arr]
                 if comp is not None:
-                    v, e = v[..., comp], e[..., comp]
-                band(ax, s["x"], v, e, label, style)
+                    v, e, c = v[..., comp], e[..., comp], at(c, ..., comp)
+                band(ax, s["x"], v, e, label, style, conv=c)
             ax.legend(fontsize=8)
         else:
             note_missing(ax, missing)
@@ -283,8 +394,7 @@ def fig_correlation(figs, res, compare):
             continue
         xi = r.arr("correlation", "xi")[0]
         c, e = r.arr("correlation", "cvx_norm")
-        ax.errorbar(xi, c, yerr=np.where(np.isfinite(e), e, 0), fmt=marker, ms=4, capsize=2, lw=0.8,
-                    label=f"W = {r.width():g}")
+        points(ax, xi, c, e, r.conv("correlation", "cvx_norm"), marker, f"W = {r.width():g}", capsize=2, lw=0.8)
         drawn += 1
     if drawn:
         ax.axhline(0, color="gray", lw=0.5)
@@ -314,6 +424,7 @@ def fig_power_law(figs, res, fit, kind):
         ylabel, alpha_key, sym = f"density of free paths [1/{U_LEN}]", "path_alpha", "l"
         what = "free paths (arc length)"
     missing = need(res, "free-times", [f"{kind}_edges", f"{kind}_density"])
+    STATS.reset()
     fig, (ax, ax_s) = plt.subplots(1, 2, figsize=(9.0, 3.6), dpi=110)
     if not missing:
         x = res.arr("free-times", f"{kind}_edges")[0]
@@ -321,8 +432,8 @@ def fig_power_law(figs, res, fit, kind):
         de = de if de is not None else np.full_like(d, np.nan)
         centres = np.sqrt(x[:-1] * x[1:])
         ok = (centres > 0) & np.isfinite(d) & (d > 0)
-        ax.errorbar(centres[ok], d[ok], yerr=np.where(np.isfinite(de[ok]), de[ok], 0), fmt="o", ms=3, lw=0.8,
-                    label="measured (±1 s.e.)")
+        dc = res.conv("free-times", f"{kind}_density")
+        points(ax, centres[ok], d[ok], de[ok], None if dc is None else dc[ok], "o", "measured (±1 s.e.)", ms=3, lw=0.8)
         have_s = res.has("free-times", f"{kind}_survival")
         if have_s:
             sv, se = res.arr("free-times", f"{kind}_survival")
@@ -343,8 +454,12 @@ def fig_power_law(figs, res, fit, kind):
             else:
                 d0 = float(np.exp(np.interp(np.log(xmin), np.log(centres[ok]), np.log(d[ok]))))
                 amp = lambda al: d0
+            a_conv = fit.get(alpha_key + "_converged", False)
+            if not a_conv:
+                STATS.fits.append(f"fitted {alpha_key}: error not converged ({fit.get(alpha_key + '_why', 'unknown')})")
             ax.plot(xs, amp(a) * (xs / xmin) ** (-a), "r-", zorder=3,
-                    label=rf"fit $\propto {sym}^{{-\alpha}}$, $\alpha$ = {a:.2f} (${sym} \geq$ {xmin:.3g})")
+                    label=rf"fit $\propto {sym}^{{-\alpha}}$, $\alpha$ = {a:.2f} (${sym} \geq$ {xmin:.3g})"
+                    + ("" if a_conv else ", error not converged"))
             ax.plot(xs, amp(2.75) * (xs / xmin) ** (-2.75), "k--", lw=0.8, zorder=3, label=r"paper $\alpha$ = 2.75")
             if have_s and s0 is not None:
                 ax_s.plot(xs, s0 * (xs / xmin) ** (-(a - 1.0)), "r-", zorder=3,
@@ -356,8 +471,9 @@ def fig_power_law(figs, res, fit, kind):
         else:
             missing.append(f"free-times: no positive {kind} density yet (run longer)")
         if have_s and np.any(oks):
-            ax_s.errorbar(x[oks], sv[oks], yerr=np.where(np.isfinite(se[oks]), se[oks], 0), fmt="o", ms=2.5,
-                          lw=0.8, color="gray", label="measured")
+            sc = res.conv("free-times", f"{kind}_survival")
+            points(ax_s, x[oks], sv[oks], se[oks], None if sc is None else sc[oks], "o", "measured", ms=2.5, lw=0.8,
+                   color="gray")
             ax_s.set_xscale("log")
             ax_s.set_yscale("log")
             ax_s.legend(fontsize=7)
@@ -400,9 +516,10 @@ def fig_diffusion(figs, res):
                                 ("sqrt_reference", "-.", r"$\propto t^{1/2}$")):
             if res.has("diffusion", n):
                 v, e = res.arr("diffusion", n)
+                c = res.conv("diffusion", n)
                 good = ok & (v > 0)
                 if good.any():
-                    band(ax, t[good], v[good], e[good], label, style)
+                    band(ax, t[good], v[good], e[good], label, style, conv=None if c is None else c[good])
         if ax.lines:
             ax.set_xscale("log")
             ax.set_yscale("log")
@@ -427,7 +544,7 @@ def fig_stress(figs, res, height):
     fig, ax = figs.new()
     if s is not None:
         v, e = s["slice_sigma"]
-        band(ax, s["x"], v[:, 2], e[:, 2], r"$\sigma_{yy}$")
+        band(ax, s["x"], v[:, 2], e[:, 2], r"$\sigma_{yy}$", conv=at(s["conv"]["slice_sigma"], slice(None), 2))
         ax.legend(fontsize=8)
     else:
         note_missing(ax, missing)
@@ -445,11 +562,13 @@ def fig_stress(figs, res, height):
     handles = []
     if s is not None:
         v, e = s["slice_sigma"]
-        handles.append(band(ax, s["x"], v[:, 1], e[:, 1], r"$\sigma_{yx}$ (left)"))
+        handles.append(band(ax, s["x"], v[:, 1], e[:, 1], r"$\sigma_{yx}$ (left)",
+                            conv=at(s["conv"]["slice_sigma"], slice(None), 1)))
     if q is not None:
         ax2 = ax.twinx()
         v, e = q["slice_q_q"]
-        handles.append(band(ax2, q["x"], v[:, 1], e[:, 1], r"$\langle q_x q_y\rangle$ (right)", "--", color="tab:red"))
+        handles.append(band(ax2, q["x"], v[:, 1], e[:, 1], r"$\langle q_x q_y\rangle$ (right)", "--", color="tab:red",
+                            conv=at(q["conv"]["slice_q_q"], slice(None), 1)))
         ax2.set_ylabel(r"$\langle q_x q_y\rangle$")
     if handles:
         ax.legend(handles=handles, fontsize=8, loc="upper center")
@@ -469,9 +588,11 @@ def fig_stress(figs, res, height):
         rg, rge = s["slice_rho_g"]
         a, ae = s["slice_dx_sigma_xy"]
         b, be = s["slice_dy_sigma_yy"]
-        band(ax, s["x"], -rg, rge, r"$-\rho g_y$")
-        band(ax, s["x"], a + b, np.hypot(ae, be), r"$\partial_x\sigma_{xy}+\partial_y\sigma_{yy}$", ":")
-        band(ax, s["x"], b, be, r"$\partial_y\sigma_{yy}$ alone", "-.")
+        cr, ca, cb = (s["conv"][n] for n in ("slice_rho_g", "slice_dx_sigma_xy", "slice_dy_sigma_yy"))
+        band(ax, s["x"], -rg, rge, r"$-\rho g_y$", conv=cr)
+        band(ax, s["x"], a + b, np.hypot(ae, be), r"$\partial_x\sigma_{xy}+\partial_y\sigma_{yy}$", ":",
+             conv=None if ca is None or cb is None else np.minimum(ca, cb))
+        band(ax, s["x"], b, be, r"$\partial_y\sigma_{yy}$ alone", "-.", conv=cb)
         ax.legend(fontsize=8)
     else:
         note_missing(ax, missing)
@@ -491,12 +612,17 @@ def fig_heat(figs, res, height, fit):
     fig, ax = figs.new()
     if s is not None:
         v, e = s["slice_heat_flux_collisional"]
-        band(ax, s["x"], v[:, 0], e[:, 0], r"$Q_x$")
+        band(ax, s["x"], v[:, 0], e[:, 0], r"$Q_x$", conv=at(s["conv"]["slice_heat_flux_collisional"], slice(None), 0))
         v, e = s["slice_fourier_paper"]
-        band(ax, s["x"], v[:, 0], e[:, 0], r"$-\rho f_c\,\partial_x T$ (paper's $-\rho f_c \frac{1}{2}\partial_x\langle v^2\rangle$)", ":")
+        band(ax, s["x"], v[:, 0], e[:, 0], r"$-\rho f_c\,\partial_x T$ (paper's $-\rho f_c \frac{1}{2}\partial_x\langle v^2\rangle$)", ":",
+             conv=at(s["conv"]["slice_fourier_paper"], slice(None), 0))
         k = fit.get("kappa_over_rho_fc")
         if k is not None:
-            ax.plot([], [], " ", label=rf"fitted $\kappa/\rho f_c$ = {k:.2f}")
+            k_conv = fit.get("kappa_over_rho_fc_converged", False)
+            if not k_conv:
+                STATS.fits.append("fitted κ/(ρ f_c): error not converged ("
+                                  + fit.get("kappa_over_rho_fc_why", "unknown") + ")")
+            ax.plot([], [], " ", label=rf"fitted $\kappa/\rho f_c$ = {k:.2f}" + ("" if k_conv else " (not converged)"))
         ax.axhline(0, color="gray", lw=0.5)
         ax.legend(fontsize=7)
     else:
@@ -533,14 +659,27 @@ def load_fit(path, res, height, fit_error):
             raise ReportError(f"{path}: cannot read the fit JSON ({exc})")
         if not isinstance(raw, dict):
             raise ReportError(f"{path}: the fit JSON is not an object")
+    level = finite_or_none(raw.get("level"))
+    level = level if level is not None and 0 < level < 1 else 0.9
+    z = statistics.NormalDist().inv_cdf(0.5 + level / 2)
+    fit["level"], fit["z"] = level, z
+    conv = raw.get("convergence") if isinstance(raw.get("convergence"), dict) else {}
     for key in ("alpha", "path_alpha", "kappa_over_rho_fc"):
         v, lo, hi, sg = scalar_fit(raw, key)
+        # granular fit's own verdict on the error (docs/cli.md "Converged flags"); a fit JSON
+        # without it (an older granular fit) leaves the error's convergence unknown.
+        if key + "_converged" in raw:
+            fit[key + "_converged"] = raw[key + "_converged"] is True
+            fit[key + "_why"] = str((conv.get(key) or {}).get("why", "")) if not fit[key + "_converged"] else ""
+        else:
+            fit[key + "_converged"] = False
+            fit[key + "_why"] = f"the fit JSON has no {key}_converged (written by an older granular fit)"
         if key == "kappa_over_rho_fc" and v is not None and (lo is None or hi is None):
             k, klo, khi, _ = scalar_fit(raw, "kappa")
             if k and klo is not None and khi is not None:
                 lo, hi = v * klo / k, v * khi / k
         if sg is None and lo is not None and hi is not None:
-            sg = (hi - lo) / (2 * INTERVAL_Z)
+            sg = (hi - lo) / (2 * z)
         if v is not None:
             fit[key], fit[key + "_low"], fit[key + "_high"], fit[key + "_sigma"] = v, lo, hi, sg
             fit[key + "_source"] = f"granular fit ({os.path.basename(path)})"
@@ -557,6 +696,9 @@ def load_fit(path, res, height, fit_error):
                 fit[key + "_low"] = fit[key] - INTERVAL_Z * fit[key + "_sigma"]
                 fit[key + "_high"] = fit[key] + INTERVAL_Z * fit[key + "_sigma"]
                 fit[key + "_source"] = f"report's fallback: binned ML above the KS-chosen x_min; {why}"
+                fit[key + "_converged"] = False
+                fit[key + "_why"] = ("the report's fallback fit: its error, (alpha - 1)/sqrt(n) at fixed x_min with "
+                                     "the flights taken as independent, is not a converged error")
     if "kappa_over_rho_fc" not in fit:
         r = fallback_kappa(res, height)
         if r is not None:
@@ -565,6 +707,9 @@ def load_fit(path, res, height, fit_error):
             fit["kappa_over_rho_fc_high"] = r[0] + INTERVAL_Z * r[1]
             fit["kappa_over_rho_fc_source"] = (f"report's fallback: least squares of Q_x on -rho f_c d_x T "
                                                f"across the slice y = {height:g} (bulk); {why}")
+            fit["kappa_over_rho_fc_converged"] = False
+            fit["kappa_over_rho_fc_why"] = ("the report's fallback fit: least squares without the errors of "
+                                            "rho f_c d_x T, not a converged error")
     if fit.get("alpha_source", "").startswith("report"):
         fit["source"] = "report's fallback fit"
     return fit
@@ -624,68 +769,144 @@ def fallback_kappa(res, height):
 
 # --- the table -------------------------------------------------------------------------
 
-def agrees(ref, value, error, low, high):
-    """The reference entry's rule (its `rule` field, docs/validation.md)."""
-    rule = ref.get("rule")
-    p = ref.get("value")
-    if value is None or rule is None or rule == "none":
-        return None
-    if rule == "sigma":
-        if error is None:
-            return None
-        comb = math.hypot(error, float(ref.get("error", 0.0)))
-        return abs(value - p) < float(ref.get("sigmas", 2.0)) * comb
-    if rule == "interval":
-        if low is None or high is None:
-            return None
-        return low <= p <= high
+def target(ref):
+    """The set of values the reference entry's rule accepts, as (low, high), for the rules that
+    compare a number with limits (abs, factor, greater); None for the others."""
+    rule, p = ref.get("rule"), ref.get("value")
     if rule == "abs":
-        return abs(value - p) <= float(ref["tolerance"])
+        t = float(ref["tolerance"])
+        return p - t, p + t
     if rule == "factor":
         f = float(ref["factor"])
-        if value <= 0 or p <= 0:
-            return False
-        return p / f <= value <= p * f
+        return (p / f, p * f) if p > 0 else (math.inf, -math.inf)  # nothing accepted
     if rule == "greater":
-        return value > float(ref["threshold"])
-    raise ReportError(f"reference entry rule = {rule!r}: not one of sigma, interval, abs, factor, greater, none")
+        return float(ref["threshold"]), math.inf
+    return None
+
+
+def agrees(ref, value, error, low, high, exact):
+    """The reference entry's rule (its `rule` field, docs/validation.md), decided with the row's
+    shown error and interval. Returns (agrees, why): agrees is True, False or None (undetermined:
+    no value, no rule, or the interval straddles the rule's limit); `why` says why when None.
+
+    exact: the value is a count of this run, without a statistical error; the rule is applied to it.
+    Otherwise the caller has already refused rows whose error is missing or not converged."""
+    rule = ref.get("rule")
+    p = ref.get("value")
+    if value is None:
+        return None, "not measured"
+    if rule is None or rule == "none":
+        return None, "no rule"
+    if rule == "sigma":
+        if error is None:
+            return None, "no error"
+        comb = math.hypot(error, float(ref.get("error", 0.0)))
+        return abs(value - p) < float(ref.get("sigmas", 2.0)) * comb, ""
+    if rule == "interval":
+        if low is None or high is None:
+            return None, "no interval"
+        return low <= p <= high, ""
+    t = target(ref)
+    if t is None:
+        raise ReportError(f"reference entry rule = {rule!r}: not one of sigma, interval, abs, factor, greater, none")
+    lo_ok, hi_ok = t
+    accepts = (lambda x: lo_ok < x) if rule == "greater" else (lambda x: lo_ok <= x <= hi_ok)
+    if exact:
+        return accepts(value), ""
+    if low is None or high is None:
+        return None, "no interval"
+    # The whole interval inside the accepted set: yes; none of it: no; else undetermined.
+    inside = accepts(low) and accepts(high)
+    outside = (high <= lo_ok) if rule == "greater" else (high < lo_ok or low > hi_ok)
+    if inside:
+        return True, ""
+    if outside:
+        return False, ""
+    return None, "the interval straddles the rule's limit: run longer"
+
+
+def conv_of(res, est, name, index):
+    """(converged, why) of `name`'s error at `index` (the estimators' `name_converged`)."""
+    c = res.conv(est, name)
+    if c is None:
+        return False, f"{est} has no {name}_converged: the error's convergence is unknown"
+    try:
+        ok = np.all(np.asarray(c[index]) == 1)
+    except IndexError:
+        return False, f"{est}.{name}_converged has another shape than {name}"
+    return bool(ok), "" if ok else f"{est}.{name}: block averaging did not converge (run longer)"
 
 
 def slice_bulk_mean(res, est, name, height, comp=None):
-    """Mean over the bulk cells (|x| < W/2 - 5) of a slice, with its error. The estimators compute
+    """Mean over the bulk cells (|x| < W/2 - 5) of a slice, with its error and whether that error
+    converged: (value, error, why_missing, converged, why_not_converged). The estimators compute
     `slice_bulk_<name>` themselves (the same columns), whose block-averaged error accounts for the
     correlation between neighbouring cells; files without it fall back to the mean of the cells'
-    errors (the fully correlated, conservative bound)."""
+    errors (the fully correlated, conservative bound), converged when every bulk cell's is."""
     bulk_name = name.replace("slice_", "slice_bulk_", 1)
     if comp is None and res.has(est, bulk_name):
         i, why = res.slice_index(est, height)
         if i is None:
-            return None, None, why
+            return None, None, why, False, why
         v, e = res.arr(est, bulk_name)
         if np.isfinite(v[i]):
-            return float(v[i]), finite_or_none(e[i]), None
+            ok, cwhy = conv_of(res, est, bulk_name, i)
+            return float(v[i]), finite_or_none(e[i]), None, ok, cwhy
     miss = []
     s = slice_arrays(res, est, [name], height, miss)
     if s is None:
-        return None, None, "; ".join(miss)
+        return None, None, "; ".join(miss), False, "; ".join(miss)
     v, e = s[name]
+    c = s["conv"][name]
     if comp is not None:
-        v, e = v[..., comp], e[..., comp]
+        v, e, c = v[..., comp], e[..., comp], at(c, ..., comp)
     bulk = (np.abs(s["x"]) < res.width() / 2 - WALL_MARGIN) & np.isfinite(v)
     if not bulk.any():
-        return None, None, f"{est}.{name}: no finite bulk value at y = {height:g}"
+        why = f"{est}.{name}: no finite bulk value at y = {height:g}"
+        return None, None, why, False, why
     err = finite_or_none(np.nanmean(e[bulk]))
-    return float(np.mean(v[bulk])), err, None
+    if c is None:
+        ok, cwhy = False, f"{est} has no {name}_converged: the error's convergence is unknown"
+    else:
+        bad = int(np.sum(c[bulk] != 1))
+        ok, cwhy = bad == 0, "" if bad == 0 else f"{est}.{name}: {bad} of {int(bulk.sum())} bulk cells not converged"
+    return float(np.mean(v[bulk])), err, None, ok, cwhy
 
 
 def build_table(res, ref, fit, summary, height):
+    """One row per reference entry. Statistical rows carry `converged` and decide `agrees` with the
+    error and interval they show (`error_kind` says which); a row whose error is missing, NaN or
+    not converged has agrees null ("undetermined"). Counts of the run (exact) have no error."""
     rows = []
+    z = fit.get("z", INTERVAL_Z)
+    level = fit.get("level", 0.9)
 
-    def add(key, value, error=None, low=None, high=None, note=None, unit=""):
+    def add(key, value, error=None, low=None, high=None, note=None, unit="", converged=False,
+            converged_note="", error_kind="", exact=False):
         r = ref.get(key)
         if r is None:
             raise ReportError(f"reference file: no entry [{key}]")
         value, error = finite_or_none(value), finite_or_none(error)
+        low, high = finite_or_none(low), finite_or_none(high)
+        if exact:
+            error, low, high, converged, converged_note = None, None, None, value is not None, ""
+            error_kind = "exact: a count of this run, no statistical error"
+        else:
+            if value is None:
+                converged, converged_note = False, converged_note or "not measured"
+            elif error is None:
+                converged, converged_note = False, "no finite error (NaN: one window, or too few samples)"
+            if value is not None and error is not None and (low is None or high is None):
+                low, high = value - z * error, value + z * error
+                error_kind = (error_kind or "±1 s.e.") + f"; interval value ∓ {z:.3f} s.e. ({100 * level:g}%)"
+        ag, why = agrees(r, value, error, low, high, exact)
+        if not exact and value is not None and not converged:
+            ag, why = None, "error not converged: " + (converged_note or "unknown")
+        verdict = {True: "yes", False: "no", None: "undetermined"}[ag]
+        if value is None:
+            verdict = "not measured"
+        elif ag is None and why == "no rule":
+            verdict = "no rule"
         rows.append({
             "name": key,
             "description": r.get("description", ""),
@@ -693,10 +914,15 @@ def build_table(res, ref, fit, summary, height):
             "paper_error": r.get("error"),
             "value": value,
             "error": error,
-            "low": finite_or_none(low),
-            "high": finite_or_none(high),
+            "low": low,
+            "high": high,
             "unit": unit,
-            "agrees": agrees(r, value, error, finite_or_none(low), finite_or_none(high)),
+            "converged": bool(converged),
+            "converged_note": "" if converged else converged_note,
+            "error_kind": error_kind,
+            "agrees": ag,
+            "verdict": verdict,
+            "agrees_note": why if ag is None else "",
             "rule": r.get("compare", ""),
             "where": r.get("where", ""),
             "note": note or "",
@@ -707,41 +933,64 @@ def build_table(res, ref, fit, summary, height):
             note = fit[key + "_source"]
             if key == "alpha" and "alpha_p_value" in fit:
                 note += f"; goodness-of-fit p = {fit['alpha_p_value']:.2f}"
-            add(key, fit[key], fit.get(key + "_sigma"), fit.get(key + "_low"), fit.get(key + "_high"), note)
+            lo, hi = fit.get(key + "_low"), fit.get(key + "_high")
+            if lo is not None and hi is not None:
+                # One convention: the interval shown decides; its half-width / z is the error the
+                # sigma rule uses (the asymptotic sigma at fixed x_min ignores the choice of x_min
+                # and the correlation of a grain's flights, so it is only noted).
+                err = (hi - lo) / (2 * z)
+                kind = (f"{100 * level:g}% interval of granular fit ({key}_low, {key}_high: bootstrap over grains "
+                        f"with x_min re-selected, or value ∓ z sigma without a bootstrap); error = its "
+                        f"half-width / {z:.3f}; decides the rule")
+                if fit.get(key + "_sigma") is not None:
+                    note += f"; asymptotic sigma at fixed x_min {fit[key + '_sigma']:.3g} (not used)"
+            else:
+                err, kind = fit.get(key + "_sigma"), "±1 s.e. of the fit"
+            add(key, fit[key], err, lo, hi, note, converged=fit.get(key + "_converged", False),
+                converged_note=fit.get(key + "_why", ""), error_kind=kind)
         else:
             add(key, None, note="not measured: run with --estimators ...,free-times (and granular fit)")
 
-    v, e, why = slice_bulk_mean(res, "profiles", "slice_packing_fraction", height)
+    block = "±1 s.e. from block averaging over windows ({})"
+    v, e, why, ok, cwhy = slice_bulk_mean(res, "profiles", "slice_packing_fraction", height)
     add("packing_fraction_over_close_packing", None if v is None else v / HEX_CLOSE_PACKING,
         None if e is None else e / HEX_CLOSE_PACKING,
-        note=why or f"bulk mean of the area fraction at y = {height:g} (|x| < W/2 - {WALL_MARGIN:g}) / 0.9069")
+        note=why or f"bulk mean of the area fraction at y = {height:g} (|x| < W/2 - {WALL_MARGIN:g}) / 0.9069",
+        converged=ok, converged_note=cwhy, error_kind=block.format("profiles slice_bulk_packing_fraction_err"))
 
-    v, e, why = slice_bulk_mean(res, "stress", "slice_dy_sigma_yy", height)
-    rg, _, _ = slice_bulk_mean(res, "stress", "slice_rho_g", height)
+    v, e, why, ok, cwhy = slice_bulk_mean(res, "stress", "slice_dy_sigma_yy", height)
+    rg, _, _, _, _ = slice_bulk_mean(res, "stress", "slice_rho_g", height)
     note = why or f"bulk mean at y = {height:g}"
     if v is not None and rg:
         note += f"; rho g_y = {rg:.4f} there, |g| = {math.hypot(float(res.scene.get('gravity_x', 0)), float(res.scene.get('gravity_y', -1))):g}"
-    add("dy_sigma_yy", v, e, note=note, unit="mass/(length time^2)")
+    add("dy_sigma_yy", v, e, note=note, unit="mass/(length time^2)", converged=ok, converged_note=cwhy,
+        error_kind=block.format("stress slice_bulk_dy_sigma_yy_err"))
 
-    f, fe, _ = slice_bulk_mean(res, "stress", "slice_shear_fraction", height)
-    a, ae, why = slice_bulk_mean(res, "stress", "slice_dx_sigma_xy", height)
+    f, fe, _, fok, fwhy = slice_bulk_mean(res, "stress", "slice_shear_fraction", height)
+    a, ae, why, aok, awhy = slice_bulk_mean(res, "stress", "slice_dx_sigma_xy", height)
     if f is not None:  # computed, with its error, by the stress estimator
-        add("shear_carries_weight", f, fe, note=f"d_x sigma_xy / (-rho g_y), bulk mean at y = {height:g}")
+        add("shear_carries_weight", f, fe, note=f"d_x sigma_xy / (-rho g_y), bulk mean at y = {height:g}",
+            converged=fok, converged_note=fwhy, error_kind=block.format("stress slice_bulk_shear_fraction_err"))
     elif a is not None and rg:
         frac = a / -rg
         add("shear_carries_weight", frac, None if ae is None else ae / abs(rg),
-            note=f"d_x sigma_xy / (-rho g_y), bulk mean at y = {height:g}")
+            note=f"d_x sigma_xy / (-rho g_y), bulk mean at y = {height:g}", converged=aok, converged_note=awhy,
+            error_kind=block.format("of d_x sigma_xy, rho g taken as exact"))
     else:
         add("shear_carries_weight", None, note=why or "no rho g")
 
     if "kappa_over_rho_fc" in fit:
-        add("kappa_over_rho_fc", fit["kappa_over_rho_fc"], fit.get("kappa_over_rho_fc_sigma"),
-            fit.get("kappa_over_rho_fc_low"), fit.get("kappa_over_rho_fc_high"), fit["kappa_over_rho_fc_source"])
+        k = "kappa_over_rho_fc"
+        add(k, fit[k], fit.get(k + "_sigma"), fit.get(k + "_low"), fit.get(k + "_high"), fit[k + "_source"],
+            converged=fit.get(k + "_converged", False), converged_note=fit.get(k + "_why", ""),
+            error_kind=(f"±1 s.e. of the fit (granular fit: ceres covariance of the errors-in-variables fit); "
+                        f"{100 * level:g}% interval value ∓ {z:.3f} s.e. ({k}_low, {k}_high); the interval decides"))
     else:
         add("kappa_over_rho_fc", None, note="not measured: run with --estimators ...,energy --set slices=100")
 
     if res.has("diffusion", "exit_abs_dx"):
         v, e = res.arr("diffusion", "exit_abs_dx")
+        ok, cwhy = conv_of(res, "diffusion", "exit_abs_dx", ())
         exits = finite_or_none(res.arr("diffusion", "exits")[0]) if res.has("diffusion", "exits") else None
         note = f"<|x(t) - x(0)|> at the tracers' exit from the column ({exits:g} exits)" if exits else \
             "<|x(t) - x(0)|> at the tracers' exit from the column"
@@ -749,26 +998,30 @@ def build_table(res, ref, fit, summary, height):
             # No tracer left the column in this run: the longest lag measured is a lower bound.
             t = res.arr("diffusion", "lag")[0]
             m, me = res.arr("diffusion", "mean_abs_dx")
-            ok = np.flatnonzero(np.isfinite(m))
-            if ok.size:
-                v, e = m[ok[-1]], me[ok[-1]]
+            ok_lags = np.flatnonzero(np.isfinite(m))
+            if ok_lags.size:
+                v, e = m[ok_lags[-1]], me[ok_lags[-1]]
+                ok, cwhy = conv_of(res, "diffusion", "mean_abs_dx", ok_lags[-1])
                 note = (f"no tracer exited the column in this run: <|x(t) - x(0)|> at the longest lag, t = "
-                        f"{t[ok[-1]]:.3g}, a lower bound")
-        add("lateral_motion_radii", v, e, note=note, unit="radius")
+                        f"{t[ok_lags[-1]]:.3g}, a lower bound")
+        add("lateral_motion_radii", v, e, note=note, unit="radius", converged=ok, converged_note=cwhy,
+            error_kind=block.format("diffusion exit_abs_dx_err"))
     else:
         add("lateral_motion_radii", None, note="not measured: run with --estimators ...,diffusion")
 
     tracked = finite_or_none(res.run.get("collisions"))
     discarded = finite_or_none(res.run.get("transient_collisions"))
     grains = res.grains()
-    add("collisions_discarded", discarded, note="from the results file's /run")
-    add("collisions_tracked", tracked, note="from the results file's /run")
-    add("collisions_per_grain", tracked / grains if tracked and grains else None, note="tracked / grains")
+    add("collisions_discarded", discarded, note="from the results file's /run", exact=True)
+    add("collisions_tracked", tracked, note="from the results file's /run", exact=True)
+    add("collisions_per_grain", tracked / grains if tracked and grains else None, note="tracked / grains", exact=True)
     escapes = finite_or_none((summary or {}).get("sieve_escapes"))
     if escapes is not None and grains:
-        add("passes_through_system", escapes / grains, note="sieve escapes of the measured part / grains (run summary)")
+        add("passes_through_system", escapes / grains, note="sieve escapes of the measured part / grains (run summary)",
+            exact=True)
     else:
-        add("passes_through_system", None, note="not measured: pass --summary RUN.json (granular run --summary)")
+        add("passes_through_system", None, note="not measured: pass --summary RUN.json (granular run --summary)",
+            exact=True)
     return rows
 
 
@@ -787,8 +1040,10 @@ def fmt(v):
     return str(v)
 
 
-def write_page(out, res, compare, table, figures, fit):
+def write_page(out, res, compare, table, figures, fit, quick=False):
     e = html.escape
+    quick_banner = ("\n<p class=und>Quick run: short statistics, for the layout only; the paper's numbers need "
+                    "tools/reproduce.sh without --quick.</p>") if quick else ""
     rows = []
     for r in table:
         ours = fmt(r["value"])
@@ -797,12 +1052,20 @@ def write_page(out, res, compare, table, figures, fit):
         if r["low"] is not None and r["high"] is not None:
             ours += f" [{fmt(r['low'])}, {fmt(r['high'])}]"
         paper = fmt(r["paper"]) + (f" ± {fmt(r['paper_error'])}" if r.get("paper_error") is not None else "")
-        ag = {True: "yes", False: "<b>no</b>", None: "—"}[r["agrees"]]
+        ag = {"yes": "yes", "no": "<b>no</b>", "undetermined": "<span class=und>undetermined</span>",
+              "not measured": "—", "no rule": "—"}[r["verdict"]]
+        if r["agrees_note"] and r["verdict"] == "undetermined":
+            ag += f"<br><small>{e(r['agrees_note'])}</small>"
+        conv = ("—" if r["value"] is None else "exact" if r["error_kind"].startswith("exact")
+                else "yes" if r["converged"] else f"<span class=und>no</span><br><small>{e(r['converged_note'])}</small>")
         rows.append(f"<tr><td>{e(r['name'])}</td><td>{e(r['description'])}</td><td>{e(paper)}</td>"
-                    f"<td>{e(ours)}</td><td>{ag}</td><td>{e(r['rule'])}<br><small>{e(r['note'])}</small></td></tr>")
+                    f"<td>{e(ours)}<br><small>{e(r['error_kind'])}</small></td><td>{conv}</td><td>{ag}</td>"
+                    f"<td>{e(r['rule'])}<br><small>{e(r['note'])}</small></td></tr>")
     figs = []
     for f in figures:
         warn = "" if f["measured"] else ("<p class=miss>not measured: " + e("; ".join(f["missing"])) + "</p>")
+        if f.get("notes"):
+            warn += "<p class=und>" + e("; ".join(f["notes"])) + "</p>"
         figs.append(f"<figure><img src=\"{e(f['file'])}\" alt=\"{e(f['title'])}\"><figcaption><b>{e(f['title'])}.</b> "
                     f"{e(f['caption'])}{warn}</figcaption></figure>")
     run = ", ".join(f"{k} = {v}" for k, v in sorted(res.run.items()))
@@ -810,15 +1073,20 @@ def write_page(out, res, compare, table, figures, fit):
 <html><head><meta charset="utf-8"><title>granular report: {e(res.scene.get('name', ''))}</title>
 <style>body{{font-family:sans-serif;max-width:1100px;margin:auto}} table{{border-collapse:collapse}}
 td,th{{border:1px solid #ccc;padding:3px 6px;vertical-align:top;font-size:90%}} figure{{display:inline-block;
-width:48%;vertical-align:top;margin:4px}} img{{max-width:100%}} .miss{{color:firebrick}}</style></head><body>
+width:48%;vertical-align:top;margin:4px}} img{{max-width:100%}} .miss{{color:firebrick}}
+.und{{color:darkorange;font-weight:bold}}</style></head><body>
 <h1>Denniston &amp; Li (1999), reproduced</h1>
 <p>Results: <code>{e(res.path)}</code> (scene “{e(str(res.scene.get('name', '')))}”, W = {res.width():g}){
     '' if compare is None else f"; W = {compare.width():g} for Fig. 2a: <code>{e(compare.path)}</code>"}.<br>
 <small>Run: {e(run)}</small></p>
 <p>Units: length in mean grain radii, mass in grain masses, time in √(radius/|g|) at |g| = 1 (the scene's units).
-Error bars and bands are ±1 standard error from block averaging over time windows; intervals are 90%.</p>
+Error bars and bands are ±1 standard error from block averaging over time windows; intervals are 90%.
+Each row says which error and interval it shows (under “ours”): that interval decides “agrees”. A row whose
+error is missing, NaN or not converged is “undetermined”, never yes or no; so is one whose interval straddles the
+rule's limit. Points without an error bar are drawn hollow, and a figure says on itself when its errors did not
+converge or it comes from a quick run.</p>{quick_banner}
 <h2>Numbers</h2>
-<table><tr><th>quantity</th><th>what</th><th>paper</th><th>ours</th><th>agrees</th><th>rule / notes</th></tr>
+<table><tr><th>quantity</th><th>what</th><th>paper</th><th>ours</th><th>converged</th><th>agrees</th><th>rule / notes</th></tr>
 {''.join(rows)}</table>
 <p>Also in <a href="table.json">table.json</a>. Fits: {e(fit.get('source', ''))}.</p>
 <h2>Figures</h2>
@@ -841,6 +1109,7 @@ def main(argv=None):
     ap.add_argument("--reference", default=os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..",
                                                         "data", "reference", "denniston-li-1999.toml"))
     ap.add_argument("--height", type=float, default=None, help="profile height (default: the reference's)")
+    ap.add_argument("--quick", action="store_true", help="the results come from a quick run: say so on every figure")
     a = ap.parse_args(argv)
     try:
         try:
@@ -862,7 +1131,7 @@ def main(argv=None):
             raise ReportError(f"{a.checkpoint}: no such file")
         os.makedirs(a.out, exist_ok=True)
         fit = load_fit(a.fit, res, height, a.fit_error)
-        figs = Figures(a.out)
+        figs = Figures(a.out, quick=a.quick)
         fig_snapshot(figs, res, a.checkpoint)
         fig_profiles(figs, res, height)
         fig_correlation(figs, res, compare)
@@ -876,13 +1145,16 @@ def main(argv=None):
             json.dump(table, fh, indent=1, allow_nan=False)
         with open(os.path.join(a.out, "figures.json"), "w") as fh:
             json.dump(figs.items, fh, indent=1)
-        write_page(a.out, res, compare, table, figs.items, fit)
+        write_page(a.out, res, compare, table, figs.items, fit, a.quick)
     except ReportError as exc:
         print(f"granular report: {exc}", file=sys.stderr)
         return 1
     n_missing = sum(1 for f in figs.items if not f["measured"])
-    print(f"report: {len(figs.items)} figures ({n_missing} with missing data), {len(table)} table entries "
-          f"({sum(1 for r in table if r['agrees'])} agree) in {a.out}/index.html")
+    count = lambda v: sum(1 for r in table if r["verdict"] == v)
+    n_unconv = sum(1 for f in figs.items if f["measured"] and not f["converged"])
+    print(f"report: {len(figs.items)} figures ({n_missing} with missing data, {n_unconv} with errors not converged "
+          f"or missing), {len(table)} table entries ({count('yes')} agree, {count('no')} do not, "
+          f"{count('undetermined')} undetermined) in {a.out}/index.html")
     return 0
 
 
