@@ -5,8 +5,6 @@
 // plotting script tools/report/report.py, run with Debian's /usr/bin/python3
 // (python3-matplotlib, python3-h5py, python3-numpy). The figures, the table
 // and the page are the script's; docs/reproduce.md lists them.
-#include <fcntl.h>
-#include <sys/wait.h>
 #include <unistd.h>
 
 #include <cstdlib>
@@ -99,35 +97,6 @@ void check_hdf5(const std::string& path, const std::string& what) {
   }
 }
 
-// Runs argv[0] with the arguments; stdout and stderr go to `log` when given.
-// Returns the exit status (127: could not be started).
-int spawn(const std::vector<std::string>& args, const std::string& log) {
-  std::vector<char*> argv;
-  for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
-  argv.push_back(nullptr);
-  std::cout.flush();
-  std::cerr.flush();
-  const pid_t pid = fork();
-  if (pid < 0) throw std::runtime_error("cannot start " + args[0]);
-  if (pid == 0) {
-    if (!log.empty()) {
-      const int fd = open(log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-      if (fd >= 0) {
-        dup2(fd, 1);
-        dup2(fd, 2);
-        close(fd);
-      }
-    }
-    execv(argv[0], argv.data());
-    _exit(127);
-  }
-  int status = 0;
-  while (waitpid(pid, &status, 0) < 0) {
-    if (errno != EINTR) throw std::runtime_error("waiting for " + args[0] + " failed");
-  }
-  return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
-}
-
 std::string last_line(const std::string& path) {
   std::ifstream in(path);
   std::string line, last;
@@ -193,7 +162,7 @@ int report_command(const ReportOptions& o) {
     fs::remove(json, ec);
     std::vector<std::string> fit_args{self_executable().string(), "fit", o.results, "--json", json};
     if (o.quick) fit_args.emplace_back("--quick");
-    const int rc = spawn(fit_args, log);
+    const int rc = spawn_process(fit_args, log);
     if (rc == 0 && fs::exists(json)) {
       fit = json;
     } else {
@@ -215,7 +184,7 @@ int report_command(const ReportOptions& o) {
   add("--fit-error", fit_error);
   if (o.height > 0) add("--height", format("%.17g", o.height));
   if (o.quick) args.emplace_back("--quick");
-  const int rc = spawn(args, "");
+  const int rc = spawn_process(args);
   if (rc == 127) throw std::runtime_error("cannot run " + python + " " + script);
   // The script printed its own one-line error ("granular report: FILE: what").
   if (rc != 0) return kExitFailure;

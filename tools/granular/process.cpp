@@ -8,6 +8,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
+#include <iostream>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -22,6 +23,8 @@ int spawn_process(const std::vector<std::string>& args, const std::string& log) 
   std::vector<char*> argv;
   for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
   argv.push_back(nullptr);
+  std::cout.flush();
+  std::cerr.flush();
   std::fflush(stdout);
   std::fflush(stderr);
   const pid_t pid = fork();
