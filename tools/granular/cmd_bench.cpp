@@ -111,11 +111,12 @@ std::vector<Case> all_cases() {
   }
   cases.push_back({"chute-w50", "chute-w50", true, chute_w50, 50.0});
   cases.push_back({"chute-w50-observer", "chute-w50", true, chute_w50, 50.0, true});
-  // The collapse model at its default tc: what the guard and its accounting cost
-  // per collision (its effect on the physics: granular tradeoff, docs/tradeoffs.md).
-  cases.push_back({"chute-w50-tc", "chute-w50", true, [] {
+  // The shipped chute uses the TC model (tc = 1e-4); without it the collision
+  // rate is about the same, the simulated time per CPU second is not (what the
+  // model changes in the physics: granular tradeoff, docs/tradeoffs.md).
+  cases.push_back({"chute-w50-no-model", "chute-w50", true, [] {
                      Scene s = chute_w50();
-                     s.collapse_model = CollapseModel::kTC;
+                     s.collapse_model = CollapseModel::kNone;
                      return s;
                    }, 50.0});
   // The gravity group repeats its baseline so that the group is self-contained;
