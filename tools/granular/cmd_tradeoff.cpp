@@ -216,11 +216,12 @@ std::unique_ptr<estimators::EstimatorSet> observers(const Setup& s, const Scene&
   std::string list = "profiles,stress";
   if (free_times) {
     list += ",free-times";
-    // A uniform sample of the flights that start in the bulk of the chute at
-    // the profiles' height (the paper's free times), as tools/reproduce.sh does.
-    set.push_back("free-times.region=" + estimators::format_number(-0.3 * scene.width) + "," +
-                  estimators::format_number(0.3 * scene.width) + "," + estimators::format_number(s.at - 20) + "," +
-                  estimators::format_number(s.at + 20));
+    // The flights that start in the centre of the dense column around the
+    // profiles' height: tools/reproduce.sh's region (-10, 10) x (60, 130) for
+    // the W = 50 chute at y = 100, scaled with W.
+    set.push_back("free-times.region=" + estimators::format_number(-0.2 * scene.width) + "," +
+                  estimators::format_number(0.2 * scene.width) + "," + estimators::format_number(s.at - 40) + "," +
+                  estimators::format_number(s.at + 30));
   }
   return make_estimator_set(scene, list, set);
 }
