@@ -25,7 +25,10 @@ if(GRANULAR_SANITIZE)
 endif()
 
 include(GNUInstallDirs)
-set(CMAKE_INSTALL_RPATH "${CMAKE_INSTALL_FULL_LIBDIR}")
+# Relative RPATHs: the installed command finds its libraries beside it at any
+# prefix (bin/../lib), and the libraries find each other ($ORIGIN).
+file(RELATIVE_PATH GRANULAR_BIN_TO_LIB "/${CMAKE_INSTALL_BINDIR}" "/${CMAKE_INSTALL_LIBDIR}")
+set(CMAKE_INSTALL_RPATH "$ORIGIN/${GRANULAR_BIN_TO_LIB};$ORIGIN")
 list(APPEND CMAKE_MODULE_PATH ${CMAKE_CURRENT_SOURCE_DIR}/cmake)
 
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)

@@ -17,4 +17,17 @@ cmake -S examples/custom_driver -B "$BUILD_DIR/custom_driver" -G Ninja \
   -DCMAKE_PREFIX_PATH="$STAGE" -DCMAKE_BUILD_TYPE=Release >/dev/null
 cmake --build "$BUILD_DIR/custom_driver" >/dev/null
 "$BUILD_DIR/custom_driver/custom_driver" "$STAGE/share/granular/scenes/chute-w50-mu0.9-p0.5.toml" 200000
+
+# The installed command at the staging prefix (relative RPATH, its scenes and
+# scripts found beside it): run with estimators, fit, report.
+G="$STAGE/bin/granular"
+W="$BUILD_DIR/stage-run"
+rm -rf "$W" && mkdir -p "$W"
+"$G" --version
+"$G" run "$STAGE/share/granular/scenes/chute-w50-mu0.9-p0.5.toml" --transient 3e5 --collisions 3e5 -q \
+  --estimators profiles,stress,energy,free-times --set slices=100 --out "$W/results.h5" >/dev/null
+"$G" fit "$W/results.h5" --quick --json "$W/fit.json" >/dev/null
+"$G" report "$W/results.h5" --fit "$W/fit.json" --quick --out "$W/report" >/dev/null
+test -s "$W/report/table.json"
+echo "== installed command: run, fit, report at $STAGE"
 echo "== all tests passed"

@@ -79,16 +79,18 @@ Scene periodic_gas(double eta, int n, bool gravity) {
   return s;
 }
 
-// The paper's W = 50 chute (mu = 0.9, p = 0.5): the shipped scene file if it
-// is there, else the Scene defaults, which describe the same chute.
+// The paper's W = 50 chute (mu = 0.9, p = 0.5): the shipped scene file
+// (installed beside the command, else the source tree's) if it is there, else
+// the Scene defaults, which describe the same chute.
 Scene chute_w50() {
-  const std::filesystem::path file =
-      std::filesystem::path(GRANULAR_DATA_DIR) / "scenes" / "chute-w50-mu0.9-p0.5.toml";
-  if (std::filesystem::exists(file)) return load_scene(file.string());
-  Scene s;
-  s.name = "chute W = 50 (built in)";
-  s.source = "<bench>";
-  return s;
+  try {
+    return load_scene(find_installed_file("scenes/chute-w50-mu0.9-p0.5.toml", GRANULAR_DATA_DIR));
+  } catch (const std::runtime_error&) {
+    Scene s;
+    s.name = "chute W = 50 (built in)";
+    s.source = "<bench>";
+    return s;
+  }
 }
 
 struct Case {
