@@ -1,16 +1,19 @@
 // free-times (docs/estimators.md, "free-times"): exactness against an
 // independent per-event recomputation, the physics of a dilute elastic gas
 // (mean free time identity, Enskog's mean free path), and the framework:
-// merging halves and replicas, files, options, cap, stride, censoring.
+// merging halves and replicas, files, options, censoring, and the raw-value
+// sample (the raw_cap flights with the smallest keys: uniform over the run).
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <bit>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <numbers>
 #include <set>
 #include <string>
+#include <tuple>
 #include <vector>
 
 #include "estimator_test_util.hpp"
@@ -176,6 +179,29 @@ std::vector<double> completed(const std::vector<NamedArray>& st, const char* nam
   return out;
 }
 
+// The completed raw entries and the independent flights, each sorted by
+// (tau, chord): the raw values are stored by window and sample key, not in
+// the order the flights ended.
+void sort_flights(std::vector<double>& tau, std::vector<double>& chord, std::vector<double>& arc) {
+  std::vector<std::size_t> idx(tau.size());
+  for (std::size_t k = 0; k < idx.size(); ++k) idx[k] = k;
+  std::sort(idx.begin(), idx.end(),
+            [&](std::size_t a, std::size_t b) { return std::tie(tau[a], chord[a]) < std::tie(tau[b], chord[b]); });
+  std::vector<double> t, c, r;
+  for (std::size_t k : idx) t.push_back(tau[k]), c.push_back(chord[k]), r.push_back(arc[k]);
+  tau.swap(t), chord.swap(c), arc.swap(r);
+}
+void sort_flights(std::vector<Ref>& f) {
+  std::sort(f.begin(), f.end(), [](const Ref& a, const Ref& b) { return std::tie(a.tau, a.chord) < std::tie(b.tau, b.chord); });
+}
+
+// The sample keys of a state, as the unsigned words they are compared as.
+std::vector<std::uint64_t> keys(const std::vector<NamedArray>& st) {
+  std::vector<std::uint64_t> k;
+  for (std::int64_t v : i64(st, "raw_key")) k.push_back(std::bit_cast<std::uint64_t>(v));
+  return k;
+}
+
 std::string tmp(const std::string& tag) {
   return (std::filesystem::temp_directory_path() / ("granular_free_times_" + tag + ".h5")).string();
 }
@@ -192,10 +218,12 @@ TEST(FreeTimes, ChuteEveryFlightEqualsTheIndependentRecomputation) {
   e.attach(est.get());
   e.run({.duration = 2.0});
   const std::vector<NamedArray> st = est->state();
-  const std::vector<double> tau = completed(st, "raw_time"), chord = completed(st, "raw_chord"),
-                            arc = completed(st, "raw_path");
+  std::vector<double> tau = completed(st, "raw_time"), chord = completed(st, "raw_chord"),
+                      arc = completed(st, "raw_path");
   ASSERT_EQ(tau.size(), ref.flights.size());
   ASSERT_GT(tau.size(), 5000u);
+  sort_flights(tau, chord, arc);
+  sort_flights(ref.flights);
   EXPECT_EQ(ivalue(*est, "flights"), std::int64_t(tau.size()));
   double worst_arc = 0.0, min_excess = 1e300;
   for (std::size_t k = 0; k < tau.size(); ++k) {
@@ -236,10 +264,12 @@ TEST(FreeTimes, PeriodicGasArcEqualsChordEqualsSpeedTimesTau) {
   e.attach(est.get());
   e.run({.collisions = 20000});
   const std::vector<NamedArray> st = est->state();
-  const std::vector<double> tau = completed(st, "raw_time"), chord = completed(st, "raw_chord"),
-                            arc = completed(st, "raw_path");
+  std::vector<double> tau = completed(st, "raw_time"), chord = completed(st, "raw_chord"),
+                      arc = completed(st, "raw_path");
   ASSERT_EQ(tau.size(), ref.flights.size());
   ASSERT_GT(tau.size(), 30000u);
+  sort_flights(tau, chord, arc);
+  sort_flights(ref.flights);
   double worst = 0.0, longest = 0.0;
   for (std::size_t k = 0; k < tau.size(); ++k) {
     ASSERT_EQ(tau[k], ref.flights[k].tau) << k;
@@ -329,61 +359,76 @@ TEST(FreeTimes, DiluteElasticGasMeanFreeTimeAndEnskogMeanFreePath) {
 // --- framework ---------------------------------------------------------------------
 
 // Two halves of one run (the second estimator attached where the first was
-// detached) merged equal one pass, flights open at the cut included.
+// detached) merged equal one pass, flights open at the cut included: with
+// every flight kept, and with a sample of 400 of the ~5600 (raw_cap = 400),
+// where the merge must pick the same 400 as the one pass.
 TEST(FreeTimes, MergedHalvesEqualOnePass) {
   const Scene s = small_chute();
-  const Options o{{"window", "0.25"}};
-  Engine e1(s);
-  e1.run({.collisions = 20000});
-  Engine e2(s);
-  e2.run({.collisions = 20000});
-  auto whole = make_estimator("free-times", s, o);
-  e1.attach(whole.get());
-  e1.run({.duration = 1.7});
-  auto a = make_estimator("free-times", s, o), b = make_estimator("free-times", s, o);
-  e2.attach(a.get());
-  e2.run({.duration = 0.6});
-  e2.detach_all();
-  e2.attach(b.get());
-  e2.run({.duration = 1.1});
-  const std::int64_t fa = ivalue(*a, "flights"), fb = ivalue(*b, "flights");
-  // Through files: the merge of what two runs wrote.
-  write_results(tmp("a"), {a.get()});
-  write_results(tmp("b"), {b.get()});
-  ResultsFile ra = read_results(tmp("a")), rb = read_results(tmp("b"));
-  a->merge(*b);
-  ra.estimators[0]->merge(*rb.estimators[0]);
-  const std::int64_t fw = ivalue(*whole, "flights");
-  EXPECT_LT(fa + fb, fw);  // the flights across the cut: only the join sees them
-  for (Estimator* m : {a.get(), ra.estimators[0].get()}) {
-    EXPECT_EQ(ivalue(*m, "flights"), fw);
-    const std::vector<NamedArray> sm = m->state(), sw = whole->state();
-    for (const char* h : {"tau_hist", "path_hist", "chord_hist", "out_of_range", "completed", "censored_escapes"}) {
-      EXPECT_EQ(f64(sm, h), f64(sw, h)) << h;  // counts: bit-equal
+  for (const char* cap : {"1000000", "400"}) {
+    SCOPED_TRACE(std::string("raw_cap = ") + cap);
+    const Options o{{"window", "0.25"}, {"raw_cap", cap}};
+    Engine e1(s);
+    e1.run({.collisions = 20000});
+    Engine e2(s);
+    e2.run({.collisions = 20000});
+    auto whole = make_estimator("free-times", s, o);
+    e1.attach(whole.get());
+    e1.run({.duration = 1.7});
+    auto a = make_estimator("free-times", s, o), b = make_estimator("free-times", s, o);
+    e2.attach(a.get());
+    e2.run({.duration = 0.6});
+    e2.detach_all();
+    e2.attach(b.get());
+    e2.run({.duration = 1.1});
+    const std::int64_t fa = ivalue(*a, "flights"), fb = ivalue(*b, "flights");
+    // Through files: the merge of what two runs wrote.
+    write_results(tmp("a"), {a.get()});
+    write_results(tmp("b"), {b.get()});
+    ResultsFile ra = read_results(tmp("a")), rb = read_results(tmp("b"));
+    a->merge(*b);
+    ra.estimators[0]->merge(*rb.estimators[0]);
+    const std::int64_t fw = ivalue(*whole, "flights");
+    EXPECT_LT(fa + fb, fw);  // the flights across the cut: only the join sees them
+    const std::vector<NamedArray> sw = whole->state();
+    if (std::string(cap) == "400") {
+      ASSERT_EQ(f64(sw, "raw_time").size(), 400u);
+      EXPECT_GT(i64(sw, "raw_dropped")[0], 4000);
     }
-    for (const char* r : {"raw_censored", "raw_grain", "raw_window", "raw_open", "open_state", "open_life"}) {
-      EXPECT_EQ(i64(sm, r), i64(sw, r)) << r;
+    for (Estimator* m : {a.get(), ra.estimators[0].get()}) {
+      EXPECT_EQ(ivalue(*m, "flights"), fw);
+      const std::vector<NamedArray> sm = m->state();
+      for (const char* h : {"tau_hist", "path_hist", "chord_hist", "out_of_range", "completed", "censored_escapes"}) {
+        EXPECT_EQ(f64(sm, h), f64(sw, h)) << h;  // counts: bit-equal
+      }
+      for (const char* r : {"raw_key", "raw_censored", "raw_grain", "raw_window", "raw_open", "raw_seen", "raw_flights",
+                            "raw_dropped", "open_state", "open_life"}) {
+        EXPECT_EQ(i64(sm, r), i64(sw, r)) << r;
+      }
+      EXPECT_EQ(f64(sm, "raw_time"), f64(sw, "raw_time"));  // differences of the same times
+      const auto& pm = f64(sm, "raw_path");
+      const auto& pw = f64(sw, "raw_path");
+      ASSERT_EQ(pm.size(), pw.size());
+      for (std::size_t k = 0; k < pm.size(); ++k) EXPECT_NEAR(pm[k], pw[k], 1e-12 * pw[k]) << k;  // split arcs
+      EXPECT_NEAR(value(*m, "mean_free_path"), value(*whole, "mean_free_path"), 1e-13);
     }
-    EXPECT_EQ(f64(sm, "raw_time"), f64(sw, "raw_time"));  // differences of the same times
-    const auto& pm = f64(sm, "raw_path");
-    const auto& pw = f64(sw, "raw_path");
-    ASSERT_EQ(pm.size(), pw.size());
-    for (std::size_t k = 0; k < pm.size(); ++k) EXPECT_NEAR(pm[k], pw[k], 1e-12 * pw[k]) << k;  // split arcs
-    EXPECT_NEAR(value(*m, "mean_free_path"), value(*whole, "mean_free_path"), 1e-13);
   }
   std::filesystem::remove(tmp("a"));
   std::filesystem::remove(tmp("b"));
 }
 
-TEST(FreeTimes, ReplicasConcatenateWithDistinctGrainIds) {
-  const Options o{{"window", "0.25"}};
-  std::vector<std::unique_ptr<Estimator>> est;
+// Replicas: the union of the samples, life ids kept distinct; with a cap, the
+// merged sample is the raw_cap smallest keys of both replicas' flights
+// (selected here from uncapped runs of the same replicas).
+TEST(FreeTimes, ReplicasMergeAsTheSampleOfTheUnion) {
+  std::vector<std::unique_ptr<Estimator>> est, capped;
   for (std::uint64_t seed : {3u, 4u}) {
     const Scene s = small_chute(seed);
     Engine e(s);
     e.run({.collisions = 20000});
-    est.push_back(make_estimator("free-times", s, o));
+    est.push_back(make_estimator("free-times", s, {{"window", "0.25"}}));
+    capped.push_back(make_estimator("free-times", s, {{"window", "0.25"}, {"raw_cap", "300"}}));
     e.attach(est.back().get());
+    e.attach(capped.back().get());
     e.run({.duration = 0.5});
     e.detach_all();
   }
@@ -392,15 +437,26 @@ TEST(FreeTimes, ReplicasConcatenateWithDistinctGrainIds) {
   est[0]->merge(*est[1]);
   const std::vector<NamedArray> m = est[0]->state();
   EXPECT_EQ(ivalue(*est[0], "flights"), f0 + f1);
-  // Raw: the first's committed entries, the second's (its open flights now
-  // censored at its end), then the first's open flights.
   EXPECT_EQ(f64(m, "raw_time").size(), f64(s0, "raw_time").size() + f64(s1, "raw_time").size());
+  EXPECT_EQ(i64(m, "raw_flights")[0], i64(s0, "raw_flights")[0] + i64(s1, "raw_flights")[0]);
   const auto& g0 = i64(s0, "raw_grain");
   const auto& g1 = i64(s1, "raw_grain");
   const auto& gm = i64(m, "raw_grain");
   std::set<std::int64_t> ids0(g0.begin(), g0.end()), ids1, idsm(gm.begin(), gm.end());
   for (std::int64_t g : g1) ids1.insert(g);
   EXPECT_EQ(idsm.size(), ids0.size() + ids1.size());  // no id shared between the replicas
+  // Capped: the 300 smallest keys of the union (the second replica's open
+  // flights censored at its end, the first's still open).
+  std::vector<std::uint64_t> all = keys(s0), k1 = keys(s1);
+  all.insert(all.end(), k1.begin(), k1.end());
+  std::sort(all.begin(), all.end());
+  all.resize(300);
+  capped[0]->merge(*capped[1]);
+  const std::vector<NamedArray> mc = capped[0]->state();
+  std::vector<std::uint64_t> got = keys(mc);
+  std::sort(got.begin(), got.end());
+  EXPECT_EQ(got, all);
+  EXPECT_EQ(i64(mc, "raw_dropped")[0], i64(m, "raw_flights")[0] - 300);
 }
 
 TEST(FreeTimes, ResetForgetsRawValues) {
@@ -420,34 +476,45 @@ TEST(FreeTimes, ResetForgetsRawValues) {
   EXPECT_GT(ivalue(*est, "flights"), 0);
 }
 
-TEST(FreeTimes, CapStrideAndAttribution) {
+TEST(FreeTimes, CapKeepsTheSmallestKeysAndAttribution) {
   const Scene s = small_chute();
   Engine e(s);
   e.run({.collisions = 20000});
   const Options base{{"window", "0.25"}};
-  Options capped = base, strided = base, centre = base, centre_end = base;
+  Options capped = base, none = base, centre = base, centre_end = base;
   capped["raw_cap"] = "100";
-  strided["raw_stride"] = "3";
+  none["raw_cap"] = "0";
   centre["region"] = "-5,5,10,40";  // the paper: near the centre of the column
   centre_end["region"] = "-5,5,10,40";
   centre_end["attribute"] = "end";
   auto all = make_estimator("free-times", s, base), cap = make_estimator("free-times", s, capped),
-       str = make_estimator("free-times", s, strided), ctr = make_estimator("free-times", s, centre),
+       nil = make_estimator("free-times", s, none), ctr = make_estimator("free-times", s, centre),
        ctr_end = make_estimator("free-times", s, centre_end);
   EstimatorSet set;  // shared kinematics: each estimator sees the same events
-  for (auto* p : {&all, &cap, &str, &ctr, &ctr_end}) set.add(std::move(*p));
+  for (auto* p : {&all, &cap, &nil, &ctr, &ctr_end}) set.add(std::move(*p));
   e.attach(&set);
   e.run({.duration = 0.5});
-  const std::vector<NamedArray> sa = set[0].state(), sc = set[1].state(), ss = set[2].state();
+  const std::vector<NamedArray> sa = set[0].state(), sc = set[1].state(), sn = set[2].state();
   const auto& ta = f64(sa, "raw_time");
-  // Cap: the first 100 flight ends; the rest counted.
+  // Cap: the 100 entries of the full list with the smallest keys (unsigned),
+  // the same values; the rest counted.
   ASSERT_EQ(f64(sc, "raw_time").size(), 100u);
-  EXPECT_TRUE(std::equal(ta.begin(), ta.begin() + 100, f64(sc, "raw_time").begin()));
+  const std::vector<std::uint64_t> ka = keys(sa), kc = keys(sc);
+  std::vector<std::size_t> idx(ka.size());
+  for (std::size_t k = 0; k < idx.size(); ++k) idx[k] = k;
+  std::sort(idx.begin(), idx.end(), [&](std::size_t x, std::size_t y) { return ka[x] < ka[y]; });
+  std::set<std::uint64_t> smallest;
+  std::multiset<double> tau_smallest;
+  for (std::size_t k = 0; k < 100; ++k) smallest.insert(ka[idx[k]]), tau_smallest.insert(ta[idx[k]]);
+  EXPECT_EQ(std::set<std::uint64_t>(kc.begin(), kc.end()), smallest);
+  const auto& tc = f64(sc, "raw_time");
+  EXPECT_EQ(std::multiset<double>(tc.begin(), tc.end()), tau_smallest);
   EXPECT_EQ(i64(sc, "raw_dropped")[0], std::int64_t(ta.size()) - 100);
-  // Stride: every third flight end (open flights included), in order.
-  const auto& ts = f64(ss, "raw_time");
-  ASSERT_EQ(ts.size(), (ta.size() + 2) / 3);
-  for (std::size_t k = 0; k < ts.size(); ++k) ASSERT_EQ(ts[k], ta[3 * k]) << k;
+  EXPECT_EQ(i64(sc, "raw_flights")[0], std::int64_t(ta.size()));
+  EXPECT_EQ(std::set<std::uint64_t>(ka.begin(), ka.end()).size(), ka.size());  // keys distinct
+  // raw_cap = 0: nothing kept, everything counted.
+  EXPECT_EQ(f64(sn, "raw_time").size(), 0u);
+  EXPECT_EQ(i64(sn, "raw_dropped")[0], std::int64_t(ta.size()));
   // Histograms do not depend on the raw options.
   EXPECT_EQ(f64(sa, "tau_hist"), f64(sc, "tau_hist"));
   // Region: fewer flights, and start / end attribution differ.
@@ -457,6 +524,53 @@ TEST(FreeTimes, CapStrideAndAttribution) {
   EXPECT_NE(fc, fe);
   EXPECT_NEAR(double(fc), double(fe), 0.1 * fc);  // a steady column: as many flights start as end there
   std::printf("flights: all %lld, centre by start %lld, by end %lld\n", (long long)fa, (long long)fc, (long long)fe);
+}
+
+// The sample is spread over the whole run: the kept flights fall in the
+// run's windows in proportion to all flights there. 1500 of the ~1.5e4
+// flights of 4 time units, 8 groups of 2 windows. For a uniform sample the
+// count in group g is hypergeometric, mean k N_g / N, variance
+// k p_g (1 - p_g) (N - k) / (N - 1); tolerances: every group within 4 sigma,
+// and chi^2 = sum (n_g - m_g)^2 / m_g below 24.3 (7 degrees of freedom,
+// p = 0.001). (The first-flights rule this replaces kept every entry in the
+// first group.)
+TEST(FreeTimes, SampleIsUniformOverTheRun) {
+  const Scene s = small_chute(11);
+  Engine e(s);
+  e.run({.collisions = 20000});
+  EstimatorSet set;
+  set.add(make_estimator("free-times", s, {{"window", "0.25"}}));
+  set.add(make_estimator("free-times", s, {{"window", "0.25"}, {"raw_cap", "1500"}}));
+  e.attach(&set);
+  const std::int64_t w0 = window_of(e.time(), 0.0, 0.25);
+  e.run({.duration = 4.0});
+  const std::vector<NamedArray> sa = set[0].state(), ss = set[1].state();
+  const auto& wa = i64(sa, "raw_window");
+  const auto& ws = i64(ss, "raw_window");
+  const double N = double(wa.size()), k = double(ws.size());
+  ASSERT_EQ(k, 1500.0);
+  ASSERT_GT(N, 15000.0);
+  const auto group = [&](std::int64_t w) { return std::clamp<std::int64_t>((w - w0) / 2, 0, 7); };
+  std::vector<double> all(8), kept(8);
+  for (std::int64_t w : wa) all[std::size_t(group(w))] += 1.0;
+  for (std::int64_t w : ws) kept[std::size_t(group(w))] += 1.0;
+  double chi2 = 0.0;
+  for (std::size_t g = 0; g < 8; ++g) {
+    const double p = all[g] / N, mean = k * p, sd = std::sqrt(k * p * (1.0 - p) * (N - k) / (N - 1.0));
+    std::printf("group %zu: %.0f of %.0f flights kept (expected %.1f +- %.1f)\n", g, kept[g], all[g], mean, sd);
+    EXPECT_GT(all[g], 1000.0) << g;
+    EXPECT_NEAR(kept[g], mean, 4.0 * sd) << g;
+    chi2 += (kept[g] - mean) * (kept[g] - mean) / mean;
+  }
+  std::printf("chi2 = %.2f (7 dof)\n", chi2);
+  EXPECT_LT(chi2, 24.3);
+  // Completed and censored alike: the censored fraction of the sample is
+  // the run's, within 4 sigma of the hypergeometric spread.
+  const auto& ca = i64(sa, "raw_censored");
+  const auto& cs = i64(ss, "raw_censored");
+  const double pc = double(std::count(ca.begin(), ca.end(), 1)) / N;
+  const double nc = double(std::count(cs.begin(), cs.end(), 1));
+  EXPECT_NEAR(nc, k * pc, 4.0 * std::sqrt(k * pc * (1.0 - pc) * (N - k) / (N - 1.0)) + 1.0);
 }
 
 TEST(FreeTimes, OptionsRoundTripAndErrors) {
@@ -476,12 +590,48 @@ TEST(FreeTimes, OptionsRoundTripAndErrors) {
   expect_message({{"tau_range", "1,0.5"}}, "free-times: tau_range = 1,0.5: must be two numbers lo,hi with 0 < lo < hi (time)");
   expect_message({{"path_range", "0,1"}}, "free-times: path_range = 0,1: must be two numbers");
   expect_message({{"raw_cap", "-1"}}, "free-times: raw_cap = -1: must be an integer in [0, 1e9]");
-  expect_message({{"raw_stride", "1.5"}}, "free-times: raw_stride = 1.5: must be an integer >= 1");
+  expect_message({{"raw_stride", "400"}},
+                 "free-times: raw_stride = 400: no longer an option: the raw values are a uniform sample of the whole "
+                 "run's flights");
   expect_message({{"attribute", "middle"}}, "free-times: attribute = middle: must be start or end");
   expect_message({{"bogus", "1"}}, "free-times: bogus = 1: unknown option");
   Options other = o;
-  other["raw_stride"] = "2";
+  other["raw_cap"] = "6";
   EXPECT_THROW(a->merge(*make_estimator("free-times", s, other)), MergeError);
+}
+
+// A stored state whose raw values do not match its own bookkeeping, or that
+// has no sample keys (written before the raw values were a sample), is
+// refused with a message naming the array.
+TEST(FreeTimes, InconsistentStoredSampleIsRefused) {
+  const Scene s = small_chute();
+  Engine e(s);
+  e.run({.collisions = 20000});
+  auto est = make_estimator("free-times", s, {{"window", "0.25"}, {"raw_cap", "200"}});
+  e.attach(est.get());
+  e.run({.duration = 0.5});
+  e.detach_all();
+  const std::vector<NamedArray> st = est->state();
+  auto fresh = make_estimator("free-times", s, {{"window", "0.25"}, {"raw_cap", "200"}});
+  EXPECT_NO_THROW(fresh->load_state(st));
+  EXPECT_EQ(fresh->state().size(), st.size());
+  const auto refused = [&](std::vector<NamedArray> bad, const std::string& text) {
+    auto f = make_estimator("free-times", s, {{"window", "0.25"}, {"raw_cap", "200"}});
+    try {
+      f->load_state(bad);
+      ADD_FAILURE() << "accepted: " << text;
+    } catch (const std::invalid_argument& ex) {
+      EXPECT_NE(std::string(ex.what()).find(text), std::string::npos) << ex.what();
+    }
+  };
+  std::vector<NamedArray> no_key;
+  for (const NamedArray& a : st)
+    if (a.name != "raw_key") no_key.push_back(a);
+  refused(no_key, "no raw_key array");
+  std::vector<NamedArray> bad_dropped = st;
+  for (NamedArray& a : bad_dropped)
+    if (a.name == "raw_dropped") a.i64[0] += 1;
+  refused(bad_dropped, "raw_dropped");
 }
 
 }  // namespace

@@ -26,7 +26,6 @@ GRANULAR=${GRANULAR:-}
 VARY_COLLISIONS=""
 VARY_TRANSIENT=""
 SEED=()
-FT_STRIDE=1
 
 die() { echo "reproduce.sh: $*" >&2; exit 2; }
 while [[ $# -gt 0 ]]; do
@@ -87,7 +86,7 @@ simulate() {
   local tag=$1 scene=$2 transient=$3 collisions=$4 window=$5
   run "run-$tag" "$GRANULAR" run "$scene" --transient "$transient" --collisions "$collisions" \
     --estimators "$ESTIMATORS" --set slices=100 --set window="$window" \
-    --set free-times.region=-10,10,60,130 --set free-times.raw_stride="$FT_STRIDE" \
+    --set free-times.region=-10,10,60,130 \
     --out "$OUT/$tag.h5" --checkpoint "$OUT/$tag-state.h5" --summary "$OUT/$tag-summary.json" "${SEED[@]}" --quiet
 }
 
@@ -117,11 +116,11 @@ T_START=$(date +%s)
 if [[ $MODE == full || $MODE == quick ]]; then
   if [[ $MODE == full ]]; then
     # free-times: flights starting near the centre of the dense column
-    # (x in [-10, 10], y in [60, 130]: ~15% of all flights); every 400th kept
-    # raw (about 7.5e5 of the ~3e8 in 1e9 collisions) for the ML fit.
-    T50=1e8; C50=1e9; W50WIN=5; T100=1e8; C100=1e9; W100WIN=5; FITQ=(); FT_STRIDE=400
+    # (x in [-10, 10], y in [60, 130]: ~15% of all flights); the raw values
+    # for the ML fit are a uniform sample of 1e6 of them (the default raw_cap).
+    T50=1e8; C50=1e9; W50WIN=5; T100=1e8; C100=1e9; W100WIN=5; FITQ=()
   else
-    T50=2e6; C50=3e6; W50WIN=0.5; T100=2e6; C100=1.5e6; W100WIN=0.5; FITQ=(--quick); FT_STRIDE=1
+    T50=2e6; C50=3e6; W50WIN=0.5; T100=2e6; C100=1.5e6; W100WIN=0.5; FITQ=(--quick)
   fi
   echo "== $MODE: W = 50 ($T50 + $C50) and W = 100 ($T100 + $C100), estimators $ESTIMATORS, into $OUT" >&2
   parallel "simulate w50 '$SCENES/chute-w50-mu0.9-p0.5.toml' $T50 $C50 $W50WIN" \

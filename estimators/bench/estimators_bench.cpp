@@ -6,7 +6,7 @@
 // estimator attached on its own (with the engine's samples scheduled at the
 // estimator's own sample_interval() when it uses samples), and all of them in
 // one EstimatorSet (what `granular run --estimators` does).
-// Options apply as on the command line: --set free-times.raw_stride=100. Reported: collisions
+// Options apply as on the command line: --set free-times.raw_cap=1000. Reported: collisions
 // per CPU second, the ratio to the baseline, and the added CPU time per event
 // and per collision.
 //

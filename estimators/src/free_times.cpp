@@ -19,18 +19,26 @@
 // default) or its end point (attribute = end) lies inside the region; its
 // window is the window of its end. Completed flights fill log-binned
 // histograms per window (Site::kWindow sums, so every result has block
-// error bars); censored flights never enter them. Raw values (up to raw_cap,
-// every raw_stride-th flight in order of flight ends) are kept as extra
-// state, the flights still open being reported as censored entries whenever
-// the state is read.
+// error bars); censored flights never enter them.
+//
+// Raw values (extra state) are a uniform random sample of at most raw_cap of
+// all the run's flights in the region: a bottom-k sample. Each flight gets a
+// 64-bit key, a hash of where it began (start time and position bits, the
+// same in any pass over the same trajectory); the raw_cap flights with the
+// smallest keys are kept. Which flights are kept does not depend on the order
+// they arrive in, so the sample of a union is the bottom raw_cap of the union
+// of the samples. The flights still open are offered to the sample (as
+// censored entries) whenever the state is read.
 //
 // Merging the two halves of one run (the second attached where the first
 // ended, same seed) joins the flights open at the cut with their ends in the
 // second half, so that the merge equals one pass; any other merge (replicas)
-// concatenates, the other's open flights becoming censored at its end.
+// takes the union, the other's open flights becoming censored at its end.
 #include <algorithm>
+#include <bit>
 #include <cmath>
 #include <limits>
+#include <tuple>
 #include <stdexcept>
 
 #include "granular/estimators/estimator.hpp"
@@ -101,8 +109,43 @@ Slot advanced(const Slot& s, Vec2 g, double t) {
 
 struct RawEntry {
   double tau = 0, path = 0, chord = 0;
-  std::int64_t censored = 0, life = 0, window = 0;
+  std::uint64_t key = 0;  // the sample key: hash of the flight's start (flight_key)
+  std::int64_t life = 0, window = 0;
+  std::int8_t censored = 0;
+  std::int8_t open = 0;   // a flight still open when the state was read
 };
+
+// splitmix64's finaliser: a bijection of 64-bit words whose output bits each
+// depend on every input bit.
+std::uint64_t mix64(std::uint64_t z) {
+  z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
+  z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
+  return z ^ (z >> 31);
+}
+
+// The sample key of a flight that began at a pair collision at time t0 and
+// the engine's position r0: a flight is identified by where it began (two
+// grains of one collision have different positions), which every pass over
+// the trajectory, and either half of a split run, sees with the same bits.
+std::uint64_t flight_key(double t0, Vec2 r0) {
+  std::uint64_t h = mix64(std::bit_cast<std::uint64_t>(t0) + 0x9e3779b97f4a7c15ULL);
+  h = mix64(h ^ std::bit_cast<std::uint64_t>(r0.x));
+  return mix64(h ^ std::bit_cast<std::uint64_t>(r0.y));
+}
+
+// The sample's order: by key (ties, which need equal 64-bit hashes, broken by
+// the values so that the order stays total).
+bool sample_before(const RawEntry& a, const RawEntry& b) {
+  return std::tie(a.key, a.window, a.tau, a.path, a.chord, a.censored, a.life) <
+         std::tie(b.key, b.window, b.tau, b.path, b.chord, b.censored, b.life);
+}
+
+// The stored order: committed entries by window, then open ones; then by key.
+bool stored_before(const RawEntry& a, const RawEntry& b) {
+  if (a.open != b.open) return a.open < b.open;
+  if (a.window != b.window) return a.window < b.window;
+  return sample_before(a, b);
+}
 
 // The end of a flight that began before attach / reset: joined with the other
 // half of a run by merge().
@@ -115,15 +158,13 @@ struct Orphan {
   Vec2 disp;
   Vec2 v_first{kNaN, kNaN};   // velocity before the first event when it was this pair collision
   std::int64_t escape = 0;
-  std::int64_t seq = 0;       // position in the sequence of flight ends
 };
 
 struct Extra {
   std::vector<Slot> slots;
-  std::vector<RawEntry> raw;        // committed entries
+  std::vector<RawEntry> raw;        // the sample of committed entries: a max-heap in sample_before order
   std::vector<Orphan> orphans;
-  std::int64_t seen = 0;            // flight ends in the raw sequence (committed)
-  std::int64_t dropped = 0;         // beyond the cap (committed)
+  std::int64_t seen = 0;            // committed flights offered to the sample (completed and escaped)
   std::int64_t lives = 0;           // life ids handed out
   std::int64_t attach_base = 0;     // life id of slot 0 at attach / reset
   double since = kNaN, until = kNaN;
@@ -138,7 +179,6 @@ struct Config {
   int bins_per_decade = 20;
   Range tau{1e-6, 1e3}, path{1e-6, 1e3};
   std::int64_t raw_cap = 1000000;
-  std::int64_t raw_stride = 1;
   bool attribute_end = false;
 };
 
@@ -220,7 +260,11 @@ Parsed parse(const Scene& scene, const Options& options) {
   c.tau = parse_range(o, "tau_range", c.tau, "time");
   c.path = parse_range(o, "path_range", c.path, "length");
   c.raw_cap = parse_count(o, "raw_cap", 1000000, 0, 1000000000, "must be an integer in [0, 1e9] (0: keep no raw values)");
-  c.raw_stride = parse_count(o, "raw_stride", 1, 1, 1000000000, "must be an integer >= 1");
+  if (auto it = o.find("raw_stride"); it != o.end()) {
+    refuse_option(kName, "raw_stride", it->second,
+                  "no longer an option: the raw values are a uniform sample of the whole run's flights, at most "
+                  "raw_cap of them (docs/estimators.md, free-times)");
+  }
   if (auto it = o.find("attribute"); it != o.end()) {
     if (it->second == "start") {
       c.attribute_end = false;
@@ -230,10 +274,8 @@ Parsed parse(const Scene& scene, const Options& options) {
       refuse_option(kName, "attribute", it->second, "must be start or end");
     }
   }
-  for (const char* k : {"bins_per_decade", "tau_range", "path_range", "raw_cap", "raw_stride", "attribute"}) o.erase(k);
-  refuse_unknown(kName, o,
-                 {"bins_per_decade", "tau_range",
-                  "path_range", "raw_cap", "raw_stride", "attribute"});
+  for (const char* k : {"bins_per_decade", "tau_range", "path_range", "raw_cap", "attribute"}) o.erase(k);
+  refuse_unknown(kName, o, {"bins_per_decade", "tau_range", "path_range", "raw_cap", "attribute"});
   const double bins = c.bins_per_decade * std::max(std::log10(c.tau.hi / c.tau.lo), std::log10(c.path.hi / c.path.lo));
   if (bins > 1e5) {
     refuse_option(kName, "bins_per_decade", std::to_string(c.bins_per_decade), "more than 1e5 bins over tau_range / path_range");
@@ -253,7 +295,6 @@ class FreeTimes final : public Estimator {
     o["tau_range"] = format_number(cfg_.tau.lo) + "," + format_number(cfg_.tau.hi);
     o["path_range"] = format_number(cfg_.path.lo) + "," + format_number(cfg_.path.hi);
     o["raw_cap"] = std::to_string(cfg_.raw_cap);
-    o["raw_stride"] = std::to_string(cfg_.raw_stride);
     o["attribute"] = cfg_.attribute_end ? "end" : "start";
     return o;
   }
@@ -289,13 +330,12 @@ class FreeTimes final : public Estimator {
       case PointKind::kEscape:
         if (s.state == kKnown) {
           const Slot a = advanced(s, g_, p.time);
-          censor(a, p.time, p.window, &out, x_.raw, x_.seen, x_.dropped);
+          censor(a, p.time, p.window, &out, x_.raw, x_.seen);
         } else if (s.state == kNone || s.state == kPre) {
           Orphan o;
           o.slot = p.id;
           o.t_end = p.time;
           o.escape = 1;
-          o.seq = x_.seen;
           if (s.state == kPre) {
             const Slot a = advanced(s, g_, p.time);
             o.first_t = a.t0;
@@ -318,10 +358,9 @@ class FreeTimes final : public Estimator {
 
   std::vector<NamedArray> extra_state() const override {
     const Extra x = current();
-    std::vector<RawEntry> raw = x.raw;
-    std::int64_t seen = x.seen, dropped = x.dropped;
-    const std::int64_t open = close_open(x, raw, seen, dropped);
-    return to_arrays(x, raw, dropped, open);
+    std::int64_t open_all = 0;
+    const std::vector<RawEntry> kept = sample_of(x, open_all);
+    return to_arrays(x, kept, open_all);
   }
 
   void load_extra_state(const std::vector<NamedArray>& a) override {
@@ -345,17 +384,35 @@ class FreeTimes final : public Estimator {
                                     " values, expected " + std::to_string(size));
       }
     };
-    // Raw values: committed entries, then raw_open entries closed at observed_until.
+    // Raw values: the sample's committed entries, then raw_open entries closed
+    // at observed_until. A file without raw_key holds the first raw_cap
+    // flights (older files), which cannot be merged as a sample.
+    if (find_array_or_null(a, "raw_key") == nullptr) {
+      throw std::invalid_argument(std::string(kName) +
+                                  ": state: no raw_key array (written before the raw values were a whole-run sample; "
+                                  "its raw values cannot be merged or continued)");
+    }
     const std::size_t nr = find_array(a, "raw_time").size();
     for (const char* n : {"raw_path", "raw_chord"}) expect(n, nr, false);
-    for (const char* n : {"raw_censored", "raw_grain", "raw_window"}) expect(n, nr, true);
+    for (const char* n : {"raw_censored", "raw_grain", "raw_window", "raw_key"}) expect(n, nr, true);
+    if (std::int64_t(nr) > cfg_.raw_cap) {
+      throw std::invalid_argument(std::string(kName) + ": state: " + std::to_string(nr) +
+                                  " raw entries, more than raw_cap = " + std::to_string(cfg_.raw_cap));
+    }
     const std::int64_t open = scalar_i("raw_open");
     if (open < 0 || std::size_t(open) > nr) throw std::invalid_argument(std::string(kName) + ": state: raw_open out of range");
     const std::size_t committed = nr - std::size_t(open);
     for (std::size_t k = 0; k < committed; ++k) {
-      x.raw.push_back({f("raw_time")[k], f("raw_path")[k], f("raw_chord")[k], i("raw_censored")[k], i("raw_grain")[k],
-                       i("raw_window")[k]});
+      const std::int64_t c = i("raw_censored")[k];
+      if (c != 0 && c != 1) throw std::invalid_argument(std::string(kName) + ": state: raw_censored must be 0 or 1");
+      RawEntry e;
+      e.tau = f("raw_time")[k], e.path = f("raw_path")[k], e.chord = f("raw_chord")[k];
+      e.key = std::bit_cast<std::uint64_t>(i("raw_key")[k]);
+      e.life = i("raw_grain")[k], e.window = i("raw_window")[k];
+      e.censored = std::int8_t(c);
+      x.raw.push_back(e);
     }
+    std::make_heap(x.raw.begin(), x.raw.end(), sample_before);
     x.seen = scalar_i("raw_seen");
     x.lives = scalar_i("life_count");
     x.attach_base = scalar_i("attach_life_base");
@@ -384,7 +441,7 @@ class FreeTimes final : public Estimator {
     const std::size_t no = find_array(a, "orphan_slot").size();
     for (const char* n : {"orphan_end_time", "orphan_first_time", "orphan_arc"}) expect(n, no, false);
     for (const char* n : {"orphan_end_position", "orphan_displacement", "orphan_first_velocity"}) expect(n, 2 * no, false);
-    for (const char* n : {"orphan_escape", "orphan_sequence"}) expect(n, no, true);
+    expect("orphan_escape", no, true);
     for (std::size_t k = 0; k < no; ++k) {
       Orphan o;
       o.slot = i("orphan_slot")[k];
@@ -396,19 +453,25 @@ class FreeTimes final : public Estimator {
       o.disp = {f("orphan_displacement")[2 * k], f("orphan_displacement")[2 * k + 1]};
       o.v_first = {f("orphan_first_velocity")[2 * k], f("orphan_first_velocity")[2 * k + 1]};
       o.escape = i("orphan_escape")[k];
-      o.seq = i("orphan_sequence")[k];
       x.orphans.push_back(o);
     }
-    // The dropped count stored includes the open flights' share.
-    std::vector<RawEntry> raw = x.raw;
-    std::int64_t seen = x.seen, dropped = 0;
-    const std::int64_t reopened = close_open(x, raw, seen, dropped);
-    if (reopened != open) {
+    // The open flights of the per-grain table, offered to the committed
+    // entries, must give back the stored sample: the same raw_open of them
+    // kept, the same count left out.
+    std::int64_t open_all = 0;
+    const std::vector<RawEntry> kept = sample_of(x, open_all);
+    std::int64_t reopened = 0;
+    for (const RawEntry& e : kept) reopened += e.open;
+    if (reopened != open || kept.size() != nr) {
       throw std::invalid_argument(std::string(kName) + ": state: raw_open = " + std::to_string(open) +
                                   " does not match the open flights of the per-grain table (" +
-                                  std::to_string(reopened) + ")");
+                                  std::to_string(reopened) + " of " + std::to_string(open_all) + " in the sample)");
     }
-    x.dropped = scalar_i("raw_dropped") - dropped;
+    if (scalar_i("raw_dropped") != x.seen + open_all - std::int64_t(nr)) {
+      throw std::invalid_argument(std::string(kName) + ": state: raw_dropped = " + std::to_string(scalar_i("raw_dropped")) +
+                                  " is not raw_seen + open flights - raw entries = " +
+                                  std::to_string(x.seen + open_all - std::int64_t(nr)));
+    }
     x_ = std::move(x);
     seen_since_ = observing_since();
     loaded_ = true;
@@ -564,15 +627,22 @@ class FreeTimes final : public Estimator {
     return norm(d);
   }
 
-  void record(const RawEntry& e, std::vector<RawEntry>& raw, std::int64_t& seen, std::int64_t& dropped) const {
-    const bool take = seen % cfg_.raw_stride == 0;
-    ++seen;
-    if (!take) return;
-    if (std::int64_t(raw.size()) < cfg_.raw_cap) {
-      raw.push_back(e);
-    } else {
-      ++dropped;
+  // Offers e to the bottom-raw_cap sample `heap` (a max-heap in
+  // sample_before order: its front is the entry the next smaller key evicts).
+  void offer(const RawEntry& e, std::vector<RawEntry>& heap) const {
+    if (std::int64_t(heap.size()) < cfg_.raw_cap) {
+      heap.push_back(e);
+      std::push_heap(heap.begin(), heap.end(), sample_before);
+    } else if (!heap.empty() && sample_before(e, heap.front())) {
+      std::pop_heap(heap.begin(), heap.end(), sample_before);
+      heap.back() = e;
+      std::push_heap(heap.begin(), heap.end(), sample_before);
     }
+  }
+
+  void record(const RawEntry& e, std::vector<RawEntry>& raw, std::int64_t& seen) const {
+    ++seen;
+    offer(e, raw);
   }
 
   void fill(Sums& out, std::int64_t window, double tau, double path, double chord) const {
@@ -598,32 +668,40 @@ class FreeTimes final : public Estimator {
 
   // A completed flight (start r0 at t0, end r at t).
   void complete(const Slot& a, double t, Vec2 r, std::int64_t window, Sums& out, std::vector<RawEntry>& raw,
-                std::int64_t& seen, std::int64_t& dropped) const {
+                std::int64_t& seen) const {
     if (!inside(cfg_.attribute_end ? r : a.r0)) return;
     const double tau = t - a.t0, chord = chord_of(r - a.r0, a.disp);
     fill(out, window, tau, a.arc, chord);
-    record({tau, a.arc, chord, 0, a.life, window}, raw, seen, dropped);
+    record(entry(a, tau, chord, window, 0), raw, seen);
   }
 
-  // A flight right-censored at t (a = the slot brought to t); `out`: an
-  // escape, counted in the sums (nullptr: an open flight closed at the end).
-  void censor(const Slot& a, double t, std::int64_t window, Sums* out, std::vector<RawEntry>& raw, std::int64_t& seen,
-              std::int64_t& dropped) const {
+  static RawEntry entry(const Slot& a, double tau, double chord, std::int64_t window, std::int8_t censored) {
+    RawEntry e;
+    e.tau = tau, e.path = a.arc, e.chord = chord;
+    e.key = flight_key(a.t0, a.r0);
+    e.life = a.life, e.window = window;
+    e.censored = censored;
+    return e;
+  }
+
+  // A flight right-censored at t by an escape (a = the slot brought to t),
+  // counted in the sums.
+  void censor(const Slot& a, double t, std::int64_t window, Sums* out, std::vector<RawEntry>& raw,
+              std::int64_t& seen) const {
     if (!inside(cfg_.attribute_end ? a.r0 + a.disp : a.r0)) return;
-    if (out != nullptr) out->window(window)[off_.censored] += 1.0;
-    record({t - a.t0, a.arc, norm(a.disp), 1, a.life, window}, raw, seen, dropped);
+    out->window(window)[off_.censored] += 1.0;
+    record(entry(a, t - a.t0, norm(a.disp), window, 1), raw, seen);
   }
 
   void pair_end(std::uint32_t id, double t, Vec2 r, Vec2 vb, Vec2 va, std::int64_t window, Sums& out) {
     Slot& s = slot(id);
     if (s.state == kKnown) {
-      complete(advanced(s, g_, t), t, r, window, out, x_.raw, x_.seen, x_.dropped);
+      complete(advanced(s, g_, t), t, r, window, out, x_.raw, x_.seen);
     } else if (s.state == kNone || s.state == kPre) {
       Orphan o;
       o.slot = id;
       o.t_end = t;
       o.r_end = r;
-      o.seq = x_.seen;
       if (s.state == kPre) {
         const Slot a = advanced(s, g_, t);
         o.first_t = a.t0;
@@ -665,28 +743,46 @@ class FreeTimes final : public Estimator {
     loaded_ = true;
   }
 
-  // Appends the open flights (kKnown slots), closed at x.until, as censored
-  // entries; returns how many were kept.
-  std::int64_t close_open(const Extra& x, std::vector<RawEntry>& raw, std::int64_t& seen, std::int64_t& dropped) const {
-    if (x.slots.empty() || std::isnan(x.until)) return 0;
-    const std::size_t before = raw.size();
+  // The open flights (kKnown slots) in the region, closed at x.until as
+  // censored entries (open = 1).
+  std::vector<RawEntry> open_flights(const Extra& x) const {
+    std::vector<RawEntry> out;
+    if (x.slots.empty() || std::isnan(x.until)) return out;
     const std::int64_t window = window_of(x.until, config().t0, config().window);
     for (const Slot& s : x.slots) {
       if (s.state != kKnown) continue;
-      censor(advanced(s, g_, x.until), x.until, window, nullptr, raw, seen, dropped);
+      const Slot a = advanced(s, g_, x.until);
+      if (!inside(cfg_.attribute_end ? a.r0 + a.disp : a.r0)) continue;
+      RawEntry e = entry(a, x.until - a.t0, norm(a.disp), window, 1);
+      e.open = 1;
+      out.push_back(e);
     }
-    return std::int64_t(raw.size() - before);
+    return out;
   }
 
-  std::vector<NamedArray> to_arrays(const Extra& x, const std::vector<RawEntry>& raw, std::int64_t dropped,
-                                    std::int64_t open) const {
+  // The sample as read: the committed sample with the open flights offered,
+  // in the stored order; open_all: the open flights in the region.
+  std::vector<RawEntry> sample_of(const Extra& x, std::int64_t& open_all) const {
+    std::vector<RawEntry> kept = x.raw;
+    const std::vector<RawEntry> open = open_flights(x);
+    open_all = std::int64_t(open.size());
+    for (const RawEntry& e : open) offer(e, kept);
+    std::sort(kept.begin(), kept.end(), stored_before);
+    return kept;
+  }
+
+  std::vector<NamedArray> to_arrays(const Extra& x, const std::vector<RawEntry>& raw, std::int64_t open_all) const {
     const std::size_t nr = raw.size(), ns = x.slots.size(), no = x.orphans.size();
     std::vector<double> rt(nr), rp(nr), rc(nr);
-    std::vector<std::int64_t> rcen(nr), rg(nr), rw(nr);
+    std::vector<std::int64_t> rcen(nr), rg(nr), rw(nr), rk(nr);
+    std::int64_t open = 0;
     for (std::size_t k = 0; k < nr; ++k) {
       rt[k] = raw[k].tau, rp[k] = raw[k].path, rc[k] = raw[k].chord;
       rcen[k] = raw[k].censored, rg[k] = raw[k].life, rw[k] = raw[k].window;
+      rk[k] = std::bit_cast<std::int64_t>(raw[k].key);
+      open += raw[k].open;
     }
+    const std::int64_t flights = x.seen + open_all, dropped = flights - std::int64_t(nr);
     std::vector<NamedArray> out;
     out.push_back(make_array("raw_time", {nr}, rt, "time", "free time of each kept flight (censored: time observed so far)"));
     out.push_back(make_array("raw_path", {nr}, rp, "length", "arc length of each kept flight"));
@@ -694,9 +790,15 @@ class FreeTimes final : public Estimator {
     out.push_back(make_int_array("raw_censored", {nr}, rcen, "", "1: right-censored (escape, or still open at observed_until)"));
     out.push_back(make_int_array("raw_grain", {nr}, rg, "", "life id of the grain (unique per grain life; for group resampling)"));
     out.push_back(make_int_array("raw_window", {nr}, rw, "", "window of the flight's end"));
-    out.push_back(make_int_array("raw_dropped", {}, {dropped}, "", "flights selected by raw_stride but beyond raw_cap"));
+    out.push_back(make_int_array("raw_key", {nr}, rk, "",
+                                 "sample key: 64-bit hash of the flight's start (bits as int64); the kept flights are "
+                                 "those with the smallest keys (unsigned)"));
+    out.push_back(make_int_array("raw_flights", {}, {flights}, "",
+                                 "flights offered to the sample: raw_seen + the open ones (the raw values are a uniform "
+                                 "sample of these)"));
+    out.push_back(make_int_array("raw_dropped", {}, {dropped}, "", "flights not in the sample: raw_flights - entries"));
     out.push_back(make_int_array("raw_open", {}, {open}, "", "the last raw_open entries: flights open at observed_until"));
-    out.push_back(make_int_array("raw_seen", {}, {x.seen}, "", "flight ends in the raw sequence before the open ones"));
+    out.push_back(make_int_array("raw_seen", {}, {x.seen}, "", "flights ended (completed or escaped) in the region"));
     out.push_back(make_int_array("life_count", {}, {x.lives}, "", "life ids handed out"));
     out.push_back(make_int_array("attach_life_base", {}, {x.attach_base}, "", "life id of slot 0 at attach / reset"));
     out.push_back(make_scalar("observed_from", x.since, "time", "attach or reset time (NaN: never attached)"));
@@ -726,11 +828,11 @@ class FreeTimes final : public Estimator {
     out.push_back(make_array("open_arc", {ns}, arc, "length", "arc length of the open flight up to observed_until"));
     out.push_back(make_array("open_displacement", {ns, 2}, disp, "length", "displacement of the open flight up to observed_until"));
     out.push_back(make_array("open_velocity", {ns, 2}, vel, "length/time", "velocity at observed_until"));
-    std::vector<std::int64_t> os(no), oe(no), oq(no);
+    std::vector<std::int64_t> os(no), oe(no);
     std::vector<double> ot(no), of(no), oa(no), orr(2 * no), od(2 * no), ov(2 * no);
     for (std::size_t k = 0; k < no; ++k) {
       const Orphan& o = x.orphans[k];
-      os[k] = o.slot, oe[k] = o.escape, oq[k] = o.seq;
+      os[k] = o.slot, oe[k] = o.escape;
       ot[k] = o.t_end, of[k] = o.first_t, oa[k] = o.arc;
       orr[2 * k] = o.r_end.x, orr[2 * k + 1] = o.r_end.y;
       od[2 * k] = o.disp.x, od[2 * k + 1] = o.disp.y;
@@ -745,7 +847,6 @@ class FreeTimes final : public Estimator {
     out.push_back(make_array("orphan_first_velocity", {no, 2}, ov, "length/time",
                              "velocity before the ending collision when it was the first event seen"));
     out.push_back(make_int_array("orphan_escape", {no}, oe, "", "1: ended by an escape"));
-    out.push_back(make_int_array("orphan_sequence", {no}, oq, "", "position in the sequence of flight ends"));
     return out;
   }
 
@@ -781,25 +882,21 @@ class FreeTimes final : public Estimator {
     j.lives = a.lives + b.lives - n;
     j.attach_base = a.attach_base;
     j.raw = a.raw;
-    j.seen = a.seen;
-    j.dropped = a.dropped + b.dropped;
+    j.seen = a.seen + b.seen;
     j.orphans = a.orphans;
-    std::int64_t joined = 0;  // b's sequence position -> j's: + a.seen + joined
-    const auto orphan = [&](const Orphan& o) {
+    // The sample is a set: the order in which its parts are offered does not matter.
+    for (const Orphan& o : b.orphans) {
       const Slot& s = a.slots[std::size_t(o.slot)];
       const std::int64_t window = window_of(o.t_end, config().t0, config().window);
-      j.seen = a.seen + joined + o.seq;  // b's flight ends before this one, and the joined ones
       if (s.state == kKnown) {
         Slot f = advanced(s, g_, o.first_t);
         f.arc += o.arc;
         f.disp += o.disp;
-        const std::int64_t before = j.seen;
         if (o.escape) {
-          censor(f, o.t_end, window, &sums, j.raw, j.seen, j.dropped);
+          censor(f, o.t_end, window, &sums, j.raw, j.seen);
         } else {
-          complete(f, o.t_end, o.r_end, window, sums, j.raw, j.seen, j.dropped);
+          complete(f, o.t_end, o.r_end, window, sums, j.raw, j.seen);
         }
-        joined += j.seen - before;
       } else if (s.state == kPre || s.state == kNone) {
         Orphan m = o;
         if (s.state == kPre) {
@@ -809,24 +906,13 @@ class FreeTimes final : public Estimator {
           m.disp = f.disp + o.disp;
           m.v_first = {kNaN, kNaN};
         }
-        m.seq = j.seen;
         j.orphans.push_back(m);
       }
-    };
-    std::size_t next = 0;
-    for (std::size_t k = 0; k < b.raw.size(); ++k) {
-      const std::int64_t seq = std::int64_t(k) * cfg_.raw_stride;
-      while (next < b.orphans.size() && b.orphans[next].seq <= seq) orphan(b.orphans[next++]);
-      RawEntry e = b.raw[k];
-      e.life = remap(e.life);
-      if (std::int64_t(j.raw.size()) < cfg_.raw_cap) {
-        j.raw.push_back(e);
-      } else {
-        ++j.dropped;
-      }
     }
-    while (next < b.orphans.size()) orphan(b.orphans[next++]);
-    j.seen = a.seen + joined + b.seen;
+    for (RawEntry e : b.raw) {
+      e.life = remap(e.life);
+      offer(e, j.raw);
+    }
     j.slots.resize(std::size_t(n));
     for (std::size_t k = 0; k < std::size_t(n); ++k) {
       const Slot& sa = a.slots[k];
@@ -850,21 +936,16 @@ class FreeTimes final : public Estimator {
     return j;
   }
 
-  // Independent runs: concatenated; b's open flights become censored at b's end.
+  // Independent runs: the union of the samples (b's open flights censored at
+  // b's end), life ids of b offset to stay distinct.
   Extra replica(Extra a, const Extra& b) const {
-    std::vector<RawEntry> braw = b.raw;
-    std::int64_t bseen = b.seen, bdropped = b.dropped;
-    close_open(b, braw, bseen, bdropped);
-    for (RawEntry e : braw) {
+    std::int64_t b_open = 0;
+    for (RawEntry e : sample_of(b, b_open)) {
       e.life += a.lives;
-      if (std::int64_t(a.raw.size()) < cfg_.raw_cap) {
-        a.raw.push_back(e);
-      } else {
-        ++a.dropped;
-      }
+      e.open = 0;
+      offer(e, a.raw);
     }
-    a.seen += bseen;
-    a.dropped += bdropped;
+    a.seen += b.seen + b_open;
     a.lives += b.lives;
     return a;
   }

@@ -590,9 +590,14 @@ int fit_command(const FitOptions& o) {
     tau.missing = path.missing = "not in " + file;
     missing.push_back("free-times: not in " + file);
   }
-  double dropped_flights = kNaN;
+  // The raw values: a uniform sample of every flight of the run (raw_key
+  // present: the estimator keeps the raw_cap smallest sample keys) or, in
+  // older files, the first raw_cap flights. A uniform sample needs no weights.
+  double dropped_flights = kNaN, kept_flights = kNaN;
   if (const ge::NamedArray* dr = find(ft_state, "raw_dropped"); dr != nullptr && dr->size() == 1)
     dropped_flights = values_of(*dr)[0];
+  if (const ge::NamedArray* rt = find(ft_state, "raw_time")) kept_flights = static_cast<double>(rt->size());
+  const bool raw_sampled = find(ft_state, "raw_key") != nullptr;
   std::vector<ge::NamedArray>().swap(ft_state);  // the raw arrays are copied into tau and path: free them
 
   auto options_for = [&](std::pair<double, double> range, std::uint64_t seed) {
@@ -754,8 +759,16 @@ int fit_command(const FitOptions& o) {
                 sm_source.c_str());
   }
   if (path_fit.done) print_tail(path_fit);
-  if (std::isfinite(dropped_flights) && dropped_flights > 0)
-    std::printf("free-times: %.0f flights not recorded (raw_dropped: the estimator's raw-value cap)\n", dropped_flights);
+  if (std::isfinite(dropped_flights) && dropped_flights > 0) {
+    if (raw_sampled)
+      std::printf("free-times: the raw values are a uniform sample of %.0f of the run's %.0f flights (raw_cap); the "
+                  "histograms hold them all\n",
+                  kept_flights, kept_flights + dropped_flights);
+    else
+      std::printf("free-times: %.0f flights not recorded (raw_dropped: this file keeps the first raw_cap flights, "
+                  "not a sample of the whole run)\n",
+                  dropped_flights);
+  }
   if (kappa_done) {
     const gf::ProportionalFit& k = cond.kappa;
     row("kappa (Q_x = -kappa dT/dx)", pm(k.slope.value, k.slope.sigma), interval(k.slope.low, k.slope.high),
@@ -831,7 +844,11 @@ int fit_command(const FitOptions& o) {
     json fits;
     fits["free_time"] = tail_json(tau_fit, tau.missing.empty() ? "" : "free time: " + tau.missing);
     fits["free_path"] = tail_json(path_fit, path.missing.empty() ? "" : "free path: " + path.missing);
-    if (std::isfinite(dropped_flights)) fits["free_time"]["flights_not_recorded"] = dropped_flights;
+    if (std::isfinite(dropped_flights)) {
+      fits["free_time"]["flights_not_recorded"] = dropped_flights;
+      fits["free_time"]["raw_sample"] = raw_sampled ? "uniform" : "first";
+      if (std::isfinite(kept_flights)) fits["free_time"]["flights_total"] = kept_flights + dropped_flights;
+    }
     if (sm_done) {
       fits["paper_model"] = {
           {"quantity", "free time"},
