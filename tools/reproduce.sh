@@ -116,7 +116,7 @@ T_START=$(date +%s)
 if [[ $MODE == full || $MODE == quick ]]; then
   if [[ $MODE == full ]]; then
     # free-times: flights starting near the centre of the dense column
-    # (x in [-10, 10], y in [60, 130]: ~15% of all flights); the raw values
+    # (x in [-10, 10], y in [60, 130]: ~25% of all flights); the raw values
     # for the ML fit are a uniform sample of 1e6 of them (the default raw_cap).
     T50=1e8; C50=1e9; W50WIN=5; T100=1e8; C100=1e9; W100WIN=5; FITQ=()
   else

@@ -467,6 +467,10 @@ class FreeTimes final : public Estimator {
                                   " does not match the open flights of the per-grain table (" +
                                   std::to_string(reopened) + " of " + std::to_string(open_all) + " in the sample)");
     }
+    if (scalar_i("raw_flights") != x.seen + open_all) {
+      throw std::invalid_argument(std::string(kName) + ": state: raw_flights = " + std::to_string(scalar_i("raw_flights")) +
+                                  " is not raw_seen + open flights = " + std::to_string(x.seen + open_all));
+    }
     if (scalar_i("raw_dropped") != x.seen + open_all - std::int64_t(nr)) {
       throw std::invalid_argument(std::string(kName) + ": state: raw_dropped = " + std::to_string(scalar_i("raw_dropped")) +
                                   " is not raw_seen + open flights - raw entries = " +

@@ -846,7 +846,7 @@ int fit_command(const FitOptions& o) {
     fits["free_path"] = tail_json(path_fit, path.missing.empty() ? "" : "free path: " + path.missing);
     if (std::isfinite(dropped_flights)) {
       fits["free_time"]["flights_not_recorded"] = dropped_flights;
-      fits["free_time"]["raw_sample"] = raw_sampled ? "uniform" : "first";
+      fits["free_time"]["raw_sample"] = dropped_flights == 0 ? "all" : raw_sampled ? "uniform" : "first";
       if (std::isfinite(kept_flights)) fits["free_time"]["flights_total"] = kept_flights + dropped_flights;
     }
     if (sm_done) {
