@@ -160,15 +160,27 @@ struct Orphan {
   std::int64_t escape = 0;
 };
 
+// A bottom-k sample being filled: every entry offered that can still be among
+// the k first in sample_before order. `v` holds at most k + slack entries;
+// when it overflows it is cut to the k first (nth_element) and the k-th
+// becomes the threshold that later offers must beat. Cutting a superset of
+// the k first to its k first gives them, so the threshold never drops an
+// entry of the final sample.
+struct Sample {
+  std::vector<RawEntry> v;
+  RawEntry threshold;  // valid when full
+  bool full = false;
+};
+
 struct Extra {
   std::vector<Slot> slots;
-  std::vector<RawEntry> raw;        // the sample of committed entries: a max-heap in sample_before order
+  Sample raw;                       // the sample of committed entries
   std::vector<Orphan> orphans;
   std::int64_t seen = 0;            // committed flights offered to the sample (completed and escaped)
   std::int64_t lives = 0;           // life ids handed out
   std::int64_t attach_base = 0;     // life id of slot 0 at attach / reset
   double since = kNaN, until = kNaN;
-  bool empty() const { return slots.empty() && raw.empty() && orphans.empty() && seen == 0; }
+  bool empty() const { return slots.empty() && raw.v.empty() && orphans.empty() && seen == 0; }
 };
 
 struct Range {
@@ -410,9 +422,8 @@ class FreeTimes final : public Estimator {
       e.key = std::bit_cast<std::uint64_t>(i("raw_key")[k]);
       e.life = i("raw_grain")[k], e.window = i("raw_window")[k];
       e.censored = std::int8_t(c);
-      x.raw.push_back(e);
+      x.raw.v.push_back(e);
     }
-    std::make_heap(x.raw.begin(), x.raw.end(), sample_before);
     x.seen = scalar_i("raw_seen");
     x.lives = scalar_i("life_count");
     x.attach_base = scalar_i("attach_life_base");
@@ -631,20 +642,26 @@ class FreeTimes final : public Estimator {
     return norm(d);
   }
 
-  // Offers e to the bottom-raw_cap sample `heap` (a max-heap in
-  // sample_before order: its front is the entry the next smaller key evicts).
-  void offer(const RawEntry& e, std::vector<RawEntry>& heap) const {
-    if (std::int64_t(heap.size()) < cfg_.raw_cap) {
-      heap.push_back(e);
-      std::push_heap(heap.begin(), heap.end(), sample_before);
-    } else if (!heap.empty() && sample_before(e, heap.front())) {
-      std::pop_heap(heap.begin(), heap.end(), sample_before);
-      heap.back() = e;
-      std::push_heap(heap.begin(), heap.end(), sample_before);
-    }
+  // Offers e to the bottom-raw_cap sample: one comparison with the threshold
+  // once the sample is full, amortised O(1) otherwise.
+  void offer(const RawEntry& e, Sample& sm) const {
+    if (cfg_.raw_cap == 0 || (sm.full && !sample_before(e, sm.threshold))) return;
+    sm.v.push_back(e);
+    const std::size_t cap = std::size_t(cfg_.raw_cap);
+    if (sm.v.size() >= cap + std::max<std::size_t>(cap / 4, 64)) cut(sm);
   }
 
-  void record(const RawEntry& e, std::vector<RawEntry>& raw, std::int64_t& seen) const {
+  // The sample cut to its raw_cap first entries (in no particular order).
+  void cut(Sample& sm) const {
+    const std::size_t cap = std::size_t(cfg_.raw_cap);
+    if (sm.v.size() <= cap) return;
+    std::nth_element(sm.v.begin(), sm.v.begin() + std::ptrdiff_t(cap - 1), sm.v.end(), sample_before);
+    sm.threshold = sm.v[cap - 1];
+    sm.v.resize(cap);
+    sm.full = true;
+  }
+
+  void record(const RawEntry& e, Sample& raw, std::int64_t& seen) const {
     ++seen;
     offer(e, raw);
   }
@@ -671,7 +688,7 @@ class FreeTimes final : public Estimator {
   }
 
   // A completed flight (start r0 at t0, end r at t).
-  void complete(const Slot& a, double t, Vec2 r, std::int64_t window, Sums& out, std::vector<RawEntry>& raw,
+  void complete(const Slot& a, double t, Vec2 r, std::int64_t window, Sums& out, Sample& raw,
                 std::int64_t& seen) const {
     if (!inside(cfg_.attribute_end ? r : a.r0)) return;
     const double tau = t - a.t0, chord = chord_of(r - a.r0, a.disp);
@@ -690,7 +707,7 @@ class FreeTimes final : public Estimator {
 
   // A flight right-censored at t by an escape (a = the slot brought to t),
   // counted in the sums.
-  void censor(const Slot& a, double t, std::int64_t window, Sums* out, std::vector<RawEntry>& raw,
+  void censor(const Slot& a, double t, std::int64_t window, Sums* out, Sample& raw,
               std::int64_t& seen) const {
     if (!inside(cfg_.attribute_end ? a.r0 + a.disp : a.r0)) return;
     out->window(window)[off_.censored] += 1.0;
@@ -767,12 +784,13 @@ class FreeTimes final : public Estimator {
   // The sample as read: the committed sample with the open flights offered,
   // in the stored order; open_all: the open flights in the region.
   std::vector<RawEntry> sample_of(const Extra& x, std::int64_t& open_all) const {
-    std::vector<RawEntry> kept = x.raw;
+    Sample sm = x.raw;
     const std::vector<RawEntry> open = open_flights(x);
     open_all = std::int64_t(open.size());
-    for (const RawEntry& e : open) offer(e, kept);
-    std::sort(kept.begin(), kept.end(), stored_before);
-    return kept;
+    for (const RawEntry& e : open) offer(e, sm);
+    cut(sm);
+    std::sort(sm.v.begin(), sm.v.end(), stored_before);
+    return std::move(sm.v);
   }
 
   std::vector<NamedArray> to_arrays(const Extra& x, const std::vector<RawEntry>& raw, std::int64_t open_all) const {
@@ -913,7 +931,7 @@ class FreeTimes final : public Estimator {
         j.orphans.push_back(m);
       }
     }
-    for (RawEntry e : b.raw) {
+    for (RawEntry e : b.raw.v) {
       e.life = remap(e.life);
       offer(e, j.raw);
     }
