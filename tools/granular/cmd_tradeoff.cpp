@@ -346,9 +346,6 @@ Row run_value(const Setup& s, const Knob& k, std::size_t vi) {
     case KnobKind::kStream: break;
     case KnobKind::kFit: bootstrap = static_cast<std::size_t>(number(v, k.name)); break;
   }
-  if (!(window > 0) || s.duration / window < 2 || s.duration / window > 1e7) {
-    throw UsageError("--knob window=" + v + ": must leave between 2 and 1e7 windows in --time");
-  }
   const bool free_times = s.free_times || k.kind == KnobKind::kFit;
   if (k.kind == KnobKind::kScene) {  // the engine alone: what the knob costs
     Engine bare(scene, s.grains);
@@ -448,14 +445,33 @@ int tradeoff_command(const TradeoffOptions& o) {
   for (const std::string& text : o.knobs) knobs.push_back(parse_knob(text));
   Setup s;
   s.scene = load_scene(o.scene);
-  for (const Knob& k : knobs) {  // refuse a bad scene value before any time is spent
-    if (k.kind != KnobKind::kScene) continue;
-    for (const std::string& v : k.values) set_scene_keys(s.scene, scene_assignments(k, v));
-  }
   s.duration = o.time > 0 ? o.time : (o.quick ? 8.0 : 40.0);
   s.window = o.window > 0 ? o.window : s.duration / 200.0;
   s.at = o.at;
   s.free_times = o.free_times;
+  // Refuse a bad value before any time is spent: scene values are validated
+  // like the file, estimator values by building the estimators once.
+  const auto check_window = [&](double w, const std::string& what) {
+    if (!(w > 0) || s.duration / w < 2 || s.duration / w > 1e6) {
+      throw UsageError(what + ": must leave between 2 and 1e6 windows in --time " + estimators::format_number(s.duration));
+    }
+  };
+  check_window(s.window, "--window " + estimators::format_number(s.window));
+  for (const Knob& k : knobs) {
+    for (const std::string& v : k.values) {
+      if (k.kind == KnobKind::kScene) set_scene_keys(s.scene, scene_assignments(k, v));
+      if (k.name == "window") check_window(number(v, k.name), "--knob window=" + v);
+      if (k.name == "cells") {
+        std::string cells = v;
+        std::replace(cells.begin(), cells.end(), 'x', ',');
+        try {
+          observers(s, s.scene, cells, s.window, false);
+        } catch (const UsageError& e) {
+          throw UsageError("--knob cells=" + v + ": " + e.what());
+        }
+      }
+    }
+  }
   if (s.scene.domain == DomainKind::kChute && !(s.at > 0 && s.at < s.scene.height)) {
     throw UsageError(format("--at %g: must be inside the chute (0, %g)", s.at, s.scene.height));
   }
