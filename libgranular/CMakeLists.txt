@@ -2,6 +2,7 @@ add_library(granular SHARED
   src/scene.cpp
   src/engine.cpp
   src/engine_impl.cpp
+  src/compress.cpp
   src/checkpoint.cpp
   src/stream_writer.cpp
   src/stream_reader.cpp

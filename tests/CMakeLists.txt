@@ -39,6 +39,11 @@ granular_test(haff_test SOURCES haff_test.cpp LABEL physics TIMEOUT 900)
 granular_test(chute_test SOURCES chute_test.cpp LABEL physics TIMEOUT 900)
 # restart_test writes a non-checkpoint HDF5 file itself, hence hdf5.
 granular_test(restart_test SOURCES restart_test.cpp LIBS hdf5::hdf5 LABEL physics TIMEOUT 900)
+# init.kind = "compress": dense states, jamming densities, box and chute, keys, `granular run`'s summary.
+granular_test(compress_test SOURCES compress_test.cpp LIBS nlohmann_json::nlohmann_json LABEL physics)
+if(TARGET granular_cli)
+  add_dependencies(compress_test granular_cli)
+endif()
 
 # Estimators (issue 4): the framework, the conformance suite run on every
 # registered estimator, and the physics checks (docs/estimators.md).

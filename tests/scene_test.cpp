@@ -287,7 +287,7 @@ TEST(SceneErrors, EnumNames) {
   EXPECT_EQ(parse_error("[collisions]\ncollapse_model = \"TC\"\n"),
             "scene.toml: collisions.collapse_model = \"TC\": must be one of none, tc, threshold");
   EXPECT_EQ(parse_error("[init]\nkind = \"hex\"\n"),
-            "scene.toml: init.kind = \"hex\": must be one of lattice, random, file");
+            "scene.toml: init.kind = \"hex\": must be one of lattice, random, file, compress");
   EXPECT_EQ(granular::parse_scene("[collisions]\ncollapse_model = \"threshold\"\n", "s").collapse_model,
             CollapseModel::kThreshold);
   EXPECT_EQ(granular::parse_scene("[collisions]\ncollapse_model = \"none\"\n", "s").collapse_model,

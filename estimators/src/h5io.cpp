@@ -227,6 +227,10 @@ void write_scene(hid_t g, const Scene& s, const std::string& where) {
   attr_string(g, "name", s.name, where);
   attr_string(g, "text", s.text, where);
   attr_string(g, "init_file", s.init_file, where);
+  attr_double(g, "init_packing_fraction", s.init_packing_fraction, where);
+  attr_double(g, "init_growth_rate", s.init_growth_rate, where);
+  attr_int(g, "init_max_events", static_cast<std::int64_t>(s.init_max_events), where);
+  attr_int(g, "init_start", static_cast<std::int64_t>(s.init_start), where);
   attr_string(g, "domain_name", s.domain == DomainKind::kChute ? "chute"
                                  : s.domain == DomainKind::kPeriodic ? "periodic" : "box", where);
 }
@@ -248,6 +252,11 @@ Scene read_scene(hid_t g, const std::string& where) {
   s.name = read_attr_string(g, "name", where);
   s.text = read_attr_string(g, "text", where);
   s.init_file = read_attr_string(g, "init_file", where);
+  // init.kind = "compress" keys: absent from files written before that kind existed.
+  if (has_attr(g, "init_packing_fraction")) s.init_packing_fraction = read_attr_double(g, "init_packing_fraction", where);
+  if (has_attr(g, "init_growth_rate")) s.init_growth_rate = read_attr_double(g, "init_growth_rate", where);
+  if (has_attr(g, "init_max_events")) s.init_max_events = static_cast<std::uint64_t>(read_attr_int(g, "init_max_events", where));
+  if (has_attr(g, "init_start")) s.init_start = static_cast<InitStart>(read_attr_int(g, "init_start", where));
   try {
     validate(s);
   } catch (const std::exception& e) {

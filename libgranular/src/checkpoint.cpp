@@ -182,6 +182,10 @@ void write_scene_attrs(hid_t sg, const Scene& s, const std::string& where) {
   write_attr_string(sg, "name", s.name, where);
   write_attr_string(sg, "text", s.text, where);
   write_attr_string(sg, "init_file", s.init_file, where);
+  write_attr_double(sg, "init_packing_fraction", s.init_packing_fraction, where);
+  write_attr_double(sg, "init_growth_rate", s.init_growth_rate, where);
+  write_attr_u64(sg, "init_max_events", s.init_max_events, where);
+  write_attr_u64(sg, "init_start", static_cast<std::uint64_t>(s.init_start), where);
 }
 
 Scene read_scene_attrs(hid_t sg, const std::string& where) {
@@ -201,6 +205,11 @@ Scene read_scene_attrs(hid_t sg, const std::string& where) {
   s.name = read_attr_string(sg, "name", where);
   s.text = read_attr_string(sg, "text", where);
   s.init_file = read_attr_string(sg, "init_file", where);
+  // init.kind = "compress" keys: absent from files written before that kind existed.
+  if (has_attr(sg, "init_packing_fraction")) s.init_packing_fraction = read_attr_double(sg, "init_packing_fraction", where);
+  if (has_attr(sg, "init_growth_rate")) s.init_growth_rate = read_attr_double(sg, "init_growth_rate", where);
+  if (has_attr(sg, "init_max_events")) s.init_max_events = read_attr_u64(sg, "init_max_events", where);
+  if (has_attr(sg, "init_start")) s.init_start = static_cast<InitStart>(read_attr_u64(sg, "init_start", where));
   try {
     validate(s);
   } catch (const std::exception& e) {

@@ -8,7 +8,9 @@
 #include <sstream>
 #include <stdexcept>
 
+#include "compress_detail.hpp"
 #include "engine_core.hpp"
+#include "granular/compress.hpp"
 
 namespace granular {
 
@@ -365,8 +367,15 @@ Engine::Engine(const Scene& scene) {
     case InitKind::kLattice: grains = lattice_state(scene); break;
     case InitKind::kRandom: grains.resize(static_cast<std::size_t>(scene.grains)); break;
     case InitKind::kFile: grains = load_initial_state(scene); break;
+    case InitKind::kCompress: {  // sizes, positions and velocities from the growth (compress.cpp)
+      CompressResult grown = detail::compress(scene, core_->rng, nullptr);
+      if (grown.report.outcome != CompressOutcome::kReached) throw SceneError(grown.report.message);
+      compress_report_ = std::make_shared<const CompressReport>(std::move(grown.report));
+      grains = std::move(grown.grains);
+      break;
+    }
   }
-  load_state(*core_, std::move(grains), scene.init != InitKind::kFile);
+  load_state(*core_, std::move(grains), scene.init != InitKind::kFile && scene.init != InitKind::kCompress);
   start(*core_);
   core_->predict_all_grains();
 }
@@ -388,6 +397,7 @@ Engine::Engine(Engine&&) noexcept = default;
 Engine& Engine::operator=(Engine&&) noexcept = default;
 
 const Scene& Engine::scene() const { return core_->scene; }
+const CompressReport* Engine::compress_report() const { return compress_report_.get(); }
 
 void Engine::attach(Observer* o) {
   if (o == nullptr) throw std::invalid_argument("Engine::attach: observer is null");

@@ -165,6 +165,7 @@ const char* init_name(InitKind k) {
     case InitKind::kLattice: return "lattice";
     case InitKind::kRandom: return "random";
     case InitKind::kFile: return "file";
+    case InitKind::kCompress: return "compress";
   }
   return "?";
 }
@@ -187,7 +188,7 @@ const std::vector<TableSchema>& schema() {
        {"mu", "mu_wall", "collapse_model", "tc", "v_threshold", "collapse_count", "collapse_dt"}},
       {"sieve", {"enabled", "p"}},
       {"injection", {"height", "velocity", "tries"}},
-      {"init", {"kind", "file", "temperature", "spacing", "fill_height"}},
+      {"init", {"kind", "file", "temperature", "spacing", "fill_height", "packing_fraction", "start", "growth_rate", "max_events"}},
       {"engine", {"sync_every"}},
   };
   return s;
@@ -370,6 +371,54 @@ class Checker {
   const std::string& source_;
 };
 
+// init.kind = "compress": the growth keys, and the target against the scene's
+// geometry. The grains are grown to their final diameters (the diameter rule),
+// so the target is the area fraction those diameters fill: in a periodic or
+// box domain that is fixed by grains.count and the domain (the key, when
+// given, must agree with it to within half a grain); in a chute the growth
+// region [-W/2, W/2] x [0, h] is chosen so the grains fill it to the target.
+void validate_compress(const Scene& s, const Checker& c) {
+  c.finite("init.packing_fraction", s.init_packing_fraction);
+  if (s.init_packing_fraction < 0.0 || !(s.init_packing_fraction < kMaxPacking)) {
+    c.fail("init.packing_fraction", fmt(s.init_packing_fraction),
+           "must be >= 0 (0: the domain's own fraction) and < 0.9069 = pi/sqrt(12), the densest packing of disks "
+           "(hexagonal); grown from a random start, polydisperse or walled packings jam below it");
+  }
+  c.in("init.growth_rate", s.init_growth_rate, 0.0, 1.0, true);
+  if (s.init_max_events < 1) c.fail("init.max_events", std::to_string(s.init_max_events), "must be >= 1");
+  const double mean_area = std::numbers::pi * (1.0 + s.eps_d * s.eps_d / 4.0);
+  const double area = mean_area * s.grains;
+  const double eta = s.init_packing_fraction;
+  if (s.domain == DomainKind::kChute) {
+    if (!(eta > 0.0)) {
+      c.fail("init.packing_fraction", fmt(eta),
+             "must be given (> 0) for a chute: the grains are grown in [-W/2, W/2] x [0, h], h = count * mean grain "
+             "area / (packing_fraction * width)");
+    }
+    const double h = area / (eta * s.width);
+    if (h > s.height) {
+      c.fail("init.packing_fraction", fmt(eta),
+             "the grains would fill the chute to h = " + fmt_derived(h) + " > domain.height = " + fmt(s.height) +
+                 " (raise it, or the width, or lower grains.count)");
+    }
+    if (h < 2.0 * s.d_max()) {
+      c.fail("init.packing_fraction", fmt(eta),
+             "the grains would fill the chute only to h = " + fmt_derived(h) + " < 2 d_max = " +
+                 fmt_derived(2.0 * s.d_max()) + " (lower it or raise grains.count)");
+    }
+  } else if (eta > 0.0) {
+    const double cell = s.width * s.height;
+    const double nominal = area / cell;
+    if (std::abs(eta - nominal) > 0.5 * mean_area / cell) {
+      const double need = std::round(eta * cell / mean_area);
+      c.fail("init.packing_fraction", fmt(eta),
+             std::string("in a ") + domain_name(s.domain) + " domain the grains' own area sets the fraction: grains.count = " +
+                 std::to_string(s.grains) + " fills " + fmt_derived(nominal) + " of width * height; " + fmt(eta) +
+                 " needs grains.count = " + fmt_derived(need) + " (or leave init.packing_fraction out)");
+    }
+  }
+}
+
 std::string read_file(const std::string& path, bool& ok) {
   ok = false;
   std::error_code ec;
@@ -450,11 +499,18 @@ Scene parse_scene(const std::string& text, const std::string& source) {
 
   r.get_enum("init", "kind", s.init,
              std::vector<std::pair<std::string_view, InitKind>>{
-                 {"lattice", InitKind::kLattice}, {"random", InitKind::kRandom}, {"file", InitKind::kFile}});
+                 {"lattice", InitKind::kLattice}, {"random", InitKind::kRandom}, {"file", InitKind::kFile},
+                 {"compress", InitKind::kCompress}});
   r.get("init", "file", s.init_file);
   r.get("init", "temperature", s.init_temperature);
   r.get("init", "spacing", s.init_spacing);
   r.get("init", "fill_height", s.init_fill_height);
+  r.get("init", "packing_fraction", s.init_packing_fraction);
+  r.get_enum("init", "start", s.init_start,
+             std::vector<std::pair<std::string_view, InitStart>>{{"random", InitStart::kRandom},
+                                                                {"lattice", InitStart::kLattice}});
+  r.get("init", "growth_rate", s.init_growth_rate);
+  r.get_u64("init", "max_events", s.init_max_events, 1);
 
   r.get_u64("engine", "sync_every", s.sync_every, 1);
 
@@ -565,6 +621,8 @@ void validate(const Scene& s) {
     c.fail("init.file", quote(s.init_file), std::string("must be given when init.kind = \"") +
                                                  init_name(s.init) + "\"");
   }
+
+  if (s.init == InitKind::kCompress) validate_compress(s, c);
 
   // engine
   if (s.sync_every < 1) c.fail("engine.sync_every", std::to_string(s.sync_every), "must be >= 1");

@@ -19,6 +19,7 @@
 #include <nlohmann/json.hpp>
 
 #include "commands.hpp"
+#include "granular/compress.hpp"
 #include "granular/engine.hpp"
 #include "granular/scene.hpp"
 #include "granular/estimators/estimators.hpp"
@@ -423,6 +424,13 @@ int run_command(const RunOptions& o) {
   j["collisions_per_cpu_second"] = rate;
   j["simulated_time_per_cpu_second"] = time_rate;
   j["packing_fraction"] = eta;
+  if (const CompressReport* c = engine.compress_report()) {  // init.kind = "compress" (docs/cli.md)
+    j["init_packing_fraction"] = c->packing_fraction;
+    j["init_reduced_pressure"] = c->reduced_pressure;
+    j["init_reduced_pressure_err"] = c->reduced_pressure_err;
+    j["init_events"] = c->events;
+    j["init_cpu_seconds"] = c->cpu_seconds;
+  }
   j["energy_dissipated"] = dissipated;
   j["collapse_model"] = collapse_model_name(used.collapse_model);
   j["mu"] = used.mu;
@@ -484,6 +492,15 @@ int run_command(const RunOptions& o) {
   line("collisions per cpu second", format("%.4g", rate));
   line("time per cpu second", format("%.4g", time_rate));
   line("packing fraction", format("%.4f", eta));
+  if (const CompressReport* c = engine.compress_report()) {
+    const std::string z = std::isfinite(c->reduced_pressure)
+                              ? format("%.4g +- %.2g (last growth cycle, out of equilibrium)", c->reduced_pressure,
+                                       c->reduced_pressure_err)
+                              : std::string("not measured (under N events)");
+    line("init (compress)", format("packing fraction %.4f, reduced pressure %s, %llu events, %.3f cpu s",
+                                   c->packing_fraction, z.c_str(), static_cast<unsigned long long>(c->events),
+                                   c->cpu_seconds));
+  }
   line("energy dissipated", format("%.6g", dissipated));
   if (used.collapse_model != CollapseModel::kNone) {
     line("collapse model", format("%s: %llu collisions made elastic (%.3g%%), effective mu %.5g (mu = %.5g), "

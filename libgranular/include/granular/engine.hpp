@@ -114,6 +114,7 @@ struct Snapshot {
 };
 
 class EngineCore;  // the scene-specialised implementation (private)
+struct CompressReport;  // granular/compress.hpp
 namespace detail { struct EngineAccess; }  // private access for checkpoints and event streams
 
 class Engine {
@@ -127,6 +128,9 @@ class Engine {
   Engine& operator=(Engine&&) noexcept;
 
   const Scene& scene() const;
+  // init.kind = "compress": what the growth reached (packing fraction,
+  // reduced pressure, events); null for other starts and after a restore.
+  const CompressReport* compress_report() const;
 
   // Observers are not owned; they must outlive their attachment.
   void attach(Observer* observer);
@@ -160,6 +164,7 @@ class Engine {
   friend struct detail::EngineAccess;
   explicit Engine(std::unique_ptr<EngineCore> core);
   std::unique_ptr<EngineCore> core_;
+  std::shared_ptr<const CompressReport> compress_report_;
 };
 
 }  // namespace granular

@@ -2,6 +2,7 @@
 // the event records they receive, and event streams (record / replay).
 #pragma once
 
+#include "granular/compress.hpp"
 #include "granular/engine.hpp"
 #include "granular/events.hpp"
 #include "granular/observer.hpp"

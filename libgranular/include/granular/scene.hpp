@@ -38,6 +38,13 @@ enum class InitKind {
   kLattice,  // triangular lattice filled row by row from the bottom
   kRandom,   // random sequential addition (no overlaps), up to packing ~0.5
   kFile,     // read from a text file: one grain per line "x y vx vy diameter"
+  kCompress, // Lubachevsky–Stillinger growth from a dilute start (granular/compress.hpp)
+};
+
+// init.kind = "compress": where the growth starts from.
+enum class InitStart {
+  kRandom,   // random sequential addition at packing fraction min(0.3, target / 2)
+  kLattice,  // a triangular lattice over the region, grains as large as it allows
 };
 
 enum class CollapseModel {
@@ -95,6 +102,11 @@ struct Scene {
   double init_temperature = 1.0;    // [length^2/time^2] Gaussian velocities, zero mean
   double init_spacing = 1.0;        // lattice spacing in units of the largest diameter
   double init_fill_height = 0.0;    // [length] random init: region height (0 = auto)
+  // init.kind = "compress" (docs/scenes.md, docs/physics.md):
+  double init_packing_fraction = 0.0;  // target area fraction; 0 = the domain's own (periodic, box); chute: required
+  InitStart init_start = InitStart::kLattice;
+  double init_growth_rate = 0.01;      // dD/dt of a mean grain, in units of the rms speed held at 1 during growth
+  std::uint64_t init_max_events = 200000000;  // growth stops with an error after this many events
 
   // --- engine ------------------------------------------------------------------
   std::uint64_t seed = 1;
