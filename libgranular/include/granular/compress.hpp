@@ -75,7 +75,7 @@ struct CompressResult {
 CompressResult compress_state(const Scene& scene);
 
 // The same with the given final diameters (each in (0, d_max]; one per
-// grain, grains.count is ignored), for size distributions the diameter rule
+// grain; the scene must still validate, but grains.count is not used), for size distributions the diameter rule
 // cannot draw (e.g. bidisperse). Throws SceneError for a bad diameter.
 CompressResult compress_state(const Scene& scene, const std::vector<double>& diameters);
 
