@@ -74,9 +74,10 @@ struct CompressResult {
 // The scene must validate; its init.kind need not be "compress".
 CompressResult compress_state(const Scene& scene);
 
-// The same with the given final diameters (each in (0, d_max]; one per
-// grain; the scene must still validate, but grains.count is not used), for size distributions the diameter rule
-// cannot draw (e.g. bidisperse). Throws SceneError for a bad diameter.
+// The same with the given final diameters (each in (0, d_max], one per
+// grain; the scene must still validate, but grains.count is not used), for
+// size distributions the diameter rule cannot draw (e.g. bidisperse).
+// Throws SceneError for a bad diameter.
 CompressResult compress_state(const Scene& scene, const std::vector<double>& diameters);
 
 // "reached", "jammed", "event_limit".
