@@ -15,7 +15,11 @@ target_compile_definitions(granular PRIVATE TOML_HEADER_ONLY=0 TOML_SHARED_LIB=1
 # zlib: the stream reader inflates deflated chunks itself (stream_reader.cpp).
 find_package(ZLIB REQUIRED)
 target_link_libraries(granular PRIVATE tomlplusplus::tomlplusplus hdf5::hdf5 hdf5::hdf5_cpp ZLIB::ZLIB)
-set_target_properties(granular PROPERTIES POSITION_INDEPENDENT_CODE ON)
+set_target_properties(granular PROPERTIES POSITION_INDEPENDENT_CODE ON VISIBILITY_INLINES_HIDDEN ON)
+# Nothing here relies on interposing the library's own functions; without this
+# flag -fPIC keeps every call to an exported function (the event heap's, the
+# cell list's) an indirect call through the PLT, never inlined.
+target_compile_options(granular PRIVATE -fno-semantic-interposition)
 
 include(GNUInstallDirs)
 install(TARGETS granular EXPORT granularTargets
