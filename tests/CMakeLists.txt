@@ -39,6 +39,9 @@ granular_test(haff_test SOURCES haff_test.cpp LABEL physics TIMEOUT 900)
 granular_test(chute_test SOURCES chute_test.cpp LABEL physics TIMEOUT 900)
 # restart_test writes a non-checkpoint HDF5 file itself, hence hdf5.
 granular_test(restart_test SOURCES restart_test.cpp LIBS hdf5::hdf5 LABEL physics TIMEOUT 900)
+# The edges of the scene space (docs/extremes.md): stalls, limits, injection
+# waits, the lattice, long-run precision; hdf5 to move a checkpoint's clock.
+granular_test(extremes_test SOURCES extremes_test.cpp LIBS hdf5::hdf5 LABEL physics TIMEOUT 900)
 
 # Estimators (issue 4): the framework, the conformance suite run on every
 # registered estimator, and the physics checks (docs/estimators.md).

@@ -333,3 +333,34 @@ TEST_F(Cli, TradeoffWritesJsonTableAndFigure) {
 }
 
 }  // namespace
+
+namespace {
+
+// The limits of granular run and the runs that cannot progress (docs/cli.md).
+TEST_F(Cli, RunOneGrainWithCollisionsIsRefused) {
+  const Result r = granular("run '" + kChute + "' --scene-set grains.count=1 --scene-set sieve.p=1 --collisions 1e6 -q");
+  EXPECT_EQ(r.rc, 2) << r.err;
+  EXPECT_NE(r.err.find("fewer than 2 grains"), std::string::npos) << r.err;
+  // With a time limit it runs (and ends).
+  const Result t = granular("run '" + kChute + "' --scene-set grains.count=1 --scene-set sieve.p=1 --time 5 -q");
+  EXPECT_EQ(t.rc, 0) << t.err;
+  EXPECT_NE(t.out.find("stop reason:                time"), std::string::npos) << t.out;
+}
+
+TEST_F(Cli, RunEventsAndCpuTimeLimits) {
+  const Result e = granular("run '" + kChute + "' --events 5000 -q --summary '" + path("e.json").string() + "'");
+  ASSERT_EQ(e.rc, 0) << e.err;
+  const auto je = summary("e.json");
+  EXPECT_EQ(je["stop_reason"], "events");
+  EXPECT_EQ(je["events"], 5000);
+  const Result c = granular("run '" + kChute + "' --collisions 1e12 --cpu-time 0.5 -q --summary '" +
+                            path("c.json").string() + "'");
+  ASSERT_EQ(c.rc, 0) << c.err;
+  const auto jc = summary("c.json");
+  EXPECT_EQ(jc["stop_reason"], "cpu_time");
+  EXPECT_GE(jc["cpu_seconds"].get<double>(), 0.5);
+  EXPECT_LT(jc["cpu_seconds"].get<double>(), 3.0);
+  EXPECT_EQ(jc["injection_waits"], 0);
+}
+
+}  // namespace

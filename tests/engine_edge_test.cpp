@@ -123,17 +123,19 @@ TEST(EngineEdge, OverlappingExplicitStateIsRefused) {
 }
 
 TEST(EngineEdge, GrainRestingOnTheFloorStopsWithAReport) {
-  // A monodisperse lattice at zero temperature in a box: the bottom row sits
-  // exactly on the floor with zero speed; the run must stop, not loop.
+  // Monodisperse grains at rest exactly on the floor of a box (the lattice
+  // keeps a gap, so the state is given explicitly): zero normal speed with
+  // gravity into the floor; the run must stop, not loop.
   Scene s;
   s.domain = DomainKind::kBox;
   s.sieve = false;
   s.eps_d = 0.0;
   s.width = 20;
   s.height = 20;
-  s.grains = 30;
   s.init_temperature = 0.0;
-  Engine e(s);
+  std::vector<GrainState> grains;
+  for (int k = 0; k < 6; ++k) grains.push_back({{-7.5 + 3.0 * k, 1.0}, {0.0, 0.0}, 2.0});
+  Engine e(s, grains);
   const auto r = e.run({.events = 1000000});
   EXPECT_EQ(r.reason, StopReason::kCollapse);
   EXPECT_NE(r.message.find("rests on a floor"), std::string::npos) << r.message;

@@ -18,6 +18,7 @@
 #include <sstream>
 #include <stdexcept>
 #include <string>
+#include <type_traits>
 #include <vector>
 
 #include "checkpoint_io.hpp"
@@ -245,6 +246,13 @@ EngineState capture_state(const EngineCore& c) {
                 k.cell_crossings, k.stale_events, k.samples, k.syncs, k.elastic_by_model};
   s.energy_dissipated = k.energy_dissipated;
   s.energy_kept_by_model = k.energy_kept_by_model;
+  s.dissipated_comp = c.dissipated_comp;
+  s.kept_comp = c.kept_comp;
+  s.injection_waits = k.injection_waits;
+  s.stall_c0 = c.stall_c0;
+  s.stall_t0 = c.stall_t0;
+  s.stall_ref = c.stall_ref;
+  s.times_shifted = 1;
   for (auto* v : {&s.x, &s.y, &s.vx, &s.vy, &s.t, &s.radius, &s.t_pair, &s.t_bound}) v->resize(n);
   for (auto* v : {&s.cell, &s.ncoll, &s.partner, &s.partner_ncoll, &s.bound}) v->resize(n);
   for (std::size_t i = 0; i < n; ++i) {
@@ -291,6 +299,13 @@ Engine restore_engine(const Scene& s, EngineState st, const std::string& where) 
   k.syncs = cnt[8]; k.elastic_by_model = cnt[9];
   k.energy_dissipated = st.energy_dissipated;
   k.energy_kept_by_model = st.energy_kept_by_model;
+  k.injection_waits = st.injection_waits;
+  c.dissipated_comp = st.dissipated_comp;
+  c.kept_comp = st.kept_comp;
+  if (st.times_shifted == 0) {  // written before these times were shifted: absolute times
+    for (double& t : st.t_last) t -= st.t_offset;
+    for (double& t : st.streak_start) t -= st.t_offset;
+  }
   c.ext = std::move(st.id);
   c.t_last = std::move(st.t_last);
   c.streak_start = std::move(st.streak_start);
@@ -303,9 +318,12 @@ Engine restore_engine(const Scene& s, EngineState st, const std::string& where) 
     auto& a = c.g[i];
     a.x = st.x[i]; a.y = st.y[i]; a.vx = st.vx[i]; a.vy = st.vy[i]; a.t = st.t[i]; a.r = st.radius[i];
     a.cell = st.cell[i]; a.ncoll = st.ncoll[i];
-    if (st.cell[i] >= c.cell_n.size() || st.partner[i] >= n || st.bound[i] > kNoBound || c.ext[i] >= n) {
+    const bool parked = st.cell[i] == kParked && st.bound[i] == kInjectWait && s.has_injection();
+    if ((st.cell[i] >= c.cell_n.size() && !parked) || st.partner[i] >= n || st.bound[i] > kInjectWait ||
+        (st.bound[i] == kInjectWait && !parked) || c.ext[i] >= n) {
       fail(where, "grain " + std::to_string(i) + " has an out-of-range cell, partner or event kind");
     }
+    if (parked) ++c.waiting;
     auto& e = c.ev[i];
     e.t_pair = st.t_pair[i]; e.t_bound = st.t_bound[i]; e.partner = st.partner[i]; e.partner_ncoll = st.partner_ncoll[i];
     e.bound = static_cast<std::uint8_t>(st.bound[i]);
@@ -317,6 +335,12 @@ Engine restore_engine(const Scene& s, EngineState st, const std::string& where) 
     }
   }
   c.rebuild_heap();
+  c.reset_checks();
+  if (st.times_shifted != 0) {  // the stall window was stored: continue it
+    c.stall_c0 = st.stall_c0;
+    c.stall_t0 = st.stall_t0;
+    c.stall_ref = st.stall_ref;
+  }
   return EngineAccess::make(std::move(core));
 }
 
@@ -331,6 +355,14 @@ void write_engine_group(hid_t eg, const EngineState& st, const std::string& wher
   write_dataset(eg, "counters", st.counters, where);
   write_attr_double(eg, "energy_dissipated", st.energy_dissipated, where);
   write_attr_double(eg, "energy_kept_by_model", st.energy_kept_by_model, where);
+  visit_scalars(st, [&](const char* name, const auto& v) {
+    if (!optional_scalar(name) || std::strcmp(name, "energy_kept_by_model") == 0) return;
+    if constexpr (std::is_same_v<std::decay_t<decltype(v)>, double>) {
+      write_attr_double(eg, name, v, where);
+    } else {
+      write_attr_u64(eg, name, v, where);
+    }
+  });
   bool past_counters = false;
   visit_arrays(st, [&](const char* name, const auto& v) {
     if (past_counters) write_dataset(eg, name, v, where);
@@ -353,6 +385,14 @@ EngineState read_engine_group(hid_t eg, const Scene& scene, const std::string& w
   if (!optional_scalar("energy_kept_by_model") || has_attr(eg, "energy_kept_by_model")) {
     st.energy_kept_by_model = read_attr_double(eg, "energy_kept_by_model", where);
   }
+  visit_scalars(st, [&](const char* name, auto& v) {
+    if (!optional_scalar(name) || std::strcmp(name, "energy_kept_by_model") == 0 || !has_attr(eg, name)) return;
+    if constexpr (std::is_same_v<std::decay_t<decltype(v)>, double>) {
+      v = read_attr_double(eg, name, where);
+    } else {
+      v = read_attr_u64(eg, name, where);
+    }
+  });
   bool past_counters = false;
   visit_arrays(st, [&](const char* name, auto& v) {
     if (past_counters) v = read_dataset<typename std::decay_t<decltype(v)>::value_type>(eg, name, z.of(name), where);

@@ -40,6 +40,17 @@ struct EngineState {
   double next_sample = 0.0;
   double energy_dissipated = 0.0;
   double energy_kept_by_model = 0.0;
+  // Added later (optional_scalar): compensation terms of the two energy sums,
+  // Counters::injection_waits, the stall window, and times_shifted = 1 when
+  // t_last and streak_start are on the shifted clock (earlier states stored
+  // absolute times there; 0 also means the stall window was not stored).
+  double dissipated_comp = 0.0;
+  double kept_comp = 0.0;
+  std::uint64_t injection_waits = 0;
+  std::uint64_t stall_c0 = 0;
+  double stall_t0 = 0.0;
+  double stall_ref = 0.0;
+  std::uint64_t times_shifted = 0;
   std::vector<std::uint64_t> rng_state;  // 4 words
   std::vector<std::uint64_t> counters;   // 10 Counters fields, in declaration order
   std::vector<double> x, y, vx, vy, t, radius, t_pair, t_bound, t_last, streak_start;
@@ -52,7 +63,11 @@ struct EngineState {
 // Scalars that states written by earlier versions lack; a reader that does
 // not find one leaves it at its default (0): the counters are cumulative, so
 // a continuation's own share of them is still exact.
-inline bool optional_scalar(std::string_view name) { return name == "energy_kept_by_model"; }
+inline bool optional_scalar(std::string_view name) {
+  return name == "energy_kept_by_model" || name == "dissipated_comp" || name == "kept_comp" ||
+         name == "injection_waits" || name == "stall_c0" || name == "stall_t0" || name == "stall_ref" ||
+         name == "times_shifted";
+}
 
 template <typename S, typename F>
 void visit_scalars(S& s, F&& f) {
@@ -64,6 +79,13 @@ void visit_scalars(S& s, F&& f) {
   f("next_sample", s.next_sample);
   f("energy_dissipated", s.energy_dissipated);
   f("energy_kept_by_model", s.energy_kept_by_model);
+  f("dissipated_comp", s.dissipated_comp);
+  f("kept_comp", s.kept_comp);
+  f("injection_waits", s.injection_waits);
+  f("stall_c0", s.stall_c0);
+  f("stall_t0", s.stall_t0);
+  f("stall_ref", s.stall_ref);
+  f("times_shifted", s.times_shifted);
 }
 template <typename S, typename F>
 void visit_arrays(S& s, F&& f) {

@@ -19,6 +19,11 @@ using detail::kInf;
 
 void EngineCore::extrapolate(std::uint32_t i, double T, Vec2& r, Vec2& v) const {
   const detail::Grain& a = g[i];
+  if (a.cell == detail::kParked) {  // waiting for injection: held at rest outside the domain
+    r = {a.x, a.y};
+    v = {0.0, 0.0};
+    return;
+  }
   const double dt = T - a.t;
   const Vec2 gv = scene.gravity;
   r = {a.x + (a.vx + 0.5 * gv.x * dt) * dt, a.y + (a.vy + 0.5 * gv.y * dt) * dt};
@@ -65,10 +70,12 @@ void EngineCore::reorder_spatially() {
   permute(t_last);
   permute(streak_start);
   permute(streak);
+  if (stall_ncoll0.size() == n) permute(stall_ncoll0);
   for (auto& e : ev) e.partner = slot[e.partner];
   std::fill(cell_n.begin(), cell_n.end(), 0u);
   for (std::uint32_t k = 0; k < n; ++k) {
     const std::uint32_t c = g[k].cell;
+    if (c == detail::kParked) continue;  // waiting grains sort last and are in no cell
     cell_m[static_cast<std::size_t>(c) * cap + cell_n[c]++] = k;
   }
 }
@@ -122,6 +129,30 @@ void EngineCore::cell_remove(std::uint32_t i, std::uint32_t c) {
   throw std::logic_error("granular: grain missing from its cell (engine bug)");
 }
 
+const Counters& EngineCore::counters_out() const {
+  counters_view = counters;
+  counters_view.energy_dissipated += dissipated_comp;
+  counters_view.energy_kept_by_model += kept_comp;
+  return counters_view;
+}
+
+double EngineCore::inject_retry_delay() const {
+  const double d = scene.d_max();
+  const double v = std::max(std::hypot(scene.inject_velocity.x, scene.inject_velocity.y),
+                            std::sqrt(std::hypot(scene.gravity.x, scene.gravity.y) * d));
+  return v > 0 ? d / v : 1.0;
+}
+
+void EngineCore::reset_checks() {
+  stall_c0 = counters.collisions;
+  stall_t0 = t_now;
+  stall_ref = 0;
+  stall_ncoll0.resize(g.size());
+  for (std::size_t k = 0; k < g.size(); ++k) stall_ncoll0[k] = g[k].ncoll;
+  quiet_collisions = counters.collisions;
+  quiet_events = counters.events;
+}
+
 void EngineCore::rebuild_heap() {
   std::vector<double> keys(ev.size());
   for (std::size_t i = 0; i < ev.size(); ++i) keys[i] = std::min(ev[i].t_pair, ev[i].t_bound);
@@ -144,11 +175,17 @@ double draw_radius(const Scene& s, detail::Rng& rng) {
 }
 
 // Triangular lattice, row by row from the bottom. In a periodic box the rows
-// and columns are spread evenly so the lattice tiles the box.
+// and columns are spread evenly so the lattice tiles the box (pitch
+// init_spacing * d_max or more). With walls the pitch is init_spacing *
+// max(d_max, 1.05 * mean diameter): with a size spread below 5% (eps_d = 0
+// included) the sites are 5% further apart than the diameters, and the first
+// column and row keep half that gap from the walls and floor, so no two
+// grains and no grain and wall touch (a drawn diameter is below d_max
+// whenever eps_d > 0).
 std::vector<GrainState> lattice_state(const Scene& s) {
-  const double a = s.init_spacing * s.d_max();
-  const double rh = a * std::sqrt(3.0) / 2.0;
   const bool per = s.domain == DomainKind::kPeriodic;
+  const double a = s.init_spacing * (per ? s.d_max() : std::max(s.d_max(), 1.05 * 2.0));
+  const double rh = a * std::sqrt(3.0) / 2.0;
   std::vector<GrainState> out;
   const double half = 0.5 * s.width;
   if (per) {
@@ -162,7 +199,8 @@ std::vector<GrainState> lattice_state(const Scene& s) {
       }
     }
   } else {
-    const double r = 0.5 * s.d_max();
+    // r: the half-pitch for a tight lattice, more when the pitch exceeds d_max.
+    const double r = 0.5 * s.d_max() + 0.5 * (a / s.init_spacing - s.d_max());
     const int ncol = static_cast<int>(std::floor((s.width - 2 * r) / a)) + 1;
     for (int row = 0; out.size() < static_cast<std::size_t>(s.grains); ++row) {
       const double y = r + row * rh;
@@ -178,8 +216,13 @@ std::vector<GrainState> lattice_state(const Scene& s) {
   if (out.size() < static_cast<std::size_t>(s.grains)) {
     std::ostringstream os;
     os << where(s) << ": grains.count = " << s.grains << ": only " << out.size()
-       << " lattice sites fit in the domain with init.spacing = " << s.init_spacing
-       << " (lower the spacing or the count, or enlarge the domain)";
+       << " lattice sites fit in the domain with init.spacing = " << s.init_spacing;
+    if (s.init_spacing > 1.0) {
+      os << " (lower the spacing toward its minimum 1, lower the count, or enlarge the domain)";
+    } else {
+      os << " (the spacing is at its minimum 1: lower grains.count or eps_d, enlarge the domain, or use init.kind = "
+            "\"file\")";
+    }
     throw SceneError(os.str());
   }
   return out;
@@ -351,6 +394,7 @@ void start(EngineCore& c) {
   c.next_sync = c.scene.sync_every;
   for (std::uint32_t i = 0; i < c.g.size(); ++i) c.ev[i] = {};
   c.rebuild_heap();
+  c.reset_checks();
 }
 
 }  // namespace
@@ -434,7 +478,8 @@ RunResult Engine::run(const RunLimits& limits) {
 
 double Engine::time() const { return core_->abs_time(); }
 std::size_t Engine::grains() const { return core_->g.size(); }
-const Counters& Engine::counters() const { return core_->counters; }
+const Counters& Engine::counters() const { return core_->counters_out(); }
+std::size_t Engine::waiting_grains() const { return core_->waiting; }
 Snapshot Engine::snapshot() const { return core_->snapshot_at(core_->t_now); }
 
 double Engine::kinetic_energy() const {
@@ -502,6 +547,19 @@ std::uint64_t Engine::state_hash() const {
 }
 
 // --- collapse-model accounting ------------------------------------------------------
+
+const char* stop_reason_name(StopReason reason) {
+  switch (reason) {
+    case StopReason::kCollisions: return "collisions";
+    case StopReason::kEvents: return "events";
+    case StopReason::kTime: return "time";
+    case StopReason::kCollapse: return "collapse";
+    case StopReason::kCpuTime: return "cpu_time";
+    case StopReason::kStalled: return "stalled";
+    case StopReason::kNoCollisions: return "no_collisions";
+  }
+  return "unknown";
+}
 
 const char* collapse_model_name(CollapseModel model) {
   switch (model) {

@@ -32,7 +32,23 @@ enum Bound : std::uint8_t {
   kCrossXLo = 0, kCrossXHi, kCrossYLo, kCrossYHi,
   kWallLeft, kWallRight, kFloor, kCeiling,
   kNoBound,
+  // A grain held outside the domain until its injection is retried (at
+  // t_bound): it is in no cell (cell == kParked) and has no pair event.
+  kInjectWait,
 };
+
+// Grain::cell of a grain waiting for injection.
+inline constexpr std::uint32_t kParked = 0xffffffffu;
+
+// a += x with the rounding error of every addition kept in c (Neumaier's
+// variant of Kahan summation, in the branch-free TwoSum form): a + c is the
+// sum with an error that does not grow with the number of terms.
+inline void neumaier_add(double& a, double& c, double x) {
+  const double t = a + x;
+  const double z = t - a;
+  c += (a - (t - z)) + (x - z);
+  a = t;
+}
 
 // The one pending event of a grain: its earliest pair prediction and its
 // earliest boundary event, kept separately so that a cell crossing only has to
@@ -140,7 +156,9 @@ class EngineCore {
   std::vector<detail::Grain> g;
   std::vector<detail::Pending> ev;
   std::vector<std::uint32_t> ext;
-  // Collapse detection and the TC model (absolute times).
+  // Collapse detection and the TC model, on the shifted clock (like every
+  // time in the state, so their differences keep full resolution however
+  // large the absolute time; sync() shifts them with the origin).
   std::vector<double> t_last;        // time of the grain's last collision (-inf: none)
   std::vector<double> streak_start;  // start of the current run of rapid collisions
   std::vector<std::uint32_t> streak; // length of that run
@@ -160,13 +178,35 @@ class EngineCore {
   double sample_interval = 0;
   double next_sample = detail::kInf;  // shifted clock
   Counters counters;
+  // Compensation terms of the Neumaier sums counters.energy_dissipated and
+  // counters.energy_kept_by_model (the values reported are sum + compensation).
+  double dissipated_comp = 0, kept_comp = 0;
+  mutable Counters counters_view;  // what Engine::counters() returns
   detail::Rng rng;
+
+  // The checks made every kCheckEvery events (RunLimits): the stall window
+  // (start collision count and shifted time, the largest time per collision
+  // of any earlier window, 0 before the first) and the no-collision guard.
+  std::uint64_t next_check = 0;  // derived: the next multiple of kCheckEvery
+  std::uint64_t stall_c0 = 0;
+  double stall_t0 = 0;
+  double stall_ref = 0;
+  std::vector<std::uint32_t> stall_ncoll0;  // ncoll at the window's start (for the report; not saved)
+  std::uint64_t quiet_collisions = 0, quiet_events = 0;  // (not saved)
+  std::uint32_t waiting = 0;  // grains with cell == kParked
 
   std::vector<Observer*> observers;
   std::vector<Observer*> pair_obs, wall_obs, sieve_obs, inj_obs, sample_obs;
 
   // --- helpers used by every specialisation and by Engine's accessors ---
   double abs_time() const { return t_offset + t_now; }
+  const Counters& counters_out() const;
+  // Retry delay of a grain waiting for injection: d_max / v, v = max(|inject
+  // velocity|, sqrt(|g| d_max)) (the time for a grain in the band to move
+  // about one diameter).
+  double inject_retry_delay() const;
+  // Starts the stall window and the no-collision guard afresh at the current state.
+  void reset_checks();
   // Position and velocity of grain i extrapolated to shifted time T (wrapped
   // into the box for periodic domains).
   void extrapolate(std::uint32_t i, double T, Vec2& r, Vec2& v) const;

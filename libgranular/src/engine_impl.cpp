@@ -17,6 +17,8 @@
 //   the face), again in cancellation-free form (first_hit below).
 #include <algorithm>
 #include <cmath>
+#include <ctime>
+#include <numeric>
 #include <sstream>
 #include <stdexcept>
 
@@ -65,6 +67,7 @@ class Impl final : public EngineCore {
 
   void predict_all_grains() override {
     for (std::uint32_t i = 0; i < g.size(); ++i) {
+      if (g[i].cell == detail::kParked) continue;  // keeps its retry event
       advance(g[i], t_now);
       predict_pairs(i);
       predict_bound(i);
@@ -262,7 +265,7 @@ class Impl final : public EngineCore {
     reschedule(i);
   }
 
-  // Collapse bookkeeping for grain i at absolute time t. Returns true when
+  // Collapse bookkeeping for grain i at shifted time t. Returns true when
   // the grain has had collapse_count rapid collisions in a row.
   bool note_collision(std::uint32_t i, double t) {
     if (t - t_last[i] < scene.collapse_dt) {
@@ -279,14 +282,20 @@ class Impl final : public EngineCore {
     const double span = t - streak_start[i];
     const double rate = span > 0 ? static_cast<double>(streak[i]) / span : kInf;
     std::ostringstream os;
-    os << "inelastic collapse at t = " << t << ": grain " << ext[i] << " (last partner " << ext[j] << ") had "
+    os << "inelastic collapse at t = " << t_offset + t << ": grain " << ext[i] << " (last partner " << ext[j] << ") had "
        << streak[i] << " collisions in a row less than collisions.collapse_dt = " << scene.collapse_dt << " apart, ";
     if (span > 0) {
       os << "over " << span << " time units (rate " << rate << " per unit time)";
     } else {
       os << "all at the same instant (time no longer advances)";
     }
-    os << "; set collisions.collapse_model = \"tc\" (Luding & McNamara 1998) or \"threshold\" in " << scene.source;
+    if (scene.collapse_model == CollapseModel::kNone) {
+      os << "; set collisions.collapse_model = \"tc\" (Luding & McNamara 1998) or \"threshold\" in " << scene.source;
+    } else {
+      os << " although collisions.collapse_model = \"" << collapse_model_name(scene.collapse_model) << "\" (" << scene.source
+         << "): raise " << (scene.collapse_model == CollapseModel::kTC ? "collisions.tc" : "collisions.v_threshold")
+         << ", or give the grains a way out (a sieve, an open floor)";
+    }
     res.reason = StopReason::kCollapse;
     res.message = os.str();
     res.collapse_grains = {ext[i], ext[j]};
@@ -307,13 +316,14 @@ class Impl final : public EngineCore {
     const double tabs = t_offset + T;
     double mu = scene.mu;
     if (scene.collapse_model == CollapseModel::kTC) {
-      if (tabs - t_last[i] < scene.tc || tabs - t_last[j] < scene.tc) mu = 1.0;
+      if (T - t_last[i] < scene.tc || T - t_last[j] < scene.tc) mu = 1.0;
     } else if (scene.collapse_model == CollapseModel::kThreshold) {
       if (std::abs(vn) < scene.v_threshold) mu = 1.0;
     }
     if (mu != scene.mu) {  // rare, and predicted not taken without a collapse model
       ++counters.elastic_by_model;
-      counters.energy_kept_by_model += 0.25 * (1.0 - scene.mu * scene.mu) * scene.mass * vn * vn;
+      detail::neumaier_add(counters.energy_kept_by_model, kept_comp,
+                           0.25 * (1.0 - scene.mu * scene.mu) * scene.mass * vn * vn);
     }
     const Vec2 v1b{a.vx, a.vy}, v2b{b.vx, b.vy};
     const double k = 0.5 * (1.0 + mu) * vn;
@@ -324,7 +334,7 @@ class Impl final : public EngineCore {
     ++a.ncoll;
     ++b.ncoll;
     const double lost = 0.25 * (1.0 - mu * mu) * scene.mass * vn * vn;
-    counters.energy_dissipated += lost;
+    detail::neumaier_add(counters.energy_dissipated, dissipated_comp, lost);
     ++counters.collisions;
     if (!pair_obs.empty()) {
       PairCollision rec;
@@ -343,12 +353,12 @@ class Impl final : public EngineCore {
       rec.energy_lost = lost;
       for (Observer* o : pair_obs) o->on_pair(rec);
     }
-    const bool ci = note_collision(i, tabs);
-    const bool cj = note_collision(j, tabs);
+    const bool ci = note_collision(i, T);
+    const bool cj = note_collision(j, T);
     predict_all(i);
     predict_all(j);
     if (ci || cj) {
-      collapse_report(res, ci ? i : j, ci ? j : i, tabs);
+      collapse_report(res, ci ? i : j, ci ? j : i, T);
       return false;
     }
     return true;
@@ -415,8 +425,11 @@ class Impl final : public EngineCore {
         }
         break;
     }
-    const double lost = 0.5 * scene.mass * (vb.x * vb.x + vb.y * vb.y - a.vx * a.vx - a.vy * a.vy);
-    counters.energy_dissipated += lost;
+    // The loss from the impulse: only the tangential component changes
+    // (v_t -> ft v_t), so an elastic wall (ft = 1) loses exactly 0.
+    const double vt = (kind == detail::kWallLeft || kind == detail::kWallRight) ? vb.y : vb.x;
+    const double lost = 0.5 * scene.mass * (vt * vt - (ft * vt) * (ft * vt));
+    detail::neumaier_add(counters.energy_dissipated, dissipated_comp, lost);
     ++counters.wall_collisions;
     ++a.ncoll;
     if (!wall_obs.empty()) {
@@ -518,6 +531,7 @@ class Impl final : public EngineCore {
   // The documented placement rule (docs/scenes.md): new diameter; x uniform
   // in the chute and y uniform in the injection band [inject_height,
   // height - r], redrawn until the grain overlaps nothing, up to inject_tries.
+  // When every draw overlaps, the grain waits outside the domain (place()).
   void inject(std::uint32_t i, double T) {
     Grain& a = g[i];
     cell_remove(i, a.cell);
@@ -525,7 +539,17 @@ class Impl final : public EngineCore {
     do {
       delta = rng.normal();
     } while (std::abs(delta) > scene.delta_cut);
-    const double r = 0.5 * (2.0 + scene.eps_d * delta);
+    a.r = 0.5 * (2.0 + scene.eps_d * delta);
+    place(i, T);
+  }
+
+  // Places grain i (radius already drawn, in no cell) in the injection band,
+  // or, when inject_tries draws all overlap, holds it outside the domain (at
+  // rest one d_max below the floor, in no cell, with no pair event) until
+  // T + inject_retry_delay(), when the run loop calls place() again.
+  void place(std::uint32_t i, double T) {
+    Grain& a = g[i];
+    const double r = a.r;
     const double half = 0.5 * scene.width;
     const double ylo = scene.inject_height, yhi = scene.height - r;
     std::uint32_t attempts = 0;
@@ -537,24 +561,32 @@ class Impl final : public EngineCore {
       y = ylo + rng.uniform() * std::max(yhi - ylo, 0.0);
       placed = !overlaps_any(x, y, r, T);
     }
+    const bool was_waiting = a.cell == detail::kParked;
+    ++a.ncoll;
+    a.t = T;
+    t_last[i] = -kInf;
+    streak[i] = 0;
     if (!placed) {
-      cell_insert(i, cell_of(a.x, a.y));  // leave the state consistent
-      std::ostringstream os;
-      os << "injection failed at t = " << t_offset + T << ": no room for a new grain in the injection band y in ["
-         << ylo << ", " << yhi << "] after " << attempts
-         << " tries (injection.tries); the column has reached the band or grains arrive faster than they fall away ("
-         << scene.source << ")";
-      throw std::runtime_error(os.str());
+      ++counters.injection_waits;
+      if (!was_waiting) ++waiting;
+      a.cell = detail::kParked;
+      a.y = -scene.d_max();
+      a.vx = 0.0;
+      a.vy = 0.0;
+      Pending& e = ev[i];
+      e.t_pair = kInf;
+      e.partner = i;
+      e.partner_ncoll = a.ncoll;
+      e.t_bound = T + inject_retry_delay();
+      e.bound = detail::kInjectWait;
+      reschedule(i);
+      return;
     }
+    if (was_waiting) --waiting;
     a.x = x;
     a.y = y;
     a.vx = scene.inject_velocity.x;
     a.vy = scene.inject_velocity.y;
-    a.t = T;
-    a.r = r;
-    ++a.ncoll;
-    t_last[i] = -kInf;
-    streak[i] = 0;
     cell_insert(i, cell_of(x, y));
     if (!inj_obs.empty()) {
       Injection rec{t_offset + T, ext[i], {x, y}, {a.vx, a.vy}, r, scene.mass, attempts};
@@ -574,19 +606,91 @@ class Impl final : public EngineCore {
   void sync() {
     const double T = t_now;
     for (auto& a : g) {
-      advance(a, T);
+      if (a.cell != detail::kParked) advance(a, T);  // a waiting grain stays where it is held
       a.t = 0.0;
     }
     for (auto& e : ev) {
       e.t_pair -= T;
       e.t_bound -= T;
     }
+    for (double& t : t_last) t -= T;
+    for (double& t : streak_start) t -= T;
+    stall_t0 -= T;
     if (next_sample != kInf) next_sample -= T;
     t_offset += T;
     t_now = 0.0;
     ++counters.syncs;
     reorder_spatially();
     rebuild_heap();
+  }
+
+  static double cpu_now() { return static_cast<double>(std::clock()) / CLOCKS_PER_SEC; }
+
+  // The checks made every kCheckEvery events (RunLimits). Returns false when
+  // the run must stop (res filled in).
+  bool check(const RunLimits& limits, double cpu0, RunResult& res) {
+    if (limits.cpu_seconds < kInf && cpu_now() - cpu0 >= limits.cpu_seconds) {
+      res.reason = StopReason::kCpuTime;
+      return false;
+    }
+    if (counters.collisions != quiet_collisions) {
+      quiet_collisions = counters.collisions;
+      quiet_events = counters.events;
+    } else if (limits.collisions > 0 && limits.max_events_without_collision > 0 &&
+               counters.events - quiet_events >= limits.max_events_without_collision) {
+      std::ostringstream os;
+      os << "no pair collision in the last " << counters.events - quiet_events << " events (up to t = " << abs_time()
+         << ", " << g.size() << " grains): the collision limit may never be reached; bound the run by --time or "
+         << "--events instead (" << scene.source << ")";
+      res.reason = StopReason::kNoCollisions;
+      res.message = os.str();
+      return false;
+    }
+    const std::uint64_t window = std::max<std::uint64_t>(100'000, 100 * static_cast<std::uint64_t>(g.size()));
+    const std::uint64_t dc = counters.collisions - stall_c0;
+    if (dc < window) return true;
+    const double dt = t_now - stall_t0;
+    const double tau = dt / static_cast<double>(dc);
+    if (limits.stall_ratio > 0 && stall_ref > 0 && tau < limits.stall_ratio * stall_ref) {
+      stall_report(res, limits, dc, dt, tau);
+      return false;
+    }
+    stall_ref = std::max(stall_ref, tau);
+    stall_c0 = counters.collisions;
+    stall_t0 = t_now;
+    stall_ncoll0.resize(g.size());
+    for (std::size_t k = 0; k < g.size(); ++k) stall_ncoll0[k] = g[k].ncoll;
+    return true;
+  }
+
+  void stall_report(RunResult& res, const RunLimits& limits, std::uint64_t dc, double dt, double tau) {
+    // The grains with the most velocity changes (collisions, wall and floor
+    // hits) in the stalled window.
+    const std::size_t n = g.size();
+    std::vector<std::uint32_t> order(n);
+    std::iota(order.begin(), order.end(), 0u);
+    auto hits = [&](std::uint32_t k) { return k < stall_ncoll0.size() ? g[k].ncoll - stall_ncoll0[k] : g[k].ncoll; };
+    const std::size_t top = std::min<std::size_t>(5, n);
+    std::partial_sort(order.begin(), order.begin() + static_cast<std::ptrdiff_t>(top), order.end(),
+                      [&](std::uint32_t a, std::uint32_t b) { return hits(a) > hits(b) || (hits(a) == hits(b) && ext[a] < ext[b]); });
+    std::ostringstream os;
+    os.precision(4);
+    os << "stalled at t = " << abs_time() << ": the last " << dc << " pair collisions advanced the clock by " << dt
+       << " (" << tau << " per collision, " << (dt > 0 ? static_cast<double>(dc) / dt : kInf)
+       << " collisions per unit time), " << (tau > 0 ? stall_ref / tau : kInf)
+       << " times less than the largest earlier time per collision (" << stall_ref
+       << "; the limit is a fall by 1/" << 1.0 / limits.stall_ratio << "); the grains with the most events in that window:";
+    res.collapse_grains.clear();
+    for (std::size_t k = 0; k < top; ++k) {
+      os << (k ? ", " : " ") << ext[order[k]] << " (" << hits(order[k]) << ")";
+      res.collapse_grains.push_back(ext[order[k]]);
+    }
+    os << ". Hard disks cannot come to rest: a pile on a closed floor or in a box makes ever more collisions per "
+          "unit time; give it a way out (a sieve with sieve.p < 1), a collapse model (collisions.collapse_model), or "
+          "bound the run by --time (" << scene.source << ")";
+    res.reason = StopReason::kStalled;
+    res.message = os.str();
+    res.collapse_rate = dt > 0 ? static_cast<double>(dc) / dt : kInf;
   }
 };
 
@@ -599,12 +703,30 @@ RunResult Impl<G, P, S>::run(const RunLimits& limits) {
   const double t_stop_abs = abs_time() + limits.duration;
   bool running = !g.empty();
   if (g.empty()) res.reason = StopReason::kEvents;
+  if (running && limits.collisions > 0 && g.size() < 2) {  // provably no pair collision
+    res.reason = StopReason::kNoCollisions;
+    res.message = "a scene with " + std::to_string(g.size()) + " grain can have no pair collision: the collision "
+                  "limit can never be reached; bound the run by --time or --events (" + scene.source + ")";
+    running = false;
+  }
+  const double cpu0 = limits.cpu_seconds < kInf ? cpu_now() : 0.0;
+  // The checks fall on multiples of kCheckEvery (one at the current count if
+  // it is one: checking twice at the same state changes nothing).
+  next_check = (counters.events + kCheckEvery - 1) / kCheckEvery * kCheckEvery;
+  std::uint64_t next_house = std::min(next_sync, next_check);
   while (running) {
     if (counters.collisions >= cmax) { res.reason = StopReason::kCollisions; break; }
     if (counters.events >= emax) { res.reason = StopReason::kEvents; break; }
-    if (counters.events >= next_sync) {
-      sync();
-      next_sync += scene.sync_every;
+    if (counters.events >= next_house) {  // one predictable branch per event for both
+      if (counters.events >= next_sync) {
+        sync();
+        next_sync += scene.sync_every;
+      }
+      if (counters.events >= next_check) {
+        next_check = (counters.events / kCheckEvery + 1) * kCheckEvery;
+        if (!check(limits, cpu0, res)) break;
+      }
+      next_house = std::min(next_sync, next_check);
     }
     const auto top = heap.top();
     const double t_stop = t_stop_abs - t_offset;
@@ -653,6 +775,8 @@ RunResult Impl<G, P, S>::run(const RunLimits& limits) {
       }
     } else if (kind == detail::kNoBound) {
       throw std::logic_error("granular: a grain has no pending event (engine bug)");
+    } else if (kind == detail::kInjectWait) {
+      if constexpr (S) place(i, t_now);
     } else {
       if (!wall(i, kind, res)) break;
     }

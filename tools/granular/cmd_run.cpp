@@ -30,16 +30,14 @@ namespace {
 
 constexpr std::uint64_t kDefaultCollisions = 1'000'000;
 constexpr std::uint64_t kChunk = 200'000;
+constexpr std::uint64_t kEventChunk = 2'000'000;
 constexpr double kInf = std::numeric_limits<double>::infinity();
 
-const char* reason_name(StopReason reason) {
-  switch (reason) {
-    case StopReason::kCollisions: return "collisions";
-    case StopReason::kEvents: return "events";
-    case StopReason::kTime: return "time";
-    case StopReason::kCollapse: return "collapse";
-  }
-  return "unknown";
+const char* reason_name(StopReason reason) { return stop_reason_name(reason); }
+
+// The engine stopped because the run cannot go on as asked (exit codes 3, 4).
+bool is_failure(StopReason reason) {
+  return reason == StopReason::kCollapse || reason == StopReason::kStalled || reason == StopReason::kNoCollisions;
 }
 
 // "1234567" -> "1.23M" (progress line only).
@@ -134,33 +132,61 @@ struct Phase {
   std::uint64_t events() const { return after.events - before.events; }
 };
 
-// Runs until `collisions` pair collisions (0 = no limit) or `duration` of
-// simulated time (infinity = no limit), whichever comes first, or collapse.
-Phase run_phase(Engine& engine, std::uint64_t collisions, double duration, Progress& progress) {
+// What ends a phase: the first of these reached (0 / infinity = no limit).
+struct PhaseLimits {
+  std::uint64_t collisions = 0;
+  std::uint64_t events = 0;
+  double duration = kInf;
+  double cpu_seconds = kInf;
+  double stall_ratio = RunLimits{}.stall_ratio;
+};
+
+// Runs until the first limit is reached, or the engine stops the run
+// (collapse, stall, no collisions, nothing left to happen).
+Phase run_phase(Engine& engine, const PhaseLimits& target, Progress& progress) {
   Phase phase;
   phase.before = engine.counters();
   phase.time_start = engine.time();
   const double cpu0 = cpu_seconds();
   const double wall0 = wall_seconds();
-  const double t_end = phase.time_start + duration;
-  std::uint64_t done = 0;
+  const double t_end = phase.time_start + target.duration;
+  const std::uint64_t collisions = target.collisions, events = target.events;
+  std::uint64_t done = 0, done_events = 0;
   while (true) {
     RunLimits limits;
     limits.collisions = collisions > 0 ? std::min(kChunk, collisions - done) : kChunk;
-    if (std::isfinite(duration)) {
+    // Chunks of events too, so a run that makes no collisions still returns.
+    limits.events = events > 0 ? std::min(kEventChunk, events - done_events) : kEventChunk;
+    // The no-collision guard only where a collision count is what ends the run.
+    if (collisions == 0) limits.max_events_without_collision = 0;
+    limits.stall_ratio = target.stall_ratio;
+    if (std::isfinite(target.duration)) {
       limits.duration = t_end - engine.time();
       if (!(limits.duration > 0.0)) {  // rounding left nothing to run (0 would mean no limit)
         phase.reason = StopReason::kTime;
         break;
       }
     }
+    if (std::isfinite(target.cpu_seconds)) {
+      limits.cpu_seconds = target.cpu_seconds - (cpu_seconds() - cpu0);
+      if (!(limits.cpu_seconds > 0.0)) {
+        phase.reason = StopReason::kCpuTime;
+        break;
+      }
+    }
     const RunResult result = engine.run(limits);
     done += result.collisions;
+    done_events += result.events;
     progress.update(done, engine.time() - phase.time_start);
     phase.reason = result.reason;
     phase.message = result.message;
-    if (result.reason == StopReason::kCollapse || result.reason == StopReason::kTime) break;
+    if (result.reason != StopReason::kCollisions && result.reason != StopReason::kEvents) break;
     if (collisions > 0 && done >= collisions) break;
+    if (events > 0 && done_events >= events) {
+      phase.reason = StopReason::kEvents;
+      break;
+    }
+    if (result.events == 0) break;  // nothing will ever happen again (the engine's message says so)
   }
   phase.cpu = cpu_seconds() - cpu0;
   phase.wall = wall_seconds() - wall0;
@@ -199,6 +225,19 @@ CLI::App* add_run_command(CLI::App& app, RunOptions& o) {
   cmd->add_option("--time,-t", o.time, "Simulated time to measure [time units of the scene]")
       ->type_name("T")
       ->check(CLI::PositiveNumber);
+  cmd->add_option("--events", o.events, "Events of any kind to process at most in the measured part (e.g. 1e8)")
+      ->type_name("COUNT")
+      ->check(count_validator());
+  cmd->add_option("--cpu-time", o.cpu_time,
+                  "CPU seconds the measured part may use at most (checked every 65536 events)")
+      ->type_name("S")
+      ->check(CLI::PositiveNumber);
+  cmd->add_option("--stall-ratio", o.stall_ratio,
+                  "Stop as stalled when the simulated time per collision falls below this fraction of its largest "
+                  "earlier value (docs/physics.md); 0: never")
+      ->type_name("R")
+      ->default_val(RunLimits{}.stall_ratio)
+      ->check(CLI::Range(0.0, 1.0));
   cmd->add_option("--transient", o.transient,
                   "Collisions to run first and discard (reported separately)")
       ->type_name("COUNT")
@@ -293,7 +332,11 @@ int run_command(const RunOptions& o) {
   if (time_given && !std::isfinite(o.time)) throw UsageError("--time must be finite");
   std::uint64_t collisions = o.collisions.empty() ? 0 : parse_count(o.collisions, "--collisions");
   if (!o.collisions.empty() && collisions == 0) throw UsageError("--collisions must be > 0");
-  if (o.collisions.empty() && !time_given) collisions = kDefaultCollisions;
+  const bool events_given = !o.events.empty(), cpu_given = o.command->count("--cpu-time") > 0;
+  const std::uint64_t events = events_given ? parse_count(o.events, "--events") : 0;
+  if (events_given && events == 0) throw UsageError("--events must be > 0");
+  if (cpu_given && !std::isfinite(o.cpu_time)) throw UsageError("--cpu-time must be finite");
+  if (o.collisions.empty() && !time_given && !events_given && !cpu_given) collisions = kDefaultCollisions;
   const double duration = time_given ? o.time : kInf;
   const std::uint64_t transient = parse_count(o.transient, "--transient");
   check_writable(o.summary, "--summary");
@@ -329,6 +372,11 @@ int run_command(const RunOptions& o) {
   }
   const Scene& used = engine.scene();
   const std::string scene_label = o.resume.empty() ? o.scene : used.source;
+  if ((collisions > 0 || transient > 0) && engine.grains() < 2) {
+    throw UsageError(used.source + ": grains.count = " + std::to_string(engine.grains()) +
+                     ": no pair collision can happen with fewer than 2 grains, so a collision count (--collisions, "
+                     "--transient, or the default 1e6) can never be reached; give --time or --events instead");
+  }
 
   Progress progress(!o.quiet && isatty(STDERR_FILENO));
   Phase warm;
@@ -336,7 +384,7 @@ int run_command(const RunOptions& o) {
   warm.time_start = warm.time_end = engine.time();
   if (transient > 0) {
     progress.start("transient", transient, kInf);
-    warm = run_phase(engine, transient, kInf, progress);
+    warm = run_phase(engine, PhaseLimits{.collisions = transient, .stall_ratio = o.stall_ratio}, progress);
   }
   // The stream records the measured part: the recorder stores the state the
   // engine is in now and every event from here on.
@@ -358,14 +406,17 @@ int run_command(const RunOptions& o) {
   if (sample_interval <= 0.0 && estimator_set) sample_interval = estimator_set->sample_interval();
   if (sample_interval > 0.0) engine.set_sample_interval(sample_interval);
   Phase run;
-  if (warm.reason == StopReason::kCollapse) {
+  if (is_failure(warm.reason)) {
     run = warm;  // nothing measured
     run.before = run.after;
     run.time_start = run.time_end;
     run.cpu = run.wall = 0.0;
   } else {
     progress.start("run", collisions, duration);
-    run = run_phase(engine, collisions, duration, progress);
+    run = run_phase(engine,
+                    PhaseLimits{.collisions = collisions, .events = events, .duration = duration,
+                                .cpu_seconds = cpu_given ? o.cpu_time : kInf, .stall_ratio = o.stall_ratio},
+                    progress);
   }
   std::uint64_t recorded = 0, record_bytes = 0;
   if (recorder) {
@@ -374,10 +425,9 @@ int run_command(const RunOptions& o) {
     std::error_code ec;
     record_bytes = std::filesystem::file_size(o.record, ec);
   }
-  const bool collapsed = run.reason == StopReason::kCollapse;
+  const bool collapsed = is_failure(run.reason);
   if (collapsed) {
-    std::fprintf(stderr, "granular run: %s%s\n",
-                 warm.reason == StopReason::kCollapse ? "transient: " : "", run.message.c_str());
+    std::fprintf(stderr, "granular run: %s%s\n", is_failure(warm.reason) ? "transient: " : "", run.message.c_str());
   }
 
   // --- the summary -------------------------------------------------------------
@@ -409,6 +459,9 @@ int run_command(const RunOptions& o) {
   j["seed"] = used.seed;
   j["stop_reason"] = reason_name(run.reason);
   if (collapsed) j["collapse_message"] = run.message;
+  if (!run.message.empty()) j["stop_message"] = run.message;
+  j["injection_waits"] = run.after.injection_waits - run.before.injection_waits;
+  j["grains_waiting"] = engine.waiting_grains();
   j["transient_collisions"] = warm.collisions();
   j["transient_events"] = warm.events();
   j["transient_simulated_time"] = warm.time_end - warm.time_start;
@@ -475,6 +528,7 @@ int run_command(const RunOptions& o) {
                              warm.time_end - warm.time_start, warm.cpu));
   }
   line("stop reason", reason_name(run.reason));
+  if (!run.message.empty() && !collapsed) line("stop message", run.message);
   line("collisions", u64(collisions_done));
   line("events", u64(run.events()));
   line("simulated time", format("%.6g (from %.6g to %.6g)", run.time_end - run.time_start,
@@ -497,6 +551,11 @@ int run_command(const RunOptions& o) {
   line("wall collisions", u64(walls));
   line("sieve reflections", u64(reflections));
   line("sieve escapes", u64(escapes));
+  if (used.has_injection()) {
+    line("injection waits", format("%llu (grains waiting now: %zu)",
+                                   static_cast<unsigned long long>(run.after.injection_waits - run.before.injection_waits),
+                                   engine.waiting_grains()));
+  }
   line("reflected fraction", reflections + escapes > 0
                                  ? format("%.4f", static_cast<double>(reflections) /
                                                       static_cast<double>(reflections + escapes))
@@ -538,7 +597,8 @@ int run_command(const RunOptions& o) {
     out.close();
     if (!out) throw std::runtime_error("--summary " + o.summary + ": could not write the file");
   }
-  return collapsed ? kExitCollapse : kExitOk;
+  if (run.reason == StopReason::kCollapse) return kExitCollapse;
+  return collapsed ? kExitStalled : kExitOk;
 }
 
 }  // namespace granular::cli

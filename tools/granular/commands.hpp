@@ -39,6 +39,7 @@ enum ExitCode : int {
   kExitFailure = 1,   // anything else (I/O error, internal error)
   kExitBadInput = 2,  // bad command line or bad scene
   kExitCollapse = 3,  // the engine detected inelastic collapse
+  kExitStalled = 4,   // the run could not progress: stalled, or no pair collision for its collision limit
 };
 
 // Bad command-line input found after parsing (exit code 2).
@@ -59,6 +60,9 @@ struct RunOptions {
   std::string scene;           // SCENE (optional with --resume)
   std::string collisions;      // --collisions COUNT ("" = not given)
   double time = 0.0;           // --time T [time] (0 = not given)
+  std::string events;          // --events COUNT ("" = not given): events of the measured part
+  double cpu_time = 0.0;       // --cpu-time S [s] (0 = not given): CPU seconds of the measured part
+  double stall_ratio = 1e-4;   // --stall-ratio R: RunLimits::stall_ratio (0: no stall detection)
   std::string transient = "0"; // --transient COUNT
   std::uint64_t seed = 0;      // --seed (used only when given)
   std::vector<std::string> scene_set;  // --scene-set TABLE.KEY=VALUE (repeatable)

@@ -34,26 +34,54 @@ namespace granular {
 
 // What a run() call should do before returning. Limits are counted from the
 // start of the call; the first one reached stops it. 0 / infinity = no limit.
+//
+// Besides the limits, run() watches for runs that cannot get anywhere; every
+// such check is made at fixed event counts (multiples of kCheckEvery, counted
+// since the engine was created), never per event, so it costs nothing on the
+// hot path and a restored checkpoint checks at the same events (docs/physics.md):
+// - stall: the simulated time per pair collision, measured over windows of
+//   max(1e5, 100 N) collisions, falls below stall_ratio times the largest value
+//   of any earlier window (StopReason::kStalled);
+// - no collisions: with a collision limit set, max_events_without_collision
+//   events pass without a single pair collision (StopReason::kNoCollisions);
+//   with fewer than two grains in the domain the run stops at once.
 struct RunLimits {
   std::uint64_t collisions = 0;  // pair collisions to perform
   std::uint64_t events = 0;      // events of any kind to process
   double duration = std::numeric_limits<double>::infinity();  // [time]
+  // [s] CPU time of this process spent in this call (checked every
+  // kCheckEvery events, so the call may overrun by that many events).
+  double cpu_seconds = std::numeric_limits<double>::infinity();
+  double stall_ratio = 1e-4;  // 0: no stall detection
+  std::uint64_t max_events_without_collision = 100'000'000;  // 0: no guard; used only with `collisions`
 };
+
+// Events between two checks of the limits that are not counted per event
+// (CPU time, stall, no collisions).
+inline constexpr std::uint64_t kCheckEvery = 65536;
 
 enum class StopReason {
   kCollisions,  // the collision limit was reached
   kEvents,      // the event limit was reached
   kTime,        // the duration was reached (the state is exactly at that time)
   kCollapse,    // inelastic collapse detected (see RunResult::message)
+  kCpuTime,     // RunLimits::cpu_seconds was used up
+  kStalled,     // the time per collision fell by RunLimits::stall_ratio (see RunResult::message)
+  kNoCollisions,  // a collision limit that cannot be reached: < 2 grains, or no pair collision for a long time
 };
+
+// "collisions", "events", "time", "collapse", "cpu_time", "stalled", "no_collisions".
+const char* stop_reason_name(StopReason reason);
 
 struct RunResult {
   StopReason reason = StopReason::kCollisions;
   std::uint64_t collisions = 0;  // pair collisions performed in this call
   std::uint64_t events = 0;      // events processed in this call
   double time = 0.0;             // simulated time when the call returned
-  std::string message;           // human-readable report for kCollapse
-  // For kCollapse: the grains involved and their collision rate.
+  std::string message;           // human-readable report for kCollapse, kStalled, kNoCollisions
+  // For kCollapse: the grains involved and their collision rate. For
+  // kStalled: the grains with the most events in the stalled window (most
+  // first) and that window's pair collisions per unit time.
   std::vector<std::uint32_t> collapse_grains;
   double collapse_rate = 0.0;    // [1/time] collisions per unit time of the worst grain
 };
@@ -76,6 +104,9 @@ struct Counters {
   // energy_dissipated it says how much dissipation the collapse model removed
   // (to first order: the trajectory itself differs once a collision is changed).
   double energy_kept_by_model = 0.0;
+  // Injection rounds that found no room in the band (each followed by a wait
+  // of the retry delay with the grain held outside the domain, docs/physics.md).
+  std::uint64_t injection_waits = 0;
 };
 
 // What the collapse model (Scene::collapse_model) did between two readings of
@@ -142,7 +173,12 @@ class Engine {
 
   double time() const;
   std::size_t grains() const;
+  // energy_dissipated and energy_kept_by_model are compensated (Neumaier)
+  // sums: their error does not grow with the number of terms.
   const Counters& counters() const;
+  // Grains escaped through the sieve and waiting for room in the injection
+  // band (held outside the domain; they count in grains()).
+  std::size_t waiting_grains() const;
   Snapshot snapshot() const;     // every grain at the current time
   double kinetic_energy() const;  // [energy]
   Vec2 momentum() const;         // [mass length/time]
