@@ -135,6 +135,7 @@ TEST(EngineEdge, GrainRestingOnTheFloorStopsWithAReport) {
   s.init_temperature = 0.0;
   std::vector<GrainState> grains;
   for (int k = 0; k < 6; ++k) grains.push_back({{-7.5 + 3.0 * k, 1.0}, {0.0, 0.0}, 2.0});
+  s.grains = static_cast<int>(grains.size());
   Engine e(s, grains);
   const auto r = e.run({.events = 1000000});
   EXPECT_EQ(r.reason, StopReason::kCollapse);

@@ -703,7 +703,7 @@ RunResult Impl<G, P, S>::run(const RunLimits& limits) {
   const double t_stop_abs = abs_time() + limits.duration;
   bool running = !g.empty();
   if (g.empty()) res.reason = StopReason::kEvents;
-  if (running && limits.collisions > 0 && g.size() < 2) {  // provably no pair collision
+  if (running && limits.collisions > 0 && limits.max_events_without_collision > 0 && g.size() < 2) {  // provably none
     res.reason = StopReason::kNoCollisions;
     res.message = "a scene with " + std::to_string(g.size()) + " grain can have no pair collision: the collision "
                   "limit can never be reached; bound the run by --time or --events (" + scene.source + ")";

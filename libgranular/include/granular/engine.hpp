@@ -44,7 +44,8 @@ namespace granular {
 //   of any earlier window (StopReason::kStalled);
 // - no collisions: with a collision limit set, max_events_without_collision
 //   events pass without a single pair collision (StopReason::kNoCollisions);
-//   with fewer than two grains in the domain the run stops at once.
+//   with fewer than two grains the run stops at once (both only while
+//   max_events_without_collision > 0).
 struct RunLimits {
   std::uint64_t collisions = 0;  // pair collisions to perform
   std::uint64_t events = 0;      // events of any kind to process
