@@ -5,6 +5,7 @@ add_library(granular SHARED
   src/checkpoint.cpp
   src/stream_writer.cpp
   src/stream_reader.cpp
+  src/atomic_file.cpp
 )
 add_library(granular::granular ALIAS granular)
 target_include_directories(granular PUBLIC
@@ -13,7 +14,7 @@ target_include_directories(granular PUBLIC
 target_compile_definitions(granular PRIVATE TOML_HEADER_ONLY=0 TOML_SHARED_LIB=1)
 # zlib: the stream reader inflates deflated chunks itself (stream_reader.cpp).
 find_package(ZLIB REQUIRED)
-target_link_libraries(granular PRIVATE tomlplusplus::tomlplusplus hdf5::hdf5 hdf5::hdf5_cpp ZLIB::ZLIB)
+target_link_libraries(granular PRIVATE tomlplusplus::tomlplusplus hdf5::hdf5 ZLIB::ZLIB)
 set_target_properties(granular PROPERTIES POSITION_INDEPENDENT_CODE ON)
 
 include(GNUInstallDirs)

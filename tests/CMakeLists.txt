@@ -30,6 +30,11 @@ if(TARGET granular_cli)  # the `granular` command, run end to end
   granular_test(stream_test SOURCES stream_test.cpp)
   target_link_libraries(stream_test PRIVATE nlohmann_json::nlohmann_json hdf5::hdf5)
   add_dependencies(stream_test granular_cli)
+  # Full disks (a 64 KiB tmpfs; skipped where it cannot be mounted), signals,
+  # bounds and strict numbers (docs/reliability.md).
+  granular_test(reliability_test SOURCES reliability_test.cpp)
+  target_link_libraries(reliability_test PRIVATE nlohmann_json::nlohmann_json)
+  add_dependencies(reliability_test granular_cli)
 endif()
 
 # Physics validation of the engine (docs/validation-engine.md).

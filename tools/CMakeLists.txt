@@ -10,6 +10,7 @@ add_executable(granular_cli
   granular/cmd_report.cpp
   granular/cmd_tradeoff.cpp
   granular/process.cpp
+  granular/interrupt.cpp
   granular/cmd_plan.cpp
 )
 set_target_properties(granular_cli PROPERTIES OUTPUT_NAME granular)

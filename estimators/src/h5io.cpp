@@ -10,6 +10,7 @@
 #include <filesystem>
 #include <functional>
 
+#include "granular/atomic_file.hpp"
 #include "granular/version.hpp"
 
 namespace granular::estimators {
@@ -268,13 +269,19 @@ void write_results(const std::string& path, const std::vector<const Estimator*>&
       if (f != e && f->name() == e->name()) fail(path, "two estimators named " + e->name());
     }
   }
-  const std::string tmp = path + ".tmp";
+  // The file is built in memory (HDF5's core driver, no backing store), so
+  // HDF5 never writes to disk itself and cannot fail half-way through a flush
+  // or close; replace_file then writes the image, checking every step, and
+  // replaces PATH only on success (granular/atomic_file.hpp).
+  std::vector<char> image;
   {
     Quiet quiet;
     H fcpl(H5Pcreate(H5P_FILE_CREATE), H5Pclose);
     H5Pset_link_creation_order(fcpl.id, H5P_CRT_ORDER_TRACKED | H5P_CRT_ORDER_INDEXED);
-    H file(H5Fcreate(tmp.c_str(), H5F_ACC_TRUNC, fcpl.id, H5P_DEFAULT), H5Fclose);
-    if (!file.ok()) fail(path, "cannot create the file");
+    H fapl(H5Pcreate(H5P_FILE_ACCESS), H5Pclose);
+    if (!fapl.ok() || H5Pset_fapl_core(fapl.id, 1 << 20, 0) < 0) fail(path, "cannot set up the file in memory");
+    H file(H5Fcreate(path.c_str(), H5F_ACC_TRUNC, fcpl.id, fapl.id), H5Fclose);
+    if (!file.ok()) fail(path, "cannot create the file (in memory)");
     attr_string(file.id, "format", "granular-results", path);
     attr_int(file.id, "format_version_major", kFormatMajor, path);
     attr_int(file.id, "format_version_minor", kFormatMinor, path);
@@ -316,11 +323,20 @@ void write_results(const std::string& path, const std::vector<const Estimator*>&
         write_arrays(r.id, e->results(), where + "/results");
       }
     }
-    H5Fflush(file.id, H5F_SCOPE_GLOBAL);
+    if (H5Fflush(file.id, H5F_SCOPE_GLOBAL) < 0) fail(path, "cannot flush the file (in memory)");
+    const ssize_t size = H5Fget_file_image(file.id, nullptr, 0);
+    if (size <= 0) fail(path, "cannot take the file image");
+    image.resize(static_cast<std::size_t>(size));
+    if (H5Fget_file_image(file.id, image.data(), image.size()) != size) fail(path, "cannot take the file image");
+    const hid_t id = file.id;
+    file.id = -1;
+    if (H5Fclose(id) < 0) fail(path, "cannot close the file (in memory)");
   }
-  std::error_code ec;
-  std::filesystem::rename(tmp, path, ec);
-  if (ec) fail(path, "cannot rename " + tmp + ": " + ec.message());
+  try {
+    replace_file(path, std::string_view(image.data(), image.size()));
+  } catch (const FileWriteError& e) {
+    throw ResultsFileError(e.what());
+  }
 }
 
 ResultsFile read_results(const std::string& path) {

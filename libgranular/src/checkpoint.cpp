@@ -5,12 +5,13 @@
 // clock, the counters and the generator state. The heap is rebuilt from the
 // pending events; its order is a strict total order on (time, id), so the
 // restored engine pops the same events in the same order: a resumed run is
-// bit-identical to an uninterrupted one. Files are written to PATH.tmp and
-// renamed, so a crash never leaves a half-written checkpoint under PATH.
+// bit-identical to an uninterrupted one. The file is built in memory and
+// written by replace_file (PATH.tmp, every step checked, then renamed), so a
+// crash or a full disk never leaves a half-written checkpoint under PATH.
 //
 // The state is written and read at an HDF5 location (checkpoint_io.hpp), so
 // that event streams embed exactly the same groups; this file adds the file
-// wrapper (format tag, temporary file, rename).
+// wrapper (format tag, in-memory image, atomic replacement).
 #include <hdf5.h>
 
 #include <cstdio>
@@ -21,6 +22,7 @@
 #include <vector>
 
 #include "checkpoint_io.hpp"
+#include "granular/atomic_file.hpp"
 #include "engine_core.hpp"
 #include "granular/version.hpp"
 
@@ -387,41 +389,46 @@ struct Group {
 }  // namespace
 
 void Engine::write_checkpoint(const std::string& path) const {
-  const std::string tmp = path + ".tmp";
-  File f;
-  f.id = H5Fcreate(tmp.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT);
-  if (f.id < 0) detail::fail(tmp, "cannot create checkpoint file");
-  try {
+  // The file is built in memory (HDF5's core driver, no backing store), so
+  // HDF5 itself never writes to disk and cannot fail half-way through a flush
+  // or close; its bytes are then written by replace_file, which checks every
+  // step and replaces PATH only on success (atomic_file.hpp).
+  H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);  // errors are reported by us, in one line
+  std::vector<char> image;
+  {
+    detail::Handle fapl(H5Pcreate(H5P_FILE_ACCESS), H5Pclose);
+    if (fapl.id < 0 || H5Pset_fapl_core(fapl.id, 1 << 20, 0) < 0) detail::fail(path, "cannot set up the checkpoint in memory");
+    File f;
+    f.id = H5Fcreate(path.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, fapl.id);
+    if (f.id < 0) detail::fail(path, "cannot create checkpoint file (in memory)");
     const hid_t root = f.id;
-    detail::write_attr_string(root, "format", kFormat, tmp);
-    detail::write_attr_u64(root, "format_version", kFormatVersion, tmp);
-    detail::write_attr_string(root, "creator", std::string("granular ") + kVersion, tmp);
+    detail::write_attr_string(root, "format", kFormat, path);
+    detail::write_attr_u64(root, "format_version", kFormatVersion, path);
+    detail::write_attr_string(root, "creator", std::string("granular ") + kVersion, path);
     {
       Group sg;
       sg.id = H5Gcreate2(root, "scene", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
-      if (sg.id < 0) detail::fail(tmp, "cannot create group /scene");
-      detail::write_scene_attrs(sg.id, core_->scene, tmp);
+      if (sg.id < 0) detail::fail(path, "cannot create group /scene");
+      detail::write_scene_attrs(sg.id, core_->scene, path);
     }
     {
       Group eg;
       eg.id = H5Gcreate2(root, "engine", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
-      if (eg.id < 0) detail::fail(tmp, "cannot create group /engine");
-      detail::write_engine_group(eg.id, detail::capture_state(*core_), tmp);
+      if (eg.id < 0) detail::fail(path, "cannot create group /engine");
+      detail::write_engine_group(eg.id, detail::capture_state(*core_), path);
     }
-    if (H5Fflush(f.id, H5F_SCOPE_GLOBAL) < 0) detail::fail(tmp, "cannot flush checkpoint file");
-    H5Fclose(f.id);
-    f.id = -1;
-    if (std::rename(tmp.c_str(), path.c_str()) != 0) {
-      detail::fail(path, "cannot rename " + tmp + " to the checkpoint name");
+    if (H5Fflush(f.id, H5F_SCOPE_GLOBAL) < 0) detail::fail(path, "cannot flush the checkpoint (in memory)");
+    const ssize_t size = H5Fget_file_image(f.id, nullptr, 0);
+    if (size <= 0) detail::fail(path, "cannot take the checkpoint's file image");
+    image.resize(static_cast<std::size_t>(size));
+    if (H5Fget_file_image(f.id, image.data(), image.size()) != size) {
+      detail::fail(path, "cannot take the checkpoint's file image");
     }
-  } catch (...) {
-    // A failed write leaves nothing behind: the previous checkpoint at PATH
-    // (if any) is untouched, and PATH.tmp is removed.
-    if (f.id >= 0) H5Fclose(f.id);
+    const hid_t id = f.id;
     f.id = -1;
-    std::remove(tmp.c_str());
-    throw;
+    if (H5Fclose(id) < 0) detail::fail(path, "cannot close the checkpoint (in memory)");
   }
+  replace_file(path, std::string_view(image.data(), image.size()));
 }
 
 Engine Engine::from_checkpoint(const std::string& path) {

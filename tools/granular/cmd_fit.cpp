@@ -1121,15 +1121,7 @@ int fit_command(const FitOptions& o) {
     j["fits_converged"] = converged_fits;
     j["seconds"] = wall_seconds() - wall0;
     j["cpu_seconds"] = cpu_seconds() - cpu0;
-    const std::string tmp = o.json + ".tmp";
-    {
-      std::ofstream out(tmp);
-      out << j.dump(2) << "\n";
-      if (!out) throw std::runtime_error(o.json + ": cannot write the JSON file");
-    }
-    std::error_code ec;
-    fs::rename(tmp, o.json, ec);
-    if (ec) throw std::runtime_error(o.json + ": cannot write the JSON file (" + ec.message() + ")");
+    replace_file(o.json, j.dump(2) + "\n");
   }
   std::printf("\nfit time: %.2f s wall, %.2f s CPU\n", wall_seconds() - wall0, cpu_seconds() - cpu0);
   if (attempted == 0) {

@@ -311,10 +311,7 @@ int plan_command(const PlanOptions& o) {
     json rows = json::array();
     for (const est::ResultPlan& p : plans) rows.push_back(plan_json(p));
     j["plans"] = rows;
-    std::ofstream out(o.json);
-    out << j.dump(2) << '\n';
-    out.close();
-    if (!out) throw std::runtime_error("--json " + o.json + ": could not write the file");
+    replace_file(o.json, j.dump(2) + "\n");
   }
   return kExitOk;
 }

@@ -237,10 +237,7 @@ int replay_command(const ReplayCommandOptions& o) {
   line("events per cpu s", format("%.4g", rate));
   std::fflush(stdout);
   if (!o.summary.empty()) {
-    std::ofstream out(o.summary);
-    out << j.dump(2) << '\n';
-    out.close();
-    if (!out) throw std::runtime_error("--summary " + o.summary + ": could not write the file");
+    replace_file(o.summary, j.dump(2) + "\n");
   }
   return kExitOk;
 }

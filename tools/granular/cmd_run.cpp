@@ -4,6 +4,7 @@
 // The engine is driven in chunks of at most kChunk collisions so that a
 // progress line can be shown; chunking does not change the trajectory (a run()
 // stopped by its collision limit continues exactly where it stopped).
+#include <signal.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -19,6 +20,7 @@
 #include <nlohmann/json.hpp>
 
 #include "commands.hpp"
+#include "interrupt.hpp"
 #include "granular/engine.hpp"
 #include "granular/scene.hpp"
 #include "granular/estimators/estimators.hpp"
@@ -126,6 +128,7 @@ class Progress {
 struct Phase {
   StopReason reason = StopReason::kCollisions;
   std::string message;  // the engine's report for kCollapse
+  bool interrupted = false;  // stopped early by SIGINT / SIGTERM (interrupt.hpp)
   Counters before, after;
   double time_start = 0.0, time_end = 0.0;
   double cpu = 0.0, wall = 0.0;
@@ -161,6 +164,10 @@ Phase run_phase(Engine& engine, std::uint64_t collisions, double duration, Progr
     phase.message = result.message;
     if (result.reason == StopReason::kCollapse || result.reason == StopReason::kTime) break;
     if (collisions > 0 && done >= collisions) break;
+    if (stop_signal() != 0) {
+      phase.interrupted = true;
+      break;
+    }
   }
   phase.cpu = cpu_seconds() - cpu0;
   phase.wall = wall_seconds() - wall0;
@@ -181,6 +188,9 @@ void check_writable(const std::string& path, const std::string& option) {
 }
 
 double ratio(double num, double den) { return den > 0 ? num / den : 0.0; }
+
+// The stop reason shown and stored: the engine's, or "interrupted".
+std::string stop_name(const Phase& phase) { return phase.interrupted ? "interrupted" : reason_name(phase.reason); }
 
 }  // namespace
 
@@ -330,6 +340,9 @@ int run_command(const RunOptions& o) {
   const Scene& used = engine.scene();
   const std::string scene_label = o.resume.empty() ? o.scene : used.source;
 
+  // From here on SIGINT / SIGTERM stop the run at the next chunk and it ends
+  // as if its limit had been reached (every output written).
+  catch_stop_signals();
   Progress progress(!o.quiet && isatty(STDERR_FILENO));
   Phase warm;
   warm.before = warm.after = engine.counters();
@@ -358,7 +371,7 @@ int run_command(const RunOptions& o) {
   if (sample_interval <= 0.0 && estimator_set) sample_interval = estimator_set->sample_interval();
   if (sample_interval > 0.0) engine.set_sample_interval(sample_interval);
   Phase run;
-  if (warm.reason == StopReason::kCollapse) {
+  if (warm.reason == StopReason::kCollapse || warm.interrupted) {
     run = warm;  // nothing measured
     run.before = run.after;
     run.time_start = run.time_end;
@@ -407,7 +420,7 @@ int run_command(const RunOptions& o) {
   j["scene_set"] = o.scene_set;
   j["grains"] = n;
   j["seed"] = used.seed;
-  j["stop_reason"] = reason_name(run.reason);
+  j["stop_reason"] = stop_name(run);
   if (collapsed) j["collapse_message"] = run.message;
   j["transient_collisions"] = warm.collisions();
   j["transient_events"] = warm.events();
@@ -474,7 +487,7 @@ int run_command(const RunOptions& o) {
                              static_cast<unsigned long long>(warm.events()),
                              warm.time_end - warm.time_start, warm.cpu));
   }
-  line("stop reason", reason_name(run.reason));
+  line("stop reason", stop_name(run));
   line("collisions", u64(collisions_done));
   line("events", u64(run.events()));
   line("simulated time", format("%.6g (from %.6g to %.6g)", run.time_end - run.time_start,
@@ -529,14 +542,19 @@ int run_command(const RunOptions& o) {
                              {"time_end", estimators::format_number(run.time_end)},
                              {"simulated_time", estimators::format_number(run.time_end - run.time_start)},
                              {"cpu_seconds", estimators::format_number(run.cpu)},
-                             {"stop_reason", reason_name(run.reason)},
+                             {"stop_reason", stop_name(run)},
                              {"estimators", o.estimators}});
   }
   if (!o.summary.empty()) {
-    std::ofstream out(o.summary);
-    out << j.dump(2) << '\n';
-    out.close();
-    if (!out) throw std::runtime_error("--summary " + o.summary + ": could not write the file");
+    replace_file(o.summary, j.dump(2) + "\n");
+  }
+  if (run.interrupted) {
+    const int signal = stop_signal();
+    std::fprintf(stderr, "granular run: interrupted by %s after %llu collisions%s; every output written\n",
+                 signal == SIGINT ? "SIGINT" : signal == SIGTERM ? "SIGTERM" : "a signal",
+                 static_cast<unsigned long long>(warm.interrupted ? warm.collisions() : run.collisions()),
+                 warm.interrupted ? " of the transient (nothing measured)" : "");
+    return exit_code_for_signal(signal);
   }
   return collapsed ? kExitCollapse : kExitOk;
 }

@@ -583,14 +583,8 @@ int tradeoff_command(const TradeoffOptions& o) {
     }
   }
   const fs::path json_path = s.dir / "tradeoff.json", md_path = s.dir / "tradeoff.md", png_path = s.dir / "tradeoff.png";
-  {
-    std::ofstream f(json_path);
-    f << j.dump(2) << '\n';
-    if (!f) throw std::runtime_error(json_path.string() + ": cannot write");
-    std::ofstream m(md_path);
-    m << md;
-    if (!m) throw std::runtime_error(md_path.string() + ": cannot write");
-  }
+  replace_file(json_path.string(), j.dump(2) + "\n");
+  replace_file(md_path.string(), md);
   // The figure: deviation against speed, one panel per knob (plotting only).
   const std::string python = o.python.empty() ? "/usr/bin/python3" : o.python;
   const std::string script = find_installed_file("tradeoff.py", GRANULAR_SCRIPT_DIR);

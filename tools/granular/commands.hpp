@@ -21,6 +21,7 @@
 #include <string>
 #include <vector>
 
+#include "granular/atomic_file.hpp"
 #include "granular/observer.hpp"
 #include "granular/stream.hpp"
 

@@ -2,6 +2,8 @@
 //
 // This file only parses the command line and dispatches; each subcommand is in
 // cmd_<name>.cpp (see commands.hpp). Exit codes are documented in docs/cli.md.
+#include <hdf5.h>
+
 #include <cstdio>
 #include <exception>
 #include <functional>
@@ -57,6 +59,14 @@ int guarded(const std::string& who, const std::function<int()>& body) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  // HDF5: no library shutdown at exit and no diagnostics on stderr. After a
+  // failed H5Fclose (e.g. a stream on a full disk) HDF5 1.10 keeps the file's
+  // identifier with a half-closed file behind it, and its atexit shutdown
+  // (H5_term_library -> H5F__close_cb) then crashes with SIGSEGV after
+  // printing hundreds of lines. Every file is closed by its owner before exit;
+  // the messages are our own, one line each (docs/reliability.md).
+  H5dont_atexit();
+  H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
   CLI::App app{
       "Event-driven simulation of inelastic hard disks (Denniston & Li 1999).\n"
       "Run `granular <command> --help` for the options of a command.",

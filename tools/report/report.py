@@ -62,6 +62,25 @@ class ReportError(Exception):
     """One line for the user (the tool prefixes "granular report: ")."""
 
 
+def replace_file(path, text):
+    """Writes text to PATH.tmp (write, flush, fsync, close each checked), then renames it over PATH: on any
+    failure PATH.tmp is removed, PATH is left as it was and ReportError says "PATH: cause"."""
+    tmp = path + ".tmp"
+    try:
+        with open(tmp, "w") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except OSError as exc:
+        try:
+            os.remove(tmp)
+        except OSError:
+            pass
+        cause = (exc.strerror or str(exc)).lower()
+        raise ReportError(f"{path}: {cause} (writing {tmp}; {path} is unchanged)")
+
+
 def to_str(v):
     if isinstance(v, bytes):
         return v.decode("utf-8", "replace")
@@ -1093,8 +1112,7 @@ converge or it comes from a quick run.</p>{quick_banner}
 {''.join(figs)}
 </body></html>
 """
-    with open(os.path.join(out, "index.html"), "w") as fh:
-        fh.write(page)
+    replace_file(os.path.join(out, "index.html"), page)
 
 
 def main(argv=None):
@@ -1141,10 +1159,8 @@ def main(argv=None):
         fig_stress(figs, res, height)
         fig_heat(figs, res, height, fit)
         table = build_table(res, ref, fit, summary, height)
-        with open(os.path.join(a.out, "table.json"), "w") as fh:
-            json.dump(table, fh, indent=1, allow_nan=False)
-        with open(os.path.join(a.out, "figures.json"), "w") as fh:
-            json.dump(figs.items, fh, indent=1)
+        replace_file(os.path.join(a.out, "table.json"), json.dumps(table, indent=1, allow_nan=False))
+        replace_file(os.path.join(a.out, "figures.json"), json.dumps(figs.items, indent=1))
         write_page(a.out, res, compare, table, figs.items, fit, a.quick)
     except ReportError as exc:
         print(f"granular report: {exc}", file=sys.stderr)

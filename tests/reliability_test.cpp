@@ -1,0 +1,333 @@
+// Hostile and unlucky inputs (docs/reliability.md): every writer against a
+// full file system keeps the old file byte for byte; SIGINT / SIGTERM end a
+// run cleanly; resolutions and counts are bounded at load; numbers are parsed
+// strictly. Runs the built `granular` binary.
+#include <fcntl.h>
+#include <gtest/gtest.h>
+#include <signal.h>
+#include <spawn.h>
+#include <sys/mount.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <chrono>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "granular/atomic_file.hpp"
+#include "granular/stream.hpp"
+
+extern char** environ;
+
+namespace {
+
+namespace fs = std::filesystem;
+
+const std::string kTool = GRANULAR_BINARY_DIR "/tools/granular";
+const std::string kBox = GRANULAR_SOURCE_DIR "/data/scenes/box-inelastic.toml";
+const std::string kChute = GRANULAR_SOURCE_DIR "/data/scenes/chute-w50-mu0.9-p0.5.toml";
+
+struct Result {
+  int rc = -1;
+  std::string out, err;
+};
+
+std::string slurp(const fs::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::stringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+void put(const fs::path& path, const std::string& bytes) {
+  std::ofstream out(path, std::ios::binary);
+  out << bytes;
+  ASSERT_TRUE(out.good()) << path;
+}
+
+class Tool : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
+    dir_ = fs::temp_directory_path() / ("granular-reliability-" + std::to_string(getpid()) + "-" + info->name());
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+  }
+  void TearDown() override {
+    if (mounted_) umount2(disk().c_str(), MNT_DETACH);
+    fs::remove_all(dir_);
+  }
+
+  fs::path path(const std::string& name) const { return dir_ / name; }
+  fs::path disk() const { return dir_ / "disk"; }
+
+  // Runs `granular ARGS` with stdout and stderr captured (outside the disk
+  // under test, so that they are never lost to it).
+  Result granular(const std::string& args) const {
+    const fs::path out = path("stdout.txt"), err = path("stderr.txt");
+    const std::string command = "'" + kTool + "' " + args + " >'" + out.string() + "' 2>'" + err.string() + "' </dev/null";
+    const int status = std::system(command.c_str());
+    Result r;
+    r.rc = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+    r.out = slurp(out);
+    r.err = slurp(err);
+    return r;
+  }
+
+  // A 64 KiB tmpfs at disk(); false (the test skips) where mounting is not
+  // permitted (not root, or no CAP_SYS_ADMIN in a container).
+  bool mount_small_disk() {
+    fs::create_directories(disk());
+    if (mount("tmpfs", disk().c_str(), "tmpfs", 0, "size=64k") != 0) {
+      mount_error_ = std::strerror(errno);
+      return false;
+    }
+    mounted_ = true;
+    return true;
+  }
+
+  // Fills the disk to the last byte.
+  void fill_disk() const {
+    const int fd = open((disk() / "filler").c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    ASSERT_GE(fd, 0);
+    const std::vector<char> block(512, 'x');
+    while (write(fd, block.data(), block.size()) > 0) {
+    }
+    std::vector<char> byte(1, 'x');
+    while (write(fd, byte.data(), 1) > 0) {
+    }
+    close(fd);
+  }
+
+  // The writer refused cleanly: exit 1, one line naming the file and the
+  // cause, the old bytes intact, no temporary left behind.
+  void expect_kept(const Result& r, const fs::path& file, const std::string& old) const {
+    EXPECT_EQ(r.rc, 1) << r.err;
+    // The last line of stderr is the error (tradeoff prints its progress before it).
+    std::string last = r.err.substr(0, r.err.size() - (r.err.ends_with('\n') ? 1 : 0));
+    last = last.substr(last.rfind('\n') == std::string::npos ? 0 : last.rfind('\n') + 1);
+    EXPECT_NE(last.find(file.string() + ": no space left on device"), std::string::npos) << r.err.substr(0, 400);
+    EXPECT_EQ(r.err.find("HDF5"), std::string::npos) << r.err.substr(0, 400);
+    EXPECT_EQ(slurp(file), old) << file << " was changed";
+    EXPECT_FALSE(fs::exists(file.string() + ".tmp")) << "temporary left behind";
+  }
+
+  fs::path dir_;
+  bool mounted_ = false;
+  std::string mount_error_;
+};
+
+#define NEED_SMALL_DISK()                                                                                 \
+  if (!mount_small_disk()) GTEST_SKIP() << "cannot mount a 64 KiB tmpfs to fill (" << mount_error_       \
+                                        << "; needs root): the full-disk writers are not tested here"
+
+// An old file of some size, distinct from anything the tools write.
+std::string old_bytes(const std::string& tag) {
+  std::string s = "old " + tag + " file\n";
+  for (int i = 0; i < 200; ++i) s += static_cast<char>(i);
+  return s;
+}
+
+// --- full disk ---------------------------------------------------------------------
+
+TEST_F(Tool, ReplaceFileOnAFullDiskKeepsTheOldFile) {
+  NEED_SMALL_DISK();
+  const fs::path file = disk() / "a.json";
+  const std::string old = old_bytes("a");
+  put(file, old);
+  fill_disk();
+  try {
+    granular::replace_file(file.string(), std::string(100000, 'n'));
+    FAIL() << "no error on a full disk";
+  } catch (const granular::FileWriteError& e) {
+    EXPECT_EQ(std::string(e.what()).rfind(file.string() + ": no space left on device", 0), 0u) << e.what();
+  }
+  EXPECT_EQ(slurp(file), old);
+  EXPECT_FALSE(fs::exists(file.string() + ".tmp"));
+}
+
+TEST_F(Tool, ReplaceFileReplacesWhenThereIsRoom) {
+  const fs::path file = path("b.txt");
+  put(file, "old");
+  granular::replace_file(file.string(), "new contents\n");
+  EXPECT_EQ(slurp(file), "new contents\n");
+  EXPECT_FALSE(fs::exists(file.string() + ".tmp"));
+  // A directory that does not exist: the message names the file and the cause.
+  try {
+    granular::replace_file(path("no/such/dir/c.txt").string(), "x");
+    FAIL() << "no error for a missing directory";
+  } catch (const granular::FileWriteError& e) {
+    EXPECT_NE(std::string(e.what()).find("c.txt: no such file or directory"), std::string::npos) << e.what();
+  }
+}
+
+TEST_F(Tool, RunResultsCheckpointAndSummaryOnAFullDisk) {
+  NEED_SMALL_DISK();
+  const fs::path results = disk() / "r.h5", checkpoint = disk() / "c.h5", summary = disk() / "s.json";
+  put(results, old_bytes("results"));
+  put(checkpoint, old_bytes("checkpoint"));
+  put(summary, old_bytes("summary"));
+  fill_disk();
+  Result r = granular("run '" + kBox + "' -n 2000 -q -e stress,free-times --out '" + results.string() + "'");
+  expect_kept(r, results, old_bytes("results"));
+  r = granular("run '" + kBox + "' -n 2000 -q --checkpoint '" + checkpoint.string() + "'");
+  expect_kept(r, checkpoint, old_bytes("checkpoint"));
+  r = granular("run '" + kBox + "' -n 2000 -q --summary '" + summary.string() + "'");
+  expect_kept(r, summary, old_bytes("summary"));
+}
+
+TEST_F(Tool, ReplaySummaryFitAndPlanJsonOnAFullDisk) {
+  // Inputs written where there is room.
+  const std::string stream = path("run.h5").string(), results = path("res.h5").string();
+  ASSERT_EQ(granular("run '" + kBox + "' -n 2000 -q --record '" + stream + "'").rc, 0);
+  ASSERT_EQ(granular("run '" + kBox + "' -n 20000 -q -e energy --set window=1 --out '" + results + "'").rc, 0);
+  NEED_SMALL_DISK();
+  const fs::path summary = disk() / "replay.json", fit = disk() / "fit.json", plan = disk() / "plan.json";
+  put(summary, old_bytes("replay"));
+  put(fit, old_bytes("fit"));
+  put(plan, old_bytes("plan"));
+  fill_disk();
+  Result r = granular("replay '" + stream + "' --quiet --summary '" + summary.string() + "'");
+  expect_kept(r, summary, old_bytes("replay"));
+  // fit writes its JSON before saying that this file holds nothing it can fit.
+  r = granular("fit '" + results + "' --quick --json '" + fit.string() + "'");
+  expect_kept(r, fit, old_bytes("fit"));
+  r = granular("plan '" + results + "' --all --json '" + plan.string() + "'");
+  expect_kept(r, plan, old_bytes("plan"));
+}
+
+TEST_F(Tool, TradeoffOnAFullDiskKeepsItsOldFiles) {
+  NEED_SMALL_DISK();
+  const fs::path out = disk() / "trade";
+  fs::create_directories(out);
+  put(out / "tradeoff.json", old_bytes("tradeoff"));
+  put(out / "steady.h5", old_bytes("steady"));
+  fill_disk();
+  // The steady state (a checkpoint) is the first file it writes.
+  const Result r = granular("tradeoff '" + kBox + "' --knob tc=0,1e-4 --time 1 --transient 1000 --at 30 -o '" +
+                            out.string() + "'");
+  expect_kept(r, out / "steady.h5", old_bytes("steady"));
+  EXPECT_EQ(slurp(out / "tradeoff.json"), old_bytes("tradeoff"));
+}
+
+TEST_F(Tool, ReportTableOnAFullDiskKeepsTheOldTable) {
+  NEED_SMALL_DISK();
+  const fs::path table = disk() / "table.json";
+  put(table, old_bytes("table"));
+  fill_disk();
+  // The report's own writer (tools/report/report.py replace_file), as main() calls it for table.json.
+  const std::string script = "import sys; sys.path.insert(0, '" GRANULAR_SOURCE_DIR "/tools/report'); import report\n"
+                             "try:\n    report.replace_file(sys.argv[1], 'x' * 100000)\n"
+                             "except report.ReportError as e:\n    print('granular report:', e, file=sys.stderr); sys.exit(1)\n";
+  put(path("t.py"), script);
+  const std::string command = "MPLBACKEND=Agg /usr/bin/python3 '" + path("t.py").string() + "' '" + table.string() +
+                              "' 2>'" + path("err.txt").string() + "'";
+  const int status = std::system(command.c_str());
+  Result r;
+  r.rc = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  r.err = slurp(path("err.txt"));
+  expect_kept(r, table, old_bytes("table"));
+}
+
+// --- signals -------------------------------------------------------------------------
+
+pid_t spawn(const std::vector<std::string>& args, const std::string& log) {
+  std::vector<char*> argv;
+  for (const std::string& a : args) argv.push_back(const_cast<char*>(a.c_str()));
+  argv.push_back(nullptr);
+  posix_spawn_file_actions_t fa;
+  posix_spawn_file_actions_init(&fa);
+  posix_spawn_file_actions_addopen(&fa, 1, log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+  posix_spawn_file_actions_addopen(&fa, 2, log.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
+  pid_t pid = -1;
+  if (posix_spawn(&pid, argv[0], &fa, nullptr, argv.data(), environ) != 0) pid = -1;
+  posix_spawn_file_actions_destroy(&fa);
+  return pid;
+}
+
+// Waits at most `seconds` for the process; its wait status, or -1 (then it is killed).
+int wait_for(pid_t pid, int seconds) {
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(seconds);
+  int status = 0;
+  while (std::chrono::steady_clock::now() < deadline) {
+    if (waitpid(pid, &status, WNOHANG) == pid) return status;
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  kill(pid, SIGKILL);
+  waitpid(pid, &status, 0);
+  return -1;
+}
+
+// Waits until the stream being recorded has `rows` events flushed (false after 60 s).
+bool wait_for_rows(const std::string& stream, std::uint64_t rows) {
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+  while (std::chrono::steady_clock::now() < deadline) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    try {
+      if (granular::StreamReader(stream).info().events >= rows) return true;
+    } catch (const granular::StreamError&) {
+      // not created yet
+    }
+  }
+  return false;
+}
+
+// SIGTERM (143) and SIGINT (130) while recording and measuring: the run stops
+// at the next chunk, the stream is closed (complete), the results, checkpoint
+// and summary are written, and the summary says "interrupted".
+TEST_F(Tool, ASignalStopsARecordedRunCleanly) {
+  for (const int sig : {SIGTERM, SIGINT}) {
+    const std::string tag = sig == SIGTERM ? "term" : "int";
+    const std::string stream = path(tag + ".h5").string(), summary = path(tag + ".json").string();
+    const std::string results = path(tag + "-r.h5").string(), checkpoint = path(tag + "-c.h5").string();
+    const pid_t pid = spawn({kTool, "run", kChute, "--collisions", "1e9", "--quiet", "--record", stream, "--flush-every",
+                             "10000", "--summary", summary, "--checkpoint", checkpoint, "-e", "profiles", "--out", results},
+                            path(tag + ".log").string());
+    ASSERT_GT(pid, 0);
+    ASSERT_TRUE(wait_for_rows(stream, 30000)) << "the run did not get going in 60 s";
+    kill(pid, sig);
+    const int status = wait_for(pid, 60);
+    ASSERT_NE(status, -1) << "the run did not stop within 60 s of the signal";
+    ASSERT_TRUE(WIFEXITED(status)) << "killed by signal " << WTERMSIG(status);
+    EXPECT_EQ(WEXITSTATUS(status), 128 + sig);
+    const std::string log = slurp(path(tag + ".log"));
+    EXPECT_NE(log.find(std::string("interrupted by ") + (sig == SIGTERM ? "SIGTERM" : "SIGINT")), std::string::npos) << log;
+
+    const Result info = granular("info '" + stream + "'");
+    EXPECT_EQ(info.rc, 0) << info.err;
+    EXPECT_NE(info.out.find("(complete)"), std::string::npos) << info.out;
+    const nlohmann::json j = nlohmann::json::parse(slurp(summary));
+    EXPECT_EQ(j["stop_reason"], "interrupted");
+    EXPECT_GT(j["collisions"].get<std::uint64_t>(), 0u);
+    EXPECT_EQ(j["record_events"], granular::StreamReader(stream).info().events);
+    // The checkpoint resumes and the results file reads.
+    EXPECT_EQ(granular("run --resume '" + checkpoint + "' -n 1000 -q").rc, 0);
+    EXPECT_EQ(granular("plan '" + results + "' --all").rc, 0);
+  }
+}
+
+// A second signal kills at once: both arrive while the process is stopped,
+// the first (SIGINT) is handled and puts SIGTERM back to its default action.
+TEST_F(Tool, ASecondSignalKillsAtOnce) {
+  const pid_t pid = spawn({kTool, "run", kChute, "--collisions", "1e9", "--quiet"}, path("run.log").string());
+  ASSERT_GT(pid, 0);
+  std::this_thread::sleep_for(std::chrono::milliseconds(500));
+  kill(pid, SIGSTOP);
+  kill(pid, SIGINT);
+  kill(pid, SIGTERM);
+  kill(pid, SIGCONT);
+  const int status = wait_for(pid, 30);
+  ASSERT_NE(status, -1);
+  ASSERT_TRUE(WIFSIGNALED(status)) << "exited with " << WEXITSTATUS(status);
+  EXPECT_EQ(WTERMSIG(status), SIGTERM);
+}
+
+}  // namespace
