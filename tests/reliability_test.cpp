@@ -12,6 +12,7 @@
 
 #include <cerrno>
 #include <chrono>
+#include <cmath>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -23,6 +24,8 @@
 #include <nlohmann/json.hpp>
 
 #include "granular/atomic_file.hpp"
+#include "granular/engine.hpp"
+#include "granular/scene.hpp"
 #include "granular/stream.hpp"
 
 extern char** environ;
@@ -328,6 +331,138 @@ TEST_F(Tool, ASecondSignalKillsAtOnce) {
   ASSERT_NE(status, -1);
   ASSERT_TRUE(WIFSIGNALED(status)) << "exited with " << WEXITSTATUS(status);
   EXPECT_EQ(WTERMSIG(status), SIGTERM);
+}
+
+// --- bounds: resolutions, counts and magnitudes refused at load -------------------------
+
+// Exit 2 and a message holding every one of `parts`.
+void expect_refused(const Result& r, const std::vector<std::string>& parts) {
+  EXPECT_EQ(r.rc, 2) << r.err;
+  for (const std::string& p : parts) EXPECT_NE(r.err.find(p), std::string::npos) << "no \"" << p << "\" in: " << r.err;
+  EXPECT_LE(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
+}
+
+TEST_F(Tool, SceneMagnitudesAreRefusedAtLoadWithTheReason) {
+  const auto run = [&](const std::string& set) {
+    return granular("run '" + kChute + "' -n 10 -q --scene-set '" + set + "'");
+  };
+  expect_refused(run("domain.gravity=[0,-1e308]"), {"domain.gravity = [0, -1e308]", "2 |g| height", "<= 1e100"});
+  expect_refused(run("init.temperature=1e308"), {"init.temperature = 1e308", "<= 1e100"});
+  expect_refused(run("domain.height=1e308"), {"domain.height = 1e308", "cell grid", "at most 1e8 cells"});
+  expect_refused(run("domain.width=1e12"), {"domain.width = 1e12", "at most 1e8 cells"});
+  expect_refused(run("injection.velocity=[0,-1e60]"), {"injection.velocity", "<= 1e100"});
+  // The diameter redraw loop would (almost) never accept a draw.
+  expect_refused(run("grains.delta_cut=1e-300"), {"grains.delta_cut = 1e-300", "must be >= 0.0013", "redraw"});
+  // Moderate values still run.
+  EXPECT_EQ(run("domain.gravity=[0,-1e10]").rc, 0);
+  EXPECT_EQ(run("grains.delta_cut=0.01").rc, 0);
+}
+
+TEST_F(Tool, FilesThatCannotEndAreRefused) {
+  // A scene or an initial state that is not a regular file (reading it would never end).
+  expect_refused(granular("run /dev/zero -q"), {"/dev/zero: cannot open scene file (not a regular file)"});
+  const auto scene = [&](const std::string& name, int count, const std::string& file) {
+    put(path(name), "[domain]\nkind = \"box\"\nwidth = 40.0\nheight = 40.0\ngravity = [0.0, 0.0]\n[grains]\ncount = " +
+                        std::to_string(count) + "\n[init]\nkind = \"file\"\nfile = \"" + file + "\"\n");
+    return path(name).string();
+  };
+  expect_refused(granular("run '" + scene("zero.toml", 1, "/dev/zero") + "' -n 1 -q"),
+                 {"/dev/zero: cannot open initial state file", "not a regular file"});
+  // Larger than 256 bytes per grain + 1 MiB.
+  put(path("big.txt"), std::string(2u << 20, '#'));
+  expect_refused(granular("run '" + scene("big.toml", 2, "big.txt") + "' -n 1 -q"),
+                 {"big.txt: cannot open initial state file", "more than the limit of 1049088", "256 bytes per grain"});
+  // More grain lines than grains.count: refused at the first one too many.
+  put(path("three.txt"), "0 10 0 0 2\n5 10 0 0 2\n10 10 0 0 2\n");
+  expect_refused(granular("run '" + scene("two.toml", 2, "three.txt") + "' -n 1 -q"),
+                 {"three.txt:3: more grains than grains.count = 2"});
+}
+
+TEST_F(Tool, TimeResolutionsAreBoundedByWhatTheRunCanHold) {
+  const std::string out = path("r.h5").string();
+  // Shorter than 1e-6 of a diameter-crossing time: refused whatever the run's length.
+  expect_refused(granular("run '" + kBox + "' -n 1000 -q -e stress --set window=1e-300 --out '" + out + "'"),
+                 {"--set window=1e-300 (stress)", "cross its diameter", "must be >= "});
+  expect_refused(granular("run '" + kBox + "' -n 1000 -q --sample-interval 1e-300"),
+                 {"--sample-interval 1e-300", "cross its diameter"});
+  // A known length: the windows' sums must fit the 2 GiB budget, the samples 1e8.
+  expect_refused(granular("run '" + kBox + "' --time 1e6 -q -e stress --set window=1e-3 --out '" + out + "'"),
+                 {"--set window=0.001 (stress)", "1e+09 windows", "memory budget of 2 GiB", "use window >= "});
+  expect_refused(granular("run '" + kBox + "' --time 1e6 -q --sample-interval 1e-3"),
+                 {"--sample-interval 0.001", "1e+09 samples", "at most 1e+08"});
+  // One window's sums over half the budget: the cells are refused.
+  expect_refused(granular("run '" + kBox + "' -n 1000 -q -e stress --set cells=5000,10000 --out '" + out + "'"),
+                 {"--set cells=5000,10000 (stress)", "GiB", "use fewer cells"});
+  EXPECT_FALSE(fs::exists(out));
+  // The stream's time span bounds estimate and replay the same way.
+  const std::string stream = path("s.h5").string();
+  ASSERT_EQ(granular("run '" + kBox + "' --time 2 -q --record '" + stream + "'").rc, 0);
+  expect_refused(granular("estimate '" + stream + "' -e stress --set window=1e-300 --out '" + out + "'"),
+                 {"--set window=1e-300 (stress)", "cross its diameter"});
+  expect_refused(granular("replay '" + stream + "' --sample-interval 1e-300"), {"--sample-interval 1e-300"});
+  EXPECT_EQ(granular("replay '" + stream + "' --sample-interval 0.01 -q").rc, 0);
+}
+
+// --- numbers parsed strictly -------------------------------------------------------------
+
+TEST_F(Tool, SeedsAndTimesAreParsedStrictly) {
+  for (const std::string seed : {"-1", "18446744073709551616", "18446744073709551615", "9223372036854775808",
+                                 "99999999999999999999999", "1.5", "0x10", "1e3"}) {
+    expect_refused(granular("run '" + kBox + "' -n 10 -q --seed " + seed),
+                   {"--seed: must be an integer in [0, 9223372036854775807] (as scene.seed), not " + seed});
+  }
+  const Result ok = granular("run '" + kBox + "' -n 10 -q --seed 9223372036854775807 --summary '" +
+                             path("s.json").string() + "'");
+  ASSERT_EQ(ok.rc, 0) << ok.err;
+  EXPECT_EQ(nlohmann::json::parse(slurp(path("s.json")))["seed"].get<std::uint64_t>(), 9223372036854775807ull);
+  expect_refused(granular("fit x.h5 --seed -1"), {"--seed: must be an integer"});
+  // A short message, not the largest double printed in full.
+  for (const std::string t : {"inf", "1e400", "nan", "-1", "0"}) {
+    const Result r = granular("run '" + kBox + "' -q --time " + t);
+    expect_refused(r, {"--time: must be a finite number > 0, not " + t});
+    EXPECT_LT(r.err.size(), 200u) << r.err;
+  }
+  expect_refused(granular("run '" + kBox + "' -q -n 10 --sample-interval inf"),
+                 {"--sample-interval: must be a finite number >= 0, not inf"});
+  // Counts out of range are refused, never saturated.
+  expect_refused(granular("run '" + kBox + "' -q -n 1e20"), {"--collisions", "1e20"});
+}
+
+TEST_F(Tool, ReversedReplayRangesAreRefused) {
+  const std::string stream = path("s.h5").string();
+  ASSERT_EQ(granular("run '" + kBox + "' -n 2000 -q --record '" + stream + "'").rc, 0);
+  expect_refused(granular("replay '" + stream + "' --from-event 100 --to-event 50"),
+                 {"--from-event 100 must be before --to-event 50"});
+  expect_refused(granular("replay '" + stream + "' --from-event 50 --to-event 50"), {"selects no event"});
+  expect_refused(granular("replay '" + stream + "' --from-time 2 --to-time 1"), {"--from-time 2 must be before --to-time 1"});
+  expect_refused(granular("estimate '" + stream + "' -e stress --from-event 100 --to-event 50 --out '" +
+                          path("r.h5").string() + "'"),
+                 {"--from-event 100 must be before --to-event 50"});
+  EXPECT_EQ(granular("replay '" + stream + "' --from-event 50 --to-event 100 -q").rc, 0);
+}
+
+// --- init.temperature ----------------------------------------------------------------------
+
+// The initial velocities have variance init.temperature per component whatever
+// the mass: the granular temperature per unit mass T = (<vx^2> + <vy^2>) / 2
+// that the estimators measure (docs/scenes.md, docs/estimators.md).
+TEST(InitTemperature, IsTheVelocityVariancePerComponentWhateverTheMass) {
+  const double T = 2.5;
+  const granular::Scene scene = granular::parse_scene(
+      "[domain]\nkind = \"periodic\"\nwidth = 200.0\nheight = 200.0\ngravity = [0.0, 0.0]\n"
+      "[grains]\ncount = 2000\nmass = 4.0\n[init]\nkind = \"lattice\"\ntemperature = 2.5\n",
+      "<memory>");
+  const granular::Engine engine(scene);
+  const granular::Snapshot snap = engine.snapshot();
+  double s2 = 0.0;
+  for (const granular::Vec2& v : snap.v) s2 += v.x * v.x + v.y * v.y;
+  const double n = 2.0 * static_cast<double>(snap.v.size());  // velocity components
+  const double variance = s2 / n;
+  // The mean is removed from the draws: E[variance] = T (N - 1) / N. The
+  // standard error of a variance of n normal values is T sqrt(2 / n) (1.6%
+  // here); 5 of them. T / mass (the old draw) would give 0.625.
+  const double expected = T * (static_cast<double>(snap.v.size()) - 1.0) / static_cast<double>(snap.v.size());
+  EXPECT_NEAR(variance, expected, 5.0 * T * std::sqrt(2.0 / n));
 }
 
 }  // namespace

@@ -211,7 +211,7 @@ TEST(SceneDefaults, SmallExamples) {
 TEST(SceneErrors, MissingFile) {
   EXPECT_EQ(load_error("/nonexistent/dir/scene.toml"), "/nonexistent/dir/scene.toml: cannot open scene file");
   const fs::path d = temp_dir("missing");
-  EXPECT_EQ(load_error(d.string()), d.string() + ": cannot open scene file");  // a directory
+  EXPECT_EQ(load_error(d.string()), d.string() + ": cannot open scene file (not a regular file)");  // a directory
 }
 
 TEST(SceneErrors, LoadSetsSourceAndText) {
@@ -506,7 +506,8 @@ TEST_F(InitialState, CountMustMatch) {
   write(dir_ / "state.txt", "0 0 0 0 2\n1 1 0 0 2\n");
   EXPECT_EQ(state_error(scene("state.txt")), f + ": 2 grains, but grains.count = 3 (" + s + ")");
   write(dir_ / "state.txt", "0 0 0 0 2\n1 1 0 0 2\n2 2 0 0 2\n3 3 0 0 2\n");
-  EXPECT_EQ(state_error(scene("state.txt")), f + ": 4 grains, but grains.count = 3 (" + s + ")");
+  // Too many: refused at the first line beyond the count (reading stops there).
+  EXPECT_EQ(state_error(scene("state.txt")), f + ":4: more grains than grains.count = 3 (" + s + ")");
 }
 
 TEST_F(InitialState, MissingFile) {

@@ -11,6 +11,7 @@ add_executable(granular_cli
   granular/cmd_tradeoff.cpp
   granular/process.cpp
   granular/interrupt.cpp
+  granular/bounds.cpp
   granular/cmd_plan.cpp
 )
 set_target_properties(granular_cli PROPERTIES OUTPUT_NAME granular)

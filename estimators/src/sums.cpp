@@ -2,6 +2,7 @@
 
 #include <cmath>
 #include <stdexcept>
+#include <string>
 
 #include "granular/estimators/grid.hpp"
 
@@ -23,6 +24,12 @@ int Layout::add(std::string name, Site site, int components, std::string unit, s
 void Sums::fetch(std::int64_t k) {
   auto it = windows_.find(k);
   if (it == windows_.end()) {
+    const std::size_t bytes = shape_.size() * sizeof(double);
+    if (bytes > 0 && (windows_.size() + 1) > kWindowSumsBudget / bytes) {
+      throw std::length_error("per-window sums over the memory budget of 2 GiB: " + std::to_string(windows_.size() + 1) +
+                              " windows of " + std::to_string(bytes) + " bytes (use a longer --set window=... or fewer "
+                              "--set cells=...)");
+    }
     Block b;
     b.data.assign(shape_.size(), 0.0);
     it = windows_.emplace(k, std::move(b)).first;

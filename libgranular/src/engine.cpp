@@ -136,11 +136,16 @@ namespace {
 std::string where(const Scene& s) { return s.source; }
 
 double draw_radius(const Scene& s, detail::Rng& rng) {
-  double delta;
-  do {
-    delta = rng.normal();
-  } while (std::abs(delta) > s.delta_cut);
-  return 0.5 * (2.0 + s.eps_d * delta);
+  // validate() keeps delta_cut where at least 1 in 1000 draws is accepted;
+  // the bound makes the loop end whatever the scene (a miss has probability
+  // below e^-1000 there).
+  constexpr int kMaxDraws = 1'000'000;
+  for (int draw = 0; draw < kMaxDraws; ++draw) {
+    const double delta = rng.normal();
+    if (std::abs(delta) <= s.delta_cut) return 0.5 * (2.0 + s.eps_d * delta);
+  }
+  throw SceneError(s.source + ": grains.delta_cut = " + std::to_string(s.delta_cut) +
+                   ": no diameter drawn within the cut in 1000000 draws");
 }
 
 // Triangular lattice, row by row from the bottom. In a periodic box the rows
@@ -251,7 +256,10 @@ static void load_state(EngineCore& c, std::vector<GrainState> grains, bool draw_
     }
   }
   if (draw_sizes && s.init_temperature > 0) {
-    const double sd = std::sqrt(s.init_temperature / s.mass);
+    // Granular temperature per unit mass, as the estimators define it:
+    // T = (<dvx^2> + <dvy^2>) / 2, so each component has variance T
+    // whatever the mass (docs/scenes.md).
+    const double sd = std::sqrt(s.init_temperature);
     Vec2 mean{};
     for (auto& gs : grains) {
       gs.v = {sd * c.rng.normal(), sd * c.rng.normal()};

@@ -35,6 +35,20 @@ constexpr int kMaxGrains = 50'000'000;
 constexpr double kMinDiameter = 0.2;
 constexpr double kMaxPacking = 0.9069;  // hexagonal close packing of equal disks, pi / sqrt(12)
 
+// Bounds on what a scene may ask of the engine (docs/reliability.md, "Bounds").
+constexpr std::uintmax_t kMaxSceneBytes = 16u << 20;       // a scene file: 16 MiB
+constexpr std::uintmax_t kInitFileBytesPerGrain = 256;     // init.file: 256 bytes per grain
+constexpr std::uintmax_t kInitFileSlack = 1u << 20;        //   + 1 MiB (comments)
+// The diameter redraw loop accepts erf(delta_cut / sqrt 2) of its draws:
+// at least 1 in 1000 (erf(0.0013 / sqrt 2) = 1.04e-3).
+constexpr double kMinDeltaCut = 1.3e-3;
+// The engine's cell grid: (width / d_max) x (height / d_max) cells of about
+// 32 bytes each; 1e8 cells is about 3 GB.
+constexpr double kMaxCells = 1e8;
+// Speeds squared (energies per unit mass): squares of sums of energies over
+// 1e9 events stay finite when each is <= 1e100.
+constexpr double kMaxSpeed2 = 1e100;
+
 // ---------------------------------------------------------------------------
 // formatting
 // ---------------------------------------------------------------------------
@@ -370,10 +384,25 @@ class Checker {
   const std::string& source_;
 };
 
-std::string read_file(const std::string& path, bool& ok) {
+// The whole file, or ok = false. A file that is not a regular file (a
+// directory, /dev/zero, a pipe) or is larger than max_bytes is refused with
+// `why` saying so (reading it could take forever or exhaust memory).
+std::string read_file(const std::string& path, bool& ok, std::uintmax_t max_bytes, std::string& why) {
   ok = false;
+  why.clear();
   std::error_code ec;
-  if (std::filesystem::is_directory(path, ec)) return {};
+  const auto status = std::filesystem::status(path, ec);
+  if (ec || !std::filesystem::exists(status)) return {};
+  if (!std::filesystem::is_regular_file(status)) {
+    why = "not a regular file";
+    return {};
+  }
+  const std::uintmax_t size = std::filesystem::file_size(path, ec);
+  if (ec) return {};
+  if (size > max_bytes) {
+    why = std::to_string(size) + " bytes, more than the limit of " + std::to_string(max_bytes);
+    return {};
+  }
   std::ifstream in(path, std::ios::binary);
   if (!in) return {};
   std::ostringstream ss;
@@ -391,8 +420,9 @@ std::string read_file(const std::string& path, bool& ok) {
 
 Scene load_scene(const std::string& path) {
   bool ok = false;
-  std::string text = read_file(path, ok);
-  if (!ok) throw SceneError(path + ": cannot open scene file");
+  std::string why;
+  std::string text = read_file(path, ok, kMaxSceneBytes, why);
+  if (!ok) throw SceneError(path + ": cannot open scene file" + (why.empty() ? "" : " (" + why + ")"));
   return parse_scene(text, path);
 }
 
@@ -594,6 +624,34 @@ void validate(const Scene& s) {
     }
   }
 
+  // magnitudes the engine can hold (the constants above)
+  if (s.delta_cut < kMinDeltaCut) {
+    c.fail("grains.delta_cut", fmt(s.delta_cut),
+           "must be >= " + fmt(kMinDeltaCut) + ": the diameter redraw loop (until |delta| <= delta_cut) would accept "
+           "fewer than 1 in 1000 normal draws");
+  }
+  const double cells = std::floor(s.width / dmax) * std::floor(s.height / dmax);
+  if (!(cells <= kMaxCells)) {
+    const bool tall = s.height >= s.width;
+    c.fail(tall ? "domain.height" : "domain.width", fmt(tall ? s.height : s.width),
+           "the engine's cell grid (width / d_max x height / d_max = " + fmt_derived(cells) +
+               " cells) must have at most 1e8 cells (about 3 GB)");
+  }
+  if (const double g2 = 2.0 * std::hypot(s.gravity.x, s.gravity.y) * s.height; !(g2 <= kMaxSpeed2)) {
+    c.fail("domain.gravity", fmt(s.gravity),
+           "the free-fall speed squared over the domain, 2 |g| height = " + fmt_derived(g2) +
+               ", must be <= 1e100 (sums of squared energies would overflow)");
+  }
+  if (!(2.0 * s.init_temperature <= kMaxSpeed2)) {
+    c.fail("init.temperature", fmt(s.init_temperature),
+           "the initial speed squared, 2 * temperature, must be <= 1e100 (sums of squared energies would overflow)");
+  }
+  if (const double v2 = s.inject_velocity.x * s.inject_velocity.x + s.inject_velocity.y * s.inject_velocity.y;
+      !(v2 <= kMaxSpeed2)) {
+    c.fail("injection.velocity", fmt(s.inject_velocity),
+           "|velocity|^2 = " + fmt_derived(v2) + " must be <= 1e100 (sums of squared energies would overflow)");
+  }
+
   // the domain must be able to hold the grains at all
   const double grain_area = std::numbers::pi * (1.0 + s.eps_d * s.eps_d / 4.0) * s.grains;
   const double capacity = kMaxPacking * s.width * s.height;
@@ -615,8 +673,15 @@ std::vector<GrainState> load_initial_state(const Scene& scene) {
   const std::string file = path.string();
 
   bool ok = false;
-  const std::string text = read_file(file, ok);
-  if (!ok) throw SceneError(file + ": cannot open initial state file (init.file in " + scene.source + ")");
+  std::string why;
+  const std::uintmax_t limit = kInitFileBytesPerGrain * static_cast<std::uintmax_t>(scene.grains) + kInitFileSlack;
+  const std::string text = read_file(file, ok, limit, why);
+  if (!ok) {
+    throw SceneError(file + ": cannot open initial state file (init.file in " + scene.source + ")" +
+                     (why.empty() ? "" : ": " + why +
+                                         (why.rfind("not", 0) == 0 ? "" : " (" + std::to_string(kInitFileBytesPerGrain) +
+                                                                   " bytes per grain of grains.count + 1 MiB)")));
+  }
 
   static constexpr std::string_view kFields[5] = {"x", "y", "vx", "vy", "diameter"};
   std::vector<GrainState> grains;
@@ -658,6 +723,10 @@ std::vector<GrainState> load_initial_state(const Scene& scene) {
       }
     }
     if (!(v[4] > 0.0)) throw SceneError(where + "diameter = " + fmt(v[4]) + ": must be > 0");
+    if (grains.size() == static_cast<std::size_t>(scene.grains)) {
+      throw SceneError(where + "more grains than grains.count = " + std::to_string(scene.grains) + " (" +
+                       scene.source + ")");
+    }
     grains.push_back(GrainState{Vec2{v[0], v[1]}, Vec2{v[2], v[3]}, v[4]});
   }
 

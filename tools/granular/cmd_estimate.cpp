@@ -4,11 +4,13 @@
 //
 //   granular estimate run.h5 --estimators profiles,stress,fabric,energy --out results.h5
 //   granular estimate --list
+#include <cmath>
 #include <cstdio>
 #include <map>
 #include <string>
 #include <vector>
 
+#include "bounds.hpp"
 #include "commands.hpp"
 #include "granular/estimators/estimators.hpp"
 #include "granular/estimators/planning.hpp"
@@ -112,9 +114,13 @@ int estimate_command(const EstimateOptions& o) {
   }
   if (o.replay.stream.empty()) throw UsageError("a stream FILE is required (or --list)");
   if (o.out.empty()) throw UsageError("--out FILE is required (where the results go)");
-  const Scene scene = StreamReader(o.replay.stream).info().scene;
+  const StreamInfo info = StreamReader(o.replay.stream).info();
+  const Scene& scene = info.scene;
   const std::string names = o.estimators.empty() ? all_names() : o.estimators;
   std::unique_ptr<estimators::EstimatorSet> set = make_estimator_set(scene, names, o.set);
+  // Windows bounded by the stream's time span (bounds.hpp).
+  check_time_resolutions(scene, speed_scale(scene, std::sqrt(2.0 * scene.init_temperature)),
+                         info.time_end - info.time_start, set.get(), 0.0, "");
   // Estimators that use samples say how often, unless --sample-interval is given.
   ReplayCliOptions replay = o.replay;
   if (replay.sample_interval <= 0.0) replay.sample_interval = set->sample_interval();

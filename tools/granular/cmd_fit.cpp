@@ -622,7 +622,9 @@ CLI::App* add_fit_command(CLI::App& app, std::shared_ptr<FitOptions>& options) {
   cmd->add_option("--gof", o.gof, "Goodness-of-fit replicates; 0 = skip (default 100; --quick 10)")
       ->type_name("N")
       ->check(count_validator());
-  cmd->add_option("--seed", o.seed, "Seed of every bootstrap (results depend only on it; default 1999)")->type_name("S");
+  cmd->add_option("--seed", o.seed, "Seed of every bootstrap (results depend only on it; default 1999)")
+      ->type_name("S")
+      ->check(seed_validator());
   cmd->add_option("--level", o.level, "Two-sided level of every interval (default 0.9)")->type_name("L");
   cmd->add_option("--xmin-range", o.xmin_range, "Free time: x_min candidates restricted to [LO, HI] (default: all)")
       ->type_name("LO,HI");

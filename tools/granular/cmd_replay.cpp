@@ -22,6 +22,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "bounds.hpp"
 #include "commands.hpp"
 #include "granular/stream.hpp"
 
@@ -114,7 +115,7 @@ void add_replay_options(CLI::App* cmd, ReplayCliOptions& o) {
       ->check(CLI::IsMember({"auto", "columns", "resimulate"}));
   cmd->add_option("--sample-interval", o.sample_interval, "Deliver a sample every DT of simulated time (0: none)")
       ->type_name("DT")
-      ->check(CLI::NonNegativeNumber);
+      ->check(finite_validator(true));
   cmd->add_flag("--up-to-last-valid", o.up_to_last_valid,
                 "On a corrupt event, stop there and report (instead of failing)");
   cmd->add_flag("--no-verify", o.no_verify, "Do not verify chunk checksums while reading (faster)");
@@ -133,12 +134,29 @@ ReplayResult replay_stream(const ReplayCliOptions& o, const std::vector<Observer
     if (!std::isfinite(o.to_time)) throw UsageError("--to-time must be finite");
     ro.range.to_time = o.to_time;
   }
+  // An empty or reversed range is a mistake, not a request for nothing.
+  if (!o.from_event.empty() && !o.to_event.empty() && ro.range.from_event >= ro.range.to_event) {
+    throw UsageError("--from-event " + o.from_event + " must be before --to-event " + o.to_event +
+                     " (the range is [from, to): it selects no event)");
+  }
+  if (o.command != nullptr && o.command->count("--from-time") > 0 && o.command->count("--to-time") > 0 &&
+      !(o.from_time < o.to_time)) {
+    throw UsageError(format("--from-time %g must be before --to-time %g (the range selects no event)", o.from_time,
+                            o.to_time));
+  }
   ro.mode = o.mode == "columns" ? ReplayMode::kColumns : o.mode == "resimulate" ? ReplayMode::kResimulate : ReplayMode::kAuto;
   ro.sample_interval = o.sample_interval;
   ro.up_to_last_valid = o.up_to_last_valid;
   ro.verify_checksums = !o.no_verify;
 
   StreamReader stream(o.stream);
+  {
+    // Samples are bounded by the stream's time span (bounds.hpp).
+    const StreamInfo& info = stream.info();
+    const double rms = std::sqrt(2.0 * info.scene.init_temperature);
+    check_time_resolutions(info.scene, speed_scale(info.scene, rms), info.time_end - info.time_start, nullptr,
+                           o.sample_interval, "--sample-interval");
+  }
   const bool show = !o.quiet && isatty(STDERR_FILENO) != 0;
   const double wall0 = wall_seconds();
   std::size_t shown = 0;

@@ -19,6 +19,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "bounds.hpp"
 #include "commands.hpp"
 #include "interrupt.hpp"
 #include "granular/engine.hpp"
@@ -208,12 +209,12 @@ CLI::App* add_run_command(CLI::App& app, RunOptions& o) {
       ->check(count_validator());
   cmd->add_option("--time,-t", o.time, "Simulated time to measure [time units of the scene]")
       ->type_name("T")
-      ->check(CLI::PositiveNumber);
+      ->check(finite_validator(false));
   cmd->add_option("--transient", o.transient,
                   "Collisions to run first and discard (reported separately)")
       ->type_name("COUNT")
       ->check(count_validator());
-  cmd->add_option("--seed", o.seed, "Random seed (overrides the scene's seed)")->type_name("S");
+  cmd->add_option("--seed", o.seed, "Random seed (overrides the scene's seed)")->type_name("S")->check(seed_validator());
   cmd->add_option("--scene-set", o.scene_set,
                   "Set a scene key, e.g. collisions.mu=0.95 or collisions.collapse_model=tc (repeatable; validated as in the file)")
       ->type_name("TABLE.KEY=VALUE")
@@ -283,7 +284,7 @@ CLI::App* add_run_command(CLI::App& app, RunOptions& o) {
   cmd->add_option("--sample-interval", o.sample_interval,
                   "Schedule a sample of every grain every DT of simulated time (for estimators that use samples)")
       ->type_name("DT")
-      ->check(CLI::NonNegativeNumber)
+      ->check(finite_validator(true))
       ->group(est);
   return cmd;
 }
@@ -351,6 +352,24 @@ int run_command(const RunOptions& o) {
     progress.start("transient", transient, kInf);
     warm = run_phase(engine, transient, kInf, progress);
   }
+  // Estimators observe the measured part only (built before it starts, so a
+  // bad name or option is refused before any time is spent).
+  std::unique_ptr<estimators::EstimatorSet> estimator_set;
+  if (!o.estimators.empty()) estimator_set = make_estimator_set(engine.scene(), o.estimators, o.set);
+  // Estimators that use samples (diffusion, correlation) say how often; the
+  // user's --sample-interval wins.
+  double sample_interval = o.sample_interval;
+  if (sample_interval <= 0.0 && estimator_set) sample_interval = estimator_set->sample_interval();
+  {
+    // Windows and samples bounded by what the run can hold (bounds.hpp),
+    // before the stream file is created.
+    const double mean_v2 = engine.grains() > 0 ? 2.0 * engine.kinetic_energy() /
+                                                     (static_cast<double>(engine.grains()) * engine.scene().mass)
+                                               : 0.0;
+    check_time_resolutions(engine.scene(), speed_scale(engine.scene(), std::sqrt(mean_v2)), duration,
+                           estimator_set.get(), sample_interval,
+                           o.sample_interval > 0.0 ? "--sample-interval" : "sample_interval (of the estimators)");
+  }
   // The stream records the measured part: the recorder stores the state the
   // engine is in now and every event from here on.
   std::optional<Recorder> recorder;
@@ -358,17 +377,7 @@ int run_command(const RunOptions& o) {
     recorder.emplace(o.record, engine, record_options);
     engine.attach(&*recorder);
   }
-  // Estimators observe the measured part only (built before it starts, so a
-  // bad name or option is refused before any time is spent).
-  std::unique_ptr<estimators::EstimatorSet> estimator_set;
-  if (!o.estimators.empty()) {
-    estimator_set = make_estimator_set(engine.scene(), o.estimators, o.set);
-    engine.attach(estimator_set.get());
-  }
-  // Estimators that use samples (diffusion, correlation) say how often; the
-  // user's --sample-interval wins.
-  double sample_interval = o.sample_interval;
-  if (sample_interval <= 0.0 && estimator_set) sample_interval = estimator_set->sample_interval();
+  if (estimator_set) engine.attach(estimator_set.get());
   if (sample_interval > 0.0) engine.set_sample_interval(sample_interval);
   Phase run;
   if (warm.reason == StopReason::kCollapse || warm.interrupted) {

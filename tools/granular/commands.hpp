@@ -10,6 +10,7 @@
 
 #include <CLI/CLI.hpp>
 
+#include <cmath>
 #include <cstdarg>
 #include <cstdint>
 #include <cstdio>
@@ -253,6 +254,39 @@ inline CLI::Validator count_validator() {
         return {};
       },
       "");  // the option's type name says COUNT
+}
+
+// CLI11 check for a seed: a decimal integer in [0, 2^63 - 1], the range of
+// scene.seed; anything else (a sign, a fraction, hex, a larger value) is
+// refused, never wrapped or saturated.
+inline CLI::Validator seed_validator() {
+  return CLI::Validator(
+      [](std::string& text) -> std::string {
+        const std::string bad = "must be an integer in [0, 9223372036854775807] (as scene.seed), not " + text;
+        if (text.empty() || text.size() > 19 || text.find_first_not_of("0123456789") != std::string::npos) return bad;
+        if (text.size() == 19 && text > "9223372036854775807") return bad;
+        return {};
+      },
+      "");
+}
+
+// CLI11 check for a finite number > 0 (or >= 0 with zero_ok), with a short
+// message (CLI11's own ranges print the largest double in full).
+inline CLI::Validator finite_validator(bool zero_ok) {
+  return CLI::Validator(
+      [zero_ok](std::string& text) -> std::string {
+        const std::string bad = std::string("must be a finite number ") + (zero_ok ? ">= 0" : "> 0") + ", not " + text;
+        std::size_t used = 0;
+        double v = 0.0;
+        try {
+          v = std::stod(text, &used);
+        } catch (const std::exception&) {
+          return bad;
+        }
+        if (used != text.size() || !std::isfinite(v) || v < 0.0 || (!zero_ok && v == 0.0)) return bad;
+        return {};
+      },
+      "");
 }
 
 }  // namespace granular::cli

@@ -66,6 +66,9 @@ class Estimator : public Observer {
   const CommonConfig& config() const { return config_; }
   const Grid& grid() const { return config_.grid; }
   const Layout& layout() const { return layout_; }
+  // [bytes] the per-window sums of one time window (docs/reliability.md bounds
+  // the window count by kWindowSumsBudget).
+  std::size_t window_bytes() const { return shape_.size() * sizeof(double); }
   // Every option (common and own) as text: make_estimator(name(), scene(),
   // options()) builds an identical, empty estimator.
   virtual Options options() const { return to_options(config_); }

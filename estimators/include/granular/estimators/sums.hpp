@@ -83,6 +83,12 @@ class Totals {
   const Block* block_;
 };
 
+// [bytes] the most one estimator's per-window sums may hold: a window so
+// short that its windows would need more is refused (Sums::fetch throws
+// std::length_error naming the window; tools refuse it at load when the run's
+// length is known). docs/reliability.md.
+inline constexpr std::size_t kWindowSumsBudget = std::size_t{2} << 30;  // 2 GiB
+
 class Sums {
  public:
   Sums() = default;
