@@ -393,6 +393,11 @@ TEST_F(Tool, TimeResolutionsAreBoundedByWhatTheRunCanHold) {
   // One window's sums over half the budget: the cells are refused.
   expect_refused(granular("run '" + kBox + "' -n 1000 -q -e stress --set cells=5000,10000 --out '" + out + "'"),
                  {"--set cells=5000,10000 (stress)", "GiB", "use fewer cells"});
+  // Counts of cells and bins have fixed caps, named in the refusal.
+  expect_refused(granular("run '" + kBox + "' -n 10 -q -e stress --set cells=10000,10000 --out '" + out + "'"),
+                 {"stress: cells = 10000,10000: more than 5e7 cells"});
+  expect_refused(granular("run '" + kBox + "' -n 10 -q -e free-times --set bins_per_decade=20000 --out '" + out + "'"),
+                 {"bins_per_decade", "[1, 10000]"});
   EXPECT_FALSE(fs::exists(out));
   // The stream's time span bounds estimate and replay the same way.
   const std::string stream = path("s.h5").string();
