@@ -622,7 +622,9 @@ CLI::App* add_fit_command(CLI::App& app, std::shared_ptr<FitOptions>& options) {
   cmd->add_option("--gof", o.gof, "Goodness-of-fit replicates; 0 = skip (default 100; --quick 10)")
       ->type_name("N")
       ->check(count_validator());
-  cmd->add_option("--seed", o.seed, "Seed of every bootstrap (results depend only on it; default 1999)")->type_name("S");
+  cmd->add_option("--seed", o.seed, "Seed of every bootstrap (results depend only on it; default 1999)")
+      ->type_name("S")
+      ->check(seed_validator());
   cmd->add_option("--level", o.level, "Two-sided level of every interval (default 0.9)")->type_name("L");
   cmd->add_option("--xmin-range", o.xmin_range, "Free time: x_min candidates restricted to [LO, HI] (default: all)")
       ->type_name("LO,HI");
@@ -1121,15 +1123,7 @@ int fit_command(const FitOptions& o) {
     j["fits_converged"] = converged_fits;
     j["seconds"] = wall_seconds() - wall0;
     j["cpu_seconds"] = cpu_seconds() - cpu0;
-    const std::string tmp = o.json + ".tmp";
-    {
-      std::ofstream out(tmp);
-      out << j.dump(2) << "\n";
-      if (!out) throw std::runtime_error(o.json + ": cannot write the JSON file");
-    }
-    std::error_code ec;
-    fs::rename(tmp, o.json, ec);
-    if (ec) throw std::runtime_error(o.json + ": cannot write the JSON file (" + ec.message() + ")");
+    replace_file(o.json, j.dump(2) + "\n");
   }
   std::printf("\nfit time: %.2f s wall, %.2f s CPU\n", wall_seconds() - wall0, cpu_seconds() - cpu0);
   if (attempted == 0) {

@@ -4,6 +4,7 @@
 // The engine is driven in chunks of at most kChunk collisions so that a
 // progress line can be shown; chunking does not change the trajectory (a run()
 // stopped by its collision limit continues exactly where it stopped).
+#include <signal.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -18,8 +19,10 @@
 
 #include <nlohmann/json.hpp>
 
+#include "bounds.hpp"
 #include "commands.hpp"
 #include "granular/compress.hpp"
+#include "interrupt.hpp"
 #include "granular/engine.hpp"
 #include "granular/scene.hpp"
 #include "granular/estimators/estimators.hpp"
@@ -125,6 +128,7 @@ class Progress {
 struct Phase {
   StopReason reason = StopReason::kCollisions;
   std::string message;  // the engine's report for kCollapse
+  bool interrupted = false;  // stopped early by SIGINT / SIGTERM (interrupt.hpp)
   Counters before, after;
   double time_start = 0.0, time_end = 0.0;
   double cpu = 0.0, wall = 0.0;
@@ -183,6 +187,10 @@ Phase run_phase(Engine& engine, const PhaseLimits& target, Progress& progress) {
     phase.message = result.message;
     if (result.reason != StopReason::kCollisions && result.reason != StopReason::kEvents) break;
     if (collisions > 0 && done >= collisions) break;
+    if (stop_signal() != 0) {
+      phase.interrupted = true;
+      break;
+    }
     if (events > 0 && done_events >= events) {
       phase.reason = StopReason::kEvents;
       break;
@@ -209,6 +217,9 @@ void check_writable(const std::string& path, const std::string& option) {
 
 double ratio(double num, double den) { return den > 0 ? num / den : 0.0; }
 
+// The stop reason shown and stored: the engine's, or "interrupted".
+std::string stop_name(const Phase& phase) { return phase.interrupted ? "interrupted" : reason_name(phase.reason); }
+
 }  // namespace
 
 CLI::App* add_run_command(CLI::App& app, RunOptions& o) {
@@ -225,7 +236,7 @@ CLI::App* add_run_command(CLI::App& app, RunOptions& o) {
       ->check(count_validator());
   cmd->add_option("--time,-t", o.time, "Simulated time to measure [time units of the scene]")
       ->type_name("T")
-      ->check(CLI::PositiveNumber);
+      ->check(finite_validator(false));
   cmd->add_option("--events", o.events, "Events of any kind to process at most in the measured part (e.g. 1e8)")
       ->type_name("COUNT")
       ->check(count_validator());
@@ -243,7 +254,7 @@ CLI::App* add_run_command(CLI::App& app, RunOptions& o) {
                   "Collisions to run first and discard (reported separately)")
       ->type_name("COUNT")
       ->check(count_validator());
-  cmd->add_option("--seed", o.seed, "Random seed (overrides the scene's seed)")->type_name("S");
+  cmd->add_option("--seed", o.seed, "Random seed (overrides the scene's seed)")->type_name("S")->check(seed_validator());
   cmd->add_option("--scene-set", o.scene_set,
                   "Set a scene key, e.g. collisions.mu=0.95 or collisions.collapse_model=tc (repeatable; validated as in the file)")
       ->type_name("TABLE.KEY=VALUE")
@@ -313,7 +324,7 @@ CLI::App* add_run_command(CLI::App& app, RunOptions& o) {
   cmd->add_option("--sample-interval", o.sample_interval,
                   "Schedule a sample of every grain every DT of simulated time (for estimators that use samples)")
       ->type_name("DT")
-      ->check(CLI::NonNegativeNumber)
+      ->check(finite_validator(true))
       ->group(est);
   return cmd;
 }
@@ -379,6 +390,9 @@ int run_command(const RunOptions& o) {
                      "--transient, or the default 1e6) can never be reached; give --time or --events instead");
   }
 
+  // From here on SIGINT / SIGTERM stop the run at the next chunk and it ends
+  // as if its limit had been reached (every output written).
+  catch_stop_signals();
   Progress progress(!o.quiet && isatty(STDERR_FILENO));
   Phase warm;
   warm.before = warm.after = engine.counters();
@@ -387,6 +401,24 @@ int run_command(const RunOptions& o) {
     progress.start("transient", transient, kInf);
     warm = run_phase(engine, PhaseLimits{.collisions = transient, .stall_ratio = o.stall_ratio}, progress);
   }
+  // Estimators observe the measured part only (built before it starts, so a
+  // bad name or option is refused before any time is spent).
+  std::unique_ptr<estimators::EstimatorSet> estimator_set;
+  if (!o.estimators.empty()) estimator_set = make_estimator_set(engine.scene(), o.estimators, o.set);
+  // Estimators that use samples (diffusion, correlation) say how often; the
+  // user's --sample-interval wins.
+  double sample_interval = o.sample_interval;
+  if (sample_interval <= 0.0 && estimator_set) sample_interval = estimator_set->sample_interval();
+  {
+    // Windows and samples bounded by what the run can hold (bounds.hpp),
+    // before the stream file is created.
+    const double mean_v2 = engine.grains() > 0 ? 2.0 * engine.kinetic_energy() /
+                                                     (static_cast<double>(engine.grains()) * engine.scene().mass)
+                                               : 0.0;
+    check_time_resolutions(engine.scene(), speed_scale(engine.scene(), std::sqrt(mean_v2)), duration,
+                           estimator_set.get(), sample_interval,
+                           o.sample_interval > 0.0 ? "--sample-interval" : "sample_interval (of the estimators)");
+  }
   // The stream records the measured part: the recorder stores the state the
   // engine is in now and every event from here on.
   std::optional<Recorder> recorder;
@@ -394,20 +426,10 @@ int run_command(const RunOptions& o) {
     recorder.emplace(o.record, engine, record_options);
     engine.attach(&*recorder);
   }
-  // Estimators observe the measured part only (built before it starts, so a
-  // bad name or option is refused before any time is spent).
-  std::unique_ptr<estimators::EstimatorSet> estimator_set;
-  if (!o.estimators.empty()) {
-    estimator_set = make_estimator_set(engine.scene(), o.estimators, o.set);
-    engine.attach(estimator_set.get());
-  }
-  // Estimators that use samples (diffusion, correlation) say how often; the
-  // user's --sample-interval wins.
-  double sample_interval = o.sample_interval;
-  if (sample_interval <= 0.0 && estimator_set) sample_interval = estimator_set->sample_interval();
+  if (estimator_set) engine.attach(estimator_set.get());
   if (sample_interval > 0.0) engine.set_sample_interval(sample_interval);
   Phase run;
-  if (is_failure(warm.reason)) {
+  if (is_failure(warm.reason) || warm.interrupted) {
     run = warm;  // nothing measured
     run.before = run.after;
     run.time_start = run.time_end;
@@ -458,7 +480,7 @@ int run_command(const RunOptions& o) {
   j["scene_set"] = o.scene_set;
   j["grains"] = n;
   j["seed"] = used.seed;
-  j["stop_reason"] = reason_name(run.reason);
+  j["stop_reason"] = stop_name(run);
   if (collapsed) j["collapse_message"] = run.message;
   if (!run.message.empty()) j["stop_message"] = run.message;
   j["injection_waits"] = run.after.injection_waits - run.before.injection_waits;
@@ -535,7 +557,7 @@ int run_command(const RunOptions& o) {
                              static_cast<unsigned long long>(warm.events()),
                              warm.time_end - warm.time_start, warm.cpu));
   }
-  line("stop reason", reason_name(run.reason));
+  line("stop reason", stop_name(run));
   if (!run.message.empty() && !collapsed) line("stop message", run.message);
   line("collisions", u64(collisions_done));
   line("events", u64(run.events()));
@@ -605,14 +627,19 @@ int run_command(const RunOptions& o) {
                              {"time_end", estimators::format_number(run.time_end)},
                              {"simulated_time", estimators::format_number(run.time_end - run.time_start)},
                              {"cpu_seconds", estimators::format_number(run.cpu)},
-                             {"stop_reason", reason_name(run.reason)},
+                             {"stop_reason", stop_name(run)},
                              {"estimators", o.estimators}});
   }
   if (!o.summary.empty()) {
-    std::ofstream out(o.summary);
-    out << j.dump(2) << '\n';
-    out.close();
-    if (!out) throw std::runtime_error("--summary " + o.summary + ": could not write the file");
+    replace_file(o.summary, j.dump(2) + "\n");
+  }
+  if (run.interrupted) {
+    const int signal = stop_signal();
+    std::fprintf(stderr, "granular run: interrupted by %s after %llu collisions%s; every output written\n",
+                 signal == SIGINT ? "SIGINT" : signal == SIGTERM ? "SIGTERM" : "a signal",
+                 static_cast<unsigned long long>(warm.interrupted ? warm.collisions() : run.collisions()),
+                 warm.interrupted ? " of the transient (nothing measured)" : "");
+    return exit_code_for_signal(signal);
   }
   if (run.reason == StopReason::kCollapse) return kExitCollapse;
   return collapsed ? kExitStalled : kExitOk;
