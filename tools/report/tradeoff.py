@@ -26,14 +26,19 @@ def main(argv):
     except (OSError, ValueError) as e:
         print(f"granular tradeoff: {argv[1]}: {e}", file=sys.stderr)
         return 1
+    rows_ok = [r for r in data["rows"] if "error" not in r]  # a failed value has no numbers
     knobs = []
-    for row in data["rows"]:
+    for row in rows_ok:
         if row["knob"] not in knobs:
             knobs.append(row["knob"])
     n = max(len(knobs), 1)
-    fig, axes = plt.subplots(1, n, figsize=(5.2 * n, 4.2), squeeze=False)
-    for ax, knob in zip(axes[0], knobs):
-        rows = [r for r in data["rows"] if r["knob"] == knob]
+    ncols = min(n, 4)
+    nrows = (n + ncols - 1) // ncols
+    fig, axes = plt.subplots(nrows, ncols, figsize=(5.2 * ncols, 4.2 * nrows), squeeze=False)
+    for ax in axes.flat[n:]:
+        ax.set_visible(False)
+    for ax, knob in zip(axes.flat, knobs):
+        rows = [r for r in rows_ok if r["knob"] == knob]
         names = list(rows[0]["observables"].keys())
         for k, name in enumerate(names):
             xs, ys, hollow = [], [], []
@@ -67,7 +72,9 @@ def main(argv):
     notes = []
     if data.get("quick"):
         notes.append("quick run: a smoke test, not a measurement")
-    if any(not o["converged"] for r in data["rows"] for o in r["observables"].values()):
+    if any("error" in r for r in data["rows"]):
+        notes.append("failed values left out: " + ", ".join(f"{r['knob']} = {r['value']}" for r in data["rows"] if "error" in r))
+    if any(not o["converged"] for r in rows_ok for o in r["observables"].values()):
         notes.append("hollow: error not converged (run longer)")
     title = f"granular tradeoff: {data['scene']} ({data['time']} time units per run)"
     if notes:
