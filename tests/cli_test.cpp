@@ -249,8 +249,9 @@ TEST_F(Cli, RunReportsWhatTheCollapseModelChanged) {
   const double f = j["elastic_by_model_fraction"].get<double>();
   EXPECT_GT(f, 0.05);
   EXPECT_LT(f, 1.0);
-  EXPECT_EQ(static_cast<double>(j["elastic_by_model"].get<std::uint64_t>()),
-            f * static_cast<double>(j["collisions"].get<std::uint64_t>()));
+  // The fraction is the count over the collisions (to the rounding of one division).
+  const double n = static_cast<double>(j["collisions"].get<std::uint64_t>());
+  EXPECT_NEAR(static_cast<double>(j["elastic_by_model"].get<std::uint64_t>()), f * n, 1e-12 * n);
   // The mean restitution of f elastic collisions and 1 - f at mu = 0.9.
   EXPECT_NEAR(j["effective_mu"].get<double>(), 0.9 * (1 - f) + f, 1e-15);
   const double kept = j["energy_kept_by_model_fraction"].get<double>();

@@ -227,11 +227,10 @@ std::unique_ptr<estimators::EstimatorSet> observers(const Setup& s, const Scene&
 }
 
 // Element `index` of result `name` (and its error bars) of estimator `who`.
-Observable pick(const estimators::EstimatorSet& set, const std::string& who, const std::string& name, std::size_t index,
+Observable pick(estimators::EstimatorSet& set, const std::string& who, const std::string& name, std::size_t index,
                 std::string label, std::string description) {
   namespace es = granular::estimators;
-  auto& self = const_cast<es::EstimatorSet&>(set);
-  const es::Estimator* e = self.find(who);
+  const es::Estimator* e = set.find(who);
   Observable o;
   o.name = std::move(label);
   o.description = std::move(description);
@@ -248,12 +247,11 @@ Observable pick(const estimators::EstimatorSet& set, const std::string& who, con
 
 // The observables of docs/tradeoffs.md from the estimators and the per-window
 // counters of the run.
-std::vector<Observable> measure(const estimators::EstimatorSet& set,
+std::vector<Observable> measure(estimators::EstimatorSet& set,
                                 const std::vector<double>& dissipation_per_window, double window,
                                 std::size_t bootstrap) {
   namespace es = granular::estimators;
-  auto& self = const_cast<es::EstimatorSet&>(set);
-  const es::Estimator* prof = self.find("profiles");
+  const es::Estimator* prof = set.find("profiles");
   const std::size_t nx = prof != nullptr ? std::size_t(prof->grid().nx) : 0;
   const std::size_t ic = nx / 2;  // the centre column (the one right of x = 0 when nx is even)
   std::vector<Observable> out;
@@ -277,7 +275,7 @@ std::vector<Observable> measure(const estimators::EstimatorSet& set,
     }
     out.push_back(d);
   }
-  if (const es::Estimator* ft = self.find("free-times")) {
+  if (const es::Estimator* ft = set.find("free-times")) {
     Observable a;
     a.name = "alpha";
     a.description = "free-time density exponent (ML fit, x_min by KS; error: half the bootstrap 90% interval / 1.645)";
