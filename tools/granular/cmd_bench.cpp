@@ -402,8 +402,55 @@ int bench_streams(const BenchOptions& o) {
   return kExitOk;
 }
 
-constexpr const char* kHeader = "%-34s %8s %7s %12s %7s %13s %13s %12s %6s\n";
-constexpr const char* kRow = "%-34s %8zu %7.4f %12llu %7.2f %13.4g %13.4g %12.4g %6s\n";
+constexpr const char* kHeader = "%-34s %8s %7s %12s %7s %13s %13s %12s %6s%s\n";
+constexpr const char* kRow = "%-34s %8zu %7.4f %12llu %7.2f %13.4g %13.4g %12.4g %6s%s\n";
+
+// A saved `granular bench --json` run: per case, its collision and
+// simulated-time rates.
+struct Saved {
+  double rate = 0.0, time_rate = 0.0;
+  std::size_t grains = 0;
+};
+
+std::map<std::string, Saved> read_saved(const std::string& path) {
+  std::FILE* f = std::fopen(path.c_str(), "r");
+  if (!f) throw UsageError("--compare " + path + ": cannot open the file");
+  std::map<std::string, Saved> out;
+  std::string line;
+  int lineno = 0;
+  char buf[4096];
+  auto parse = [&](const std::string& text) {
+    ++lineno;
+    if (text.find_first_not_of(" \t\r\n") == std::string::npos) return;
+    const nlohmann::json j = nlohmann::json::parse(text, nullptr, false);
+    const std::string at = "--compare " + path + ":" + std::to_string(lineno) + ": ";
+    if (j.is_discarded() || !j.is_object()) throw UsageError(at + "not a JSON object (expected granular bench --json output)");
+    if (!j.contains("case") || !j["case"].is_string() || !j.contains("collisions_per_cpu_second") ||
+        !j["collisions_per_cpu_second"].is_number()) {
+      throw UsageError(at + "no \"case\" or \"collisions_per_cpu_second\" (expected granular bench --json output)");
+    }
+    Saved s;
+    s.rate = j["collisions_per_cpu_second"].get<double>();
+    if (j.contains("simulated_time_per_cpu_second") && j["simulated_time_per_cpu_second"].is_number()) {
+      s.time_rate = j["simulated_time_per_cpu_second"].get<double>();
+    }
+    if (j.contains("grains") && j["grains"].is_number_unsigned()) s.grains = j["grains"].get<std::size_t>();
+    out[j["case"].get<std::string>()] = s;
+  };
+  while (std::fgets(buf, sizeof buf, f)) {
+    line += buf;
+    if (!line.empty() && line.back() == '\n') {
+      parse(line);
+      line.clear();
+    }
+  }
+  const bool bad = std::ferror(f) != 0;
+  std::fclose(f);
+  if (bad) throw UsageError("--compare " + path + ": read error");
+  if (!line.empty()) parse(line);
+  if (out.empty()) throw UsageError("--compare " + path + ": no cases in the file (expected granular bench --json output)");
+  return out;
+}
 
 }  // namespace
 
@@ -426,6 +473,10 @@ CLI::App* add_bench_command(CLI::App& app, BenchOptions& o) {
   cmd->add_flag("--streams", o.streams,
                 "Event streams instead: recording cost and bytes per event for each profile, precision and\n"
                 "compression, and replay speed (W = 50 chute; --case selects stream cases)");
+  cmd->add_option("--compare", o.compare,
+                  "A saved --json run of the same cases: print each case's collision rate over the saved one\n"
+                  "(column 'vs saved'; JSON: compare_ratio, compare_time_ratio)")
+      ->type_name("FILE");
   cmd->add_option("--stream-dir", o.stream_dir, "With --streams: keep the streams in DIR (default: a temporary directory, removed)")
       ->type_name("DIR");
   return cmd;
@@ -433,6 +484,7 @@ CLI::App* add_bench_command(CLI::App& app, BenchOptions& o) {
 
 int bench_command(const BenchOptions& o) {
   if (o.streams) {
+    if (!o.compare.empty()) throw UsageError("--compare applies to the engine cases, not --streams");
     if (o.list) {
       for (const StreamCase& c : stream_cases()) std::printf("%s\n", c.name.c_str());
       return kExitOk;
@@ -446,6 +498,8 @@ int bench_command(const BenchOptions& o) {
     return bench_streams(o);
   }
   if (!o.stream_dir.empty()) throw UsageError("--stream-dir needs --streams");
+  const std::map<std::string, Saved> saved = o.compare.empty() ? std::map<std::string, Saved>{} : read_saved(o.compare);
+  const bool comparing = !o.compare.empty();
   const std::vector<Case> cases = all_cases();
   if (o.list) {
     std::set<std::string> listed;
@@ -467,7 +521,7 @@ int bench_command(const BenchOptions& o) {
 
   if (!o.json) {
     std::printf(kHeader, "case", "grains", "eta", "collisions", "cpu s", "coll/cpu-s", "events/cpu-s",
-                "time/cpu-s", "ratio");
+                "time/cpu-s", "ratio", comparing ? "  vs saved" : "");
     std::fflush(stdout);
   }
   std::map<std::string, std::string> group_first;  // group -> name of its first case
@@ -484,6 +538,11 @@ int bench_command(const BenchOptions& o) {
     const bool has_ratio = base != done.end() && base->second.rate() > 0;
     const double ratio = has_ratio ? m.rate() / base->second.rate() : 0.0;
     if (repeat && (o.json || !o.cases.empty())) continue;  // a repeated baseline row
+    // Against the saved run: the same case with the same grain count.
+    const auto old = saved.find(c.name);
+    const bool has_cmp = old != saved.end() && old->second.rate > 0 && (old->second.grains == 0 || old->second.grains == m.grains);
+    const double cmp = has_cmp ? m.rate() / old->second.rate : 0.0;
+    const double cmp_time = has_cmp && old->second.time_rate > 0 ? m.time_rate() / old->second.time_rate : 0.0;
     if (o.json) {
       nlohmann::json j;
       j["case"] = c.name;
@@ -499,12 +558,17 @@ int bench_command(const BenchOptions& o) {
       j["simulated_time_per_cpu_second"] = m.time_rate();
       j["ratio"] = has_ratio ? nlohmann::json(ratio) : nlohmann::json(nullptr);
       j["min_time"] = min_time;
+      if (comparing) {
+        j["compare_ratio"] = has_cmp ? nlohmann::json(cmp) : nlohmann::json(nullptr);
+        j["compare_time_ratio"] = cmp_time > 0 ? nlohmann::json(cmp_time) : nlohmann::json(nullptr);
+      }
       std::printf("%s\n", j.dump().c_str());
     } else {
       if (!last_group.empty() && c.group != last_group) std::printf("\n");
       std::printf(kRow, c.name.c_str(), m.grains, m.packing_fraction,
                   static_cast<unsigned long long>(m.collisions), m.cpu, m.rate(), m.event_rate(), m.time_rate(),
-                  has_ratio ? format("%.3f", ratio).c_str() : "-");
+                  has_ratio ? format("%.3f", ratio).c_str() : "-",
+                  comparing ? format("  %8s", has_cmp ? format("%.3f", cmp).c_str() : "-").c_str() : "");
     }
     last_group = c.group;
     std::fflush(stdout);

@@ -101,6 +101,7 @@ struct BenchOptions {
   bool list = false;                // --list: print the case names and exit
   bool streams = false;             // --streams: the event-stream benchmark instead
   std::string stream_dir;           // --stream-dir DIR: where its files go (default: a temporary directory)
+  std::string compare;              // --compare FILE: a saved --json run; print each case's rate over it
 };
 CLI::App* add_bench_command(CLI::App& app, BenchOptions& options);
 int bench_command(const BenchOptions& options);
