@@ -21,6 +21,9 @@ endfunction()
 
 granular_test(scene_test SOURCES scene_test.cpp)
 granular_test(engine_edge_test SOURCES engine_edge_test.cpp)
+# The cell lists' two storages (engine_core.hpp, a private header).
+granular_test(cells_test SOURCES cells_test.cpp)
+target_include_directories(cells_test PRIVATE ${PROJECT_SOURCE_DIR}/libgranular/src)
 if(TARGET granular_cli)  # the `granular` command, run end to end
   granular_test(cli_test SOURCES cli_test.cpp)
   target_link_libraries(cli_test PRIVATE nlohmann_json::nlohmann_json)

@@ -348,8 +348,8 @@ TEST_F(Tool, SceneMagnitudesAreRefusedAtLoadWithTheReason) {
   };
   expect_refused(run("domain.gravity=[0,-1e308]"), {"domain.gravity = [0, -1e308]", "2 |g| height", "<= 1e100"});
   expect_refused(run("init.temperature=1e308"), {"init.temperature = 1e308", "<= 1e100"});
-  expect_refused(run("domain.height=1e308"), {"domain.height = 1e308", "cell grid", "at most 1e8 cells"});
-  expect_refused(run("domain.width=1e12"), {"domain.width = 1e12", "at most 1e8 cells"});
+  expect_refused(run("domain.height=1e308"), {"domain.height = 1e308", "cell grid", "at most 2e9 cells"});
+  expect_refused(run("domain.width=1e12"), {"domain.width = 1e12", "at most 2e9 cells"});
   expect_refused(run("injection.velocity=[0,-1e60]"), {"injection.velocity", "<= 1e100"});
   // The diameter redraw loop would (almost) never accept a draw.
   expect_refused(run("grains.delta_cut=1e-300"), {"grains.delta_cut = 1e-300", "must be >= 0.0013", "redraw"});

@@ -224,21 +224,19 @@ Scene read_scene_attrs(hid_t sg, const std::string& where) {
 // --- the engine's state -----------------------------------------------------------
 
 StateSizes state_sizes(const Scene& scene, std::size_t grains) {
-  std::unique_ptr<EngineCore> core = make_core(scene);
-  core->scene = scene;
-  core->init_cells();
+  const GridShape gs = grid_shape(scene);
   StateSizes z;
   z.grains = grains;
-  z.cells = core->cell_n.size();
-  z.cell_slots = core->cell_m.size();
+  z.cells = gs.cells();
+  z.cell_slots = gs.cells() * gs.cap;
   return z;
 }
 
 std::size_t StateSizes::of(const char* name) const {
   if (std::strcmp(name, "rng_state") == 0) return 4;
   if (std::strcmp(name, "counters") == 0) return kCounters;
-  if (std::strcmp(name, "cell_n") == 0) return cells;
-  if (std::strcmp(name, "cell_m") == 0) return cell_slots;
+  if (std::strcmp(name, "cell_n") == 0) return cells;  // legacy
+  if (std::strcmp(name, "cell_m") == 0) return cell_slots;  // legacy
   return grains;
 }
 
@@ -278,8 +276,15 @@ EngineState capture_state(const EngineCore& c) {
   s.t_last = c.t_last;
   s.streak_start = c.streak_start;
   s.streak = c.streak;
-  s.cell_n = c.cell_n;
-  s.cell_m = c.cell_m;
+  s.cell_slot.assign(n, 0);
+  for (std::uint32_t i = 0; i < n; ++i) {
+    if (c.g[i].cell == kParked) continue;
+    const std::uint32_t b = c.cells.find(c.g[i].cell);
+    const std::uint32_t* m = c.cells.block_members(b);
+    std::uint32_t k = 0;
+    while (m[k] != i) ++k;  // every grain not parked is in its cell's list
+    s.cell_slot[i] = k;
+  }
   return s;
 }
 
@@ -287,10 +292,21 @@ Engine restore_engine(const Scene& s, EngineState st, const std::string& where) 
   std::unique_ptr<EngineCore> core = make_core(s);
   EngineCore& c = *core;
   c.scene = s;
-  c.init_cells();
   const std::size_t n = st.grains;
-  const StateSizes z{n, c.cell_n.size(), c.cell_m.size()};
+  const StateSizes z = state_sizes(s, n);
+  const bool legacy_cells = st.cell_slot.empty() && n > 0;
+  if (legacy_cells) {  // a state written before cell_slot: the dense lists
+    for (const auto& [name, v] : {std::pair{"cell_n", &st.legacy_cell_n}, std::pair{"cell_m", &st.legacy_cell_m}}) {
+      if (v->size() != z.of(name)) {
+        std::ostringstream os;
+        os << "dataset " << name << " has " << v->size() << " values, expected " << z.of(name);
+        fail(where, os.str());
+      }
+    }
+  }
+  c.init_cells(n);
   visit_arrays(st, [&](const char* name, const auto& v) {
+    if (legacy_cells && optional_array(name)) return;
     if (v.size() != z.of(name)) {
       std::ostringstream os;
       os << "dataset " << name << " has " << v.size() << " values, expected " << z.of(name);
@@ -321,8 +337,6 @@ Engine restore_engine(const Scene& s, EngineState st, const std::string& where) 
   c.t_last = std::move(st.t_last);
   c.streak_start = std::move(st.streak_start);
   c.streak = std::move(st.streak);
-  c.cell_n = std::move(st.cell_n);
-  c.cell_m = std::move(st.cell_m);
   c.g.resize(n);
   c.ev.resize(n);
   for (std::size_t i = 0; i < n; ++i) {
@@ -330,7 +344,7 @@ Engine restore_engine(const Scene& s, EngineState st, const std::string& where) 
     a.x = st.x[i]; a.y = st.y[i]; a.vx = st.vx[i]; a.vy = st.vy[i]; a.t = st.t[i]; a.r = st.radius[i];
     a.cell = st.cell[i]; a.ncoll = st.ncoll[i];
     const bool parked = st.cell[i] == kParked && st.bound[i] == kInjectWait && s.has_injection();
-    if ((st.cell[i] >= c.cell_n.size() && !parked) || st.partner[i] >= n || st.bound[i] > kInjectWait ||
+    if ((st.cell[i] >= c.cells.cells() && !parked) || st.partner[i] >= n || st.bound[i] > kInjectWait ||
         (st.bound[i] == kInjectWait && !parked) || c.ext[i] >= n) {
       fail(where, "grain " + std::to_string(i) + " has an out-of-range cell, partner or event kind");
     }
@@ -339,10 +353,46 @@ Engine restore_engine(const Scene& s, EngineState st, const std::string& where) 
     e.t_pair = st.t_pair[i]; e.t_bound = st.t_bound[i]; e.partner = st.partner[i]; e.partner_ncoll = st.partner_ncoll[i];
     e.bound = static_cast<std::uint8_t>(st.bound[i]);
   }
-  for (std::size_t cc = 0; cc < c.cell_n.size(); ++cc) {
-    if (c.cell_n[cc] > c.cap) fail(where, "cell " + std::to_string(cc) + " lists more grains than a cell can hold");
-    for (std::uint32_t m = 0; m < c.cell_n[cc]; ++m) {
-      if (c.cell_m[cc * c.cap + m] >= n) fail(where, "cell " + std::to_string(cc) + " lists a grain out of range");
+  if (legacy_cells) {  // slots from the dense lists, which must agree with the grains' cells
+    st.cell_slot.assign(n, kParked);
+    for (std::size_t cc = 0; cc < z.cells; ++cc) {
+      const std::uint32_t cnt_c = st.legacy_cell_n[cc];
+      if (cnt_c > c.cap) fail(where, "cell " + std::to_string(cc) + " lists more grains than a cell can hold");
+      for (std::uint32_t m = 0; m < cnt_c; ++m) {
+        const std::uint32_t j = st.legacy_cell_m[cc * c.cap + m];
+        if (j >= n || c.g[j].cell != cc || st.cell_slot[j] != kParked) {
+          fail(where, "cell " + std::to_string(cc) + " lists a grain out of range, of another cell or twice");
+        }
+        st.cell_slot[j] = m;
+      }
+    }
+    for (std::size_t i = 0; i < n; ++i) {
+      if (st.cell_slot[i] == kParked) {
+        if (c.g[i].cell != kParked) fail(where, "grain " + std::to_string(i) + " is missing from its cell's list");
+        st.cell_slot[i] = 0;
+      }
+    }
+  }
+  // The cell lists, rebuilt in their stored order: grains sorted by (cell,
+  // slot) must give each cell the slots 0, 1, 2, ... (at most cap of them).
+  {
+    std::vector<std::uint32_t> order;
+    order.reserve(n);
+    for (std::uint32_t i = 0; i < n; ++i) {
+      if (c.g[i].cell != kParked) order.push_back(i);
+    }
+    std::sort(order.begin(), order.end(), [&](std::uint32_t a, std::uint32_t b) {
+      return c.g[a].cell != c.g[b].cell ? c.g[a].cell < c.g[b].cell : st.cell_slot[a] < st.cell_slot[b];
+    });
+    for (std::size_t k = 0; k < order.size(); ++k) {
+      const std::uint32_t i = order[k];
+      const std::uint32_t expect = k > 0 && c.g[order[k - 1]].cell == c.g[i].cell ? st.cell_slot[order[k - 1]] + 1 : 0;
+      if (st.cell_slot[i] != expect || expect >= c.cap) {
+        fail(where, "grain " + std::to_string(i) + " has cell_slot " + std::to_string(st.cell_slot[i]) + " in cell " +
+                        std::to_string(c.g[i].cell) + ", expected " + std::to_string(expect) +
+                        " (slots of a cell run 0, 1, ... below " + std::to_string(c.cap) + ")");
+      }
+      c.cells.insert(c.g[i].cell, i);
     }
   }
   c.rebuild_heap();
@@ -405,10 +455,19 @@ EngineState read_engine_group(hid_t eg, const Scene& scene, const std::string& w
     }
   });
   bool past_counters = false;
+  bool legacy_cells = false;
   visit_arrays(st, [&](const char* name, auto& v) {
+    if (optional_array(name) && H5Lexists(eg, name, H5P_DEFAULT) <= 0) {
+      legacy_cells = true;
+      return;
+    }
     if (past_counters) v = read_dataset<typename std::decay_t<decltype(v)>::value_type>(eg, name, z.of(name), where);
     if (std::strcmp(name, "counters") == 0) past_counters = true;
   });
+  if (legacy_cells && st.grains > 0) {  // written before cell_slot: the dense cell lists
+    st.legacy_cell_n = read_dataset<std::uint32_t>(eg, "cell_n", z.cells, where);
+    st.legacy_cell_m = read_dataset<std::uint32_t>(eg, "cell_m", z.cell_slots, where);
+  }
   return st;
 }
 

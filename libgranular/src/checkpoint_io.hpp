@@ -54,7 +54,14 @@ struct EngineState {
   std::vector<std::uint64_t> rng_state;  // 4 words
   std::vector<std::uint64_t> counters;   // 10 Counters fields, in declaration order
   std::vector<double> x, y, vx, vy, t, radius, t_pair, t_bound, t_last, streak_start;
-  std::vector<std::uint32_t> cell, ncoll, partner, partner_ncoll, bound, id, streak, cell_n, cell_m;
+  std::vector<std::uint32_t> cell, ncoll, partner, partner_ncoll, bound, id, streak;
+  // Each grain's position in its cell's list (0 for a grain in no cell): with
+  // `cell`, it rebuilds the cell lists in their order, in memory ∝ N.
+  std::vector<std::uint32_t> cell_slot;
+  // States written before cell_slot stored the dense cell lists instead
+  // (cell_n: nx * ny counts, cell_m: nx * ny * cap members); read only, when
+  // cell_slot is absent, and turned into cell_slot by restore_engine.
+  std::vector<std::uint32_t> legacy_cell_n, legacy_cell_m;
 };
 
 // Calls f(name, value) for every scalar (value: double& or std::uint64_t&) and
@@ -108,11 +115,15 @@ void visit_arrays(S& s, F&& f) {
   f("t_last", s.t_last);
   f("streak_start", s.streak_start);
   f("streak", s.streak);
-  f("cell_n", s.cell_n);
-  f("cell_m", s.cell_m);
+  f("cell_slot", s.cell_slot);
 }
 
-// Array lengths the scene implies: per grain, cell_n, cell_m, rng_state, counters.
+// Arrays that states written by earlier versions lack (read_engine_group and
+// the stream reader read the legacy cell_n / cell_m instead).
+inline bool optional_array(std::string_view name) { return name == "cell_slot"; }
+
+// Array lengths the scene implies: per grain, rng_state, counters, and the
+// legacy cell_n (cells) and cell_m (cell_slots).
 struct StateSizes {
   std::size_t grains = 0, cells = 0, cell_slots = 0;
   std::size_t of(const char* name) const;  // the expected length of array `name`

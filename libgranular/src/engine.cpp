@@ -74,29 +74,52 @@ void EngineCore::reorder_spatially() {
   permute(streak);
   if (stall_ncoll0.size() == n) permute(stall_ncoll0);
   for (auto& e : ev) e.partner = slot[e.partner];
-  std::fill(cell_n.begin(), cell_n.end(), 0u);
+  cells.clear();
   for (std::uint32_t k = 0; k < n; ++k) {
     const std::uint32_t c = g[k].cell;
     if (c == detail::kParked) continue;  // waiting grains sort last and are in no cell
-    cell_m[static_cast<std::size_t>(c) * cap + cell_n[c]++] = k;
+    cells.insert(c, k);
   }
 }
 
-void EngineCore::init_cells() {
+GridShape grid_shape(const Scene& scene) {
   const double dmax = scene.d_max();
-  x0 = -0.5 * scene.width;
-  nx = std::max(1, static_cast<int>(std::floor(scene.width / dmax)));
-  ny = std::max(1, static_cast<int>(std::floor(scene.height / dmax)));
-  cw = scene.width / nx;
-  ch = scene.height / ny;
+  GridShape z;
+  z.nx = std::max(1, static_cast<int>(std::floor(scene.width / dmax)));
+  z.ny = std::max(1, static_cast<int>(std::floor(scene.height / dmax)));
+  z.cw = scene.width / z.nx;
+  z.ch = scene.height / z.ny;
   // Capacity from an area bound: disks of radius >= r_min with centres in a
   // cw x ch rectangle lie inside (cw + 2 r_min)(ch + 2 r_min).
   const double rmin = 0.5 * scene.d_min();
-  const double bound = (cw + 2 * rmin) * (ch + 2 * rmin) / (std::numbers::pi * rmin * rmin);
-  cap = static_cast<std::uint32_t>(std::ceil(bound)) + 2;
-  const std::size_t ncell = static_cast<std::size_t>(nx) * static_cast<std::size_t>(ny);
-  cell_n.assign(ncell, 0);
-  cell_m.assign(ncell * cap, 0);
+  const double bound = (z.cw + 2 * rmin) * (z.ch + 2 * rmin) / (std::numbers::pi * rmin * rmin);
+  z.cap = static_cast<std::uint32_t>(std::ceil(bound)) + 2;
+  return z;
+}
+
+void EngineCore::init_cells(std::size_t grains) {
+  const GridShape z = grid_shape(scene);
+  x0 = -0.5 * scene.width;
+  nx = z.nx;
+  ny = z.ny;
+  cw = z.cw;
+  ch = z.ch;
+  cap = z.cap;
+  const std::size_t ncell = z.cells();
+  if (ncell >= detail::kParked) {  // validate() refuses such scenes; kept for states built in code
+    std::ostringstream os;
+    os << scene.source << ": the cell grid (" << nx << " x " << ny << " cells) exceeds the engine's 32-bit cell index";
+    throw SceneError(os.str());
+  }
+  try {
+    cells.init(ncell, grains, cap);
+  } catch (const std::bad_alloc&) {
+    std::ostringstream os;
+    os << scene.source << ": the cell lists for " << grains << " grains (" << nx << " x " << ny << " cells of at most "
+       << cap << " grains) need " << static_cast<double>(detail::CellLists::bytes_for(ncell, grains, cap)) / 1048576.0
+       << " MiB, more than this process can allocate";
+    throw SceneError(os.str());
+  }
 }
 
 std::uint32_t EngineCore::cell_of(double x, double y) const {
@@ -104,31 +127,21 @@ std::uint32_t EngineCore::cell_of(double x, double y) const {
   int cy = static_cast<int>(std::floor(y / ch));
   cx = std::clamp(cx, 0, nx - 1);
   cy = std::clamp(cy, 0, ny - 1);
-  return static_cast<std::uint32_t>(cy * nx + cx);
+  return cell_at(cx, cy);
 }
 
 void EngineCore::cell_insert(std::uint32_t i, std::uint32_t c) {
-  std::uint32_t& n = cell_n[c];
-  if (n >= cap) {
+  if (!cells.insert(c, i)) {
     std::ostringstream os;
     os << "granular: cell " << c << " holds more than " << cap
        << " grains: grains overlap (bad initial state or engine bug)";
     throw std::logic_error(os.str());
   }
-  cell_m[static_cast<std::size_t>(c) * cap + n++] = i;
   g[i].cell = c;
 }
 
 void EngineCore::cell_remove(std::uint32_t i, std::uint32_t c) {
-  std::uint32_t* m = &cell_m[static_cast<std::size_t>(c) * cap];
-  std::uint32_t& n = cell_n[c];
-  for (std::uint32_t k = 0; k < n; ++k) {
-    if (m[k] == i) {
-      m[k] = m[--n];
-      return;
-    }
-  }
-  throw std::logic_error("granular: grain missing from its cell (engine bug)");
+  if (!cells.remove(c, i)) throw std::logic_error("granular: grain missing from its cell (engine bug)");
 }
 
 const Counters& EngineCore::counters_out() const {
@@ -260,8 +273,8 @@ static void load_state(EngineCore& c, std::vector<GrainState> grains, bool draw_
         const double y = per ? c.rng.uniform() * top : r + c.rng.uniform() * (top - 2 * r);
         ok = true;
         const std::uint32_t cc = c.cell_of(x, y);
-        const int cx = static_cast<int>(cc % static_cast<std::uint32_t>(c.nx));
-        const int cy = static_cast<int>(cc / static_cast<std::uint32_t>(c.nx));
+        const int cx = c.cell_x(cc);
+        const int cy = c.cell_y(cc);
         for (int oy = -1; oy <= 1 && ok; ++oy) {
           for (int ox = -1; ox <= 1 && ok; ++ox) {
             int xx = cx + ox, yy = cy + oy;
@@ -271,9 +284,9 @@ static void load_state(EngineCore& c, std::vector<GrainState> grains, bool draw_
             } else if (xx < 0 || yy < 0 || xx >= c.nx || yy >= c.ny) {
               continue;
             }
-            const std::uint32_t nc = static_cast<std::uint32_t>(yy * c.nx + xx);
-            for (std::uint32_t k = 0; k < c.cell_n[nc]; ++k) {
-              const std::uint32_t j = c.cell_m[static_cast<std::size_t>(nc) * c.cap + k];
+            const std::uint32_t nb = c.cells.find(c.cell_at(xx, yy));
+            for (std::uint32_t k = 0; k < c.cells.block_count(nb); ++k) {
+              const std::uint32_t j = c.cells.block_members(nb)[k];
               double dx = c.g[j].x - x, dy = c.g[j].y - y;
               if (per) {
                 dx -= s.width * std::round(dx / s.width);
@@ -364,8 +377,8 @@ namespace {
 void check_overlaps(const EngineCore& c) {
   const Scene& s = c.scene;
   for (std::uint32_t i = 0; i < c.g.size(); ++i) {
-    const int cx = static_cast<int>(c.g[i].cell % static_cast<std::uint32_t>(c.nx));
-    const int cy = static_cast<int>(c.g[i].cell / static_cast<std::uint32_t>(c.nx));
+    const int cx = c.cell_x(c.g[i].cell);
+    const int cy = c.cell_y(c.g[i].cell);
     for (int oy = -1; oy <= 1; ++oy) {
       for (int ox = -1; ox <= 1; ++ox) {
         int xx = cx + ox, yy = cy + oy;
@@ -375,9 +388,9 @@ void check_overlaps(const EngineCore& c) {
         } else if (xx < 0 || yy < 0 || xx >= c.nx || yy >= c.ny) {
           continue;
         }
-        const std::uint32_t nc = static_cast<std::uint32_t>(yy * c.nx + xx);
-        for (std::uint32_t k = 0; k < c.cell_n[nc]; ++k) {
-          const std::uint32_t j = c.cell_m[static_cast<std::size_t>(nc) * c.cap + k];
+        const std::uint32_t nb = c.cells.find(c.cell_at(xx, yy));
+        for (std::uint32_t k = 0; k < c.cells.block_count(nb); ++k) {
+          const std::uint32_t j = c.cells.block_members(nb)[k];
           if (j <= i) continue;
           double dx = c.g[j].x - c.g[i].x, dy = c.g[j].y - c.g[i].y;
           if (s.domain == DomainKind::kPeriodic) {

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cstdint>
+#include <functional>
 #include <limits>
 #include <vector>
 
@@ -22,10 +23,14 @@ struct Grain {
   double vx = 0, vy = 0;  // velocity at local time t
   double t = 0;           // local time (shifted clock, see EngineCore::t_offset)
   double r = 1;           // radius
+  // Gravity factor of the grain's flight as a pair partner (pair_scan.hpp):
+  // 1 for a grain in flight, 0 for one held at rest (not following gravity).
+  // With 1 the partner's extrapolation rounds exactly as without the factor.
+  double gm = 1;
   std::uint32_t cell = 0;
   std::uint32_t ncoll = 0;  // bumped on every velocity change: invalidates partners' predictions
 };
-static_assert(sizeof(Grain) == 56);
+static_assert(sizeof(Grain) == 64);
 
 // What can end a grain's current flight segment besides a pair collision.
 enum Bound : std::uint8_t {
@@ -136,7 +141,177 @@ class EventHeap {
   std::vector<std::uint32_t> pos_;
 };
 
+// The cell lists: the grains of cell c (c = cy * nx + cx, a 32-bit index) in
+// insertion order, with removal moving the last member into the freed slot, so
+// the order depends only on the sequence of inserts and removes. Two storages
+// behind one interface, chosen by init() from the grid size and the grain
+// count; both give the same members in the same order, so the choice changes
+// memory and speed, never a trajectory:
+// - dense (the grid has at most kDenseCellsPerGrain cells per grain, or few
+//   cells): block b = c; count n_[c] and members m_[c * cap ...]. One load
+//   per cell; memory 4 (cap + 1) bytes per cell.
+// - sparse: an open-addressing hash (linear probing, load <= 1/2, deletion by
+//   backward shift) from occupied cells to blocks drawn from a pool of one
+//   block per grain (a cell in the table holds at least one grain). Memory
+//   4 (cap + 1) + 16 bytes per grain, whatever the domain's area: a tall
+//   chute with few grains fits in a few kB.
+class CellLists {
+ public:
+  static constexpr std::uint32_t kNone = 0xffffffffu;
+  static constexpr std::size_t kDenseCellsPerGrain = 4;
+  static constexpr std::size_t kDenseCellsAlways = std::size_t{1} << 16;
+
+  // Whether a grid of `cells` cells for `grains` grains is stored densely.
+  static bool dense_for(std::size_t cells, std::size_t grains) {
+    return cells <= kDenseCellsAlways || cells <= kDenseCellsPerGrain * grains;
+  }
+  // Bytes the storage of init(cells, grains, cap) takes.
+  static std::size_t bytes_for(std::size_t cells, std::size_t grains, std::uint32_t cap) {
+    if (dense_for(cells, grains)) return cells * (std::size_t{cap} + 1) * 4;
+    return std::max<std::size_t>(grains, 1) * (std::size_t{cap} + 1) * 4 + table_size(grains) * 8;
+  }
+
+  void init(std::size_t cells, std::size_t grains, std::uint32_t cap) {
+    cap_ = cap;
+    cells_ = cells;
+    sparse_ = !dense_for(cells, grains);
+    const std::size_t blocks = sparse_ ? std::max<std::size_t>(grains, 1) : cells;
+    n_.assign(blocks, 0);
+    m_.assign(blocks * cap, 0);
+    if (sparse_) {
+      table_.assign(table_size(grains), Slot{kNone, kNone});
+      mask_ = table_.size() - 1;
+      free_.resize(blocks);
+      // Blocks are handed out lowest first (the stack's top is block 0).
+      for (std::size_t b = 0; b < blocks; ++b) free_[b] = static_cast<std::uint32_t>(blocks - 1 - b);
+    } else {
+      table_.clear();
+      free_.clear();
+      mask_ = 0;
+    }
+  }
+  bool sparse() const { return sparse_; }
+  std::uint32_t cap() const { return cap_; }
+  std::size_t cells() const { return cells_; }
+
+  // The block holding cell c's members, kNone when c is empty (sparse only).
+  std::uint32_t find(std::uint32_t c) const {
+    if (!sparse_) return c;
+    for (std::size_t h = hash(c);; h = (h + 1) & mask_) {
+      const Slot& s = table_[h];
+      if (s.key == c) return s.block;
+      if (s.key == kNone) return kNone;
+    }
+  }
+  std::uint32_t block_count(std::uint32_t b) const { return b == kNone ? 0 : n_[b]; }
+  const std::uint32_t* block_members(std::uint32_t b) const { return &m_[static_cast<std::size_t>(b) * cap_]; }
+  // Number of grains in cell c and a pointer to them (valid until the next change).
+  std::uint32_t count(std::uint32_t c) const { return block_count(find(c)); }
+  const std::uint32_t* members(std::uint32_t c) const {
+    const std::uint32_t b = find(c);
+    return b == kNone ? nullptr : block_members(b);
+  }
+
+  // Appends grain i to cell c; false when the cell is full (overlapping grains).
+  bool insert(std::uint32_t c, std::uint32_t i) {
+    std::uint32_t b = c;
+    if (sparse_) {
+      std::size_t h = hash(c);
+      for (; table_[h].key != kNone && table_[h].key != c; h = (h + 1) & mask_) {}
+      if (table_[h].key == kNone) {
+        if (free_.empty()) return false;  // more occupied cells than grains: cannot happen
+        table_[h] = {c, free_.back()};
+        free_.pop_back();
+      }
+      b = table_[h].block;
+    }
+    std::uint32_t& n = n_[b];
+    if (n >= cap_) return false;
+    m_[static_cast<std::size_t>(b) * cap_ + n++] = i;
+    return true;
+  }
+  // Removes grain i from cell c (the last member takes its slot); false when
+  // i is not there.
+  bool remove(std::uint32_t c, std::uint32_t i) {
+    const std::uint32_t b = find(c);
+    if (b == kNone) return false;
+    std::uint32_t* m = &m_[static_cast<std::size_t>(b) * cap_];
+    std::uint32_t& n = n_[b];
+    for (std::uint32_t k = 0; k < n; ++k) {
+      if (m[k] == i) {
+        m[k] = m[--n];
+        if (n == 0 && sparse_) erase(c);
+        return true;
+      }
+    }
+    return false;
+  }
+  // Empties every cell (keeps the storage).
+  void clear() {
+    if (!sparse_) {
+      std::fill(n_.begin(), n_.end(), 0u);
+      return;
+    }
+    for (Slot& s : table_) {
+      if (s.key != kNone) {
+        n_[s.block] = 0;
+        free_.push_back(s.block);
+        s = {kNone, kNone};
+      }
+    }
+    std::sort(free_.begin(), free_.end(), std::greater<>());  // lowest first again
+  }
+  std::size_t bytes() const { return (n_.size() + m_.size()) * 4 + table_.size() * 8 + free_.capacity() * 4; }
+
+ private:
+  struct Slot {
+    std::uint32_t key, block;
+  };
+  static std::size_t table_size(std::size_t grains) {
+    std::size_t t = 16;
+    while (t < 2 * grains) t *= 2;
+    return t;
+  }
+  std::size_t hash(std::uint32_t c) const {
+    return static_cast<std::size_t>((static_cast<std::uint64_t>(c) * 0x9E3779B97F4A7C15ull) >> 32) & mask_;
+  }
+  void erase(std::uint32_t c) {
+    std::size_t h = hash(c);
+    while (table_[h].key != c) h = (h + 1) & mask_;
+    free_.push_back(table_[h].block);
+    // Backward-shift deletion: pull later members of the probe run into the hole.
+    std::size_t hole = h;
+    for (std::size_t k = (h + 1) & mask_; table_[k].key != kNone; k = (k + 1) & mask_) {
+      const std::size_t home = hash(table_[k].key);
+      // k's entry may move to the hole when its home is not in (hole, k].
+      if (((k - home) & mask_) >= ((k - hole) & mask_)) {
+        table_[hole] = table_[k];
+        hole = k;
+      }
+    }
+    table_[hole] = {kNone, kNone};
+  }
+
+  bool sparse_ = false;
+  std::uint32_t cap_ = 8;
+  std::size_t cells_ = 0;
+  std::vector<std::uint32_t> n_, m_;
+  std::vector<Slot> table_;
+  std::size_t mask_ = 0;
+  std::vector<std::uint32_t> free_;
+};
+
 }  // namespace detail
+
+// The cell grid a scene implies: nx * ny cells of cw * ch (each side >= d_max),
+// at most cap grains per cell (an area bound).
+struct GridShape {
+  int nx = 1, ny = 1;
+  double cw = 1, ch = 1;
+  std::uint32_t cap = 8;
+  std::size_t cells() const { return static_cast<std::size_t>(nx) * static_cast<std::size_t>(ny); }
+};
+GridShape grid_shape(const Scene& scene);
 
 // Everything that defines the state of a run. Specialised subclasses
 // (engine.cpp) implement the dynamics; checkpoint.cpp reads and writes this.
@@ -163,13 +338,13 @@ class EngineCore {
   std::vector<double> streak_start;  // start of the current run of rapid collisions
   std::vector<std::uint32_t> streak; // length of that run
 
-  // Cell grid: nx * ny cells of size cw * ch >= d_max; cell c holds
-  // cell_n[c] grains listed in cell_m[c * cap ...].
+  // Cell grid: nx * ny cells of size cw * ch >= d_max (at most 2^32 - 1
+  // cells: a 32-bit index); cells holds each cell's grains (at most cap).
   int nx = 1, ny = 1;
   double cw = 1, ch = 1;
   double x0 = 0;  // left edge (-width/2)
   std::uint32_t cap = 8;
-  std::vector<std::uint32_t> cell_n, cell_m;
+  detail::CellLists cells;
 
   detail::EventHeap heap;
   double t_now = 0;     // current time on the shifted clock
@@ -211,8 +386,16 @@ class EngineCore {
   // into the box for periodic domains).
   void extrapolate(std::uint32_t i, double T, Vec2& r, Vec2& v) const;
   Snapshot snapshot_at(double T) const;
-  void init_cells();
+  // Sizes the grid for the scene and `grains` grains (all cells empty);
+  // throws SceneError naming the memory it would need when that cannot be had.
+  void init_cells(std::size_t grains);
+  void init_cells() { init_cells(g.size()); }
   std::uint32_t cell_of(double x, double y) const;
+  std::uint32_t cell_at(int cx, int cy) const {
+    return static_cast<std::uint32_t>(cy) * static_cast<std::uint32_t>(nx) + static_cast<std::uint32_t>(cx);
+  }
+  int cell_x(std::uint32_t c) const { return static_cast<int>(c % static_cast<std::uint32_t>(nx)); }
+  int cell_y(std::uint32_t c) const { return static_cast<int>(c / static_cast<std::uint32_t>(nx)); }
   void cell_insert(std::uint32_t i, std::uint32_t c);
   void cell_remove(std::uint32_t i, std::uint32_t c);
   // Renumbers the storage slots in cell order (grains, pending events,

@@ -23,6 +23,7 @@
 #include <stdexcept>
 
 #include "engine_core.hpp"
+#include "pair_scan.hpp"
 
 namespace granular {
 namespace {
@@ -113,63 +114,20 @@ class Impl final : public EngineCore {
   }
 
   // Pair prediction of grain i (at local time T == its t) against every grain
-  // of cell c; keeps the earliest in (best, partner).
+  // of cell c; keeps the earliest in (best, partner) (pair_scan.hpp).
   void scan_cell(std::uint32_t i, std::uint32_t c, double& best, std::uint32_t& partner) const {
-    const Grain& a = g[i];
-    const double T = a.t;
-    const std::uint32_t n = cell_n[c];
-    const std::uint32_t* m = &cell_m[static_cast<std::size_t>(c) * cap];
-    for (std::uint32_t k = 0; k < n; ++k) {
-      const std::uint32_t j = m[k];
-      if (j == i) continue;
-      const Grain& b = g[j];
-      const double dt = T - b.t;
-      double dx, dy, ux, uy;
-      if constexpr (kGravity) {
-        dx = b.x + (b.vx + 0.5 * gx() * dt) * dt - a.x;
-        dy = b.y + (b.vy + 0.5 * gy() * dt) * dt - a.y;
-        ux = b.vx + gx() * dt - a.vx;
-        uy = b.vy + gy() * dt - a.vy;
-      } else {
-        dx = b.x + b.vx * dt - a.x;
-        dy = b.y + b.vy * dt - a.y;
-        ux = b.vx - a.vx;
-        uy = b.vy - a.vy;
-      }
-      wrap(dx, dy);
-      const double bb = dx * ux + dy * uy;
-      if (bb >= 0.0) continue;  // receding (or tangent): never
-      const double sig = a.r + b.r;
-      const double c2 = dx * dx + dy * dy - sig * sig;
-      double tau;
-      if (c2 <= 0.0) {
-        tau = 0.0;  // rounding overlap, approaching: collide now
-      } else {
-        // tau >= c2 / (-2 bb): skip the square root when even that bound is
-        // no earlier than the best so far (best - T = inf never prunes).
-        if (c2 >= (best - T) * (-2.0 * bb)) continue;
-        const double aa = ux * ux + uy * uy;
-        const double disc = bb * bb - aa * c2;
-        if (disc < 0.0) continue;
-        tau = c2 / (-bb + std::sqrt(disc));
-      }
-      const double t = T + tau;
-      if (t < best) {
-        best = t;
-        partner = j;
-      }
-    }
-  }
-
-  std::uint32_t cell_at(int cx, int cy) const {
-    return static_cast<std::uint32_t>(cy * nx + cx);
+    const std::uint32_t blk = cells.find(c);
+    const std::uint32_t n = cells.block_count(blk);
+    if (n == 0) return;
+    const detail::PairScan<kGravity, kPeriodic> k{gx(), gy(), scene.width, scene.height};
+    k.scan(g[i], i, g.data(), cells.block_members(blk), n, best, partner);
   }
 
   // Earliest pair event of grain i against all 9 neighbouring cells.
   void predict_pairs(std::uint32_t i) {
     const std::uint32_t c = g[i].cell;
-    const int cx = static_cast<int>(c % static_cast<std::uint32_t>(nx));
-    const int cy = static_cast<int>(c / static_cast<std::uint32_t>(nx));
+    const int cx = cell_x(c);
+    const int cy = cell_y(c);
     double best = kInf;
     std::uint32_t partner = i;
     for (int oy = -1; oy <= 1; ++oy) {
@@ -200,8 +158,8 @@ class Impl final : public EngineCore {
   // those and the pending pair event.
   void predict_pairs_new_cells(std::uint32_t i, int sx, int sy) {
     const std::uint32_t c = g[i].cell;
-    const int cx = static_cast<int>(c % static_cast<std::uint32_t>(nx));
-    const int cy = static_cast<int>(c / static_cast<std::uint32_t>(nx));
+    const int cx = cell_x(c);
+    const int cy = cell_y(c);
     double best = kInf;
     std::uint32_t partner = i;
     for (int k = -1; k <= 1; ++k) {
@@ -225,8 +183,8 @@ class Impl final : public EngineCore {
 
   void predict_bound(std::uint32_t i) {
     const Grain& a = g[i];
-    const int cx = static_cast<int>(a.cell % static_cast<std::uint32_t>(nx));
-    const int cy = static_cast<int>(a.cell / static_cast<std::uint32_t>(nx));
+    const int cx = cell_x(a.cell);
+    const int cy = cell_y(a.cell);
     const double xlo = x0 + cx * cw, xhi = xlo + cw;
     const double ylo = cy * ch, yhi = ylo + ch;
     double best = kInf;
@@ -367,8 +325,8 @@ class Impl final : public EngineCore {
   void cross(std::uint32_t i, std::uint8_t kind) {
     Grain& a = g[i];
     advance(a, ev[i].t_bound);
-    int cx = static_cast<int>(a.cell % static_cast<std::uint32_t>(nx));
-    int cy = static_cast<int>(a.cell / static_cast<std::uint32_t>(nx));
+    int cx = cell_x(a.cell);
+    int cy = cell_y(a.cell);
     int sx = 0, sy = 0;
     switch (kind) {
       case detail::kCrossXHi: sx = 1; break;
@@ -485,14 +443,14 @@ class Impl final : public EngineCore {
 
   bool overlaps_any(double x, double y, double r, double T) const {
     const std::uint32_t c = cell_of(x, y);
-    const int cx = static_cast<int>(c % static_cast<std::uint32_t>(nx));
-    const int cy = static_cast<int>(c / static_cast<std::uint32_t>(nx));
+    const int cx = cell_x(c);
+    const int cy = cell_y(c);
     for (int yy = std::max(cy - 1, 0); yy <= std::min(cy + 1, ny - 1); ++yy) {
       for (int xx = std::max(cx - 1, 0); xx <= std::min(cx + 1, nx - 1); ++xx) {
-        const std::uint32_t cc = cell_at(xx, yy);
-        for (std::uint32_t k = 0; k < cell_n[cc]; ++k) {
+        const std::uint32_t cb = cells.find(cell_at(xx, yy));
+        for (std::uint32_t k = 0; k < cells.block_count(cb); ++k) {
           Vec2 rj, vj;
-          const std::uint32_t j = cell_m[static_cast<std::size_t>(cc) * cap + k];
+          const std::uint32_t j = cells.block_members(cb)[k];
           extrapolate(j, T, rj, vj);
           const double dx = rj.x - x, dy = rj.y - y, s = r + g[j].r;
           if (dx * dx + dy * dy < s * s) return true;

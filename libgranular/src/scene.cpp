@@ -42,9 +42,10 @@ constexpr std::uintmax_t kInitFileSlack = 1u << 20;        //   + 1 MiB (comment
 // The diameter redraw loop accepts erf(delta_cut / sqrt 2) of its draws:
 // at least 1 in 1000 (erf(0.0013 / sqrt 2) = 1.04e-3).
 constexpr double kMinDeltaCut = 1.3e-3;
-// The engine's cell grid: (width / d_max) x (height / d_max) cells of about
-// 32 bytes each; 1e8 cells is about 3 GB.
-constexpr double kMaxCells = 1e8;
+// The engine's cell grid: (width / d_max) x (height / d_max) cells, indexed
+// by 32-bit numbers (and each side by an int). Memory grows with the grains,
+// not the cells, once the grid has more than 4 cells per grain (CellLists).
+constexpr double kMaxCells = 2e9;
 // Speeds squared (energies per unit mass): squares of sums of energies over
 // 1e9 events stay finite when each is <= 1e100.
 constexpr double kMaxSpeed2 = 1e100;
@@ -693,7 +694,7 @@ void validate(const Scene& s) {
     const bool tall = s.height >= s.width;
     c.fail(tall ? "domain.height" : "domain.width", fmt(tall ? s.height : s.width),
            "the engine's cell grid (width / d_max x height / d_max = " + fmt_derived(cells) +
-               " cells) must have at most 1e8 cells (about 3 GB)");
+               " cells) must have at most 2e9 cells (the engine's cell index)");
   }
   if (const double g2 = 2.0 * std::hypot(s.gravity.x, s.gravity.y) * s.height; !(g2 <= kMaxSpeed2)) {
     c.fail("domain.gravity", fmt(s.gravity),

@@ -838,6 +838,14 @@ Engine StreamReader::Impl::engine_at(int keyframe) const {
     const hid_t mt = std::is_same_v<T, double> ? H5T_NATIVE_DOUBLE
                      : std::is_same_v<T, std::uint64_t> ? H5T_NATIVE_UINT64
                                                         : H5T_NATIVE_UINT32;
+    if (detail::optional_array(name) && H5Lexists(eg.get(), name, H5P_DEFAULT) <= 0) {
+      // A stream written before cell_slot: its keyframes hold the dense cell lists.
+      st.legacy_cell_n.resize(z.cells);
+      st.legacy_cell_m.resize(z.cell_slots);
+      read_row("cell_n", H5T_NATIVE_UINT32, st.legacy_cell_n.data(), st.legacy_cell_n.size());
+      read_row("cell_m", H5T_NATIVE_UINT32, st.legacy_cell_m.data(), st.legacy_cell_m.size());
+      return;
+    }
     v.resize(z.of(name));
     read_row(name, mt, v.data(), v.size());
   });

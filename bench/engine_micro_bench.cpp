@@ -1,0 +1,157 @@
+// granular — micro-benchmarks of the engine's inner pieces, each in isolation
+// (Google Benchmark): the pair scan of one grain against its 3x3 cell
+// neighbourhood, the event heap's update, and the cell lists (dense and
+// sparse storage). They use the engine's private headers, so a change to one
+// piece is measured without the rest of the event loop.
+//
+//   build/bench/granular_engine_micro_bench [--benchmark_filter=REGEX]
+//
+// The configurations are fixed (seeded) so that numbers from two builds are
+// comparable; docs/performance.md lists what each one stands for.
+#include <benchmark/benchmark.h>
+
+#include <algorithm>
+#include <cmath>
+#include <numbers>
+#include <cstdint>
+#include <random>
+#include <vector>
+
+#include "engine_core.hpp"
+#include "pair_scan.hpp"
+
+namespace {
+
+using granular::detail::CellLists;
+using granular::detail::EventHeap;
+using granular::detail::Grain;
+
+// A periodic elastic gas snapshot at packing fraction eta: N disks of radius 1
+// on a jittered square lattice in cells of side >= 2, with unit-variance
+// velocities and local times spread over [0, 0.01) (grains are advanced lazily
+// in the engine, so partners' times differ).
+struct Gas {
+  std::vector<Grain> g;
+  CellLists cells;
+  int nx = 0, ny = 0;
+  double W = 0, H = 0;
+
+  Gas(int n, double eta, std::uint64_t seed = 1) {
+    const double area = n * std::numbers::pi / eta;
+    const int side = static_cast<int>(std::ceil(std::sqrt(static_cast<double>(n))));
+    W = H = std::sqrt(area);
+    const double a = W / side;
+    nx = ny = std::max(3, static_cast<int>(std::floor(W / 2.0)));
+    const double cw = W / nx;
+    std::mt19937_64 rng(seed);
+    std::normal_distribution<double> normal;
+    std::uniform_real_distribution<double> uni(0.0, 1.0);
+    const double jitter = std::max(0.0, a - 2.0) * 0.45;
+    cells.init(static_cast<std::size_t>(nx) * ny, static_cast<std::size_t>(n), 8);
+    for (int k = 0; k < n; ++k) {
+      Grain b;
+      b.x = (k % side + 0.5) * a + jitter * (2 * uni(rng) - 1) - 0.5 * W;
+      b.y = (k / side + 0.5) * a + jitter * (2 * uni(rng) - 1);
+      b.vx = normal(rng);
+      b.vy = normal(rng);
+      b.t = 0.01 * uni(rng);
+      b.r = 1.0;
+      const int cx = std::clamp(static_cast<int>(std::floor((b.x + 0.5 * W) / cw)), 0, nx - 1);
+      const int cy = std::clamp(static_cast<int>(std::floor(b.y / cw)), 0, ny - 1);
+      b.cell = static_cast<std::uint32_t>(cy * nx + cx);
+      g.push_back(b);
+      cells.insert(b.cell, static_cast<std::uint32_t>(k));
+    }
+  }
+};
+
+// One 9-cell pair scan per iteration, over every grain in turn; kBranchFree
+// picks the engine's kernel (PairScan::scan) or the early-exit one
+// (scan_branchy), which gives the same result.
+template <bool kGravity, bool kBranchFree>
+void BM_PairScan9(benchmark::State& state) {
+  Gas gas(static_cast<int>(state.range(0)), state.range(1) / 100.0);
+  granular::detail::PairScan<kGravity, true> scan{0.0, kGravity ? -1e-9 : 0.0, gas.W, gas.H};
+  std::uint32_t i = 0;
+  const auto n = static_cast<std::uint32_t>(gas.g.size());
+  std::uint64_t candidates = 0;
+  for (auto _ : state) {
+    const Grain& a = gas.g[i];
+    const int cx = static_cast<int>(a.cell % gas.nx), cy = static_cast<int>(a.cell / gas.nx);
+    double best = granular::detail::kInf;
+    std::uint32_t partner = i;
+    for (int oy = -1; oy <= 1; ++oy) {
+      const int yy = (cy + oy + gas.ny) % gas.ny;
+      for (int ox = -1; ox <= 1; ++ox) {
+        const int xx = (cx + ox + gas.nx) % gas.nx;
+        const std::uint32_t b = gas.cells.find(static_cast<std::uint32_t>(yy * gas.nx + xx));
+        const std::uint32_t m = gas.cells.block_count(b);
+        candidates += m;
+        if (m == 0) continue;
+        if constexpr (kBranchFree) {
+          scan.scan(a, i, gas.g.data(), gas.cells.block_members(b), m, best, partner);
+        } else {
+          scan.scan_branchy(a, i, gas.g.data(), gas.cells.block_members(b), m, best, partner);
+        }
+      }
+    }
+    benchmark::DoNotOptimize(best);
+    benchmark::DoNotOptimize(partner);
+    i = i + 1 == n ? 0 : i + 1;
+  }
+  state.counters["candidates_per_scan"] =
+      benchmark::Counter(static_cast<double>(candidates) / static_cast<double>(state.iterations()));
+}
+BENCHMARK_TEMPLATE(BM_PairScan9, false, false)->Args({1000, 72})->Args({1000, 80})->Args({100000, 72});
+BENCHMARK_TEMPLATE(BM_PairScan9, false, true)->Args({1000, 72})->Args({1000, 80})->Args({100000, 72});
+BENCHMARK_TEMPLATE(BM_PairScan9, true, false)->Args({1000, 72});
+BENCHMARK_TEMPLATE(BM_PairScan9, true, true)->Args({1000, 72});
+
+// The event loop's heap traffic: pop the earliest grain, give it a new key a
+// little later (its next event), and move one other grain (its partner).
+void BM_HeapUpdate(benchmark::State& state) {
+  const auto n = static_cast<std::uint32_t>(state.range(0));
+  std::mt19937_64 rng(7);
+  std::exponential_distribution<double> next(1.0);
+  std::vector<double> keys(n);
+  for (auto& k : keys) k = next(rng) * n;
+  EventHeap heap;
+  heap.build(keys);
+  std::uniform_int_distribution<std::uint32_t> pick(0, n - 1);
+  for (auto _ : state) {
+    const auto top = heap.top();
+    heap.update(top.id, top.key + next(rng) * n * 0.5);
+    const std::uint32_t j = pick(rng);
+    heap.update(j, top.key + next(rng) * n * 0.5);
+  }
+  state.SetItemsProcessed(state.iterations() * 2);
+}
+BENCHMARK(BM_HeapUpdate)->Arg(1000)->Arg(100000)->Arg(1000000);
+
+// A cell crossing's list traffic: remove a grain from its cell, insert it in
+// the next, in the dense and the sparse storage (arg 1: 0 dense, 1 sparse).
+void BM_CellMove(benchmark::State& state) {
+  const auto n = static_cast<std::uint32_t>(state.range(0));
+  const bool sparse = state.range(1) != 0;
+  const std::size_t ncell = sparse ? 1000 * static_cast<std::size_t>(n) : n;
+  CellLists cells;
+  cells.init(ncell, n, 8);
+  std::vector<std::uint32_t> at(n);
+  for (std::uint32_t i = 0; i < n; ++i) {
+    at[i] = static_cast<std::uint32_t>((static_cast<std::size_t>(i) * (ncell / n)) % ncell);
+    cells.insert(at[i], i);
+  }
+  std::uint32_t i = 0;
+  for (auto _ : state) {
+    cells.remove(at[i], i);
+    at[i] = static_cast<std::uint32_t>((at[i] + 1) % ncell);
+    cells.insert(at[i], i);
+    i = i + 1 == n ? 0 : i + 1;
+  }
+  state.counters["bytes_per_grain"] = static_cast<double>(cells.bytes()) / n;
+}
+BENCHMARK(BM_CellMove)->Args({10000, 0})->Args({10000, 1});
+
+}  // namespace
+
+BENCHMARK_MAIN();
