@@ -17,8 +17,8 @@ run_old() { LD_LIBRARY_PATH=${OLD_LIBDIR:-} "$old" "$@"; }
 run_new() { LD_LIBRARY_PATH=${NEW_LIBDIR:-} "$new" "$@"; }
 echo "# state hashes after 100000 collisions (old new same?)"
 for s in "$here"/data/scenes/*.toml; do
-  a=$(run_old run "$s" --collisions 100000 -q --summary /dev/stdout 2>/dev/null | grep -o '"state_hash": *"[0-9a-f]*"' | grep -o '[0-9a-f]\{16\}')
-  b=$(run_new run "$s" --collisions 100000 -q --summary /dev/stdout 2>/dev/null | grep -o '"state_hash": *"[0-9a-f]*"' | grep -o '[0-9a-f]\{16\}')
+  a=$(run_old run "$s" --collisions 100000 -q 2>/dev/null | sed -n 's/^state hash: *//p')
+  b=$(run_new run "$s" --collisions 100000 -q 2>/dev/null | sed -n 's/^state hash: *//p')
   echo "$(basename "$s") ${a:-none} ${b:-none} $([ "$a" = "$b" ] && echo same || echo DIFFERENT)"
 done
 echo "# interleaved bench: collisions per CPU second (old new new/old)"

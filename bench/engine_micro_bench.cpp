@@ -66,8 +66,8 @@ struct Gas {
 };
 
 // One 9-cell pair scan per iteration, over every grain in turn; kBranchFree
-// picks the engine's kernel (PairScan::scan) or the early-exit one
-// (scan_branchy), which gives the same result.
+// picks the branch-free kernel (PairScan::scan_branchfree) instead of the
+// engine's early-exit one (scan), which gives the same result.
 template <bool kGravity, bool kBranchFree>
 void BM_PairScan9(benchmark::State& state) {
   Gas gas(static_cast<int>(state.range(0)), state.range(1) / 100.0);
@@ -89,9 +89,9 @@ void BM_PairScan9(benchmark::State& state) {
         candidates += m;
         if (m == 0) continue;
         if constexpr (kBranchFree) {
-          scan.scan(a, i, gas.g.data(), gas.cells.block_members(b), m, best, partner);
+          scan.scan_branchfree(a, i, gas.g.data(), gas.cells.block_members(b), m, best, partner);
         } else {
-          scan.scan_branchy(a, i, gas.g.data(), gas.cells.block_members(b), m, best, partner);
+          scan.scan(a, i, gas.g.data(), gas.cells.block_members(b), m, best, partner);
         }
       }
     }

@@ -1,9 +1,10 @@
 // granular — checkpoint / restart in HDF5.
 //
 // A checkpoint holds every bit of the engine's state: the scene's values, the
-// grains' records, their pending events, the cell lists (order included), the
-// clock, the counters and the generator state. The heap is rebuilt from the
-// pending events; its order is a strict total order on (time, id), so the
+// grains' records, their pending events, each grain's slot in its cell's list
+// (which rebuilds the lists in their order, in space ∝ N), the clock, the
+// counters and the generator state. The heap is rebuilt from the pending
+// events; its order is a strict total order on (time, id), so the
 // restored engine pops the same events in the same order: a resumed run is
 // bit-identical to an uninterrupted one. The file is built in memory and
 // written by replace_file (PATH.tmp, every step checked, then renamed), so a

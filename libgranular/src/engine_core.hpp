@@ -23,14 +23,10 @@ struct Grain {
   double vx = 0, vy = 0;  // velocity at local time t
   double t = 0;           // local time (shifted clock, see EngineCore::t_offset)
   double r = 1;           // radius
-  // Gravity factor of the grain's flight as a pair partner (pair_scan.hpp):
-  // 1 for a grain in flight, 0 for one held at rest (not following gravity).
-  // With 1 the partner's extrapolation rounds exactly as without the factor.
-  double gm = 1;
   std::uint32_t cell = 0;
   std::uint32_t ncoll = 0;  // bumped on every velocity change: invalidates partners' predictions
 };
-static_assert(sizeof(Grain) == 64);
+static_assert(sizeof(Grain) == 56);
 
 // What can end a grain's current flight segment besides a pair collision.
 enum Bound : std::uint8_t {

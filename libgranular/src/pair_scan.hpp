@@ -31,6 +31,11 @@ template <bool kGravity, bool kPeriodic>
 struct PairScan {
   double gx = 0, gy = 0;  // gravity (used when kGravity)
   double W = 0, H = 0;    // periodic box (used when kPeriodic)
+  // Per-grain gravity factors gm[j] (used when kGravity): 1 for a grain in
+  // flight, 0 for one held at rest, which does not follow gravity; nullptr:
+  // every grain is in flight. Kept beside the grains rather than in Grain, so
+  // that scenes without resting grains do not pay for it in memory.
+  const double* gm = nullptr;
 
   void wrap(double& dx, double& dy) const {
     if constexpr (kPeriodic) {
@@ -51,14 +56,24 @@ struct PairScan {
   }
 
   // Relative position and velocity of b at a's time T.
-  void relative(const Grain& a, const Grain& b, double T, double& dx, double& dy, double& ux, double& uy) const {
+  void relative(const Grain& a, const Grain& b, std::uint32_t j, double T, double& dx, double& dy, double& ux,
+                double& uy) const {
     const double dt = T - b.t;
     if constexpr (kGravity) {
-      dx = b.x + (b.vx + 0.5 * b.gm * gx * dt) * dt - a.x;
-      dy = b.y + (b.vy + 0.5 * b.gm * gy * dt) * dt - a.y;
-      ux = b.vx + b.gm * gx * dt - a.vx;
-      uy = b.vy + b.gm * gy * dt - a.vy;
+      if (gm == nullptr) {  // every grain in flight: no factor (the same rounding as a factor of 1)
+        dx = b.x + (b.vx + 0.5 * gx * dt) * dt - a.x;
+        dy = b.y + (b.vy + 0.5 * gy * dt) * dt - a.y;
+        ux = b.vx + gx * dt - a.vx;
+        uy = b.vy + gy * dt - a.vy;
+      } else {
+        const double f = gm[j];
+        dx = b.x + (b.vx + 0.5 * f * gx * dt) * dt - a.x;
+        dy = b.y + (b.vy + 0.5 * f * gy * dt) * dt - a.y;
+        ux = b.vx + f * gx * dt - a.vx;
+        uy = b.vy + f * gy * dt - a.vy;
+      }
     } else {
+      (void)j;
       dx = b.x + b.vx * dt - a.x;
       dy = b.y + b.vy * dt - a.y;
       ux = b.vx - a.vx;
@@ -69,8 +84,11 @@ struct PairScan {
 
   // Branch-free: every candidate is computed in full (square root included)
   // and the tests are folded into one mask, so the loop has no data-dependent
-  // branch to mispredict; best and partner are updated by selects.
-  void scan(const Grain& a, std::uint32_t i, const Grain* g, const std::uint32_t* m, std::uint32_t n, double& best,
+  // branch to mispredict; best and partner are updated by selects. Measured
+  // slower than scan() (docs/performance.md: the square root and division of
+  // every candidate cost more than the mispredictions they avoid), so the
+  // engine does not use it; kept for the micro-benchmark.
+  void scan_branchfree(const Grain& a, std::uint32_t i, const Grain* g, const std::uint32_t* m, std::uint32_t n, double& best,
             std::uint32_t& partner) const {
     const double T = a.t;
     double bst = best;
@@ -79,7 +97,7 @@ struct PairScan {
       const std::uint32_t j = m[k];
       const Grain& b = g[j];
       double dx, dy, ux, uy;
-      relative(a, b, T, dx, dy, ux, uy);
+      relative(a, b, j, T, dx, dy, ux, uy);
       const double bb = dx * ux + dy * uy;
       const double sig = a.r + b.r;
       const double c2 = dx * dx + dy * dy - sig * sig;
@@ -98,9 +116,9 @@ struct PairScan {
     partner = who;
   }
 
-  // The same result by early exits (the engine's scan before the branch-free
-  // one; kept for the micro-benchmark's comparison and the kernel test).
-  void scan_branchy(const Grain& a, std::uint32_t i, const Grain* g, const std::uint32_t* m, std::uint32_t n,
+  // The engine's kernel: early exits for other-than-approaching pairs and for
+  // candidates whose lower bound cannot beat the best so far.
+  void scan(const Grain& a, std::uint32_t i, const Grain* g, const std::uint32_t* m, std::uint32_t n,
                     double& best, std::uint32_t& partner) const {
     const double T = a.t;
     for (std::uint32_t k = 0; k < n; ++k) {
@@ -108,7 +126,7 @@ struct PairScan {
       if (j == i) continue;
       const Grain& b = g[j];
       double dx, dy, ux, uy;
-      relative(a, b, T, dx, dy, ux, uy);
+      relative(a, b, j, T, dx, dy, ux, uy);
       const double bb = dx * ux + dy * uy;
       if (bb >= 0.0) continue;  // receding (or tangent): never
       const double sig = a.r + b.r;
