@@ -237,6 +237,25 @@ TEST_F(Cli, BenchPrintsOneJsonLinePerCase) {
   EXPECT_GT(j["events_per_cpu_second"].get<double>(), j["collisions_per_cpu_second"].get<double>());
 }
 
+// --compare FILE: a saved --json run gives each case the ratio of its rate
+// to the saved one. The saved file is edited to a known rate, so the ratio
+// must be this run's own rate over it; a file that is not bench output is
+// refused naming its line.
+TEST_F(Cli, BenchComparesWithASavedRun) {
+  std::ofstream(path("saved.jsonl")) << "{\"case\": \"periodic-eta0.72-n1000\", \"grains\": 1000, "
+                                        "\"collisions_per_cpu_second\": 1000.0, \"simulated_time_per_cpu_second\": 2.0}\n";
+  const Result r = granular("bench --json --case periodic-eta0.72-n1000 --min-time 0.2 --compare '" +
+                            path("saved.jsonl").string() + "'");
+  ASSERT_EQ(r.rc, 0) << r.err;
+  const nlohmann::json j = nlohmann::json::parse(lines(r.out).at(0));
+  EXPECT_DOUBLE_EQ(j["compare_ratio"].get<double>(), j["collisions_per_cpu_second"].get<double>() / 1000.0);
+  EXPECT_DOUBLE_EQ(j["compare_time_ratio"].get<double>(), j["simulated_time_per_cpu_second"].get<double>() / 2.0);
+  std::ofstream(path("bad.jsonl")) << "{\"case\": \"x\", \"collisions_per_cpu_second\": 1}\nnot json\n";
+  const Result bad = granular("bench --case periodic-eta0.72-n1000 --compare '" + path("bad.jsonl").string() + "'");
+  EXPECT_EQ(bad.rc, 2);
+  EXPECT_NE(bad.err.find("bad.jsonl:2: not a JSON object"), std::string::npos) << bad.err;
+}
+
 // The collapse model's accounting in the summary: with tc = 1e-3 on the
 // W = 50 chute the TC model makes far more than 5% of the collisions elastic
 // (docs/tradeoffs.md), so the default --guard-warn 0.05 warns, naming the key.
