@@ -163,8 +163,8 @@ class CellLists {
   }
   // Bytes the storage of init(cells, grains, cap) takes.
   static std::size_t bytes_for(std::size_t cells, std::size_t grains, std::uint32_t cap) {
-    if (dense_for(cells, grains)) return cells * (std::size_t{cap} + 1) * 4;
-    return std::max<std::size_t>(grains, 1) * (std::size_t{cap} + 1) * 4 + table_size(grains) * 8;
+    if (dense_for(cells, grains)) return (cells + 1) * (std::size_t{cap} + 1) * 4;
+    return (std::max<std::size_t>(grains, 1) + 1) * (std::size_t{cap} + 1) * 4 + table_size(grains) * 8;
   }
 
   void init(std::size_t cells, std::size_t grains, std::uint32_t cap) {
@@ -172,8 +172,11 @@ class CellLists {
     cells_ = cells;
     sparse_ = !dense_for(cells, grains);
     const std::size_t blocks = sparse_ ? std::max<std::size_t>(grains, 1) : cells;
-    n_.assign(blocks, 0);
-    m_.assign(blocks * cap, 0);
+    // One more block, always empty: what find() gives for an empty cell of
+    // the sparse storage, so that a lookup needs no test of its result.
+    empty_ = static_cast<std::uint32_t>(blocks);
+    n_.assign(blocks + 1, 0);
+    m_.assign((blocks + 1) * cap, 0);
     if (sparse_) {
       table_.assign(table_size(grains), Slot{kNone, kNone});
       mask_ = table_.size() - 1;
@@ -190,22 +193,23 @@ class CellLists {
   std::uint32_t cap() const { return cap_; }
   std::size_t cells() const { return cells_; }
 
-  // The block holding cell c's members, kNone when c is empty (sparse only).
+  // The block holding cell c's members (an empty block when the sparse
+  // storage has no entry for c).
   std::uint32_t find(std::uint32_t c) const {
     if (!sparse_) return c;
     for (std::size_t h = hash(c);; h = (h + 1) & mask_) {
       const Slot& s = table_[h];
       if (s.key == c) return s.block;
-      if (s.key == kNone) return kNone;
+      if (s.key == kNone) return empty_;
     }
   }
-  std::uint32_t block_count(std::uint32_t b) const { return b == kNone ? 0 : n_[b]; }
+  std::uint32_t block_count(std::uint32_t b) const { return n_[b]; }
   const std::uint32_t* block_members(std::uint32_t b) const { return &m_[static_cast<std::size_t>(b) * cap_]; }
   // Number of grains in cell c and a pointer to them (valid until the next change).
   std::uint32_t count(std::uint32_t c) const { return block_count(find(c)); }
   const std::uint32_t* members(std::uint32_t c) const {
     const std::uint32_t b = find(c);
-    return b == kNone ? nullptr : block_members(b);
+    return n_[b] == 0 ? nullptr : block_members(b);
   }
 
   // Appends grain i to cell c; false when the cell is full (overlapping grains).
@@ -230,7 +234,7 @@ class CellLists {
   // i is not there.
   bool remove(std::uint32_t c, std::uint32_t i) {
     const std::uint32_t b = find(c);
-    if (b == kNone) return false;
+    if (b == empty_) return false;
     std::uint32_t* m = &m_[static_cast<std::size_t>(b) * cap_];
     std::uint32_t& n = n_[b];
     for (std::uint32_t k = 0; k < n; ++k) {
@@ -289,6 +293,7 @@ class CellLists {
   }
 
   bool sparse_ = false;
+  std::uint32_t empty_ = 0;  // the always-empty block
   std::uint32_t cap_ = 8;
   std::size_t cells_ = 0;
   std::vector<std::uint32_t> n_, m_;

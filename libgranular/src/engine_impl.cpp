@@ -118,7 +118,6 @@ class Impl final : public EngineCore {
   void scan_cell(std::uint32_t i, std::uint32_t c, double& best, std::uint32_t& partner) const {
     const std::uint32_t blk = cells.find(c);
     const std::uint32_t n = cells.block_count(blk);
-    if (n == 0) return;
     const detail::PairScan<kGravity, kPeriodic> k{gx(), gy(), scene.width, scene.height};
     k.scan(g[i], i, g.data(), cells.block_members(blk), n, best, partner);
   }
