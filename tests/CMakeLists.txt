@@ -22,6 +22,8 @@ endfunction()
 granular_test(scene_test SOURCES scene_test.cpp)
 granular_test(engine_edge_test SOURCES engine_edge_test.cpp)
 if(TARGET granular_cli)  # the `granular` command, run end to end
+  granular_test(ensemble_test SOURCES ensemble_test.cpp LIBS granular::estimators nlohmann_json::nlohmann_json)
+  add_dependencies(ensemble_test granular_cli)
   granular_test(cli_test SOURCES cli_test.cpp)
   target_link_libraries(cli_test PRIVATE nlohmann_json::nlohmann_json)
   add_dependencies(cli_test granular_cli)

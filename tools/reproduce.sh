@@ -82,9 +82,10 @@ run() {
 }
 
 # simulate TAG SCENE TRANSIENT COLLISIONS WINDOW: one run with every estimator.
-simulate() {
+simulate() {  # TAG SCENE TRANSIENT COLLISIONS WINDOW [extra run options]
   local tag=$1 scene=$2 transient=$3 collisions=$4 window=$5
-  run "run-$tag" "$GRANULAR" run "$scene" --transient "$transient" --collisions "$collisions" \
+  shift 5
+  run "run-$tag" "$GRANULAR" run "$scene" "$@" --transient "$transient" --collisions "$collisions" \
     --estimators "$ESTIMATORS" --set slices=100 --set window="$window" \
     --set free-times.region=-10,10,60,130 \
     --out "$OUT/$tag.h5" --checkpoint "$OUT/$tag-state.h5" --summary "$OUT/$tag-summary.json" "${SEED[@]}" --quiet
@@ -165,45 +166,28 @@ fi
 VT=${VARY_TRANSIENT:-2e6}
 VC=${VARY_COLLISIONS:-3e6}
 BASE="$SCENES/chute-w50-mu0.9-p0.5.toml"
-mkdir -p "$OUT/scenes"
-# variant NAME PYTHON-EDITS: a copy of the base scene with keys changed (section.key = value).
-variant() {
-  local name=$1; shift
-  /usr/bin/python3 - "$BASE" "$OUT/scenes/$name.toml" "$name" "$@" <<'EOF'
-import re, sys
-base, out, name, edits = sys.argv[1], sys.argv[2], sys.argv[3], sys.argv[4:]
-text = open(base).read()
-for e in edits:
-    key, value = e.split("=", 1)
-    section, k = key.split(".")
-    # replace `k = ...` inside [section]
-    m = re.search(r"(?ms)^\[" + re.escape(section) + r"\]\n(.*?)(?=^\[|\Z)", text)
-    body = m.group(1)
-    new, n = re.subn(r"(?m)^(" + re.escape(k) + r"\s*=\s*)[^#\n]*?(\s*(#.*)?)$", lambda g: g.group(1) + value + g.group(2), body, count=1)
-    if n != 1:
-        sys.exit(f"reproduce.sh: {base}: no key {key} to vary")
-    text = text[:m.start(1)] + new + text[m.end(1):]
-text = re.sub(r'(?m)^name = "[^"]*"', f'name = "vary {name}"', text, count=1)
-open(out, "w").write(text)
-EOF
-}
-variant base
+# Each variant is the base scene with keys set on the command line
+# (`granular run --scene-set TABLE.KEY=VALUE`, validated like the file and
+# recorded in the results' /run): VARIANT_<name> holds its assignments.
+declare -A VARIANT
+VARIANT[base]=""
 # g only sets the time unit once the injection speed and the TC time scale
 # with it (v ~ sqrt(g), t ~ 1/sqrt(g)): g2-scaled must agree with base.
-variant g2-scaled "domain.gravity=[0.0, -2.0]" "injection.velocity=[0.0, -7.0710678118654755]" "collisions.tc=7.0710678118654755e-05"
-variant inject-v10 "injection.velocity=[0.0, -10.0]"
-variant inject-h200 "injection.height=200.0"
-variant ceiling400 "domain.height=400.0" "injection.height=300.0"   # the W = 100 geometry
-variant grains2600 "grains.count=2600"
-variant grains2200 "grains.count=2200"
+VARIANT[g2-scaled]="domain.gravity=[0.0,-2.0] injection.velocity=[0.0,-7.0710678118654755] collisions.tc=7.0710678118654755e-05"
+VARIANT[inject-v10]="injection.velocity=[0.0,-10.0]"
+VARIANT[inject-h200]="injection.height=200.0"
+VARIANT[ceiling400]="domain.height=400.0 injection.height=300.0"   # the W = 100 geometry
+VARIANT[grains2600]="grains.count=2600"
+VARIANT[grains2200]="grains.count=2200"
 # A column about 270 high, so that (0, 133) is its middle and (0, 180) near
 # its top, as the paper describes them (the lattice start needs the ceiling).
-variant tall4200 "grains.count=4200" "domain.height=500.0" "injection.height=400.0"
+VARIANT[tall4200]="grains.count=4200 domain.height=500.0 injection.height=400.0"
 NAMES=(base g2-scaled inject-v10 inject-h200 ceiling400 grains2600 grains2200 tall4200)
 echo "== vary: ${#NAMES[@]} variants of the W = 50 chute, $VT + $VC collisions each, into $OUT" >&2
 vary_one() {
-  local n=$1
-  simulate "$n" "$OUT/scenes/$n.toml" "$VT" "$VC" 0.5 &&
+  local n=$1 sets=()
+  for kv in ${VARIANT[$n]}; do sets+=(--scene-set "$kv"); done
+  simulate "$n" "$BASE" "$VT" "$VC" 0.5 "${sets[@]}" &&
     run "report-$n" "$GRANULAR" report "$OUT/$n.h5" --checkpoint "$OUT/$n-state.h5" \
       --summary "$OUT/$n-summary.json" --out "$OUT/$n" --quiet
 }

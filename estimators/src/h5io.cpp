@@ -5,7 +5,9 @@
 #include <hdf5.h>
 #include <nlohmann/json.hpp>
 
+#include <algorithm>
 #include <cstdio>
+#include <deque>
 #include <cstring>
 #include <filesystem>
 #include <functional>
@@ -269,7 +271,7 @@ Scene read_scene(hid_t g, const std::string& where) {
 }  // namespace
 
 void write_results(const std::string& path, const std::vector<const Estimator*>& estimators,
-                   const std::map<std::string, std::string>& run) {
+                   const std::map<std::string, std::string>& run, const std::vector<ExtraGroup>& extra) {
   if (estimators.empty()) throw ResultsFileError(path + ": no estimators to write");
   const Scene& scene = estimators.front()->scene();
   for (const Estimator* e : estimators) {
@@ -331,6 +333,29 @@ void write_results(const std::string& path, const std::vector<const Estimator*>&
         H r(H5Gcreate2(g.id, "results", H5P_DEFAULT, gcpl.id, H5P_DEFAULT), H5Gclose);
         write_arrays(r.id, e->results(), where + "/results");
       }
+    }
+    for (const ExtraGroup& x : extra) {
+      // "/a/b": every level created in order (intermediate groups may exist).
+      const std::string where = path + ": " + x.path;
+      std::string at;
+      hid_t last = -1;
+      std::deque<H> levels;  // (H does not move)
+      std::size_t from = 1;
+      while (from <= x.path.size()) {
+        const std::size_t to = std::min(x.path.find('/', from), x.path.size());
+        at += "/" + x.path.substr(from, to - from);
+        if (H5Lexists(file.id, at.c_str(), H5P_DEFAULT) > 0) {
+          levels.emplace_back(H5Gopen2(file.id, at.c_str(), H5P_DEFAULT), H5Gclose);
+        } else {
+          levels.emplace_back(H5Gcreate2(file.id, at.c_str(), H5P_DEFAULT, gcpl.id, H5P_DEFAULT), H5Gclose);
+        }
+        if (!levels.back().ok()) fail(where, "cannot create the group");
+        last = levels.back().id;
+        from = to + 1;
+      }
+      if (last < 0) fail(where, "not a group path");
+      for (const auto& [k, v] : x.attributes) attr_string(last, k, v, where);
+      write_arrays(last, x.arrays, where);
     }
     if (H5Fflush(file.id, H5F_SCOPE_GLOBAL) < 0) fail(path, "cannot flush the file (in memory)");
     const ssize_t size = H5Fget_file_image(file.id, nullptr, 0);

@@ -5,12 +5,12 @@
 //
 //   granular merge a.h5 b.h5 [c.h5 ...] --out merged.h5
 #include <cstdio>
-#include <map>
 #include <string>
 #include <vector>
 
 #include "commands.hpp"
 #include "granular/estimators/estimators.hpp"
+#include "merging.hpp"
 
 namespace granular::cli {
 
@@ -29,48 +29,14 @@ CLI::App* add_merge_command(CLI::App& app, MergeOptions& o) {
 
 int merge_command(const MergeOptions& o) {
   // One file is allowed: its results are recomputed from its raw sums (e.g.
-  // to get results a newer build adds, without re-running).
-  if (o.inputs.empty()) throw UsageError("give the results files to merge");
-  std::vector<estimators::ResultsFile> files;
-  for (const std::string& path : o.inputs) files.push_back(estimators::read_results(path));
-  estimators::ResultsFile& base = files.front();
-  for (std::size_t f = 1; f < files.size(); ++f) {
-    const estimators::ResultsFile& other = files[f];
-    if (estimators::scene_key(other.scene) != estimators::scene_key(base.scene)) {
-      throw UsageError(other.path + " is a run of another scene than " + base.path +
-                       " (only replicas of one scene, seeds aside, merge)");
-    }
-    if (other.estimators.size() != base.estimators.size()) {
-      throw UsageError(other.path + " holds " + std::to_string(other.estimators.size()) + " estimators, " + base.path +
-                       " " + std::to_string(base.estimators.size()));
-    }
-    for (const auto& mine : base.estimators) {
-      const estimators::Estimator* match = nullptr;
-      for (const auto& theirs : other.estimators) {
-        if (theirs->name() == mine->name()) match = theirs.get();
-      }
-      if (match == nullptr) throw UsageError(other.path + " has no estimator " + mine->name() + " (" + base.path + " has)");
-      try {
-        mine->merge(*match);
-      } catch (const estimators::MergeError& e) {
-        throw UsageError(other.path + ": " + e.what());
-      }
-    }
-  }
-  std::map<std::string, std::string> run;
-  // One file: the same run, its results recomputed; what it recorded about
-  // the run (collisions, times, seed, ...) stays true and is kept.
-  if (files.size() == 1) run = base.run;
-  run["tool"] = "granular merge";
-  std::string from;
-  for (const std::string& p : o.inputs) {
-    if (!from.empty()) from += ",";
-    from += p;
-  }
-  run["merged_from"] = from;
+  // to get results a newer build adds, without re-running). Several: /run
+  // keeps the summed counts and times and the list of inputs (merging.hpp).
+  Merged merged = merge_results_files(o.inputs, "granular merge");
+  estimators::ResultsFile& base = merged.base;
+  const std::string from = merged.run["merged_from"];
   std::vector<const estimators::Estimator*> list;
   for (const auto& e : base.estimators) list.push_back(e.get());
-  estimators::write_results(o.out, list, run);
+  estimators::write_results(o.out, list, merged.run);
   std::printf("%-27s %s\n", "merged:", from.c_str());
   for (const auto* e : list) {
     const auto& res = e->results();

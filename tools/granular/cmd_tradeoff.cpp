@@ -54,6 +54,7 @@ struct TradeoffOptions {
   bool free_times = false;         // --free-times: add alpha (free-time density exponent)
   std::string out;                 // --out DIR
   std::string python;              // --python (the plot)
+  std::vector<std::string> scene_set;  // --scene-set TABLE.KEY=VALUE: the reference scene's keys
   CLI::App* command = nullptr;
 };
 
@@ -435,6 +436,8 @@ CLI::App* add_tradeoff_command(CLI::App& app, std::shared_ptr<TradeoffOptions>& 
   cmd->add_flag("--free-times", o.free_times, "Also measure alpha (the free-time exponent; a bootstrap knob implies it)");
   cmd->add_option("--out,-o", o.out, "Output directory (created)")->type_name("DIR")->required();
   cmd->add_option("--python", o.python, "Python with matplotlib for the figure (default /usr/bin/python3)")->type_name("EXE");
+  cmd->add_option("--scene-set", o.scene_set, "Scene key of the reference scene (repeatable; validated like the file)")
+      ->type_name("TABLE.KEY=VALUE");
   return cmd;
 }
 
@@ -442,7 +445,7 @@ int tradeoff_command(const TradeoffOptions& o) {
   std::vector<Knob> knobs;
   for (const std::string& text : o.knobs) knobs.push_back(parse_knob(text));
   Setup s;
-  s.scene = load_scene(o.scene);
+  s.scene = set_scene_keys(load_scene(o.scene), o.scene_set);
   s.duration = o.time > 0 ? o.time : (o.quick ? 8.0 : 40.0);
   s.window = o.window > 0 ? o.window : s.duration / 200.0;
   s.at = o.at;

@@ -189,12 +189,26 @@ struct PlanOptions;
 CLI::App* add_plan_command(CLI::App& app, std::shared_ptr<PlanOptions>& options);
 int plan_command(const PlanOptions& options);
 
+// --- granular ensemble / granular sweep (cmd_ensemble.cpp) -------------------------
+struct EnsembleOptions;
+CLI::App* add_ensemble_command(CLI::App& app, std::shared_ptr<EnsembleOptions>& options);
+int ensemble_command(const EnsembleOptions& options);
+struct SweepOptions;
+CLI::App* add_sweep_command(CLI::App& app, std::shared_ptr<SweepOptions>& options);
+int sweep_command(const SweepOptions& options);
+
 // --- helpers -------------------------------------------------------------------
 
 // Runs args[0] (a path) with the arguments, waits, and returns its exit
 // status (127: it could not be started); stdout and stderr go to `log` when
 // it is not empty (process.cpp).
 int spawn_process(const std::vector<std::string>& args, const std::string& log = "");
+// The same in two steps: start_process returns the child's pid;
+// wait_process(pid) its exit code (128 + signal when killed);
+// wait_any_process(code) waits for any child, returns its pid, sets its code.
+int start_process(const std::vector<std::string>& args, const std::string& log = "");
+int wait_process(int pid);
+int wait_any_process(int& code);
 // <prefix>/share/granular/NAME beside the installed command, else
 // SOURCE_TREE_DIR/NAME (a build tree); throws naming where it looked.
 std::string find_installed_file(const std::string& name, const std::string& source_tree_dir);

@@ -85,6 +85,8 @@ int main(int argc, char** argv) {
   std::shared_ptr<granular::cli::ReportOptions> report_options;  // defined in cmd_report.cpp
   std::shared_ptr<granular::cli::TradeoffOptions> tradeoff_options;  // defined in cmd_tradeoff.cpp
   std::shared_ptr<granular::cli::PlanOptions> plan_options;      // defined in cmd_plan.cpp
+  std::shared_ptr<granular::cli::EnsembleOptions> ensemble_options;  // defined in cmd_ensemble.cpp
+  std::shared_ptr<granular::cli::SweepOptions> sweep_options;        // defined in cmd_ensemble.cpp
   // The subcommands, in the order of `granular --help`.
   const std::vector<std::pair<CLI::App*, std::function<int()>>> commands = {
       {granular::cli::add_run_command(app, run_options),
@@ -107,6 +109,10 @@ int main(int argc, char** argv) {
        [&] { return granular::cli::tradeoff_command(*tradeoff_options); }},
       {granular::cli::add_plan_command(app, plan_options),
        [&] { return granular::cli::plan_command(*plan_options); }},
+      {granular::cli::add_ensemble_command(app, ensemble_options),
+       [&] { return granular::cli::ensemble_command(*ensemble_options); }},
+      {granular::cli::add_sweep_command(app, sweep_options),
+       [&] { return granular::cli::sweep_command(*sweep_options); }},
   };
 
   try {

@@ -19,7 +19,7 @@ namespace granular::cli {
 
 namespace fs = std::filesystem;
 
-int spawn_process(const std::vector<std::string>& args, const std::string& log) {
+int start_process(const std::vector<std::string>& args, const std::string& log) {
   std::vector<char*> argv;
   for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
   argv.push_back(nullptr);
@@ -41,11 +41,29 @@ int spawn_process(const std::vector<std::string>& args, const std::string& log) 
     execv(argv[0], argv.data());
     _exit(127);
   }
+  return static_cast<int>(pid);
+}
+
+int wait_process(int pid) {
   int status = 0;
-  while (waitpid(pid, &status, 0) < 0) {
-    if (errno != EINTR) throw std::runtime_error("waiting for " + args[0] + " failed");
+  while (waitpid(static_cast<pid_t>(pid), &status, 0) < 0) {
+    if (errno != EINTR) throw std::runtime_error("waiting for process " + std::to_string(pid) + " failed");
   }
   return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+}
+
+int wait_any_process(int& code) {
+  int status = 0;
+  pid_t pid;
+  while ((pid = waitpid(-1, &status, 0)) < 0) {
+    if (errno != EINTR) throw std::runtime_error("waiting for a child process failed");
+  }
+  code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+  return static_cast<int>(pid);
+}
+
+int spawn_process(const std::vector<std::string>& args, const std::string& log) {
+  return wait_process(start_process(args, log));
 }
 
 std::string find_installed_file(const std::string& name, const std::string& source_tree_dir) {

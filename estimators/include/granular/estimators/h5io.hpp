@@ -40,9 +40,18 @@ struct ResultsFile {
   std::vector<std::unique_ptr<Estimator>> estimators;
 };
 
-// Writes every estimator's state and results (all built for one scene).
+// A group of named arrays written beside /estimators, e.g. an ensemble's
+// between-replica spread ("/ensemble/stress"); string attributes on it.
+struct ExtraGroup {
+  std::string path;  // absolute, "/a/b"
+  std::map<std::string, std::string> attributes;
+  std::vector<NamedArray> arrays;
+};
+
+// Writes every estimator's state and results (all built for one scene), and
+// the extra groups after them.
 void write_results(const std::string& path, const std::vector<const Estimator*>& estimators,
-                   const std::map<std::string, std::string>& run = {});
+                   const std::map<std::string, std::string>& run = {}, const std::vector<ExtraGroup>& extra = {});
 ResultsFile read_results(const std::string& path);
 
 // The named arrays of one group, e.g. "/estimators/stress/results".
