@@ -127,43 +127,90 @@ TEST_F(Ensemble, OneProcessJobsMpiAndSeparateRunsMergeBitIdentically) {
   expect_same_results(path("one/ensemble.h5"), path("mpi/ensemble.h5"));
 }
 
+// The replicas' values x_rk (replica r, element k) and block errors s_rk of
+// one result.
+void replica_values(const std::string& dir, int R, const std::string& estimator, const std::string& name,
+                    std::vector<std::vector<double>>& x, std::vector<std::vector<double>>& s) {
+  x.assign(R, {});
+  s.assign(R, {});
+  for (int k = 0; k < R; ++k) {
+    const std::string f = dir + "/replicas/r000" + std::to_string(k) + ".h5";
+    const auto res = read_arrays(f, "/estimators/" + estimator + "/results");
+    x[k] = find_array(res, name).f64;
+    s[k] = find_array(res, name + "_err").f64;
+  }
+}
+
 TEST_F(Ensemble, ReplicaSpreadAgreesWithBlockErrors) {
-  // Reference: if the block-averaging errors are right, each replica's value
-  // x_rk of element k scatters about the replicas' mean with variance
-  // s_rk^2 (its own block error), so sum_k sum_r (x_rk - xbar_k)^2 / s_rk^2
-  // follows chi^2 with K (R - 1) degrees of freedom (theory; elements are
-  // near-independent cells of a homogeneous gas). Accepted between the
-  // 0.1% and 99.9% quantiles.
-  const int R = 4;
-  Result r = granular("ensemble " + kGas + " --replicas " + std::to_string(R) + " --jobs 2 --out " + path("e") + " " + kRun);
+  // Reference (theory): if the block-averaging errors are right, replica
+  // r's value x_rk of element k scatters about the replicas' mean with
+  // variance s_rk^2 (its own block error), so
+  // sum_k sum_r (x_rk - xbar_k)^2 / s_rk^2 follows chi^2 with K (R - 1)
+  // degrees of freedom. Accepted between the 0.1% and 99.9% quantiles.
+  // The box is small (20 x 20, 50 grains) so that its slowest density and
+  // momentum modes relax within a few windows; in the shipped 40 x 40 gas
+  // they do not, and the same test measures chi^2/dof = 1.32 (packing
+  // fraction) and 2.36 (velocity): block errors too small, which only
+  // replicas reveal (docs/scaling.md).
+  const int R = 8;
+  Result r = granular("ensemble " + kGas + " --replicas " + std::to_string(R) + " --jobs 2 --quiet --out " + path("e") +
+                      " --transient 2e4 --collisions 2e5 --estimators profiles --set cells=2,2 --set window=2 "
+                      "--set slices=10 --scene-set domain.width=20 --scene-set domain.height=20 "
+                      "--scene-set grains.count=50");
   ASSERT_EQ(r.rc, 0) << r.err;
   const auto spread = read_arrays(path("e/ensemble.h5"), "/ensemble/profiles");
-  ASSERT_NE(find_array_or_null(spread, "packing_fraction_replica_err"), nullptr);
-  double chi2 = 0;
-  std::size_t dof = 0;
-  std::vector<std::vector<double>> x(R), s(R);
-  for (int k = 0; k < R; ++k) {
-    const std::string f = path("e/replicas/r000" + std::to_string(k) + ".h5");
-    const auto res = read_arrays(f, "/estimators/profiles/results");
-    x[k] = find_array(res, "packing_fraction").f64;
-    s[k] = find_array(res, "packing_fraction_err").f64;
-  }
-  const std::size_t K = x[0].size();
-  ASSERT_EQ(K, 16u);
-  const auto& mean = find_array(spread, "packing_fraction_replica_mean").f64;
-  for (std::size_t e = 0; e < K; ++e) {
-    for (int k = 0; k < R; ++k) {
-      ASSERT_GT(s[k][e], 0.0);
-      const double d = x[k][e] - mean[e];
-      chi2 += d * d / (s[k][e] * s[k][e]);
+  for (const char* name : {"packing_fraction", "velocity"}) {
+    SCOPED_TRACE(name);
+    std::vector<std::vector<double>> x, s;
+    replica_values(path("e"), R, "profiles", name, x, s);
+    const auto& mean = find_array(spread, std::string(name) + "_replica_mean").f64;
+    ASSERT_EQ(mean.size(), x[0].size());
+    double chi2 = 0;
+    std::size_t dof = 0;
+    for (std::size_t e = 0; e < mean.size(); ++e) {
+      for (int k = 0; k < R; ++k) {
+        ASSERT_GT(s[k][e], 0.0);
+        const double d = x[k][e] - mean[e];
+        chi2 += d * d / (s[k][e] * s[k][e]);
+      }
+      dof += R - 1;
     }
-    dof += R - 1;
+    EXPECT_GT(chi2, gsl_cdf_chisq_Pinv(0.001, static_cast<double>(dof))) << "dof " << dof;
+    EXPECT_LT(chi2, gsl_cdf_chisq_Pinv(0.999, static_cast<double>(dof))) << "dof " << dof;
   }
-  EXPECT_GT(chi2, gsl_cdf_chisq_Pinv(0.001, static_cast<double>(dof))) << "dof " << dof;
-  EXPECT_LT(chi2, gsl_cdf_chisq_Pinv(0.999, static_cast<double>(dof))) << "dof " << dof;
-  // ensemble.json reports the same comparison per result.
+  // ensemble.json reports the comparison per result.
   const auto j = nlohmann::json::parse(slurp(path("e/ensemble.json")));
   EXPECT_TRUE(j["spread"].contains("profiles/packing_fraction"));
+}
+
+TEST_F(Ensemble, SpreadOfAConservedEnergyIsTheInitialDraws) {
+  // An elastic gas keeps the kinetic energy it starts with, so block errors
+  // within a replica see none of its replica-to-replica variance; the
+  // spread must. Reference (theory): the initial velocities are Gaussian
+  // with variance T0 per component, their mean removed, so with m = 1,
+  // 2 E_r / T0 ~ chi^2(2N - 2): the box's kinetic energy density e_r = E_r / A
+  // has variance T0^2 (2N - 2) / (2 A^2). Then sum_r (e_r - ebar)^2 / var
+  // ~ chi^2(R - 1) (independent replicas: distinct seeds).
+  const int R = 8;
+  const double N = 200, A = 40.0 * 40.0, T0 = 1.0;
+  Result r = granular("ensemble " + kGas + " --replicas " + std::to_string(R) + " --jobs 2 --quiet --out " + path("e") +
+                      " --transient 1e4 --collisions 2e4 --estimators energy --set cells=1,1 --set window=2");
+  ASSERT_EQ(r.rc, 0) << r.err;
+  std::vector<std::vector<double>> x, s;
+  replica_values(path("e"), R, "energy", "kinetic_energy_density", x, s);
+  double mean = 0;
+  for (int k = 0; k < R; ++k) mean += x[k][0] / R;
+  double ss = 0;
+  for (int k = 0; k < R; ++k) ss += (x[k][0] - mean) * (x[k][0] - mean);
+  const double var = T0 * T0 * (2 * N - 2) / (2 * A * A);
+  EXPECT_GT(ss / var, gsl_cdf_chisq_Pinv(0.001, R - 1.0));
+  EXPECT_LT(ss / var, gsl_cdf_chisq_Pinv(0.999, R - 1.0));
+  // The stored replica error is sd / sqrt(R) of those values (independent
+  // calculation here).
+  const auto spread = read_arrays(path("e/ensemble.h5"), "/ensemble/energy");
+  const double stored = find_array(spread, "kinetic_energy_density_replica_err").f64.at(0);
+  EXPECT_NEAR(stored, std::sqrt(ss / (R - 1)) / std::sqrt(static_cast<double>(R)), 1e-12 * stored);
+  EXPECT_NEAR(find_array(spread, "kinetic_energy_density_replica_mean").f64.at(0), mean, 1e-12 * mean);
 }
 
 TEST_F(Ensemble, SceneSetIsRefusedLikeTheFile) {
