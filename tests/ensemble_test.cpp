@@ -107,7 +107,7 @@ TEST_F(Ensemble, OneProcessJobsMpiAndSeparateRunsMergeBitIdentically) {
     const std::string seed = std::to_string(1ULL + (static_cast<unsigned long long>(k) << 32));
     r = granular("run " + kGas + " " + kRun + " --seed " + seed + " -q --out " + path("sep" + std::to_string(k) + ".h5"));
     ASSERT_EQ(r.rc, 0) << r.err;
-    files += " " + path("sep" + std::to_string(k) + ".h5");
+    files.append(1, ' ').append(path("sep" + std::to_string(k) + ".h5"));
   }
   r = granular("merge" + files + " --out " + path("merged.h5"));
   ASSERT_EQ(r.rc, 0) << r.err;
