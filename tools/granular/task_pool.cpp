@@ -2,6 +2,8 @@
 #include "task_pool.hpp"
 
 #include <algorithm>
+#include <chrono>
+#include <thread>
 #include <cstdlib>
 #include <fstream>
 #include <iterator>
@@ -70,6 +72,9 @@ TaskPool::TaskPool() {
 TaskPool::~TaskPool() {
 #ifdef GRANULAR_WITH_MPI
   if (mpi_) {
+    // Ranks done early wait here, sleeping, while rank 0 merges: the
+    // collective MPI_Win_free and MPI_Finalize would spin.
+    barrier();
     auto* win = static_cast<MPI_Win*>(window_);
     MPI_Win_free(win);
     delete win;
@@ -98,7 +103,17 @@ std::int64_t TaskPool::next(std::int64_t count) {
 
 void TaskPool::barrier() {
 #ifdef GRANULAR_WITH_MPI
-  if (mpi_) MPI_Barrier(MPI_COMM_WORLD);
+  // A non-blocking barrier polled with sleeps: a rank that has finished its
+  // tasks must not spin in MPI's progress loop, taking a core from the
+  // replicas the other ranks still run (oversubscribed nodes, --jobs).
+  if (mpi_) {
+    MPI_Request req;
+    MPI_Ibarrier(MPI_COMM_WORLD, &req);
+    int done = 0;
+    while (MPI_Test(&req, &done, MPI_STATUS_IGNORE) == MPI_SUCCESS && done == 0) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+  }
 #endif
 }
 
@@ -117,6 +132,7 @@ std::size_t TaskPool::gather_files(const std::vector<std::string>& produced) {
   std::size_t written = 0;
 #ifdef GRANULAR_WITH_MPI
   if (!mpi_) return 0;
+  barrier();  // every rank done: the transfers below do not wait on a running replica
   // Rank r > 0 sends: its file count, then (path, bytes) per file.
   if (rank_ != 0) {
     const long long n = static_cast<long long>(produced.size());
