@@ -1,5 +1,5 @@
 # granular_estimators: observers that accumulate statistics from the engine's
-# events (issue 4: profiles, stress, collision-direction bias, energy).
+# events (profiles, stress, collision-direction bias, energy, ...).
 # SHARED so that every estimator's self-registration (a static initialiser in
 # its .cpp, GRANULAR_REGISTER_ESTIMATOR) runs whenever the library is loaded.
 add_library(granular_estimators SHARED

@@ -55,13 +55,13 @@ endif()
 # waits, the lattice, long-run precision; hdf5 to move a checkpoint's clock.
 granular_test(extremes_test SOURCES extremes_test.cpp LIBS hdf5::hdf5 LABEL physics TIMEOUT 900)
 
-# Estimators (issue 4): the framework, the conformance suite run on every
+# Estimators: the framework, the conformance suite run on every
 # registered estimator, and the physics checks (docs/estimators.md).
 granular_test(estimator_blocking_test SOURCES estimator_blocking_test.cpp LIBS granular::estimators)
 granular_test(estimator_conformance_test SOURCES estimator_conformance_test.cpp LIBS granular::estimators)
 granular_test(estimator_momentum_test SOURCES estimator_momentum_test.cpp LIBS granular::estimators LABEL physics TIMEOUT 900)
 
-# Fits (issue 5): power laws and conductivity on synthetic data with known
+# Fits: power laws and conductivity on synthetic data with known
 # answers (docs/fits.md).
 granular_test(fit_powerlaw_test SOURCES fit_powerlaw_test.cpp LABEL physics)
 target_link_libraries(fit_powerlaw_test PRIVATE granular::fit)
@@ -73,7 +73,7 @@ if(TARGET granular_cli)
   granular_test(estimator_cli_test SOURCES estimator_cli_test.cpp LIBS granular::estimators)
   add_dependencies(estimator_cli_test granular_cli)
 endif()
-# Estimators II and fits from the command line (issue 5; docs/estimators.md, docs/fits.md).
+# Estimators and fits from the command line (docs/estimators.md, docs/fits.md).
 granular_test(estimator_free_times_test SOURCES estimator_free_times_test.cpp LIBS granular::estimators LABEL physics TIMEOUT 900)
 granular_test(estimator_diffusion_test SOURCES estimator_diffusion_test.cpp LIBS granular::estimators LABEL physics TIMEOUT 900)
 granular_test(estimator_correlation_test SOURCES estimator_correlation_test.cpp LIBS granular::estimators LABEL physics TIMEOUT 900)
@@ -86,7 +86,7 @@ if(TARGET granular_cli)
   # Not a test: writes the 10^7-flight file that times `granular fit` (docs/fits.md).
   add_executable(fit_bench_file fit_bench_file.cpp)
   target_link_libraries(fit_bench_file PRIVATE hdf5::hdf5)
-  # `granular report` and tools/reproduce.sh --quick (issue 6; docs/reproduce.md).
+  # `granular report` and tools/reproduce.sh --quick (docs/reproduce.md).
   granular_test(report_test SOURCES report_test.cpp LIBS nlohmann_json::nlohmann_json LABEL slow TIMEOUT 1200)
   add_dependencies(report_test granular_cli)
   # The report's error bars on synthetic results files (docs/reproduce.md "Table entries").

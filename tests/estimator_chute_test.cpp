@@ -1,5 +1,5 @@
-// The paper's W = 50 chute in its steady state, every estimator of issue 4
-// attached at once (one EstimatorSet): the statistical momentum balance of
+// The paper's W = 50 chute in its steady state, the profiles, stress,
+// fabric and energy estimators attached at once (one EstimatorSet): the statistical momentum balance of
 // Eq. 4 / Fig. 3c with error bars, the sizes of d_y sigma_yy and
 // d_x sigma_xy at y = 100, the collision-direction bias and both sides of the
 // stress factorisation, and the energy balance of Eq. 7. The run is short

@@ -1,4 +1,4 @@
-// Conductivity fit (issue 5): Q = -kappa dT/dx with errors in both variables
+// Conductivity fit: Q = -kappa dT/dx with errors in both variables
 // recovers a known kappa with the stated coverage, agrees with the profiled
 // (effective-variance) chi-square, and the cell-by-cell comparison with
 // rho f_c finds where the relation holds and where it fails. Fixed seeds.

@@ -1,4 +1,4 @@
-// Power-law fits (issue 5) on synthetic data with known answers: Pareto
+// Power-law fits on synthetic data with known answers: Pareto
 // samples with alpha_density = 2.75 (the issue's and the paper's convention:
 // the paper's alpha is the density exponent, see docs/fits.md), with and without a short-time cut-off and right-censoring;
 // bootstrap coverage; the least-squares bias the issue reports; binned

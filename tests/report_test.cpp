@@ -1,4 +1,4 @@
-// granular report and tools/reproduce.sh --quick (issue 6; docs/reproduce.md).
+// granular report and tools/reproduce.sh --quick (docs/reproduce.md).
 //
 // Runs the quick reproduction once (W = 50: 2e6 + 3e6 collisions, W = 100:
 // 2e6 + 1.5e6; about 20 s on two cores) and checks what it leaves: every

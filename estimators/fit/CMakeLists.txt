@@ -1,4 +1,4 @@
-# granular_fit: statistical fits of the estimators' results (issue 5):
+# granular_fit: statistical fits of the estimators' results:
 # power-law tails (maximum likelihood with KS-selected x_min, censoring, group
 # bootstrap, goodness of fit, likelihood ratios; binned likelihood), the
 # paper's survival model, and the conductivity kappa with errors in both

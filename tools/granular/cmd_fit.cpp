@@ -1,5 +1,5 @@
 // granular fit — power laws and the conductivity from a results file
-// (issue 5; docs/cli.md "granular fit", docs/fits.md).
+// (docs/cli.md "granular fit", docs/fits.md).
 //
 //   granular fit results.h5 [--json fit.json] [--bootstrap N] [--gof N] [--seed S]
 //                [--level L] [--xmin-range LO,HI] [--kappa-window LO,HI] [--slice Y] [--quick]

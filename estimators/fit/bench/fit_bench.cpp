@@ -1,4 +1,4 @@
-// granular_fit_bench — fit times for 10^7 free-time samples (issue 5).
+// granular_fit_bench — fit times for 10^7 free-time samples.
 //
 // Draws n samples — 30% uniform below 1 (a short-time cut-off), 70% Pareto
 // with density exponent 2.75 above x_min = 1, 1% right-censored, grouped

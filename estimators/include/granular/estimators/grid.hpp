@@ -93,7 +93,6 @@ Options to_options(const CommonConfig& config);
 // with the prefix removed; keys with another estimator's prefix are dropped.
 Options options_for(std::string_view estimator, const Options& all);
 
-// Throws ConfigError listing `known` if `options` still holds a key.
 // Throws ConfigError if `options` still holds a key; the message lists the
 // common keys (parse_common) and then `own`.
 void refuse_unknown(std::string_view estimator, const Options& options, const std::vector<std::string>& own = {});

@@ -1,4 +1,4 @@
-// granular fits — power-law tails: free times N(tau) and free paths (issue 5).
+// granular fits — power-law tails: free times N(tau) and free paths.
 //
 // THE EXPONENT CONVENTION (read this first; docs/fits.md explains the choice)
 //
