@@ -10,6 +10,7 @@ add_library(granular_estimators SHARED
   src/kinematics.cpp
   src/estimator.cpp
   src/registry.cpp
+  src/plugin.cpp
   src/estimator_set.cpp
   src/h5io.cpp
   src/event_log.cpp
@@ -28,7 +29,7 @@ target_include_directories(granular_estimators PUBLIC
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 target_link_libraries(granular_estimators
   PUBLIC granular::granular
-  PRIVATE Eigen3::Eigen Boost::headers hdf5::hdf5 GSL::gsl nlohmann_json::nlohmann_json)
+  PRIVATE Eigen3::Eigen Boost::headers hdf5::hdf5 GSL::gsl nlohmann_json::nlohmann_json ${CMAKE_DL_LIBS})
 set_target_properties(granular_estimators PROPERTIES
   POSITION_INDEPENDENT_CODE ON
   EXPORT_NAME estimators)

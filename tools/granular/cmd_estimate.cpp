@@ -14,6 +14,7 @@
 #include "commands.hpp"
 #include "granular/estimators/estimators.hpp"
 #include "granular/estimators/planning.hpp"
+#include "granular/estimators/plugin.hpp"
 #include "granular/stream.hpp"
 #include "granular/version.hpp"
 
@@ -72,10 +73,36 @@ std::unique_ptr<estimators::EstimatorSet> make_estimator_set(const Scene& scene,
   return set;
 }
 
+void add_plugin_option(CLI::App* command, std::vector<std::string>& plugins) {
+  command
+      ->add_option("--plugin", plugins,
+                   std::string("Shared library of estimators to load (repeatable; also every library on ") +
+                       estimators::kPluginPathVariable + ", docs/estimators.md)")
+      ->type_name("FILE.so")
+      ->allow_extra_args(false)
+      ->multi_option_policy(CLI::MultiOptionPolicy::TakeAll);
+}
+
+void load_estimator_plugins(const std::vector<std::string>& plugins) {
+  try {
+    estimators::load_plugins(plugins);
+  } catch (const estimators::PluginError& e) {
+    throw UsageError(e.what());
+  }
+}
+
+void record_plugins(std::map<std::string, std::string>& run) {
+  std::string plugins;
+  for (const estimators::Plugin& p : estimators::loaded_plugins()) plugins += (plugins.empty() ? "" : ":") + p.path;
+  if (!plugins.empty()) run["plugins"] = plugins;
+}
+
 void write_estimator_results(const std::string& out, const estimators::EstimatorSet& set,
-                             const std::map<std::string, std::string>& run) {
+                             const std::map<std::string, std::string>& run_in) {
   std::vector<const estimators::Estimator*> list;
   for (std::size_t i = 0; i < set.size(); ++i) list.push_back(&set[i]);
+  std::map<std::string, std::string> run = run_in;
+  record_plugins(run);
   estimators::write_results(out, list, run);
   // The closing line: which results did not converge and how much longer to
   // run (planning.hpp); silent when every error converged.

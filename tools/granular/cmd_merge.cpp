@@ -68,6 +68,7 @@ int merge_command(const MergeOptions& o) {
     from += p;
   }
   run["merged_from"] = from;
+  record_plugins(run);
   std::vector<const estimators::Estimator*> list;
   for (const auto& e : base.estimators) list.push_back(e.get());
   estimators::write_results(o.out, list, run);

@@ -163,6 +163,16 @@ std::unique_ptr<granular::estimators::EstimatorSet> make_estimator_set(const gra
 void write_estimator_results(const std::string& out, const granular::estimators::EstimatorSet& set,
                              const std::map<std::string, std::string>& run);
 
+// Plug-in estimators (granular/estimators/plugin.hpp): --plugin FILE.so
+// (repeatable) on every command that builds estimators by name; loading
+// also takes every library on GRANULAR_PLUGIN_PATH. A bad plug-in throws
+// UsageError naming the file.
+void add_plugin_option(CLI::App* command, std::vector<std::string>& plugins);
+void load_estimator_plugins(const std::vector<std::string>& plugins);
+// Sets run["plugins"] to the loaded plug-ins' paths (':'-separated), if any:
+// a merge or plan of the results file needs them again.
+void record_plugins(std::map<std::string, std::string>& run);
+
 struct MergeOptions {
   std::vector<std::string> inputs;  // FILE FILE ...
   std::string out;                  // --out FILE

@@ -4,6 +4,7 @@
 // cmd_<name>.cpp (see commands.hpp). Exit codes are documented in docs/cli.md.
 #include <hdf5.h>
 
+#include <algorithm>
 #include <cstdio>
 #include <exception>
 #include <functional>
@@ -109,6 +110,11 @@ int main(int argc, char** argv) {
        [&] { return granular::cli::plan_command(*plan_options); }},
   };
 
+  // Plug-in estimators on every command that builds estimators by name.
+  std::vector<std::string> plugins;
+  const std::vector<std::string> plugin_commands = {"run", "estimate", "merge", "plan"};
+  for (const std::string& name : plugin_commands) granular::cli::add_plugin_option(app.get_subcommand(name), plugins);
+
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -122,7 +128,12 @@ int main(int argc, char** argv) {
   }
 
   for (const auto& [command, body] : commands) {
-    if (command->parsed()) return guarded("granular " + command->get_name(), body);
+    if (!command->parsed()) continue;
+    const bool loads = std::find(plugin_commands.begin(), plugin_commands.end(), command->get_name()) != plugin_commands.end();
+    return guarded("granular " + command->get_name(), [&] {
+      if (loads) granular::cli::load_estimator_plugins(plugins);
+      return body();
+    });
   }
   return granular::cli::kExitBadInput;  // unreachable: require_subcommand(1)
 }
