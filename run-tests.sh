@@ -30,4 +30,31 @@ rm -rf "$W" && mkdir -p "$W"
 "$G" report "$W/results.h5" --fit "$W/fit.json" --quick --out "$W/report" >/dev/null
 test -s "$W/report/table.json"
 echo "== installed command: run, fit, report at $STAGE"
+
+# A plug-in estimator built against the installed package
+# (examples/estimator_plugin), loaded by the installed command: online in
+# `run`, offline in `estimate` on the recorded stream, and by the search path
+# in `merge` of the two results.
+cmake -S examples/estimator_plugin -B "$BUILD_DIR/estimator_plugin" -G Ninja \
+  -DCMAKE_PREFIX_PATH="$STAGE" -DCMAKE_BUILD_TYPE=Release >/dev/null
+cmake --build "$BUILD_DIR/estimator_plugin" >/dev/null
+P="$BUILD_DIR/estimator_plugin/libsieve_impact.so"
+"$G" run "$STAGE/share/granular/scenes/chute-w50-mu0.9-p0.5.toml" --transient 3e5 --collisions 3e5 -q \
+  --plugin "$P" --estimators sieve-impact --set window=0.1 --record "$W/plugin-run.h5" --out "$W/plugin-a.h5" >/dev/null 2>&1
+"$G" estimate "$W/plugin-run.h5" --plugin "$P" --estimators sieve-impact --set window=0.1 -q \
+  --out "$W/plugin-b.h5" >/dev/null 2>&1
+GRANULAR_PLUGIN_PATH="$BUILD_DIR/estimator_plugin" "$G" merge "$W/plugin-a.h5" "$W/plugin-b.h5" \
+  --out "$W/plugin-ab.h5" >/dev/null
+if "$G" merge "$W/plugin-a.h5" --out "$W/plugin-x.h5" 2>/dev/null; then
+  echo "merge of a plug-in's results without the plug-in should fail" >&2; exit 1
+fi
+echo "== plug-in estimator: run, estimate, merge with the installed command"
+
+# Validation tests of a user's own, built against the installed package with
+# granular::testing (examples/validation_test).
+cmake -S examples/validation_test -B "$BUILD_DIR/validation_test" -G Ninja \
+  -DCMAKE_PREFIX_PATH="$STAGE" -DCMAKE_BUILD_TYPE=Release >/dev/null
+cmake --build "$BUILD_DIR/validation_test" >/dev/null
+"$BUILD_DIR/validation_test/validation_test" --gtest_brief=1
+echo "== validation tests against the installed granular::testing"
 echo "== all tests passed"

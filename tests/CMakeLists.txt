@@ -37,11 +37,14 @@ if(TARGET granular_cli)  # the `granular` command, run end to end
   add_dependencies(reliability_test granular_cli)
 endif()
 
+# The validation-test helpers (granular/testing.hpp, docs/testing.md).
+granular_test(testing_helpers_test SOURCES testing_helpers_test.cpp LIBS granular::testing)
+
 # Physics validation of the engine (docs/validation-engine.md).
 granular_test(collision_rule_test SOURCES collision_rule_test.cpp LABEL physics TIMEOUT 900)
-granular_test(elastic_gas_test SOURCES elastic_gas_test.cpp LABEL physics TIMEOUT 900)
-granular_test(haff_test SOURCES haff_test.cpp LABEL physics TIMEOUT 900)
-granular_test(chute_test SOURCES chute_test.cpp LABEL physics TIMEOUT 900)
+granular_test(elastic_gas_test SOURCES elastic_gas_test.cpp LIBS granular::testing LABEL physics TIMEOUT 900)
+granular_test(haff_test SOURCES haff_test.cpp LIBS granular::testing LABEL physics TIMEOUT 900)
+granular_test(chute_test SOURCES chute_test.cpp LIBS granular::testing LABEL physics TIMEOUT 900)
 # restart_test writes a non-checkpoint HDF5 file itself, hence hdf5.
 granular_test(restart_test SOURCES restart_test.cpp LIBS hdf5::hdf5 LABEL physics TIMEOUT 900)
 # init.kind = "compress": dense states, jamming densities, box and chute, keys, `granular run`'s summary.

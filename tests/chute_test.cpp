@@ -10,7 +10,6 @@
 //     the measurement within 3 combined standard errors), and every run()
 //     returns kCollisions (not kCollapse; an injection failure would throw).
 // docs/validation-engine.md gives the measured numbers.
-#include <gsl/gsl_statistics_double.h>
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -22,10 +21,12 @@
 #include <vector>
 
 #include "granular/granular.hpp"
+#include "granular/testing.hpp"
 
 namespace {
 
 using namespace granular;
+namespace gt = granular::testing;  // the validation-test helpers (docs/testing.md)
 
 constexpr double kYColumn = 180.0;  // [length] "the column": grains below this height
 
@@ -58,6 +59,7 @@ class ChuteWatch : public Observer {
     }
   }
 
+  // One value of each series per sample (every 0.1 time units).
   void on_sample(const Sample& st) override {
     if (!measuring) return;
     double n = 0, vy = 0;
@@ -67,60 +69,35 @@ class ChuteWatch : public Observer {
         vy += st.v[i].y;
       }
     }
-    block_n_ += n;
-    block_vy_ += vy / n;
-    ++block_samples_;
-  }
-
-  void end_block() {
-    mass.push_back(block_n_ / block_samples_);
-    flow.push_back(block_vy_ / block_samples_);
-    block_n_ = block_vy_ = 0;
-    block_samples_ = 0;
+    mass.push_back(n);
+    flow.push_back(vy / n);
   }
 
   bool measuring = false;
   std::uint64_t hits = 0, reflected = 0, injections = 0, misplaced = 0;
   double min_ratio = std::numeric_limits<double>::infinity();
-  std::vector<double> mass, flow;  // per-block means
+  std::vector<double> mass, flow;  // grains below kYColumn and their mean v_y, per sample
 
  private:
   const Engine& engine_;
-  double block_n_ = 0, block_vy_ = 0;
-  int block_samples_ = 0;
 };
 
-struct Estimate {
-  double mean = 0, err = 0;
-};
-// Mean of block means and its standard error (stddev / sqrt(nblocks)).
-Estimate block_estimate(const double* x, std::size_t n) {
-  const double m = gsl_stats_mean(x, 1, n);
-  return {m, gsl_stats_sd_m(x, 1, n, m) / std::sqrt(static_cast<double>(n))};
-}
-
-// First half vs second half of the blocks: returns |difference| / combined
-// error. The column's mass and flow speed fluctuate slowly: from a run of 535
+// Second half minus first half of a sampled series, in units of its error
+// (gt::half_difference: twice the block-averaged error of the whole series'
+// mean). The column's mass and flow speed fluctuate slowly: from a run of 535
 // time units (2e8 collisions, docs/validation-engine.md) the integrated
 // autocorrelation time is ~10 time units for the mass below y = 180 and ~2 for
-// its mean v_y, while a block of 2e6 collisions lasts ~5.2. Consecutive block
-// means are then correlated and stddev / sqrt(nblocks) underestimates the
-// error (by ~2.2x for the mass, measured on 10 windows of that run). The
-// error of each half is therefore multiplied by sqrt(g), the statistical
-// inefficiency of an AR(1) series, g = (1 + r1) / (1 - r1), with r1 the lag-1
-// autocorrelation of the 20 block means (g >= 1); on the same windows this
-// brings the rms of the statistic to ~1.0.
-double half_difference_in_sigma(const std::vector<double>& blocks, const char* what) {
-  const std::size_t n = blocks.size(), h = n / 2;
-  const double m = gsl_stats_mean(blocks.data(), 1, n);
-  const double r1 = gsl_stats_lag1_autocorrelation_m(blocks.data(), 1, n, m);
-  const double g = std::max(1.0, (1 + r1) / (1 - r1));
-  const Estimate a = block_estimate(blocks.data(), h), b = block_estimate(blocks.data() + h, h);
-  const double naive = std::hypot(a.err, b.err), sigma = naive * std::sqrt(g);
-  std::printf("%s: first half %.4f, second half %.4f, difference %.4f; naive error %.4f, lag-1 r = %.2f, "
-              "g = %.2f: %.2f sigma\n",
-              what, a.mean, b.mean, b.mean - a.mean, naive, r1, g, std::abs(a.mean - b.mean) / sigma);
-  return std::abs(a.mean - b.mean) / sigma;
+// its mean v_y, i.e. ~100 and ~20 samples. The blocking analysis finds the
+// block length past which block means are uncorrelated itself; the error
+// counts only if that analysis converged (>= 8 blocks left), so a series too
+// short for its correlation time fails rather than passing on a too-small
+// error.
+gt::Comparison half_difference_check(const std::vector<double>& series, const char* what) {
+  const gt::Measurement d = gt::half_difference(series, what);
+  const gt::Comparison c = gt::compare(d, {0.0, 0.0, "no drift"}, gt::Tolerance{.n_sigma = 3.0});
+  std::printf("%s (second half - first half, %zu samples; tau_int %.1f samples = %.2f time units): %s\n", what,
+              series.size(), d.tau, 0.1 * d.tau, c.message.c_str());
+  return c;
 }
 
 TEST(Chute, SieveInjectionAndSteadyFlowW50) {
@@ -143,7 +120,6 @@ TEST(Chute, SieveInjectionAndSteadyFlowW50) {
   for (int b = 0; b < kBlocks; ++b) {
     res = e.run({.collisions = kBlock});
     ASSERT_EQ(res.reason, StopReason::kCollisions) << "block " << b << ": " << res.message;
-    watch.end_block();
   }
 
   // Sieve: Bernoulli(p) per floor hit, independent of the dynamics (the
@@ -165,14 +141,16 @@ TEST(Chute, SieveInjectionAndSteadyFlowW50) {
   EXPECT_EQ(watch.misplaced, 0u);
   EXPECT_GE(watch.min_ratio, 1.0);
 
-  // Steady flow: mass below y = 180 and mean v_y there, per block of 2e6
-  // collisions; first and second half agree within 3 combined standard errors.
-  ASSERT_EQ(watch.mass.size(), static_cast<std::size_t>(kBlocks));
-  EXPECT_LT(half_difference_in_sigma(watch.mass, "grains below y = 180"), 3.0);
-  EXPECT_LT(half_difference_in_sigma(watch.flow, "mean v_y below y = 180"), 3.0);
+  // Steady flow: mass below y = 180 and mean v_y there, sampled every 0.1
+  // over 4e7 collisions; first and second half agree within 3 sigma.
+  ASSERT_GT(watch.mass.size(), 800u);
+  EXPECT_TRUE(half_difference_check(watch.mass, "grains below y = 180").pass);
+  EXPECT_TRUE(half_difference_check(watch.flow, "mean v_y below y = 180").pass);
   // Flowing, not jammed or collapsed: grains move down at a finite speed.
-  const Estimate vy = block_estimate(watch.flow.data(), watch.flow.size());
-  EXPECT_LT(vy.mean + 3 * vy.err, 0.0);
+  const gt::Measurement vy = gt::block_mean(watch.flow, "mean v_y below y = 180");
+  std::printf("%s\n", gt::compare(vy, {0.0, 0.0, "at rest"}).message.c_str());
+  EXPECT_TRUE(vy.converged);
+  EXPECT_LT(vy.value + 3 * vy.error, 0.0);
 }
 
 }  // namespace

@@ -26,10 +26,12 @@
 #include <vector>
 
 #include "granular/granular.hpp"
+#include "granular/testing.hpp"
 
 namespace {
 
 using namespace granular;
+namespace gt = granular::testing;  // the validation-test helpers (docs/testing.md)
 
 constexpr double kPi = std::numbers::pi;
 
@@ -84,16 +86,6 @@ double kinetic(std::span<const Vec2> v) {
   double e = 0;
   for (const Vec2& u : v) e += 0.5 * norm2(u);
   return e;
-}
-
-// Block mean and its standard error (stddev of block means / sqrt(nblocks)).
-struct Estimate {
-  double mean = 0, err = 0;
-};
-Estimate block_estimate(const std::vector<double>& blocks) {
-  const double m = gsl_stats_mean(blocks.data(), 1, blocks.size());
-  const double sd = gsl_stats_sd_m(blocks.data(), 1, blocks.size(), m);
-  return {m, sd / std::sqrt(static_cast<double>(blocks.size()))};
 }
 
 // Runs the engine for `per_grain` collisions per grain (= per_grain N / 2
@@ -180,21 +172,13 @@ class VelocitySampler : public Observer {
 };
 
 // Chi-square of samples u against N(0, s^2) over `nbins` bins equiprobable
-// under the hypothesis; returns the p-value gsl_cdf_chisq_Q(chi2, nbins - 1).
+// under the hypothesis (gt::chi_square_cdf: p = Q(chi2, nbins - 1)).
 double chi_square_gaussian_p(const std::vector<double>& u, double s, int nbins) {
   std::vector<double> edges(nbins - 1);
   for (int k = 1; k < nbins; ++k) edges[k - 1] = gsl_cdf_gaussian_Pinv(static_cast<double>(k) / nbins, s);
-  std::vector<double> count(nbins, 0.0);
-  for (double x : u) count[std::upper_bound(edges.begin(), edges.end(), x) - edges.begin()] += 1;
-  double chi2 = 0;
-  const double n = static_cast<double>(u.size());
-  for (int k = 0; k < nbins; ++k) {
-    const double lo = k == 0 ? 0.0 : gsl_cdf_gaussian_P(edges[k - 1], s);
-    const double hi = k == nbins - 1 ? 1.0 : gsl_cdf_gaussian_P(edges[k], s);
-    const double expect = n * (hi - lo);
-    chi2 += (count[k] - expect) * (count[k] - expect) / expect;
-  }
-  return gsl_cdf_chisq_Q(chi2, nbins - 1);
+  const gt::GoodnessOfFit g = gt::chi_square_cdf(u, edges, [s](double x) { return gsl_cdf_gaussian_P(x, s); });
+  EXPECT_EQ(g.bins, static_cast<std::size_t>(nbins));  // every bin expects >= 5: none merged
+  return g.p_value;
 }
 
 TEST(ElasticGas, MaxwellBoltzmannVelocities) {
@@ -304,7 +288,8 @@ TEST_P(EquationOfState, VirialPressureAndEnskogCollisionRate) {
     z[b] = 1.0 + vir.virial[b] / (2.0 * tau * n_grains * T);
     omega[b] = 2.0 * vir.collisions[b] / (n_grains * tau);
   }
-  const Estimate zm = block_estimate(z), wm = block_estimate(omega);
+  // Means of the 40 blocks with block-averaged errors (gt::block_mean).
+  const gt::Measurement zm = gt::block_mean(z, "Z"), wm = gt::block_mean(omega, "omega");
   // Henderson, Mol. Phys. 30, 971 (1975), Eq. 5: Z = (1 + eta^2/8) / (1 - eta)^2.
   const double z_h = (1.0 + eta * eta / 8.0) / ((1.0 - eta) * (1.0 - eta));
   // Enskog collision frequency of hard disks (e.g. Gass, J. Chem. Phys. 54,
@@ -315,20 +300,24 @@ TEST_P(EquationOfState, VirialPressureAndEnskogCollisionRate) {
   const double omega_e = g * 2.0 * n * sigma * std::sqrt(kPi * T);
   // Blocks of ~25 collisions per grain are independent: the lag-1
   // autocorrelation of the block means is printed to show it (|r1| ~ 0.2 or
-  // less is noise for 40 blocks).
+  // less is noise for 40 blocks), and the blocking analysis then keeps level 0
+  // (tau = 0.5 blocks) with a converged error.
   std::printf("eta %.2f: Z = %.5f +- %.5f (Henderson %.5f, %+.3f%%), omega = %.5f +- %.5f (Enskog %.5f, %+.3f%%), "
               "lag-1 r %.2f / %.2f, %.0f collisions\n",
-              eta, zm.mean, zm.err, z_h, 100 * (zm.mean / z_h - 1), wm.mean, wm.err, omega_e,
-              100 * (wm.mean / omega_e - 1), gsl_stats_lag1_autocorrelation(z.data(), 1, z.size()),
-              gsl_stats_lag1_autocorrelation(omega.data(), 1, omega.size()), wm.mean * n_grains * tau * kBlocks / 2);
+              eta, zm.value, zm.error, z_h, 100 * (zm.value / z_h - 1), wm.value, wm.error, omega_e,
+              100 * (wm.value / omega_e - 1), gsl_stats_lag1_autocorrelation(z.data(), 1, z.size()),
+              gsl_stats_lag1_autocorrelation(omega.data(), 1, omega.size()), wm.value * n_grains * tau * kBlocks / 2);
+  std::printf("  blocking: tau_int %.2f / %.2f blocks, converged %d / %d\n", zm.tau, wm.tau, zm.converged, wm.converged);
   // Tolerance: max(1%, 3 standard errors). Henderson's EOS is an approximate
   // closed form: it agrees with accurate hard-disk fluid equations of state
   // to < 0.01% at eta <= 0.3 but is 0.5% high at eta = 0.5 (e.g. Liu,
   // arXiv:2010.10624 (2020), Z = (1 + eta^2/8 + eta^3/18 - 4 eta^4/21) /
   // (1 - eta)^2 gives 4.105 vs 4.125). The same contact value enters
   // omega_E, so the same accuracy applies to it.
-  EXPECT_NEAR(zm.mean, z_h, std::max(0.01 * z_h, 3 * zm.err));
-  EXPECT_NEAR(wm.mean, omega_e, std::max(0.01 * omega_e, 3 * wm.err));
+  // The band is max(1%, 3 sigma): Tolerance::floor.
+  EXPECT_TRUE(gt::within_sigma(zm, {z_h, 0.0, "Henderson"}, gt::Tolerance{.n_sigma = 3, .floor = 0.01 * z_h}));
+  EXPECT_TRUE(gt::within_sigma(wm, {omega_e, 0.0, "Enskog"},
+                                    gt::Tolerance{.n_sigma = 3, .floor = 0.01 * omega_e}));
 }
 
 // Block durations: ~25 collisions per grain per block (omega_E(T = 1) = 0.27,

@@ -6,7 +6,6 @@
 // collision (the collision-weighted <vn^2> is 4T), there are N omega / 2
 // collisions per unit time and E = N T, so dT/dt = -(1 - mu^2) omega T / 2 with
 // omega proportional to sqrt(T). docs/validation-engine.md gives the numbers.
-#include <gsl/gsl_statistics_double.h>
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -16,10 +15,12 @@
 #include <vector>
 
 #include "granular/granular.hpp"
+#include "granular/testing.hpp"
 
 namespace {
 
 using namespace granular;
+namespace gt = granular::testing;  // the validation-test helpers (docs/testing.md)
 
 constexpr double kPi = std::numbers::pi;
 
@@ -107,11 +108,9 @@ TEST(Haff, HomogeneousCoolingFollowsHaffsLaw) {
     }
   }
   // Replicas are independent: the error of the mean ratio is the replica
-  // standard deviation / sqrt(replicas).
+  // standard deviation / sqrt(replicas) (gt::replica_mean).
   for (int k = 0; k < kSamples; ++k) {
-    const auto& r = ratio[k];
-    const double m = gsl_stats_mean(r.data(), 1, r.size());
-    const double err = gsl_stats_sd_m(r.data(), 1, r.size(), m) / std::sqrt(static_cast<double>(r.size()));
+    const gt::Measurement m = gt::replica_mean(ratio[k], "T/T_Haff");
     // Systematic allowance 1%: Haff's law with Enskog's omega_E is the
     // leading-order theory of the homogeneous cooling state, and its known
     // corrections grow with (1 - mu) and with t:
@@ -129,9 +128,10 @@ TEST(Haff, HomogeneousCoolingFollowsHaffsLaw) {
     //    local flow velocity is subtracted; docs/validation-engine.md).
     // A cooling-rate error delta moves T(t0) by about -delta, so a wrong
     // dissipation (e.g. a wrong restitution) of more than ~2% fails.
-    const double tol = 3.0 * err + 0.01;
-    std::printf("t/t0 = %.2f: T/T_Haff = %.5f +- %.5f (tolerance %.4f)\n", (k + 1.0) / kSamples, m, err, tol);
-    EXPECT_NEAR(m, 1.0, tol) << "at t/t0 = " << (k + 1.0) / kSamples;
+    // The band is 3 sigma + 0.01 (Tolerance::allowance).
+    const gt::Comparison c = gt::compare(m, {1.0, 0.0, "Haff"}, gt::Tolerance{.n_sigma = 3.0, .allowance = 0.01});
+    std::printf("t/t0 = %.2f: %s\n", (k + 1.0) / kSamples, c.message.c_str());
+    EXPECT_TRUE(c.pass) << "at t/t0 = " << (k + 1.0) / kSamples << ": " << c.message;
   }
 }
 

@@ -6,6 +6,8 @@
 
 #include <cmath>
 #include <limits>
+#include <stdexcept>
+#include <string>
 
 namespace granular::estimators {
 
@@ -89,6 +91,45 @@ BlockingResult block_average(std::span<const double> series) {
   out.converged = passed && lv.blocks >= kMinBlocks;
   if (s0 == 0.0) out.converged = n >= kMinBlocks;
   return out;
+}
+
+BlockingResult block_average_ratio(std::span<const double> a, std::span<const double> b) {
+  if (a.size() != b.size()) {
+    throw std::invalid_argument("block_average_ratio: " + std::to_string(a.size()) + " numerators but " +
+                                std::to_string(b.size()) + " denominators");
+  }
+  const std::size_t n = a.size();
+  double sa = 0.0, sb = 0.0;
+  for (std::size_t k = 0; k < n; ++k) {
+    sa += a[k];
+    sb += b[k];
+  }
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  const double r = sb != 0.0 ? sa / sb : nan;
+  // The influence series, as Estimator::results() builds it from the sums.
+  std::vector<double> x(n, 0.0);
+  const double scale = n >= 2 ? static_cast<double>(n - 1) : 0.0;
+  for (std::size_t k = 0; k < n; ++k) {
+    const double rest = sb - b[k];
+    x[k] = rest != 0.0 ? scale * (r - (sa - a[k]) / rest) : nan;
+  }
+  BlockingResult out = block_average(x);
+  out.mean = r;
+  if (!std::isfinite(r) || !std::isfinite(out.error)) {
+    out.error = nan;
+    out.converged = false;
+  }
+  return out;
+}
+
+BlockingResult block_average_weighted(std::span<const double> values, std::span<const double> weights) {
+  if (values.size() != weights.size()) {
+    throw std::invalid_argument("block_average_weighted: " + std::to_string(values.size()) + " values but " +
+                                std::to_string(weights.size()) + " weights");
+  }
+  std::vector<double> wx(values.size());
+  for (std::size_t k = 0; k < values.size(); ++k) wx[k] = weights[k] * values[k];
+  return block_average_ratio(wx, weights);
 }
 
 }  // namespace granular::estimators

@@ -56,4 +56,22 @@ inline constexpr std::size_t kMinBlocks = 8;
 // converged when it has at least kMinBlocks values.
 BlockingResult block_average(std::span<const double> series);
 
+// A ratio of sums over windows, R = sum_k a_k / sum_k b_k (e.g. the fraction
+// of floor hits reflected: a_k reflected and b_k all hits of window k; or a
+// per-collision average: a_k a sum over the collisions of window k and b_k
+// their count). The error is the one the estimators report: the jackknife
+// influence series x_k = (n - 1) (R - R_{-k}), R_{-k} the ratio without window
+// k, is blocked as above (to first order x_k = (a_k - R b_k) / mean(b), the
+// delta method with each window's own weight). mean is R; level, blocks,
+// tau_int and converged are those of the influence series. Windows with
+// b_k = 0 count (they carry no weight but are part of the time series). NaN
+// error when n < 2 or sum b = 0; throws std::invalid_argument when the spans'
+// lengths differ.
+BlockingResult block_average_ratio(std::span<const double> numerators, std::span<const double> denominators);
+
+// The weighted mean sum_k w_k x_k / sum_k w_k of a series with weights w_k >= 0
+// (e.g. per-window means of a varying number of events, w_k the count):
+// block_average_ratio(w x, w).
+BlockingResult block_average_weighted(std::span<const double> values, std::span<const double> weights);
+
 }  // namespace granular::estimators
