@@ -74,6 +74,16 @@ if(TARGET granular_cli)
   granular_test(estimator_cli_test SOURCES estimator_cli_test.cpp LIBS granular::estimators)
   add_dependencies(estimator_cli_test granular_cli)
 endif()
+# Plug-in estimators in the command (docs/estimators.md, "Plug-ins"): the
+# example plug-in built here, and a library that registers nothing.
+if(TARGET granular_cli)
+  add_library(test_estimator_plugin MODULE ${PROJECT_SOURCE_DIR}/examples/estimator_plugin/sieve_impact.cpp)
+  target_link_libraries(test_estimator_plugin PRIVATE granular::estimators)
+  granular_test(plugin_test SOURCES plugin_test.cpp LIBS granular::estimators)
+  add_dependencies(plugin_test granular_cli test_estimator_plugin)
+  target_compile_definitions(plugin_test PRIVATE GRANULAR_PLUGIN_FILE="$<TARGET_FILE:test_estimator_plugin>"
+                                                 GRANULAR_NOT_A_PLUGIN="$<TARGET_FILE:granular_fit>")
+endif()
 # Estimators II and fits from the command line (issue 5; docs/estimators.md, docs/fits.md).
 granular_test(estimator_free_times_test SOURCES estimator_free_times_test.cpp LIBS granular::estimators LABEL physics TIMEOUT 900)
 granular_test(estimator_diffusion_test SOURCES estimator_diffusion_test.cpp LIBS granular::estimators LABEL physics TIMEOUT 900)
