@@ -39,11 +39,14 @@ if(TARGET granular_cli)  # the `granular` command, run end to end
   add_dependencies(reliability_test granular_cli)
 endif()
 
+# The validation-test helpers (granular/testing.hpp, docs/testing.md).
+granular_test(testing_helpers_test SOURCES testing_helpers_test.cpp LIBS granular::testing)
+
 # Physics validation of the engine (docs/validation-engine.md).
 granular_test(collision_rule_test SOURCES collision_rule_test.cpp LABEL physics TIMEOUT 900)
-granular_test(elastic_gas_test SOURCES elastic_gas_test.cpp LABEL physics TIMEOUT 900)
-granular_test(haff_test SOURCES haff_test.cpp LABEL physics TIMEOUT 900)
-granular_test(chute_test SOURCES chute_test.cpp LABEL physics TIMEOUT 900)
+granular_test(elastic_gas_test SOURCES elastic_gas_test.cpp LIBS granular::testing LABEL physics TIMEOUT 900)
+granular_test(haff_test SOURCES haff_test.cpp LIBS granular::testing LABEL physics TIMEOUT 900)
+granular_test(chute_test SOURCES chute_test.cpp LIBS granular::testing LABEL physics TIMEOUT 900)
 # restart_test writes a non-checkpoint HDF5 file itself, hence hdf5.
 granular_test(restart_test SOURCES restart_test.cpp LIBS hdf5::hdf5 LABEL physics TIMEOUT 900)
 # init.kind = "compress": dense states, jamming densities, box and chute, keys, `granular run`'s summary.
@@ -72,6 +75,16 @@ granular_test(estimator_chute_test SOURCES estimator_chute_test.cpp LIBS granula
 if(TARGET granular_cli)
   granular_test(estimator_cli_test SOURCES estimator_cli_test.cpp LIBS granular::estimators)
   add_dependencies(estimator_cli_test granular_cli)
+endif()
+# Plug-in estimators in the command (docs/estimators.md, "Plug-ins"): the
+# example plug-in built here, and a library that registers nothing.
+if(TARGET granular_cli)
+  add_library(test_estimator_plugin MODULE ${PROJECT_SOURCE_DIR}/examples/estimator_plugin/sieve_impact.cpp)
+  target_link_libraries(test_estimator_plugin PRIVATE granular::estimators)
+  granular_test(plugin_test SOURCES plugin_test.cpp LIBS granular::estimators)
+  add_dependencies(plugin_test granular_cli test_estimator_plugin)
+  target_compile_definitions(plugin_test PRIVATE GRANULAR_PLUGIN_FILE="$<TARGET_FILE:test_estimator_plugin>"
+                                                 GRANULAR_NOT_A_PLUGIN="$<TARGET_FILE:granular_fit>")
 endif()
 # Estimators and fits from the command line (docs/estimators.md, docs/fits.md).
 granular_test(estimator_free_times_test SOURCES estimator_free_times_test.cpp LIBS granular::estimators LABEL physics TIMEOUT 900)

@@ -34,6 +34,7 @@ int merge_command(const MergeOptions& o) {
   Merged merged = merge_results_files(o.inputs, "granular merge");
   estimators::ResultsFile& base = merged.base;
   const std::string from = merged.run["merged_from"];
+  record_plugins(merged.run);
   std::vector<const estimators::Estimator*> list;
   for (const auto& e : base.estimators) list.push_back(e.get());
   estimators::write_results(o.out, list, merged.run);
