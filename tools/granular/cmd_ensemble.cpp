@@ -20,6 +20,7 @@
 #include <cinttypes>
 #include <cmath>
 #include <csignal>
+#include <cstdlib>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -33,6 +34,7 @@
 
 #include "commands.hpp"
 #include "granular/estimators/estimators.hpp"
+#include "granular/estimators/plugin.hpp"
 #include "granular/scene.hpp"
 #include "interrupt.hpp"
 #include "merging.hpp"
@@ -289,6 +291,18 @@ void print_spread(const nlohmann::json& summary, std::size_t replicas) {
   }
 }
 
+// The replicas (child `granular run`s) load the plug-ins this process
+// loaded, and only those: through the search path they inherit.
+void export_plugins_to_replicas() {
+  std::string path;
+  for (const es::Plugin& p : es::loaded_plugins()) path += (path.empty() ? "" : ":") + p.path;
+  if (path.empty()) {
+    unsetenv("GRANULAR_PLUGIN_PATH");
+  } else {
+    setenv("GRANULAR_PLUGIN_PATH", path.c_str(), 1);
+  }
+}
+
 std::string self_path() {
   std::error_code ec;
   const fs::path p = fs::read_symlink("/proc/self/exe", ec);
@@ -341,6 +355,7 @@ int ensemble_command(const EnsembleOptions& o) {
   points[0].scene_set = o.run.scene_set;
   points[0].scene = scene;
   points[0].dir = o.out;
+  export_plugins_to_replicas();
   const std::vector<Task> tasks = make_tasks(points, o.scene, o.run, o.replicas, base, self_path());
   const Progress pr = run_tasks(pool, tasks, o.jobs, o.quiet);
   pool.gather_files(pr.produced);
@@ -642,6 +657,7 @@ int sweep_command(const SweepOptions& o) {
   }
   pool.barrier();
   catch_stop_signals();
+  export_plugins_to_replicas();
   const std::vector<Task> tasks = make_tasks(points, scene_path, run, replicas, base_seed, self_path());
   const Progress pr = run_tasks(pool, tasks, o.jobs, o.quiet);
   pool.gather_files(pr.produced);

@@ -118,7 +118,7 @@ int main(int argc, char** argv) {
 
   // Plug-in estimators on every command that builds estimators by name.
   std::vector<std::string> plugins;
-  const std::vector<std::string> plugin_commands = {"run", "estimate", "merge", "plan"};
+  const std::vector<std::string> plugin_commands = {"run", "estimate", "merge", "plan", "ensemble", "sweep"};
   for (const std::string& name : plugin_commands) granular::cli::add_plugin_option(app.get_subcommand(name), plugins);
 
   try {
