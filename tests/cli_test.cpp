@@ -365,3 +365,69 @@ TEST_F(Cli, RunEventsAndCpuTimeLimits) {
 }
 
 }  // namespace
+
+namespace {
+
+// Progress in a log (docs/cli.md "Progress"): with stderr redirected to a
+// file, one whole line per --progress-every interval, with what is done, the
+// rate and an ETA; none with 0, and none from a run shorter than the default
+// 30 s interval. A short run with a tiny interval, so the test takes ~1 s.
+TEST_F(Cli, ProgressLinesInALog) {
+  const std::string stream = path("s.h5").string();
+  const Result r = granular("run '" + kChute + "' --collisions 2e5 --progress-every 0.02 --record '" + stream + "'");
+  ASSERT_EQ(r.rc, 0) << r.err;
+  bool found = false;
+  for (const std::string& l : lines(r.err)) {
+    if (l.rfind("granular run: run: ", 0) != 0) continue;
+    found = true;
+    EXPECT_EQ(l.find('\r'), std::string::npos) << l;  // whole lines, never rewritten in place
+    EXPECT_NE(l.find("/ 200.0k collisions ("), std::string::npos) << l;
+    EXPECT_NE(l.find("/s, "), std::string::npos) << l;
+    EXPECT_NE(l.find(", ETA "), std::string::npos) << l;
+  }
+  EXPECT_TRUE(found) << r.err;
+  // The offline tools report through the same helper.
+  const Result e = granular("estimate '" + stream + "' --estimators energy --set window=1 --progress-every 0.02 --out '" +
+                            path("r.h5").string() + "'");
+  ASSERT_EQ(e.rc, 0) << e.err;
+  EXPECT_NE(e.err.find("granular estimate: replay: "), std::string::npos) << e.err;
+  EXPECT_NE(e.err.find(" events ("), std::string::npos) << e.err;
+  // 0: none; the default interval (30 s): none from a short run.
+  for (const std::string opt : {" --progress-every 0", ""}) {
+    const Result q = granular("run '" + kChute + "' --collisions 2e5" + opt);
+    ASSERT_EQ(q.rc, 0) << q.err;
+    EXPECT_EQ(q.err.find("granular run: run: "), std::string::npos) << opt << ": " << q.err;
+  }
+  // A bad interval is refused like any other option value.
+  const Result bad = granular("run '" + kChute + "' --collisions 10 --progress-every -1");
+  EXPECT_EQ(bad.rc, 2) << bad.err;
+  EXPECT_NE(bad.err.find("--progress-every"), std::string::npos) << bad.err;
+}
+
+// The stream's default profile is the minimal one, and a recording estimated
+// above 4 GB is warned about before it starts (docs/cli.md "Stream size"):
+// 1e8 collisions x 155 bytes (the full columns) = 15.5 GB; the minimal
+// profile's 18 bytes x 1e8 = 1.8 GB stays below. --cpu-time keeps the runs short.
+TEST_F(Cli, RecordDefaultsToMinimalAndWarnsBeforeALargeFullStream) {
+  const Result full = granular("run '" + kChute + "' --collisions 1e8 --cpu-time 0.2 -q --profile full --record '" +
+                               path("f.h5").string() + "' --summary '" + path("f.json").string() + "'");
+  ASSERT_EQ(full.rc, 0) << full.err;
+  EXPECT_NE(full.err.find("warning: --record " + path("f.h5").string() + ": the stream will take about 15.5 GB (1e+08 "
+                          "events"),
+            std::string::npos)
+      << full.err;
+  EXPECT_NE(full.err.find("the minimal profile (exact replay by re-simulation) would take about 1.8 GB"),
+            std::string::npos)
+      << full.err;
+  const nlohmann::json fj = summary("f.json");
+  bool in_summary = false;
+  for (const auto& w : fj["warnings"]) in_summary = in_summary || w.get<std::string>().find("15.5 GB") != std::string::npos;
+  EXPECT_TRUE(in_summary);
+  const Result minimal = granular("run '" + kChute + "' --collisions 1e8 --cpu-time 0.2 -q --record '" +
+                                  path("m.h5").string() + "' --summary '" + path("m.json").string() + "'");
+  ASSERT_EQ(minimal.rc, 0) << minimal.err;
+  EXPECT_EQ(minimal.err.find("--record"), std::string::npos) << minimal.err;
+  EXPECT_EQ(summary("m.json")["record_columns"].size(), 5u);  // time, kind, i, j, outcome
+}
+
+}  // namespace

@@ -899,14 +899,15 @@ Tool granular_tool(const std::string& args) {
 TEST(Tools, RecordInfoReplay) {
   const std::string full = temp_path("cli-full.h5"), minimal = temp_path("cli-min.h5");
   const std::string summary = temp_path("cli-run.json");
-  Tool t = granular_tool("run " + kChute + " --transient 20000 --collisions 50000 --record '" + full + "' --summary '" +
-                         summary + "'");
+  Tool t = granular_tool("run " + kChute + " --transient 20000 --collisions 50000 --record '" + full +
+                         "' --profile full --summary '" + summary + "'");
   ASSERT_EQ(t.rc, 0) << t.err;
   EXPECT_NE(t.out.find("record:"), std::string::npos) << t.out;
   std::ifstream sin(summary);
   const nlohmann::json run = nlohmann::json::parse(sin);
+  // No --profile: the default is the minimal one.
   t = granular_tool("run " + kChute + " --transient 20000 --collisions 50000 --record '" + minimal +
-                    "' --profile minimal --flush-every 1e4 --quiet");
+                    "' --flush-every 1e4 --quiet");
   ASSERT_EQ(t.rc, 0) << t.err;
 
   t = granular_tool("info '" + full + "' --json");

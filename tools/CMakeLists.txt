@@ -13,6 +13,7 @@ add_executable(granular_cli
   granular/interrupt.cpp
   granular/bounds.cpp
   granular/cmd_plan.cpp
+  granular/progress.cpp
 )
 set_target_properties(granular_cli PROPERTIES OUTPUT_NAME granular)
 target_link_libraries(granular_cli PRIVATE granular::granular granular::estimators granular::fit CLI11::CLI11 nlohmann_json::nlohmann_json hdf5::hdf5)

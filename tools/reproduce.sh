@@ -8,14 +8,18 @@
 #
 # Full mode: the paper's statistics, 1e8 collisions discarded + 1e9 tracked,
 # for W = 50 (mu = 0.9, p = 0.5) and for W = 100 (Fig. 2a).
-# --quick: 2e6 + 3e6 (W = 50) and 2e6 + 1.5e6 (W = 100): a few minutes on two
-# cores, every figure and a table of finite numbers (not the paper's precision).
+# --quick: 2e6 + 3e6 (W = 50) and 2e6 + 1.5e6 (W = 100): about 1 minute on 2
+# idle cores (measured: 48 CPU seconds in all), every figure and a table of
+# finite numbers (not the paper's precision).
 # --vary: short runs of the W = 50 chute with the parameters the paper does
 # not state changed one at a time (gravity, injection velocity and height,
 # grain count = column height, ceiling), each reported, tabulated in DIR/vary.md.
 #
 # DIR/report.md gets the exact commands and their wall times; DIR/index.html,
-# DIR/table.json and DIR/*.png are written by `granular report`.
+# DIR/table.json and DIR/*.png are written by `granular report`. Each step's
+# output is in DIR/STEP.log; stderr gets each step's start and end and, every
+# GRANULAR_PROGRESS_EVERY seconds (default 30), the latest progress line of
+# each running step.
 set -euo pipefail
 
 ROOT=$(cd "$(dirname "$0")/.." && pwd)
@@ -38,7 +42,7 @@ while [[ $# -gt 0 ]]; do
     --collisions) [[ $# -ge 2 ]] || die "--collisions needs a count"; VARY_COLLISIONS=$2; shift ;;
     --seed) [[ $# -ge 2 && $2 =~ ^[0-9]+$ ]] || die "--seed needs an unsigned integer"; SEED=(--seed "$2"); shift ;;
     --transient) [[ $# -ge 2 ]] || die "--transient needs a count"; VARY_TRANSIENT=$2; shift ;;
-    -h|--help) sed -n '2,18p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    -h|--help) sed -n '2,23p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
     *) die "unknown argument $1 (see --help)" ;;
   esac
   shift
@@ -66,13 +70,32 @@ done
 
 MD="$OUT/report.md"
 : >"$OUT/commands.log"
+# Progress: every command writes a progress line to its log every
+# GRANULAR_PROGRESS_EVERY seconds (default 30, 0: none; docs/cli.md "Progress"),
+# and this script repeats each running step's latest line on stderr as often.
+export GRANULAR_PROGRESS_EVERY=${GRANULAR_PROGRESS_EVERY:-30}
+EVERY=${GRANULAR_PROGRESS_EVERY%.*}
+[[ $EVERY =~ ^[0-9]+$ ]] || EVERY=30
+[[ $EVERY -eq 0 && $GRANULAR_PROGRESS_EVERY != 0 ]] && EVERY=1
+
 # run NAME CMD...: runs the command with its output in NAME.log, records it and its wall time.
 run() {
   local name=$1; shift
-  local t0 t1 rc=0
+  local t0 t1 rc=0 pid waited=0
   t0=$(date +%s.%N)
-  "$@" >"$OUT/$name.log" 2>&1 || rc=$?
+  echo "reproduce.sh: $name: started ($(( $(date +%s) - T_START )) s in; log $OUT/$name.log)" >&2
+  "$@" >"$OUT/$name.log" 2>&1 &
+  pid=$!
+  while kill -0 "$pid" 2>/dev/null; do
+    sleep 1
+    waited=$((waited + 1))
+    if [[ $EVERY -gt 0 && $((waited % EVERY)) -eq 0 ]] && kill -0 "$pid" 2>/dev/null; then
+      echo "reproduce.sh: $name: ${waited} s: $(tail -n 1 "$OUT/$name.log" 2>/dev/null | cut -c1-200)" >&2
+    fi
+  done
+  wait "$pid" || rc=$?
   t1=$(date +%s.%N)
+  echo "reproduce.sh: $name: done in $(awk -v a="$t0" -v b="$t1" 'BEGIN{printf "%.0f", b - a}') s (exit $rc)" >&2
   if [[ $rc -ne 0 ]]; then
     echo "reproduce.sh: $name failed (exit status $rc): $OUT/$name.log:" >&2
     tail -n 3 "$OUT/$name.log" >&2
@@ -87,7 +110,7 @@ simulate() {
   run "run-$tag" "$GRANULAR" run "$scene" --transient "$transient" --collisions "$collisions" \
     --estimators "$ESTIMATORS" --set slices=100 --set window="$window" \
     --set free-times.region=-10,10,60,130 \
-    --out "$OUT/$tag.h5" --checkpoint "$OUT/$tag-state.h5" --summary "$OUT/$tag-summary.json" "${SEED[@]}" --quiet
+    --out "$OUT/$tag.h5" --checkpoint "$OUT/$tag-state.h5" --summary "$OUT/$tag-summary.json" "${SEED[@]}"
 }
 
 # parallel: runs the given functions' command lines, at most JOBS at a time.
@@ -205,7 +228,7 @@ vary_one() {
   local n=$1
   simulate "$n" "$OUT/scenes/$n.toml" "$VT" "$VC" 0.5 &&
     run "report-$n" "$GRANULAR" report "$OUT/$n.h5" --checkpoint "$OUT/$n-state.h5" \
-      --summary "$OUT/$n-summary.json" --out "$OUT/$n" --quiet
+      --summary "$OUT/$n-summary.json" --out "$OUT/$n"
 }
 cmds=()
 for n in "${NAMES[@]}"; do cmds+=("vary_one $n"); done

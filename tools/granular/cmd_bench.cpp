@@ -24,6 +24,7 @@
 #include <nlohmann/json.hpp>
 
 #include "commands.hpp"
+#include "progress.hpp"
 #include "granular/engine.hpp"
 #include "granular/scene.hpp"
 #include "granular/stream.hpp"
@@ -474,10 +475,20 @@ int bench_command(const BenchOptions& o) {
   for (const Case& c : cases) group_first.try_emplace(c.group, c.name);
   std::map<std::string, Measurement> done;  // each case is measured once
   std::string last_group;
+  // Progress in a log (progress.hpp): which case, of how many.
+  std::set<std::string> to_measure;
+  for (const Case& c : cases) {
+    if (selected(c)) to_measure.insert(c.name);
+  }
+  Progress progress("granular bench", false);
   for (const Case& c : cases) {
     if (!selected(c)) continue;
     const bool repeat = done.contains(c.name);
-    if (!repeat) done[c.name] = measure(c, min_time);
+    if (!repeat) {
+      progress.start(format("case %zu of %zu, %s", done.size() + 1, to_measure.size(), c.name.c_str()));
+      done[c.name] = measure(c, min_time);
+      progress.clear();
+    }
     const Measurement& m = done[c.name];
     // The ratio needs the group's first case, which precedes c in the table.
     const auto base = done.find(group_first[c.group]);

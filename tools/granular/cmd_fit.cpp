@@ -37,6 +37,7 @@
 #include <vector>
 
 #include "commands.hpp"
+#include "progress.hpp"
 #include "granular/estimators/h5io.hpp"
 #include "granular/estimators/named_array.hpp"
 #include "granular/fit/conductivity.hpp"
@@ -659,6 +660,9 @@ int fit_command(const FitOptions& o) {
   if (pr.first < 0.0) throw UsageError("--path-xmin-range " + o.path_xmin_range + ": need 0 <= LO < HI");
 
   const std::string& file = o.file;
+  // One line per interval in a log (progress.hpp): the steps below, in order.
+  Progress progress("granular fit", false);
+  progress.start("step 1 of 5, reading " + file);
   const FileContents contents = inspect(file);
   if (!contents.free_times && !contents.energy)
     throw UsageError(file + ": holds neither free-times nor energy results (nothing to fit; run granular estimate "
@@ -705,8 +709,11 @@ int fit_command(const FitOptions& o) {
     po.bootstrap.threads = o.threads;
     return po;
   };
+  progress.start(format("step 2 of 5, the free-time power law (%zu bootstrap, %zu goodness-of-fit replicates)", boot, gof));
   const TailFit tau_fit = fit_tail(tau, options_for(xr, o.seed), gof, o.seed + 1, o.threads);
+  progress.start("step 3 of 5, the free-path power law");
   const TailFit path_fit = fit_tail(path, options_for(pr, o.seed + 2), gof, o.seed + 3, o.threads);
+  progress.start("step 4 of 5, the paper's survival model of the free times");
 
   // The paper's model for the free times.
   bool sm_done = false;
@@ -747,6 +754,7 @@ int fit_command(const FitOptions& o) {
   const double sm_seconds = wall_seconds() - sm_w0;
 
   // ---- conductivity ----
+  progress.start("step 5 of 5, the conductivity");
   bool kappa_done = false;
   gf::ConductivityFit cond;
   std::string energy_missing;
@@ -852,6 +860,7 @@ int fit_command(const FitOptions& o) {
   }
   if (!energy_missing.empty()) missing.push_back(energy_missing);
 
+  progress.clear();
   // ---- convergence of every reported quantity ----
   const Verdict v_alpha = tail_verdict(tau_fit, boot, o.level), v_path = tail_verdict(path_fit, boot, o.level);
   const Verdict v_alpha_xmin = xmin_verdict(v_alpha, tau_fit), v_path_xmin = xmin_verdict(v_path, path_fit);

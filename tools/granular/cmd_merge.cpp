@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "commands.hpp"
+#include "progress.hpp"
 #include "granular/estimators/estimators.hpp"
 
 namespace granular::cli {
@@ -31,10 +32,17 @@ int merge_command(const MergeOptions& o) {
   // One file is allowed: its results are recomputed from its raw sums (e.g.
   // to get results a newer build adds, without re-running).
   if (o.inputs.empty()) throw UsageError("give the results files to merge");
+  Progress progress("granular merge", false);
+  progress.start("reading", static_cast<double>(o.inputs.size()), "files");
   std::vector<estimators::ResultsFile> files;
-  for (const std::string& path : o.inputs) files.push_back(estimators::read_results(path));
+  for (const std::string& path : o.inputs) {
+    files.push_back(estimators::read_results(path));
+    progress.update(static_cast<double>(files.size()));
+  }
+  progress.start("merging", static_cast<double>(files.size() - 1), "files");
   estimators::ResultsFile& base = files.front();
   for (std::size_t f = 1; f < files.size(); ++f) {
+    progress.update(static_cast<double>(f - 1));
     const estimators::ResultsFile& other = files[f];
     if (estimators::scene_key(other.scene) != estimators::scene_key(base.scene)) {
       throw UsageError(other.path + " is a run of another scene than " + base.path +
@@ -70,7 +78,9 @@ int merge_command(const MergeOptions& o) {
   run["merged_from"] = from;
   std::vector<const estimators::Estimator*> list;
   for (const auto& e : base.estimators) list.push_back(e.get());
+  progress.start("writing " + o.out);
   estimators::write_results(o.out, list, run);
+  progress.clear();
   std::printf("%-27s %s\n", "merged:", from.c_str());
   for (const auto* e : list) {
     const auto& res = e->results();

@@ -24,26 +24,11 @@
 
 #include "bounds.hpp"
 #include "commands.hpp"
+#include "progress.hpp"
 #include "granular/stream.hpp"
 
 namespace granular::cli {
 namespace {
-
-constexpr double kInf = std::numeric_limits<double>::infinity();
-
-std::string short_count(double n) {
-  if (n >= 1e9) return format("%.2fG", n / 1e9);
-  if (n >= 1e6) return format("%.2fM", n / 1e6);
-  if (n >= 1e3) return format("%.1fk", n / 1e3);
-  return format("%.0f", n);
-}
-
-std::string clock_time(double seconds) {
-  if (!std::isfinite(seconds) || seconds < 0) return "--:--";
-  const auto s = static_cast<long long>(seconds + 0.5);
-  if (s >= 3600) return format("%lld:%02lld:%02lld", s / 3600, s / 60 % 60, s % 60);
-  return format("%lld:%02lld", s / 60, s % 60);
-}
 
 // Counts, energy and a digest of everything delivered.
 class Summary final : public Observer {
@@ -157,30 +142,14 @@ ReplayResult replay_stream(const ReplayCliOptions& o, const std::vector<Observer
     check_time_resolutions(info.scene, speed_scale(info.scene, rms), info.time_end - info.time_start, nullptr,
                            o.sample_interval, "--sample-interval");
   }
-  const bool show = !o.quiet && isatty(STDERR_FILENO) != 0;
-  const double wall0 = wall_seconds();
-  std::size_t shown = 0;
+  Progress progress(label, o.quiet);
+  progress.start("replay", static_cast<double>(stream.info().events), "events");
   ro.progress = [&](const ReplayProgress& p) {
-    if (!show) return;
-    const double elapsed = wall_seconds() - wall0;
-    const double rate = elapsed > 0 ? static_cast<double>(p.events_done) / elapsed : 0.0;
-    const double eta = rate > 0 ? static_cast<double>(p.events_total - p.events_done) / rate : kInf;
-    std::string line = format("%s: %s / %s events (%.1f%%)  %s/s  t = %.6g  ETA %s", label.c_str(),
-                              short_count(static_cast<double>(p.events_done)).c_str(),
-                              short_count(static_cast<double>(p.events_total)).c_str(),
-                              p.events_total > 0 ? 100.0 * static_cast<double>(p.events_done) / static_cast<double>(p.events_total) : 100.0,
-                              short_count(rate).c_str(), p.time, clock_time(eta).c_str());
-    const std::size_t width = line.size();
-    if (line.size() < shown) line.append(shown - line.size(), ' ');
-    shown = width;
-    std::fprintf(stderr, "\r%s", line.c_str());
-    std::fflush(stderr);
+    if (p.events_total > 0) progress.set_total(static_cast<double>(p.events_total));
+    progress.update(static_cast<double>(p.events_done), p.time);
   };
   const ReplayResult r = stream.replay(observers, ro);
-  if (shown > 0) {
-    std::fprintf(stderr, "\r%s\r", std::string(shown, ' ').c_str());
-    std::fflush(stderr);
-  }
+  progress.clear();
   if (!r.stream_complete) {
     std::fprintf(stderr, "%s: note: %s is incomplete (its writer was killed or is still running): replayed the events up to "
                  "its last flush\n", label.c_str(), o.stream.c_str());

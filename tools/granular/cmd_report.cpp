@@ -13,6 +13,7 @@
 #include <iostream>
 
 #include "commands.hpp"
+#include "progress.hpp"
 
 namespace granular::cli {
 
@@ -156,12 +157,22 @@ int report_command(const ReportOptions& o) {
 
   // The fit: the same numbers for the figure's line and the table.
   std::string fit = o.fit, fit_error;
+  Progress progress("granular report", o.quiet);
+  const int steps = fit.empty() ? 2 : 1;
   if (fit.empty()) {
     const std::string json = (fs::path(o.out) / "fit.json").string();
     const std::string log = (fs::path(o.out) / "fit.log").string();
     fs::remove(json, ec);
     std::vector<std::string> fit_args{self_executable().string(), "fit", o.results, "--json", json};
     if (o.quick) fit_args.emplace_back("--quick");
+    for (const std::string& a : progress_arguments()) fit_args.push_back(a);
+    if (!o.quiet) {
+      std::fprintf(stderr,
+                   "granular report: running granular fit on %s (no --fit given; minutes on a full run; its log: %s). "
+                   "To reuse a fit: granular fit %s --json FIT.json, then granular report ... --fit FIT.json\n",
+                   o.results.c_str(), log.c_str(), o.results.c_str());
+    }
+    progress.start("step 1 of 2, granular fit (log " + log + ")");
     const int rc = spawn_process(fit_args, log);
     if (rc == 0 && fs::exists(json)) {
       fit = json;
@@ -184,7 +195,9 @@ int report_command(const ReportOptions& o) {
   add("--fit-error", fit_error);
   if (o.height > 0) add("--height", format("%.17g", o.height));
   if (o.quick) args.emplace_back("--quick");
+  progress.start(format("step %d of %d, the figures (%s)", steps, steps, script.c_str()));
   const int rc = spawn_process(args);
+  progress.clear();
   if (rc == 127) throw std::runtime_error("cannot run " + python + " " + script);
   // The script printed its own one-line error ("granular report: FILE: what").
   if (rc != 0) return kExitFailure;

@@ -23,6 +23,7 @@
 #include "commands.hpp"
 #include "granular/compress.hpp"
 #include "interrupt.hpp"
+#include "progress.hpp"
 #include "granular/engine.hpp"
 #include "granular/scene.hpp"
 #include "granular/estimators/estimators.hpp"
@@ -43,86 +44,6 @@ const char* reason_name(StopReason reason) { return stop_reason_name(reason); }
 bool is_failure(StopReason reason) {
   return reason == StopReason::kCollapse || reason == StopReason::kStalled || reason == StopReason::kNoCollisions;
 }
-
-// "1234567" -> "1.23M" (progress line only).
-std::string short_count(double n) {
-  if (n >= 1e9) return format("%.2fG", n / 1e9);
-  if (n >= 1e6) return format("%.2fM", n / 1e6);
-  if (n >= 1e3) return format("%.1fk", n / 1e3);
-  return format("%.0f", n);
-}
-
-std::string clock_time(double seconds) {
-  if (!std::isfinite(seconds) || seconds < 0) return "--:--";
-  const auto s = static_cast<long long>(seconds + 0.5);
-  if (s >= 3600) return format("%lld:%02lld:%02lld", s / 3600, s / 60 % 60, s % 60);
-  return format("%lld:%02lld", s / 60, s % 60);
-}
-
-// The progress line on stderr, rewritten in place with \r. Silent unless
-// stderr is a terminal and --quiet was not given.
-class Progress {
- public:
-  explicit Progress(bool enabled) : enabled_(enabled) {}
-  Progress(const Progress&) = delete;
-  Progress& operator=(const Progress&) = delete;
-  ~Progress() { clear(); }
-
-  // A new phase ("transient", "run") with its targets (0 / infinity = none).
-  void start(std::string label, std::uint64_t collisions, double duration) {
-    label_ = std::move(label);
-    total_collisions_ = collisions;
-    total_time_ = duration;
-    wall0_ = wall_seconds();
-    last_shown_ = -kInf;
-  }
-
-  void update(std::uint64_t done, double simulated) {
-    if (!enabled_) return;
-    const double now = wall_seconds();
-    if (now - last_shown_ < 0.2) return;
-    last_shown_ = now;
-    const double elapsed = now - wall0_;
-    const double rate = elapsed > 0 ? static_cast<double>(done) / elapsed : 0.0;
-    double eta = kInf;
-    std::string line = label_ + ": " + short_count(static_cast<double>(done));
-    if (total_collisions_ > 0) {
-      line += " / " + short_count(static_cast<double>(total_collisions_)) +
-              format(" collisions (%.1f%%)", 100.0 * static_cast<double>(done) /
-                                                 static_cast<double>(total_collisions_));
-      if (rate > 0) eta = static_cast<double>(total_collisions_ - done) / rate;
-    } else {
-      line += " collisions";
-    }
-    line += "  " + short_count(rate) + "/s  t = " + format("%.6g", simulated);
-    if (std::isfinite(total_time_)) {
-      line += format(" / %.6g", total_time_);
-      if (simulated > 0) eta = std::min(eta, (total_time_ - simulated) * elapsed / simulated);
-    }
-    line += "  ETA " + clock_time(eta);
-    const std::size_t width = line.size();
-    if (line.size() < shown_) line.append(shown_ - line.size(), ' ');
-    shown_ = width;
-    std::fprintf(stderr, "\r%s", line.c_str());
-    std::fflush(stderr);
-  }
-
-  void clear() {
-    if (!enabled_ || shown_ == 0) return;
-    std::fprintf(stderr, "\r%s\r", std::string(shown_, ' ').c_str());
-    std::fflush(stderr);
-    shown_ = 0;
-  }
-
- private:
-  bool enabled_;
-  std::string label_;
-  std::uint64_t total_collisions_ = 0;
-  double total_time_ = kInf;
-  double wall0_ = 0.0;
-  double last_shown_ = -kInf;
-  std::size_t shown_ = 0;  // length of the line on screen
-};
 
 // What one phase (transient or measured part) did.
 struct Phase {
@@ -182,7 +103,7 @@ Phase run_phase(Engine& engine, const PhaseLimits& target, Progress& progress) {
     const RunResult result = engine.run(limits);
     done += result.collisions;
     done_events += result.events;
-    progress.update(done, engine.time() - phase.time_start);
+    progress.update(static_cast<double>(done), engine.time() - phase.time_start, target.duration);
     phase.reason = result.reason;
     phase.message = result.message;
     if (result.reason != StopReason::kCollisions && result.reason != StopReason::kEvents) break;
@@ -203,6 +124,46 @@ Phase run_phase(Engine& engine, const PhaseLimits& target, Progress& progress) {
   phase.time_end = engine.time();
   progress.clear();
   return phase;
+}
+
+// The stream's size before it is written: the bytes per event of its
+// columns as stored without bit-packing or deflate (float64 / float32 reals,
+// uint8 / uint32 codes: an upper bound; docs/format.md gives the measured
+// sizes), times the events expected. A run ends at the first limit, so the
+// smallest estimate counts; none when nothing bounds it.
+constexpr double kRecordWarnBytes = 4e9;
+
+double column_bytes(const std::string& name, bool float32) {
+  if (name == "time") return 8.0;
+  if (name == "kind" || name == "outcome" || name == "wall") return 1.0;
+  if (name == "i" || name == "j") return 4.0;
+  const double real = float32 ? 4.0 : 8.0;
+  if (name == "distance" || name == "restitution" || name == "energy_lost") return real;
+  return 2.0 * real;  // r1, r2, v1_before, v2_before, v1_after, v2_after, q
+}
+
+double bytes_per_event(const std::vector<std::string>& columns, bool float32) {
+  double b = 0.0;
+  for (const std::string& c : columns) b += column_bytes(c, float32);
+  return b;
+}
+
+// Recorded rows per pair collision and per unit of simulated time, from what
+// a phase did (pair, wall and sieve rows, and an injection row per escape).
+struct RowRates {
+  double per_collision = 1.0;  // at least the collision itself
+  double per_time = 0.0;       // 0: unknown
+};
+
+RowRates row_rates(const Counters& before, const Counters& after, double duration) {
+  RowRates r;
+  const double pairs = static_cast<double>(after.collisions - before.collisions);
+  const double rows = pairs + static_cast<double>(after.wall_collisions - before.wall_collisions) +
+                      static_cast<double>(after.sieve_reflections - before.sieve_reflections) +
+                      2.0 * static_cast<double>(after.sieve_escapes - before.sieve_escapes);
+  if (pairs > 0) r.per_collision = rows / pairs;
+  if (duration > 0) r.per_time = rows / duration;
+  return r;
 }
 
 // Creates nothing; refuses early a path whose directory does not exist, so a
@@ -268,7 +229,7 @@ CLI::App* add_run_command(CLI::App& app, RunOptions& o) {
                   "Continue from a checkpoint written by --checkpoint instead of the scene's initial state")
       ->type_name("FILE")
       ->check(CLI::Validator(CLI::ExistingFile).description(""));
-  cmd->add_flag("--quiet,-q", o.quiet, "No progress line on stderr");
+  cmd->add_flag("--quiet,-q", o.quiet, "No progress line on stderr (see --progress-every)");
   cmd->add_option("--guard-warn", o.guard_warn,
                   "Warn when the collapse model made more than this fraction of the measured collisions elastic")
       ->type_name("FRACTION")
@@ -280,7 +241,8 @@ CLI::App* add_run_command(CLI::App& app, RunOptions& o) {
       ->type_name("FILE")
       ->group(group);
   cmd->add_option("--profile", o.profile,
-                  "Columns to record: full (every column) or minimal (time, kind, i, j, outcome; replay re-simulates the rest)")
+                  "Columns to record: minimal (default: time, kind, i, j, outcome, about 12 bytes/event; replay re-simulates the "
+                  "rest bit for bit) or full (every column, about 150 bytes/event; replay reads them)")
       ->type_name("NAME")
       ->check(CLI::IsMember({"full", "minimal"}))
       ->group(group);
@@ -393,12 +355,12 @@ int run_command(const RunOptions& o) {
   // From here on SIGINT / SIGTERM stop the run at the next chunk and it ends
   // as if its limit had been reached (every output written).
   catch_stop_signals();
-  Progress progress(!o.quiet && isatty(STDERR_FILENO));
+  Progress progress("granular run", o.quiet);
   Phase warm;
   warm.before = warm.after = engine.counters();
   warm.time_start = warm.time_end = engine.time();
   if (transient > 0) {
-    progress.start("transient", transient, kInf);
+    progress.start("transient", static_cast<double>(transient), "collisions");
     warm = run_phase(engine, PhaseLimits{.collisions = transient, .stall_ratio = o.stall_ratio}, progress);
   }
   // Estimators observe the measured part only (built before it starts, so a
@@ -422,7 +384,40 @@ int run_command(const RunOptions& o) {
   // The stream records the measured part: the recorder stores the state the
   // engine is in now and every event from here on.
   std::optional<Recorder> recorder;
+  std::string record_warning;
   if (!o.record.empty()) {
+    // The size this recording will have, warned about before it starts.
+    std::vector<std::string> cols = profile_columns(record_options.profile);
+    for (const std::string& c : o.columns) {
+      if (std::find(cols.begin(), cols.end(), c) == cols.end()) cols.push_back(c);
+    }
+    const double bpe = bytes_per_event(cols, record_options.precision == StreamPrecision::kFloat32);
+    const RowRates rates = row_rates(warm.before, warm.after, warm.time_end - warm.time_start);
+    double expected = kInf;
+    std::string from;
+    if (events > 0) expected = static_cast<double>(events), from = "--events";
+    if (collisions > 0 && static_cast<double>(collisions) * rates.per_collision < expected) {
+      expected = static_cast<double>(collisions) * rates.per_collision;
+      from = warm.collisions() > 0 ? format("the collisions x %.3g events per collision of the transient",
+                                            rates.per_collision)
+                                   : std::string("the collisions (at least one event each)");
+    }
+    if (std::isfinite(duration) && rates.per_time > 0 && duration * rates.per_time < expected) {
+      expected = duration * rates.per_time;
+      from = format("--time x %.4g events per unit time of the transient", rates.per_time);
+    }
+    if (std::isfinite(expected) && expected * bpe > kRecordWarnBytes) {
+      const bool minimal = record_options.profile == StreamProfile::kMinimal && o.columns.empty();
+      const double minimal_bytes = expected * bytes_per_event(profile_columns(StreamProfile::kMinimal), false);
+      record_warning = format("--record %s: the stream will take about %.3g GB (%.3g events from %s, x %.0f bytes per "
+                              "event of the %s columns before bit-packing)",
+                              o.record.c_str(), expected * bpe / 1e9, expected, from.c_str(), bpe, o.profile.c_str());
+      if (!minimal) {
+        record_warning += format("; the minimal profile (exact replay by re-simulation) would take about %.3g GB",
+                                 minimal_bytes / 1e9);
+      }
+      std::fprintf(stderr, "granular run: warning: %s\n", record_warning.c_str());
+    }
     recorder.emplace(o.record, engine, record_options);
     engine.attach(&*recorder);
   }
@@ -435,7 +430,7 @@ int run_command(const RunOptions& o) {
     run.time_start = run.time_end;
     run.cpu = run.wall = 0.0;
   } else {
-    progress.start("run", collisions, duration);
+    progress.start("run", static_cast<double>(collisions), "collisions");
     run = run_phase(engine,
                     PhaseLimits{.collisions = collisions, .events = events, .duration = duration,
                                 .cpu_seconds = cpu_given ? o.cpu_time : kInf, .stall_ratio = o.stall_ratio},
@@ -517,6 +512,7 @@ int run_command(const RunOptions& o) {
   j["guard_warn"] = o.guard_warn;
   j["warnings"] = nlohmann::json::array();
   if (!guard_advice.empty()) j["warnings"].push_back(guard_advice);
+  if (!record_warning.empty()) j["warnings"].push_back(record_warning);
   j["kinetic_energy"] = ke;
   j["kinetic_energy_per_grain"] = ke_per_grain;
   j["mean_vy"] = mean_vy;

@@ -34,6 +34,7 @@
 #include <nlohmann/json.hpp>
 
 #include "commands.hpp"
+#include "progress.hpp"
 #include "granular/engine.hpp"
 #include "granular/estimators/blocking.hpp"
 #include "granular/estimators/estimators.hpp"
@@ -482,13 +483,17 @@ int tradeoff_command(const TradeoffOptions& o) {
 
   std::fprintf(stderr, "granular tradeoff: transient of %llu collisions\n", static_cast<unsigned long long>(transient));
   const double cpu_transient0 = cpu_seconds();
+  Progress progress("granular tradeoff", false);
   {
     Engine warm(s.scene);
+    progress.start("transient", static_cast<double>(transient), "collisions");
     for (std::uint64_t done = 0; done < transient;) {
       const RunResult r = warm.run({.collisions = std::min<std::uint64_t>(transient - done, 1'000'000)});
       if (r.reason == StopReason::kCollapse) throw CollapseError("transient: " + r.message);
       done += r.collisions;
+      progress.update(static_cast<double>(done));
     }
+    progress.clear();
     warm.write_checkpoint((s.dir / "steady.h5").string());
     const Snapshot snap = warm.snapshot();
     for (std::size_t i = 0; i < snap.r.size(); ++i) s.grains.push_back({snap.r[i], snap.v[i], 2.0 * snap.radius[i]});
@@ -511,9 +516,12 @@ int tradeoff_command(const TradeoffOptions& o) {
                           "[±Nσ] is the deviation from the knob's reference row (★); (nc): error not converged.%s\n",
                           o.scene.c_str(), s.grains.size(), static_cast<unsigned long long>(transient), s.duration,
                           s.window, o.quick ? " **Quick run: a smoke test, not a measurement.**" : "");
+  std::size_t values_total = 0, values_done = 0;
+  for (const Knob& k : knobs) values_total += k.values.size();
+  progress.start("runs", static_cast<double>(values_total), "knob values");
   for (const Knob& k : knobs) {
     std::vector<Row> rows;
-    for (std::size_t vi = 0; vi < k.values.size(); ++vi) {
+    for (std::size_t vi = 0; vi < k.values.size(); ++vi, progress.update(static_cast<double>(++values_done))) {
       std::fprintf(stderr, "granular tradeoff: %s = %s (%zu of %zu)\n", k.name.c_str(), k.values[vi].c_str(), vi + 1,
                    k.values.size());
       try {
@@ -602,6 +610,7 @@ int tradeoff_command(const TradeoffOptions& o) {
   // The figure: deviation against speed, one panel per knob (plotting only).
   const std::string python = o.python.empty() ? "/usr/bin/python3" : o.python;
   const std::string script = find_installed_file("tradeoff.py", GRANULAR_SCRIPT_DIR);
+  progress.clear();
   const int rc = spawn_process({python, script, json_path.string(), png_path.string()});
   if (rc != 0) {
     std::fprintf(stderr, "granular tradeoff: the figure was not made (%s %s exited %d); the JSON and the table are written\n",

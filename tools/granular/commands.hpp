@@ -75,7 +75,7 @@ struct RunOptions {
   double guard_warn = 0.05;    // --guard-warn F: warn when the collapse model made more than F of the collisions elastic
   // Event stream (granular::Recorder, docs/format.md) of the measured part.
   std::string record;          // --record FILE
-  std::string profile = "full";        // --profile minimal|full
+  std::string profile = "minimal";     // --profile minimal|full (minimal: 12 bytes/event, the safe default)
   std::vector<std::string> columns;    // --columns NAME,... (added to the profile's)
   std::string precision = "float64";   // --precision float64|float32
   std::string flush_every = "1e6";     // --flush-every COUNT

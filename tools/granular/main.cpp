@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "commands.hpp"
+#include "progress.hpp"
 #include "granular/scene.hpp"
 #include "granular/version.hpp"
 
@@ -108,6 +109,8 @@ int main(int argc, char** argv) {
       {granular::cli::add_plan_command(app, plan_options),
        [&] { return granular::cli::plan_command(*plan_options); }},
   };
+  // Every subcommand takes --progress-every (progress.hpp).
+  for (const auto& entry : commands) granular::cli::add_progress_option(entry.first);
 
   try {
     app.parse(argc, argv);
