@@ -166,16 +166,21 @@ int report_command(const ReportOptions& o) {
     std::vector<std::string> fit_args{self_executable().string(), "fit", o.results, "--json", json};
     if (o.quick) fit_args.emplace_back("--quick");
     for (const std::string& a : progress_arguments()) fit_args.push_back(a);
-    if (!o.quiet) {
-      std::fprintf(stderr,
-                   "granular report: running granular fit on %s (no --fit given; minutes on a full run; its log: %s). "
-                   "To reuse a fit: granular fit %s --json FIT.json, then granular report ... --fit FIT.json\n",
-                   o.results.c_str(), log.c_str(), o.results.c_str());
-    }
-    progress.start("step 1 of 2, granular fit (log " + log + ")");
+    // Said in the progress lines while it runs, and once it is done (a failed
+    // fit is reported with the script's outcome below).
+    progress.start("step 1 of 2, granular fit on " + o.results + ", run by the report because no --fit was given (log " +
+                   log + ")");
+    const double fit0 = wall_seconds();
     const int rc = spawn_process(fit_args, log);
+    progress.clear();
     if (rc == 0 && fs::exists(json)) {
       fit = json;
+      if (!o.quiet) {
+        std::fprintf(stderr,
+                     "granular report: ran granular fit on %s itself (no --fit given): %s, log %s. To reuse a fit: "
+                     "granular fit %s --json FIT.json, then granular report ... --fit FIT.json\n",
+                     o.results.c_str(), clock_time(wall_seconds() - fit0).c_str(), log.c_str(), o.results.c_str());
+      }
     } else {
       fit_error = "granular fit exit " + std::to_string(rc) + ": " + last_line(log);
     }
