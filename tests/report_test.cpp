@@ -33,7 +33,8 @@ const std::string kChute = GRANULAR_SOURCE_DIR "/data/scenes/chute-w50-mu0.9-p0.
 const std::vector<std::string> kFigures = {
     "fig1a_snapshot.png",  "fig1b_velocity.png",   "fig1c_fluctuations.png", "fig1d_density.png",
     "fig2a_correlation.png", "fig2b_free_times.png", "fig2b_free_paths.png",  "fig2c_diffusion.png",
-    "fig3a_sigma_yy.png",  "fig3b_sigma_xy.png",   "fig3c_balance.png",      "fig3d_heat_flux.png"};
+    "fig3a_sigma_yy.png",  "fig3b_sigma_xy.png",   "fig3c_balance.png",      "fig3d_heat_flux.png",
+    "fig_paper.png"};
 
 // Every table entry, and the estimator each one needs ("" = the run itself).
 const std::vector<std::pair<std::string, std::string>> kEntries = {

@@ -26,4 +26,5 @@ target_compile_definitions(granular_cli PRIVATE GRANULAR_REPORT_SCRIPT="${CMAKE_
 install(PROGRAMS report/report.py report/tradeoff.py DESTINATION ${CMAKE_INSTALL_DATADIR}/granular)
 # `granular tradeoff` draws its figure with tools/report/tradeoff.py (found the same way).
 target_compile_definitions(granular_cli PRIVATE GRANULAR_SCRIPT_DIR="${CMAKE_CURRENT_SOURCE_DIR}/report")
-install(FILES ${PROJECT_SOURCE_DIR}/data/reference/denniston-li-1999.toml DESTINATION ${CMAKE_INSTALL_DATADIR}/granular)
+install(FILES ${PROJECT_SOURCE_DIR}/data/reference/denniston-li-1999.toml
+              ${PROJECT_SOURCE_DIR}/data/reference/denniston-li-1999-curves.toml DESTINATION ${CMAKE_INSTALL_DATADIR}/granular)

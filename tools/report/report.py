@@ -41,6 +41,7 @@ try:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.collections import EllipseCollection
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 except ImportError as exc:  # pragma: no cover - environment problem
     print(f"granular report: {sys.executable}: cannot import {exc.name} "
           "(install Debian's python3-matplotlib python3-h5py python3-numpy)", file=sys.stderr)
@@ -49,6 +50,8 @@ except ImportError as exc:  # pragma: no cover - environment problem
 HEX_CLOSE_PACKING = math.pi / (2.0 * math.sqrt(3.0))  # 0.9069, 2-D hexagonal close packing
 WALL_MARGIN = 5.0  # radii: the "bulk" excludes 2.5 mean diameters next to each side wall
 INTERVAL_Z = 1.6448536269514722  # 90% two-sided, the fit library's default level
+PAPER_ALPHA = (2.75, 0.05)  # Eq. 2, Fig. 2b: replaced by the reference file's [alpha] value and error in main()
+PAPER_OFFSET = 4.0          # the paper's power law drawn this factor above the fit in Fig. 2b
 
 # Units of the scene (docs/physics.md): length in mean grain radii, mass in grain masses,
 # time in sqrt(radius/|g|) at |g| = 1.
@@ -154,6 +157,31 @@ class Results:
     def grains(self):
         return finite_or_none(self.scene.get("grains"))
 
+    def slice_label(self, est, height):
+        """'y = 100 (rows 99.0-101.0, 2 thick)': the slice nearest `height` and the band of y its
+        cells cover (the estimator's grid rows overlapping [y - w/2, y + w/2], w its slice_width;
+        w = 0: the one row containing y)."""
+        i, _ = self.slice_index(est, height)
+        y = height if i is None else float(self.arr(est, "slice_y")[0][i])
+        try:
+            nx, ny = (int(v) for v in str(self.option(est, "cells")).split(","))
+            reg = self.option(est, "region")
+            if reg:
+                y0, y1 = (float(v) for v in str(reg).split(",")[2:4])
+            else:
+                y0, y1 = 0.0, float(self.scene.get("height", "nan"))
+            w = float(self.option(est, "slice_width") or 0.0)
+        except (TypeError, ValueError):
+            return f"y = {y:g}"
+        dy = (y1 - y0) / ny
+        if not (dy > 0 and math.isfinite(dy)):
+            return f"y = {y:g}"
+        first = math.floor((y - w / 2 - y0) / dy) if w > 0 else math.floor((y - y0) / dy)
+        last = (math.ceil((y + w / 2 - y0) / dy) - 1) if w > 0 else first
+        first, last = max(first, 0), min(max(last, first), ny - 1)
+        lo, hi = y0 + first * dy, y0 + (last + 1) * dy
+        return f"y = {y:g} (rows {lo:.4g}–{hi:.4g}, {hi - lo:.3g} thick)"
+
     def slice_index(self, est, height):
         """Index of the slice nearest `height`, or None (with the reason)."""
         y, _ = self.arr(est, "slice_y")
@@ -226,16 +254,27 @@ class Figures:
     def save(self, fig, name, title, caption, missing):
         path = os.path.join(self.out, name)
         notes = STATS.notes(self.quick)
-        fig.tight_layout()
-        if notes:
-            # Written on the figure itself, below the axes, so that a copied PNG keeps them;
-            # wrapped to the figure's width (about 15 bold 7-point characters per inch).
-            width = max(30, int(15 * fig.get_figwidth()))
-            lines = [w for n in notes for w in textwrap.wrap(n, width, subsequent_indent="  ")]
-            line = 0.14 / fig.get_figheight()  # one 7-point line, in figure fractions
-            fig.subplots_adjust(bottom=min(0.6, fig.subplotpars.bottom + line * len(lines)))
+        for ax in fig.axes:
+            readable_log_axes(ax)
+        # The caption (black) and the notes (orange, bold) are written on the figure itself, below
+        # the axes, so that a copied PNG keeps them; wrapped to the figure's width (about 17
+        # 7-point characters per inch, 15 bold).
+        cap = textwrap.wrap(f"{title}. {caption}", max(30, int(17 * fig.get_figwidth())))
+        width = max(30, int(15 * fig.get_figwidth()))
+        lines = [w for n in notes for w in textwrap.wrap(n, width, subsequent_indent="  ")]
+        line = 0.125 / fig.get_figheight()  # one 7-point line, in figure fractions
+        # Room for the caption under the axes: the figure grows rather than the axes shrink.
+        grow = line * (len(cap) + len(lines) + 0.5)
+        h0 = fig.get_figheight()
+        fig.set_figheight(h0 / max(0.35, 1.0 - grow))
+        bottom_text = 1.0 - h0 / fig.get_figheight()  # figure fraction taken by the text
+        fig.tight_layout(rect=(0.0, bottom_text, 1.0, 1.0))
+        line = 0.125 / fig.get_figheight()
+        if lines:
             fig.text(0.01, 0.005, "\n".join(lines), ha="left", va="bottom", fontsize=7, color="darkorange",
                      weight="bold")
+        fig.text(0.01, 0.005 + line * len(lines), "\n".join(cap), ha="left", va="bottom", fontsize=7,
+                 color="black")
         fig.savefig(path)
         plt.close(fig)
         converged = STATS.unconverged == 0 and STATS.unknown == 0 and STATS.no_error == 0 and not STATS.fits
@@ -243,6 +282,19 @@ class Figures:
                            "measured": not missing, "missing": missing,
                            "converged": bool(converged and not missing), "quick": self.quick, "notes": notes})
         STATS.reset()
+
+
+def readable_log_axes(ax):
+    """A log axis spanning less than three decades gets labels at 1, 2 and 5 times each power of
+    ten written as plain numbers (matplotlib's default labels only the powers, so a short axis
+    shows one label or none)."""
+    for axis, (lo, hi) in ((ax.xaxis, ax.get_xlim()), (ax.yaxis, ax.get_ylim())):
+        if axis.get_scale() != "log" or not (lo > 0 and hi > lo):
+            continue
+        if math.log10(hi / lo) < 3.0:
+            axis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+            axis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:.3g}"))
+            axis.set_minor_formatter(NullFormatter())
 
 
 def note_missing(ax, missing):
@@ -394,7 +446,7 @@ def fig_profiles(figs, res, height):
             note_missing(ax, missing)
         ax.set_xlabel(f"x [{U_LEN}]")
         ax.set_ylabel(ylabel)
-        ax.set_title(f"across the chute at y = {height:g}", fontsize=9)
+        ax.set_title(f"across the chute, slice {res.slice_label('profiles', height)}", fontsize=9)
         figs.save(fig, name, title, f"Profiles across the chute at y = {height:g}, bands: ±1 standard error "
                   "(block averaging over time windows).", missing)
 
@@ -417,11 +469,15 @@ def fig_correlation(figs, res, compare):
         drawn += 1
     if drawn:
         ax.axhline(0, color="gray", lw=0.5)
+        ax.axvline(0, color="gray", lw=0.5)
+        ax.text(0.02, 0.03, "normalised by the variance at $x_0$; distinct pairs only ($i \\neq j$),\n"
+                "so the value at $\\xi = 0$ is below 1 (docs/estimators.md, correlation)",
+                transform=ax.transAxes, fontsize=6.5, color="0.3", va="bottom")
         ax.legend(fontsize=8)
     if missing:
         note_missing(ax, missing)
     ax.set_xlabel(r"$(x - x_0)/W$")
-    ax.set_ylabel(r"$\langle \delta v_x(x_0)\,\delta v_x(x)\rangle$ / $\langle \delta v_x(x_0)^2\rangle$")
+    ax.set_ylabel(r"$\langle \delta v_x(x_0)\,\delta v_x(x)\rangle_{i\neq j}$ / $\langle \delta v_x(x_0)^2\rangle$")
     figs.save(fig, "fig2a_correlation.png", "Fig. 2a: velocity correlation",
               "Correlation of v_x with its value at x0 (the estimator's origin; the paper: (0, 133)), "
               "against (x - x0)/W, W = 50 (triangles) and W = 100 (squares); error bars ±1 s.e.", missing)
@@ -479,7 +535,14 @@ def fig_power_law(figs, res, fit, kind):
             ax.plot(xs, amp(a) * (xs / xmin) ** (-a), "r-", zorder=3,
                     label=rf"fit $\propto {sym}^{{-\alpha}}$, $\alpha$ = {a:.2f} (${sym} \geq$ {xmin:.3g})"
                     + ("" if a_conv else ", error not converged"))
-            ax.plot(xs, amp(2.75) * (xs / xmin) ** (-2.75), "k--", lw=0.8, zorder=3, label=r"paper $\alpha$ = 2.75")
+            # The paper's line, offset by a factor PAPER_OFFSET so that it is not hidden under the fit
+            # (the paper gives the exponent, not the normalisation).
+            pa, pe = PAPER_ALPHA
+            ax.plot(xs, PAPER_OFFSET * amp(pa) * (xs / xmin) ** (-pa), "k--", lw=1.0, zorder=4,
+                    label=rf"paper $\alpha$ = {pa:g} ± {pe:g} (×{PAPER_OFFSET:g}, offset to be seen)")
+            ax.axvline(xmin, color="r", lw=0.5, ls=":")
+            ax.text(xmin, 0.02, f" fit window ${sym} \\geq$ {xmin:.3g}", transform=ax.get_xaxis_transform(),
+                    color="r", fontsize=6.5, ha="left", va="bottom")
             if have_s and s0 is not None:
                 ax_s.plot(xs, s0 * (xs / xmin) ** (-(a - 1.0)), "r-", zorder=3,
                           label=rf"$\propto {sym}^{{-(\alpha-1)}}$ = ${sym}^{{-{a - 1.0:.2f}}}$")
@@ -542,7 +605,7 @@ def fig_diffusion(figs, res):
         if ax.lines:
             ax.set_xscale("log")
             ax.set_yscale("log")
-            ax.legend(fontsize=8)
+            ax.legend(fontsize=7, loc="lower right")
         else:
             missing.append("diffusion: no positive distance at any lag yet (run longer)")
             note_missing(ax, missing)
@@ -569,7 +632,7 @@ def fig_stress(figs, res, height):
         note_missing(ax, missing)
     ax.set_xlabel(f"x [{U_LEN}]")
     ax.set_ylabel(rf"$\sigma_{{yy}}$ [{U_STRESS}]")
-    ax.set_title(f"y = {height:g}", fontsize=9)
+    ax.set_title(f"slice {res.slice_label('stress', height)}", fontsize=9)
     figs.save(fig, "fig3a_sigma_yy.png", "Fig. 3a: σ_yy", "Stress (kinetic + collisional; compression "
               "negative) across the chute; band ±1 s.e.", missing)
 
@@ -595,62 +658,257 @@ def fig_stress(figs, res, height):
         note_missing(ax, missing)
     ax.set_xlabel(f"x [{U_LEN}]")
     ax.set_ylabel(rf"$\sigma_{{yx}}$ [{U_STRESS}]")
-    ax.set_title(f"y = {height:g}", fontsize=9)
+    ax.set_title(f"slice {res.slice_label('stress', height)}", fontsize=9)
     figs.save(fig, "fig3b_sigma_xy.png", "Fig. 3b: σ_yx and the collision bias", "Shear stress (left axis) and "
               "<q_x q_y> over collisions (right axis, dashed); bands ±1 s.e.", missing)
 
-    # 3c: rho g against the stress divergence
+    # 3c: rho g against the stress divergence; d_x sigma_xy (the paper's point: shear carries
+    # the weight) drawn on its own. The cells within WALL_MARGIN of a wall are shaded and do not
+    # set the y range (the walls' impulses and the columnar ordering make them large there).
     missing = []
     s = slice_arrays(res, "stress", ["slice_dx_sigma_xy", "slice_dy_sigma_yy", "slice_rho_g"], height, missing)
-    fig, ax = figs.new()
+    fig, ax = figs.new(size=(5.6, 4.0))
     if s is not None:
+        x = s["x"]
         rg, rge = s["slice_rho_g"]
         a, ae = s["slice_dx_sigma_xy"]
         b, be = s["slice_dy_sigma_yy"]
         cr, ca, cb = (s["conv"][n] for n in ("slice_rho_g", "slice_dx_sigma_xy", "slice_dy_sigma_yy"))
-        band(ax, s["x"], -rg, rge, r"$-\rho g_y$", conv=cr)
-        band(ax, s["x"], a + b, np.hypot(ae, be), r"$\partial_x\sigma_{xy}+\partial_y\sigma_{yy}$", ":",
+        band(ax, x, -rg, rge, r"$-\rho g_y$", conv=cr, color="k")
+        band(ax, x, a + b, np.hypot(ae, be), r"$\partial_x\sigma_{xy}+\partial_y\sigma_{yy}$", ":", color="tab:blue",
              conv=None if ca is None or cb is None else np.minimum(ca, cb))
-        band(ax, s["x"], b, be, r"$\partial_y\sigma_{yy}$ alone", "-.", conv=cb)
-        ax.legend(fontsize=8)
+        band(ax, x, a, ae, r"$\partial_x\sigma_{xy}$ alone (shear)", "-", color="tab:red", conv=ca)
+        band(ax, x, b, be, r"$\partial_y\sigma_{yy}$ alone", "-.", color="tab:green", conv=cb)
+        W = res.width()
+        bulk = np.abs(x) < W / 2 - WALL_MARGIN
+        vals = np.concatenate([v[bulk] for v in (-rg, a + b, a, b)])
+        errs = np.concatenate([e[bulk] for e in (rge, np.hypot(ae, be), ae, be)])
+        good = np.isfinite(vals) & np.isfinite(errs)
+        if good.any():
+            lo, hi = np.min((vals - errs)[good]), np.max((vals + errs)[good])
+            pad = 0.08 * (hi - lo if hi > lo else abs(hi) + 1e-12)
+            ax.set_ylim(min(lo, 0.0) - pad, max(hi, 0.0) + pad)
+        for edge in (-W / 2, W / 2 - WALL_MARGIN):
+            ax.axvspan(edge, edge + WALL_MARGIN, color="0.85", zorder=0, lw=0)
+        ax.plot([], [], "s", color="0.85", ms=8, label=f"wall cells (|x| > {W / 2 - WALL_MARGIN:g}): not in the range")
+        ax.axhline(0, color="gray", lw=0.5)
+        ax.legend(fontsize=6.5, ncol=2, loc="upper center", framealpha=0.85)
     else:
         note_missing(ax, missing)
     ax.set_xlabel(f"x [{U_LEN}]")
     ax.set_ylabel(f"force density [{U_FORCE_DENS}]")
-    ax.set_title(f"y = {height:g}", fontsize=9)
+    ax.set_title(f"slice {res.slice_label('stress', height)}", fontsize=9)
     figs.save(fig, "fig3c_balance.png", "Fig. 3c: momentum balance", "The weight per area -ρ g_y and the "
-              "stress divergence that carries it (Eq. 4 in the steady state: they are equal); "
-              "the band of the sum adds the two errors in quadrature. In the columns next to the walls the "
-              "walls' impulses carry the rest of the weight (the stress estimator's exact per-cell `balance` "
-              "includes them; the central differences drawn here do not).", missing)
+              "stress divergence that carries it (Eq. 4 in the steady state: they are equal), with the shear part "
+              "∂_x σ_xy and the pressure part ∂_y σ_yy drawn separately (the paper: shear carries most of the weight). "
+              "The band of the sum adds the two errors in quadrature. Grey: the cells within "
+              f"{WALL_MARGIN:g} radii of a wall, where the walls' impulses carry the rest of the weight (the "
+              "stress estimator's per-cell `balance` includes them; the central differences drawn here do not); "
+              "they may leave the plotted range, which is set by the bulk cells.", missing)
 
 
 def fig_heat(figs, res, height, fit):
+    """Fig. 3d. Left: Q_x and the paper's -rho f_c (1/2) d_x<v^2> across the slice, with the fitted
+    model c (-rho f_c d_x T) (c = kappa/(rho f_c), the inputs granular fit used: slice_rho_nu and
+    slice_temperature_gradient_x) over the fit window, its band +-1 sigma of c. Right: Q_x against
+    -rho f_c d_x T cell by cell, with the line through the origin of slope c, its band, chi2/ndf
+    and the window; the paper's kappa = rho f_c is slope 1."""
     missing = []
     s = slice_arrays(res, "energy", ["slice_heat_flux_collisional", "slice_fourier_paper"], height, missing)
-    fig, ax = figs.new()
+    m = slice_arrays(res, "energy", ["slice_rho_nu", "slice_temperature_gradient_x"], height, [])
+    STATS.reset()
+    fig, (ax, ax_r) = plt.subplots(1, 2, figsize=(9.6, 3.8), dpi=110)
+    k = fit.get("kappa_over_rho_fc")
     if s is not None:
-        v, e = s["slice_heat_flux_collisional"]
-        band(ax, s["x"], v[:, 0], e[:, 0], r"$Q_x$", conv=at(s["conv"]["slice_heat_flux_collisional"], slice(None), 0))
+        x = s["x"]
+        q, qe = s["slice_heat_flux_collisional"]
+        q, qe = q[:, 0], qe[:, 0]
+        band(ax, x, q, qe, r"$Q_x$", conv=at(s["conv"]["slice_heat_flux_collisional"], slice(None), 0))
         v, e = s["slice_fourier_paper"]
-        band(ax, s["x"], v[:, 0], e[:, 0], r"$-\rho f_c\,\partial_x T$ (paper's $-\rho f_c \frac{1}{2}\partial_x\langle v^2\rangle$)", ":",
+        band(ax, x, v[:, 0], e[:, 0], r"$-\rho f_c\,\frac{1}{2}\partial_x\langle v^2\rangle$ (paper)", ":",
              conv=at(s["conv"]["slice_fourier_paper"], slice(None), 0))
-        k = fit.get("kappa_over_rho_fc")
-        if k is not None:
+        ax.axhline(0, color="gray", lw=0.5)
+        if k is not None and m is not None:
             k_conv = fit.get("kappa_over_rho_fc_converged", False)
             if not k_conv:
                 STATS.fits.append("fitted κ/(ρ f_c): error not converged ("
                                   + fit.get("kappa_over_rho_fc_why", "unknown") + ")")
-            ax.plot([], [], " ", label=rf"fitted $\kappa/\rho f_c$ = {k:.2f}" + ("" if k_conv else " (not converged)"))
-        ax.axhline(0, color="gray", lw=0.5)
-        ax.legend(fontsize=7)
+            ks = fit.get("kappa_over_rho_fc_sigma")
+            rn, rne = m["slice_rho_nu"]
+            g, ge = m["slice_temperature_gradient_x"]
+            f = -rn * g                              # -rho f_c d_x T, what granular fit used
+            fe = np.hypot(rne * g, rn * ge)
+            if fit.get("kappa_over_rho_fc_source", "").startswith("report's fallback"):
+                f, fe = v[:, 0], e[:, 0]             # what the report's own fit used (fallback_kappa)
+            lo, hi = fit.get("kappa_window", (-np.inf, np.inf))
+            inw = (x >= lo) & (x <= hi) & np.isfinite(f)
+            chi = fit.get("kappa_chi2"), fit.get("kappa_ndf")
+            chi_txt = f", $\chi^2$/ndf = {chi[0]:.3g}/{chi[1]:d}" if chi[0] is not None and chi[1] else ""
+            lab = (rf"fit $c\,(-\rho f_c\partial_x T)$, $c = \kappa/\rho f_c$ = {k:.3f}"
+                   + (f" ± {ks:.2g}" if ks is not None else "") + chi_txt + ("" if k_conv else " (not converged)"))
+            if inw.any():
+                xs = x[inw]
+                ax.plot(xs, k * f[inw], "r-", lw=1.2, zorder=3, label=lab)
+                if ks is not None:
+                    ax.fill_between(xs, (k - ks) * f[inw], (k + ks) * f[inw], color="r", alpha=0.2, lw=0)
+                ax.axvline(xs.min(), color="r", lw=0.5, ls="--")
+                ax.axvline(xs.max(), color="r", lw=0.5, ls="--")
+            # Right: the relation itself, cell by cell.
+            ok = np.isfinite(f) & np.isfinite(q)
+            inw_ok = ok & inw & np.isfinite(qe)
+            qconv = at(s["conv"]["slice_heat_flux_collisional"], slice(None), 0)
+            ax_r.errorbar(f[ok & ~inw], q[ok & ~inw], xerr=fe[ok & ~inw], yerr=qe[ok & ~inw], fmt="o", ms=3,
+                          mfc="none", color="gray", lw=0.6, label="cells outside the fit window")
+            points(ax_r, f[inw_ok], q[inw_ok], qe[inw_ok], None if qconv is None else qconv[inw_ok], "o",
+                   f"cells in the window x ∈ [{x[inw].min():.3g}, {x[inw].max():.3g}]" if inw.any() else "cells",
+                   ms=3, lw=0.6, color="tab:blue", xerr=fe[inw_ok])
+            if ok.any():
+                span = np.array([min(0.0, np.nanmin(f[ok])), max(0.0, np.nanmax(f[ok]))])
+                fs = np.linspace(span[0], span[1], 50)
+                ax_r.plot(fs, k * fs, "r-", label=lab.replace(r"fit $c\,(-\rho f_c\partial_x T)$, ", "fit: "))
+                if ks is not None:
+                    ax_r.fill_between(fs, (k - ks) * fs, (k + ks) * fs, color="r", alpha=0.2, lw=0)
+                ax_r.plot(fs, fs, "k--", lw=0.8, label=r"paper: $\kappa = \rho f_c$ (slope 1)")
+            ax_r.axhline(0, color="gray", lw=0.5)
+            ax_r.axvline(0, color="gray", lw=0.5)
+            ax_r.legend(fontsize=6.5)
+        elif k is None:
+            ax_r.text(0.5, 0.5, "no fit of κ/(ρ f_c)", transform=ax_r.transAxes, ha="center", va="center",
+                      color="gray")
+        else:
+            ax_r.text(0.5, 0.5, "the file lacks slice_rho_nu or slice_temperature_gradient_x", transform=ax_r.transAxes,
+                      ha="center", va="center", color="gray", fontsize=8, wrap=True)
+        ax.legend(fontsize=6.5)
     else:
         note_missing(ax, missing)
     ax.set_xlabel(f"x [{U_LEN}]")
     ax.set_ylabel("heat flux [mass radius/time$^3$]")
-    ax.set_title(f"y = {height:g}", fontsize=9)
-    figs.save(fig, "fig3d_heat_flux.png", "Fig. 3d: heat flux", "Q_x = F_x + (σ·v)_x against the paper's "
-              "Fourier law with κ = ρ f_c (f_c per grain: ρν, docs/estimators.md); bands ±1 s.e.", missing)
+    ax.set_title(f"slice {res.slice_label('energy', height)}", fontsize=9)
+    ax_r.set_xlabel(r"$-\rho f_c\,\partial_x T$ [mass radius/time$^3$]")
+    ax_r.set_ylabel(r"$Q_x$ [mass radius/time$^3$]")
+    ax_r.set_title("Fourier's law cell by cell", fontsize=9)
+    figs.save(fig, "fig3d_heat_flux.png", "Fig. 3d: heat flux", "Left: Q_x = F_x + (σ·v)_x across the slice and "
+              "the paper's Fourier law -ρ f_c ½∂_x<v²> (f_c per grain: ρν, docs/estimators.md); red: the fitted "
+              "c·(-ρ f_c ∂_x T) over the fit window (dashed lines), band ±1σ of c = κ/(ρ f_c) "
+              f"({fit.get('kappa_over_rho_fc_source', 'no fit')}). Right: Q_x against -ρ f_c ∂_x T per cell, the "
+              "fitted line through the origin with its band, χ²/ndf of the fit, and the paper's κ = ρ f_c "
+              "(slope 1). Bands and bars ±1 s.e.", missing)
+
+
+def fig_paper(figs, res, fit, height, curves, curves_path):
+    """The paper's curves, as far as it states them in numbers (data/reference/
+    denniston-li-1999-curves.toml: exponents, slopes, quoted values), over ours: N(tau) and N(l)
+    with tau^-2.75 +- 0.05 (band: the exponent's error), <|x(t) - x(0)|> with t^1/2 and 'of order
+    1 radius', and Q_x against -rho f_c d_x T with kappa = rho f_c."""
+    STATS.reset()
+    fig, axes = plt.subplots(2, 2, figsize=(9.0, 7.0), dpi=110)
+    missing = []
+    by = {}
+    for c in curves:
+        by.setdefault((c.get("estimator"), c.get("array")), []).append(c)
+    panels = ((axes[0, 0], "tau", "alpha", "τ [time]", r"$N(\tau)$ [1/time]"),
+              (axes[0, 1], "path", "path_alpha", f"l [{U_LEN}]", f"$N(l)$ [1/{U_LEN}]"))
+    for ax, kind, key, xl, yl in panels:
+        ax.set_xlabel(xl)
+        ax.set_ylabel(yl)
+        if not res.has("free-times", f"{kind}_density"):
+            ax.text(0.5, 0.5, "not measured (free-times)", transform=ax.transAxes, ha="center", color="firebrick")
+            missing.append(f"{res.path} has no free-times {kind}_density")
+            continue
+        x = res.arr("free-times", f"{kind}_edges")[0]
+        d, de = res.arr("free-times", f"{kind}_density")
+        cx = np.sqrt(x[:-1] * x[1:])
+        ok = (cx > 0) & np.isfinite(d) & (d > 0)
+        dc = res.conv("free-times", f"{kind}_density")
+        points(ax, cx[ok], d[ok], de[ok], None if dc is None else dc[ok], "o", "ours (±1 s.e.)", ms=2.5, lw=0.6,
+               color="tab:blue")
+        for c in by.get(("free-times", f"{kind}_density"), []):
+            xmin = fit.get(key + "_xmin")
+            if not ok.any():
+                break
+            x0 = xmin if xmin is not None and cx[ok].min() <= xmin <= cx[ok].max() else float(np.median(cx[ok]))
+            y0 = float(np.exp(np.interp(np.log(x0), np.log(cx[ok]), np.log(d[ok]))))
+            xs = np.geomspace(x0, cx[ok].max(), 40)
+            a, ae = float(c["exponent"]), float(c.get("exponent_error", 0.0))
+            ax.plot(xs, y0 * (xs / x0) ** a, "k--", lw=1.6, zorder=5, label=f"paper: $\\propto x^{{{a:g}}}$ ± {ae:g} "
+                    f"(through ours at x = {x0:.3g})")
+            if ae > 0:
+                ax.fill_between(xs, y0 * (xs / x0) ** (a - ae), y0 * (xs / x0) ** (a + ae), color="k", alpha=0.2,
+                                lw=0, zorder=4)
+        if ok.any():
+            ax.set_xscale("log")
+            ax.set_yscale("log")
+        ax.legend(fontsize=6.5)
+        ax.set_title(f"Fig. 2b: {'free times' if kind == 'tau' else 'free paths'}", fontsize=9)
+    ax = axes[1, 0]
+    ax.set_xlabel("t [time]")
+    ax.set_ylabel(rf"$\langle|x(t)-x(0)|\rangle$ [{U_LEN}]")
+    ax.set_title("Fig. 2c: single-grain lateral motion", fontsize=9)
+    if res.has("diffusion", "mean_abs_dx"):
+        t = res.arr("diffusion", "lag")[0]
+        v, e = res.arr("diffusion", "mean_abs_dx")
+        good = (t > 0) & np.isfinite(v) & (v > 0)
+        if res.has("diffusion", "tracers"):
+            n_t = np.asarray(res.arr("diffusion", "tracers")[0], dtype=float)
+            if n_t.size == t.size and n_t.size > 1 and n_t[1] > 0:
+                good = good & (n_t >= 0.1 * n_t[1])
+        if good.any():
+            band(ax, t[good], v[good], e[good], "ours (±1 s.e.)", color="tab:blue",
+                 conv=None if res.conv("diffusion", "mean_abs_dx") is None else res.conv("diffusion", "mean_abs_dx")[good])
+            ts = t[good]
+            for c in by.get(("diffusion", "mean_abs_dx"), []):
+                if c.get("relation") == "power":
+                    a = float(c["exponent"])
+                    t1, y1 = ts[-1], v[good][-1]
+                    xs = np.geomspace(ts[0], t1, 40)
+                    ax.plot(xs, y1 * (xs / t1) ** a, "k-.", lw=1.0,
+                            label=f"paper: $\\propto t^{{{a:g}}}$ (long times; through ours at t = {t1:.3g})")
+                elif c.get("relation") == "level":
+                    val, fac = float(c["value"]), float(c.get("factor", 1.0))
+                    ax.axhline(val, color="k", lw=0.8, ls=":")
+                    ax.axhspan(val / fac, val * fac, color="k", alpha=0.07, lw=0,
+                               label=f"paper: 'of order {val:g} radius' (band: ×/÷{fac:g})")
+            ax.set_xscale("log")
+            ax.set_yscale("log")
+            ax.legend(fontsize=6.5)
+    else:
+        ax.text(0.5, 0.5, "not measured (diffusion)", transform=ax.transAxes, ha="center", color="firebrick")
+        missing.append(f"{res.path} has no diffusion")
+    ax = axes[1, 1]
+    ax.set_xlabel(r"$-\rho f_c\,\partial_x T$ [mass radius/time$^3$]")
+    ax.set_ylabel(r"$Q_x$ [mass radius/time$^3$]")
+    ax.set_title(f"Fig. 3d: Fourier's law, slice {res.slice_label('energy', height)}", fontsize=9)
+    m = slice_arrays(res, "energy", ["slice_heat_flux_collisional", "slice_rho_nu", "slice_temperature_gradient_x"],
+                     height, [])
+    if m is not None:
+        q, qe = m["slice_heat_flux_collisional"]
+        q, qe = q[:, 0], qe[:, 0]
+        rn, rne = m["slice_rho_nu"]
+        g, ge = m["slice_temperature_gradient_x"]
+        f, fe = -rn * g, np.hypot(rne * g, rn * ge)
+        ok = np.isfinite(f) & np.isfinite(q) & np.isfinite(qe)
+        qc = at(m["conv"]["slice_heat_flux_collisional"], slice(None), 0)
+        points(ax, f[ok], q[ok], qe[ok], None if qc is None else qc[ok], "o", "ours, cell by cell (±1 s.e.)", ms=3,
+               lw=0.6, color="tab:blue", xerr=fe[ok])
+        if ok.any():
+            fs = np.linspace(min(0.0, f[ok].min()), max(0.0, f[ok].max()), 20)
+            for c in by.get(("energy", None), []):
+                ax.plot(fs, float(c["value"]) * fs, "k--", lw=1.0, label=rf"paper: $\kappa = \rho f_c$ (slope {c['value']:g})")
+            k = fit.get("kappa_over_rho_fc")
+            if k is not None and not fit.get("kappa_over_rho_fc_source", "").startswith("report's fallback"):
+                ax.plot(fs, k * fs, "r-", lw=1.0, label=f"our fit (granular fit): slope {k:.3f}")
+        ax.axhline(0, color="gray", lw=0.5)
+        ax.axvline(0, color="gray", lw=0.5)
+        ax.legend(fontsize=6.5)
+    else:
+        ax.text(0.5, 0.5, "not measured (energy slices)", transform=ax.transAxes, ha="center", color="firebrick")
+        missing.append(f"{res.path} has no energy slices with slice_rho_nu")
+    figs.save(fig, "fig_paper.png", "The paper's stated curves over ours",
+              "Denniston & Li give their curves as exponents, slopes and quoted values, not as data (the figure "
+              f"files are not in the paper's source): those numbers ({os.path.basename(curves_path)}, each with "
+              "its sentence) drawn over our measurements. A power law without a stated prefactor goes through our "
+              "curve at the point named in the legend (our choice); grey bands: the paper's stated error or "
+              "'of order' range.", [] if len(missing) < 4 else missing)
 
 
 # --- fits ----------------------------------------------------------------------------
@@ -702,6 +960,14 @@ def load_fit(path, res, height, fit_error):
         if v is not None:
             fit[key], fit[key + "_low"], fit[key + "_high"], fit[key + "_sigma"] = v, lo, hi, sg
             fit[key + "_source"] = f"granular fit ({os.path.basename(path)})"
+    cond = (raw.get("fits") or {}).get("conductivity") if isinstance(raw.get("fits"), dict) else None
+    if isinstance(cond, dict):
+        win = cond.get("window") or {}
+        lo, hi = finite_or_none(win.get("x_lo")), finite_or_none(win.get("x_hi"))
+        fit["kappa_window"] = (-np.inf if lo is None else lo, np.inf if hi is None else hi)
+        ratio = cond.get("kappa_over_rho_fc") or {}
+        if finite_or_none(ratio.get("chi2")) is not None and isinstance(ratio.get("ndf"), int):
+            fit["kappa_chi2"], fit["kappa_ndf"] = float(ratio["chi2"]), int(ratio["ndf"])
     for key in ("alpha_xmin", "path_alpha_xmin", "alpha_p_value"):
         if finite_or_none(raw.get(key)) is not None:
             fit[key] = float(raw[key])
@@ -721,7 +987,8 @@ def load_fit(path, res, height, fit_error):
     if "kappa_over_rho_fc" not in fit:
         r = fallback_kappa(res, height)
         if r is not None:
-            fit["kappa_over_rho_fc"], fit["kappa_over_rho_fc_sigma"] = r
+            fit["kappa_over_rho_fc"], fit["kappa_over_rho_fc_sigma"] = r[:2]
+            fit["kappa_chi2"], fit["kappa_ndf"], fit["kappa_window"] = r[2:]
             fit["kappa_over_rho_fc_low"] = r[0] - INTERVAL_Z * r[1]
             fit["kappa_over_rho_fc_high"] = r[0] + INTERVAL_Z * r[1]
             fit["kappa_over_rho_fc_source"] = (f"report's fallback: least squares of Q_x on -rho f_c d_x T "
@@ -783,7 +1050,10 @@ def fallback_kappa(res, height):
     sff = np.sum(w * f[ok] ** 2)
     if sff <= 0:
         return None
-    return float(np.sum(w * q[ok] * f[ok]) / sff), float(1.0 / math.sqrt(sff))
+    k = float(np.sum(w * q[ok] * f[ok]) / sff)
+    chi2 = float(np.sum(w * (q[ok] - k * f[ok]) ** 2))
+    lim = res.width() / 2 - WALL_MARGIN
+    return k, float(1.0 / math.sqrt(sff)), chi2, int(ok.sum()) - 1, (-lim, lim)
 
 
 # --- the table -------------------------------------------------------------------------
@@ -1126,15 +1396,22 @@ def main(argv=None):
     ap.add_argument("--fit-error", default="")
     ap.add_argument("--reference", default=os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..",
                                                         "data", "reference", "denniston-li-1999.toml"))
+    ap.add_argument("--curves", default=None,
+                    help="the paper's stated curves (default: denniston-li-1999-curves.toml beside --reference)")
     ap.add_argument("--height", type=float, default=None, help="profile height (default: the reference's)")
     ap.add_argument("--quick", action="store_true", help="the results come from a quick run: say so on every figure")
     a = ap.parse_args(argv)
+    if a.curves is None:
+        a.curves = os.path.join(os.path.dirname(os.path.abspath(a.reference)), "denniston-li-1999-curves.toml")
     try:
         try:
             with open(a.reference, "rb") as fh:
                 ref = tomllib.load(fh)
         except (OSError, tomllib.TOMLDecodeError) as exc:
             raise ReportError(f"{a.reference}: cannot read the reference values ({exc})")
+        global PAPER_ALPHA
+        if isinstance(ref.get("alpha"), dict) and "value" in ref["alpha"]:
+            PAPER_ALPHA = (float(ref["alpha"]["value"]), float(ref["alpha"].get("error", 0.0)))
         height = a.height if a.height is not None else float(ref.get("points", {}).get("profile_height", 100.0))
         res = Results(a.results)
         compare = Results(a.compare) if a.compare else None
@@ -1158,6 +1435,13 @@ def main(argv=None):
         fig_diffusion(figs, res)
         fig_stress(figs, res, height)
         fig_heat(figs, res, height, fit)
+        curves = []
+        try:
+            with open(a.curves, "rb") as fh:
+                curves = tomllib.load(fh).get("curve", [])
+        except (OSError, tomllib.TOMLDecodeError) as exc:
+            raise ReportError(f"{a.curves}: cannot read the paper's curves ({exc})")
+        fig_paper(figs, res, fit, height, curves, a.curves)
         table = build_table(res, ref, fit, summary, height)
         replace_file(os.path.join(a.out, "table.json"), json.dumps(table, indent=1, allow_nan=False))
         replace_file(os.path.join(a.out, "figures.json"), json.dumps(figs.items, indent=1))
