@@ -16,6 +16,7 @@ add_executable(granular_cli
   granular/cmd_ensemble.cpp
   granular/merging.cpp
   granular/task_pool.cpp
+  granular/progress.cpp
 )
 set_target_properties(granular_cli PROPERTIES OUTPUT_NAME granular)
 target_link_libraries(granular_cli PRIVATE granular::granular granular::estimators granular::fit CLI11::CLI11 nlohmann_json::nlohmann_json hdf5::hdf5 tomlplusplus::tomlplusplus)
@@ -34,4 +35,5 @@ target_compile_definitions(granular_cli PRIVATE GRANULAR_REPORT_SCRIPT="${CMAKE_
 install(PROGRAMS report/report.py report/tradeoff.py report/sweep.py DESTINATION ${CMAKE_INSTALL_DATADIR}/granular)
 # `granular tradeoff` draws its figure with tools/report/tradeoff.py (found the same way).
 target_compile_definitions(granular_cli PRIVATE GRANULAR_SCRIPT_DIR="${CMAKE_CURRENT_SOURCE_DIR}/report")
-install(FILES ${PROJECT_SOURCE_DIR}/data/reference/denniston-li-1999.toml DESTINATION ${CMAKE_INSTALL_DATADIR}/granular)
+install(FILES ${PROJECT_SOURCE_DIR}/data/reference/denniston-li-1999.toml
+              ${PROJECT_SOURCE_DIR}/data/reference/denniston-li-1999-curves.toml DESTINATION ${CMAKE_INSTALL_DATADIR}/granular)

@@ -141,7 +141,7 @@ std::vector<Task> make_tasks(std::vector<Point>& points, const std::string& scen
       t.argv = {self, "run", scene_path};
       t.argv.insert(t.argv.end(), common.begin(), common.end());
       t.argv.insert(t.argv.end(), {"--seed", std::to_string(t.seed), "--out", t.result.string() + ".partial",
-                                   "--summary", stem.string() + ".json", "--quiet"});
+                                   "--summary", stem.string() + ".json"});
       pt.tasks.push_back(tasks.size());
       tasks.push_back(std::move(t));
     }

@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "commands.hpp"
+#include "progress.hpp"
 #include "granular/estimators/estimators.hpp"
 #include "merging.hpp"
 
@@ -31,13 +32,18 @@ int merge_command(const MergeOptions& o) {
   // One file is allowed: its results are recomputed from its raw sums (e.g.
   // to get results a newer build adds, without re-running). Several: /run
   // keeps the summed counts and times and the list of inputs (merging.hpp).
-  Merged merged = merge_results_files(o.inputs, "granular merge");
+  Progress progress("granular merge", false);
+  progress.start("reading and merging", static_cast<double>(o.inputs.size()), "files");
+  Merged merged = merge_results_files(o.inputs, "granular merge",
+                                      [&](std::size_t done) { progress.update(static_cast<double>(done)); });
   estimators::ResultsFile& base = merged.base;
   const std::string from = merged.run["merged_from"];
   record_plugins(merged.run);
   std::vector<const estimators::Estimator*> list;
   for (const auto& e : base.estimators) list.push_back(e.get());
+  progress.start("writing " + o.out);
   estimators::write_results(o.out, list, merged.run);
+  progress.clear();
   std::printf("%-27s %s\n", "merged:", from.c_str());
   for (const auto* e : list) {
     const auto& res = e->results();

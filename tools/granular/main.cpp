@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "commands.hpp"
+#include "progress.hpp"
 #include "granular/scene.hpp"
 #include "granular/version.hpp"
 
@@ -115,6 +116,8 @@ int main(int argc, char** argv) {
       {granular::cli::add_sweep_command(app, sweep_options),
        [&] { return granular::cli::sweep_command(*sweep_options); }},
   };
+  // Every subcommand takes --progress-every (progress.hpp).
+  for (const auto& entry : commands) granular::cli::add_progress_option(entry.first);
 
   // Plug-in estimators on every command that builds estimators by name.
   std::vector<std::string> plugins;

@@ -43,10 +43,14 @@ std::string sum_of(const std::vector<es::ResultsFile>& files, const std::string&
 
 }  // namespace
 
-Merged merge_results_files(const std::vector<std::string>& paths, const std::string& tool) {
+Merged merge_results_files(const std::vector<std::string>& paths, const std::string& tool,
+                           const std::function<void(std::size_t)>& progress) {
   if (paths.empty()) throw UsageError("give the results files to merge");
   std::vector<es::ResultsFile> files;
-  for (const std::string& path : paths) files.push_back(es::read_results(path));
+  for (const std::string& path : paths) {
+    files.push_back(es::read_results(path));
+    if (progress) progress(files.size() / 2);  // reading: the first half of the work
+  }
   std::vector<std::map<std::string, std::string>> runs;
   for (const es::ResultsFile& f : files) runs.push_back(f.run);
   es::ResultsFile& base = files.front();
@@ -72,6 +76,7 @@ Merged merge_results_files(const std::vector<std::string>& paths, const std::str
         throw UsageError(other.path + ": " + e.what());
       }
     }
+    if (progress) progress(files.size() / 2 + (f + 1) / 2);
   }
   Merged out;
   std::map<std::string, std::string>& run = out.run;

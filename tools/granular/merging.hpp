@@ -2,6 +2,7 @@
 // run, replicas, the replicas of an ensemble) and the between-replica spread.
 #pragma once
 
+#include <functional>
 #include <map>
 #include <string>
 #include <vector>
@@ -31,7 +32,9 @@ struct Merged {
 };
 // Throws UsageError naming the file that does not merge (another scene,
 // another set of estimators or options).
-Merged merge_results_files(const std::vector<std::string>& paths, const std::string& tool);
+// `progress`, when given, is called with the number of files read and merged so far.
+Merged merge_results_files(const std::vector<std::string>& paths, const std::string& tool,
+                           const std::function<void(std::size_t)>& progress = {});
 
 // Between-replica spread of every statistical result of every estimator: for
 // each result X with an error X_err, per element, over the R >= 2 replicas
