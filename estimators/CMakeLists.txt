@@ -1,5 +1,6 @@
 # granular_estimators: observers that accumulate statistics from the engine's
-# events (issue 4: profiles, stress, collision-direction bias, energy).
+# events (profiles, stress, collision-direction bias, energy, ...). They know
+# no file format: granular::io writes and reads their named arrays.
 # SHARED so that every estimator's self-registration (a static initialiser in
 # its .cpp, GRANULAR_REGISTER_ESTIMATOR) runs whenever the library is loaded.
 add_library(granular_estimators SHARED
@@ -11,7 +12,6 @@ add_library(granular_estimators SHARED
   src/estimator.cpp
   src/registry.cpp
   src/estimator_set.cpp
-  src/h5io.cpp
   src/event_log.cpp
   src/profiles.cpp
   src/fabric.cpp
@@ -28,7 +28,7 @@ target_include_directories(granular_estimators PUBLIC
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 target_link_libraries(granular_estimators
   PUBLIC granular::granular
-  PRIVATE Eigen3::Eigen Boost::headers hdf5::hdf5 GSL::gsl nlohmann_json::nlohmann_json)
+  PRIVATE Eigen3::Eigen Boost::headers GSL::gsl nlohmann_json::nlohmann_json)
 set_target_properties(granular_estimators PROPERTIES
   POSITION_INDEPENDENT_CODE ON
   EXPORT_NAME estimators)
@@ -45,6 +45,6 @@ install(DIRECTORY include/granular/estimators DESTINATION ${CMAKE_INSTALL_INCLUD
 # Cost per event of each estimator on the W = 50 chute (docs/performance.md).
 if(GRANULAR_BUILD_TOOLS)
   add_executable(granular_estimators_bench bench/estimators_bench.cpp)
-  target_link_libraries(granular_estimators_bench PRIVATE granular::estimators)
+  target_link_libraries(granular_estimators_bench PRIVATE granular::estimators granular::io)
   target_compile_definitions(granular_estimators_bench PRIVATE GRANULAR_DATA_DIR="${PROJECT_SOURCE_DIR}/data")
 endif()

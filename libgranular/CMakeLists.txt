@@ -3,9 +3,7 @@ add_library(granular SHARED
   src/engine.cpp
   src/engine_impl.cpp
   src/compress.cpp
-  src/checkpoint.cpp
-  src/stream_writer.cpp
-  src/stream_reader.cpp
+  src/engine_state.cpp
   src/atomic_file.cpp
 )
 add_library(granular::granular ALIAS granular)
@@ -13,9 +11,7 @@ target_include_directories(granular PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 target_compile_definitions(granular PRIVATE TOML_HEADER_ONLY=0 TOML_SHARED_LIB=1)
-# zlib: the stream reader inflates deflated chunks itself (stream_reader.cpp).
-find_package(ZLIB REQUIRED)
-target_link_libraries(granular PRIVATE tomlplusplus::tomlplusplus hdf5::hdf5 ZLIB::ZLIB)
+target_link_libraries(granular PRIVATE tomlplusplus::tomlplusplus)
 set_target_properties(granular PROPERTIES POSITION_INDEPENDENT_CODE ON VISIBILITY_INLINES_HIDDEN ON)
 # Nothing here relies on interposing the library's own functions; without this
 # flag -fPIC keeps every call to an exported function (the event heap's, the

@@ -5,7 +5,7 @@ include(GoogleTest)
 function(granular_test name)
   cmake_parse_arguments(T "" "LABEL;TIMEOUT" "SOURCES;LIBS" ${ARGN})
   add_executable(${name} ${T_SOURCES})
-  target_link_libraries(${name} PRIVATE granular::granular GTest::gtest_main GSL::gsl ${T_LIBS})
+  target_link_libraries(${name} PRIVATE granular::granular granular::io GTest::gtest_main GSL::gsl ${T_LIBS})
   target_compile_definitions(${name} PRIVATE
     GRANULAR_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
     GRANULAR_BINARY_DIR="${PROJECT_BINARY_DIR}")
@@ -36,6 +36,9 @@ if(TARGET granular_cli)  # the `granular` command, run end to end
   target_link_libraries(reliability_test PRIVATE nlohmann_json::nlohmann_json)
   add_dependencies(reliability_test granular_cli)
 endif()
+
+# Integrity of checkpoints, restored states and results files (docs/format.md).
+granular_test(io_integrity_test SOURCES io_integrity_test.cpp LIBS granular::estimators hdf5::hdf5)
 
 # Physics validation of the engine (docs/validation-engine.md).
 granular_test(collision_rule_test SOURCES collision_rule_test.cpp LABEL physics TIMEOUT 900)

@@ -15,7 +15,10 @@
 #include <string>
 
 #include "estimator_test_util.hpp"
+#include "granular/io/results.hpp"
 #include "granular/estimators/estimators.hpp"
+
+using namespace granular::io;  // NOLINT(google-build-using-namespace): results files
 
 namespace {
 

@@ -26,10 +26,13 @@
 #include <vector>
 
 #include "estimator_test_util.hpp"
+#include "granular/io/results.hpp"
 #include "granular/engine.hpp"
 #include "granular/estimators/estimators.hpp"
 #include "granular/scene.hpp"
 #include "granular/stream.hpp"
+
+using namespace granular::io;  // NOLINT(google-build-using-namespace): results files
 
 namespace {
 

@@ -27,8 +27,11 @@
 #include <vector>
 
 #include "estimator_test_util.hpp"
+#include "granular/io/results.hpp"
 #include "granular/estimators/estimators.hpp"
 #include "granular/scene.hpp"
+
+using namespace granular::io;  // NOLINT(google-build-using-namespace): results files
 
 namespace {
 

@@ -14,6 +14,7 @@
 #include <string>
 #include <vector>
 
+#include "granular/checkpoint.hpp"
 #include "granular/granular.hpp"
 
 namespace {
@@ -212,8 +213,8 @@ TEST(Injection, WaitingGrainsRestartBitIdentically) {
   ASSERT_EQ(first.run({.duration = 25.0}).reason, StopReason::kTime);
   ASSERT_GT(first.waiting_grains(), 0u) << "the test needs grains waiting at the checkpoint";
   const fs::path ck = temp_path("ck.h5");
-  first.write_checkpoint(ck.string());
-  Engine resumed = Engine::from_checkpoint(ck.string());
+  granular::write_checkpoint(first, ck.string());
+  Engine resumed = granular::read_checkpoint(ck.string());
   fs::remove(ck);
   EXPECT_EQ(resumed.waiting_grains(), first.waiting_grains());
   ASSERT_EQ(straight.run({.duration = 25.0}).reason, StopReason::kTime);
@@ -307,10 +308,10 @@ TEST(Precision, TcModelIsTheSameAtTimeTenToTheTen) {
   Engine e(s);
   ASSERT_NE(e.run({.events = 200'000}).reason, StopReason::kCollapse);
   const fs::path a = temp_path("a.h5"), b = temp_path("b.h5");
-  e.write_checkpoint(a.string());
-  e.write_checkpoint(b.string());
+  granular::write_checkpoint(e, a.string());
+  granular::write_checkpoint(e, b.string());
   set_time_offset(b, 1e10);
-  Engine near = Engine::from_checkpoint(a.string()), far = Engine::from_checkpoint(b.string());
+  Engine near = granular::read_checkpoint(a.string()), far = granular::read_checkpoint(b.string());
   fs::remove(a);
   fs::remove(b);
   ASSERT_GT(far.time(), 1e10);

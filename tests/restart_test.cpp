@@ -22,6 +22,7 @@
 #include <string>
 #include <vector>
 
+#include "granular/checkpoint.hpp"
 #include "granular/granular.hpp"
 
 namespace {
@@ -96,9 +97,9 @@ TEST_P(Restart, ContinuationIsBitIdentical) {
   first.set_sample_interval(sample);
   ASSERT_EQ(first.run({.collisions = rc.n}).reason, StopReason::kCollisions);
   const std::string path = temp_path("checkpoint.h5");
-  first.write_checkpoint(path);
+  granular::write_checkpoint(first, path);
   EXPECT_FALSE(fs::exists(path + ".tmp"));
-  Engine resumed = Engine::from_checkpoint(path);
+  Engine resumed = granular::read_checkpoint(path);
   expect_identical(first, resumed);  // the restored state is the written state
   ASSERT_EQ(resumed.run({.collisions = rc.m}).reason, StopReason::kCollisions);
   expect_identical(straight, resumed);
@@ -157,7 +158,7 @@ TEST(Checkpoint, WriteIsAtomic) {
   const std::string path = temp_path("atomic.h5");
   const std::string tmp = path + ".tmp";
   fs::remove_all(tmp);
-  e.write_checkpoint(path);
+  granular::write_checkpoint(e, path);
   EXPECT_TRUE(fs::exists(path));
   EXPECT_FALSE(fs::exists(tmp));
   const std::uint64_t old_hash = e.state_hash();
@@ -167,15 +168,15 @@ TEST(Checkpoint, WriteIsAtomic) {
   e.run({.collisions = 20'000});
   ASSERT_NE(e.state_hash(), old_hash);
   fs::create_directory(tmp);
-  expect_error_naming([&] { e.write_checkpoint(path); }, tmp, "write over a blocked PATH.tmp");
+  expect_error_naming([&] { granular::write_checkpoint(e, path); }, tmp, "write over a blocked PATH.tmp");
   // The previous checkpoint is still there, whole: it loads, with the old state.
-  EXPECT_EQ(Engine::from_checkpoint(path).state_hash(), old_hash);
+  EXPECT_EQ(granular::read_checkpoint(path).state_hash(), old_hash);
   fs::remove_all(tmp);
 
   // A successful write replaces it and leaves no temporary behind.
-  e.write_checkpoint(path);
+  granular::write_checkpoint(e, path);
   EXPECT_FALSE(fs::exists(tmp));
-  EXPECT_EQ(Engine::from_checkpoint(path).state_hash(), e.state_hash());
+  EXPECT_EQ(granular::read_checkpoint(path).state_hash(), e.state_hash());
   fs::remove(path);
 }
 
@@ -193,7 +194,7 @@ TEST(Checkpoint, FailedWriteLeavesNoTemporary) {
   fs::remove_all(path);
   fs::remove_all(tmp);
   fs::create_directories(fs::path(path) / "occupied");
-  expect_error_naming([&] { e.write_checkpoint(path); }, path, "rename onto a directory");
+  expect_error_naming([&] { granular::write_checkpoint(e, path); }, path, "rename onto a directory");
   EXPECT_FALSE(fs::exists(tmp)) << tmp << " was left behind by the failed write";
   fs::remove_all(path);
   fs::remove_all(tmp);
@@ -203,14 +204,14 @@ TEST(Checkpoint, BadFilesAreRefusedWithTheirName) {
   // Missing.
   const std::string missing = temp_path("missing.h5");
   fs::remove(missing);
-  expect_error_naming([&] { Engine::from_checkpoint(missing); }, missing, "missing file");
+  expect_error_naming([&] { granular::read_checkpoint(missing); }, missing, "missing file");
 
   // Truncated: the first half of a real checkpoint's bytes.
   const Scene s = load_scene(scene_path("box-inelastic.toml"));
   Engine e(s);
   e.run({.collisions = 1000});
   const std::string good = temp_path("good.h5");
-  e.write_checkpoint(good);
+  granular::write_checkpoint(e, good);
   std::vector<char> bytes;
   {
     std::ifstream in(good, std::ios::binary);
@@ -222,12 +223,12 @@ TEST(Checkpoint, BadFilesAreRefusedWithTheirName) {
     std::ofstream out(truncated, std::ios::binary);
     out.write(bytes.data(), static_cast<std::streamsize>(bytes.size() / 2));
   }
-  expect_error_naming([&] { Engine::from_checkpoint(truncated); }, truncated, "truncated checkpoint");
+  expect_error_naming([&] { granular::read_checkpoint(truncated); }, truncated, "truncated checkpoint");
 
   // A text file.
   const std::string text = temp_path("text.h5");
   std::ofstream(text) << "x y vx vy diameter\n0 1 0 0 2\n";
-  expect_error_naming([&] { Engine::from_checkpoint(text); }, text, "text file");
+  expect_error_naming([&] { granular::read_checkpoint(text); }, text, "text file");
 
   // A valid HDF5 file that is not a checkpoint (one dataset, no format tag).
   const std::string other = temp_path("other.h5");
@@ -243,10 +244,10 @@ TEST(Checkpoint, BadFilesAreRefusedWithTheirName) {
     H5Sclose(sp);
     H5Fclose(f);
   }
-  expect_error_naming([&] { Engine::from_checkpoint(other); }, other, "HDF5 file without the checkpoint format");
+  expect_error_naming([&] { granular::read_checkpoint(other); }, other, "HDF5 file without the checkpoint format");
 
   // The untouched checkpoint still loads (the failures above are the files' fault).
-  EXPECT_EQ(Engine::from_checkpoint(good).state_hash(), e.state_hash());
+  EXPECT_EQ(granular::read_checkpoint(good).state_hash(), e.state_hash());
   for (const auto& p : {good, truncated, text, other}) fs::remove(p);
 }
 

@@ -42,6 +42,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "granular/checkpoint.hpp"
 #include "granular/granular.hpp"
 #include "granular/stream.hpp"
 
@@ -656,7 +657,7 @@ TEST(BadInput, MissingTruncatedTextAndOtherFiles) {
   expect_stream_error(text, "not an HDF5 file");
   // A checkpoint.
   const std::string checkpoint = temp_path("checkpoint.h5");
-  Engine(load_scene(kChute)).write_checkpoint(checkpoint);
+  granular::write_checkpoint(Engine(load_scene(kChute)), checkpoint);
   expect_stream_error(checkpoint, "not a granular stream (it is a granular checkpoint");
   // Another HDF5 file.
   const std::string other = temp_path("other.h5");

@@ -15,7 +15,7 @@ add_executable(granular_cli
   granular/cmd_plan.cpp
 )
 set_target_properties(granular_cli PROPERTIES OUTPUT_NAME granular)
-target_link_libraries(granular_cli PRIVATE granular::granular granular::estimators granular::fit CLI11::CLI11 nlohmann_json::nlohmann_json hdf5::hdf5)
+target_link_libraries(granular_cli PRIVATE granular::granular granular::io granular::estimators granular::fit CLI11::CLI11 nlohmann_json::nlohmann_json hdf5::hdf5)
 # `granular bench` loads the shipped chute scene from the source tree when present.
 target_compile_definitions(granular_cli PRIVATE GRANULAR_DATA_DIR="${PROJECT_SOURCE_DIR}/data")
 install(TARGETS granular_cli RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

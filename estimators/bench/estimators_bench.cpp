@@ -26,6 +26,7 @@
 #include <string>
 #include <vector>
 
+#include "granular/checkpoint.hpp"
 #include "granular/engine.hpp"
 #include "granular/estimators/estimators.hpp"
 #include "granular/scene.hpp"
@@ -84,10 +85,10 @@ int main(int argc, char** argv) {
     {
       Engine e(scene);
       e.run({.collisions = 5'000'000});  // a flowing column
-      e.write_checkpoint(start);
+      granular::write_checkpoint(e, start);
     }
     const auto run_case = [&](const std::string& name, const std::function<void(Engine&)>& attach) {
-      Engine e = Engine::from_checkpoint(start);
+      Engine e = granular::read_checkpoint(start);
       attach(e);
       const std::uint64_t e0 = e.counters().events;
       const double c0 = cpu_now();

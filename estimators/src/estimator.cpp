@@ -181,12 +181,60 @@ std::vector<NamedArray> Estimator::state() const {
   return out;
 }
 
+namespace {
+
+// A stored state array against the one this estimator writes: the same kind
+// of values (integer or floating-point, 64-bit), the same rank, and (sums and
+// raw samples, which are finite by construction) every value finite. What an
+// array holds beyond that is checked by its reader.
+void check_stored_array(const std::string& est, const NamedArray& got, const NamedArray& want, bool finite) {
+  const std::string at = est + ": state: " + got.name;
+  if (got.integer != want.integer) {
+    throw std::invalid_argument(at + " is stored as " + (got.integer ? "integers" : "floating-point values") +
+                                ", expected " + (want.integer ? "integers" : "floating-point values"));
+  }
+  if (got.stored_bits != 0 && got.stored_bits != 64) {
+    throw std::invalid_argument(at + " is stored as " + std::to_string(got.stored_bits) + "-bit values, expected 64");
+  }
+  if (got.shape.size() != want.shape.size()) {
+    throw std::invalid_argument(at + " has " + std::to_string(got.shape.size()) + " dimensions, expected " +
+                                std::to_string(want.shape.size()));
+  }
+  for (std::size_t k = 0; finite && k < got.f64.size(); ++k) {
+    if (!std::isfinite(got.f64[k])) {
+      throw std::invalid_argument(at + "[" + std::to_string(k) + "] is not finite");
+    }
+  }
+}
+
+}  // namespace
+
 void Estimator::load_state(const std::vector<NamedArray>& arrays) {
+  for (const NamedArray& want : state()) {
+    bool sum = want.name == "observed_time" || want.name.rfind("raw_", 0) == 0;
+    for (const Field& f : layout_.fields()) sum = sum || f.name == want.name;
+    if (const NamedArray* got = find_array_or_null(arrays, want.name)) check_stored_array(name_, *got, want, sum);
+  }
   const NamedArray& index = find_array(arrays, "window_index");
   const NamedArray& observed = find_array(arrays, "observed_time");
   const std::size_t nw = index.size();
-  if (!index.integer || observed.size() != nw) {
+  if (!index.integer || observed.integer || observed.size() != nw) {
     throw std::invalid_argument(name_ + ": state: window_index and observed_time do not match");
+  }
+  // A window's start time t0 + k * window must be exact in a double (|k| < 2^53),
+  // and a window cannot observe more than its own length.
+  const double w_len = config_.window;
+  for (std::size_t w = 0; w < nw; ++w) {
+    const std::int64_t k = index.i64[w];
+    if (k <= -(std::int64_t{1} << 53) || k >= (std::int64_t{1} << 53)) {
+      throw std::invalid_argument(name_ + ": state: window_index[" + std::to_string(w) + "] = " + std::to_string(k) +
+                                  " is out of range (|index| < 2^53)");
+    }
+    const double o = observed.f64[w];
+    if (!(o >= 0.0) || o > w_len * (1 + 1e-9)) {
+      throw std::invalid_argument(name_ + ": state: observed_time[" + std::to_string(w) + "] = " + std::to_string(o) +
+                                  " is outside [0, window = " + std::to_string(w_len) + "]");
+    }
   }
   Sums s(shape_);
   auto& windows = s.windows();
@@ -212,6 +260,22 @@ void Estimator::load_state(const std::vector<NamedArray>& arrays) {
       for (std::size_t e = 0; e < count; ++e) {
         double* p = b.data.data() + base + e * rec + std::size_t(f.offset);
         for (int c = 0; c < f.components; ++c) p[c] = a.f64[i++];
+      }
+    }
+  }
+  // The grains' mass in all cells together, integrated over a window, cannot
+  // exceed the total mass times the time observed (each grain is in at most
+  // one cell at a time).
+  if (const NamedArray* mt = find_array_or_null(arrays, "mass_time"); mt != nullptr && nw > 0) {
+    const std::size_t per_window = mt->size() / nw;
+    const double total_mass = static_cast<double>(scene_.grains) * scene_.mass;
+    for (std::size_t w = 0; w < nw; ++w) {
+      double sum = 0.0;
+      for (std::size_t k = 0; k < per_window; ++k) sum += mt->f64[w * per_window + k];
+      if (sum > total_mass * observed.f64[w] * (1 + 1e-9) + 1e-300) {
+        throw std::invalid_argument(name_ + ": state: mass_time of window " + std::to_string(index.i64[w]) +
+                                    " sums to " + std::to_string(sum) + ", more than the total mass times the time observed (" +
+                                    std::to_string(total_mass * observed.f64[w]) + ")");
       }
     }
   }

@@ -421,6 +421,14 @@ class FreeTimes final : public Estimator {
       e.tau = f("raw_time")[k], e.path = f("raw_path")[k], e.chord = f("raw_chord")[k];
       e.key = std::bit_cast<std::uint64_t>(i("raw_key")[k]);
       e.life = i("raw_grain")[k], e.window = i("raw_window")[k];
+      // Flight and window indices count events and windows of one run: far
+      // below 2^53 (where they would stop being exact as doubles in the fits).
+      constexpr std::int64_t kIndexLimit = std::int64_t{1} << 53;
+      if (e.life < 0 || e.life >= kIndexLimit || e.window <= -kIndexLimit || e.window >= kIndexLimit) {
+        throw std::invalid_argument(std::string(kName) + ": state: raw_grain[" + std::to_string(k) + "] = " +
+                                    std::to_string(e.life) + " or raw_window = " + std::to_string(e.window) +
+                                    " is out of range (0 <= raw_grain < 2^53, |raw_window| < 2^53)");
+      }
       e.censored = std::int8_t(c);
       x.raw.v.push_back(e);
     }

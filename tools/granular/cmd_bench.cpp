@@ -24,6 +24,7 @@
 #include <nlohmann/json.hpp>
 
 #include "commands.hpp"
+#include "granular/checkpoint.hpp"
 #include "granular/engine.hpp"
 #include "granular/scene.hpp"
 #include "granular/stream.hpp"
@@ -262,12 +263,12 @@ int bench_streams(const BenchOptions& o) {
   {
     Engine engine(chute_w50());
     run_or_throw(engine, static_cast<std::uint64_t>(50.0 * static_cast<double>(engine.grains())), "chute-w50");
-    engine.write_checkpoint(start);
+    granular::write_checkpoint(engine, start);
   }
   // Collisions per run: about min_time CPU seconds of the unrecorded engine.
   std::uint64_t collisions = 0;
   {
-    Engine probe = Engine::from_checkpoint(start);
+    Engine probe = granular::read_checkpoint(start);
     const Timed t = timed([&] { run_or_throw(probe, 200'000, "chute-w50"); });
     collisions = static_cast<std::uint64_t>(std::max(2e5, 2e5 * min_time / std::max(t.cpu, 1e-3)));
     collisions = (collisions / 200'000 + 1) * 200'000;
@@ -277,7 +278,7 @@ int bench_streams(const BenchOptions& o) {
     for (std::uint64_t done = 0; done < collisions; done += 200'000) run_or_throw(engine, 200'000, "chute-w50");
   };
   auto baseline = [&] {
-    Engine engine = Engine::from_checkpoint(start);
+    Engine engine = granular::read_checkpoint(start);
     return timed([&] { drive(engine); });
   };
 
@@ -301,7 +302,7 @@ int bench_streams(const BenchOptions& o) {
     std::vector<double> base, rec, wall, ratio;
     for (int k = 0; k < reps; ++k) {
       base.push_back(baseline().cpu);
-      Engine engine = Engine::from_checkpoint(start);
+      Engine engine = granular::read_checkpoint(start);
       const Timed t = timed([&] {
         Recorder recorder(path, engine, c.options);
         engine.attach(&recorder);

@@ -12,6 +12,7 @@
 
 #include "bounds.hpp"
 #include "commands.hpp"
+#include "granular/io/results.hpp"
 #include "granular/estimators/estimators.hpp"
 #include "granular/estimators/planning.hpp"
 #include "granular/stream.hpp"
@@ -76,7 +77,7 @@ void write_estimator_results(const std::string& out, const estimators::Estimator
                              const std::map<std::string, std::string>& run) {
   std::vector<const estimators::Estimator*> list;
   for (std::size_t i = 0; i < set.size(); ++i) list.push_back(&set[i]);
-  estimators::write_results(out, list, run);
+  io::write_results(out, list, run);
   // The closing line: which results did not converge and how much longer to
   // run (planning.hpp); silent when every error converged.
   const std::string line = estimators::convergence_line(list, estimators::run_cost(run), out);

@@ -21,7 +21,6 @@
 // unnormalised histogram of free times, N(tau) ~ tau^-alpha, alpha = 2.75 +- 0.05);
 // alpha_survival = alpha - 1 is the exponent of the survival function P(T > tau).
 // docs/fits.md "The exponent convention" gives the evidence.
-#include <hdf5.h>
 
 #include <algorithm>
 #include <cmath>
@@ -37,7 +36,7 @@
 #include <vector>
 
 #include "commands.hpp"
-#include "granular/estimators/h5io.hpp"
+#include "granular/io/results.hpp"
 #include "granular/estimators/named_array.hpp"
 #include "granular/fit/conductivity.hpp"
 #include "granular/fit/powerlaw.hpp"
@@ -129,80 +128,32 @@ std::size_t replicates_option(const std::string& text, const std::string& option
 
 // --- the results file -------------------------------------------------------------
 
-struct Hid {
-  hid_t id;
-  herr_t (*close)(hid_t);
-  ~Hid() {
-    if (id >= 0) close(id);
-  }
-};
-
-struct QuietHdf5 {
-  H5E_auto2_t func = nullptr;
-  void* data = nullptr;
-  QuietHdf5() {
-    H5Eget_auto2(H5E_DEFAULT, &func, &data);
-    H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
-  }
-  ~QuietHdf5() { H5Eset_auto2(H5E_DEFAULT, func, data); }
-};
-
-std::optional<std::string> string_attribute(hid_t loc, const char* name) {
-  if (H5Aexists(loc, name) <= 0) return std::nullopt;
-  Hid a{H5Aopen(loc, name, H5P_DEFAULT), H5Aclose};
-  Hid t{H5Aget_type(a.id), H5Tclose};
-  if (a.id < 0 || t.id < 0 || H5Tget_class(t.id) != H5T_STRING) return std::nullopt;
-  if (H5Tis_variable_str(t.id) > 0) {
-    Hid mt{H5Tcopy(H5T_C_S1), H5Tclose};
-    H5Tset_size(mt.id, H5T_VARIABLE);
-    H5Tset_cset(mt.id, H5Tget_cset(t.id));  // the library writes UTF-8; a mismatch fails the read
-    char* p = nullptr;
-    if (H5Aread(a.id, mt.id, &p) < 0 || p == nullptr) return std::nullopt;
-    std::string s(p);
-    H5free_memory(p);
-    return s;
-  }
-  const std::size_t n = H5Tget_size(t.id);
-  std::string s(n, '\0');
-  if (H5Aread(a.id, t.id, s.data()) < 0) return std::nullopt;
-  s.resize(std::strlen(s.c_str()));
-  return s;
-}
-
 struct FileContents {
   bool free_times = false, energy = false;
 };
 
-// Checks that `path` is a granular results file and says which estimators it
-// holds; throws UsageError naming the file otherwise.
+// Checks that `path` is a granular results file of a version this build reads
+// and says which estimators it holds; throws UsageError naming the file otherwise.
 FileContents inspect(const std::string& path) {
-  if (!fs::exists(path)) throw UsageError(path + ": no such file");
-  QuietHdf5 quiet;
-  if (H5Fis_hdf5(path.c_str()) <= 0)
-    throw UsageError(path + ": not an HDF5 file (granular fit reads the results files of granular run --out, "
-                            "granular estimate or granular merge)");
-  Hid f{H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), H5Fclose};
-  if (f.id < 0) throw UsageError(path + ": cannot open the HDF5 file");
-  const std::optional<std::string> format_attr = string_attribute(f.id, "format");
-  if (!format_attr || *format_attr != "granular-results") {
-    throw UsageError(path + ": not a granular results file (attribute format " +
-                     (format_attr ? "= \"" + *format_attr + "\"" : std::string("missing")) +
-                     ", expected \"granular-results\")");
+  io::ResultsSummary summary;
+  try {
+    summary = io::probe_results(path);
+    // Every file the tools write has a /scene: its estimators are rebuilt and
+    // their stored state checked against their own layout before any fit.
+    if (io::has_group(path, "/scene")) (void)io::read_results(path);
+  } catch (const io::ResultsFileError& e) {
+    throw UsageError(std::string(e.what()) + " (granular fit reads the results files of granular run --out, "
+                     "granular estimate or granular merge)");
   }
   FileContents c;
-  if (H5Lexists(f.id, "estimators", H5P_DEFAULT) > 0) {
-    c.free_times = H5Lexists(f.id, "estimators/free-times", H5P_DEFAULT) > 0;
-    c.energy = H5Lexists(f.id, "estimators/energy", H5P_DEFAULT) > 0 &&
-               H5Lexists(f.id, "estimators/energy/results", H5P_DEFAULT) > 0;
+  for (const std::string& name : summary.estimators) {
+    if (name == "free-times") c.free_times = true;
+    if (name == "energy") c.energy = io::has_group(path, "/estimators/energy/results");
   }
   return c;
 }
 
-bool group_exists(const std::string& path, const std::string& group) {
-  QuietHdf5 quiet;
-  Hid f{H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), H5Fclose};
-  return f.id >= 0 && H5Lexists(f.id, group.c_str(), H5P_DEFAULT) > 0;
-}
+bool group_exists(const std::string& path, const std::string& group) { return io::has_group(path, group); }
 
 const ge::NamedArray* find(const std::vector<ge::NamedArray>& arrays, const std::string& name) {
   return ge::find_array_or_null(arrays, name);
@@ -267,12 +218,28 @@ struct TailFit {
 };
 
 // Raw values of `name` from the free-times state, with censoring and grains.
+// A stored array the fits read as a list of values: one-dimensional, of the
+// type the estimator writes (forged or damaged files are refused, naming it).
+void require_vector(const ge::NamedArray& a, bool integer, const std::string& where) {
+  if (a.integer != integer) {
+    throw UsageError(where + a.name + ": stored as " + (a.integer ? "integers" : "floating-point values") +
+                     ", expected " + (integer ? "integers" : "floating-point values"));
+  }
+  if (a.shape.size() != 1) {
+    throw UsageError(where + a.name + ": has " + std::to_string(a.shape.size()) + " dimensions, expected 1");
+  }
+}
+
 void load_raw(TailData& d, const std::vector<ge::NamedArray>& state, const std::string& name,
               const std::string& file) {
   const ge::NamedArray* v = find(state, name);
   if (v == nullptr || v->size() == 0) return;
   const std::size_t n = v->size();
   const std::string where = file + ": /estimators/free-times/state/";
+  require_vector(*v, false, where);
+  for (std::size_t i = 0; i < n; ++i) {
+    if (!std::isfinite(v->f64[i])) throw UsageError(where + name + "[" + std::to_string(i) + "] = " + (std::isnan(v->f64[i]) ? std::string("nan") : g6(v->f64[i])) + ": not finite");
+  }
   const ge::NamedArray* c = find(state, "raw_censored");
   const ge::NamedArray* g = find(state, "raw_grain");
   if (c != nullptr && c->size() != n)
@@ -281,6 +248,15 @@ void load_raw(TailData& d, const std::vector<ge::NamedArray>& state, const std::
   if (g != nullptr && g->size() != n)
     throw UsageError(where + "raw_grain has " + std::to_string(g->size()) + " values, " + name + " " +
                      std::to_string(n));
+  if (g != nullptr) {
+    require_vector(*g, true, where);
+    for (std::size_t i = 0; i < n; ++i) {  // flight indices of one run: far below 2^53
+      if (g->i64[i] < 0 || g->i64[i] >= (std::int64_t{1} << 53)) {
+        throw UsageError(where + "raw_grain[" + std::to_string(i) + "] = " + std::to_string(g->i64[i]) +
+                         ": out of range (0 <= raw_grain < 2^53)");
+      }
+    }
+  }
   const std::vector<double> x = values_of(*v);
   d.values.reserve(n);
   if (c != nullptr) d.censored.reserve(n);
@@ -320,7 +296,16 @@ void load_binned(TailData& d, const std::vector<ge::NamedArray>& results, const 
     d.missing = why + "; no histogram either (needs results/" + edges_name + ", " + density_name + ", flights)";
     return;
   }
+  const std::string where = file + ": /estimators/free-times/results/";
+  require_vector(*e, false, where);
+  require_vector(*p, false, where);
   const std::vector<double> edges = values_of(*e), dens = values_of(*p);
+  for (std::size_t i = 0; i < edges.size(); ++i) {
+    if (!std::isfinite(edges[i]) || (i > 0 && !(edges[i] > edges[i - 1]))) {
+      throw UsageError(where + edges_name + "[" + std::to_string(i) + "] = " + g6(edges[i]) +
+                       ": edges must be finite and increasing");
+    }
+  }
   if (edges.size() != dens.size() + 1)
     throw UsageError(file + ": /estimators/free-times/results/" + edges_name + " has " + std::to_string(edges.size()) +
                      " values, " + density_name + " " + std::to_string(dens.size()) + " (need one more edge than bins)");
@@ -672,9 +657,9 @@ int fit_command(const FitOptions& o) {
   std::vector<ge::NamedArray> ft_state, ft_results;
   if (contents.free_times) {
     if (group_exists(file, "/estimators/free-times/state"))
-      ft_state = ge::read_arrays(file, "/estimators/free-times/state");
+      ft_state = io::read_arrays(file, "/estimators/free-times/state");
     if (group_exists(file, "/estimators/free-times/results"))
-      ft_results = ge::read_arrays(file, "/estimators/free-times/results");
+      ft_results = io::read_arrays(file, "/estimators/free-times/results");
     load_raw(tau, ft_state, "raw_time", file);
     load_raw(path, ft_state, "raw_path", file);
     if (!tau.available) load_binned(tau, ft_results, "tau_edges", "tau_density", file, "no raw free times (state/raw_time absent or empty)");
@@ -756,7 +741,7 @@ int fit_command(const FitOptions& o) {
   std::vector<bool> cell_inputs_converged, cell_rho_converged;  // per fitted cell, input order
   std::string inputs_unknown;  // *_converged arrays the file lacks
   if (contents.energy) {
-    const std::vector<ge::NamedArray> er = ge::read_arrays(file, "/estimators/energy/results");
+    const std::vector<ge::NamedArray> er = io::read_arrays(file, "/estimators/energy/results");
     std::string absent;
     for (const char* n : {"x", "slice_y", "slice_heat_flux_collisional", "slice_heat_flux_collisional_err",
                           "slice_temperature_gradient_x", "slice_temperature_gradient_x_err", "slice_rho_nu",

@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "commands.hpp"
+#include "granular/io/results.hpp"
 #include "granular/estimators/estimators.hpp"
 
 namespace granular::cli {
@@ -31,11 +32,11 @@ int merge_command(const MergeOptions& o) {
   // One file is allowed: its results are recomputed from its raw sums (e.g.
   // to get results a newer build adds, without re-running).
   if (o.inputs.empty()) throw UsageError("give the results files to merge");
-  std::vector<estimators::ResultsFile> files;
-  for (const std::string& path : o.inputs) files.push_back(estimators::read_results(path));
-  estimators::ResultsFile& base = files.front();
+  std::vector<io::ResultsFile> files;
+  for (const std::string& path : o.inputs) files.push_back(io::read_results(path));
+  io::ResultsFile& base = files.front();
   for (std::size_t f = 1; f < files.size(); ++f) {
-    const estimators::ResultsFile& other = files[f];
+    const io::ResultsFile& other = files[f];
     if (estimators::scene_key(other.scene) != estimators::scene_key(base.scene)) {
       throw UsageError(other.path + " is a run of another scene than " + base.path +
                        " (only replicas of one scene, seeds aside, merge)");
@@ -70,7 +71,7 @@ int merge_command(const MergeOptions& o) {
   run["merged_from"] = from;
   std::vector<const estimators::Estimator*> list;
   for (const auto& e : base.estimators) list.push_back(e.get());
-  estimators::write_results(o.out, list, run);
+  io::write_results(o.out, list, run);
   std::printf("%-27s %s\n", "merged:", from.c_str());
   for (const auto* e : list) {
     const auto& res = e->results();

@@ -16,6 +16,7 @@
 #include <nlohmann/json.hpp>
 
 #include "commands.hpp"
+#include "granular/io/results.hpp"
 #include "granular/estimators/estimators.hpp"
 #include "granular/estimators/planning.hpp"
 
@@ -178,12 +179,12 @@ CLI::App* add_plan_command(CLI::App& app, std::shared_ptr<PlanOptions>& options)
 }
 
 int plan_command(const PlanOptions& o) {
-  const est::ResultsFile file = est::read_results(o.file);
+  const io::ResultsFile file = io::read_results(o.file);
   const est::RunCost cost = est::run_cost(file.run);
   std::vector<Source> sources;
   for (const auto& e : file.estimators) {
     // The stored results (equal to the recomputed ones; reading them is cheaper).
-    sources.push_back({e->name(), est::read_arrays(o.file, "/estimators/" + e->name() + "/results"), e->options()});
+    sources.push_back({e->name(), io::read_arrays(o.file, "/estimators/" + e->name() + "/results"), e->options()});
   }
   const auto find_source = [&](const std::string& name) -> const Source* {
     for (const Source& s : sources) {

@@ -13,6 +13,7 @@
 #include <iostream>
 
 #include "commands.hpp"
+#include "granular/io/results.hpp"
 
 namespace granular::cli {
 
@@ -137,6 +138,11 @@ CLI::App* add_report_command(CLI::App& app, std::shared_ptr<ReportOptions>& opti
 
 int report_command(const ReportOptions& o) {
   check_hdf5(o.results, "the results file");
+  // The results file checked before anything uses it: format and version,
+  // and (files with a /scene, i.e. every file the tools write) every
+  // estimator's stored state against its own layout (granular::io).
+  (void)io::probe_results(o.results);
+  if (io::has_group(o.results, "/scene")) (void)io::read_results(o.results);
   if (!o.compare.empty()) check_hdf5(o.compare, "--compare");
   if (!o.checkpoint.empty()) check_hdf5(o.checkpoint, "--checkpoint");
   for (const auto* f : {&o.summary, &o.fit, &o.reference}) {

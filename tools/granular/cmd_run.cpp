@@ -21,6 +21,7 @@
 
 #include "bounds.hpp"
 #include "commands.hpp"
+#include "granular/checkpoint.hpp"
 #include "granular/compress.hpp"
 #include "interrupt.hpp"
 #include "granular/engine.hpp"
@@ -377,7 +378,7 @@ int run_command(const RunOptions& o) {
     scene = set_scene_keys(load_scene(o.scene), o.scene_set);
     if (seed_given) scene->seed = o.seed;
   }
-  Engine engine = o.resume.empty() ? Engine(*scene) : Engine::from_checkpoint(o.resume);
+  Engine engine = o.resume.empty() ? Engine(*scene) : granular::read_checkpoint(o.resume);
   if (!o.resume.empty() && scene && engine.scene().text != scene->text) {
     throw UsageError(o.scene + " differs from the scene stored in " + o.resume +
                      " (a resumed run continues the checkpoint's scene: give --resume alone)");
@@ -612,7 +613,7 @@ int run_command(const RunOptions& o) {
                  o.guard_warn);
   }
 
-  if (!o.checkpoint.empty()) engine.write_checkpoint(o.checkpoint);
+  if (!o.checkpoint.empty()) granular::write_checkpoint(engine, o.checkpoint);
   if (estimator_set) {
     std::string scene_set;
     for (const std::string& a : o.scene_set) scene_set += (scene_set.empty() ? "" : " ") + a;

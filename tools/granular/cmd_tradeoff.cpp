@@ -34,6 +34,7 @@
 #include <nlohmann/json.hpp>
 
 #include "commands.hpp"
+#include "granular/checkpoint.hpp"
 #include "granular/engine.hpp"
 #include "granular/estimators/blocking.hpp"
 #include "granular/estimators/estimators.hpp"
@@ -489,7 +490,7 @@ int tradeoff_command(const TradeoffOptions& o) {
       if (r.reason == StopReason::kCollapse) throw CollapseError("transient: " + r.message);
       done += r.collisions;
     }
-    warm.write_checkpoint((s.dir / "steady.h5").string());
+    granular::write_checkpoint(warm, (s.dir / "steady.h5").string());
     const Snapshot snap = warm.snapshot();
     for (std::size_t i = 0; i < snap.r.size(); ++i) s.grains.push_back({snap.r[i], snap.v[i], 2.0 * snap.radius[i]});
   }

@@ -26,6 +26,7 @@
 #include <string>
 #include <vector>
 
+#include "granular/engine_state.hpp"
 #include "granular/events.hpp"
 #include "granular/observer.hpp"
 #include "granular/scene.hpp"
@@ -147,7 +148,6 @@ struct Snapshot {
 
 class EngineCore;  // the scene-specialised implementation (private)
 struct CompressReport;  // granular/compress.hpp
-namespace detail { struct EngineAccess; }  // private access for checkpoints and event streams
 
 class Engine {
  public:
@@ -192,13 +192,17 @@ class Engine {
   double packing_fraction() const;
   std::uint64_t state_hash() const;  // FNV-1a of the exact bits of the state
 
-  // Checkpoint / restart (HDF5, written to a temporary file and renamed).
-  // Restoring gives a bit-identical continuation.
-  void write_checkpoint(const std::string& path) const;
-  static Engine from_checkpoint(const std::string& path);
+  // Every bit of the state (granular/engine_state.hpp), and an engine built
+  // from such a state: a bit-identical continuation. `restore` checks the
+  // state like a scene's initial state (sizes, indices, finite values, grains
+  // inside the domain, no overlap beyond rounding, radii within the scene's
+  // range) and throws std::runtime_error "WHERE: what is wrong". Checkpoint
+  // files and streams are written and read by granular::io
+  // (granular/checkpoint.hpp, granular/stream.hpp).
+  EngineState capture_state() const;
+  static Engine restore(const Scene& scene, EngineState state, const std::string& where);
 
  private:
-  friend struct detail::EngineAccess;
   explicit Engine(std::unique_ptr<EngineCore> core);
   std::unique_ptr<EngineCore> core_;
   std::shared_ptr<const CompressReport> compress_report_;

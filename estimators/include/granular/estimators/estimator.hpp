@@ -16,8 +16,9 @@
 //     the per-window jackknife influence series, blocking.hpp), <name>_tau
 //     (integrated autocorrelation time [time]) and <name>_converged (1, or 0
 //     when the run is too short for its correlation time);
-//   - state() / load_state(): the raw sums as named arrays (h5io.hpp writes
-//     and reads them).
+//   - state() / load_state(): the raw sums as named arrays (granular::io,
+//     granular/io/results.hpp, writes and reads them; load_state checks each
+//     stored array against this estimator's own layout).
 //
 // Estimators register themselves by name (GRANULAR_REGISTER_ESTIMATOR in
 // their .cpp), so tools select them with --estimators stress,profiles,... and

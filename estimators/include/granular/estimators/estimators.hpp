@@ -5,7 +5,6 @@
 #include "granular/estimators/estimator.hpp"
 #include "granular/estimators/event_log.hpp"
 #include "granular/estimators/grid.hpp"
-#include "granular/estimators/h5io.hpp"
 #include "granular/estimators/kinematics.hpp"
 #include "granular/estimators/named_array.hpp"
 #include "granular/estimators/sums.hpp"

@@ -2,8 +2,8 @@
 // state and its results.
 //
 // An estimator never touches a file. It hands out a list of NamedArray (name,
-// shape, data as double or int64, unit, one-line description); one I/O module
-// (h5io.hpp) writes any such list to an HDF5 group and reads it back, and the
+// shape, data as double or int64, unit, one-line description); the io layer
+// (granular/io/results.hpp) writes any such list to an HDF5 group and reads it back, and the
 // tools print or merge them without knowing which estimator made them.
 #pragma once
 
@@ -27,6 +27,9 @@ struct NamedArray {
   // Results only: true when the framework should attach error bars
   // (<name>_err, <name>_tau, <name>_converged). Not stored in files.
   bool statistical = false;
+  // Read from a file only: the stored value width in bits (0: not read from
+  // a file). load_state refuses a narrower type than the estimator writes.
+  int stored_bits = 0;
 
   std::size_t size() const;         // product of shape (1 for a scalar)
 };

@@ -1,5 +1,5 @@
-// granular estimators — results files (HDF5), the one place estimators' named
-// arrays meet a file. Layout (docs/format.md, "Results files"):
+// granular::io — results files (HDF5), where estimators' named arrays meet a
+// file; the estimators themselves know nothing of HDF5. Layout (docs/format.md, "Results files"):
 //
 //   /                           attrs: format = "granular-results", format_version, creator
 //   /scene                      attrs: every Scene field, and the TOML text
@@ -10,19 +10,28 @@
 //   /estimators/<name>/results/ the results with error bars (Estimator::results())
 //
 // Every dataset has attributes `unit` and `description`. Files are written to
-// PATH.tmp and renamed. Everything is readable with plain h5py.
+// PATH.tmp and renamed. Everything is readable with plain h5py. Readers check
+// every dataset's type and size before allocating, the options' consistency,
+// and (Estimator::load_state) each state array against the estimator's own
+// layout; every refusal names the file and the dataset.
 #pragma once
 
+#include <cstdint>
 #include <map>
 #include <memory>
+#include <stdexcept>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "granular/estimators/estimator.hpp"
 #include "granular/estimators/named_array.hpp"
 #include "granular/scene.hpp"
 
-namespace granular::estimators {
+namespace granular::io {
+
+using estimators::Estimator;
+using estimators::NamedArray;
 
 // Errors reading or writing a results file: "FILE: OBJECT: what is wrong".
 class ResultsFileError : public std::runtime_error {
@@ -44,8 +53,20 @@ struct ResultsFile {
 void write_results(const std::string& path, const std::vector<const Estimator*>& estimators,
                    const std::map<std::string, std::string>& run = {});
 ResultsFile read_results(const std::string& path);
+// The same reader on a file's bytes in memory; `name` prefixes the messages.
+ResultsFile read_results_image(std::string_view bytes, const std::string& name);
+
+// A results file's format tag and version checked and its estimator groups
+// listed, without reading their data (what `granular fit` probes first).
+struct ResultsSummary {
+  std::uint64_t format_major = 0, format_minor = 0;
+  std::vector<std::string> estimators;  // the groups under /estimators
+};
+ResultsSummary probe_results(const std::string& path);
+// Whether the file has the group (e.g. "/estimators/energy/results").
+bool has_group(const std::string& path, const std::string& group);
 
 // The named arrays of one group, e.g. "/estimators/stress/results".
 std::vector<NamedArray> read_arrays(const std::string& path, const std::string& group);
 
-}  // namespace granular::estimators
+}  // namespace granular::io

@@ -29,8 +29,7 @@
 #include <type_traits>
 #include <vector>
 
-#include "checkpoint_io.hpp"
-#include "engine_core.hpp"
+#include "engine_group.hpp"
 #include "granular/stream.hpp"
 #include "stream_format.hpp"
 
@@ -288,11 +287,16 @@ struct StreamReader::Impl {
   bool row_ok(const Block& b, std::size_t k, double prev_time) const {
     const double t = b.time[k];
     const std::uint8_t kind = b.kind[k];
-    return t >= prev_time && t <= std::numeric_limits<double>::max() && kind <= 3 && b.i[k] < info.grains &&
+    return t >= prev_time && t <= time_limit() && kind <= 3 && b.i[k] < info.grains &&
            (kind != 0 || (b.j[k] < info.grains && b.j[k] != b.i[k])) && (kind != 2 || b.outcome[k] <= 1) &&
            (kind != 1 || b.wall.empty() || b.wall[k] <= 3);
   }
   std::string check_row(const Block& b, std::size_t k, double prev_time) const;
+  // No event is later than a closed stream's recorded end time (a flipped
+  // exponent bit makes a huge but finite time, which every mode refuses here).
+  double time_limit() const {
+    return info.complete && std::isfinite(info.time_end) ? info.time_end : std::numeric_limits<double>::max();
+  }
   Engine engine_at(int keyframe) const;  // -1: the initial state
   Snapshot state_at_keyframe(int keyframe) const;
 };
@@ -305,7 +309,6 @@ hid_t StreamReader::Impl::group(const char* name) const {
 }
 
 void StreamReader::Impl::open() {
-  H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);  // errors are reported by us, in one line
   std::error_code ec;
   if (!std::filesystem::exists(path, ec)) fail(path, "cannot open (no such file)");
   if (std::filesystem::is_directory(path, ec)) fail(path, "cannot open (a directory, not a stream file)");
@@ -782,6 +785,8 @@ std::string StreamReader::Impl::check_row(const Block& b, std::size_t k, double 
   if (!std::isfinite(t) || t < prev_time) {
     os << "event " << row << ": time " << fmt_time(t) << " is not finite or earlier than the previous event's "
        << fmt_time(prev_time);
+  } else if (t > time_limit()) {
+    os << "event " << row << ": time " << fmt_time(t) << " is after the stream's end time " << fmt_time(time_limit());
   } else if (kind > 3) {
     os << "event " << row << ": kind " << static_cast<int>(kind) << " is not 0..3";
   } else if (b.i[k] >= info.grains || kind == 0) {
@@ -800,15 +805,16 @@ Engine StreamReader::Impl::engine_at(int keyframe) const {
     Hid eg(H5Gopen2(file.get(), "initial/engine", H5P_DEFAULT), H5Gclose);
     if (!eg.ok()) fail(w, "cannot open group");
     return as_stream_error([&] {
-      detail::EngineState st = detail::read_engine_group(eg.get(), info.scene, w);
-      return detail::restore_engine(info.scene, std::move(st), w);
+      // The checksum is written from format 1.1 on.
+      EngineState st = detail::read_engine_group(eg.get(), info.scene, w, info.version_minor >= 1);
+      return Engine::restore(info.scene, std::move(st), w);
     });
   }
   const std::string w = where("/keyframes/engine");
   const auto k = static_cast<hsize_t>(keyframe);
   Hid eg(H5Gopen2(file.get(), "keyframes/engine", H5P_DEFAULT), H5Gclose);
   if (!eg.ok()) fail(w, "group missing");
-  detail::EngineState st;
+  EngineState st;
   auto read_row = [&](const char* name, hid_t mt, void* buf, hsize_t width) {
     const std::string wd = w + "/" + name;
     if (H5Lexists(eg.get(), name, H5P_DEFAULT) <= 0) fail(wd, "dataset missing");
@@ -826,14 +832,14 @@ Engine StreamReader::Impl::engine_at(int keyframe) const {
       fail(wd, "keyframe " + std::to_string(k) + ": cannot read (corrupt data)");
     }
   };
-  detail::visit_scalars(st, [&](const char* name, auto& v) {
+  visit_scalars(st, [&](const char* name, auto& v) {
     const bool dbl = std::is_same_v<std::decay_t<decltype(v)>, double>;
-    if (detail::optional_scalar(name) && H5Lexists(eg.get(), name, H5P_DEFAULT) <= 0) return;
+    if (optional_scalar(name) && H5Lexists(eg.get(), name, H5P_DEFAULT) <= 0) return;
     read_row(name, dbl ? H5T_NATIVE_DOUBLE : H5T_NATIVE_UINT64, &v, 0);
   });
-  const detail::StateSizes z = as_stream_error([&] { return detail::state_sizes(info.scene, st.grains); });
+  const StateSizes z = as_stream_error([&] { return state_sizes(info.scene, st.grains); });
   if (st.grains != info.grains) fail(w + "/grains", "keyframe " + std::to_string(k) + " has a different grain count");
-  detail::visit_arrays(st, [&](const char* name, auto& v) {
+  visit_arrays(st, [&](const char* name, auto& v) {
     using T = typename std::decay_t<decltype(v)>::value_type;
     const hid_t mt = std::is_same_v<T, double> ? H5T_NATIVE_DOUBLE
                      : std::is_same_v<T, std::uint64_t> ? H5T_NATIVE_UINT64
@@ -841,7 +847,7 @@ Engine StreamReader::Impl::engine_at(int keyframe) const {
     v.resize(z.of(name));
     read_row(name, mt, v.data(), v.size());
   });
-  return as_stream_error([&] { return detail::restore_engine(info.scene, std::move(st), w); });
+  return as_stream_error([&] { return Engine::restore(info.scene, std::move(st), w); });
 }
 
 Snapshot StreamReader::Impl::state_at_keyframe(int keyframe) const {
@@ -852,6 +858,7 @@ Snapshot StreamReader::Impl::state_at_keyframe(int keyframe) const {
 // ---------------------------------------------------------------------------
 
 StreamReader::StreamReader(const std::string& path) : impl_(std::make_unique<Impl>()) {
+  const detail::Silence quiet;  // errors are reported by us, in one line
   impl_->path = path;
   impl_->open();
 }
@@ -863,6 +870,7 @@ const StreamInfo& StreamReader::info() const { return impl_->info; }
 Snapshot StreamReader::initial_state() const { return impl_->initial; }
 
 EventColumns StreamReader::read(std::uint64_t first, std::uint64_t count) {
+  const detail::Silence quiet;  // errors are reported by us, in one line
   Impl& m = *impl_;
   EventColumns out;
   first = std::min(first, m.rows);
@@ -893,6 +901,7 @@ EventColumns StreamReader::read(std::uint64_t first, std::uint64_t count) {
 }
 
 StreamCheck StreamReader::verify(const std::function<void(const ReplayProgress&)>& progress) {
+  const detail::Silence quiet;  // errors are reported by us, in one line
   Impl& m = *impl_;
   StreamCheck out;
   auto problem = [&](const std::string& what) {
@@ -984,6 +993,7 @@ struct Span {
 }  // namespace
 
 ReplayResult StreamReader::replay(const std::vector<Observer*>& observers, const ReplayOptions& opt) {
+  const detail::Silence quiet;  // errors are reported by us, in one line
   Impl& m = *impl_;
   const StreamInfo& in = m.info;
   const Lists obs(observers);

@@ -1,9 +1,11 @@
-// granular — the event-stream format's names and column table, shared by the
+// granular::io — the event-stream format's names and column table, shared by the
 // writer (stream_writer.cpp) and the reader (stream_reader.cpp). The format
 // itself is specified in docs/format.md; change both together.
 #pragma once
 
 #include <hdf5.h>
+
+#include "h5.hpp"
 
 #include <cstdint>
 #include <string>
@@ -11,7 +13,7 @@
 namespace granular::detail::stream {
 
 inline constexpr int kVersionMajor = 1;
-inline constexpr int kVersionMinor = 0;
+inline constexpr int kVersionMinor = 1;  // 1.1: /initial/engine carries a checksum
 inline constexpr const char* kCreatorName = "granular";
 inline constexpr const char* kModule = "granular_events";  // /h5md/modules/<kModule>
 inline constexpr int kH5mdVersion[2] = {1, 1};
@@ -66,41 +68,13 @@ inline int column_index(const std::string& name) {
 }
 
 // The keyframes' engine-state arrays and scalars live under /keyframes/engine
-// with the names of a checkpoint's /engine group (checkpoint_io.hpp).
+// with the names of a checkpoint's /engine group (engine_group.hpp).
 inline constexpr const char* kCommitted = "/events/committed";  // u64[3]: rows, index entries, keyframes
 
 }  // namespace granular::detail::stream
 
 namespace granular::detail::stream {
 
-// Owns one HDF5 identifier; closes it with the function given.
-class Hid {
- public:
-  Hid() = default;
-  Hid(hid_t id, herr_t (*close)(hid_t)) : id_(id), close_(close) {}
-  Hid(const Hid&) = delete;
-  Hid& operator=(const Hid&) = delete;
-  Hid(Hid&& o) noexcept : id_(o.id_), close_(o.close_) { o.id_ = -1; }
-  Hid& operator=(Hid&& o) noexcept {
-    if (this != &o) {
-      reset();
-      id_ = o.id_;
-      close_ = o.close_;
-      o.id_ = -1;
-    }
-    return *this;
-  }
-  ~Hid() { reset(); }
-  void reset() {
-    if (id_ >= 0 && close_ != nullptr) close_(id_);
-    id_ = -1;
-  }
-  hid_t get() const { return id_; }
-  bool ok() const { return id_ >= 0; }
-
- private:
-  hid_t id_ = -1;
-  herr_t (*close_)(hid_t) = nullptr;
-};
+using Hid = Handle;  // the io layer's one handle type (h5.hpp)
 
 }  // namespace granular::detail::stream

@@ -28,8 +28,7 @@
 #include <string>
 #include <vector>
 
-#include "checkpoint_io.hpp"
-#include "engine_core.hpp"
+#include "engine_group.hpp"
 #include "granular/stream.hpp"
 #include "granular/version.hpp"
 #include "stream_format.hpp"
@@ -44,7 +43,7 @@ constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
 [[noreturn]] void fail(const std::string& where, const std::string& what) { throw StreamError(where + ": " + what); }
 
-// checkpoint_io throws std::runtime_error; a stream reports StreamError.
+// The io layer (h5.hpp, engine_group.hpp) throws std::runtime_error; a stream reports StreamError.
 template <typename F>
 auto as_stream_error(F&& f) {
   try {
@@ -150,7 +149,7 @@ std::vector<std::string> profile_columns(StreamProfile profile) {
 struct Recorder::Impl {
   std::string path;
   RecorderOptions opt;
-  const EngineCore* core = nullptr;
+  const Engine* engine = nullptr;
   std::uint64_t grains = 0;
   bool on[kNumCols] = {};
   bool f32 = false;
@@ -229,10 +228,10 @@ struct Recorder::Impl {
   void close();
 };
 
-void Recorder::Impl::create(const Engine& engine) {
-  H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);  // errors are reported by us, in one line
-  core = &detail::EngineAccess::core(engine);
-  grains = core->g.size();
+void Recorder::Impl::create(const Engine& e) {
+  const detail::Silence quiet;  // errors are reported by us, in one line
+  engine = &e;
+  grains = e.grains();
   if (opt.compression < 0 || opt.compression > 9) {
     fail(path, "compression level " + std::to_string(opt.compression) + " is not in 0..9");
   }
@@ -305,17 +304,17 @@ void Recorder::Impl::create(const Engine& engine) {
   {
     const std::string w = where("/scene");
     Hid sg = make_group(root, "scene", w);
-    as_stream_error([&] { detail::write_scene_attrs(sg.get(), core->scene, w); });
+    as_stream_error([&] { detail::write_scene_attrs(sg.get(), engine->scene(), w); });
   }
   {
     const std::string w = where("/initial");
     Hid ig = make_group(root, "initial", w);
-    const Snapshot s = core->snapshot_at(core->t_now);
+    const Snapshot s = engine->snapshot();
     time_start = time_end = s.time;
-    collisions_start = core->counters.collisions;
+    collisions_start = engine->counters().collisions;
     detail::write_attr_double(ig.get(), "time", s.time, w);
-    detail::write_attr_u64(ig.get(), "collisions", core->counters.collisions, w);
-    detail::write_attr_u64(ig.get(), "events", core->counters.events, w);
+    detail::write_attr_u64(ig.get(), "collisions", engine->counters().collisions, w);
+    detail::write_attr_u64(ig.get(), "events", engine->counters().events, w);
     detail::write_attr_u64(ig.get(), "grains", grains, w);
     std::vector<std::uint32_t> ids(grains);
     for (std::uint32_t k = 0; k < grains; ++k) ids[k] = k;
@@ -331,7 +330,7 @@ void Recorder::Impl::create(const Engine& engine) {
     small_dataset(ig.get(), "mass", H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, s.mass, 1, w);
     const std::string we = where("/initial/engine");
     Hid eg = make_group(ig.get(), "engine", we);
-    as_stream_error([&] { detail::write_engine_group(eg.get(), detail::capture_state(*core), we); });
+    as_stream_error([&] { detail::write_engine_group(eg.get(), engine->capture_state(), we); });
   }
 
   // --- the event columns
@@ -391,13 +390,13 @@ void Recorder::Impl::create(const Engine& engine) {
     kf_time = extendible(kg.get(), "time", H5T_IEEE_F64LE, 0, 64, 0, false, w);
     detail::write_attr_string(kf_time.get(), "unit", "time", w);
     Hid eg = make_group(kg.get(), "engine", w);
-    const detail::StateSizes z = detail::state_sizes(core->scene, grains);
-    detail::EngineState probe;
-    detail::visit_scalars(probe, [&](const char* name, auto& v) {
+    const StateSizes z = state_sizes(engine->scene(), grains);
+    EngineState probe;
+    visit_scalars(probe, [&](const char* name, auto& v) {
       const bool dbl = std::is_same_v<std::decay_t<decltype(v)>, double>;
       kf_scalars.push_back(extendible(eg.get(), name, dbl ? H5T_IEEE_F64LE : H5T_STD_U64LE, 0, 64, 0, false, w));
     });
-    detail::visit_arrays(probe, [&](const char* name, auto& v) {
+    visit_arrays(probe, [&](const char* name, auto& v) {
       using T = typename std::decay_t<decltype(v)>::value_type;
       const hid_t ft = std::is_same_v<T, double> ? H5T_IEEE_F64LE
                        : std::is_same_v<T, std::uint64_t> ? H5T_STD_U64LE
@@ -412,6 +411,7 @@ void Recorder::Impl::create(const Engine& engine) {
 }
 
 void Recorder::Impl::write_buffer() {
+  const detail::Silence quiet;  // errors are reported by us, in one line
   if (n > 0) {
     for (int c = 0; c < kNumCols; ++c) {
       if (!on[c]) continue;
@@ -452,6 +452,7 @@ void Recorder::Impl::write_buffer() {
 }
 
 void Recorder::Impl::flush_file() {
+  const detail::Silence quiet;  // errors are reported by us, in one line
   if (H5Fflush(file.get(), H5F_SCOPE_LOCAL) < 0) fail(path, "cannot flush the stream file");
   // Only rows that are on disk are declared: a reader reads no further.
   const std::uint64_t c[3] = {written, index_written, keyframes};
@@ -463,20 +464,21 @@ void Recorder::Impl::flush_file() {
 }
 
 void Recorder::Impl::write_keyframe() {
-  const detail::EngineState st = detail::capture_state(*core);
+  const detail::Silence quiet;  // errors are reported by us, in one line
+  const EngineState st = engine->capture_state();
   const std::uint64_t row = written + n;
-  const double t = core->abs_time();
+  const double t = engine->time();
   const std::string w = where("/keyframes");
   append_rows(kf_row.get(), keyframes, 1, 0, H5T_NATIVE_UINT64, &row, w);
   append_rows(kf_time.get(), keyframes, 1, 0, H5T_NATIVE_DOUBLE, &t, w);
   std::size_t k = 0;
-  detail::visit_scalars(st, [&](const char* name, const auto& v) {
+  visit_scalars(st, [&](const char* name, const auto& v) {
     const bool dbl = std::is_same_v<std::decay_t<decltype(v)>, double>;
     append_rows(kf_scalars[k++].get(), keyframes, 1, 0, dbl ? H5T_NATIVE_DOUBLE : H5T_NATIVE_UINT64, &v,
                 w + "/engine/" + name);
   });
   k = 0;
-  detail::visit_arrays(st, [&](const char* name, const auto& v) {
+  visit_arrays(st, [&](const char* name, const auto& v) {
     using T = typename std::decay_t<decltype(v)>::value_type;
     const hid_t mt = std::is_same_v<T, double> ? H5T_NATIVE_DOUBLE
                      : std::is_same_v<T, std::uint64_t> ? H5T_NATIVE_UINT64
@@ -488,6 +490,7 @@ void Recorder::Impl::write_keyframe() {
 }
 
 void Recorder::Impl::close() {
+  const detail::Silence quiet;  // errors are reported by us, in one line
   if (closed) return;
   closed = true;
   write_buffer();

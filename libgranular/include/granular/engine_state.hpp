@@ -1,0 +1,118 @@
+// granular — the engine's state as plain arrays: the one way into it from
+// outside the engine (checkpoints, the event streams' initial state and
+// keyframes). `Engine::capture_state` copies it out; `Engine::restore` builds
+// an engine from it after checking it like a scene's initial state.
+//
+// The grain records and pending events are per-grain arrays (one value per
+// grain, in engine order); the cell lists (`cell_n`, `cell_m`) are the
+// engine's own structure, carried so that a restored engine scans cells in the
+// same order (bit-identical continuation), but opaque to every reader: their
+// lengths come from `state_sizes`, never from a file. A per-grain array added
+// later is one more member, one more line in `visit_arrays`, and (if older
+// states lack it) one more name in `optional_array`.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <string_view>
+#include <vector>
+
+#include "granular/scene.hpp"
+
+namespace granular {
+
+struct EngineState {
+  std::uint64_t grains = 0;
+  double t_now = 0.0;
+  double t_offset = 0.0;
+  std::uint64_t next_sync = 0;
+  double sample_interval = 0.0;
+  double next_sample = 0.0;
+  double energy_dissipated = 0.0;
+  double energy_kept_by_model = 0.0;
+  // Compensation terms of the two energy sums, Counters::injection_waits, the
+  // stall window, and times_shifted = 1 when t_last and streak_start are on
+  // the shifted clock (older states stored absolute times there; 0 also means
+  // the stall window was not stored).
+  double dissipated_comp = 0.0;
+  double kept_comp = 0.0;
+  std::uint64_t injection_waits = 0;
+  std::uint64_t stall_c0 = 0;
+  double stall_t0 = 0.0;
+  double stall_ref = 0.0;
+  std::uint64_t times_shifted = 0;
+  std::vector<std::uint64_t> rng_state;  // 4 words
+  std::vector<std::uint64_t> counters;   // 10 Counters fields, in declaration order
+  // Per grain.
+  std::vector<double> x, y, vx, vy, t, radius, t_pair, t_bound, t_last, streak_start;
+  std::vector<std::uint32_t> cell, ncoll, partner, partner_ncoll, bound, id, streak;
+  // The engine's cell lists (opaque; see above).
+  std::vector<std::uint32_t> cell_n, cell_m;
+};
+
+// Scalars that states written by earlier versions lack; a reader that does
+// not find one leaves it at its default (0): the counters are cumulative, so
+// a continuation's own share of them is still exact.
+inline bool optional_scalar(std::string_view name) {
+  return name == "energy_kept_by_model" || name == "dissipated_comp" || name == "kept_comp" ||
+         name == "injection_waits" || name == "stall_c0" || name == "stall_t0" || name == "stall_ref" ||
+         name == "times_shifted";
+}
+
+// Calls f(name, value&) for every scalar (double or std::uint64_t), in the
+// stored order. The names are the attribute names of a checkpoint's /engine.
+template <typename S, typename F>
+void visit_scalars(S& s, F&& f) {
+  f("grains", s.grains);
+  f("t_now", s.t_now);
+  f("t_offset", s.t_offset);
+  f("next_sync", s.next_sync);
+  f("sample_interval", s.sample_interval);
+  f("next_sample", s.next_sample);
+  f("energy_dissipated", s.energy_dissipated);
+  f("energy_kept_by_model", s.energy_kept_by_model);
+  f("dissipated_comp", s.dissipated_comp);
+  f("kept_comp", s.kept_comp);
+  f("injection_waits", s.injection_waits);
+  f("stall_c0", s.stall_c0);
+  f("stall_t0", s.stall_t0);
+  f("stall_ref", s.stall_ref);
+  f("times_shifted", s.times_shifted);
+}
+
+// Calls f(name, vector&) for every array, in the stored order (the dataset
+// names of a checkpoint's /engine).
+template <typename S, typename F>
+void visit_arrays(S& s, F&& f) {
+  f("rng_state", s.rng_state);
+  f("counters", s.counters);
+  f("x", s.x);
+  f("y", s.y);
+  f("vx", s.vx);
+  f("vy", s.vy);
+  f("t", s.t);
+  f("radius", s.radius);
+  f("cell", s.cell);
+  f("ncoll", s.ncoll);
+  f("t_pair", s.t_pair);
+  f("t_bound", s.t_bound);
+  f("partner", s.partner);
+  f("partner_ncoll", s.partner_ncoll);
+  f("bound", s.bound);
+  f("id", s.id);
+  f("t_last", s.t_last);
+  f("streak_start", s.streak_start);
+  f("streak", s.streak);
+  f("cell_n", s.cell_n);
+  f("cell_m", s.cell_m);
+}
+
+// The array lengths a scene implies for `grains` grains: per grain, the cell
+// lists, rng_state, counters. Readers allocate only from these.
+struct StateSizes {
+  std::size_t grains = 0, cells = 0, cell_slots = 0;
+  std::size_t of(std::string_view name) const;  // the expected length of array `name`
+};
+StateSizes state_sizes(const Scene& scene, std::size_t grains);
+
+}  // namespace granular

@@ -1,0 +1,280 @@
+// granular — the engine's state seam: Engine::capture_state and
+// Engine::restore (granular/engine_state.hpp), the only way into the engine's
+// private core from outside it.
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+#include <unordered_map>
+#include <memory>
+#include <sstream>
+#include <stdexcept>
+#include <string>
+
+#include "engine_core.hpp"
+#include "granular/engine.hpp"
+
+namespace granular {
+namespace {
+
+constexpr std::size_t kCounters = 10;  // Counters' integer fields stored in EngineState::counters
+
+[[noreturn]] void fail(const std::string& where, const std::string& what) {
+  throw std::runtime_error(where + ": " + what);
+}
+
+using detail::kInjectWait;
+using detail::kParked;
+
+// The restored state checked like a scene's initial state (engine.cpp), at the
+// restored time: every value finite (pending event times may be +inf, never
+// NaN), every grain that is not waiting for injection inside the domain with
+// a radius in (0, d_max / 2], and no two grains overlapping beyond rounding
+// (a relative 1e-9 of the contact distance: far above the rounding of an
+// extrapolated position, far below any real overlap). Overlaps are found on a
+// grid of its own (cells of one maximum diameter), so the check costs O(N)
+// whatever the engine's cell structure.
+void validate_restored(const EngineCore& c, const Scene& s, const std::string& where) {
+  const std::size_t n = c.g.size();
+  const auto finite = [](double v) { return std::isfinite(v); };
+  if (!finite(c.t_now) || !finite(c.t_offset) || !finite(c.sample_interval) || c.sample_interval < 0 ||
+      std::isnan(c.next_sample)) {
+    fail(where, "the clock (t_now, t_offset, sample_interval, next_sample) is not finite");
+  }
+  for (std::size_t i = 0; i < n; ++i) {
+    const auto& a = c.g[i];
+    const auto& e = c.ev[i];
+    if (!finite(a.x) || !finite(a.y) || !finite(a.vx) || !finite(a.vy) || !finite(a.t) || !finite(a.r) ||
+        std::isnan(e.t_pair) || std::isnan(e.t_bound)) {
+      fail(where, "grain " + std::to_string(i) + " has a value that is not finite (position, velocity, time, radius or event time)");
+    }
+    if (!(a.r > 0) || a.r > 0.5 * s.d_max() * (1 + 1e-12)) {
+      std::ostringstream os;
+      os << "grain " << i << " has radius " << a.r << " outside (0, d_max / 2 = " << 0.5 * s.d_max() << "]";
+      fail(where, os.str());
+    }
+  }
+  // Ids a permutation; every grain listed once, in its own cell's list.
+  std::vector<std::uint8_t> seen(n, 0), listed(n, 0);
+  for (std::size_t i = 0; i < n; ++i) {
+    if (seen[c.ext[i]]++) fail(where, "grain " + std::to_string(i) + " repeats the id " + std::to_string(c.ext[i]));
+  }
+  for (std::size_t cc = 0; cc < c.cell_n.size(); ++cc) {
+    for (std::uint32_t m = 0; m < c.cell_n[cc]; ++m) {
+      const std::uint32_t j = c.cell_m[cc * c.cap + m];
+      if (c.g[j].cell != cc || listed[j]++) {
+        fail(where, "cell " + std::to_string(cc) + " lists grain " + std::to_string(j) + " that is not its own or listed twice");
+      }
+    }
+  }
+  for (std::size_t i = 0; i < n; ++i) {
+    if (c.g[i].cell != kParked && !listed[i]) fail(where, "grain " + std::to_string(i) + " is in no cell's list");
+  }
+  std::vector<Vec2> pos(n);
+  for (std::uint32_t i = 0; i < n; ++i) {
+    Vec2 v;
+    c.extrapolate(i, c.t_now, pos[i], v);
+    if (!std::isfinite(pos[i].x) || !std::isfinite(pos[i].y) || !std::isfinite(v.x) || !std::isfinite(v.y)) {
+      fail(where, "grain " + std::to_string(i) + " has a position or velocity that is not finite at the restored time");
+    }
+  }
+  const double half = 0.5 * s.width;
+  const bool per = s.domain == DomainKind::kPeriodic;
+  const double cell = s.d_max();
+  std::unordered_map<std::int64_t, std::vector<std::uint32_t>> grid;
+  const auto key = [&](double x, double y) {
+    const auto cx = static_cast<std::int64_t>(std::floor((x + half) / cell));
+    const auto cy = static_cast<std::int64_t>(std::floor(y / cell));
+    return std::make_pair(cx, cy);
+  };
+  const std::int64_t ncx = static_cast<std::int64_t>(std::ceil(s.width / cell)) + 1;
+  for (std::uint32_t i = 0; i < n; ++i) {
+    if (c.g[i].cell == kParked) continue;  // waiting for injection: held outside the domain
+    const Vec2 p = pos[i];
+    const double r = c.g[i].r;
+    if (!per && (p.x < -half + r - 1e-9 || p.x > half - r + 1e-9 || p.y < r - 1e-9 || p.y > s.height - r + 1e-9)) {
+      std::ostringstream os;
+      os << "grain " << i << " at (" << p.x << ", " << p.y << ") with radius " << r << " lies outside the domain";
+      fail(where, os.str());
+    }
+    if (per && (p.x < -half - 1e-9 || p.x > half + 1e-9 || p.y < -1e-9 || p.y > s.height + 1e-9)) {
+      std::ostringstream os;
+      os << "grain " << i << " at (" << p.x << ", " << p.y << ") lies outside the periodic box";
+      fail(where, os.str());
+    }
+    const auto [cx, cy] = key(p.x, p.y);
+    grid[cy * ncx + cx].push_back(i);
+  }
+  const std::int64_t ncy = static_cast<std::int64_t>(std::ceil(s.height / cell)) + 1;
+  for (const auto& [k, members] : grid) {
+    const std::int64_t cx = k % ncx, cy = k / ncx;
+    for (std::int64_t oy = -1; oy <= 1; ++oy) {
+      for (std::int64_t ox = -1; ox <= 1; ++ox) {
+        std::int64_t xx = cx + ox, yy = cy + oy;
+        if (per) {
+          xx = (xx + ncx) % ncx;
+          yy = (yy + ncy) % ncy;
+        }
+        const auto it = grid.find(yy * ncx + xx);
+        if (it == grid.end()) continue;
+        for (const std::uint32_t i : members) {
+          for (const std::uint32_t j : it->second) {
+            if (j <= i) continue;
+            double dx = pos[j].x - pos[i].x, dy = pos[j].y - pos[i].y;
+            if (per) {
+              dx -= s.width * std::round(dx / s.width);
+              dy -= s.height * std::round(dy / s.height);
+            }
+            const double sg = c.g[i].r + c.g[j].r;
+            if (dx * dx + dy * dy < sg * sg * (1 - 2e-9)) {
+              std::ostringstream os;
+              os << "grains " << i << " and " << j << " overlap (distance " << std::sqrt(dx * dx + dy * dy) << " < "
+                 << sg << ")";
+              fail(where, os.str());
+            }
+          }
+        }
+      }
+    }
+  }
+}
+
+}  // namespace
+
+using detail::kInjectWait;
+using detail::kParked;
+
+StateSizes state_sizes(const Scene& scene, std::size_t grains) {
+  std::unique_ptr<EngineCore> core = make_core(scene);
+  core->scene = scene;
+  core->init_cells();
+  StateSizes z;
+  z.grains = grains;
+  z.cells = core->cell_n.size();
+  z.cell_slots = core->cell_m.size();
+  return z;
+}
+
+std::size_t StateSizes::of(std::string_view name) const {
+  if (name == "rng_state") return 4;
+  if (name == "counters") return kCounters;
+  if (name == "cell_n") return cells;
+  if (name == "cell_m") return cell_slots;
+  return grains;
+}
+
+EngineState Engine::capture_state() const {
+  const EngineCore& c = *core_;
+  EngineState s;
+  const std::size_t n = c.g.size();
+  s.grains = n;
+  s.t_now = c.t_now;
+  s.t_offset = c.t_offset;
+  s.next_sync = c.next_sync;
+  s.sample_interval = c.sample_interval;
+  s.next_sample = c.next_sample;
+  s.rng_state.assign(c.rng.state().begin(), c.rng.state().end());
+  const Counters& k = c.counters;
+  s.counters = {k.events, k.collisions, k.wall_collisions, k.sieve_reflections, k.sieve_escapes,
+                k.cell_crossings, k.stale_events, k.samples, k.syncs, k.elastic_by_model};
+  s.energy_dissipated = k.energy_dissipated;
+  s.energy_kept_by_model = k.energy_kept_by_model;
+  s.dissipated_comp = c.dissipated_comp;
+  s.kept_comp = c.kept_comp;
+  s.injection_waits = k.injection_waits;
+  s.stall_c0 = c.stall_c0;
+  s.stall_t0 = c.stall_t0;
+  s.stall_ref = c.stall_ref;
+  s.times_shifted = 1;
+  for (auto* v : {&s.x, &s.y, &s.vx, &s.vy, &s.t, &s.radius, &s.t_pair, &s.t_bound}) v->resize(n);
+  for (auto* v : {&s.cell, &s.ncoll, &s.partner, &s.partner_ncoll, &s.bound}) v->resize(n);
+  for (std::size_t i = 0; i < n; ++i) {
+    const auto& a = c.g[i];
+    s.x[i] = a.x; s.y[i] = a.y; s.vx[i] = a.vx; s.vy[i] = a.vy; s.t[i] = a.t; s.radius[i] = a.r;
+    s.cell[i] = a.cell; s.ncoll[i] = a.ncoll;
+    const auto& e = c.ev[i];
+    s.t_pair[i] = e.t_pair; s.t_bound[i] = e.t_bound; s.partner[i] = e.partner; s.partner_ncoll[i] = e.partner_ncoll;
+    s.bound[i] = e.bound;
+  }
+  s.id = c.ext;
+  s.t_last = c.t_last;
+  s.streak_start = c.streak_start;
+  s.streak = c.streak;
+  s.cell_n = c.cell_n;
+  s.cell_m = c.cell_m;
+  return s;
+}
+
+Engine Engine::restore(const Scene& s, EngineState st, const std::string& where) {
+  std::unique_ptr<EngineCore> core = make_core(s);
+  EngineCore& c = *core;
+  c.scene = s;
+  c.init_cells();
+  const std::size_t n = st.grains;
+  const StateSizes z{n, c.cell_n.size(), c.cell_m.size()};
+  visit_arrays(st, [&](const char* name, const auto& v) {
+    if (v.size() != z.of(name)) {
+      std::ostringstream os;
+      os << "dataset " << name << " has " << v.size() << " values, expected " << z.of(name);
+      fail(where, os.str());
+    }
+  });
+  c.t_now = st.t_now;
+  c.t_offset = st.t_offset;
+  c.next_sync = st.next_sync;
+  c.sample_interval = st.sample_interval;
+  c.next_sample = st.next_sample;
+  c.rng.set_state({st.rng_state[0], st.rng_state[1], st.rng_state[2], st.rng_state[3]});
+  const auto& cnt = st.counters;
+  Counters& k = c.counters;
+  k.events = cnt[0]; k.collisions = cnt[1]; k.wall_collisions = cnt[2]; k.sieve_reflections = cnt[3];
+  k.sieve_escapes = cnt[4]; k.cell_crossings = cnt[5]; k.stale_events = cnt[6]; k.samples = cnt[7];
+  k.syncs = cnt[8]; k.elastic_by_model = cnt[9];
+  k.energy_dissipated = st.energy_dissipated;
+  k.energy_kept_by_model = st.energy_kept_by_model;
+  k.injection_waits = st.injection_waits;
+  c.dissipated_comp = st.dissipated_comp;
+  c.kept_comp = st.kept_comp;
+  if (st.times_shifted == 0) {  // written before these times were shifted: absolute times
+    for (double& t : st.t_last) t -= st.t_offset;
+    for (double& t : st.streak_start) t -= st.t_offset;
+  }
+  c.ext = std::move(st.id);
+  c.t_last = std::move(st.t_last);
+  c.streak_start = std::move(st.streak_start);
+  c.streak = std::move(st.streak);
+  c.cell_n = std::move(st.cell_n);
+  c.cell_m = std::move(st.cell_m);
+  c.g.resize(n);
+  c.ev.resize(n);
+  for (std::size_t i = 0; i < n; ++i) {
+    auto& a = c.g[i];
+    a.x = st.x[i]; a.y = st.y[i]; a.vx = st.vx[i]; a.vy = st.vy[i]; a.t = st.t[i]; a.r = st.radius[i];
+    a.cell = st.cell[i]; a.ncoll = st.ncoll[i];
+    const bool parked = st.cell[i] == kParked && st.bound[i] == kInjectWait && s.has_injection();
+    if ((st.cell[i] >= c.cell_n.size() && !parked) || st.partner[i] >= n || st.bound[i] > kInjectWait ||
+        (st.bound[i] == kInjectWait && !parked) || c.ext[i] >= n) {
+      fail(where, "grain " + std::to_string(i) + " has an out-of-range cell, partner or event kind");
+    }
+    if (parked) ++c.waiting;
+    auto& e = c.ev[i];
+    e.t_pair = st.t_pair[i]; e.t_bound = st.t_bound[i]; e.partner = st.partner[i]; e.partner_ncoll = st.partner_ncoll[i];
+    e.bound = static_cast<std::uint8_t>(st.bound[i]);
+  }
+  for (std::size_t cc = 0; cc < c.cell_n.size(); ++cc) {
+    if (c.cell_n[cc] > c.cap) fail(where, "cell " + std::to_string(cc) + " lists more grains than a cell can hold");
+    for (std::uint32_t m = 0; m < c.cell_n[cc]; ++m) {
+      if (c.cell_m[cc * c.cap + m] >= n) fail(where, "cell " + std::to_string(cc) + " lists a grain out of range");
+    }
+  }
+  validate_restored(c, s, where);
+  c.rebuild_heap();
+  c.reset_checks();
+  if (st.times_shifted != 0) {  // the stall window was stored: continue it
+    c.stall_c0 = st.stall_c0;
+    c.stall_t0 = st.stall_t0;
+    c.stall_ref = st.stall_ref;
+  }
+  return Engine(std::move(core));
+}
+
+}  // namespace granular
