@@ -138,11 +138,10 @@ CLI::App* add_report_command(CLI::App& app, std::shared_ptr<ReportOptions>& opti
 
 int report_command(const ReportOptions& o) {
   check_hdf5(o.results, "the results file");
-  // The results file checked before anything uses it: format and version,
-  // and (files with a /scene, i.e. every file the tools write) every
-  // estimator's stored state against its own layout (granular::io).
+  // The results file's format and version checked before anything uses it
+  // (granular::io); its contents are checked by granular fit, run below, and
+  // by report.py as it reads them.
   (void)io::probe_results(o.results);
-  if (io::has_group(o.results, "/scene")) (void)io::read_results(o.results);
   if (!o.compare.empty()) check_hdf5(o.compare, "--compare");
   if (!o.checkpoint.empty()) check_hdf5(o.checkpoint, "--checkpoint");
   for (const auto* f : {&o.summary, &o.fit, &o.reference}) {
