@@ -53,8 +53,8 @@ if(TARGET granular_cli)
   add_dependencies(compress_test granular_cli)
 endif()
 # The edges of the scene space (docs/extremes.md): stalls, limits, injection
-# waits, the lattice, long-run precision; hdf5 to move a checkpoint's clock.
-granular_test(extremes_test SOURCES extremes_test.cpp LIBS hdf5::hdf5 LABEL physics TIMEOUT 900)
+# waits, the lattice, long-run precision.
+granular_test(extremes_test SOURCES extremes_test.cpp LABEL physics TIMEOUT 900)
 
 # Estimators (issue 4): the framework, the conformance suite run on every
 # registered estimator, and the physics checks (docs/estimators.md).

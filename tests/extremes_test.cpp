@@ -4,7 +4,6 @@
 // grains in contact; the energy sums and the TC model keep their precision.
 // Every run here is bounded by an event or time limit.
 #include <gtest/gtest.h>
-#include <hdf5.h>
 #include <unistd.h>
 
 #include <cmath>
@@ -285,18 +284,6 @@ TEST(Precision, DissipationSumIsCompensated) {
       << "relative error " << static_cast<double>((got - ref) / ref);
 }
 
-// Sets the stored absolute-time origin of a checkpoint to `offset`.
-void set_time_offset(const fs::path& path, double offset) {
-  const hid_t f = H5Fopen(path.c_str(), H5F_ACC_RDWR, H5P_DEFAULT);
-  ASSERT_GE(f, 0);
-  const hid_t eg = H5Gopen2(f, "engine", H5P_DEFAULT);
-  const hid_t a = H5Aopen(eg, "t_offset", H5P_DEFAULT);
-  ASSERT_GE(H5Awrite(a, H5T_NATIVE_DOUBLE, &offset), 0);
-  H5Aclose(a);
-  H5Gclose(eg);
-  H5Fclose(f);
-}
-
 TEST(Precision, TcModelIsTheSameAtTimeTenToTheTen) {
   // The TC model and the collapse detector compare times on the shifted
   // clock: the same state with its clock origin moved to t = 1e10 (where an
@@ -307,13 +294,12 @@ TEST(Precision, TcModelIsTheSameAtTimeTenToTheTen) {
   s.mu_wall = 0.7;  // as in collision_rule_test's BoxUnderGravityWithTcModel, which does not collapse
   Engine e(s);
   ASSERT_NE(e.run({.events = 200'000}).reason, StopReason::kCollapse);
-  const fs::path a = temp_path("a.h5"), b = temp_path("b.h5");
-  granular::write_checkpoint(e, a.string());
-  granular::write_checkpoint(e, b.string());
-  set_time_offset(b, 1e10);
-  Engine near = granular::read_checkpoint(a.string()), far = granular::read_checkpoint(b.string());
-  fs::remove(a);
-  fs::remove(b);
+  // The clock origin moved through the state seam (a checkpoint edited in
+  // place would fail its checksum).
+  EngineState moved = e.capture_state();
+  moved.t_offset = 1e10;
+  Engine near = Engine::restore(e.scene(), e.capture_state(), "near"),
+         far = Engine::restore(e.scene(), std::move(moved), "far");
   ASSERT_GT(far.time(), 1e10);
   near.run({.events = 300'000});
   far.run({.events = 300'000});
