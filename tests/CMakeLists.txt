@@ -5,7 +5,7 @@ include(GoogleTest)
 function(granular_test name)
   cmake_parse_arguments(T "" "LABEL;TIMEOUT" "SOURCES;LIBS" ${ARGN})
   add_executable(${name} ${T_SOURCES})
-  target_link_libraries(${name} PRIVATE granular::granular GTest::gtest_main GSL::gsl ${T_LIBS})
+  target_link_libraries(${name} PRIVATE granular::granular granular::io GTest::gtest_main GSL::gsl ${T_LIBS})
   target_compile_definitions(${name} PRIVATE
     GRANULAR_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
     GRANULAR_BINARY_DIR="${PROJECT_BINARY_DIR}")
@@ -22,7 +22,7 @@ endfunction()
 granular_test(scene_test SOURCES scene_test.cpp)
 granular_test(engine_edge_test SOURCES engine_edge_test.cpp)
 if(TARGET granular_cli)  # the `granular` command, run end to end
-  granular_test(ensemble_test SOURCES ensemble_test.cpp LIBS granular::estimators nlohmann_json::nlohmann_json)
+  granular_test(ensemble_test SOURCES ensemble_test.cpp LIBS granular::estimators granular::io nlohmann_json::nlohmann_json)
   add_dependencies(ensemble_test granular_cli)
   granular_test(cli_test SOURCES cli_test.cpp)
   target_link_libraries(cli_test PRIVATE nlohmann_json::nlohmann_json)
@@ -41,6 +41,8 @@ endif()
 
 # The validation-test helpers (granular/testing.hpp, docs/testing.md).
 granular_test(testing_helpers_test SOURCES testing_helpers_test.cpp LIBS granular::testing)
+# Integrity of checkpoints, restored states and results files (docs/format.md).
+granular_test(io_integrity_test SOURCES io_integrity_test.cpp LIBS granular::estimators hdf5::hdf5)
 
 # Physics validation of the engine (docs/validation-engine.md).
 granular_test(collision_rule_test SOURCES collision_rule_test.cpp LABEL physics TIMEOUT 900)
@@ -55,8 +57,8 @@ if(TARGET granular_cli)
   add_dependencies(compress_test granular_cli)
 endif()
 # The edges of the scene space (docs/extremes.md): stalls, limits, injection
-# waits, the lattice, long-run precision; hdf5 to move a checkpoint's clock.
-granular_test(extremes_test SOURCES extremes_test.cpp LIBS hdf5::hdf5 LABEL physics TIMEOUT 900)
+# waits, the lattice, long-run precision.
+granular_test(extremes_test SOURCES extremes_test.cpp LABEL physics TIMEOUT 900)
 
 # Estimators: the framework, the conformance suite run on every
 # registered estimator, and the physics checks (docs/estimators.md).

@@ -23,11 +23,15 @@
 #include <thread>
 
 #include "granular/estimators/estimators.hpp"
+#include "granular/io/results.hpp"
 
 namespace {
 
 namespace fs = std::filesystem;
 using namespace granular::estimators;
+using granular::io::read_arrays;
+using granular::io::read_results;
+using granular::io::ResultsFile;
 
 const std::string kTool = GRANULAR_BINARY_DIR "/tools/granular";
 const std::string kGas = GRANULAR_SOURCE_DIR "/data/scenes/periodic-elastic.toml";

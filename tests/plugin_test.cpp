@@ -13,7 +13,7 @@
 #include <sstream>
 #include <string>
 
-#include "granular/estimators/h5io.hpp"
+#include "granular/io/results.hpp"
 #include "granular/estimators/named_array.hpp"
 
 namespace {
@@ -68,7 +68,7 @@ TEST_F(Plugin, ListRunEstimateMerge) {
                " --estimators sieve-impact --set window=0.1 --out " + path("b.h5"));
   ASSERT_EQ(r.rc, 0) << r.err;
   // Online and offline: the same sums, so the same results, bit for bit.
-  using granular::estimators::read_arrays;
+  using granular::io::read_arrays;
   const auto a = read_arrays(path("a.h5"), "/estimators/sieve-impact/results");
   const auto b = read_arrays(path("b.h5"), "/estimators/sieve-impact/results");
   ASSERT_EQ(a.size(), b.size());

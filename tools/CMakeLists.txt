@@ -19,7 +19,7 @@ add_executable(granular_cli
   granular/progress.cpp
 )
 set_target_properties(granular_cli PROPERTIES OUTPUT_NAME granular)
-target_link_libraries(granular_cli PRIVATE granular::granular granular::estimators granular::fit CLI11::CLI11 nlohmann_json::nlohmann_json hdf5::hdf5 tomlplusplus::tomlplusplus)
+target_link_libraries(granular_cli PRIVATE granular::granular granular::io granular::estimators granular::fit CLI11::CLI11 nlohmann_json::nlohmann_json hdf5::hdf5 tomlplusplus::tomlplusplus)
 # Ensembles and sweeps spread their replicas over MPI ranks when MPI is found
 # (Debian: libopenmpi-dev); without it they run in one process (docs/scaling.md).
 if(GRANULAR_WITH_MPI)

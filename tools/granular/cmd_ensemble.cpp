@@ -232,13 +232,13 @@ nlohmann::json merge_point(const Point& pt, const std::vector<Task>& tasks, std:
   std::vector<std::string> paths;
   for (std::size_t k : pt.tasks) paths.push_back(tasks[k].result.string());
   Merged merged = merge_results_files(paths, tool);
-  std::vector<es::ResultsFile> replicas;
-  for (const std::string& p : paths) replicas.push_back(es::read_results(p));
+  std::vector<io::ResultsFile> replicas;
+  for (const std::string& p : paths) replicas.push_back(io::read_results(p));
   const Spread spread = replica_spread(replicas, merged.base);
   merged.run["replicas"] = std::to_string(paths.size());
   merged.run["seed_rule"] = "seed_r = base + r * 2^32 (mod 2^64), r = 0 .. replicas - 1";
   merged.run["base_seed"] = std::to_string(base_seed);
-  std::vector<es::ExtraGroup> extra;
+  std::vector<io::ExtraGroup> extra;
   extra.push_back({"/ensemble",
                    {{"replicas", std::to_string(paths.size())},
                     {"base_seed", std::to_string(base_seed)},
@@ -247,7 +247,7 @@ nlohmann::json merge_point(const Point& pt, const std::vector<Task>& tasks, std:
   for (const auto& [name, arrays] : spread.arrays) extra.push_back({"/ensemble/" + name, {}, arrays});
   std::vector<const es::Estimator*> list;
   for (const auto& e : merged.base.estimators) list.push_back(e.get());
-  es::write_results(out.string(), list, merged.run, extra);
+  io::write_results(out.string(), list, merged.run, extra);
   nlohmann::json j;
   j["results"] = out.string();
   j["replicas"] = paths.size();
@@ -467,7 +467,7 @@ ObservableRef parse_observable(const std::string& text, const std::string& file)
   return o;
 }
 
-nlohmann::json observe(const es::ResultsFile& f, const std::map<std::string, std::vector<es::NamedArray>>& spread,
+nlohmann::json observe(const io::ResultsFile& f, const std::map<std::string, std::vector<es::NamedArray>>& spread,
                        const ObservableRef& o) {
   nlohmann::json j;
   j["name"] = o.text;
@@ -692,9 +692,9 @@ int sweep_command(const SweepOptions& o) {
         e["status"] = "done";
         e["spread"] = s["spread"];
         ++complete;
-        const es::ResultsFile f = es::read_results(merged.string());
+        const io::ResultsFile f = io::read_results(merged.string());
         std::map<std::string, std::vector<es::NamedArray>> spread;
-        for (const auto& est : f.estimators) spread[est->name()] = es::read_arrays(merged.string(), "/ensemble/" + est->name());
+        for (const auto& est : f.estimators) spread[est->name()] = io::read_arrays(merged.string(), "/ensemble/" + est->name());
         nlohmann::json obs = nlohmann::json::array();
         for (const ObservableRef& ob : observables) obs.push_back(observe(f, spread, ob));
         row["observables"] = obs;

@@ -12,6 +12,7 @@
 
 #include "bounds.hpp"
 #include "commands.hpp"
+#include "granular/io/results.hpp"
 #include "granular/estimators/estimators.hpp"
 #include "granular/estimators/planning.hpp"
 #include "granular/estimators/plugin.hpp"
@@ -103,7 +104,7 @@ void write_estimator_results(const std::string& out, const estimators::Estimator
   for (std::size_t i = 0; i < set.size(); ++i) list.push_back(&set[i]);
   std::map<std::string, std::string> run = run_in;
   record_plugins(run);
-  estimators::write_results(out, list, run);
+  io::write_results(out, list, run);
   // The closing line: which results did not converge and how much longer to
   // run (planning.hpp); silent when every error converged.
   const std::string line = estimators::convergence_line(list, estimators::run_cost(run), out);

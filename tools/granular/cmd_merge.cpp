@@ -10,6 +10,7 @@
 
 #include "commands.hpp"
 #include "progress.hpp"
+#include "granular/io/results.hpp"
 #include "granular/estimators/estimators.hpp"
 #include "merging.hpp"
 
@@ -36,13 +37,13 @@ int merge_command(const MergeOptions& o) {
   progress.start("reading and merging", static_cast<double>(o.inputs.size()), "files");
   Merged merged = merge_results_files(o.inputs, "granular merge",
                                       [&](std::size_t done) { progress.update(static_cast<double>(done)); });
-  estimators::ResultsFile& base = merged.base;
+  io::ResultsFile& base = merged.base;
   const std::string from = merged.run["merged_from"];
   record_plugins(merged.run);
   std::vector<const estimators::Estimator*> list;
   for (const auto& e : base.estimators) list.push_back(e.get());
   progress.start("writing " + o.out);
-  estimators::write_results(o.out, list, merged.run);
+  io::write_results(o.out, list, merged.run);
   progress.clear();
   std::printf("%-27s %s\n", "merged:", from.c_str());
   for (const auto* e : list) {

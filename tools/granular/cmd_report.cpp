@@ -14,6 +14,7 @@
 
 #include "commands.hpp"
 #include "progress.hpp"
+#include "granular/io/results.hpp"
 
 namespace granular::cli {
 
@@ -138,6 +139,10 @@ CLI::App* add_report_command(CLI::App& app, std::shared_ptr<ReportOptions>& opti
 
 int report_command(const ReportOptions& o) {
   check_hdf5(o.results, "the results file");
+  // The results file's format and version checked before anything uses it
+  // (granular::io); its contents are checked by granular fit, run below, and
+  // by report.py as it reads them.
+  (void)io::probe_results(o.results);
   if (!o.compare.empty()) check_hdf5(o.compare, "--compare");
   if (!o.checkpoint.empty()) check_hdf5(o.checkpoint, "--checkpoint");
   for (const auto* f : {&o.summary, &o.fit, &o.reference}) {

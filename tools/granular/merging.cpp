@@ -21,10 +21,10 @@ std::string get(const std::map<std::string, std::string>& m, const std::string& 
 }
 
 // Sum of the inputs' /run value `key` read as numbers; "" when any lacks it.
-std::string sum_of(const std::vector<es::ResultsFile>& files, const std::string& key, bool integer) {
+std::string sum_of(const std::vector<io::ResultsFile>& files, const std::string& key, bool integer) {
   long double sum = 0;
   std::uint64_t isum = 0;
-  for (const es::ResultsFile& f : files) {
+  for (const io::ResultsFile& f : files) {
     const std::string v = get(f.run, key);
     if (v.empty()) return "";
     char* end = nullptr;
@@ -46,16 +46,16 @@ std::string sum_of(const std::vector<es::ResultsFile>& files, const std::string&
 Merged merge_results_files(const std::vector<std::string>& paths, const std::string& tool,
                            const std::function<void(std::size_t)>& progress) {
   if (paths.empty()) throw UsageError("give the results files to merge");
-  std::vector<es::ResultsFile> files;
+  std::vector<io::ResultsFile> files;
   for (const std::string& path : paths) {
-    files.push_back(es::read_results(path));
+    files.push_back(io::read_results(path));
     if (progress) progress(files.size() / 2);  // reading: the first half of the work
   }
   std::vector<std::map<std::string, std::string>> runs;
-  for (const es::ResultsFile& f : files) runs.push_back(f.run);
-  es::ResultsFile& base = files.front();
+  for (const io::ResultsFile& f : files) runs.push_back(f.run);
+  io::ResultsFile& base = files.front();
   for (std::size_t f = 1; f < files.size(); ++f) {
-    const es::ResultsFile& other = files[f];
+    const io::ResultsFile& other = files[f];
     if (es::scene_key(other.scene) != es::scene_key(base.scene)) {
       throw UsageError(other.path + " is a run of another scene than " + base.path +
                        " (only replicas of one scene, seeds aside, merge)");
@@ -122,14 +122,14 @@ Merged merge_results_files(const std::vector<std::string>& paths, const std::str
   return out;
 }
 
-Spread replica_spread(const std::vector<es::ResultsFile>& replicas, const es::ResultsFile& merged) {
+Spread replica_spread(const std::vector<io::ResultsFile>& replicas, const io::ResultsFile& merged) {
   Spread s;
   const std::size_t R = replicas.size();
   if (R < 2) return s;
   for (const auto& m : merged.estimators) {
     const std::vector<es::NamedArray>& mres = m->results();
     std::vector<const std::vector<es::NamedArray>*> rres;
-    for (const es::ResultsFile& r : replicas) {
+    for (const io::ResultsFile& r : replicas) {
       for (const auto& e : r.estimators) {
         if (e->name() == m->name()) rres.push_back(&e->results());
       }

@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "granular/estimators/estimators.hpp"
+#include "granular/io/results.hpp"
 
 namespace granular::cli {
 
@@ -27,7 +28,7 @@ namespace granular::cli {
 // With one input its /run is kept as it was (the same run, recomputed), with
 // `inputs` = 1 and `merged_from` added. `tool` is set in every case.
 struct Merged {
-  estimators::ResultsFile base;  // the first file, every estimator merged
+  io::ResultsFile base;  // the first file, every estimator merged
   std::map<std::string, std::string> run;
 };
 // Throws UsageError naming the file that does not merge (another scene,
@@ -50,6 +51,6 @@ struct Spread {
   std::map<std::string, double> median_ratio;
   std::map<std::string, std::size_t> elements;  // how many elements entered each median
 };
-Spread replica_spread(const std::vector<estimators::ResultsFile>& replicas, const estimators::ResultsFile& merged);
+Spread replica_spread(const std::vector<io::ResultsFile>& replicas, const io::ResultsFile& merged);
 
 }  // namespace granular::cli
