@@ -5,7 +5,7 @@ include(GoogleTest)
 function(granular_test name)
   cmake_parse_arguments(T "" "LABEL;TIMEOUT" "SOURCES;LIBS" ${ARGN})
   add_executable(${name} ${T_SOURCES})
-  target_link_libraries(${name} PRIVATE granular::granular GTest::gtest_main GSL::gsl ${T_LIBS})
+  target_link_libraries(${name} PRIVATE granular::granular granular::io GTest::gtest_main GSL::gsl ${T_LIBS})
   target_compile_definitions(${name} PRIVATE
     GRANULAR_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
     GRANULAR_BINARY_DIR="${PROJECT_BINARY_DIR}")
@@ -22,9 +22,11 @@ endfunction()
 granular_test(scene_test SOURCES scene_test.cpp)
 granular_test(engine_edge_test SOURCES engine_edge_test.cpp)
 # The cell lists' two storages (engine_core.hpp, a private header).
-granular_test(cells_test SOURCES cells_test.cpp)
+granular_test(cells_test SOURCES cells_test.cpp LIBS hdf5::hdf5)
 target_include_directories(cells_test PRIVATE ${PROJECT_SOURCE_DIR}/libgranular/src)
 if(TARGET granular_cli)  # the `granular` command, run end to end
+  granular_test(ensemble_test SOURCES ensemble_test.cpp LIBS granular::estimators granular::io nlohmann_json::nlohmann_json)
+  add_dependencies(ensemble_test granular_cli)
   granular_test(cli_test SOURCES cli_test.cpp)
   target_link_libraries(cli_test PRIVATE nlohmann_json::nlohmann_json)
   add_dependencies(cli_test granular_cli)
@@ -40,11 +42,16 @@ if(TARGET granular_cli)  # the `granular` command, run end to end
   add_dependencies(reliability_test granular_cli)
 endif()
 
+# The validation-test helpers (granular/testing.hpp, docs/testing.md).
+granular_test(testing_helpers_test SOURCES testing_helpers_test.cpp LIBS granular::testing)
+# Integrity of checkpoints, restored states and results files (docs/format.md).
+granular_test(io_integrity_test SOURCES io_integrity_test.cpp LIBS granular::estimators hdf5::hdf5)
+
 # Physics validation of the engine (docs/validation-engine.md).
 granular_test(collision_rule_test SOURCES collision_rule_test.cpp LABEL physics TIMEOUT 900)
-granular_test(elastic_gas_test SOURCES elastic_gas_test.cpp LABEL physics TIMEOUT 900)
-granular_test(haff_test SOURCES haff_test.cpp LABEL physics TIMEOUT 900)
-granular_test(chute_test SOURCES chute_test.cpp LABEL physics TIMEOUT 900)
+granular_test(elastic_gas_test SOURCES elastic_gas_test.cpp LIBS granular::testing LABEL physics TIMEOUT 900)
+granular_test(haff_test SOURCES haff_test.cpp LIBS granular::testing LABEL physics TIMEOUT 900)
+granular_test(chute_test SOURCES chute_test.cpp LIBS granular::testing LABEL physics TIMEOUT 900)
 # restart_test writes a non-checkpoint HDF5 file itself, hence hdf5.
 granular_test(restart_test SOURCES restart_test.cpp LIBS hdf5::hdf5 LABEL physics TIMEOUT 900)
 # init.kind = "compress": dense states, jamming densities, box and chute, keys, `granular run`'s summary.
@@ -53,16 +60,16 @@ if(TARGET granular_cli)
   add_dependencies(compress_test granular_cli)
 endif()
 # The edges of the scene space (docs/extremes.md): stalls, limits, injection
-# waits, the lattice, long-run precision; hdf5 to move a checkpoint's clock.
-granular_test(extremes_test SOURCES extremes_test.cpp LIBS hdf5::hdf5 LABEL physics TIMEOUT 900)
+# waits, the lattice, long-run precision.
+granular_test(extremes_test SOURCES extremes_test.cpp LABEL physics TIMEOUT 900)
 
-# Estimators (issue 4): the framework, the conformance suite run on every
+# Estimators: the framework, the conformance suite run on every
 # registered estimator, and the physics checks (docs/estimators.md).
 granular_test(estimator_blocking_test SOURCES estimator_blocking_test.cpp LIBS granular::estimators)
 granular_test(estimator_conformance_test SOURCES estimator_conformance_test.cpp LIBS granular::estimators)
 granular_test(estimator_momentum_test SOURCES estimator_momentum_test.cpp LIBS granular::estimators LABEL physics TIMEOUT 900)
 
-# Fits (issue 5): power laws and conductivity on synthetic data with known
+# Fits: power laws and conductivity on synthetic data with known
 # answers (docs/fits.md).
 granular_test(fit_powerlaw_test SOURCES fit_powerlaw_test.cpp LABEL physics)
 target_link_libraries(fit_powerlaw_test PRIVATE granular::fit)
@@ -74,7 +81,17 @@ if(TARGET granular_cli)
   granular_test(estimator_cli_test SOURCES estimator_cli_test.cpp LIBS granular::estimators)
   add_dependencies(estimator_cli_test granular_cli)
 endif()
-# Estimators II and fits from the command line (issue 5; docs/estimators.md, docs/fits.md).
+# Plug-in estimators in the command (docs/estimators.md, "Plug-ins"): the
+# example plug-in built here, and a library that registers nothing.
+if(TARGET granular_cli)
+  add_library(test_estimator_plugin MODULE ${PROJECT_SOURCE_DIR}/examples/estimator_plugin/sieve_impact.cpp)
+  target_link_libraries(test_estimator_plugin PRIVATE granular::estimators)
+  granular_test(plugin_test SOURCES plugin_test.cpp LIBS granular::estimators)
+  add_dependencies(plugin_test granular_cli test_estimator_plugin)
+  target_compile_definitions(plugin_test PRIVATE GRANULAR_PLUGIN_FILE="$<TARGET_FILE:test_estimator_plugin>"
+                                                 GRANULAR_NOT_A_PLUGIN="$<TARGET_FILE:granular_fit>")
+endif()
+# Estimators and fits from the command line (docs/estimators.md, docs/fits.md).
 granular_test(estimator_free_times_test SOURCES estimator_free_times_test.cpp LIBS granular::estimators LABEL physics TIMEOUT 900)
 granular_test(estimator_diffusion_test SOURCES estimator_diffusion_test.cpp LIBS granular::estimators LABEL physics TIMEOUT 900)
 granular_test(estimator_correlation_test SOURCES estimator_correlation_test.cpp LIBS granular::estimators LABEL physics TIMEOUT 900)
@@ -87,7 +104,7 @@ if(TARGET granular_cli)
   # Not a test: writes the 10^7-flight file that times `granular fit` (docs/fits.md).
   add_executable(fit_bench_file fit_bench_file.cpp)
   target_link_libraries(fit_bench_file PRIVATE hdf5::hdf5)
-  # `granular report` and tools/reproduce.sh --quick (issue 6; docs/reproduce.md).
+  # `granular report` and tools/reproduce.sh --quick (docs/reproduce.md).
   granular_test(report_test SOURCES report_test.cpp LIBS nlohmann_json::nlohmann_json LABEL slow TIMEOUT 1200)
   add_dependencies(report_test granular_cli)
   # The report's error bars on synthetic results files (docs/reproduce.md "Table entries").

@@ -4,7 +4,6 @@
 // grains in contact; the energy sums and the TC model keep their precision.
 // Every run here is bounded by an event or time limit.
 #include <gtest/gtest.h>
-#include <hdf5.h>
 #include <unistd.h>
 
 #include <cmath>
@@ -14,6 +13,7 @@
 #include <string>
 #include <vector>
 
+#include "granular/checkpoint.hpp"
 #include "granular/granular.hpp"
 
 namespace {
@@ -212,8 +212,8 @@ TEST(Injection, WaitingGrainsRestartBitIdentically) {
   ASSERT_EQ(first.run({.duration = 25.0}).reason, StopReason::kTime);
   ASSERT_GT(first.waiting_grains(), 0u) << "the test needs grains waiting at the checkpoint";
   const fs::path ck = temp_path("ck.h5");
-  first.write_checkpoint(ck.string());
-  Engine resumed = Engine::from_checkpoint(ck.string());
+  granular::write_checkpoint(first, ck.string());
+  Engine resumed = granular::read_checkpoint(ck.string());
   fs::remove(ck);
   EXPECT_EQ(resumed.waiting_grains(), first.waiting_grains());
   ASSERT_EQ(straight.run({.duration = 25.0}).reason, StopReason::kTime);
@@ -284,18 +284,6 @@ TEST(Precision, DissipationSumIsCompensated) {
       << "relative error " << static_cast<double>((got - ref) / ref);
 }
 
-// Sets the stored absolute-time origin of a checkpoint to `offset`.
-void set_time_offset(const fs::path& path, double offset) {
-  const hid_t f = H5Fopen(path.c_str(), H5F_ACC_RDWR, H5P_DEFAULT);
-  ASSERT_GE(f, 0);
-  const hid_t eg = H5Gopen2(f, "engine", H5P_DEFAULT);
-  const hid_t a = H5Aopen(eg, "t_offset", H5P_DEFAULT);
-  ASSERT_GE(H5Awrite(a, H5T_NATIVE_DOUBLE, &offset), 0);
-  H5Aclose(a);
-  H5Gclose(eg);
-  H5Fclose(f);
-}
-
 TEST(Precision, TcModelIsTheSameAtTimeTenToTheTen) {
   // The TC model and the collapse detector compare times on the shifted
   // clock: the same state with its clock origin moved to t = 1e10 (where an
@@ -306,13 +294,12 @@ TEST(Precision, TcModelIsTheSameAtTimeTenToTheTen) {
   s.mu_wall = 0.7;  // as in collision_rule_test's BoxUnderGravityWithTcModel, which does not collapse
   Engine e(s);
   ASSERT_NE(e.run({.events = 200'000}).reason, StopReason::kCollapse);
-  const fs::path a = temp_path("a.h5"), b = temp_path("b.h5");
-  e.write_checkpoint(a.string());
-  e.write_checkpoint(b.string());
-  set_time_offset(b, 1e10);
-  Engine near = Engine::from_checkpoint(a.string()), far = Engine::from_checkpoint(b.string());
-  fs::remove(a);
-  fs::remove(b);
+  // The clock origin moved through the state seam (a checkpoint edited in
+  // place would fail its checksum).
+  EngineState moved = e.capture_state();
+  moved.t_offset = 1e10;
+  Engine near = Engine::restore(e.scene(), e.capture_state(), "near"),
+         far = Engine::restore(e.scene(), std::move(moved), "far");
   ASSERT_GT(far.time(), 1e10);
   near.run({.events = 300'000});
   far.run({.events = 300'000});

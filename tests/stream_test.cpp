@@ -42,6 +42,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "granular/checkpoint.hpp"
 #include "granular/granular.hpp"
 #include "granular/stream.hpp"
 
@@ -656,7 +657,7 @@ TEST(BadInput, MissingTruncatedTextAndOtherFiles) {
   expect_stream_error(text, "not an HDF5 file");
   // A checkpoint.
   const std::string checkpoint = temp_path("checkpoint.h5");
-  Engine(load_scene(kChute)).write_checkpoint(checkpoint);
+  granular::write_checkpoint(Engine(load_scene(kChute)), checkpoint);
   expect_stream_error(checkpoint, "not a granular stream (it is a granular checkpoint");
   // Another HDF5 file.
   const std::string other = temp_path("other.h5");
@@ -899,14 +900,15 @@ Tool granular_tool(const std::string& args) {
 TEST(Tools, RecordInfoReplay) {
   const std::string full = temp_path("cli-full.h5"), minimal = temp_path("cli-min.h5");
   const std::string summary = temp_path("cli-run.json");
-  Tool t = granular_tool("run " + kChute + " --transient 20000 --collisions 50000 --record '" + full + "' --summary '" +
-                         summary + "'");
+  Tool t = granular_tool("run " + kChute + " --transient 20000 --collisions 50000 --record '" + full +
+                         "' --profile full --summary '" + summary + "'");
   ASSERT_EQ(t.rc, 0) << t.err;
   EXPECT_NE(t.out.find("record:"), std::string::npos) << t.out;
   std::ifstream sin(summary);
   const nlohmann::json run = nlohmann::json::parse(sin);
+  // No --profile: the default is the minimal one.
   t = granular_tool("run " + kChute + " --transient 20000 --collisions 50000 --record '" + minimal +
-                    "' --profile minimal --flush-every 1e4 --quiet");
+                    "' --flush-every 1e4 --quiet");
   ASSERT_EQ(t.rc, 0) << t.err;
 
   t = granular_tool("info '" + full + "' --json");

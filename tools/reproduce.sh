@@ -8,14 +8,18 @@
 #
 # Full mode: the paper's statistics, 1e8 collisions discarded + 1e9 tracked,
 # for W = 50 (mu = 0.9, p = 0.5) and for W = 100 (Fig. 2a).
-# --quick: 2e6 + 3e6 (W = 50) and 2e6 + 1.5e6 (W = 100): a few minutes on two
-# cores, every figure and a table of finite numbers (not the paper's precision).
+# --quick: 2e6 + 3e6 (W = 50) and 2e6 + 1.5e6 (W = 100): about 1 minute on 2
+# idle cores (measured: 48 CPU seconds in all), every figure and a table of
+# finite numbers (not the paper's precision).
 # --vary: short runs of the W = 50 chute with the parameters the paper does
 # not state changed one at a time (gravity, injection velocity and height,
 # grain count = column height, ceiling), each reported, tabulated in DIR/vary.md.
 #
 # DIR/report.md gets the exact commands and their wall times; DIR/index.html,
-# DIR/table.json and DIR/*.png are written by `granular report`.
+# DIR/table.json and DIR/*.png are written by `granular report`. Each step's
+# output is in DIR/STEP.log; stderr gets each step's start and end and, every
+# GRANULAR_PROGRESS_EVERY seconds (default 30), the latest progress line of
+# each running step.
 set -euo pipefail
 
 ROOT=$(cd "$(dirname "$0")/.." && pwd)
@@ -38,7 +42,7 @@ while [[ $# -gt 0 ]]; do
     --collisions) [[ $# -ge 2 ]] || die "--collisions needs a count"; VARY_COLLISIONS=$2; shift ;;
     --seed) [[ $# -ge 2 && $2 =~ ^[0-9]+$ ]] || die "--seed needs an unsigned integer"; SEED=(--seed "$2"); shift ;;
     --transient) [[ $# -ge 2 ]] || die "--transient needs a count"; VARY_TRANSIENT=$2; shift ;;
-    -h|--help) sed -n '2,18p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    -h|--help) sed -n '2,23p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
     *) die "unknown argument $1 (see --help)" ;;
   esac
   shift
@@ -66,13 +70,32 @@ done
 
 MD="$OUT/report.md"
 : >"$OUT/commands.log"
+# Progress: every command writes a progress line to its log every
+# GRANULAR_PROGRESS_EVERY seconds (default 30, 0: none; docs/cli.md "Progress"),
+# and this script repeats each running step's latest line on stderr as often.
+export GRANULAR_PROGRESS_EVERY=${GRANULAR_PROGRESS_EVERY:-30}
+EVERY=${GRANULAR_PROGRESS_EVERY%.*}
+[[ $EVERY =~ ^[0-9]+$ ]] || EVERY=30
+[[ $EVERY -eq 0 && $GRANULAR_PROGRESS_EVERY != 0 ]] && EVERY=1
+
 # run NAME CMD...: runs the command with its output in NAME.log, records it and its wall time.
 run() {
   local name=$1; shift
-  local t0 t1 rc=0
+  local t0 t1 rc=0 pid waited=0
   t0=$(date +%s.%N)
-  "$@" >"$OUT/$name.log" 2>&1 || rc=$?
+  echo "reproduce.sh: $name: started ($(( $(date +%s) - T_START )) s in; log $OUT/$name.log)" >&2
+  "$@" >"$OUT/$name.log" 2>&1 &
+  pid=$!
+  while kill -0 "$pid" 2>/dev/null; do
+    sleep 1
+    waited=$((waited + 1))
+    if [[ $EVERY -gt 0 && $((waited % EVERY)) -eq 0 ]] && kill -0 "$pid" 2>/dev/null; then
+      echo "reproduce.sh: $name: ${waited} s: $(tail -n 1 "$OUT/$name.log" 2>/dev/null | cut -c1-200)" >&2
+    fi
+  done
+  wait "$pid" || rc=$?
   t1=$(date +%s.%N)
+  echo "reproduce.sh: $name: done in $(awk -v a="$t0" -v b="$t1" 'BEGIN{printf "%.0f", b - a}') s (exit $rc)" >&2
   if [[ $rc -ne 0 ]]; then
     echo "reproduce.sh: $name failed (exit status $rc): $OUT/$name.log:" >&2
     tail -n 3 "$OUT/$name.log" >&2
@@ -82,12 +105,13 @@ run() {
 }
 
 # simulate TAG SCENE TRANSIENT COLLISIONS WINDOW: one run with every estimator.
-simulate() {
+simulate() {  # TAG SCENE TRANSIENT COLLISIONS WINDOW [extra run options]
   local tag=$1 scene=$2 transient=$3 collisions=$4 window=$5
-  run "run-$tag" "$GRANULAR" run "$scene" --transient "$transient" --collisions "$collisions" \
+  shift 5
+  run "run-$tag" "$GRANULAR" run "$scene" "$@" --transient "$transient" --collisions "$collisions" \
     --estimators "$ESTIMATORS" --set slices=100 --set window="$window" \
     --set free-times.region=-10,10,60,130 \
-    --out "$OUT/$tag.h5" --checkpoint "$OUT/$tag-state.h5" --summary "$OUT/$tag-summary.json" "${SEED[@]}" --quiet
+    --out "$OUT/$tag.h5" --checkpoint "$OUT/$tag-state.h5" --summary "$OUT/$tag-summary.json" "${SEED[@]}"
 }
 
 # parallel: runs the given functions' command lines, at most JOBS at a time.
@@ -165,47 +189,30 @@ fi
 VT=${VARY_TRANSIENT:-2e6}
 VC=${VARY_COLLISIONS:-3e6}
 BASE="$SCENES/chute-w50-mu0.9-p0.5.toml"
-mkdir -p "$OUT/scenes"
-# variant NAME PYTHON-EDITS: a copy of the base scene with keys changed (section.key = value).
-variant() {
-  local name=$1; shift
-  /usr/bin/python3 - "$BASE" "$OUT/scenes/$name.toml" "$name" "$@" <<'EOF'
-import re, sys
-base, out, name, edits = sys.argv[1], sys.argv[2], sys.argv[3], sys.argv[4:]
-text = open(base).read()
-for e in edits:
-    key, value = e.split("=", 1)
-    section, k = key.split(".")
-    # replace `k = ...` inside [section]
-    m = re.search(r"(?ms)^\[" + re.escape(section) + r"\]\n(.*?)(?=^\[|\Z)", text)
-    body = m.group(1)
-    new, n = re.subn(r"(?m)^(" + re.escape(k) + r"\s*=\s*)[^#\n]*?(\s*(#.*)?)$", lambda g: g.group(1) + value + g.group(2), body, count=1)
-    if n != 1:
-        sys.exit(f"reproduce.sh: {base}: no key {key} to vary")
-    text = text[:m.start(1)] + new + text[m.end(1):]
-text = re.sub(r'(?m)^name = "[^"]*"', f'name = "vary {name}"', text, count=1)
-open(out, "w").write(text)
-EOF
-}
-variant base
+# Each variant is the base scene with keys set on the command line
+# (`granular run --scene-set TABLE.KEY=VALUE`, validated like the file and
+# recorded in the results' /run): VARIANT_<name> holds its assignments.
+declare -A VARIANT
+VARIANT[base]=""
 # g only sets the time unit once the injection speed and the TC time scale
 # with it (v ~ sqrt(g), t ~ 1/sqrt(g)): g2-scaled must agree with base.
-variant g2-scaled "domain.gravity=[0.0, -2.0]" "injection.velocity=[0.0, -7.0710678118654755]" "collisions.tc=7.0710678118654755e-05"
-variant inject-v10 "injection.velocity=[0.0, -10.0]"
-variant inject-h200 "injection.height=200.0"
-variant ceiling400 "domain.height=400.0" "injection.height=300.0"   # the W = 100 geometry
-variant grains2600 "grains.count=2600"
-variant grains2200 "grains.count=2200"
+VARIANT[g2-scaled]="domain.gravity=[0.0,-2.0] injection.velocity=[0.0,-7.0710678118654755] collisions.tc=7.0710678118654755e-05"
+VARIANT[inject-v10]="injection.velocity=[0.0,-10.0]"
+VARIANT[inject-h200]="injection.height=200.0"
+VARIANT[ceiling400]="domain.height=400.0 injection.height=300.0"   # the W = 100 geometry
+VARIANT[grains2600]="grains.count=2600"
+VARIANT[grains2200]="grains.count=2200"
 # A column about 270 high, so that (0, 133) is its middle and (0, 180) near
 # its top, as the paper describes them (the lattice start needs the ceiling).
-variant tall4200 "grains.count=4200" "domain.height=500.0" "injection.height=400.0"
+VARIANT[tall4200]="grains.count=4200 domain.height=500.0 injection.height=400.0"
 NAMES=(base g2-scaled inject-v10 inject-h200 ceiling400 grains2600 grains2200 tall4200)
 echo "== vary: ${#NAMES[@]} variants of the W = 50 chute, $VT + $VC collisions each, into $OUT" >&2
 vary_one() {
-  local n=$1
-  simulate "$n" "$OUT/scenes/$n.toml" "$VT" "$VC" 0.5 &&
+  local n=$1 sets=()
+  for kv in ${VARIANT[$n]}; do sets+=(--scene-set "$kv"); done
+  simulate "$n" "$BASE" "$VT" "$VC" 0.5 "${sets[@]}" &&
     run "report-$n" "$GRANULAR" report "$OUT/$n.h5" --checkpoint "$OUT/$n-state.h5" \
-      --summary "$OUT/$n-summary.json" --out "$OUT/$n" --quiet
+      --summary "$OUT/$n-summary.json" --out "$OUT/$n"
 }
 cmds=()
 for n in "${NAMES[@]}"; do cmds+=("vary_one $n"); done

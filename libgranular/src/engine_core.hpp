@@ -1,5 +1,5 @@
 // granular — the engine's private state, shared by the scene-specialised
-// implementations (engine.cpp) and the checkpoint writer (checkpoint.cpp).
+// implementations (engine.cpp) and the state seam (engine_state.cpp).
 #pragma once
 
 #include <algorithm>
@@ -315,7 +315,7 @@ struct GridShape {
 GridShape grid_shape(const Scene& scene);
 
 // Everything that defines the state of a run. Specialised subclasses
-// (engine.cpp) implement the dynamics; checkpoint.cpp reads and writes this.
+// (engine.cpp) implement the dynamics; engine_state.cpp copies it to and from an EngineState.
 class EngineCore {
  public:
   virtual ~EngineCore() = default;

@@ -24,6 +24,8 @@
 #include <nlohmann/json.hpp>
 
 #include "commands.hpp"
+#include "progress.hpp"
+#include "granular/checkpoint.hpp"
 #include "granular/engine.hpp"
 #include "granular/scene.hpp"
 #include "granular/stream.hpp"
@@ -262,12 +264,12 @@ int bench_streams(const BenchOptions& o) {
   {
     Engine engine(chute_w50());
     run_or_throw(engine, static_cast<std::uint64_t>(50.0 * static_cast<double>(engine.grains())), "chute-w50");
-    engine.write_checkpoint(start);
+    granular::write_checkpoint(engine, start);
   }
   // Collisions per run: about min_time CPU seconds of the unrecorded engine.
   std::uint64_t collisions = 0;
   {
-    Engine probe = Engine::from_checkpoint(start);
+    Engine probe = granular::read_checkpoint(start);
     const Timed t = timed([&] { run_or_throw(probe, 200'000, "chute-w50"); });
     collisions = static_cast<std::uint64_t>(std::max(2e5, 2e5 * min_time / std::max(t.cpu, 1e-3)));
     collisions = (collisions / 200'000 + 1) * 200'000;
@@ -277,7 +279,7 @@ int bench_streams(const BenchOptions& o) {
     for (std::uint64_t done = 0; done < collisions; done += 200'000) run_or_throw(engine, 200'000, "chute-w50");
   };
   auto baseline = [&] {
-    Engine engine = Engine::from_checkpoint(start);
+    Engine engine = granular::read_checkpoint(start);
     return timed([&] { drive(engine); });
   };
 
@@ -301,7 +303,7 @@ int bench_streams(const BenchOptions& o) {
     std::vector<double> base, rec, wall, ratio;
     for (int k = 0; k < reps; ++k) {
       base.push_back(baseline().cpu);
-      Engine engine = Engine::from_checkpoint(start);
+      Engine engine = granular::read_checkpoint(start);
       const Timed t = timed([&] {
         Recorder recorder(path, engine, c.options);
         engine.attach(&recorder);
@@ -528,10 +530,20 @@ int bench_command(const BenchOptions& o) {
   for (const Case& c : cases) group_first.try_emplace(c.group, c.name);
   std::map<std::string, Measurement> done;  // each case is measured once
   std::string last_group;
+  // Progress in a log (progress.hpp): which case, of how many.
+  std::set<std::string> to_measure;
+  for (const Case& c : cases) {
+    if (selected(c)) to_measure.insert(c.name);
+  }
+  Progress progress("granular bench", false);
   for (const Case& c : cases) {
     if (!selected(c)) continue;
     const bool repeat = done.contains(c.name);
-    if (!repeat) done[c.name] = measure(c, min_time);
+    if (!repeat) {
+      progress.start(format("case %zu of %zu, %s", done.size() + 1, to_measure.size(), c.name.c_str()));
+      done[c.name] = measure(c, min_time);
+      progress.clear();
+    }
     const Measurement& m = done[c.name];
     // The ratio needs the group's first case, which precedes c in the table.
     const auto base = done.find(group_first[c.group]);

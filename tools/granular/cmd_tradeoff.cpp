@@ -34,6 +34,8 @@
 #include <nlohmann/json.hpp>
 
 #include "commands.hpp"
+#include "progress.hpp"
+#include "granular/checkpoint.hpp"
 #include "granular/engine.hpp"
 #include "granular/estimators/blocking.hpp"
 #include "granular/estimators/estimators.hpp"
@@ -54,6 +56,7 @@ struct TradeoffOptions {
   bool free_times = false;         // --free-times: add alpha (free-time density exponent)
   std::string out;                 // --out DIR
   std::string python;              // --python (the plot)
+  std::vector<std::string> scene_set;  // --scene-set TABLE.KEY=VALUE: the reference scene's keys
   CLI::App* command = nullptr;
 };
 
@@ -435,6 +438,8 @@ CLI::App* add_tradeoff_command(CLI::App& app, std::shared_ptr<TradeoffOptions>& 
   cmd->add_flag("--free-times", o.free_times, "Also measure alpha (the free-time exponent; a bootstrap knob implies it)");
   cmd->add_option("--out,-o", o.out, "Output directory (created)")->type_name("DIR")->required();
   cmd->add_option("--python", o.python, "Python with matplotlib for the figure (default /usr/bin/python3)")->type_name("EXE");
+  cmd->add_option("--scene-set", o.scene_set, "Scene key of the reference scene (repeatable; validated like the file)")
+      ->type_name("TABLE.KEY=VALUE");
   return cmd;
 }
 
@@ -442,7 +447,7 @@ int tradeoff_command(const TradeoffOptions& o) {
   std::vector<Knob> knobs;
   for (const std::string& text : o.knobs) knobs.push_back(parse_knob(text));
   Setup s;
-  s.scene = load_scene(o.scene);
+  s.scene = set_scene_keys(load_scene(o.scene), o.scene_set);
   s.duration = o.time > 0 ? o.time : (o.quick ? 8.0 : 40.0);
   s.window = o.window > 0 ? o.window : s.duration / 200.0;
   s.at = o.at;
@@ -482,14 +487,18 @@ int tradeoff_command(const TradeoffOptions& o) {
 
   std::fprintf(stderr, "granular tradeoff: transient of %llu collisions\n", static_cast<unsigned long long>(transient));
   const double cpu_transient0 = cpu_seconds();
+  Progress progress("granular tradeoff", false);
   {
     Engine warm(s.scene);
+    progress.start("transient", static_cast<double>(transient), "collisions");
     for (std::uint64_t done = 0; done < transient;) {
       const RunResult r = warm.run({.collisions = std::min<std::uint64_t>(transient - done, 1'000'000)});
       if (r.reason == StopReason::kCollapse) throw CollapseError("transient: " + r.message);
       done += r.collisions;
+      progress.update(static_cast<double>(done));
     }
-    warm.write_checkpoint((s.dir / "steady.h5").string());
+    progress.clear();
+    granular::write_checkpoint(warm, (s.dir / "steady.h5").string());
     const Snapshot snap = warm.snapshot();
     for (std::size_t i = 0; i < snap.r.size(); ++i) s.grains.push_back({snap.r[i], snap.v[i], 2.0 * snap.radius[i]});
   }
@@ -511,9 +520,12 @@ int tradeoff_command(const TradeoffOptions& o) {
                           "[±Nσ] is the deviation from the knob's reference row (★); (nc): error not converged.%s\n",
                           o.scene.c_str(), s.grains.size(), static_cast<unsigned long long>(transient), s.duration,
                           s.window, o.quick ? " **Quick run: a smoke test, not a measurement.**" : "");
+  std::size_t values_total = 0, values_done = 0;
+  for (const Knob& k : knobs) values_total += k.values.size();
+  progress.start("runs", static_cast<double>(values_total), "knob values");
   for (const Knob& k : knobs) {
     std::vector<Row> rows;
-    for (std::size_t vi = 0; vi < k.values.size(); ++vi) {
+    for (std::size_t vi = 0; vi < k.values.size(); ++vi, progress.update(static_cast<double>(++values_done))) {
       std::fprintf(stderr, "granular tradeoff: %s = %s (%zu of %zu)\n", k.name.c_str(), k.values[vi].c_str(), vi + 1,
                    k.values.size());
       try {
@@ -602,6 +614,7 @@ int tradeoff_command(const TradeoffOptions& o) {
   // The figure: deviation against speed, one panel per knob (plotting only).
   const std::string python = o.python.empty() ? "/usr/bin/python3" : o.python;
   const std::string script = find_installed_file("tradeoff.py", GRANULAR_SCRIPT_DIR);
+  progress.clear();
   const int rc = spawn_process({python, script, json_path.string(), png_path.string()});
   if (rc != 0) {
     std::fprintf(stderr, "granular tradeoff: the figure was not made (%s %s exited %d); the JSON and the table are written\n",

@@ -75,7 +75,7 @@ struct RunOptions {
   double guard_warn = 0.05;    // --guard-warn F: warn when the collapse model made more than F of the collisions elastic
   // Event stream (granular::Recorder, docs/format.md) of the measured part.
   std::string record;          // --record FILE
-  std::string profile = "full";        // --profile minimal|full
+  std::string profile = "minimal";     // --profile minimal|full (minimal: 12 bytes/event, the safe default)
   std::vector<std::string> columns;    // --columns NAME,... (added to the profile's)
   std::string precision = "float64";   // --precision float64|float32
   std::string flush_every = "1e6";     // --flush-every COUNT
@@ -164,6 +164,16 @@ std::unique_ptr<granular::estimators::EstimatorSet> make_estimator_set(const gra
 void write_estimator_results(const std::string& out, const granular::estimators::EstimatorSet& set,
                              const std::map<std::string, std::string>& run);
 
+// Plug-in estimators (granular/estimators/plugin.hpp): --plugin FILE.so
+// (repeatable) on every command that builds estimators by name; loading
+// also takes every library on GRANULAR_PLUGIN_PATH. A bad plug-in throws
+// UsageError naming the file.
+void add_plugin_option(CLI::App* command, std::vector<std::string>& plugins);
+void load_estimator_plugins(const std::vector<std::string>& plugins);
+// Sets run["plugins"] to the loaded plug-ins' paths (':'-separated), if any:
+// a merge or plan of the results file needs them again.
+void record_plugins(std::map<std::string, std::string>& run);
+
 struct MergeOptions {
   std::vector<std::string> inputs;  // FILE FILE ...
   std::string out;                  // --out FILE
@@ -190,12 +200,26 @@ struct PlanOptions;
 CLI::App* add_plan_command(CLI::App& app, std::shared_ptr<PlanOptions>& options);
 int plan_command(const PlanOptions& options);
 
+// --- granular ensemble / granular sweep (cmd_ensemble.cpp) -------------------------
+struct EnsembleOptions;
+CLI::App* add_ensemble_command(CLI::App& app, std::shared_ptr<EnsembleOptions>& options);
+int ensemble_command(const EnsembleOptions& options);
+struct SweepOptions;
+CLI::App* add_sweep_command(CLI::App& app, std::shared_ptr<SweepOptions>& options);
+int sweep_command(const SweepOptions& options);
+
 // --- helpers -------------------------------------------------------------------
 
 // Runs args[0] (a path) with the arguments, waits, and returns its exit
 // status (127: it could not be started); stdout and stderr go to `log` when
 // it is not empty (process.cpp).
 int spawn_process(const std::vector<std::string>& args, const std::string& log = "");
+// The same in two steps: start_process returns the child's pid;
+// wait_process(pid) its exit code (128 + signal when killed);
+// wait_any_process(code) waits for any child, returns its pid, sets its code.
+int start_process(const std::vector<std::string>& args, const std::string& log = "");
+int wait_process(int pid);
+int wait_any_process(int& code);
 // <prefix>/share/granular/NAME beside the installed command, else
 // SOURCE_TREE_DIR/NAME (a build tree); throws naming where it looked.
 std::string find_installed_file(const std::string& name, const std::string& source_tree_dir);

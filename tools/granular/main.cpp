@@ -4,6 +4,7 @@
 // cmd_<name>.cpp (see commands.hpp). Exit codes are documented in docs/cli.md.
 #include <hdf5.h>
 
+#include <algorithm>
 #include <cstdio>
 #include <exception>
 #include <functional>
@@ -12,6 +13,7 @@
 #include <vector>
 
 #include "commands.hpp"
+#include "progress.hpp"
 #include "granular/scene.hpp"
 #include "granular/version.hpp"
 
@@ -85,6 +87,8 @@ int main(int argc, char** argv) {
   std::shared_ptr<granular::cli::ReportOptions> report_options;  // defined in cmd_report.cpp
   std::shared_ptr<granular::cli::TradeoffOptions> tradeoff_options;  // defined in cmd_tradeoff.cpp
   std::shared_ptr<granular::cli::PlanOptions> plan_options;      // defined in cmd_plan.cpp
+  std::shared_ptr<granular::cli::EnsembleOptions> ensemble_options;  // defined in cmd_ensemble.cpp
+  std::shared_ptr<granular::cli::SweepOptions> sweep_options;        // defined in cmd_ensemble.cpp
   // The subcommands, in the order of `granular --help`.
   const std::vector<std::pair<CLI::App*, std::function<int()>>> commands = {
       {granular::cli::add_run_command(app, run_options),
@@ -107,7 +111,18 @@ int main(int argc, char** argv) {
        [&] { return granular::cli::tradeoff_command(*tradeoff_options); }},
       {granular::cli::add_plan_command(app, plan_options),
        [&] { return granular::cli::plan_command(*plan_options); }},
+      {granular::cli::add_ensemble_command(app, ensemble_options),
+       [&] { return granular::cli::ensemble_command(*ensemble_options); }},
+      {granular::cli::add_sweep_command(app, sweep_options),
+       [&] { return granular::cli::sweep_command(*sweep_options); }},
   };
+  // Every subcommand takes --progress-every (progress.hpp).
+  for (const auto& entry : commands) granular::cli::add_progress_option(entry.first);
+
+  // Plug-in estimators on every command that builds estimators by name.
+  std::vector<std::string> plugins;
+  const std::vector<std::string> plugin_commands = {"run", "estimate", "merge", "plan", "ensemble", "sweep"};
+  for (const std::string& name : plugin_commands) granular::cli::add_plugin_option(app.get_subcommand(name), plugins);
 
   try {
     app.parse(argc, argv);
@@ -122,7 +137,12 @@ int main(int argc, char** argv) {
   }
 
   for (const auto& [command, body] : commands) {
-    if (command->parsed()) return guarded("granular " + command->get_name(), body);
+    if (!command->parsed()) continue;
+    const bool loads = std::find(plugin_commands.begin(), plugin_commands.end(), command->get_name()) != plugin_commands.end();
+    return guarded("granular " + command->get_name(), [&] {
+      if (loads) granular::cli::load_estimator_plugins(plugins);
+      return body();
+    });
   }
   return granular::cli::kExitBadInput;  // unreachable: require_subcommand(1)
 }
