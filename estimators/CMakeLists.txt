@@ -48,3 +48,13 @@ if(GRANULAR_BUILD_TOOLS)
   target_link_libraries(granular_estimators_bench PRIVATE granular::estimators)
   target_compile_definitions(granular_estimators_bench PRIVATE GRANULAR_DATA_DIR="${PROJECT_SOURCE_DIR}/data")
 endif()
+
+# What binning a free time costs: the free-times bins (LogAxis) against
+# Boost.Histogram's axes and storages (Google Benchmark; docs/performance.md).
+if(GRANULAR_BUILD_TOOLS)
+  find_package(benchmark QUIET)
+  if(benchmark_FOUND)
+    add_executable(granular_histogram_bench bench/histogram_bench.cpp)
+    target_link_libraries(granular_histogram_bench PRIVATE benchmark::benchmark Boost::headers)
+  endif()
+endif()

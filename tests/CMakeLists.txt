@@ -73,6 +73,7 @@ if(TARGET granular_cli)
 endif()
 # Estimators II and fits from the command line (issue 5; docs/estimators.md, docs/fits.md).
 granular_test(estimator_free_times_test SOURCES estimator_free_times_test.cpp LIBS granular::estimators LABEL physics TIMEOUT 900)
+granular_test(estimator_histogram_test SOURCES estimator_histogram_test.cpp LIBS Boost::headers)
 granular_test(estimator_diffusion_test SOURCES estimator_diffusion_test.cpp LIBS granular::estimators LABEL physics TIMEOUT 900)
 granular_test(estimator_correlation_test SOURCES estimator_correlation_test.cpp LIBS granular::estimators LABEL physics TIMEOUT 900)
 # How long to run (planning.hpp) and whether the error bars are honest: a small chute's

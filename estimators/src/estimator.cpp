@@ -345,7 +345,7 @@ std::vector<int> Estimator::slice_rows(std::size_t s) const {
 std::uint32_t Estimator::wants() const {
   const std::uint32_t n = needs();
   std::uint32_t w = 0;
-  if (n & (kNeedFlights | kNeedBranches)) w |= kPairEvents;
+  if (n & (kNeedFlights | kNeedBranches | kNeedPairs)) w |= kPairEvents;
   if (n & (kNeedFlights | kNeedPoints)) w |= kWallEvents | kSieveEvents | kInjectionEvents;
   if (n & kNeedSamples) w |= kSampleEvents;
   return w;

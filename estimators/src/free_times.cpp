@@ -42,6 +42,7 @@
 #include <stdexcept>
 
 #include "granular/estimators/estimator.hpp"
+#include "log_axis.hpp"
 
 namespace granular::estimators {
 namespace {
@@ -225,17 +226,6 @@ std::vector<double> log_edges(Range r, int bpd) {
   return e;
 }
 
-// -1: below lo; nb: at or above hi; else the bin with e[b] <= x < e[b+1].
-int bin_of(const std::vector<double>& e, double log_lo, double inv_log_span, double x) {
-  const int nb = int(e.size()) - 1;
-  if (!(x >= e.front())) return -1;
-  if (x >= e.back()) return nb;
-  int b = std::clamp(static_cast<int>((std::log(x) - log_lo) * inv_log_span * nb), 0, nb - 1);
-  while (b > 0 && x < e[std::size_t(b)]) --b;
-  while (b < nb - 1 && x >= e[std::size_t(b) + 1]) ++b;
-  return b;
-}
-
 // Window record offsets.
 struct Offsets {
   int tau = 0, path = 0, chord = 0, outside = 0, completed = 0, tau_sum = 0, path_sum = 0, chord_sum = 0,
@@ -299,7 +289,7 @@ class FreeTimes final : public Estimator {
  public:
   FreeTimes(const Scene& scene, const Options& options) : FreeTimes(scene, parse(scene, options)) {}
 
-  std::uint32_t needs() const override { return kNeedBranches | kNeedPoints; }
+  std::uint32_t needs() const override { return kNeedPairs | kNeedPoints; }
 
   Options options() const override {
     Options o = to_options(config());
@@ -570,11 +560,9 @@ class FreeTimes final : public Estimator {
         cfg_(p.own),
         g_(scene.gravity),
         tau_edges_(log_edges(cfg_.tau, cfg_.bins_per_decade)),
-        path_edges_(log_edges(cfg_.path, cfg_.bins_per_decade)) {
-    tau_log_lo_ = std::log(cfg_.tau.lo);
-    tau_inv_span_ = 1.0 / std::log(cfg_.tau.hi / cfg_.tau.lo);
-    path_log_lo_ = std::log(cfg_.path.lo);
-    path_inv_span_ = 1.0 / std::log(cfg_.path.hi / cfg_.path.lo);
+        path_edges_(log_edges(cfg_.path, cfg_.bins_per_decade)),
+        tau_axis_(tau_edges_),
+        path_axis_(path_edges_) {
     make_layout(int(tau_edges_.size()) - 1, int(path_edges_.size()) - 1, off_);  // the offsets of layout_for's fields
   }
   static Layout layout_for(const Config& c) {
@@ -646,9 +634,16 @@ class FreeTimes final : public Estimator {
   // once the sample is full, amortised O(1) otherwise.
   void offer(const RawEntry& e, Sample& sm) const {
     if (cfg_.raw_cap == 0 || (sm.full && !sample_before(e, sm.threshold))) return;
+    const std::size_t cap = std::size_t(cfg_.raw_cap), limit = cap + std::max<std::size_t>(cap / 4, 64);
+    // Reserved once (address space only: pages are touched as entries
+    // arrive), so that filling the sample never moves it: growing it by
+    // doubling copied every entry about twice over and evicted the engine's
+    // working set from the caches. Larger samples still grow geometrically.
+    if (sm.v.capacity() < limit && sm.v.size() == sm.v.capacity()) {
+      sm.v.reserve(std::max(sm.v.size() * 2, std::min<std::size_t>(limit, std::size_t{1} << 21)));
+    }
     sm.v.push_back(e);
-    const std::size_t cap = std::size_t(cfg_.raw_cap);
-    if (sm.v.size() >= cap + std::max<std::size_t>(cap / 4, 64)) cut(sm);
+    if (sm.v.size() >= limit) cut(sm);
   }
 
   // The sample cut to its raw_cap first entries (in no particular order).
@@ -668,19 +663,19 @@ class FreeTimes final : public Estimator {
 
   void fill(Sums& out, std::int64_t window, double tau, double path, double chord) const {
     double* w = out.window(window);
-    const auto put = [&](const std::vector<double>& e, double lo, double inv, int off, int out_lo, double x) {
-      const int b = bin_of(e, lo, inv, x);
+    const auto put = [&](const detail::LogAxis& ax, int off, int out_lo, double x) {
+      const int b = ax.index(x);
       if (b < 0) {
         w[off_.outside + out_lo] += 1.0;
-      } else if (b >= int(e.size()) - 1) {
+      } else if (b >= ax.size()) {
         w[off_.outside + out_lo + 1] += 1.0;
       } else {
         w[off + b] += 1.0;
       }
     };
-    put(tau_edges_, tau_log_lo_, tau_inv_span_, off_.tau, 0, tau);
-    put(path_edges_, path_log_lo_, path_inv_span_, off_.path, 2, path);
-    put(path_edges_, path_log_lo_, path_inv_span_, off_.chord, 4, chord);
+    put(tau_axis_, off_.tau, 0, tau);
+    put(path_axis_, off_.path, 2, path);
+    put(path_axis_, off_.chord, 4, chord);
     w[off_.completed] += 1.0;
     w[off_.tau_sum] += tau;
     w[off_.path_sum] += path;
@@ -976,7 +971,7 @@ class FreeTimes final : public Estimator {
   Config cfg_;
   Vec2 g_;
   std::vector<double> tau_edges_, path_edges_;
-  double tau_log_lo_ = 0, tau_inv_span_ = 1, path_log_lo_ = 0, path_inv_span_ = 1;
+  detail::LogAxis tau_axis_, path_axis_;  // the bins of the edges above (exact, no log per value)
   Extra x_;
   double seen_since_ = kNaN;  // the attach / reset time the table belongs to
   bool loaded_ = false;       // x_ came from a file or a merge (since / until stored)

@@ -105,7 +105,11 @@ void Kinematics::add(Estimator* m) {
   const std::uint32_t n = m->needs();
   needs_ |= n;
   if (n & kNeedFlights) flight_members_.push_back(m);
-  if (n & kNeedBranches) branch_members_.push_back(m);
+  if (n & kNeedBranches) {
+    branch_members_.push_back(m);
+  } else if (n & kNeedPairs) {
+    pair_members_.push_back(m);
+  }
   if (n & kNeedPoints) point_members_.push_back(m);
   if (n & kNeedSamples) sample_members_.push_back(m);
   track_ = (needs_ & kNeedFlights) != 0;
@@ -115,7 +119,7 @@ void Kinematics::add(Estimator* m) {
 
 std::uint32_t Kinematics::wants() const {
   std::uint32_t w = 0;
-  if (needs_ & (kNeedFlights | kNeedBranches)) w |= kPairEvents;
+  if (needs_ & (kNeedFlights | kNeedBranches | kNeedPairs)) w |= kPairEvents;
   if (needs_ & (kNeedFlights | kNeedPoints)) w |= kWallEvents | kSieveEvents | kInjectionEvents;
   if (needs_ & kNeedSamples) w |= kSampleEvents;
   return w;
@@ -480,7 +484,10 @@ void Kinematics::point(PointKind kind, double time, std::uint32_t id, const Trac
 
 void Kinematics::branch(const PairCollision& e, Vec2 r1, std::int32_t ix1, std::int32_t iy1, Vec2 r2,
                         std::int32_t ix2, std::int32_t iy2, double m1, double m2) {
-  if (branch_members_.empty()) return;
+  if (branch_members_.empty()) {
+    pair_only(e, m1, m2);
+    return;
+  }
   // Periodic image of grain 2 nearest to grain 1.
   if (grid_.periodic_x) {
     const double W = grid_.x1 - grid_.x0;
@@ -550,6 +557,24 @@ void Kinematics::branch(const PairCollision& e, Vec2 r1, std::int32_t ix1, std::
     m->on_branch(br, m->sums_);
     m->touch();
   }
+  for (Estimator* m : pair_members_) {
+    m->on_branch(br, m->sums_);
+    m->touch();
+  }
+}
+
+void Kinematics::pair_only(const PairCollision& e, double m1, double m2) {
+  if (pair_members_.empty()) return;
+  Branch br;
+  br.event = &e;
+  br.window = window_of(e.time, config_.t0, config_.window);
+  br.r12 = e.q * e.distance;
+  br.mass1 = m1;
+  br.mass2 = m2;
+  for (Estimator* m : pair_members_) {
+    m->on_branch(br, m->sums_);
+    m->touch();
+  }
 }
 
 void Kinematics::pair(const PairCollision& e) {
@@ -567,6 +592,8 @@ void Kinematics::pair(const PairCollision& e) {
     a.vy = e.v1_after.y;
     b.vx = e.v2_after.x;
     b.vy = e.v2_after.y;
+  } else if (branch_members_.empty()) {
+    pair_only(e, mass_, mass_);
   } else {
     branch(e, e.r1, index_x(e.r1.x), index_y(e.r1.y), e.r2, index_x(e.r2.x), index_y(e.r2.y), mass_, mass_);
   }

@@ -109,6 +109,7 @@ class Kinematics {
   void snap(Track& g, Vec2 r) const;             // adopt the engine's position if in the same cell
   void deliver(const Flight& f) const;           // to every member that needs flights
   void deliver_to(Estimator& member, const Flight& f, Sums& out) const;  // clipped at member.since_
+  void pair_only(const PairCollision& e, double m1, double m2);  // to pair_members_ (no split)
   void branch(const PairCollision& e, Vec2 r1, std::int32_t ix1, std::int32_t iy1, Vec2 r2, std::int32_t ix2,
               std::int32_t iy2, double m1, double m2);
   void point(PointKind kind, double time, std::uint32_t id, const Track& g, Vec2 v_before, Vec2 v_after);
@@ -121,6 +122,7 @@ class Kinematics {
   bool track_ = false;  // flights are needed: grains are tracked
   std::uint32_t needs_ = 0;
   std::vector<Estimator*> members_, flight_members_, branch_members_, point_members_, sample_members_;
+  std::vector<Estimator*> pair_members_;  // kNeedPairs without kNeedBranches: the collision, not its split
   std::vector<Grain> grains_;
   bool energy_flux_ = false;  // compute FlightPiece::ikev
   double max_since_ = -std::numeric_limits<double>::infinity();  // latest member reset

@@ -45,6 +45,12 @@ enum Need : std::uint32_t {
   kNeedPoints = 1u << 2,    // PointEvent for walls, sieve, escapes, injections
   kNeedEnergyFlux = 1u << 3,  // FlightPiece::ikev (int (|v|^2/2) v ds) filled in
   kNeedSamples = 1u << 4,   // the engine's scheduled samples (Estimator::on_state_sample)
+  // A Branch for every pair collision without the split: event, window, r12
+  // and masses only (cell1 = cell2 = -1, no pieces, no crossings), for an
+  // estimator that needs the collision but not where its branch lies. When
+  // another estimator on the same layer needs kNeedBranches, the full Branch
+  // is passed (the extra fields are then simply unused).
+  kNeedPairs = 1u << 5,
 };
 
 // Time spent in one cell, with the exact integrals of the motion over it.
