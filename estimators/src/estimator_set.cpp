@@ -55,6 +55,9 @@ void EstimatorSet::on_attach(const Scene& scene, const Sample& state) {
   for (auto& k : kinematics_) k->attach(state);
 }
 void EstimatorSet::on_pair(const PairCollision& e) {
+  // The per-grain records of the two grains are cache misses in every layer
+  // (they are indexed by grain id, in no spatial order): start them all first.
+  for (const auto& k : kinematics_) k->prefetch(e);
   for (auto& k : kinematics_) k->pair(e);
 }
 void EstimatorSet::on_wall(const WallCollision& e) {

@@ -301,6 +301,16 @@ class FreeTimes final : public Estimator {
     return o;
   }
 
+  void prefetch(std::uint32_t i, std::uint32_t j) const override {
+    if (i >= x_.slots.size() || j >= x_.slots.size()) return;
+    for (const Slot* s : {&x_.slots[i], &x_.slots[j]}) {  // every cache line of the two slots
+      const auto a = reinterpret_cast<std::uintptr_t>(s);
+      for (std::uintptr_t l = a & ~std::uintptr_t{63}; l < a + sizeof(Slot); l += 64) {
+        __builtin_prefetch(reinterpret_cast<const void*>(l), 1);
+      }
+    }
+  }
+
   void on_branch(const Branch& b, Sums& out) override {
     check_attach();
     const PairCollision& e = *b.event;

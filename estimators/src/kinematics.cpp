@@ -67,6 +67,14 @@ inline std::int32_t ifloor(double z) {
   return p;
 }
 
+// Every cache line of [p, p + bytes) requested for writing.
+inline void prefetch_lines(const void* p, std::size_t bytes) {
+  const auto a = reinterpret_cast<std::uintptr_t>(p);
+  for (std::uintptr_t l = a & ~std::uintptr_t{63}; l < a + bytes; l += 64) {
+    __builtin_prefetch(reinterpret_cast<const void*>(l), 1);
+  }
+}
+
 inline void add_to(FlightPiece& a, const FlightPiece& p) {
   a.dt += p.dt;
   a.iv += p.iv;
@@ -575,6 +583,16 @@ void Kinematics::pair_only(const PairCollision& e, double m1, double m2) {
     m->on_branch(br, m->sums_);
     m->touch();
   }
+}
+
+void Kinematics::prefetch(const PairCollision& e) const {
+  if (track_ && e.i < grains_.size() && e.j < grains_.size()) {
+    // A Grain spans several cache lines: the track first, the summed piece after.
+    prefetch_lines(&grains_[e.i], sizeof(Grain));
+    prefetch_lines(&grains_[e.j], sizeof(Grain));
+  }
+  for (const Estimator* m : branch_members_) m->prefetch(e.i, e.j);
+  for (const Estimator* m : pair_members_) m->prefetch(e.i, e.j);
 }
 
 void Kinematics::pair(const PairCollision& e) {

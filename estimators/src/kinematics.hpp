@@ -29,6 +29,9 @@ class Kinematics {
   std::uint32_t wants() const;  // EventMask of the engine events needed
 
   void attach(const Sample& state);
+  // Starts loading the records of e's two grains (this layer's and its
+  // members'); called by EstimatorSet before any layer handles e.
+  void prefetch(const PairCollision& e) const;
   void pair(const PairCollision& e);
   void wall(const WallCollision& e);
   void sieve(const SieveEvent& e);

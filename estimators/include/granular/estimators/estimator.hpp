@@ -86,6 +86,11 @@ class Estimator : public Observer {
   // Tools schedule samples at the smallest interval any estimator asks for
   // unless the user chose one.
   virtual double sample_interval() const { return 0.0; }
+  // A hint given before an EstimatorSet delivers the pair collision of grains
+  // i and j (to every member, before any member's work on it): an estimator
+  // keeping a record per grain may start loading those records so that the
+  // cache misses overlap the other members' work. Changes no result.
+  virtual void prefetch(std::uint32_t /*i*/, std::uint32_t /*j*/) const {}
 
   // --- state beyond the per-window sums ----------------------------------------
   // Estimators that keep more than Sums (raw values with a size cap, per-grain
