@@ -12,10 +12,13 @@ add_library(granular::granular ALIAS granular)
 target_include_directories(granular PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
-target_compile_definitions(granular PRIVATE TOML_HEADER_ONLY=0 TOML_SHARED_LIB=1)
+# toml++ is compiled into scene.cpp header-only, with its internal checks
+# throwing (src/toml_checked.hpp): only its headers are used, not Debian's
+# libtomlplusplus.so, whose NDEBUG build turns them into assumptions.
+target_include_directories(granular PRIVATE $<TARGET_PROPERTY:tomlplusplus::tomlplusplus,INTERFACE_INCLUDE_DIRECTORIES>)
 # zlib: the stream reader inflates deflated chunks itself (stream_reader.cpp).
 find_package(ZLIB REQUIRED)
-target_link_libraries(granular PRIVATE tomlplusplus::tomlplusplus hdf5::hdf5 ZLIB::ZLIB)
+target_link_libraries(granular PRIVATE hdf5::hdf5 ZLIB::ZLIB)
 set_target_properties(granular PROPERTIES POSITION_INDEPENDENT_CODE ON VISIBILITY_INLINES_HIDDEN ON)
 # Nothing here relies on interposing the library's own functions; without this
 # flag -fPIC keeps every call to an exported function (the event heap's, the

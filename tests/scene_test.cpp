@@ -240,6 +240,44 @@ TEST(SceneErrors, SyntaxError) {
   EXPECT_EQ(lm.rfind(f.string() + ":1:", 0), 0u) << lm;
 }
 
+// Texts that reach toml++ 3.3's internal checks: `[{a]` its parse_key()
+// precondition (an assert, or with NDEBUG an assumption: undefined behaviour),
+// `mass = 1.΢` (U+03A2) the unreachable default of its generated whitespace
+// table. libgranular builds toml++ with those checks throwing
+// (libgranular/src/toml_checked.hpp), so in every build type, Release and the
+// asserting sanitizer build of run-tests.sh alike, each is one line, exit 2.
+TEST(SceneErrors, TextsThatFailTheParsersInternalChecksAreOneLineErrors) {
+  const std::string brace = parse_error("[{a]\n");
+  EXPECT_EQ(brace.rfind("scene.toml: toml syntax error: not valid TOML (the parser's check `", 0), 0u) << brace;
+  EXPECT_TRUE(one_line(brace)) << brace;
+  for (const char* header : {"[[[1]]]\n", "[&\n", "[[=\n", "[grains]\n[{a]\n"}) {
+    const std::string m = parse_error(header);
+    EXPECT_NE(m.find("toml syntax error"), std::string::npos) << header << " -> " << m;
+    EXPECT_TRUE(one_line(m)) << m;
+  }
+
+  const std::string greek = parse_error("[grains]\nmass = 1.\xce\xa2\n");
+  EXPECT_EQ(greek.rfind("scene.toml:2:", 0), 0u) << greek;
+  EXPECT_NE(greek.find("toml syntax error"), std::string::npos) << greek;
+  EXPECT_TRUE(one_line(greek)) << greek;
+  // The same code points where whitespace is asked for: after a value, and
+  // after a multi-line string's line-ending backslash (§, U+00A7, is text).
+  EXPECT_NE(parse_error("[grains]\nmass = 1 \xce\xa2\n").find("toml syntax error"), std::string::npos);
+  EXPECT_EQ(parse_error("[scene]\nname = \"\"\"\\\n\xc2\xa7\"\"\"\n"), "<no error>");
+  EXPECT_EQ(granular::parse_scene("[scene]\nname = \"\"\"\\\n\xc2\xa7\"\"\"\n", "s.toml").name, "\xc2\xa7");
+
+  // From the command line (--set): a value that is not TOML is taken as a string,
+  // then refused by the key's type.
+  const Scene base = granular::parse_scene("[grains]\nmass = 1.0\n", "scene.toml");
+  try {
+    granular::set_scene_keys(base, {"grains.mass=[{a]"});
+    ADD_FAILURE() << "grains.mass=[{a] accepted";
+  } catch (const SceneError& e) {
+    EXPECT_TRUE(one_line(e.what())) << e.what();
+    EXPECT_NE(std::string(e.what()).find("grains.mass"), std::string::npos) << e.what();
+  }
+}
+
 TEST(SceneErrors, UnknownKeysAndTables) {
   EXPECT_EQ(parse_error("[domain]\nwidht = 50\n"),
             "scene.toml: domain.widht: unknown key (known: kind, width, height, gravity)");

@@ -26,7 +26,7 @@
 #include <system_error>
 #include <vector>
 
-#include <toml++/toml.h>
+#include "toml_checked.hpp"  // toml++ built with checks that throw (no assert, no UB on any text)
 
 namespace granular {
 namespace {
@@ -461,6 +461,20 @@ std::string read_file(const std::string& path, bool& ok, std::uintmax_t max_byte
   return ss.str();
 }
 
+// TOML text to a table; a syntax error, or text that fails one of the
+// parser's internal checks (toml_checked.hpp), is one line naming the file.
+toml::table parse_toml(const std::string& text, const std::string& source) {
+  try {
+    return toml::parse(text, source);
+  } catch (const toml::parse_error& err) {
+    const auto& b = err.source().begin;
+    throw SceneError(one_line(source + ":" + std::to_string(b.line) + ":" + std::to_string(b.column) +
+                              ": toml syntax error: " + std::string(err.description())));
+  } catch (const toml_checked::TomlCheckFailed& err) {
+    throw SceneError(one_line(source + ": toml syntax error: not valid TOML (the parser's " + err.what() + ")"));
+  }
+}
+
 }  // namespace
 
 // ---------------------------------------------------------------------------
@@ -476,14 +490,7 @@ Scene load_scene(const std::string& path) {
 }
 
 Scene parse_scene(const std::string& text, const std::string& source) {
-  toml::table root;
-  try {
-    root = toml::parse(text, source);
-  } catch (const toml::parse_error& err) {
-    const auto& b = err.source().begin;
-    throw SceneError(one_line(source + ":" + std::to_string(b.line) + ":" + std::to_string(b.column) +
-                              ": toml syntax error: " + std::string(err.description())));
-  }
+  toml::table root = parse_toml(text, source);
 
   check_known(root, source);
   const Reader r(root, source);
@@ -551,12 +558,7 @@ Scene parse_scene(const std::string& text, const std::string& source) {
 Scene set_scene_keys(const Scene& scene, const std::vector<std::string>& assignments) {
   if (assignments.empty()) return scene;
   if (scene.text.empty()) throw SceneError(scene.source + ": the scene has no TOML text to set keys in");
-  toml::table root;
-  try {
-    root = toml::parse(scene.text, scene.source);
-  } catch (const toml::parse_error& err) {
-    throw SceneError(one_line(scene.source + ": toml syntax error: " + std::string(err.description())));
-  }
+  toml::table root = parse_toml(scene.text, scene.source);
   for (const std::string& a : assignments) {
     const std::size_t eq = a.find('=');
     const std::size_t dot = a.find('.');
@@ -579,6 +581,8 @@ Scene set_scene_keys(const Scene& scene, const std::vector<std::string>& assignm
     try {
       parsed = toml::parse("v = " + value);
     } catch (const toml::parse_error&) {
+      parsed = toml::table{{"v", value}};
+    } catch (const toml_checked::TomlCheckFailed&) {
       parsed = toml::table{{"v", value}};
     }
     if (!root.contains(table)) root.insert(table, toml::table{});
