@@ -30,4 +30,31 @@ rm -rf "$W" && mkdir -p "$W"
 "$G" report "$W/results.h5" --fit "$W/fit.json" --quick --out "$W/report" >/dev/null
 test -s "$W/report/table.json"
 echo "== installed command: run, fit, report at $STAGE"
+# Sanitizers (docs/reliability.md, "Sanitizers and fuzzing"): the unit and
+# stream tests built with ASan + UBSan (-O1, asserts on) in build-asan/, and
+# the libFuzzer targets (clang) built in build-fuzz/ and run FUZZ_SECONDS each
+# on seeds made from the shipped files. On by default (CI); GRANULAR_SANITIZERS=0
+# skips both for a quick local run.
+if [[ "${GRANULAR_SANITIZERS:-1}" != 0 ]]; then
+  LAUNCHER=()
+  if command -v ccache >/dev/null; then LAUNCHER=(-DCMAKE_CXX_COMPILER_LAUNCHER=ccache -DCMAKE_C_COMPILER_LAUNCHER=ccache); fi
+  ASAN_DIR=${ASAN_DIR:-build-asan}
+  cmake -S . -B "$ASAN_DIR" -G Ninja -DCMAKE_BUILD_TYPE=Debug -DCMAKE_CXX_FLAGS_DEBUG="-O1 -g" \
+    -DCMAKE_C_FLAGS_DEBUG="-O1 -g" -DGRANULAR_SANITIZE=ON "${LAUNCHER[@]}" >/dev/null
+  SAN_TESTS=(scene_test engine_edge_test estimator_blocking_test estimator_conformance_test stream_test)
+  cmake --build "$ASAN_DIR" -j "$JOBS" --target granular_cli "${SAN_TESTS[@]}"
+  for t in "${SAN_TESTS[@]}"; do
+    ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
+      "$ASAN_DIR/tests/$t" --gtest_brief=1
+  done
+  echo "== ASan/UBSan: ${SAN_TESTS[*]} passed"
+
+  FUZZ_DIR=${FUZZ_DIR:-build-fuzz}
+  CC=clang CXX=clang++ cmake -S . -B "$FUZZ_DIR" -G Ninja -DCMAKE_BUILD_TYPE=Debug -DCMAKE_CXX_FLAGS_DEBUG="-O1 -g" \
+    -DCMAKE_C_FLAGS_DEBUG="-O1 -g" -DGRANULAR_FUZZ=ON -DGRANULAR_BUILD_TESTS=OFF -DGRANULAR_BUILD_TOOLS=OFF \
+    "${LAUNCHER[@]}" >/dev/null
+  cmake --build "$FUZZ_DIR" -j "$JOBS" --target fuzzers
+  tests/fuzz/run-fuzzers.sh "$BUILD_DIR/tools/granular" "$FUZZ_DIR" "${FUZZ_SECONDS:-20}"
+  echo "== fuzzing: no finding"
+fi
 echo "== all tests passed"

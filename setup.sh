@@ -14,6 +14,7 @@ PACKAGES=(
   libeigen3-dev libgsl-dev libboost-dev libhdf5-dev libceres-dev
   libgtest-dev libgmock-dev libbenchmark-dev libcli11-dev libtomlplusplus-dev nlohmann-json3-dev
   python3-h5py python3-numpy python3-matplotlib
+  clang libclang-rt-14-dev clang-tidy  # libFuzzer targets and static analysis (run-tests.sh, docs/reliability.md)
 )
 
 if [[ "${SKIP_APT:-0}" != 1 ]]; then

@@ -345,6 +345,25 @@ Engine restore_engine(const Scene& s, EngineState st, const std::string& where) 
       if (c.cell_m[cc * c.cap + m] >= n) fail(where, "cell " + std::to_string(cc) + " lists a grain out of range");
     }
   }
+  // Every grain in a cell is listed by that cell exactly once (the event loop
+  // removes a grain from the cell its record names; a grain missing there is
+  // a corrupt state, not an engine bug).
+  std::vector<std::uint8_t> listed(n, 0);
+  for (std::size_t cc = 0; cc < c.cell_n.size(); ++cc) {
+    for (std::uint32_t m = 0; m < c.cell_n[cc]; ++m) {
+      const std::uint32_t i = c.cell_m[cc * c.cap + m];
+      if (c.g[i].cell != cc || listed[i] != 0) {
+        fail(where, "cell " + std::to_string(cc) + " lists grain " + std::to_string(i) +
+                        (listed[i] != 0 ? " twice" : ", whose record names cell " + std::to_string(c.g[i].cell)));
+      }
+      listed[i] = 1;
+    }
+  }
+  for (std::size_t i = 0; i < n; ++i) {
+    if (listed[i] == 0 && c.g[i].cell != kParked) {
+      fail(where, "grain " + std::to_string(i) + " is missing from its cell " + std::to_string(c.g[i].cell));
+    }
+  }
   c.rebuild_heap();
   c.reset_checks();
   if (st.times_shifted != 0) {  // the stall window was stored: continue it

@@ -314,7 +314,17 @@ void StreamReader::Impl::open() {
   hid_t f = is_h5 > 0 ? H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT) : -1;
   // A stream still being written, or whose writer was killed, is marked as
   // open for SWMR writing: it opens in SWMR-read mode.
-  if (f < 0 && is_h5 > 0) f = H5Fopen(path.c_str(), H5F_ACC_RDONLY | H5F_ACC_SWMR_READ, H5P_DEFAULT);
+  // HDF5 retries a metadata read whose checksum fails up to 100 times in
+  // SWMR-read mode, sleeping with a growing back-off: a file with a damaged or
+  // still-flagged superblock held `granular info` for minutes. A few retries
+  // cover a torn read of a live writer's metadata.
+  if (f < 0 && is_h5 > 0) {
+    const hid_t fapl = H5Pcreate(H5P_FILE_ACCESS);
+    if (fapl >= 0 && H5Pset_metadata_read_attempts(fapl, 4) >= 0) {
+      f = H5Fopen(path.c_str(), H5F_ACC_RDONLY | H5F_ACC_SWMR_READ, fapl);
+    }
+    if (fapl >= 0) H5Pclose(fapl);
+  }
   if (f < 0) fail(path, "cannot open (truncated or corrupt HDF5 file)");
   file = Hid(f, H5Fclose);
   xfer_unchecked = Hid(H5Pcreate(H5P_DATASET_XFER), H5Pclose);
