@@ -250,4 +250,38 @@ TEST(Checkpoint, BadFilesAreRefusedWithTheirName) {
   for (const auto& p : {good, truncated, text, other}) fs::remove(p);
 }
 
+// A grain whose record names another cell than the one listing it: the
+// engine would throw "grain missing from its cell (engine bug)" at its first
+// move (found by tests/fuzz/fuzz_checkpoint). Refused on load, naming the cell.
+TEST(Checkpoint, CellListsThatDisagreeWithTheGrainsAreRefused) {
+  const Scene s = load_scene(scene_path("box-inelastic.toml"));
+  Engine e(s);
+  e.run({.collisions = 1000});
+  const std::string bad = temp_path("cell-mismatch.h5");
+  e.write_checkpoint(bad);
+  {
+    H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
+    const hid_t f = H5Fopen(bad.c_str(), H5F_ACC_RDWR, H5P_DEFAULT);
+    ASSERT_GE(f, 0);
+    const hid_t d = H5Dopen2(f, "engine/cell", H5P_DEFAULT);
+    ASSERT_GE(d, 0);
+    std::vector<std::uint32_t> cell(static_cast<std::size_t>(s.grains));
+    ASSERT_GE(H5Dread(d, H5T_NATIVE_UINT32, H5S_ALL, H5S_ALL, H5P_DEFAULT, cell.data()), 0);
+    cell[0] = cell[0] == 0 ? 1 : 0;  // another cell of the grid, in range
+    ASSERT_GE(H5Dwrite(d, H5T_NATIVE_UINT32, H5S_ALL, H5S_ALL, H5P_DEFAULT, cell.data()), 0);
+    H5Dclose(d);
+    H5Fclose(f);
+  }
+  try {
+    Engine::from_checkpoint(bad);
+    ADD_FAILURE() << "a checkpoint with inconsistent cell lists loaded";
+  } catch (const std::runtime_error& err) {
+    const std::string m = err.what();
+    EXPECT_NE(m.find(bad), std::string::npos) << m;
+    EXPECT_NE(m.find("cell"), std::string::npos) << m;
+    EXPECT_EQ(m.find('\n'), std::string::npos) << m;
+  }
+  fs::remove(bad);
+}
+
 }  // namespace

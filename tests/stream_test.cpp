@@ -35,6 +35,7 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <iterator>
 #include <sstream>
 #include <string>
 #include <thread>
@@ -670,6 +671,40 @@ TEST(BadInput, MissingTruncatedTextAndOtherFiles) {
   // The good one is fine.
   StreamReader s(good);
   EXPECT_TRUE(s.verify().ok);
+}
+
+// A stream whose superblock still says it is open for writing (here: the
+// image of a file open read-write, taken before its close; found by
+// tests/fuzz/fuzz_stream). Opening falls back to SWMR reading, where HDF5
+// retried the metadata read 100 times with growing sleeps: `granular info`
+// sat in nanosleep for minutes. Now a few attempts, then the refusal.
+TEST(BadInput, AFileStillFlaggedOpenForWritingIsRefusedAtOnce) {
+  const std::string good = small_stream("flag-source.h5");
+  std::vector<char> bytes;
+  {
+    std::ifstream in(good, std::ios::binary);
+    bytes.assign(std::istreambuf_iterator<char>(in), {});
+  }
+  const std::string flagged = temp_path("flagged.h5");
+  {
+    H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
+    const hid_t fapl = H5Pcreate(H5P_FILE_ACCESS);
+    H5Pset_fapl_core(fapl, 1 << 20, 0);
+    H5Pset_file_image(fapl, bytes.data(), bytes.size());
+    const hid_t f = H5Fopen("flag-image.h5", H5F_ACC_RDWR, fapl);
+    H5Pclose(fapl);
+    ASSERT_GE(f, 0);
+    const ssize_t n = H5Fget_file_image(f, nullptr, 0);
+    ASSERT_GT(n, 0);
+    std::vector<char> image(static_cast<std::size_t>(n));
+    ASSERT_EQ(H5Fget_file_image(f, image.data(), image.size()), n);
+    H5Fclose(f);
+    std::ofstream(flagged, std::ios::binary).write(image.data(), n);
+  }
+  const auto t0 = std::chrono::steady_clock::now();
+  expect_stream_error(flagged, "cannot open (truncated or corrupt HDF5 file)");
+  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  EXPECT_LT(seconds, 10.0) << "opening a flagged file took " << seconds << " s";
 }
 
 TEST(BadInput, WrongVersionMissingDatasetAndWrongCreator) {
