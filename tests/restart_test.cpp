@@ -251,4 +251,29 @@ TEST(Checkpoint, BadFilesAreRefusedWithTheirName) {
   for (const auto& p : {good, truncated, text, other}) fs::remove(p);
 }
 
+// A grain whose record names another cell than the one listing it: the
+// engine would throw "grain missing from its cell (engine bug)" at its first
+// move (found by tests/fuzz/fuzz_checkpoint). Refused on load, naming the cell.
+TEST(Checkpoint, CellListsThatDisagreeWithTheGrainsAreRefused) {
+  // A state whose grain records name another cell than the one that lists
+  // them (what a forged checkpoint with a valid checksum could hold) is
+  // refused at restore with one line naming the cell, never left to the
+  // event loop.
+  const Scene s = load_scene(scene_path("box-inelastic.toml"));
+  Engine e(s);
+  e.run({.collisions = 1000});
+  EngineState st = e.capture_state();
+  ASSERT_FALSE(st.cell.empty());
+  st.cell[0] = st.cell[0] == 0 ? 1 : 0;  // another cell of the grid, in range
+  try {
+    Engine::restore(s, st, "forged state");
+    ADD_FAILURE() << "a state with inconsistent cell lists was restored";
+  } catch (const std::runtime_error& err) {
+    const std::string m = err.what();
+    EXPECT_NE(m.find("forged state"), std::string::npos) << m;
+    EXPECT_NE(m.find("cell"), std::string::npos) << m;
+    EXPECT_EQ(m.find('\n'), std::string::npos) << m;
+  }
+}
+
 }  // namespace

@@ -14,7 +14,9 @@
 // replicas in replica order (merging.hpp), so the merged results are bit for
 // bit the same on 1 rank, on K ranks, or from separate runs and
 // `granular merge` of the replica files in that order (docs/scaling.md).
-#include <toml++/toml.h>
+// toml++ with its internal checks throwing (the one way this project parses
+// TOML: no sweep file can reach an assertion or an assumption of the parser).
+#include "toml_checked.hpp"
 
 #include <algorithm>
 #include <cinttypes>
@@ -506,6 +508,8 @@ int sweep_command(const SweepOptions& o) {
     std::ostringstream where;
     where << e.source().begin;
     throw UsageError(o.file + ": " + std::string(e.description()) + " (" + where.str() + ")");
+  } catch (const toml_checked::TomlCheckFailed& e) {
+    throw UsageError(o.file + ": not valid TOML (" + std::string(e.what()) + ")");
   }
   const fs::path base_dir = fs::path(o.file).parent_path();
   std::string scene_path = toml_string(spec, "scene", o.file, true);
