@@ -19,7 +19,12 @@ add_executable(granular_cli
   granular/progress.cpp
 )
 set_target_properties(granular_cli PROPERTIES OUTPUT_NAME granular)
-target_link_libraries(granular_cli PRIVATE granular::granular granular::io granular::estimators granular::fit CLI11::CLI11 nlohmann_json::nlohmann_json hdf5::hdf5 tomlplusplus::tomlplusplus)
+target_link_libraries(granular_cli PRIVATE granular::granular granular::io granular::estimators granular::fit CLI11::CLI11 nlohmann_json::nlohmann_json hdf5::hdf5)
+# The sweep file is parsed with toml++ built as libgranular builds it, with
+# checks that throw (libgranular/src/toml_checked.hpp, the only header used
+# from there); Debian's libtomlplusplus.so is not linked.
+target_include_directories(granular_cli PRIVATE ${PROJECT_SOURCE_DIR}/libgranular/src
+  $<TARGET_PROPERTY:tomlplusplus::tomlplusplus,INTERFACE_INCLUDE_DIRECTORIES>)
 # Ensembles and sweeps spread their replicas over MPI ranks when MPI is found
 # (Debian: libopenmpi-dev); without it they run in one process (docs/scaling.md).
 if(GRANULAR_WITH_MPI)
