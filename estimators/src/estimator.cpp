@@ -221,9 +221,9 @@ void Estimator::load_state(const std::vector<NamedArray>& arrays) {
   if (!index.integer || observed.integer || observed.size() != nw) {
     throw std::invalid_argument(name_ + ": state: window_index and observed_time do not match");
   }
-  // A window's start time t0 + k * window must be exact in a double (|k| < 2^53),
-  // and a window cannot observe more than its own length.
-  const double w_len = config_.window;
+  // A window's start time t0 + k * window must be exact in a double (|k| < 2^53).
+  // Its observed time is >= 0 and finite; it may exceed the window's length,
+  // since merged replicas add their observed times window by window.
   for (std::size_t w = 0; w < nw; ++w) {
     const std::int64_t k = index.i64[w];
     if (k <= -(std::int64_t{1} << 53) || k >= (std::int64_t{1} << 53)) {
@@ -231,9 +231,9 @@ void Estimator::load_state(const std::vector<NamedArray>& arrays) {
                                   " is out of range (|index| < 2^53)");
     }
     const double o = observed.f64[w];
-    if (!(o >= 0.0) || o > w_len * (1 + 1e-9)) {
+    if (!(o >= 0.0) || !std::isfinite(o)) {
       throw std::invalid_argument(name_ + ": state: observed_time[" + std::to_string(w) + "] = " + std::to_string(o) +
-                                  " is outside [0, window = " + std::to_string(w_len) + "]");
+                                  " is negative or not finite");
     }
   }
   Sums s(shape_);
