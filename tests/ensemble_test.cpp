@@ -22,6 +22,7 @@
 #include <string>
 #include <thread>
 
+#include "cli_test_util.hpp"
 #include "granular/estimators/estimators.hpp"
 #include "granular/io/results.hpp"
 
@@ -33,42 +34,19 @@ using granular::io::read_arrays;
 using granular::io::read_results;
 using granular::io::ResultsFile;
 
-const std::string kTool = GRANULAR_BINARY_DIR "/tools/granular";
+using granular::test::kTool;
+using granular::test::Result;
+using granular::test::slurp;
 const std::string kGas = GRANULAR_SOURCE_DIR "/data/scenes/periodic-elastic.toml";
 // 200 elastic disks at area fraction 0.39; profiles on a 4 x 4 grid, windows
 // of 2 time units: short replicas with many independent windows each.
 const std::string kRun =
     "--transient 2e4 --collisions 1e5 --estimators profiles,stress --set cells=4,4 --set window=2 --set slices=20";
 
-struct Result {
-  int rc = -1;
-  std::string out, err;
-};
-
-std::string slurp(const fs::path& p) {
-  std::ifstream in(p);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
-
-class Ensemble : public ::testing::Test {
+class Ensemble : public granular::test::CliTest {
  protected:
-  void SetUp() override {
-    dir_ = fs::temp_directory_path() / ("granular-ensemble-" + std::to_string(getpid()) + "-" +
-                                        ::testing::UnitTest::GetInstance()->current_test_info()->name());
-    fs::remove_all(dir_);
-    fs::create_directories(dir_);
-  }
-  void TearDown() override { fs::remove_all(dir_); }
-  std::string path(const std::string& n) const { return (dir_ / n).string(); }
-  Result sh(const std::string& command) const {
-    const std::string o = path("stdout.txt"), e = path("stderr.txt");
-    const int status = std::system((command + " >'" + o + "' 2>'" + e + "' </dev/null").c_str());
-    return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, slurp(o), slurp(e)};
-  }
+  Ensemble() : CliTest("granular-ensemble") {}
   Result granular(const std::string& args) const { return sh("'" + kTool + "' " + args); }
-  fs::path dir_;
 };
 
 // Every dataset of every estimator's state and results, bit for bit.

@@ -13,6 +13,7 @@
 #include <sstream>
 #include <string>
 
+#include "cli_test_util.hpp"
 #include "granular/io/results.hpp"
 #include "granular/estimators/named_array.hpp"
 
@@ -20,40 +21,19 @@ namespace {
 
 namespace fs = std::filesystem;
 
-const std::string kTool = GRANULAR_BINARY_DIR "/tools/granular";
+using granular::test::kTool;
+using granular::test::Result;
+using granular::test::slurp;
 const std::string kPlugin = GRANULAR_PLUGIN_FILE;
 const std::string kNotAPlugin = GRANULAR_NOT_A_PLUGIN;  // a shared library registering no estimator
 const std::string kChute = GRANULAR_SOURCE_DIR "/data/scenes/chute-w50-mu0.9-p0.5.toml";
 
-struct Result {
-  int rc = -1;
-  std::string out, err;
-};
-
-std::string slurp(const fs::path& p) {
-  std::ifstream in(p);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
-
-class Plugin : public ::testing::Test {
+class Plugin : public granular::test::CliTest {
  protected:
-  void SetUp() override {
-    dir_ = fs::temp_directory_path() / ("granular-plugin-" + std::to_string(getpid()) + "-" +
-                                        ::testing::UnitTest::GetInstance()->current_test_info()->name());
-    fs::remove_all(dir_);
-    fs::create_directories(dir_);
-  }
-  void TearDown() override { fs::remove_all(dir_); }
-  std::string path(const std::string& n) const { return (dir_ / n).string(); }
+  Plugin() : CliTest("granular-plugin") {}
   Result granular(const std::string& args, const std::string& env = "env -u GRANULAR_PLUGIN_PATH") const {
-    const std::string o = path("stdout.txt"), e = path("stderr.txt");
-    const int status =
-        std::system((env + " '" + kTool + "' " + args + " >'" + o + "' 2>'" + e + "' </dev/null").c_str());
-    return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, slurp(o), slurp(e)};
+    return sh(env + " '" + kTool + "' " + args);
   }
-  fs::path dir_;
 };
 
 TEST_F(Plugin, ListRunEstimateMerge) {
