@@ -8,3 +8,8 @@ if(benchmark_FOUND)
 else()
   message(STATUS "Google Benchmark not found: granular_engine_micro_bench is not built (libbenchmark-dev)")
 endif()
+
+# The long-run energy drift under each impulse rule (docs/extremes.md).
+add_executable(granular_energy_drift energy_drift.cpp)
+target_compile_definitions(granular_energy_drift PRIVATE GRANULAR_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+target_link_libraries(granular_energy_drift PRIVATE granular::granular)

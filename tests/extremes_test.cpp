@@ -204,6 +204,21 @@ Scene chute_with(double mu, double mu_wall, double p, double g) {
 TEST(Injection, OpenFloorWaitsInsteadOfFailing) { run_chute_extreme(chute_with(0.9, 0.9, 0.0, 1.0), 40.0, true); }
 TEST(Injection, NearlyElasticGrains) { run_chute_extreme(chute_with(0.999, 0.9, 0.5, 1.0), 30.0, false); }
 TEST(Injection, ElasticWalls) { run_chute_extreme(chute_with(0.9, 1.0, 0.5, 1.0), 30.0, false); }
+// mu = 0.1: the TC model keeps it running (making about half of the
+// collisions elastic, which the summary reports); without a model the chute
+// collapses within the first time unit, and the detector says so.
+TEST(Injection, VeryInelasticGrainsRunWithTheTcModel) {
+  run_chute_extreme(chute_with(0.1, 0.9, 0.5, 1.0), 30.0, false);
+}
+TEST(Injection, VeryInelasticGrainsWithoutAModelCollapse) {
+  Scene s = chute_with(0.1, 0.9, 0.5, 1.0);
+  s.collapse_model = CollapseModel::kNone;
+  Engine e(s);
+  const RunResult r = e.run({.events = 3'000'000, .duration = 30.0});
+  EXPECT_EQ(r.reason, StopReason::kCollapse) << r.message;
+  EXPECT_LT(r.time, 5.0);
+  EXPECT_NE(r.message.find("collisions.collapse_model"), std::string::npos) << r.message;
+}
 TEST(Injection, StrongGravityUnscaled) { run_chute_extreme(chute_with(0.9, 0.9, 0.5, 100.0), 4.0, false); }
 
 TEST(Injection, WaitingGrainsRestartBitIdentically) {
@@ -310,6 +325,52 @@ TEST(Precision, TcModelIsTheSameAtTimeTenToTheTen) {
   for (std::size_t i = 0; i < sn.r.size(); ++i) {
     EXPECT_EQ(sn.r[i].x, sf.r[i].x) << i;
     EXPECT_EQ(sn.v[i].y, sf.v[i].y) << i;
+  }
+}
+
+// The energy of a closed elastic gas under each impulse rule (docs/physics.md,
+// "Rounding in the collision rule"): 100 grains, periodic, eta = 0.4, 3e6
+// collisions. Along the unit normal q = d/|d| every collision gains on
+// average a fraction of a unit of rounding of its m vn^2 / 2 (|q|^2 - 1 is
+// biased: an independent check of the arithmetic alone over 1e7 random
+// collisions gave +0.35 eps), so the drift grows linearly and is positive:
+// measured 2.8e-18 per collision (~8e-12 here, 2.8e-10 at 1e8). Along d the
+// same check gives no bias (< 5e-4 eps); a 1e8-collision run drifted 3.6e-13
+// (docs/extremes.md), i.e. ~1e-14 at 3e6. The bound 1e-12 is 100x that and
+// 8x below the biased rule's drift.
+double elastic_gas_drift(std::uint64_t rule, std::uint64_t collisions) {
+  Scene s = load_scene(std::string(GRANULAR_SOURCE_DIR) + "/data/scenes/periodic-elastic.toml");
+  s.grains = 100;
+  s.width = 28.0;
+  s.height = 28.0;
+  EngineState st = Engine(s).capture_state();
+  EXPECT_EQ(st.impulse_rule, 1u) << "a new engine uses the unbiased rule";
+  st.impulse_rule = rule;
+  Engine e = Engine::restore(s, st, "drift test");
+  const double k0 = e.kinetic_energy();
+  EXPECT_EQ(e.run({.collisions = collisions}).reason, StopReason::kCollisions);
+  return (e.kinetic_energy() - k0) / k0;
+}
+
+TEST(Precision, UnbiasedImpulseRuleRemovesTheLinearEnergyDrift) {
+  const double along_q = elastic_gas_drift(0, 3'000'000);
+  const double along_d = elastic_gas_drift(1, 3'000'000);
+  std::printf("relative energy drift after 3e6 collisions: along q %.3e, along d %.3e\n", along_q, along_d);
+  EXPECT_GT(along_q, 3e-12) << "the bias of the unit-normal rule (the diagnosis) did not show";
+  EXPECT_LT(std::abs(along_d), 1e-12);
+}
+
+TEST(Precision, UnknownImpulseRuleIsRefused) {
+  const Scene s = load_scene(std::string(GRANULAR_SOURCE_DIR) + "/data/scenes/periodic-elastic.toml");
+  EngineState st = Engine(s).capture_state();
+  st.impulse_rule = 7;
+  try {
+    Engine::restore(s, st, "edited.h5");
+    FAIL() << "expected a refusal";
+  } catch (const std::exception& e) {
+    const std::string m = e.what();
+    EXPECT_NE(m.find("edited.h5"), std::string::npos) << m;
+    EXPECT_NE(m.find("impulse_rule = 7"), std::string::npos) << m;
   }
 }
 

@@ -357,6 +357,13 @@ class EngineCore {
   // Compensation terms of the Neumaier sums counters.energy_dissipated and
   // counters.energy_kept_by_model (the values reported are sum + compensation).
   double dissipated_comp = 0, kept_comp = 0;
+  // The arithmetic of a pair collision's impulse (docs/physics.md, "Rounding
+  // in the collision rule"): kImpulseUnitNormal, the normal q = d / |d|, for
+  // states written before the unbiased rule (they continue bit for bit), and
+  // kImpulseUnbiased, the impulse along d itself, (Δv·d) / |d|², for every
+  // new engine: no square root, and no systematic energy gain per collision.
+  static constexpr std::uint64_t kImpulseUnitNormal = 0, kImpulseUnbiased = 1;
+  std::uint64_t impulse_rule = kImpulseUnbiased;
   mutable Counters counters_view;  // what Engine::counters() returns
   detail::Rng rng;
 

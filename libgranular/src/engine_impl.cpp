@@ -267,30 +267,46 @@ class Impl final : public EngineCore {
     advance(b, T);
     double dx = b.x - a.x, dy = b.y - a.y;
     wrap(dx, dy);
-    const double dist = std::sqrt(dx * dx + dy * dy);
-    const double qx = dx / dist, qy = dy / dist;
-    const double vn = (b.vx - a.vx) * qx + (b.vy - a.vy) * qy;  // (v2 - v1).q < 0 approaching
+    const double d2 = dx * dx + dy * dy;
+    // The impulse is k along (ux, uy): along d itself with k from
+    // (v2 - v1).d / |d|^2 (unbiased rule), or along the unit normal q with
+    // k from (v2 - v1).q (states written before it). vn2 = ((v2 - v1).q)^2,
+    // negative (v2 - v1).q approaching.
+    double ux, uy, s;
+    if (impulse_rule == kImpulseUnbiased) {
+      ux = dx;
+      uy = dy;
+      s = ((b.vx - a.vx) * dx + (b.vy - a.vy) * dy) / d2;
+    } else {
+      const double dist = std::sqrt(d2);
+      ux = dx / dist;
+      uy = dy / dist;
+      s = (b.vx - a.vx) * ux + (b.vy - a.vy) * uy;
+    }
+    const double vn2 = impulse_rule == kImpulseUnbiased ? s * s * d2 : s * s;
     const double tabs = t_offset + T;
     double mu = scene.mu;
     if (scene.collapse_model == CollapseModel::kTC) {
       if (T - t_last[i] < scene.tc || T - t_last[j] < scene.tc) mu = 1.0;
     } else if (scene.collapse_model == CollapseModel::kThreshold) {
-      if (std::abs(vn) < scene.v_threshold) mu = 1.0;
+      const bool slow = impulse_rule == kImpulseUnbiased ? vn2 < scene.v_threshold * scene.v_threshold
+                                                         : std::abs(s) < scene.v_threshold;
+      if (slow) mu = 1.0;
     }
     if (mu != scene.mu) {  // rare, and predicted not taken without a collapse model
       ++counters.elastic_by_model;
       detail::neumaier_add(counters.energy_kept_by_model, kept_comp,
-                           0.25 * (1.0 - scene.mu * scene.mu) * scene.mass * vn * vn);
+                           0.25 * (1.0 - scene.mu * scene.mu) * scene.mass * vn2);
     }
     const Vec2 v1b{a.vx, a.vy}, v2b{b.vx, b.vy};
-    const double k = 0.5 * (1.0 + mu) * vn;
-    a.vx += k * qx;
-    a.vy += k * qy;
-    b.vx -= k * qx;
-    b.vy -= k * qy;
+    const double k = 0.5 * (1.0 + mu) * s;
+    a.vx += k * ux;
+    a.vy += k * uy;
+    b.vx -= k * ux;
+    b.vy -= k * uy;
     ++a.ncoll;
     ++b.ncoll;
-    const double lost = 0.25 * (1.0 - mu * mu) * scene.mass * vn * vn;
+    const double lost = 0.25 * (1.0 - mu * mu) * scene.mass * vn2;
     detail::neumaier_add(counters.energy_dissipated, dissipated_comp, lost);
     ++counters.collisions;
     if (!pair_obs.empty()) {
@@ -304,7 +320,8 @@ class Impl final : public EngineCore {
       rec.v2_before = v2b;
       rec.v1_after = {a.vx, a.vy};
       rec.v2_after = {b.vx, b.vy};
-      rec.q = {qx, qy};
+      const double dist = std::sqrt(d2);
+      rec.q = {dx / dist, dy / dist};
       rec.distance = dist;
       rec.restitution = mu;
       rec.energy_lost = lost;

@@ -195,6 +195,7 @@ EngineState Engine::capture_state() const {
   s.stall_t0 = c.stall_t0;
   s.stall_ref = c.stall_ref;
   s.times_shifted = 1;
+  s.impulse_rule = c.impulse_rule;
   for (auto* v : {&s.x, &s.y, &s.vx, &s.vy, &s.t, &s.radius, &s.t_pair, &s.t_bound}) v->resize(n);
   for (auto* v : {&s.cell, &s.ncoll, &s.partner, &s.partner_ncoll, &s.bound}) v->resize(n);
   for (std::size_t i = 0; i < n; ++i) {
@@ -246,6 +247,12 @@ Engine Engine::restore(const Scene& s, EngineState st, const std::string& where)
       fail(where, os.str());
     }
   });
+  if (st.impulse_rule != EngineCore::kImpulseUnitNormal && st.impulse_rule != EngineCore::kImpulseUnbiased) {
+    fail(where, "impulse_rule = " + std::to_string(st.impulse_rule) +
+                    " is not a rule of this version (0: unit normal, 1: unbiased); the state was written by a newer "
+                    "version of granular");
+  }
+  c.impulse_rule = st.impulse_rule;
   c.t_now = st.t_now;
   c.t_offset = st.t_offset;
   c.next_sync = st.next_sync;

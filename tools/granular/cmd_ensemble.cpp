@@ -532,8 +532,10 @@ int sweep_command(const SweepOptions& o) {
   if (const toml::node* n = spec.get("run")) {
     const toml::table* t = n->as_table();
     if (t == nullptr) sweep_fail(o.file, "run", "must be a table of granular run options");
-    for (const auto& [k, v] : *t) {
-      const std::string key(k.str());
+    for (const auto& entry : *t) {
+      // Not a structured binding: clang 14 cannot capture one in a lambda.
+      const std::string key(entry.first.str());
+      const toml::node& v = entry.second;
       auto strings = [&](std::vector<std::string>& out) {
         if (auto a = v.as_array()) {
           for (const auto& x : *a) {

@@ -136,7 +136,10 @@ int main(int argc, char** argv) {
     return granular::cli::kExitBadInput;
   }
 
-  for (const auto& [command, body] : commands) {
+  for (const auto& entry : commands) {
+    // Not a structured binding: clang 14 cannot capture one in a lambda.
+    const auto& command = entry.first;
+    const auto& body = entry.second;
     if (!command->parsed()) continue;
     const bool loads = std::find(plugin_commands.begin(), plugin_commands.end(), command->get_name()) != plugin_commands.end();
     return guarded("granular " + command->get_name(), [&] {

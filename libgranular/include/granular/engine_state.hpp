@@ -42,6 +42,10 @@ struct EngineState {
   double stall_t0 = 0.0;
   double stall_ref = 0.0;
   std::uint64_t times_shifted = 0;
+  // The arithmetic of the pair impulse: 1 (along d, unbiased: every engine
+  // built now), 0 (along the unit normal: states written before, which lack
+  // the value and continue with it bit for bit). docs/physics.md.
+  std::uint64_t impulse_rule = 0;
   std::vector<std::uint64_t> rng_state;  // 4 words
   std::vector<std::uint64_t> counters;   // 10 Counters fields, in declaration order
   // Per grain.
@@ -67,7 +71,7 @@ inline bool legacy_cells(const EngineState& s) {
 inline bool optional_scalar(std::string_view name) {
   return name == "energy_kept_by_model" || name == "dissipated_comp" || name == "kept_comp" ||
          name == "injection_waits" || name == "stall_c0" || name == "stall_t0" || name == "stall_ref" ||
-         name == "times_shifted";
+         name == "times_shifted" || name == "impulse_rule";
 }
 
 // Arrays that states written by earlier versions lack: a reader that does not
@@ -93,6 +97,7 @@ void visit_scalars(S& s, F&& f) {
   f("stall_t0", s.stall_t0);
   f("stall_ref", s.stall_ref);
   f("times_shifted", s.times_shifted);
+  f("impulse_rule", s.impulse_rule);
 }
 
 // Calls f(name, vector&) for every array, in the stored order (the dataset

@@ -16,6 +16,7 @@
 #include <sstream>
 #include <stdexcept>
 #include <string>
+#include <string_view>
 #include <type_traits>
 #include <vector>
 
@@ -38,7 +39,12 @@ void hash_value(std::uint64_t& h, const T& v) {
 
 std::uint64_t state_checksum(const EngineState& st) {
   std::uint64_t h = kFnvOffset;
-  visit_scalars(st, [&](const char*, const auto& v) { hash_value(h, v); });
+  visit_scalars(st, [&](const char* name, const auto& v) {
+    // impulse_rule came after the checksum: hashed only when non-zero, so the
+    // checksums of states written before it (which lack it: 0) still match.
+    if (std::string_view(name) == "impulse_rule" && v == 0) return;
+    hash_value(h, v);
+  });
   const auto hash_array = [&](const auto& v) {
     const std::uint64_t n = v.size();
     hash_value(h, n);
