@@ -651,7 +651,11 @@ class FreeTimes final : public Estimator {
   // Offers e to the bottom-raw_cap sample: one comparison with the threshold
   // once the sample is full, amortised O(1) otherwise.
   void offer(const RawEntry& e, Sample& sm) const {
-    if (cfg_.raw_cap == 0 || (sm.full && !sample_before(e, sm.threshold))) return;
+    // (The key decides unless the two keys are equal.)
+    if (cfg_.raw_cap == 0 ||
+        (sm.full && (e.key > sm.threshold.key || (e.key == sm.threshold.key && !sample_before(e, sm.threshold))))) {
+      return;
+    }
     const std::size_t cap = std::size_t(cfg_.raw_cap), limit = cap + std::max<std::size_t>(cap / 4, 64);
     // Reserved once (address space only: pages are touched as entries
     // arrive), so that filling the sample never moves it: growing it by

@@ -67,7 +67,9 @@ class Kinematics {
     FlightPiece p;
     std::int64_t window = 0;
   };
-  struct Grain {
+  // 192 bytes aligned to a cache line: three lines per grain (unaligned,
+  // most records would straddle four).
+  struct alignas(64) Grain {
     Track track;
     Acc acc;
   };
