@@ -3,20 +3,32 @@
 // the same edges (the reference: std::upper_bound on the edges, independent
 // of LogAxis's table), for values on, next to and between the edges, and it
 // must work as an axis of a boost::histogram (fill, +=).
+// CentredAxis and VelocitySums (estimators/src/strip_bins.hpp), the
+// correlation strip's bins: bin k holds [(k - 1/2) w, (k + 1/2) w) (the
+// reference: Boost's regular axis over the same bins, away from the edges
+// where the two roundings may differ), values outside are dropped, and the
+// per-bin raw sums are the sums over the grains filled (`+=` adds them).
 #include <gtest/gtest.h>
 
 #include <boost/histogram.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <random>
+#include <type_traits>
+#include <utility>
 #include <vector>
 
 #include "../estimators/src/log_axis.hpp"
+#include "../estimators/src/strip_bins.hpp"
 
 namespace {
 
+using granular::estimators::detail::CentredAxis;
 using granular::estimators::detail::LogAxis;
+using granular::estimators::detail::StripHistogram;
+using granular::estimators::detail::VelocitySums;
 namespace bh = boost::histogram;
 
 // The edges free-times uses: nb = ceil(bpd log10(hi/lo)) bins, e_i = lo (hi/lo)^(i/nb).
@@ -82,6 +94,79 @@ TEST(LogAxis, IsABoostHistogramAxis) {
   for (double x : xs) want[std::size_t(ref.index(x) + 1)] += 2.0;
   want[std::size_t(ref.index(1.0) + 1)] += 1.0;
   for (int i = -1; i <= ax.size(); ++i) EXPECT_EQ(static_cast<double>(b.at(i).value()), want[std::size_t(i + 1)]) << i;
+}
+
+TEST(CentredAxis, BinsCentredOnMultiplesOfTheWidth) {
+  const double w = 2.0;
+  const int k_min = -12, k_max = 12, nb = k_max - k_min + 1;
+  const CentredAxis ax(1.0 / w, k_min, nb);
+  ASSERT_EQ(ax.size(), nb);
+  const bh::axis::regular<double, bh::use_default, bh::use_default, bh::axis::option::bitset<3>> ref(
+      unsigned(nb), (k_min - 0.5) * w, (k_max + 0.5) * w);
+  std::mt19937_64 gen(7);
+  std::uniform_real_distribution<double> u(-40.0, 40.0);
+  int inside = 0;
+  for (int n = 0; n < 100000; ++n) {
+    const double x = u(gen);
+    const double f = x / w + 0.5;
+    if (std::abs(f - std::round(f)) < 1e-9) continue;  // at an edge: the roundings may differ
+    const int r = ref.index(x);
+    EXPECT_EQ(ax.index(x), r) << x;
+    inside += (r >= 0 && r < nb);
+  }
+  EXPECT_GT(inside, 50000);
+  EXPECT_EQ(ax.index(0.0), -k_min);          // the reference bin k = 0 is centred on 0
+  EXPECT_EQ(ax.index(-1.0), -k_min);         // its lower edge -w/2 belongs to it
+  EXPECT_EQ(ax.index(1.0), -k_min + 1);      // its upper edge to the next bin
+  EXPECT_EQ(ax.index(-1e9), -1);
+  EXPECT_EQ(ax.index(1e9), nb);
+}
+
+TEST(CentredAxis, StripHistogramKeepsRawSumsAndAdds) {
+  const int k_min = -3, nb = 7;  // bins k = -3 .. 3 of width 1
+  auto h = bh::make_histogram_with(bh::dense_storage<VelocitySums>(), CentredAxis(1.0, k_min, nb));
+  auto half = h;
+  std::mt19937_64 gen(11);
+  std::uniform_real_distribution<double> ux(-5.0, 5.0), uv(-1.0, 1.0);
+  std::vector<VelocitySums> want(static_cast<std::size_t>(nb));
+  int dropped = 0;
+  for (int n = 0; n < 2000; ++n) {
+    const double x = ux(gen), vx = uv(gen), vy = uv(gen);
+    h(x, bh::sample(vx, vy));
+    if (n % 2 == 0) half(x, bh::sample(vx, vy));
+    const int b = static_cast<int>(std::floor(x + 0.5)) - k_min;
+    if (b < 0 || b >= nb) {
+      ++dropped;
+      continue;
+    }
+    VelocitySums& s = want[std::size_t(b)];  // the same additions in the same order
+    s.n += 1.0, s.sx += vx, s.sy += vy, s.sxx += vx * vx, s.syy += vy * vy;
+  }
+  EXPECT_GT(dropped, 0);
+  double total = 0.0;
+  for (int b = 0; b < nb; ++b) {
+    EXPECT_EQ(h.at(b), want[std::size_t(b)]) << b;
+    total += h.at(b).n;
+  }
+  EXPECT_EQ(total, 2000.0 - dropped);
+  // += adds bin by bin (the other half filled separately).
+  auto other = bh::make_histogram_with(bh::dense_storage<VelocitySums>(), CentredAxis(1.0, k_min, nb));
+  gen.seed(11);
+  for (int n = 0; n < 2000; ++n) {
+    const double x = ux(gen), vx = uv(gen), vy = uv(gen);
+    if (n % 2 == 1) other(x, bh::sample(vx, vy));
+  }
+  half += other;
+  for (int b = 0; b < nb; ++b) {
+    const VelocitySums &a = half.at(b), &c = h.at(b);
+    EXPECT_EQ(a.n, c.n) << b;
+    for (auto [p, q] : {std::pair{a.sx, c.sx}, {a.sy, c.sy}, {a.sxx, c.sxx}, {a.syy, c.syy}}) {
+      EXPECT_NEAR(p, q, 1e-12 * std::max(1.0, std::abs(q))) << b;  // two partial sums: rounding only
+    }
+  }
+  h.reset();
+  for (int b = 0; b < nb; ++b) EXPECT_EQ(h.at(b), VelocitySums{}) << b;
+  static_assert(std::is_same_v<decltype(h), StripHistogram>);
 }
 
 }  // namespace

@@ -26,9 +26,12 @@
 #include <cmath>
 #include <cstdint>
 #include <limits>
+#include <optional>
+#include <tuple>
 #include <vector>
 
 #include "granular/estimators/estimator.hpp"
+#include "strip_bins.hpp"
 
 namespace granular::estimators {
 namespace {
@@ -71,6 +74,10 @@ CorrelationConfig parse_own(const Scene& scene, Options& o) {
   c.k_max = static_cast<int>(hi);
   return c;
 }
+
+using detail::CentredAxis;
+using detail::StripHistogram;
+using detail::VelocitySums;
 
 // Window record offsets.
 struct Offsets {
@@ -115,56 +122,50 @@ class Correlation final : public Estimator {
     if (!(std::abs(r - std::round(r)) <= 1e-6)) return;  // not one of this estimator's sample times
     const int nb = cfg_.bins();
     const int ref = -cfg_.k_min;
-    n_.assign(std::size_t(nb), 0.0);
-    sx_.assign(std::size_t(nb), 0.0);
-    sy_.assign(std::size_t(nb), 0.0);
-    double rxx = 0.0, ryy = 0.0;
-    const double half = 0.5 * cfg_.strip, inv_w = 1.0 / cfg_.bin_width;
+    if (!strip_) {
+      strip_.emplace(boost::histogram::make_histogram_with(boost::histogram::dense_storage<VelocitySums>(),
+                                                           CentredAxis(1.0 / cfg_.bin_width, cfg_.k_min, nb)));
+    }
+    StripHistogram& h = *strip_;
+    h.reset();
+    const double half = 0.5 * cfg_.strip;
     for (std::size_t i = 0; i < s.r.size(); ++i) {
       const Vec2 p = s.r[i];
       if (!(std::abs(wrap_y(p.y - cfg_.y0)) <= half)) continue;
-      const int b = static_cast<int>(std::floor(wrap_x(p.x - cfg_.x0) * inv_w + 0.5)) - cfg_.k_min;
-      if (b < 0 || b >= nb) continue;
-      const Vec2 v = s.v[i];
-      n_[std::size_t(b)] += 1.0;
-      sx_[std::size_t(b)] += v.x;
-      sy_[std::size_t(b)] += v.y;
-      if (b == ref) {
-        rxx += v.x * v.x;
-        ryy += v.y * v.y;
-      }
+      h(wrap_x(p.x - cfg_.x0), boost::histogram::sample(s.v[i].x, s.v[i].y));
     }
     double* w = out.window(window);
     w[off_.samples] += 1.0;
-    const double nr = n_[std::size_t(ref)], rx = sx_[std::size_t(ref)], ry = sy_[std::size_t(ref)];
+    const VelocitySums& rb = h.at(ref);
+    const double nr = rb.n, rx = rb.sx, ry = rb.sy;
     double* q = w + off_.ref;
     q[kRefN] += nr;
     q[kRefVx] += rx;
     q[kRefVy] += ry;
-    q[kRefVxx] += rxx;
-    q[kRefVyy] += ryy;
+    q[kRefVxx] += rb.sxx;
+    q[kRefVyy] += rb.syy;
     for (int b = 0; b < nb; ++b) {
-      const std::size_t u = std::size_t(b);
-      w[off_.n + b] += n_[u];
-      w[off_.v + 2 * b] += sx_[u];
-      w[off_.v + 2 * b + 1] += sy_[u];
-      if (nr == 0.0 || n_[u] == 0.0) continue;
+      const VelocitySums& c = h.at(b);
+      w[off_.n + b] += c.n;
+      w[off_.v + 2 * b] += c.sx;
+      w[off_.v + 2 * b + 1] += c.sy;
+      if (nr == 0.0 || c.n == 0.0) continue;
       if (b == ref) {  // distinct pairs within the reference bin
         w[off_.pairs + b] += nr * (nr - 1.0);
         w[off_.vi + 2 * b] += rx * (nr - 1.0);
         w[off_.vi + 2 * b + 1] += ry * (nr - 1.0);
         w[off_.vj + 2 * b] += rx * (nr - 1.0);
         w[off_.vj + 2 * b + 1] += ry * (nr - 1.0);
-        w[off_.vivj + 2 * b] += rx * rx - rxx;
-        w[off_.vivj + 2 * b + 1] += ry * ry - ryy;
+        w[off_.vivj + 2 * b] += rx * rx - rb.sxx;
+        w[off_.vivj + 2 * b + 1] += ry * ry - rb.syy;
       } else {
-        w[off_.pairs + b] += nr * n_[u];
-        w[off_.vi + 2 * b] += rx * n_[u];
-        w[off_.vi + 2 * b + 1] += ry * n_[u];
-        w[off_.vj + 2 * b] += nr * sx_[u];
-        w[off_.vj + 2 * b + 1] += nr * sy_[u];
-        w[off_.vivj + 2 * b] += rx * sx_[u];
-        w[off_.vivj + 2 * b + 1] += ry * sy_[u];
+        w[off_.pairs + b] += nr * c.n;
+        w[off_.vi + 2 * b] += rx * c.n;
+        w[off_.vi + 2 * b + 1] += ry * c.n;
+        w[off_.vj + 2 * b] += nr * c.sx;
+        w[off_.vj + 2 * b + 1] += nr * c.sy;
+        w[off_.vivj + 2 * b] += rx * c.sx;
+        w[off_.vivj + 2 * b + 1] += ry * c.sy;
       }
     }
   }
@@ -258,7 +259,7 @@ class Correlation final : public Estimator {
   CorrelationConfig cfg_;
   bool periodic_ = false;
   double width_ = 1.0, height_ = 1.0;
-  std::vector<double> n_, sx_, sy_;  // per-sample scratch
+  std::optional<StripHistogram> strip_;  // one sample's sums per bin (scratch, made on first use)
 };
 
 }  // namespace
