@@ -2,6 +2,7 @@ add_library(granular SHARED
   src/scene.cpp
   src/engine.cpp
   src/engine_impl.cpp
+  src/dispatch.cpp
   src/compress.cpp
   src/engine_state.cpp
   src/atomic_file.cpp

@@ -1,5 +1,7 @@
 #include "granular/estimators/event_log.hpp"
 
+#include "granular/dispatch.hpp"
+
 namespace granular::estimators {
 
 void EventLog::on_attach(const Scene& scene, const Sample& s) {
@@ -25,21 +27,21 @@ void EventLog::on_sample(const Sample& s) {
 }
 
 void EventLog::replay(Observer& o) const {
-  const std::uint32_t w = o.wants();
-  o.on_attach(scene_, state_.view());
+  const Dispatch d({&o}, "EventLog::replay");
+  d.attach(scene_, state_.view());
   for (const Event& e : events_) {
     if (const auto* p = std::get_if<PairCollision>(&e)) {
-      if (w & kPairEvents) o.on_pair(*p);
+      d.pair(*p);
     } else if (const auto* wc = std::get_if<WallCollision>(&e)) {
-      if (w & kWallEvents) o.on_wall(*wc);
+      d.wall(*wc);
     } else if (const auto* s = std::get_if<SieveEvent>(&e)) {
-      if (w & kSieveEvents) o.on_sieve(*s);
+      d.sieve(*s);
     } else if (const auto* in = std::get_if<Injection>(&e)) {
-      if (w & kInjectionEvents) o.on_injection(*in);
+      d.injection(*in);
     } else if (const auto* sn = std::get_if<Snapshot>(&e)) {
-      if (w & kSampleEvents) o.on_sample(sn->view());
+      d.sample(sn->view());
     } else {
-      o.on_run_end(std::get<RunEnd>(e).time);
+      d.run_end(std::get<RunEnd>(e).time);
     }
   }
 }

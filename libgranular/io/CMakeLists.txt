@@ -7,6 +7,7 @@ add_library(granular_io SHARED
   src/checkpoint.cpp
   src/stream_writer.cpp
   src/stream_reader.cpp
+  src/stream_replay.cpp
   src/results.cpp
 )
 add_library(granular::io ALIAS granular_io)

@@ -465,28 +465,13 @@ const Scene& Engine::scene() const { return core_->scene; }
 const CompressReport* Engine::compress_report() const { return compress_report_.get(); }
 
 void Engine::attach(Observer* o) {
-  if (o == nullptr) throw std::invalid_argument("Engine::attach: observer is null");
   auto& c = *core_;
-  c.observers.push_back(o);
-  const std::uint32_t w = o->wants();
-  if (w & kPairEvents) c.pair_obs.push_back(o);
-  if (w & kWallEvents) c.wall_obs.push_back(o);
-  if (w & kSieveEvents) c.sieve_obs.push_back(o);
-  if (w & kInjectionEvents) c.inj_obs.push_back(o);
-  if (w & kSampleEvents) c.sample_obs.push_back(o);
+  c.observers.add(o, "Engine::attach");
   const Snapshot s = c.snapshot_at(c.t_now);
   o->on_attach(c.scene, s.view());
 }
 
-void Engine::detach_all() {
-  auto& c = *core_;
-  c.observers.clear();
-  c.pair_obs.clear();
-  c.wall_obs.clear();
-  c.sieve_obs.clear();
-  c.inj_obs.clear();
-  c.sample_obs.clear();
-}
+void Engine::detach_all() { core_->observers.clear(); }
 
 void Engine::set_sample_interval(double interval) {
   if (!(interval >= 0) || !std::isfinite(interval)) {

@@ -8,6 +8,7 @@
 #include <limits>
 #include <vector>
 
+#include "granular/dispatch.hpp"
 #include "granular/engine.hpp"
 #include "rng.hpp"
 
@@ -371,8 +372,7 @@ class EngineCore {
   std::uint64_t quiet_collisions = 0, quiet_events = 0;  // (not saved)
   std::uint32_t waiting = 0;  // grains with cell == kParked
 
-  std::vector<Observer*> observers;
-  std::vector<Observer*> pair_obs, wall_obs, sieve_obs, inj_obs, sample_obs;
+  Dispatch observers;  // the attached observers, one list per event kind
 
   // --- helpers used by every specialisation and by Engine's accessors ---
   double abs_time() const { return t_offset + t_now; }

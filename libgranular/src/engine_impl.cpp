@@ -293,7 +293,7 @@ class Impl final : public EngineCore {
     const double lost = 0.25 * (1.0 - mu * mu) * scene.mass * vn * vn;
     detail::neumaier_add(counters.energy_dissipated, dissipated_comp, lost);
     ++counters.collisions;
-    if (!pair_obs.empty()) {
+    if (observers.wants_pair()) {
       PairCollision rec;
       rec.time = tabs;
       rec.i = ext[i];
@@ -308,7 +308,7 @@ class Impl final : public EngineCore {
       rec.distance = dist;
       rec.restitution = mu;
       rec.energy_lost = lost;
-      for (Observer* o : pair_obs) o->on_pair(rec);
+      observers.pair(rec);
     }
     const bool ci = note_collision(i, T);
     const bool cj = note_collision(j, T);
@@ -389,7 +389,7 @@ class Impl final : public EngineCore {
     detail::neumaier_add(counters.energy_dissipated, dissipated_comp, lost);
     ++counters.wall_collisions;
     ++a.ncoll;
-    if (!wall_obs.empty()) {
+    if (observers.wants_wall()) {
       WallCollision rec;
       rec.time = t_offset + a.t;
       rec.id = ext[i];
@@ -398,7 +398,7 @@ class Impl final : public EngineCore {
       rec.v_before = vb;
       rec.v_after = {a.vx, a.vy};
       rec.restitution_t = ft;
-      for (Observer* o : wall_obs) o->on_wall(rec);
+      observers.wall(rec);
     }
     predict_all(i);
     return !resting(i, kind, res);
@@ -469,17 +469,17 @@ class Impl final : public EngineCore {
       a.vy = std::abs(a.vy);
       ++a.ncoll;
       ++counters.sieve_reflections;
-      if (!sieve_obs.empty()) {
+      if (observers.wants_sieve()) {
         SieveEvent rec{t_offset + T, ext[i], SieveOutcome::kReflected, {a.x, a.y}, vb, {a.vx, a.vy}};
-        for (Observer* o : sieve_obs) o->on_sieve(rec);
+        observers.sieve(rec);
       }
       predict_all(i);
       return !resting(i, detail::kFloor, res);
     }
     ++counters.sieve_escapes;
-    if (!sieve_obs.empty()) {
+    if (observers.wants_sieve()) {
       SieveEvent rec{t_offset + T, ext[i], SieveOutcome::kEscaped, {a.x, a.y}, vb, vb};
-      for (Observer* o : sieve_obs) o->on_sieve(rec);
+      observers.sieve(rec);
     }
     inject(i, T);
     return true;
@@ -545,9 +545,9 @@ class Impl final : public EngineCore {
     a.vx = scene.inject_velocity.x;
     a.vy = scene.inject_velocity.y;
     cell_insert(i, cell_of(x, y));
-    if (!inj_obs.empty()) {
+    if (observers.wants_injection()) {
       Injection rec{t_offset + T, ext[i], {x, y}, {a.vx, a.vy}, r, scene.mass, attempts};
-      for (Observer* o : inj_obs) o->on_injection(rec);
+      observers.injection(rec);
     }
     predict_all(i);
   }
@@ -556,7 +556,7 @@ class Impl final : public EngineCore {
     ++counters.samples;
     const Snapshot s = snapshot_at(T);
     const Sample view = s.view();
-    for (Observer* o : sample_obs) o->on_sample(view);
+    observers.sample(view);
   }
 
   // Brings every grain to t_now and moves the clock origin there.
@@ -741,7 +741,7 @@ RunResult Impl<G, P, S>::run(const RunLimits& limits) {
   res.collisions = counters.collisions - c0;
   res.events = counters.events - e0;
   res.time = abs_time();
-  for (Observer* o : observers) o->on_run_end(res.time);
+  observers.run_end(res.time);
   return res;
 }
 

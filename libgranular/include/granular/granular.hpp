@@ -4,6 +4,7 @@
 #pragma once
 
 #include "granular/compress.hpp"
+#include "granular/dispatch.hpp"
 #include "granular/engine.hpp"
 #include "granular/events.hpp"
 #include "granular/observer.hpp"

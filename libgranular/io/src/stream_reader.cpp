@@ -1,7 +1,6 @@
-// granular — StreamReader: opens, checks and replays an event stream
-// (docs/format.md).
-//
-// Two ways to replay:
+// granular — StreamReader: opens and checks an event stream, decodes its
+// chunks, reads rows and verifies it (docs/format.md). Replay is in
+// stream_replay.cpp, in two ways:
 // - from the columns (the fast path): rows are read a block at a time and
 //   dispatched as records; samples are reconstructed from the trajectory, each
 //   grain's last (time, position, velocity) extrapolated under gravity (equal
@@ -32,6 +31,7 @@
 #include "engine_group.hpp"
 #include "granular/stream.hpp"
 #include "stream_format.hpp"
+#include "stream_reader_impl.hpp"
 
 namespace granular {
 
@@ -42,7 +42,6 @@ namespace {
 constexpr double kInf = std::numeric_limits<double>::infinity();
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
-[[noreturn]] void fail(const std::string& where, const std::string& what) { throw StreamError(where + ": " + what); }
 
 template <typename F>
 auto as_stream_error(F&& f) {
@@ -54,98 +53,6 @@ auto as_stream_error(F&& f) {
     throw StreamError(e.what());
   }
 }
-
-std::string fmt_rows(std::uint64_t a, std::uint64_t b) {  // rows [a, b)
-  std::ostringstream os;
-  os << "rows " << a << ".." << (b > a ? b - 1 : a);
-  return os.str();
-}
-
-std::string fmt_time(double t) {
-  char buf[40];
-  std::snprintf(buf, sizeof buf, "%.17g", t);
-  return buf;
-}
-
-const char* kind_name(std::uint8_t k) {
-  switch (k) {
-    case 0: return "pair";
-    case 1: return "wall";
-    case 2: return "sieve";
-    case 3: return "injection";
-    default: return "unknown kind";
-  }
-}
-
-// Thrown inside a replay to stop it at a bad row when up_to_last_valid is set.
-struct StopAt {
-  std::uint64_t row;
-  std::string why;
-};
-
-// One block of rows as read from the file (float32 widened to double).
-struct Block {
-  std::uint64_t first = 0, count = 0;
-  std::vector<double> time;
-  std::vector<std::uint8_t> kind, wall, outcome;
-  std::vector<std::uint32_t> i, j;
-  std::vector<Vec2> vec[kNumCols];
-  std::vector<double> real[kNumCols];
-};
-
-// Each grain's last known (time, position, velocity), extrapolated to sample
-// times as the engine does (EngineCore::extrapolate).
-class Tracker {
- public:
-  void init(const Scene& scene, const Snapshot& s) {
-    g_ = scene.gravity;
-    periodic_ = scene.domain == DomainKind::kPeriodic;
-    W_ = scene.width;
-    H_ = scene.height;
-    x0_ = -0.5 * scene.width;
-    const std::size_t n = s.r.size();
-    t_.assign(n, s.time);
-    r_ = s.r;
-    v_ = s.v;
-    radius_ = s.radius;
-    mass_ = s.mass;
-    sr_.resize(n);
-    sv_.resize(n);
-    collisions_ = s.collisions;
-  }
-  void set(std::uint32_t id, double t, Vec2 r, Vec2 v) {
-    t_[id] = t;
-    r_[id] = r;
-    v_[id] = v;
-  }
-  void set_radius(std::uint32_t id, double radius) { radius_[id] = radius; }
-  void count_pair() { ++collisions_; }
-  std::uint64_t collisions() const { return collisions_; }
-  Sample at(double T) {
-    const std::size_t n = t_.size();
-    for (std::size_t k = 0; k < n; ++k) {
-      const double dt = T - t_[k];
-      Vec2 r{r_[k].x + (v_[k].x + 0.5 * g_.x * dt) * dt, r_[k].y + (v_[k].y + 0.5 * g_.y * dt) * dt};
-      if (periodic_) {
-        r.x -= W_ * std::floor((r.x - x0_) / W_);
-        r.y -= H_ * std::floor(r.y / H_);
-      }
-      sr_[k] = r;
-      sv_[k] = {v_[k].x + g_.x * dt, v_[k].y + g_.y * dt};
-    }
-    return {T, collisions_, sr_, sv_, radius_, mass_};
-  }
-
- private:
-  Vec2 g_;
-  bool periodic_ = false;
-  double W_ = 1, H_ = 1, x0_ = 0;
-  std::vector<double> t_;
-  std::vector<Vec2> r_, v_;
-  std::vector<double> radius_, mass_;
-  std::vector<Vec2> sr_, sv_;
-  std::uint64_t collisions_ = 0;
-};
 
 // Fletcher-32 as HDF5 computes it (H5_checksum_fletcher32: big-endian 16-bit
 // words w, sum1 += w, sum2 += sum1, both reduced modulo 65535), compared with
@@ -216,22 +123,6 @@ void unshuffle(const unsigned char* src, unsigned char* dst, std::size_t n, std:
   std::memcpy(dst + m * size, src + m * size, n - m * size);
 }
 
-struct Lists {
-  std::vector<Observer*> all, pair, wall, sieve, inj, sample;
-  explicit Lists(const std::vector<Observer*>& obs) {
-    for (Observer* o : obs) {
-      if (o == nullptr) throw std::invalid_argument("StreamReader::replay: observer is null");
-      all.push_back(o);
-      const std::uint32_t w = o->wants();
-      if (w & kPairEvents) pair.push_back(o);
-      if (w & kWallEvents) wall.push_back(o);
-      if (w & kSieveEvents) sieve.push_back(o);
-      if (w & kInjectionEvents) inj.push_back(o);
-      if (w & kSampleEvents) sample.push_back(o);
-    }
-  }
-};
-
 }  // namespace
 
 const char* replay_mode_name(ReplayMode mode) {
@@ -243,72 +134,15 @@ const char* replay_mode_name(ReplayMode mode) {
   return "unknown";
 }
 
-struct StreamReader::Impl {
-  std::string path;
-  Hid file;
-  StreamInfo info;
-  bool on[kNumCols] = {};
-  Hid ds[kNumCols];
-  std::uint64_t rows = 0;
-  std::uint64_t block_rows = 65536;
-  std::vector<std::uint64_t> index_rows, kf_rows;
-  std::vector<double> index_times, kf_times;
-  Snapshot initial;
-  Hid xfer_unchecked;  // dataset transfer without checksum verification
-  hid_t xfer = H5P_DEFAULT;
-  bool verify_edc = true;
-  // Filtered columns are read a chunk at a time with H5Dread_chunk and
-  // decoded here (shuffle, deflate, Fletcher-32), into buffers that are kept:
-  // no per-chunk allocation, and the chunk at a block boundary is decoded once.
-  struct Direct {
-    bool on = false;
-    std::vector<H5Z_filter_t> filters;  // in pipeline (write) order
-    std::vector<std::size_t> shuffle_size;
-    std::size_t elem = 0, width = 1;    // bytes per stored value, values per row
-    std::uint64_t cached = std::numeric_limits<std::uint64_t>::max();
-    std::vector<unsigned char> chunk;   // the decoded chunk `cached`
-  };
-  mutable Direct direct[kNumCols];
-  mutable std::vector<unsigned char> raw_buf, tmp_buf;
-  void setup_direct(int c);
-  void decode_chunk(int c, std::uint64_t k) const;
 
-  std::string where(const std::string& object) const { return path + ": " + object; }
-
-  void open();
-  hid_t group(const char* name) const;
-  void read_column(int c, std::uint64_t first, std::uint64_t count, void* buf) const;
-  void read_block(std::uint64_t first, std::uint64_t count, const bool need[kNumCols], Block& b) const;
-  std::uint64_t valid_prefix(std::uint64_t first, std::uint64_t count, const bool need[kNumCols]) const;
-  double time_of(std::uint64_t row) const;
-  std::uint64_t bound_time(double T, bool strict) const;
-  // Whether row k of b can be delivered (finite, ordered time; kind, ids,
-  // outcome and wall in range); check_row says what is wrong ("" if nothing).
-  bool row_ok(const Block& b, std::size_t k, double prev_time) const {
-    const double t = b.time[k];
-    const std::uint8_t kind = b.kind[k];
-    return t >= prev_time && t <= time_limit() && kind <= 3 && b.i[k] < info.grains &&
-           (kind != 0 || (b.j[k] < info.grains && b.j[k] != b.i[k])) && (kind != 2 || b.outcome[k] <= 1) &&
-           (kind != 1 || b.wall.empty() || b.wall[k] <= 3);
-  }
-  std::string check_row(const Block& b, std::size_t k, double prev_time) const;
-  // No event is later than a closed stream's recorded end time (a flipped
-  // exponent bit makes a huge but finite time, which every mode refuses here).
-  double time_limit() const {
-    return info.complete && std::isfinite(info.time_end) ? info.time_end : std::numeric_limits<double>::max();
-  }
-  Engine engine_at(int keyframe) const;  // -1: the initial state
-  Snapshot state_at_keyframe(int keyframe) const;
-};
-
-hid_t StreamReader::Impl::group(const char* name) const {
+hid_t ReaderState::group(const char* name) const {
   if (H5Lexists(file.get(), name, H5P_DEFAULT) <= 0) fail(where(std::string("/") + name), "group missing");
   const hid_t g = H5Gopen2(file.get(), name, H5P_DEFAULT);
   if (g < 0) fail(where(std::string("/") + name), "cannot open group");
   return g;
 }
 
-void StreamReader::Impl::open() {
+void ReaderState::open() {
   std::error_code ec;
   if (!std::filesystem::exists(path, ec)) fail(path, "cannot open (no such file)");
   if (std::filesystem::is_directory(path, ec)) fail(path, "cannot open (a directory, not a stream file)");
@@ -565,7 +399,7 @@ void StreamReader::Impl::open() {
   }
 }
 
-void StreamReader::Impl::setup_direct(int c) {
+void ReaderState::setup_direct(int c) {
   Direct& d = direct[c];
   Hid dcpl(H5Dget_create_plist(ds[c].get()), H5Pclose);
   Hid t(H5Dget_type(ds[c].get()), H5Tclose);
@@ -588,7 +422,7 @@ void StreamReader::Impl::setup_direct(int c) {
   d.on = ok;  // unfiltered columns (and anything unusual) go through H5Dread
 }
 
-void StreamReader::Impl::decode_chunk(int c, std::uint64_t k) const {
+void ReaderState::decode_chunk(int c, std::uint64_t k) const {
   Direct& d = direct[c];
   if (d.cached == k) return;
   d.cached = std::numeric_limits<std::uint64_t>::max();
@@ -642,7 +476,7 @@ void StreamReader::Impl::decode_chunk(int c, std::uint64_t k) const {
   d.cached = k;
 }
 
-void StreamReader::Impl::read_column(int c, std::uint64_t first, std::uint64_t count, void* buf) const {
+void ReaderState::read_column(int c, std::uint64_t first, std::uint64_t count, void* buf) const {
   if (count == 0) return;
   const ColumnSpec& spec = kColumns[c];
   if (direct[c].on) {
@@ -704,7 +538,7 @@ void StreamReader::Impl::read_column(int c, std::uint64_t first, std::uint64_t c
        fmt_rows(bad, bad_end) + ": cannot read (corrupt data: checksum or decompression failed)");
 }
 
-void StreamReader::Impl::read_block(std::uint64_t first, std::uint64_t count, const bool need[kNumCols], Block& b) const {
+void ReaderState::read_block(std::uint64_t first, std::uint64_t count, const bool need[kNumCols], Block& b) const {
   b.first = first;
   b.count = count;
   b.time.resize(count);
@@ -742,7 +576,7 @@ void StreamReader::Impl::read_block(std::uint64_t first, std::uint64_t count, co
 }
 
 // The rows of [first, first + count) before the first chunk that cannot be read.
-std::uint64_t StreamReader::Impl::valid_prefix(std::uint64_t first, std::uint64_t count, const bool need[kNumCols]) const {
+std::uint64_t ReaderState::valid_prefix(std::uint64_t first, std::uint64_t count, const bool need[kNumCols]) const {
   const std::uint64_t cr = info.chunk_rows;
   std::uint64_t a = first;
   const std::uint64_t end = first + count;
@@ -759,14 +593,14 @@ std::uint64_t StreamReader::Impl::valid_prefix(std::uint64_t first, std::uint64_
   return count;
 }
 
-double StreamReader::Impl::time_of(std::uint64_t row) const {
+double ReaderState::time_of(std::uint64_t row) const {
   double t = 0;
   read_column(kTime, row, 1, &t);
   return t;
 }
 
 // First row with time >= T (strict: time > T).
-std::uint64_t StreamReader::Impl::bound_time(double T, bool strict) const {
+std::uint64_t ReaderState::bound_time(double T, bool strict) const {
   auto before = [&](double t) { return strict ? t <= T : t < T; };
   std::uint64_t lo = 0, hi = rows;
   // Index entries narrow the search to one index interval.
@@ -786,7 +620,7 @@ std::uint64_t StreamReader::Impl::bound_time(double T, bool strict) const {
   return hi;
 }
 
-std::string StreamReader::Impl::check_row(const Block& b, std::size_t k, double prev_time) const {
+std::string ReaderState::check_row(const Block& b, std::size_t k, double prev_time) const {
   if (row_ok(b, k, prev_time)) return {};
   const double t = b.time[k];
   const std::uint8_t kind = b.kind[k];
@@ -809,7 +643,7 @@ std::string StreamReader::Impl::check_row(const Block& b, std::size_t k, double 
   return os.str();
 }
 
-Engine StreamReader::Impl::engine_at(int keyframe) const {
+Engine ReaderState::engine_at(int keyframe) const {
   if (keyframe < 0) {
     const std::string w = where("/initial/engine");
     Hid eg(H5Gopen2(file.get(), "initial/engine", H5P_DEFAULT), H5Gclose);
@@ -868,7 +702,7 @@ Engine StreamReader::Impl::engine_at(int keyframe) const {
   return as_stream_error([&] { return Engine::restore(info.scene, std::move(st), w); });
 }
 
-Snapshot StreamReader::Impl::state_at_keyframe(int keyframe) const {
+Snapshot ReaderState::state_at_keyframe(int keyframe) const {
   if (keyframe < 0) return initial;
   return engine_at(keyframe).snapshot();
 }
@@ -992,478 +826,6 @@ StreamCheck StreamReader::verify(const std::function<void(const ReplayProgress&)
   m.info.injections = counts[3];
   m.info.counts_known = true;
   return out;
-}
-
-// ---------------------------------------------------------------------------
-// Replay
-
-namespace {
-
-// Where a replay starts and stops.
-struct Span {
-  std::uint64_t r0 = 0, r1 = 0;  // rows [r0, r1)
-  double t0 = 0, t_end = 0;      // on_attach time, on_run_end time
-  int keyframe = -1;             // the stored state replay starts from (-1: initial)
-  std::uint64_t kf_row = 0;
-  double kf_time = 0;
-};
-
-}  // namespace
-
-ReplayResult StreamReader::replay(const std::vector<Observer*>& observers, const ReplayOptions& opt) {
-  const detail::Silence quiet;  // errors are reported by us, in one line
-  Impl& m = *impl_;
-  const StreamInfo& in = m.info;
-  const Lists obs(observers);
-  if (!(opt.sample_interval >= 0) || !std::isfinite(opt.sample_interval)) {
-    throw std::invalid_argument("StreamReader::replay: sample_interval must be finite and >= 0");
-  }
-  const double dt = obs.sample.empty() ? 0.0 : opt.sample_interval;
-  struct Xfer {  // checksum checking for this replay only
-    Impl& m;
-    Xfer(Impl& mm, bool check) : m(mm) {
-      m.xfer = check ? H5P_DEFAULT : m.xfer_unchecked.get();
-      m.verify_edc = check;
-    }
-    ~Xfer() {
-      m.xfer = H5P_DEFAULT;
-      m.verify_edc = true;
-    }
-  } xfer_scope(m, opt.verify_checksums);
-  ReplayMode mode = opt.mode;
-  if (mode == ReplayMode::kAuto) mode = in.columns_complete ? ReplayMode::kColumns : ReplayMode::kResimulate;
-  if (mode == ReplayMode::kColumns) {
-    for (int c : {kR1, kR2, kV1a, kV2a, kDistance}) {
-      if (!m.on[c]) {
-        fail(m.path, std::string("replay from the columns needs column ") + kColumns[c].name + " (profile " + in.profile +
-                         "): replay by re-simulation instead");
-      }
-    }
-  }
-
-  // --- the range
-  const ReplayRange& rg = opt.range;
-  Span sp;
-  if (rg.from_event > m.rows && rg.from_event != std::numeric_limits<std::uint64_t>::max()) {
-    fail(m.path, "from event " + std::to_string(rg.from_event) + " is beyond the stream's " + std::to_string(m.rows) +
-                     " events");
-  }
-  sp.r0 = std::min(rg.from_event, m.rows);
-  if (rg.from_time > -kInf) sp.r0 = std::max(sp.r0, m.bound_time(rg.from_time, false));
-  sp.r1 = std::min(rg.to_event, m.rows);
-  if (rg.to_time < kInf) sp.r1 = std::min(sp.r1, m.bound_time(rg.to_time, true));
-  sp.r1 = std::max(sp.r1, sp.r0);
-  sp.t0 = in.time_start;
-  if (rg.from_time > -kInf && std::isfinite(rg.from_time)) sp.t0 = std::max(sp.t0, rg.from_time);
-  if (rg.from_event > 0 && sp.r0 < m.rows && sp.r0 == rg.from_event) sp.t0 = std::max(sp.t0, m.time_of(sp.r0));
-  if (rg.from_event > 0 && sp.r0 == m.rows) sp.t0 = std::max(sp.t0, in.time_end);
-  sp.t_end = in.time_end;
-  if (rg.to_time < kInf) sp.t_end = std::min(sp.t_end, rg.to_time);
-  if (rg.to_event < m.rows) sp.t_end = std::min(sp.t_end, sp.r1 > sp.r0 ? m.time_of(sp.r1 - 1) : sp.t0);
-  sp.t_end = std::max(sp.t_end, sp.t0);
-  // The stored state to start from: the latest at or before the range's start.
-  for (std::size_t k = 0; k < m.kf_rows.size(); ++k) {
-    if (m.kf_rows[k] <= sp.r0 && m.kf_times[k] <= sp.t0) {
-      sp.keyframe = static_cast<int>(k);
-      sp.kf_row = m.kf_rows[k];
-      sp.kf_time = m.kf_times[k];
-    }
-  }
-  if (sp.keyframe < 0) sp.kf_time = in.time_start;
-
-  ReplayResult res;
-  res.mode = mode;
-  res.first_event = sp.r0;
-  res.end_event = sp.r1;
-  res.time_start = sp.t0;
-  res.time_end = sp.t_end;
-  res.stream_complete = in.complete;
-
-  const bool exact_start = sp.r0 == sp.kf_row && sp.t0 == sp.kf_time;
-  std::uint64_t last_progress = sp.r0;
-  auto report = [&](std::uint64_t row, double t) {
-    if (opt.progress && row - last_progress >= (1u << 20)) {
-      last_progress = row;
-      opt.progress({row - sp.r0, sp.r1 - sp.r0, t});
-    }
-  };
-  auto stop_early = [&](const StopAt& s) {
-    res.stopped_early = true;
-    res.end_event = std::max(sp.r0, std::min(s.row, sp.r1));
-    res.warning = s.why + ": replayed " + fmt_rows(sp.r0, res.end_event) + " only (up to the last valid event)";
-  };
-
-  if (mode == ReplayMode::kColumns) {
-    // ---- replay from the columns
-    const bool track = dt > 0 || !exact_start;
-    Tracker tr;
-    bool need[kNumCols] = {};
-    need[kR1] = need[kR2] = need[kV1a] = need[kV2a] = need[kDistance] = true;  // the tracker's
-    Block b;
-    Snapshot attach_state;
-    std::uint64_t row = sp.kf_row;
-    double prev = sp.kf_time;
-    std::uint64_t stop_row = sp.r1;
-    auto read = [&](std::uint64_t a, std::uint64_t n) {
-      try {
-        m.read_block(a, n, need, b);
-      } catch (const StreamError& e) {
-        if (!opt.up_to_last_valid) throw;
-        const std::uint64_t ok = m.valid_prefix(a, n, need);
-        if (ok > 0) m.read_block(a, ok, need, b);
-        throw StopAt{a + ok, e.what()};
-      }
-    };
-    auto apply = [&](std::size_t k) {
-      const std::uint32_t i = b.i[k];
-      switch (b.kind[k]) {
-        case 0:
-          tr.set(i, b.time[k], b.vec[kR1][k], b.vec[kV1a][k]);
-          tr.set(b.j[k], b.time[k], b.vec[kR2][k], b.vec[kV2a][k]);
-          tr.count_pair();
-          break;
-        case 1: tr.set(i, b.time[k], b.vec[kR1][k], b.vec[kV1a][k]); break;
-        case 2:
-          if (b.outcome[k] == 0) tr.set(i, b.time[k], b.vec[kR1][k], b.vec[kV1a][k]);
-          break;
-        default:
-          tr.set(i, b.time[k], b.vec[kR1][k], b.vec[kV1a][k]);
-          tr.set_radius(i, b.real[kDistance][k]);
-          break;
-      }
-    };
-    try {
-      // Bring the tracker from the stored state to the start of the range.
-      if (track) {
-        tr.init(in.scene, m.state_at_keyframe(sp.keyframe));
-        while (row < sp.r0) {
-          const std::uint64_t n = std::min(m.block_rows, sp.r0 - row);
-          read(row, n);
-          for (std::size_t k = 0; k < b.count; ++k) {
-            const std::string bad = m.check_row(b, k, prev);
-            if (!bad.empty()) fail(m.where("/events"), bad);
-            prev = b.time[k];
-            apply(k);
-          }
-          row += n;
-        }
-      }
-      for (int c = 0; c < kNumCols; ++c) need[c] = true;
-      const Sample start = exact_start && sp.keyframe < 0 ? m.initial.view() : Sample{};
-      if (exact_start && sp.keyframe < 0) {
-        for (Observer* o : obs.all) o->on_attach(in.scene, start);
-      } else if (exact_start && !track) {
-        attach_state = m.state_at_keyframe(sp.keyframe);
-        const Sample s = attach_state.view();
-        for (Observer* o : obs.all) o->on_attach(in.scene, s);
-      } else {
-        const Sample s = tr.at(sp.t0);
-        for (Observer* o : obs.all) o->on_attach(in.scene, s);
-      }
-      // Samples at the absolute times k * dt after the start, as
-      // Engine::set_sample_interval schedules them.
-      double k_sample = dt > 0 ? std::floor(sp.t0 / dt) + 1.0 : 0.0;
-      double next_sample = dt > 0 ? k_sample * dt : kInf;
-      auto samples_until = [&](double t) {
-        while (next_sample <= t && next_sample <= sp.t_end) {
-          const Sample s = tr.at(next_sample);
-          for (Observer* o : obs.sample) o->on_sample(s);
-          ++res.samples;
-          k_sample += 1.0;
-          next_sample = k_sample * dt;
-        }
-      };
-      PairCollision pc;
-      WallCollision wc;
-      SieveEvent se;
-      Injection ij;
-      ij.mass = in.scene.mass;
-      row = sp.r0;
-      while (row < stop_row) {
-        const std::uint64_t n = std::min(m.block_rows, stop_row - row);
-        try {
-          read(row, n);
-        } catch (StopAt& s) {
-          stop_row = s.row;  // the valid rows of this block are in b: deliver them, then stop
-          if (b.first != row || b.count != stop_row - row) b.count = 0;
-          stop_early(s);
-        }
-        for (std::size_t k = 0; k < b.count; ++k) {
-          if (!m.row_ok(b, k, prev)) {
-            const std::string bad = m.check_row(b, k, prev);
-            if (!opt.up_to_last_valid) fail(m.where("/events"), bad);
-            stop_row = b.first + k;
-            stop_early({stop_row, m.where("/events") + ": " + bad});
-            break;
-          }
-          const double t = b.time[k];
-          prev = t;
-          if (dt > 0) samples_until(t);
-          switch (b.kind[k]) {
-            case 0:
-              if (!obs.pair.empty()) {
-                pc.time = t;
-                pc.i = b.i[k];
-                pc.j = b.j[k];
-                pc.r1 = b.vec[kR1][k];
-                pc.r2 = b.vec[kR2][k];
-                pc.v1_before = b.vec[kV1b][k];
-                pc.v2_before = b.vec[kV2b][k];
-                pc.v1_after = b.vec[kV1a][k];
-                pc.v2_after = b.vec[kV2a][k];
-                pc.q = b.vec[kQ][k];
-                pc.distance = b.real[kDistance][k];
-                pc.restitution = b.real[kRestitution][k];
-                pc.energy_lost = b.real[kEnergyLost][k];
-                for (Observer* o : obs.pair) o->on_pair(pc);
-              }
-              break;
-            case 1:
-              if (!obs.wall.empty()) {
-                wc.time = t;
-                wc.id = b.i[k];
-                wc.wall = static_cast<Wall>(b.wall[k]);
-                wc.r = b.vec[kR1][k];
-                wc.v_before = b.vec[kV1b][k];
-                wc.v_after = b.vec[kV1a][k];
-                wc.restitution_t = b.real[kRestitution][k];
-                for (Observer* o : obs.wall) o->on_wall(wc);
-              }
-              break;
-            case 2:
-              if (!obs.sieve.empty()) {
-                se.time = t;
-                se.id = b.i[k];
-                se.outcome = static_cast<SieveOutcome>(b.outcome[k]);
-                se.r = b.vec[kR1][k];
-                se.v_before = b.vec[kV1b][k];
-                se.v_after = b.vec[kV1a][k];
-                for (Observer* o : obs.sieve) o->on_sieve(se);
-              }
-              break;
-            default:
-              if (!obs.inj.empty()) {
-                ij.time = t;
-                ij.id = b.i[k];
-                ij.r = b.vec[kR1][k];
-                ij.v = b.vec[kV1a][k];
-                ij.radius = b.real[kDistance][k];
-                ij.attempts = b.j[k];
-                for (Observer* o : obs.inj) o->on_injection(ij);
-              }
-              break;
-          }
-          if (dt > 0) apply(k);  // the samples' trajectory
-        }
-        row = std::min(row + n, stop_row);
-        report(row, prev);
-      }
-      if (res.stopped_early) res.time_end = sp.t_end = std::max(sp.t0, prev);
-      if (dt > 0) samples_until(sp.t_end);
-    } catch (StopAt& s) {  // the range's start is not readable
-      stop_early(s);
-      res.end_event = sp.r0;
-      for (Observer* o : obs.all) o->on_attach(in.scene, m.initial.view());
-    }
-    for (Observer* o : obs.all) o->on_run_end(sp.t_end);
-    return res;
-  }
-
-  // ---- replay by re-simulation
-  Engine engine = m.engine_at(sp.keyframe);
-
-  // The gate is the engine's only observer: it checks every event against the
-  // stream and forwards the range's events and samples to the observers.
-  class Gate final : public Observer {
-   public:
-    Gate(Impl& m, const Lists& obs, const Span& sp, const ReplayOptions& opt, double dt, bool track, ReplayResult& res,
-         const std::function<void(std::uint64_t, double)>& report)
-        : m_(m), obs_(obs), sp_(sp), opt_(opt), dt_(dt), track_(track), res_(res), report_(report), row_(sp.kf_row) {}
-    std::uint32_t wants() const override {
-      return kPairEvents | kWallEvents | kSieveEvents | kInjectionEvents | (dt_ > 0 ? kSampleEvents : 0u);
-    }
-    void start(const Snapshot& s) {
-      if (track_) tr_.init(m_.info.scene, s);
-      else attach_ = s;
-    }
-    void on_pair(const PairCollision& e) override {
-      if (!check(e.time, 0, e.i, e.j, 0)) return;
-      if (in_range()) {
-        last_ = e.time;
-        guard([&] { for (Observer* o : obs_.pair) o->on_pair(e); });
-      } else if (track_) {
-        tr_.set(e.i, e.time, e.r1, e.v1_after);
-        tr_.set(e.j, e.time, e.r2, e.v2_after);
-        tr_.count_pair();
-      }
-      next();
-    }
-    void on_wall(const WallCollision& e) override {
-      if (!check(e.time, 1, e.id, 0, 0)) return;
-      if (in_range()) {
-        last_ = e.time;
-        guard([&] { for (Observer* o : obs_.wall) o->on_wall(e); });
-      } else if (track_) {
-        tr_.set(e.id, e.time, e.r, e.v_after);
-      }
-      next();
-    }
-    void on_sieve(const SieveEvent& e) override {
-      if (!check(e.time, 2, e.id, 0, static_cast<std::uint8_t>(e.outcome))) return;
-      if (in_range()) {
-        last_ = e.time;
-        guard([&] { for (Observer* o : obs_.sieve) o->on_sieve(e); });
-      } else if (track_ && e.outcome == SieveOutcome::kReflected) {
-        tr_.set(e.id, e.time, e.r, e.v_after);
-      }
-      next();
-    }
-    void on_injection(const Injection& e) override {
-      if (!check(e.time, 3, e.id, e.attempts, 0)) return;
-      if (in_range()) {
-        last_ = e.time;
-        guard([&] { for (Observer* o : obs_.inj) o->on_injection(e); });
-      } else if (track_) {
-        tr_.set(e.id, e.time, e.r, e.v);
-        tr_.set_radius(e.id, e.radius);
-      }
-      next();
-    }
-    void on_sample(const Sample& s) override {
-      if (done_ || s.time > sp_.t_end || s.time <= sp_.t0) return;
-      open();
-      guard([&] { for (Observer* o : obs_.sample) o->on_sample(s); });
-      ++res_.samples;
-      last_ = std::max(last_, s.time);
-    }
-    void open() {
-      if (opened_) return;
-      opened_ = true;
-      if (track_) {
-        const Sample s = tr_.at(sp_.t0);
-        guard([&] { for (Observer* o : obs_.all) o->on_attach(m_.info.scene, s); });
-      } else {
-        const Sample s = attach_.view();
-        guard([&] { for (Observer* o : obs_.all) o->on_attach(m_.info.scene, s); });
-      }
-    }
-    std::uint64_t row() const { return row_; }
-    // An exception thrown by one of the observers: it passes through the
-    // engine's run() and is rethrown as it was, not as a replay error.
-    const std::exception_ptr& observer_error() const { return observer_error_; }
-    double last_time() const { return last_; }  // of the last event or sample delivered
-    void finish() { done_ = true; }
-
-   private:
-    void guard(const std::function<void()>& f) {
-      try {
-        f();
-      } catch (...) {
-        observer_error_ = std::current_exception();
-        throw;
-      }
-    }
-    bool in_range() {
-      if (row_ >= sp_.r0 && row_ < sp_.r1) {
-        open();
-        return true;
-      }
-      return false;
-    }
-    void next() {
-      ++row_;
-      report_(row_, t_);
-    }
-    // False for events past the stream's end (the engine runs a hair past
-    // the end time to be sure to reach it); throws on a mismatch.
-    bool check(double t, std::uint8_t kind, std::uint32_t i, std::uint32_t j, std::uint8_t outcome) {
-      if (done_ || row_ >= m_.rows) return false;
-      if (row_ < b_.first || row_ >= b_.first + b_.count) {
-        const bool need[kNumCols] = {};
-        const std::uint64_t n = std::min(m_.block_rows, m_.rows - row_);
-        try {
-          m_.read_block(row_, n, need, b_);
-        } catch (const StreamError& e) {
-          if (!opt_.up_to_last_valid) throw;
-          throw StopAt{row_ + m_.valid_prefix(row_, n, need), e.what()};
-        }
-      }
-      const std::size_t k = row_ - b_.first;
-      const bool jm = kind == 0 || kind == 3;  // j is recorded for pairs and injections
-      if (b_.time[k] != t || b_.kind[k] != kind || b_.i[k] != i || (jm && b_.j[k] != j) ||
-          (kind == 2 && b_.outcome[k] != outcome)) {
-        std::ostringstream os;
-        os << "event " << row_ << ": re-simulation gives " << kind_name(kind) << " " << i;
-        if (kind == 0) os << "-" << j;
-        os << " at t = " << fmt_time(t) << ", the stream holds " << kind_name(b_.kind[k]) << " " << b_.i[k];
-        if (b_.kind[k] == 0) os << "-" << b_.j[k];
-        os << " at t = " << fmt_time(b_.time[k])
-           << " (the events do not follow from the stored state: a modified file, or a different build of the engine)";
-        const std::string what = m_.where("/events") + ": " + os.str();
-        if (opt_.up_to_last_valid) throw StopAt{row_, what};
-        throw StreamError(what);
-      }
-      t_ = t;
-      return true;
-    }
-
-    Impl& m_;
-    const Lists& obs_;
-    const Span& sp_;
-    const ReplayOptions& opt_;
-    double dt_;
-    bool track_;
-    ReplayResult& res_;
-    const std::function<void(std::uint64_t, double)>& report_;
-    std::uint64_t row_;
-    double t_ = 0;
-    double last_ = -kInf;
-    bool opened_ = false, done_ = false;
-    std::exception_ptr observer_error_;
-    Block b_;
-    Tracker tr_;
-    Snapshot attach_;
-  };
-
-  const std::function<void(std::uint64_t, double)> report_fn = report;
-  Gate gate(m, obs, sp, opt, dt, !exact_start, res, report_fn);
-  gate.start(sp.keyframe < 0 && exact_start ? m.initial : engine.snapshot());
-  engine.attach(&gate);
-  // The engine schedules samples at k * dt after the stored state's time;
-  // the gate drops those before the range's start.
-  if (dt > 0) engine.set_sample_interval(dt);
-  const double margin = 1e-12 * std::max(1.0, std::abs(sp.t_end));
-  try {
-    if (sp.r1 > sp.kf_row || dt > 0) {
-      const double duration = (sp.t_end + margin) - engine.time();
-      if (duration > 0) {
-        try {
-          engine.run({.duration = duration});
-        } catch (const StreamError&) {
-          throw;
-        } catch (const StopAt&) {
-          throw;
-        } catch (const std::exception& e) {
-          if (gate.observer_error()) throw;  // an observer's own error
-          // The recorded run may have ended in the same way (e.g. a failed
-          // injection): only an error before the range's end is one.
-          if (gate.row() < sp.r1) fail(m.path, std::string("re-simulation failed at event ") + std::to_string(gate.row()) + ": " + e.what());
-        }
-      }
-    }
-    if (gate.row() < sp.r1) {
-      fail(m.where("/events"), "re-simulation reached t = " + fmt_time(engine.time()) + " after event " +
-                                   std::to_string(gate.row()) + ", before the range's end (event " +
-                                   std::to_string(sp.r1) + "): the stream does not follow from its stored state");
-    }
-  } catch (const StopAt& s) {
-    stop_early(s);
-    res.time_end = std::max(sp.t0, gate.last_time());
-  }
-  gate.finish();
-  gate.open();
-  for (Observer* o : obs.all) o->on_run_end(res.time_end);
-  return res;
 }
 
 }  // namespace granular
