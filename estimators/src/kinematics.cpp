@@ -18,6 +18,8 @@
 #include <cmath>
 #include <stdexcept>
 
+#include "granular/dispatch.hpp"
+
 namespace granular::estimators {
 namespace {
 
@@ -112,14 +114,14 @@ void Kinematics::add(Estimator* m) {
   members_.push_back(m);
   const std::uint32_t n = m->needs();
   needs_ |= n;
-  if (n & kNeedFlights) flight_members_.push_back(m);
-  if (n & kNeedBranches) {
-    branch_members_.push_back(m);
-  } else if (n & kNeedPairs) {
-    pair_members_.push_back(m);
-  }
-  if (n & kNeedPoints) point_members_.push_back(m);
-  if (n & kNeedSamples) sample_members_.push_back(m);
+  // An estimator that takes the Branch is not also given the bare collision.
+  const std::uint32_t lists = (n & kNeedBranches) ? n & ~kNeedPairs : n;
+  add_by_mask(m, lists,
+              {{kNeedFlights, &flight_members_},
+               {kNeedBranches, &branch_members_},
+               {kNeedPairs, &pair_members_},
+               {kNeedPoints, &point_members_},
+               {kNeedSamples, &sample_members_}});
   track_ = (needs_ & kNeedFlights) != 0;
   energy_flux_ = (needs_ & kNeedEnergyFlux) != 0;
   m->feeder_ = this;

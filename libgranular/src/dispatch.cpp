@@ -14,11 +14,12 @@ void Dispatch::add(Observer* o, const char* who) {
   const std::uint32_t w = o->wants();
   all_.push_back(o);
   mask_ |= w;
-  if (w & kPairEvents) pair_.push_back(o);
-  if (w & kWallEvents) wall_.push_back(o);
-  if (w & kSieveEvents) sieve_.push_back(o);
-  if (w & kInjectionEvents) injection_.push_back(o);
-  if (w & kSampleEvents) sample_.push_back(o);
+  add_by_mask(o, w,
+              {{kPairEvents, &pair_},
+               {kWallEvents, &wall_},
+               {kSieveEvents, &sieve_},
+               {kInjectionEvents, &injection_},
+               {kSampleEvents, &sample_}});
 }
 
 void Dispatch::clear() {

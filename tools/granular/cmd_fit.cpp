@@ -627,38 +627,66 @@ CLI::App* add_fit_command(CLI::App& app, std::shared_ptr<FitOptions>& options) {
   return cmd;
 }
 
-int fit_command(const FitOptions& o) {
-  const double wall0 = wall_seconds(), cpu0 = cpu_seconds();
-  // Options.
+namespace {
+
+// The command in its steps, in order: options, load, the fits, the verdicts,
+// the table, the JSON. The members are what one step hands to the next.
+class FitCommand {
+ public:
+  explicit FitCommand(const FitOptions& options) : o(options), file(options.file) {}
+
+  int run() {
+    read_options();
+    load();
+    fit_tails();
+    fit_paper_model();
+    fit_conductivity();
+    judge();
+    print_table();
+  converged_fits = (tau_fit.done && tau_fit.converged() ? 1 : 0) +
+                                     (path_fit.done && path_fit.converged() ? 1 : 0) +
+                                     (sm_done && sm.converged ? 1 : 0) + (kappa_done && cond.kappa.converged ? 1 : 0);
+  attempted = (tau_fit.done ? 1 : 0) + (path_fit.done ? 1 : 0) + (sm_done ? 1 : 0) + (kappa_done ? 1 : 0);
+    if (!o.json.empty()) write_json();
+  std::printf("\nfit time: %.2f s wall, %.2f s CPU\n", wall_seconds() - wall0, cpu_seconds() - cpu0);
+  if (attempted == 0) {
+    std::string what;
+    for (const std::string& m : missing) what += (what.empty() ? "" : "; ") + m;
+    throw UsageError(file + ": nothing to fit (" + what + ")");
+  }
+  if (converged_fits == 0) throw std::runtime_error(file + ": no fit converged (see the table)");
+  return kExitOk;
+  }
+
+ private:
+  // The replicate counts, the level and the ranges, checked.
+  void read_options() {
   const bool boot_given = o.command != nullptr && o.command->count("--bootstrap") > 0;
   const bool gof_given = o.command != nullptr && o.command->count("--gof") > 0;
-  const bool slice_given = o.command != nullptr && o.command->count("--slice") > 0;
-  const std::size_t boot = replicates_option(boot_given || !o.quick ? o.bootstrap : "20", "--bootstrap");
-  const std::size_t gof = replicates_option(gof_given || !o.quick ? o.gof : "10", "--gof");
+  slice_given = o.command != nullptr && o.command->count("--slice") > 0;
+  boot = replicates_option(boot_given || !o.quick ? o.bootstrap : "20", "--bootstrap");
+  gof = replicates_option(gof_given || !o.quick ? o.gof : "10", "--gof");
   if (!(o.level > 0.0 && o.level < 1.0)) throw UsageError("--level " + g6(o.level) + ": must be in (0, 1), e.g. 0.9");
   if (slice_given && !std::isfinite(o.slice)) throw UsageError("--slice " + g6(o.slice) + ": must be finite");
-  std::pair<double, double> xr{0.0, kInf}, pr{0.0, kInf}, kw{-kInf, kInf};
   if (!o.xmin_range.empty()) xr = parse_range(o.xmin_range, "--xmin-range");
   if (!o.path_xmin_range.empty()) pr = parse_range(o.path_xmin_range, "--path-xmin-range");
   if (!o.kappa_window.empty()) kw = parse_range(o.kappa_window, "--kappa-window");
   if (xr.first < 0.0) throw UsageError("--xmin-range " + o.xmin_range + ": need 0 <= LO < HI");
   if (pr.first < 0.0) throw UsageError("--path-xmin-range " + o.path_xmin_range + ": need 0 <= LO < HI");
+  }
 
-  const std::string& file = o.file;
-  // One line per interval in a log (progress.hpp): the steps below, in order.
-  Progress progress("granular fit", false);
+  // The free-times arrays of the file (raw values, else histograms).
+  void load() {
   progress.start("step 1 of 5, reading " + file);
-  const FileContents contents = inspect(file);
+  contents = inspect(file);
   if (!contents.free_times && !contents.energy)
     throw UsageError(file + ": holds neither free-times nor energy results (nothing to fit; run granular estimate "
                             "--estimators free-times,energy)");
-  std::vector<std::string> missing;  // "free-times: not in FILE", ...
 
   // ---- free times and free paths ----
-  TailData tau, path;
   tau.key = "free_time", tau.label = "free time", tau.symbol = "tau", tau.prefix = "alpha";
   path.key = "free_path", path.label = "free path", path.symbol = "l", path.prefix = "path_alpha";
-  std::vector<ge::NamedArray> ft_state, ft_results;
+  std::vector<ge::NamedArray> ft_state;
   if (contents.free_times) {
     if (group_exists(file, "/estimators/free-times/state"))
       ft_state = io::read_arrays(file, "/estimators/free-times/state");
@@ -677,13 +705,15 @@ int fit_command(const FitOptions& o) {
   // The raw values: a uniform sample of every flight of the run (raw_key
   // present: the estimator keeps the raw_cap smallest sample keys) or, in
   // older files, the first raw_cap flights. A uniform sample needs no weights.
-  double dropped_flights = kNaN, kept_flights = kNaN;
   if (const ge::NamedArray* dr = find(ft_state, "raw_dropped"); dr != nullptr && dr->size() == 1)
     dropped_flights = values_of(*dr)[0];
   if (const ge::NamedArray* rt = find(ft_state, "raw_time")) kept_flights = static_cast<double>(rt->size());
-  const bool raw_sampled = find(ft_state, "raw_key") != nullptr;
+  raw_sampled = find(ft_state, "raw_key") != nullptr;
   std::vector<ge::NamedArray>().swap(ft_state);  // the raw arrays are copied into tau and path: free them
+  }
 
+  // The free-time and free-path power laws.
+  void fit_tails() {
   auto options_for = [&](std::pair<double, double> range, std::uint64_t seed) {
     gf::PowerLawOptions po;
     po.x_min.lo = range.first;
@@ -695,15 +725,14 @@ int fit_command(const FitOptions& o) {
     return po;
   };
   progress.start(format("step 2 of 5, the free-time power law (%zu bootstrap, %zu goodness-of-fit replicates)", boot, gof));
-  const TailFit tau_fit = fit_tail(tau, options_for(xr, o.seed), gof, o.seed + 1, o.threads);
+  tau_fit = fit_tail(tau, options_for(xr, o.seed), gof, o.seed + 1, o.threads);
   progress.start("step 3 of 5, the free-path power law");
-  const TailFit path_fit = fit_tail(path, options_for(pr, o.seed + 2), gof, o.seed + 3, o.threads);
-  progress.start("step 4 of 5, the paper's survival model of the free times");
+  path_fit = fit_tail(path, options_for(pr, o.seed + 2), gof, o.seed + 3, o.threads);
+  }
 
   // The paper's model for the free times.
-  bool sm_done = false;
-  gf::SurvivalModelFit sm;
-  std::string sm_source, sm_note;
+  void fit_paper_model() {
+  progress.start("step 4 of 5, the paper's survival model of the free times");
   const double sm_w0 = wall_seconds();
   if (tau.available) {
     gf::SurvivalModelOptions so;
@@ -736,18 +765,12 @@ int fit_command(const FitOptions& o) {
     }
   }
 
-  const double sm_seconds = wall_seconds() - sm_w0;
+  sm_seconds = wall_seconds() - sm_w0;
+  }
 
-  // ---- conductivity ----
+  // The conductivity from the energy estimator's slices.
+  void fit_conductivity() {
   progress.start("step 5 of 5, the conductivity");
-  bool kappa_done = false;
-  gf::ConductivityFit cond;
-  std::string energy_missing;
-  double slice_y = kNaN;
-  std::size_t slice_index = 0, cells_dropped = 0, cells_no_rho = 0;
-  std::string q_unit, g_unit, r_unit, kappa_unit = "(Q unit)/(dT/dx unit)", ratio_unit = "";
-  std::vector<bool> cell_inputs_converged, cell_rho_converged;  // per fitted cell, input order
-  std::string inputs_unknown;  // *_converged arrays the file lacks
   if (contents.energy) {
     const std::vector<ge::NamedArray> er = io::read_arrays(file, "/estimators/energy/results");
     std::string absent;
@@ -759,98 +782,109 @@ int fit_command(const FitOptions& o) {
     if (!absent.empty()) {
       energy_missing = "energy: " + file + " has no " + absent + " in /estimators/energy/results";
     } else {
-      const std::vector<double> x = values_of(*find(er, "x")), ys = values_of(*find(er, "slice_y"));
-      const std::size_t nx = x.size(), ns = ys.size();
-      const auto& Q = *find(er, "slice_heat_flux_collisional");
-      const auto& Qe = *find(er, "slice_heat_flux_collisional_err");
-      const auto& G = *find(er, "slice_temperature_gradient_x");
-      const auto& Ge = *find(er, "slice_temperature_gradient_x_err");
-      const auto& R = *find(er, "slice_rho_nu");
-      const auto& Re = *find(er, "slice_rho_nu_err");
-      if (ns == 0) {
-        energy_missing = "energy: no slices in " + file + " (run the energy estimator with --set slices=100)";
-      } else {
-        const auto check = [&](const ge::NamedArray& a, std::size_t comps) {
-          if (a.size() != ns * nx * comps)
-            throw UsageError(file + ": /estimators/energy/results/" + a.name + " has " + std::to_string(a.size()) +
-                             " values, expected " + std::to_string(ns) + " slices x " + std::to_string(nx) + " cells" +
-                             (comps > 1 ? " x 2" : ""));
-        };
-        check(Q, 2), check(Qe, 2), check(G, 1), check(Ge, 1), check(R, 1), check(Re, 1);
-        if (slice_given) {
-          for (std::size_t k = 1; k < ns; ++k)
-            if (std::abs(ys[k] - o.slice) < std::abs(ys[slice_index] - o.slice)) slice_index = k;
-        }
-        slice_y = ys[slice_index];
-        const std::vector<double> q = values_of(Q), qe = values_of(Qe), gg = values_of(G), ge_ = values_of(Ge),
-                                  rr = values_of(R), re = values_of(Re);
-        // The block-averaging flags of the inputs' errors (1: converged); an array
-        // absent from the file leaves its cells' convergence unknown (not converged).
-        const auto flags = [&](const char* name, std::size_t comps) -> std::vector<double> {
-          const ge::NamedArray* a = find(er, name);
-          if (a == nullptr) {
-            inputs_unknown += (inputs_unknown.empty() ? "" : ", ") + std::string(name);
-            return {};
-          }
-          if (a->size() != ns * nx * comps)
-            throw UsageError(file + ": /estimators/energy/results/" + name + " has " + std::to_string(a->size()) +
-                             " values, expected " + std::to_string(ns * nx * comps));
-          return values_of(*a);
-        };
-        const std::vector<double> qc = flags("slice_heat_flux_collisional_converged", 2),
-                                  gc = flags("slice_temperature_gradient_x_converged", 1),
-                                  rc = flags("slice_rho_nu_converged", 1);
-        std::vector<gf::ConductivityCell> cells;
-        for (std::size_t ix = 0; ix < nx; ++ix) {
-          const std::size_t i = slice_index * nx + ix;
-          gf::ConductivityCell c;
-          c.x = x[ix];
-          c.q = q[2 * i];
-          c.q_err = qe[2 * i];
-          c.grad_t = gg[i];
-          c.grad_t_err = ge_[i];
-          if (!(std::isfinite(c.x) && std::isfinite(c.q) && std::isfinite(c.grad_t) && std::isfinite(c.q_err) &&
-                c.q_err > 0.0 && std::isfinite(c.grad_t_err) && c.grad_t_err >= 0.0)) {
-            ++cells_dropped;
-            continue;
-          }
-          if (std::isfinite(rr[i]) && std::isfinite(re[i]) && re[i] >= 0.0) {
-            c.rho_fc = rr[i];
-            c.rho_fc_err = re[i];
-          } else {
-            ++cells_no_rho;
-          }
-          cells.push_back(c);
-          const bool qg_ok = !qc.empty() && !gc.empty() && qc[2 * i] == 1.0 && gc[i] == 1.0;
-          cell_inputs_converged.push_back(qg_ok);
-          cell_rho_converged.push_back(qg_ok && !rc.empty() && rc[i] == 1.0);
-        }
-        gf::ConductivityOptions co;
-        co.x_lo = kw.first;
-        co.x_hi = kw.second;
-        co.level = o.level;
-        co.bootstrap_replicates = boot;
-        co.seed = o.seed + 5;
-        cond = gf::fit_conductivity(cells, co);
-        kappa_done = true;
-        q_unit = Q.unit, g_unit = G.unit, r_unit = R.unit;
-        if (q_unit == "mass length/time^3" && g_unit == "length/time^2") kappa_unit = "mass/time";
-        else kappa_unit = "(" + q_unit + ")/(" + g_unit + ")";
-        if (kappa_unit == "mass/time" && r_unit == "mass/(length^2 time)") ratio_unit = "length^2";
-        else ratio_unit = "(" + kappa_unit + ")/(" + r_unit + ")";
-      }
+      fit_slices(er);
     }
   } else {
     energy_missing = "energy: not in " + file;
   }
   if (!energy_missing.empty()) missing.push_back(energy_missing);
+  }
 
+  // One slice's cells, and the two proportional fits through them.
+  void fit_slices(const std::vector<ge::NamedArray>& er) {
+  const std::vector<double> x = values_of(*find(er, "x")), ys = values_of(*find(er, "slice_y"));
+  const std::size_t nx = x.size(), ns = ys.size();
+  const auto& Q = *find(er, "slice_heat_flux_collisional");
+  const auto& Qe = *find(er, "slice_heat_flux_collisional_err");
+  const auto& G = *find(er, "slice_temperature_gradient_x");
+  const auto& Ge = *find(er, "slice_temperature_gradient_x_err");
+  const auto& R = *find(er, "slice_rho_nu");
+  const auto& Re = *find(er, "slice_rho_nu_err");
+  if (ns == 0) {
+    energy_missing = "energy: no slices in " + file + " (run the energy estimator with --set slices=100)";
+  } else {
+    const auto check = [&](const ge::NamedArray& a, std::size_t comps) {
+      if (a.size() != ns * nx * comps)
+        throw UsageError(file + ": /estimators/energy/results/" + a.name + " has " + std::to_string(a.size()) +
+                         " values, expected " + std::to_string(ns) + " slices x " + std::to_string(nx) + " cells" +
+                         (comps > 1 ? " x 2" : ""));
+    };
+    check(Q, 2), check(Qe, 2), check(G, 1), check(Ge, 1), check(R, 1), check(Re, 1);
+    if (slice_given) {
+      for (std::size_t k = 1; k < ns; ++k)
+        if (std::abs(ys[k] - o.slice) < std::abs(ys[slice_index] - o.slice)) slice_index = k;
+    }
+    slice_y = ys[slice_index];
+    const std::vector<double> q = values_of(Q), qe = values_of(Qe), gg = values_of(G), ge_ = values_of(Ge),
+                              rr = values_of(R), re = values_of(Re);
+    // The block-averaging flags of the inputs' errors (1: converged); an array
+    // absent from the file leaves its cells' convergence unknown (not converged).
+    const auto flags = [&](const char* name, std::size_t comps) -> std::vector<double> {
+      const ge::NamedArray* a = find(er, name);
+      if (a == nullptr) {
+        inputs_unknown += (inputs_unknown.empty() ? "" : ", ") + std::string(name);
+        return {};
+      }
+      if (a->size() != ns * nx * comps)
+        throw UsageError(file + ": /estimators/energy/results/" + name + " has " + std::to_string(a->size()) +
+                         " values, expected " + std::to_string(ns * nx * comps));
+      return values_of(*a);
+    };
+    const std::vector<double> qc = flags("slice_heat_flux_collisional_converged", 2),
+                              gc = flags("slice_temperature_gradient_x_converged", 1),
+                              rc = flags("slice_rho_nu_converged", 1);
+    std::vector<gf::ConductivityCell> cells;
+    for (std::size_t ix = 0; ix < nx; ++ix) {
+      const std::size_t i = slice_index * nx + ix;
+      gf::ConductivityCell c;
+      c.x = x[ix];
+      c.q = q[2 * i];
+      c.q_err = qe[2 * i];
+      c.grad_t = gg[i];
+      c.grad_t_err = ge_[i];
+      if (!(std::isfinite(c.x) && std::isfinite(c.q) && std::isfinite(c.grad_t) && std::isfinite(c.q_err) &&
+            c.q_err > 0.0 && std::isfinite(c.grad_t_err) && c.grad_t_err >= 0.0)) {
+        ++cells_dropped;
+        continue;
+      }
+      if (std::isfinite(rr[i]) && std::isfinite(re[i]) && re[i] >= 0.0) {
+        c.rho_fc = rr[i];
+        c.rho_fc_err = re[i];
+      } else {
+        ++cells_no_rho;
+      }
+      cells.push_back(c);
+      const bool qg_ok = !qc.empty() && !gc.empty() && qc[2 * i] == 1.0 && gc[i] == 1.0;
+      cell_inputs_converged.push_back(qg_ok);
+      cell_rho_converged.push_back(qg_ok && !rc.empty() && rc[i] == 1.0);
+    }
+    gf::ConductivityOptions co;
+    co.x_lo = kw.first;
+    co.x_hi = kw.second;
+    co.level = o.level;
+    co.bootstrap_replicates = boot;
+    co.seed = o.seed + 5;
+    cond = gf::fit_conductivity(cells, co);
+    kappa_done = true;
+    q_unit = Q.unit, g_unit = G.unit, r_unit = R.unit;
+    if (q_unit == "mass length/time^3" && g_unit == "length/time^2") kappa_unit = "mass/time";
+    else kappa_unit = "(" + q_unit + ")/(" + g_unit + ")";
+    if (kappa_unit == "mass/time" && r_unit == "mass/(length^2 time)") ratio_unit = "length^2";
+    else ratio_unit = "(" + kappa_unit + ")/(" + r_unit + ")";
+  }
+  }
+
+  // The convergence of every reported quantity.
+  void judge() {
   progress.clear();
   // ---- convergence of every reported quantity ----
-  const Verdict v_alpha = tail_verdict(tau_fit, boot, o.level), v_path = tail_verdict(path_fit, boot, o.level);
-  const Verdict v_alpha_xmin = xmin_verdict(v_alpha, tau_fit), v_path_xmin = xmin_verdict(v_path, path_fit);
-  const Verdict v_alpha_p = p_verdict(tau_fit, gof), v_path_p = p_verdict(path_fit, gof);
-  Verdict v_sm = no("not fitted: " + (tau.missing.empty() ? std::string("too few points") : tau.missing));
+  v_alpha = tail_verdict(tau_fit, boot, o.level);
+  v_path = tail_verdict(path_fit, boot, o.level);
+  v_alpha_xmin = xmin_verdict(v_alpha, tau_fit);
+  v_path_xmin = xmin_verdict(v_path, path_fit);
+  v_alpha_p = p_verdict(tau_fit, gof);
+  v_path_p = p_verdict(path_fit, gof);
+  v_sm = no("not fitted: " + (tau.missing.empty() ? std::string("too few points") : tau.missing));
   if (sm_done) {
     if (!sm.converged) v_sm = no("the fit failed: " + sm.message);
     else if (!finite_estimate(sm.alpha_density)) v_sm = no("its error or interval is not finite");
@@ -880,10 +914,11 @@ int fit_command(const FitOptions& o) {
                 (ratio ? ", rho nu" : "") + ") whose block averaging did not converge: run longer");
     return yes();
   };
-  const Verdict v_kappa = cond_verdict(cond.kappa, cell_inputs_converged, false);
-  const Verdict v_ratio = cond_verdict(cond.ratio, cell_rho_converged, true);
+  v_kappa = cond_verdict(cond.kappa, cell_inputs_converged, false);
+  v_ratio = cond_verdict(cond.ratio, cell_rho_converged, true);
+  }
 
-  // ---- the table ----
+  void print_table() {
   std::printf("granular fit: %s\n", file.c_str());
   std::printf("convention: %s\n", kConvention);
   std::printf("intervals: %g%% two-sided; bootstrap %zu replicates, goodness of fit %zu, seed %llu\n\n",
@@ -939,7 +974,7 @@ int fit_command(const FitOptions& o) {
   for (const std::string& m : missing) std::printf("%s\n", m.c_str());
 
   // Every reported quantity and its flag (the JSON's <key>_converged), in table order.
-  const std::vector<std::pair<std::string, const Verdict*>> verdicts = {
+  verdicts = {
       {"alpha", &v_alpha},          {"alpha_xmin", &v_alpha_xmin},   {"alpha_p_value", &v_alpha_p},
       {"alpha_paper_model", &v_sm}, {"path_alpha", &v_path},         {"path_alpha_xmin", &v_path_xmin},
       {"path_alpha_p_value", &v_path_p}, {"kappa", &v_kappa},        {"kappa_over_rho_fc", &v_ratio}};
@@ -954,8 +989,88 @@ int fit_command(const FitOptions& o) {
     }
     std::printf("\nconverged: %s\n", bad.empty() ? "every fitted quantity" : ("all but " + bad + " (see the status column)").c_str());
   }
+  }
 
-  // ---- JSON ----
+  json paper_model_json() const {
+  if (sm_done) {
+    return {
+        {"quantity", "free time"},
+        {"model", "survival N(tau) = A (1 + tau/tau0)^-alpha_survival; density ~ (1 + tau/tau0)^-alpha_density, "
+                  "alpha_density = alpha_survival + 1 (the paper's alpha)"},
+        {"method", "weighted least squares on ln N (Poisson weights), Ceres; for comparison with the paper's figure"},
+        {"source", sm_source},
+        {"points_note", sm_note},
+        {"alpha_survival", estimate_json(sm.alpha_survival)},
+        {"alpha_density", estimate_json(sm.alpha_density)},
+        {"tau0", estimate_json(sm.tau0)},
+        {"amplitude", estimate_json(sm.amplitude)},
+        {"window", {{"tau_lo", num(sm.tau_lo)}, {"tau_hi", num(sm.tau_hi)}, {"points", sm.points}}},
+        {"n", sm.points},
+        {"chi2", num(sm.chi2)},
+        {"ndf", sm.ndf},
+        {"converged", sm.converged},
+        {"message", sm.message},
+        {"seconds", sm_seconds}};
+  } else {
+    return {{"done", false}, {"converged", false}, {"message", tau.missing.empty() ? "too few points" : "free time: " + tau.missing}};
+  }
+  }
+
+  json conductivity_json() const {
+  if (kappa_done) {
+    const auto prop = [](const gf::ProportionalFit& p) {
+      return json{{"estimate", estimate_json(p.slope)}, {"bootstrap", estimate_json(p.slope_bootstrap)},
+                  {"n", p.cells},                       {"chi2", num(p.chi2)},
+                  {"ndf", p.ndf},                       {"p_value", num(p.p_value)},
+                  {"iterations", p.iterations},         {"converged", p.converged},
+                  {"message", p.message}};
+    };
+    json cells = json::array();
+    for (const gf::CellComparison& c : cond.cells)
+      cells.push_back({{"x", num(c.x)},
+                       {"kappa", num(c.kappa)},
+                       {"kappa_err", num(c.kappa_err)},
+                       {"rho_fc", num(c.rho_fc)},
+                       {"rho_fc_err", num(c.rho_fc_err)},
+                       {"ratio", num(c.ratio)},
+                       {"ratio_err", num(c.ratio_err)},
+                       {"z", num(c.z)},
+                       {"verdict", gf::name(c.verdict)}});
+    json ranges = json::array();
+    for (const gf::CellRange& r : cond.ranges)
+      ranges.push_back({{"verdict", gf::name(r.verdict)}, {"x_first", num(r.x_first)}, {"x_last", num(r.x_last)},
+                        {"cells", r.cells}});
+    return {
+        {"relation", "Q_x = -kappa dT/dx, and Q_x = -c (rho f_c) dT/dx with rho f_c = rho nu (f_c per grain)"},
+        {"method", "errors-in-variables (Deming) fit through the origin with Ceres; sigma from ceres::Covariance, "
+                   "interval value -+ z sigma; second interval: percentile bootstrap over cells"},
+        {"inputs", "/estimators/energy/results: slice_heat_flux_collisional[..., 0], slice_temperature_gradient_x, "
+                   "slice_rho_nu (with _err)"},
+        {"slice_y", num(slice_y)},
+        {"slice_index", slice_index},
+        {"window", {{"x_lo", num(cond.x_lo)}, {"x_hi", num(cond.x_hi)}, {"cells", cond.kappa.cells}}},
+        {"kappa_unit", kappa_unit},
+        {"ratio_unit", ratio_unit},
+        {"kappa", prop(cond.kappa)},
+        {"kappa_over_rho_fc", prop(cond.ratio)},
+        {"cells_left_out", cells_dropped},
+        {"cells_without_rho_fc", cells_no_rho},
+        {"cells_hold", cond.cells_hold},
+        {"cells_fail", cond.cells_fail},
+        {"cells_unresolved", cond.cells_unresolved},
+        {"verdict_rule", "holds: |z| <= 2; fails: |z| > 2; unresolved: |dT/dx| < 2 sigma; "
+                         "z = (Q + rho f_c g) / sqrt(sQ^2 + (rho f_c sg)^2 + (g s_rhofc)^2)"},
+        {"ranges", ranges},
+        {"cells", cells},
+        {"summary", cond.summary},
+        {"converged", cond.converged},
+        {"message", cond.message}};
+  } else {
+    return {{"done", false}, {"converged", false}, {"message", energy_missing}};
+  }
+  }
+
+  void write_json() const {
   const auto top_tail = [&](json& j, const TailFit& t, const std::string& p) {
     const bool ok = t.done;
     j[p] = ok ? num(t.alpha().value) : json(nullptr);
@@ -978,155 +1093,110 @@ int fit_command(const FitOptions& o) {
   };
   // <key>_converged for every reported key (the same flag for keys of one fit).
   const auto flag = [](json& j, const std::string& key, const Verdict& v) { j[key + "_converged"] = v.converged; };
-  const std::size_t converged_fits = (tau_fit.done && tau_fit.converged() ? 1 : 0) +
-                                     (path_fit.done && path_fit.converged() ? 1 : 0) +
-                                     (sm_done && sm.converged ? 1 : 0) + (kappa_done && cond.kappa.converged ? 1 : 0);
-  const std::size_t attempted = (tau_fit.done ? 1 : 0) + (path_fit.done ? 1 : 0) + (sm_done ? 1 : 0) + (kappa_done ? 1 : 0);
-  if (!o.json.empty()) {
-    json j;
-    j["file"] = file;
-    j["tool"] = std::string("granular fit (granular ") + granular::kVersion + ")";
-    j["convention"] = kConvention;
-    j["level"] = o.level;
-    j["bootstrap"] = boot;
-    j["gof_replicates"] = gof;
-    j["seed"] = o.seed;
-    top_tail(j, tau_fit, "alpha");
-    top_tail(j, path_fit, "path_alpha");
-    // The survival model's density exponent (alpha_survival + 1), comparable with the paper.
-    j["alpha_paper_model"] = sm_done ? num(sm.alpha_density.value) : json(nullptr);
-    j["alpha_paper_model_low"] = sm_done ? num(sm.alpha_density.low) : json(nullptr);
-    j["alpha_paper_model_high"] = sm_done ? num(sm.alpha_density.high) : json(nullptr);
-    j["alpha_paper_model_survival"] = sm_done ? num(sm.alpha_survival.value) : json(nullptr);
-    j["kappa"] = kappa_done ? num(cond.kappa.slope.value) : json(nullptr);
-    j["kappa_sigma"] = kappa_done ? num(cond.kappa.slope.sigma) : json(nullptr);
-    j["kappa_low"] = kappa_done ? num(cond.kappa.slope.low) : json(nullptr);
-    j["kappa_high"] = kappa_done ? num(cond.kappa.slope.high) : json(nullptr);
-    j["kappa_over_rho_fc"] = kappa_done ? num(cond.ratio.slope.value) : json(nullptr);
-    j["kappa_over_rho_fc_sigma"] = kappa_done ? num(cond.ratio.slope.sigma) : json(nullptr);
-    j["kappa_over_rho_fc_low"] = kappa_done ? num(cond.ratio.slope.low) : json(nullptr);
-    j["kappa_over_rho_fc_high"] = kappa_done ? num(cond.ratio.slope.high) : json(nullptr);
-    for (const char* p : {"alpha", "path_alpha"}) {
-      const bool path_p = std::strcmp(p, "path_alpha") == 0;
-      const Verdict& v = path_p ? v_path : v_alpha;
-      flag(j, p, v);
-      flag(j, std::string(p) + "_density", v);
-      flag(j, std::string(p) + "_survival", v);
-      flag(j, std::string(p) + "_xmin", path_p ? v_path_xmin : v_alpha_xmin);
-      flag(j, std::string(p) + "_p_value", path_p ? v_path_p : v_alpha_p);
-    }
-    flag(j, "alpha_paper_model", v_sm);
-    flag(j, "alpha_paper_model_survival", v_sm);
-    flag(j, "kappa", v_kappa);
-    flag(j, "kappa_over_rho_fc", v_ratio);
-    // Why each family is not converged ("" when it is).
-    json conv = json::object();
-    for (const auto& [key, v] : verdicts) conv[key] = {{"converged", v->converged}, {"why", v->why}};
-    j["convergence"] = conv;
-    j["convergence_rule"] =
-        "converged: the fit converged, its error and interval are finite, and they rest on enough data: >= " +
-        std::to_string(kMinTail) + " uncensored values in a tail, >= " + std::to_string(min_replicates(o.level)) +
-        " successful bootstrap replicates (5 beyond each end of the " + format("%g", 100.0 * o.level) +
-        "% interval) with <= 10% failed, >= " + std::to_string(kMinGroups) + " grains, >= " +
-        std::to_string(kMinCells) + " cells whose input errors (energy *_converged) converged; p: its verdict at 0.1 "
-        "holds within 2 binomial sigma";
-    json fits;
-    fits["free_time"] = tail_json(tau_fit, tau.missing.empty() ? "" : "free time: " + tau.missing);
-    fits["free_path"] = tail_json(path_fit, path.missing.empty() ? "" : "free path: " + path.missing);
-    if (std::isfinite(dropped_flights)) {
-      fits["free_time"]["flights_not_recorded"] = dropped_flights;
-      fits["free_time"]["raw_sample"] = dropped_flights == 0 ? "all" : raw_sampled ? "uniform" : "first";
-      if (std::isfinite(kept_flights)) fits["free_time"]["flights_total"] = kept_flights + dropped_flights;
-    }
-    if (sm_done) {
-      fits["paper_model"] = {
-          {"quantity", "free time"},
-          {"model", "survival N(tau) = A (1 + tau/tau0)^-alpha_survival; density ~ (1 + tau/tau0)^-alpha_density, "
-                    "alpha_density = alpha_survival + 1 (the paper's alpha)"},
-          {"method", "weighted least squares on ln N (Poisson weights), Ceres; for comparison with the paper's figure"},
-          {"source", sm_source},
-          {"points_note", sm_note},
-          {"alpha_survival", estimate_json(sm.alpha_survival)},
-          {"alpha_density", estimate_json(sm.alpha_density)},
-          {"tau0", estimate_json(sm.tau0)},
-          {"amplitude", estimate_json(sm.amplitude)},
-          {"window", {{"tau_lo", num(sm.tau_lo)}, {"tau_hi", num(sm.tau_hi)}, {"points", sm.points}}},
-          {"n", sm.points},
-          {"chi2", num(sm.chi2)},
-          {"ndf", sm.ndf},
-          {"converged", sm.converged},
-          {"message", sm.message},
-          {"seconds", sm_seconds}};
-    } else {
-      fits["paper_model"] = {{"done", false}, {"converged", false}, {"message", tau.missing.empty() ? "too few points" : "free time: " + tau.missing}};
-    }
-    if (kappa_done) {
-      const auto prop = [](const gf::ProportionalFit& p) {
-        return json{{"estimate", estimate_json(p.slope)}, {"bootstrap", estimate_json(p.slope_bootstrap)},
-                    {"n", p.cells},                       {"chi2", num(p.chi2)},
-                    {"ndf", p.ndf},                       {"p_value", num(p.p_value)},
-                    {"iterations", p.iterations},         {"converged", p.converged},
-                    {"message", p.message}};
-      };
-      json cells = json::array();
-      for (const gf::CellComparison& c : cond.cells)
-        cells.push_back({{"x", num(c.x)},
-                         {"kappa", num(c.kappa)},
-                         {"kappa_err", num(c.kappa_err)},
-                         {"rho_fc", num(c.rho_fc)},
-                         {"rho_fc_err", num(c.rho_fc_err)},
-                         {"ratio", num(c.ratio)},
-                         {"ratio_err", num(c.ratio_err)},
-                         {"z", num(c.z)},
-                         {"verdict", gf::name(c.verdict)}});
-      json ranges = json::array();
-      for (const gf::CellRange& r : cond.ranges)
-        ranges.push_back({{"verdict", gf::name(r.verdict)}, {"x_first", num(r.x_first)}, {"x_last", num(r.x_last)},
-                          {"cells", r.cells}});
-      fits["conductivity"] = {
-          {"relation", "Q_x = -kappa dT/dx, and Q_x = -c (rho f_c) dT/dx with rho f_c = rho nu (f_c per grain)"},
-          {"method", "errors-in-variables (Deming) fit through the origin with Ceres; sigma from ceres::Covariance, "
-                     "interval value -+ z sigma; second interval: percentile bootstrap over cells"},
-          {"inputs", "/estimators/energy/results: slice_heat_flux_collisional[..., 0], slice_temperature_gradient_x, "
-                     "slice_rho_nu (with _err)"},
-          {"slice_y", num(slice_y)},
-          {"slice_index", slice_index},
-          {"window", {{"x_lo", num(cond.x_lo)}, {"x_hi", num(cond.x_hi)}, {"cells", cond.kappa.cells}}},
-          {"kappa_unit", kappa_unit},
-          {"ratio_unit", ratio_unit},
-          {"kappa", prop(cond.kappa)},
-          {"kappa_over_rho_fc", prop(cond.ratio)},
-          {"cells_left_out", cells_dropped},
-          {"cells_without_rho_fc", cells_no_rho},
-          {"cells_hold", cond.cells_hold},
-          {"cells_fail", cond.cells_fail},
-          {"cells_unresolved", cond.cells_unresolved},
-          {"verdict_rule", "holds: |z| <= 2; fails: |z| > 2; unresolved: |dT/dx| < 2 sigma; "
-                           "z = (Q + rho f_c g) / sqrt(sQ^2 + (rho f_c sg)^2 + (g s_rhofc)^2)"},
-          {"ranges", ranges},
-          {"cells", cells},
-          {"summary", cond.summary},
-          {"converged", cond.converged},
-          {"message", cond.message}};
-    } else {
-      fits["conductivity"] = {{"done", false}, {"converged", false}, {"message", energy_missing}};
-    }
-    j["fits"] = fits;
-    j["missing"] = missing;
-    j["fits_attempted"] = attempted;
-    j["fits_converged"] = converged_fits;
-    j["seconds"] = wall_seconds() - wall0;
-    j["cpu_seconds"] = cpu_seconds() - cpu0;
-    replace_file(o.json, j.dump(2) + "\n");
+  json j;
+  j["file"] = file;
+  j["tool"] = std::string("granular fit (granular ") + granular::kVersion + ")";
+  j["convention"] = kConvention;
+  j["level"] = o.level;
+  j["bootstrap"] = boot;
+  j["gof_replicates"] = gof;
+  j["seed"] = o.seed;
+  top_tail(j, tau_fit, "alpha");
+  top_tail(j, path_fit, "path_alpha");
+  // The survival model's density exponent (alpha_survival + 1), comparable with the paper.
+  j["alpha_paper_model"] = sm_done ? num(sm.alpha_density.value) : json(nullptr);
+  j["alpha_paper_model_low"] = sm_done ? num(sm.alpha_density.low) : json(nullptr);
+  j["alpha_paper_model_high"] = sm_done ? num(sm.alpha_density.high) : json(nullptr);
+  j["alpha_paper_model_survival"] = sm_done ? num(sm.alpha_survival.value) : json(nullptr);
+  j["kappa"] = kappa_done ? num(cond.kappa.slope.value) : json(nullptr);
+  j["kappa_sigma"] = kappa_done ? num(cond.kappa.slope.sigma) : json(nullptr);
+  j["kappa_low"] = kappa_done ? num(cond.kappa.slope.low) : json(nullptr);
+  j["kappa_high"] = kappa_done ? num(cond.kappa.slope.high) : json(nullptr);
+  j["kappa_over_rho_fc"] = kappa_done ? num(cond.ratio.slope.value) : json(nullptr);
+  j["kappa_over_rho_fc_sigma"] = kappa_done ? num(cond.ratio.slope.sigma) : json(nullptr);
+  j["kappa_over_rho_fc_low"] = kappa_done ? num(cond.ratio.slope.low) : json(nullptr);
+  j["kappa_over_rho_fc_high"] = kappa_done ? num(cond.ratio.slope.high) : json(nullptr);
+  for (const char* p : {"alpha", "path_alpha"}) {
+    const bool path_p = std::strcmp(p, "path_alpha") == 0;
+    const Verdict& v = path_p ? v_path : v_alpha;
+    flag(j, p, v);
+    flag(j, std::string(p) + "_density", v);
+    flag(j, std::string(p) + "_survival", v);
+    flag(j, std::string(p) + "_xmin", path_p ? v_path_xmin : v_alpha_xmin);
+    flag(j, std::string(p) + "_p_value", path_p ? v_path_p : v_alpha_p);
   }
-  std::printf("\nfit time: %.2f s wall, %.2f s CPU\n", wall_seconds() - wall0, cpu_seconds() - cpu0);
-  if (attempted == 0) {
-    std::string what;
-    for (const std::string& m : missing) what += (what.empty() ? "" : "; ") + m;
-    throw UsageError(file + ": nothing to fit (" + what + ")");
+  flag(j, "alpha_paper_model", v_sm);
+  flag(j, "alpha_paper_model_survival", v_sm);
+  flag(j, "kappa", v_kappa);
+  flag(j, "kappa_over_rho_fc", v_ratio);
+  // Why each family is not converged ("" when it is).
+  json conv = json::object();
+  for (const auto& [key, v] : verdicts) conv[key] = {{"converged", v->converged}, {"why", v->why}};
+  j["convergence"] = conv;
+  j["convergence_rule"] =
+      "converged: the fit converged, its error and interval are finite, and they rest on enough data: >= " +
+      std::to_string(kMinTail) + " uncensored values in a tail, >= " + std::to_string(min_replicates(o.level)) +
+      " successful bootstrap replicates (5 beyond each end of the " + format("%g", 100.0 * o.level) +
+      "% interval) with <= 10% failed, >= " + std::to_string(kMinGroups) + " grains, >= " +
+      std::to_string(kMinCells) + " cells whose input errors (energy *_converged) converged; p: its verdict at 0.1 "
+      "holds within 2 binomial sigma";
+  json fits;
+  fits["free_time"] = tail_json(tau_fit, tau.missing.empty() ? "" : "free time: " + tau.missing);
+  fits["free_path"] = tail_json(path_fit, path.missing.empty() ? "" : "free path: " + path.missing);
+  if (std::isfinite(dropped_flights)) {
+    fits["free_time"]["flights_not_recorded"] = dropped_flights;
+    fits["free_time"]["raw_sample"] = dropped_flights == 0 ? "all" : raw_sampled ? "uniform" : "first";
+    if (std::isfinite(kept_flights)) fits["free_time"]["flights_total"] = kept_flights + dropped_flights;
   }
-  if (converged_fits == 0) throw std::runtime_error(file + ": no fit converged (see the table)");
-  return kExitOk;
-}
+  fits["paper_model"] = paper_model_json();
+  fits["conductivity"] = conductivity_json();
+  j["fits"] = fits;
+  j["missing"] = missing;
+  j["fits_attempted"] = attempted;
+  j["fits_converged"] = converged_fits;
+  j["seconds"] = wall_seconds() - wall0;
+  j["cpu_seconds"] = cpu_seconds() - cpu0;
+  replace_file(o.json, j.dump(2) + "\n");
+  }
+
+  const FitOptions& o;
+  const std::string& file;
+  const double wall0 = wall_seconds(), cpu0 = cpu_seconds();
+  // One line per interval in a log (progress.hpp): the steps, in order.
+  Progress progress{"granular fit", false};
+  // the options
+  bool slice_given = false;
+  std::size_t boot = 0, gof = 0;
+  std::pair<double, double> xr{0.0, kInf}, pr{0.0, kInf}, kw{-kInf, kInf};
+  // the file
+  FileContents contents;
+  std::vector<std::string> missing;  // "free-times: not in FILE", ...
+  TailData tau, path;
+  std::vector<ge::NamedArray> ft_results;
+  double dropped_flights = kNaN, kept_flights = kNaN;
+  bool raw_sampled = false;
+  // the fits
+  TailFit tau_fit, path_fit;
+  bool sm_done = false;
+  gf::SurvivalModelFit sm;
+  std::string sm_source, sm_note;
+  double sm_seconds = 0;
+  bool kappa_done = false;
+  gf::ConductivityFit cond;
+  std::string energy_missing;
+  double slice_y = kNaN;
+  std::size_t slice_index = 0, cells_dropped = 0, cells_no_rho = 0;
+  std::string q_unit, g_unit, r_unit, kappa_unit = "(Q unit)/(dT/dx unit)", ratio_unit = "";
+  std::vector<bool> cell_inputs_converged, cell_rho_converged;  // per fitted cell, input order
+  std::string inputs_unknown;  // *_converged arrays the file lacks
+  // the verdicts
+  Verdict v_alpha, v_path, v_alpha_xmin, v_path_xmin, v_alpha_p, v_path_p, v_sm, v_kappa, v_ratio;
+  std::vector<std::pair<std::string, const Verdict*>> verdicts;  // every reported quantity's, in table order
+  std::size_t converged_fits = 0, attempted = 0;
+};
+
+}  // namespace
+
+int fit_command(const FitOptions& o) { return FitCommand(o).run(); }
 
 }  // namespace granular::cli

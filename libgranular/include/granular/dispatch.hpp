@@ -13,12 +13,26 @@
 #pragma once
 
 #include <cstdint>
+#include <initializer_list>
+#include <utility>
 #include <vector>
 
 #include "granular/events.hpp"
 #include "granular/observer.hpp"
 
 namespace granular {
+
+// The one rule for sorting items into per-kind lists by a mask: `item` goes
+// to every list whose bit is set in `mask`, after the items already there
+// (so each list keeps the order of addition). Dispatch sorts observers by
+// wants() with it; the estimators' kinematics layer sorts estimators by the
+// derived quantities they need.
+template <typename T>
+void add_by_mask(T* item, std::uint32_t mask, std::initializer_list<std::pair<std::uint32_t, std::vector<T*>*>> lists) {
+  for (const auto& [bit, list] : lists) {
+    if (mask & bit) list->push_back(item);
+  }
+}
 
 class Dispatch {
  public:
