@@ -292,8 +292,30 @@ CLI::App* add_run_command(CLI::App& app, RunOptions& o) {
   return cmd;
 }
 
-int run_command(const RunOptions& o) {
-  const bool seed_given = o.command->count("--seed") > 0;
+namespace {
+
+// The command in its steps, in order; the members are what one step hands to
+// the next.
+class RunCommand {
+ public:
+  explicit RunCommand(const RunOptions& options) : o(options) {}
+
+  int execute() {
+    read_options();
+    open_engine();
+    run_transient();
+    attach_observers();
+    run_measured();
+    summarise();
+    const nlohmann::json j = summary_json();
+    print_summary();
+    return write_outputs(j);
+  }
+
+ private:
+  // The limits and the recording options, checked.
+  void read_options() {
+  seed_given = o.command->count("--seed") > 0;
   const bool time_given = o.command->count("--time") > 0;
   if (o.scene.empty() && o.resume.empty()) {
     throw UsageError("a SCENE file is required (or --resume CHECKPOINT)");
@@ -305,15 +327,16 @@ int run_command(const RunOptions& o) {
     throw UsageError("--seed cannot be used with --resume (the checkpoint holds the random state)");
   }
   if (time_given && !std::isfinite(o.time)) throw UsageError("--time must be finite");
-  std::uint64_t collisions = o.collisions.empty() ? 0 : parse_count(o.collisions, "--collisions");
+  collisions = o.collisions.empty() ? 0 : parse_count(o.collisions, "--collisions");
   if (!o.collisions.empty() && collisions == 0) throw UsageError("--collisions must be > 0");
-  const bool events_given = !o.events.empty(), cpu_given = o.command->count("--cpu-time") > 0;
-  const std::uint64_t events = events_given ? parse_count(o.events, "--events") : 0;
+  const bool events_given = !o.events.empty();
+  cpu_given = o.command->count("--cpu-time") > 0;
+  events = events_given ? parse_count(o.events, "--events") : 0;
   if (events_given && events == 0) throw UsageError("--events must be > 0");
   if (cpu_given && !std::isfinite(o.cpu_time)) throw UsageError("--cpu-time must be finite");
   if (o.collisions.empty() && !time_given && !events_given && !cpu_given) collisions = kDefaultCollisions;
-  const double duration = time_given ? o.time : kInf;
-  const std::uint64_t transient = parse_count(o.transient, "--transient");
+  duration = time_given ? o.time : kInf;
+  transient = parse_count(o.transient, "--transient");
   check_writable(o.summary, "--summary");
   check_writable(o.checkpoint, "--checkpoint");
   check_writable(o.record, "--record");
@@ -326,7 +349,6 @@ int run_command(const RunOptions& o) {
                              "--keyframe-every"}) {
     if (o.record.empty() && o.command->count(option) > 0) throw UsageError(std::string(option) + " needs --record FILE");
   }
-  RecorderOptions record_options;
   record_options.profile = o.profile == "minimal" ? StreamProfile::kMinimal : StreamProfile::kFull;
   record_options.columns = o.columns;
   record_options.precision = o.precision == "float32" ? StreamPrecision::kFloat32 : StreamPrecision::kFloat64;
@@ -335,42 +357,56 @@ int run_command(const RunOptions& o) {
   record_options.checksum = !o.no_checksum;
   record_options.keyframe_every = parse_count(o.keyframe_every, "--keyframe-every");
 
+  }
+
+  // The engine: the scene's initial state, or the checkpoint's.
+  void open_engine() {
   std::optional<Scene> scene;
   if (!o.scene.empty()) {
     scene = set_scene_keys(load_scene(o.scene), o.scene_set);
     if (seed_given) scene->seed = o.seed;
   }
-  Engine engine = o.resume.empty() ? Engine(*scene) : granular::read_checkpoint(o.resume);
+  engine_.emplace(o.resume.empty() ? Engine(*scene) : granular::read_checkpoint(o.resume));
+  Engine& engine = *engine_;
   if (!o.resume.empty() && scene && engine.scene().text != scene->text) {
     throw UsageError(o.scene + " differs from the scene stored in " + o.resume +
                      " (a resumed run continues the checkpoint's scene: give --resume alone)");
   }
   const Scene& used = engine.scene();
-  const std::string scene_label = o.resume.empty() ? o.scene : used.source;
+  scene_label = o.resume.empty() ? o.scene : used.source;
   if ((collisions > 0 || transient > 0) && engine.grains() < 2) {
     throw UsageError(used.source + ": grains.count = " + std::to_string(engine.grains()) +
                      ": no pair collision can happen with fewer than 2 grains, so a collision count (--collisions, "
                      "--transient, or the default 1e6) can never be reached; give --time or --events instead");
   }
 
+  }
+
+  // The transient (discarded), after which SIGINT / SIGTERM stop the run.
+  void run_transient() {
+  Engine& engine = *engine_;
   // From here on SIGINT / SIGTERM stop the run at the next chunk and it ends
   // as if its limit had been reached (every output written).
   catch_stop_signals();
-  Progress progress("granular run", o.quiet);
-  Phase warm;
+  progress_.emplace("granular run", o.quiet);
+  Progress& progress = *progress_;
   warm.before = warm.after = engine.counters();
   warm.time_start = warm.time_end = engine.time();
   if (transient > 0) {
     progress.start("transient", static_cast<double>(transient), "collisions");
     warm = run_phase(engine, PhaseLimits{.collisions = transient, .stall_ratio = o.stall_ratio}, progress);
   }
+  }
+
+  // Estimators, the stream recorder and the sample interval.
+  void attach_observers() {
+  Engine& engine = *engine_;
   // Estimators observe the measured part only (built before it starts, so a
   // bad name or option is refused before any time is spent).
-  std::unique_ptr<estimators::EstimatorSet> estimator_set;
   if (!o.estimators.empty()) estimator_set = make_estimator_set(engine.scene(), o.estimators, o.set);
   // Estimators that use samples (diffusion, correlation) say how often; the
   // user's --sample-interval wins.
-  double sample_interval = o.sample_interval;
+  sample_interval = o.sample_interval;
   if (sample_interval <= 0.0 && estimator_set) sample_interval = estimator_set->sample_interval();
   {
     // Windows and samples bounded by what the run can hold (bounds.hpp),
@@ -384,47 +420,57 @@ int run_command(const RunOptions& o) {
   }
   // The stream records the measured part: the recorder stores the state the
   // engine is in now and every event from here on.
-  std::optional<Recorder> recorder;
-  std::string record_warning;
   if (!o.record.empty()) {
-    // The size this recording will have, warned about before it starts.
-    std::vector<std::string> cols = profile_columns(record_options.profile);
-    for (const std::string& c : o.columns) {
-      if (std::find(cols.begin(), cols.end(), c) == cols.end()) cols.push_back(c);
-    }
-    const double bpe = bytes_per_event(cols, record_options.precision == StreamPrecision::kFloat32);
-    const RowRates rates = row_rates(warm.before, warm.after, warm.time_end - warm.time_start);
-    double expected = kInf;
-    std::string from;
-    if (events > 0) expected = static_cast<double>(events), from = "--events";
-    if (collisions > 0 && static_cast<double>(collisions) * rates.per_collision < expected) {
-      expected = static_cast<double>(collisions) * rates.per_collision;
-      from = warm.collisions() > 0 ? format("the collisions x %.3g events per collision of the transient",
-                                            rates.per_collision)
-                                   : std::string("the collisions (at least one event each)");
-    }
-    if (std::isfinite(duration) && rates.per_time > 0 && duration * rates.per_time < expected) {
-      expected = duration * rates.per_time;
-      from = format("--time x %.4g events per unit time of the transient", rates.per_time);
-    }
-    if (std::isfinite(expected) && expected * bpe > kRecordWarnBytes) {
-      const bool minimal = record_options.profile == StreamProfile::kMinimal && o.columns.empty();
-      const double minimal_bytes = expected * bytes_per_event(profile_columns(StreamProfile::kMinimal), false);
-      record_warning = format("--record %s: the stream will take about %.3g GB (%.3g events from %s, x %.0f bytes per "
-                              "event of the %s columns before bit-packing)",
-                              o.record.c_str(), expected * bpe / 1e9, expected, from.c_str(), bpe, o.profile.c_str());
-      if (!minimal) {
-        record_warning += format("; the minimal profile (exact replay by re-simulation) would take about %.3g GB",
-                                 minimal_bytes / 1e9);
-      }
-      std::fprintf(stderr, "granular run: warning: %s\n", record_warning.c_str());
-    }
+    record_warning = record_size_warning();
+    if (!record_warning.empty()) std::fprintf(stderr, "granular run: warning: %s\n", record_warning.c_str());
     recorder.emplace(o.record, engine, record_options);
     engine.attach(&*recorder);
   }
   if (estimator_set) engine.attach(estimator_set.get());
   if (sample_interval > 0.0) engine.set_sample_interval(sample_interval);
-  Phase run;
+  }
+
+  // The size the recording will have: a warning ("" for none) when large.
+  std::string record_size_warning() const {
+  // The size this recording will have, warned about before it starts.
+  std::vector<std::string> cols = profile_columns(record_options.profile);
+  for (const std::string& c : o.columns) {
+    if (std::find(cols.begin(), cols.end(), c) == cols.end()) cols.push_back(c);
+  }
+  const double bpe = bytes_per_event(cols, record_options.precision == StreamPrecision::kFloat32);
+  const RowRates rates = row_rates(warm.before, warm.after, warm.time_end - warm.time_start);
+  double expected = kInf;
+  std::string from;
+  if (events > 0) expected = static_cast<double>(events), from = "--events";
+  if (collisions > 0 && static_cast<double>(collisions) * rates.per_collision < expected) {
+    expected = static_cast<double>(collisions) * rates.per_collision;
+    from = warm.collisions() > 0 ? format("the collisions x %.3g events per collision of the transient",
+                                          rates.per_collision)
+                                 : std::string("the collisions (at least one event each)");
+  }
+  if (std::isfinite(duration) && rates.per_time > 0 && duration * rates.per_time < expected) {
+    expected = duration * rates.per_time;
+    from = format("--time x %.4g events per unit time of the transient", rates.per_time);
+  }
+  std::string warning;
+  if (std::isfinite(expected) && expected * bpe > kRecordWarnBytes) {
+    const bool minimal = record_options.profile == StreamProfile::kMinimal && o.columns.empty();
+    const double minimal_bytes = expected * bytes_per_event(profile_columns(StreamProfile::kMinimal), false);
+    warning = format("--record %s: the stream will take about %.3g GB (%.3g events from %s, x %.0f bytes per "
+                            "event of the %s columns before bit-packing)",
+                            o.record.c_str(), expected * bpe / 1e9, expected, from.c_str(), bpe, o.profile.c_str());
+    if (!minimal) {
+      warning += format("; the minimal profile (exact replay by re-simulation) would take about %.3g GB",
+                               minimal_bytes / 1e9);
+    }
+  }
+  return warning;
+  }
+
+  // The measured part.
+  void run_measured() {
+  Engine& engine = *engine_;
+  Progress& progress = *progress_;
   if (is_failure(warm.reason) || warm.interrupted) {
     run = warm;  // nothing measured
     run.before = run.after;
@@ -437,37 +483,46 @@ int run_command(const RunOptions& o) {
                                 .cpu_seconds = cpu_given ? o.cpu_time : kInf, .stall_ratio = o.stall_ratio},
                     progress);
   }
-  std::uint64_t recorded = 0, record_bytes = 0;
   if (recorder) {
     recorder->close();
     recorded = recorder->rows();
     std::error_code ec;
     record_bytes = std::filesystem::file_size(o.record, ec);
   }
-  const bool collapsed = is_failure(run.reason);
+  collapsed = is_failure(run.reason);
   if (collapsed) {
     std::fprintf(stderr, "granular run: %s%s\n", is_failure(warm.reason) ? "transient: " : "", run.message.c_str());
   }
 
-  // --- the summary -------------------------------------------------------------
-  const std::size_t n = engine.grains();
+  }
+
+  // The measured part's totals.
+  void summarise() {
+  Engine& engine = *engine_;
+  const Scene& used = engine.scene();
+  n = engine.grains();
   const Snapshot snap = engine.snapshot();
   double vy = 0.0;
   for (const Vec2& v : snap.v) vy += v.y;
-  const double mean_vy = n > 0 ? vy / static_cast<double>(n) : 0.0;
-  const double ke = engine.kinetic_energy();
-  const double ke_per_grain = n > 0 ? ke / static_cast<double>(n) : 0.0;
-  const std::uint64_t collisions_done = run.collisions();
-  const std::uint64_t reflections = run.after.sieve_reflections - run.before.sieve_reflections;
-  const std::uint64_t escapes = run.after.sieve_escapes - run.before.sieve_escapes;
-  const std::uint64_t walls = run.after.wall_collisions - run.before.wall_collisions;
-  const double dissipated = run.after.energy_dissipated - run.before.energy_dissipated;
-  const double rate = ratio(static_cast<double>(collisions_done), run.cpu);
-  const double time_rate = ratio(run.time_end - run.time_start, run.cpu);
-  const double eta = engine.packing_fraction();
-  const GuardStats guard = guard_stats(used, run.before, run.after);
-  const std::string guard_advice = guard_warning(used, guard, o.guard_warn);
+  mean_vy = n > 0 ? vy / static_cast<double>(n) : 0.0;
+  ke = engine.kinetic_energy();
+  ke_per_grain = n > 0 ? ke / static_cast<double>(n) : 0.0;
+  collisions_done = run.collisions();
+  reflections = run.after.sieve_reflections - run.before.sieve_reflections;
+  escapes = run.after.sieve_escapes - run.before.sieve_escapes;
+  walls = run.after.wall_collisions - run.before.wall_collisions;
+  dissipated = run.after.energy_dissipated - run.before.energy_dissipated;
+  rate = ratio(static_cast<double>(collisions_done), run.cpu);
+  time_rate = ratio(run.time_end - run.time_start, run.cpu);
+  eta = engine.packing_fraction();
+  guard = guard_stats(used, run.before, run.after);
+  guard_advice = guard_warning(used, guard, o.guard_warn);
 
+  }
+
+  nlohmann::json summary_json() {
+  Engine& engine = *engine_;
+  const Scene& used = engine.scene();
   nlohmann::json j;
   j["version"] = kVersion;
   j["scene"] = scene_label;
@@ -525,7 +580,7 @@ int run_command(const RunOptions& o) {
     j["sieve_reflected_fraction"] = nullptr;
   }
   j["wall_collisions"] = walls;
-  const std::string hash = format("%016llx", static_cast<unsigned long long>(engine.state_hash()));
+  hash = format("%016llx", static_cast<unsigned long long>(engine.state_hash()));
   j["state_hash"] = hash;
   if (!o.checkpoint.empty()) j["checkpoint"] = o.checkpoint;
   if (estimator_set) {
@@ -538,7 +593,13 @@ int run_command(const RunOptions& o) {
     j["record_bytes"] = record_bytes;
     j["record_columns"] = recorder->columns();
   }
+  return j;
+  }
 
+  // The summary for people (stdout).
+  void print_summary() const {
+  const Engine& engine = *engine_;
+  const Scene& used = engine.scene();
   const auto line = [](const char* key, const std::string& value) {
     std::printf("%-27s %s\n", (std::string(key) + ":").c_str(), value.c_str());
   };
@@ -608,7 +669,12 @@ int run_command(const RunOptions& o) {
     std::fprintf(stderr, "granular run: warning: %s (--guard-warn %g sets this threshold)\n", guard_advice.c_str(),
                  o.guard_warn);
   }
+  }
 
+  // The checkpoint, results and summary files; the exit code.
+  int write_outputs(const nlohmann::json& j) {
+  Engine& engine = *engine_;
+  const Scene& used = engine.scene();
   if (!o.checkpoint.empty()) granular::write_checkpoint(engine, o.checkpoint);
   if (estimator_set) {
     std::string scene_set;
@@ -640,6 +706,45 @@ int run_command(const RunOptions& o) {
   }
   if (run.reason == StopReason::kCollapse) return kExitCollapse;
   return collapsed ? kExitStalled : kExitOk;
-}
+  }
+
+  const RunOptions& o;
+  // the options
+  bool seed_given = false, cpu_given = false;
+  std::uint64_t collisions = 0, events = 0, transient = 0;
+  double duration = kInf;
+  RecorderOptions record_options;
+  // the run
+  std::optional<Engine> engine_;
+  std::string scene_label;
+  std::optional<Progress> progress_;
+  Phase warm, run;
+  std::unique_ptr<estimators::EstimatorSet> estimator_set;
+  double sample_interval = 0;
+  std::optional<Recorder> recorder;
+  std::string record_warning;
+  std::uint64_t recorded = 0, record_bytes = 0;
+  bool collapsed = false;
+  // the totals
+  std::size_t n{};
+  double mean_vy{};
+  double ke{};
+  double ke_per_grain{};
+  std::uint64_t collisions_done{};
+  std::uint64_t reflections{};
+  std::uint64_t escapes{};
+  std::uint64_t walls{};
+  double dissipated{};
+  double rate{};
+  double time_rate{};
+  double eta{};
+  GuardStats guard{};
+  std::string guard_advice{};
+  std::string hash;
+};
+
+}  // namespace
+
+int run_command(const RunOptions& o) { return RunCommand(o).execute(); }
 
 }  // namespace granular::cli
