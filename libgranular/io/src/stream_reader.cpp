@@ -143,6 +143,16 @@ hid_t ReaderState::group(const char* name) const {
 }
 
 void ReaderState::open() {
+  open_file();
+  check_kind();
+  read_initial();
+  std::uint64_t com[3] = {0, 0, 0};  // committed rows, index entries, keyframes
+  read_events(com);
+  read_index(com);
+}
+
+// Opens the file (SWMR-read for a stream still flagged as being written).
+void ReaderState::open_file() {
   std::error_code ec;
   if (!std::filesystem::exists(path, ec)) fail(path, "cannot open (no such file)");
   if (std::filesystem::is_directory(path, ec)) fail(path, "cannot open (a directory, not a stream file)");
@@ -171,7 +181,11 @@ void ReaderState::open() {
   info.path = path;
   info.file_bytes = std::filesystem::file_size(path, ec);
 
-  // --- what kind of file
+}
+
+// Refuses anything but a granular stream of a major version this build reads.
+void ReaderState::check_kind() {
+  const hid_t f = file.get();
   if (detail::has_attr(f, "format")) {
     const std::string format = as_stream_error([&] { return detail::read_attr_string(f, "format", path); });
     if (format == "granular-checkpoint") {
@@ -216,7 +230,10 @@ void ReaderState::open() {
     }
   }
 
-  // --- the scene and the initial state
+}
+
+// The scene and the initial state.
+void ReaderState::read_initial() {
   {
     Hid sg(group("scene"), H5Gclose);
     info.scene = as_stream_error([&] { return detail::read_scene_attrs(sg.get(), where("/scene")); });
@@ -253,7 +270,10 @@ void ReaderState::open() {
     if (H5Lexists(ig.get(), "engine", H5P_DEFAULT) <= 0) fail(where("/initial/engine"), "group missing");
   }
 
-  // --- the event columns
+}
+
+// /events: its attributes, the committed counts and every column's dataset.
+void ReaderState::read_events(std::uint64_t com[3]) {
   Hid eg(group("events"), H5Gclose);
   const std::string we = where("/events");
   std::string cols, precision;
@@ -285,7 +305,6 @@ void ReaderState::open() {
     if (!on[c]) fail(we, std::string("attribute columns lacks the required column ") + kColumns[c].name);
   }
   if (H5Lexists(eg.get(), "committed", H5P_DEFAULT) <= 0) fail(where(kCommitted), "dataset missing");
-  std::uint64_t com[3] = {0, 0, 0};
   {
     Hid d(H5Dopen2(eg.get(), "committed", H5P_DEFAULT), H5Dclose);
     Hid sp(H5Dget_space(d.get()), H5Sclose);
@@ -297,47 +316,7 @@ void ReaderState::open() {
   rows = com[0];
   bool all_f64 = true;
   for (int c = 0; c < kNumCols; ++c) {
-    if (!on[c]) continue;
-    const ColumnSpec& spec = kColumns[c];
-    const std::string w = where(std::string("/events/") + spec.name);
-    if (H5Lexists(eg.get(), spec.name, H5P_DEFAULT) <= 0) fail(w, "dataset missing");
-    // Rows are read a block of whole chunks at a time, each chunk once: no
-    // chunk cache, so that unfiltered chunks go straight into our buffers.
-    Hid dapl(H5Pcreate(H5P_DATASET_ACCESS), H5Pclose);
-    H5Pset_chunk_cache(dapl.get(), 0, 0, 1.0);
-    ds[c] = Hid(H5Dopen2(eg.get(), spec.name, dapl.get()), H5Dclose);
-    if (!ds[c].ok()) fail(w, "cannot open dataset");
-    setup_direct(c);
-    Hid t(H5Dget_type(ds[c].get()), H5Tclose);
-    const H5T_class_t cls = H5Tget_class(t.get());
-    const std::size_t size = H5Tget_size(t.get());
-    std::string type;
-    bool ok = false;
-    switch (spec.type) {
-      case Type::kF64: ok = cls == H5T_FLOAT && size == 8; type = "float64"; break;
-      case Type::kU8: ok = cls == H5T_INTEGER && size == 1; type = "uint8"; break;
-      case Type::kU32: ok = cls == H5T_INTEGER && size == 4; type = "uint32"; break;
-      case Type::kReal:
-        ok = cls == H5T_FLOAT && size == (info.precision == StreamPrecision::kFloat32 ? 4u : 8u);
-        type = size == 4 ? "float32" : "float64";
-        if (size != 8) all_f64 = false;
-        break;
-    }
-    if (!ok) fail(w, "has the wrong type (expected " + std::string(spec.type == Type::kReal ? precision : type) + ")");
-    Hid sp(H5Dget_space(ds[c].get()), H5Sclose);
-    const int rank = H5Sget_simple_extent_ndims(sp.get());
-    hsize_t dims[2] = {0, 0};
-    if (rank >= 1 && rank <= 2) H5Sget_simple_extent_dims(sp.get(), dims, nullptr);
-    const bool shape_ok = spec.comps == 2 ? (rank == 2 && dims[1] == 2) : rank == 1;
-    if (!shape_ok) fail(w, spec.comps == 2 ? "expected shape (rows, 2)" : "expected shape (rows,)");
-    if (dims[0] < rows) {
-      fail(w, "holds " + std::to_string(dims[0]) + " rows, fewer than the " + std::to_string(rows) +
-                  " committed (truncated or corrupt file)");
-    }
-    std::string unit;
-    if (detail::has_attr(ds[c].get(), "unit")) unit = as_stream_error([&] { return detail::read_attr_string(ds[c].get(), "unit", w); });
-    info.columns.push_back({spec.name, type, spec.comps, unit, H5Dget_storage_size(ds[c].get())});
-    info.event_bytes += H5Dget_storage_size(ds[c].get());
+    if (on[c] && !open_column(eg, c, precision)) all_f64 = false;
   }
   info.events = rows;
   info.columns_complete = all_f64 && std::all_of(std::begin(on), std::end(on), [](bool b) { return b; });
@@ -355,7 +334,58 @@ void ReaderState::open() {
     info.counts_known = true;
   }
 
-  // --- index and keyframes
+}
+
+// Opens column c and checks its type, shape and length; false when it is
+// stored at float32 (replay from the columns is then not exact).
+bool ReaderState::open_column(const Hid& eg, int c, const std::string& precision) {
+  bool full = true;
+  const ColumnSpec& spec = kColumns[c];
+  const std::string w = where(std::string("/events/") + spec.name);
+  if (H5Lexists(eg.get(), spec.name, H5P_DEFAULT) <= 0) fail(w, "dataset missing");
+  // Rows are read a block of whole chunks at a time, each chunk once: no
+  // chunk cache, so that unfiltered chunks go straight into our buffers.
+  Hid dapl(H5Pcreate(H5P_DATASET_ACCESS), H5Pclose);
+  H5Pset_chunk_cache(dapl.get(), 0, 0, 1.0);
+  ds[c] = Hid(H5Dopen2(eg.get(), spec.name, dapl.get()), H5Dclose);
+  if (!ds[c].ok()) fail(w, "cannot open dataset");
+  setup_direct(c);
+  Hid t(H5Dget_type(ds[c].get()), H5Tclose);
+  const H5T_class_t cls = H5Tget_class(t.get());
+  const std::size_t size = H5Tget_size(t.get());
+  std::string type;
+  bool ok = false;
+  switch (spec.type) {
+    case Type::kF64: ok = cls == H5T_FLOAT && size == 8; type = "float64"; break;
+    case Type::kU8: ok = cls == H5T_INTEGER && size == 1; type = "uint8"; break;
+    case Type::kU32: ok = cls == H5T_INTEGER && size == 4; type = "uint32"; break;
+    case Type::kReal:
+      ok = cls == H5T_FLOAT && size == (info.precision == StreamPrecision::kFloat32 ? 4u : 8u);
+      type = size == 4 ? "float32" : "float64";
+      if (size != 8) full = false;
+      break;
+  }
+  if (!ok) fail(w, "has the wrong type (expected " + std::string(spec.type == Type::kReal ? precision : type) + ")");
+  Hid sp(H5Dget_space(ds[c].get()), H5Sclose);
+  const int rank = H5Sget_simple_extent_ndims(sp.get());
+  hsize_t dims[2] = {0, 0};
+  if (rank >= 1 && rank <= 2) H5Sget_simple_extent_dims(sp.get(), dims, nullptr);
+  const bool shape_ok = spec.comps == 2 ? (rank == 2 && dims[1] == 2) : rank == 1;
+  if (!shape_ok) fail(w, spec.comps == 2 ? "expected shape (rows, 2)" : "expected shape (rows,)");
+  if (dims[0] < rows) {
+    fail(w, "holds " + std::to_string(dims[0]) + " rows, fewer than the " + std::to_string(rows) +
+                " committed (truncated or corrupt file)");
+  }
+  std::string unit;
+  if (detail::has_attr(ds[c].get(), "unit")) unit = as_stream_error([&] { return detail::read_attr_string(ds[c].get(), "unit", w); });
+  info.columns.push_back({spec.name, type, spec.comps, unit, H5Dget_storage_size(ds[c].get())});
+  info.event_bytes += H5Dget_storage_size(ds[c].get());
+  return full;
+}
+
+// The row index and the keyframes, checked for order.
+void ReaderState::read_index(const std::uint64_t com[3]) {
+  const hid_t f = file.get();
   auto read_1d = [&](const char* name, std::uint64_t n, hid_t mt, void* buf) {
     const std::string w = where(name);
     if (H5Lexists(f, name, H5P_DEFAULT) <= 0) fail(w, "dataset missing");

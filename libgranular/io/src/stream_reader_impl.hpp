@@ -148,6 +148,13 @@ struct ReaderState {
   std::string where(const std::string& object) const { return path + ": " + object; }
 
   void open();
+  // open()'s steps, in order.
+  void open_file();
+  void check_kind();
+  void read_initial();
+  void read_events(std::uint64_t com[3]);
+  bool open_column(const Hid& eg, int c, const std::string& precision);
+  void read_index(const std::uint64_t com[3]);
   hid_t group(const char* name) const;
   void read_column(int c, std::uint64_t first, std::uint64_t count, void* buf) const;
   void read_block(std::uint64_t first, std::uint64_t count, const bool need[kNumCols], Block& b) const;
