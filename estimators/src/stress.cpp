@@ -160,18 +160,44 @@ class Stress final : public Estimator {
   }
 
  protected:
+  // Stress in 2-D is a force per length; its divergence a force per area.
+  static constexpr const char* kStressUnit = "mass/time^2";
+  static constexpr const char* kForceDensityUnit = "mass/(length time^2)";
+
+  // The per-cell gradients the row and slice arrays reuse.
+  struct Gradients {
+    std::vector<double> bal, dxsxy, dysyy;  // balance (x, y), d_x sigma_xy, d_y sigma_yy per cell
+  };
+
   std::vector<NamedArray> evaluate(const Totals& t) const override {
+    std::vector<NamedArray> out = grid_arrays();
+    const Gradients d = add_cell_arrays(t, out);
+    add_row_arrays(t, d, out);
+    add_slice_arrays(t, d, out);
+    return out;
+  }
+
+  // Per cell: density, velocity, the stresses, their divergences, the
+  // momentum balance and the exact per-cell momentum budget.
+  Gradients add_cell_arrays(const Totals& t, std::vector<NamedArray>& out) const {
     const Grid& g = grid();
     const int nx = g.nx, ny = g.ny;
-    const std::size_t nc = std::size_t(nx) * ny;
-    const double T = t.duration(), A = g.cell_area(), at = A * T;
+    const std::size_t nc = std::size_t(nx) * ny, sx = std::size_t(nx), sy = std::size_t(ny);
+    const double at = g.cell_area() * t.duration();
     const Vec2 grav = scene().gravity;
+    const char* su = kStressUnit;
+    const char* du = kForceDensityUnit;
+    Gradients d;
     std::vector<Cell> cells(nc);
     for (std::size_t c = 0; c < nc; ++c) cells[c] = derive(t.cell(int(c)), at);
     const auto at_cell = [&](int ix, int iy) -> const Cell& { return cells[std::size_t(g.cell(ix, iy))]; };
 
     std::vector<double> rho(nc), u(2 * nc), sk(3 * nc), sc(3 * nc), s(3 * nc), flux(3 * nc), pressure(nc),
-        divs(2 * nc), rhog(2 * nc), divc(2 * nc), bal(2 * nc), dxsxy(nc), dysyy(nc);
+        divs(2 * nc), rhog(2 * nc), divc(2 * nc);
+    d.bal.resize(2 * nc);
+    d.dxsxy.resize(nc);
+    d.dysyy.resize(nc);
+    std::vector<double>&bal = d.bal, &dxsxy = d.dxsxy, &dysyy = d.dysyy;
     std::vector<double> in_kin(2 * nc), in_coll(2 * nc), wall(2 * nc), sieve(2 * nc), inj(2 * nc), esc(2 * nc),
         rate(2 * nc), mass_rate(nc);
     for (int iy = 0; iy < ny; ++iy) {
@@ -227,11 +253,7 @@ class Stress final : public Estimator {
         mass_rate[c] = (fl[kFM] - fr[kFM] + fb[kFM] - ft[kFM]) / at;
       }
     }
-    std::vector<NamedArray> out = grid_arrays();
-    const std::size_t sx = std::size_t(nx), sy = std::size_t(ny);
     const std::vector<std::size_t> s1{sy, sx}, s2{sy, sx, 2}, s3{sy, sx, 3};
-    const char* su = "mass/time^2";  // stress in 2-D: force per length
-    const char* du = "mass/(length time^2)";
     out.push_back(make_array("density", s1, rho, "mass/length^2", "rho", true));
     out.push_back(make_array("velocity", s2, u, "length/time", "mean velocity u = P / M (x, y)", true));
     out.push_back(make_array("sigma_kinetic", s3, sk, su, "kinetic stress -rho <dv_a dv_b> (xx, xy, yy)", true));
@@ -257,6 +279,20 @@ class Stress final : public Estimator {
     out.push_back(make_array("momentum_rate", s2, rate, du,
                              "sum of the inflows, gravity, walls, sieve, injection and escape = (P(end) - P(start)) / (A T) exactly", true));
     out.push_back(make_array("mass_inflow", s1, mass_rate, "mass/(length^2 time)", "mass carried into the cell across its faces / (A T)", true));
+    return d;
+  }
+
+  // Per row (its cells together): stresses and gradients, the hydrostatic
+  // weight and the walls' support.
+  void add_row_arrays(const Totals& t, const Gradients& d, std::vector<NamedArray>& out) const {
+    const Grid& g = grid();
+    const int nx = g.nx, ny = g.ny;
+    const std::size_t sy = std::size_t(ny);
+    const double T = t.duration(), at = g.cell_area() * T;
+    const Vec2 grav = scene().gravity;
+    const char* su = kStressUnit;
+    const char* du = kForceDensityUnit;
+    const std::vector<double>& dxsxy = d.dxsxy;
     // Rows: the cells of each row summed (x-averaged quantities).
     std::vector<Cell> rows(sy);
     std::vector<double> row_wall(sy);
@@ -319,6 +355,18 @@ class Stress final : public Estimator {
     out.push_back(make_array("row_hydrostatic_residual", r1, rhres, su,
                              "row_sigma_yy - row_hydrostatic_sigma_yy (in a chute: the weight carried by the side walls)", true));
     out.push_back(make_array("row_wall_force", r1, row_wall, du, "y wall impulses of each row / (row area T): the walls' support", true));
+  }
+
+  // Across x at each slice, and the bulk means of each slice.
+  void add_slice_arrays(const Totals& t, const Gradients& d, std::vector<NamedArray>& out) const {
+    const Grid& g = grid();
+    const int nx = g.nx;
+    const std::size_t sx = std::size_t(nx);
+    const double at = g.cell_area() * t.duration();
+    const Vec2 grav = scene().gravity;
+    const char* su = kStressUnit;
+    const char* du = kForceDensityUnit;
+    const std::vector<double>&bal = d.bal, &dxsxy = d.dxsxy, &dysyy = d.dysyy;
     // Slices across x.
     const std::size_t ns = config().slices.size();
     std::vector<double> ss(3 * ns * sx), sbal(2 * ns * sx), sdx(ns * sx), sdy(ns * sx), srhog(ns * sx);
@@ -372,7 +420,6 @@ class Stress final : public Estimator {
     out.push_back(make_array("slice_bulk_rho_g", b1, brg, du, "rho g_y averaged over the bulk columns of each slice", true));
     out.push_back(make_array("slice_bulk_shear_fraction", b1, bsf, "",
                              "bulk d_x sigma_xy / (-rho g_y): the share of the weight carried by shear", true));
-    return out;
   }
 };
 
