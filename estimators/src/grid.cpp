@@ -5,6 +5,10 @@
 #include <cmath>
 #include <cstdio>
 #include <sstream>
+#include <type_traits>
+#include <variant>
+
+#include "granular/scene_fields.hpp"
 
 namespace granular::estimators {
 [[noreturn]] void refuse_option(std::string_view estimator, const std::string& key, const std::string& value,
@@ -201,16 +205,28 @@ CommonConfig parse_common_only(std::string_view estimator, const Scene& scene, c
   return c;
 }
 
+// "attr=value" for every field of scene_fields() marked in_key, in its order
+// (enums and booleans as integers, a Vec2 as x,y, doubles to 17 digits).
 std::string scene_key(const Scene& s) {
   std::ostringstream os;
   os.precision(17);
-  os << "domain=" << static_cast<int>(s.domain) << " width=" << s.width << " height=" << s.height
-     << " gravity=" << s.gravity.x << "," << s.gravity.y << " grains=" << s.grains << " eps_d=" << s.eps_d
-     << " delta_cut=" << s.delta_cut << " mass=" << s.mass << " mu=" << s.mu << " mu_wall=" << s.mu_wall
-     << " collapse_model=" << static_cast<int>(s.collapse_model) << " tc=" << s.tc
-     << " v_threshold=" << s.v_threshold << " sieve=" << s.sieve << " p=" << s.p
-     << " inject_height=" << s.inject_height << " inject_velocity=" << s.inject_velocity.x << ","
-     << s.inject_velocity.y;
+  for (const SceneField& f : scene_fields()) {
+    if (!f.in_key) continue;
+    if (os.tellp() > 0) os << ' ';
+    os << f.attr << '=';
+    std::visit(
+        [&](auto m) {
+          using T = std::remove_cvref_t<decltype(s.*m)>;
+          if constexpr (std::is_same_v<T, Vec2>) {
+            os << (s.*m).x << ',' << (s.*m).y;
+          } else if constexpr (std::is_enum_v<T>) {
+            os << static_cast<int>(s.*m);
+          } else {
+            os << s.*m;
+          }
+        },
+        f.member);
+  }
   return os.str();
 }
 

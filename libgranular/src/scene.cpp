@@ -9,6 +9,8 @@
 // the same way as Scenes read from TOML.
 #include "granular/scene.hpp"
 
+#include "granular/scene_fields.hpp"
+
 #include <algorithm>
 #include <cctype>
 #include <charconv>
@@ -20,10 +22,13 @@
 #include <limits>
 #include <numbers>
 #include <optional>
+#include <span>
 #include <sstream>
 #include <string>
 #include <string_view>
 #include <system_error>
+#include <type_traits>
+#include <variant>
 #include <vector>
 
 #include "toml_checked.hpp"  // toml++ built with checks that throw (no assert, no UB on any text)
@@ -194,18 +199,17 @@ struct TableSchema {
   std::vector<std::string_view> keys;
 };
 
+// The tables and keys a scene file may hold: scene_fields() in its order.
 const std::vector<TableSchema>& schema() {
-  static const std::vector<TableSchema> s = {
-      {"scene", {"name", "seed"}},
-      {"domain", {"kind", "width", "height", "gravity"}},
-      {"grains", {"count", "eps_d", "delta_cut", "mass"}},
-      {"collisions",
-       {"mu", "mu_wall", "collapse_model", "tc", "v_threshold", "collapse_count", "collapse_dt"}},
-      {"sieve", {"enabled", "p"}},
-      {"injection", {"height", "velocity", "tries"}},
-      {"init", {"kind", "file", "temperature", "spacing", "fill_height", "packing_fraction", "start", "growth_rate", "max_events"}},
-      {"engine", {"sync_every"}},
-  };
+  static const std::vector<TableSchema> s = [] {
+    std::vector<TableSchema> out;
+    for (const SceneField& f : scene_fields()) {
+      if (f.table.empty()) continue;
+      if (out.empty() || out.back().name != f.table) out.push_back({f.table, {}});
+      out.back().keys.push_back(f.key);
+    }
+    return out;
+  }();
   return s;
 }
 
@@ -310,19 +314,9 @@ class Reader {
     return v;
   }
 
-  void get_int(std::string_view table, std::string_view key, int& out, std::int64_t lo,
-               std::int64_t hi = std::numeric_limits<int>::max()) const {
-    if (auto v = integer(table, key, lo, hi)) out = static_cast<int>(*v);
-  }
-
-  void get_u64(std::string_view table, std::string_view key, std::uint64_t& out, std::int64_t lo) const {
-    if (auto v = integer(table, key, lo, std::numeric_limits<std::int64_t>::max()))
-      out = static_cast<std::uint64_t>(*v);
-  }
-
   template <typename E>
-  void get_enum(std::string_view table, std::string_view key, E& out,
-                const std::vector<std::pair<std::string_view, E>>& choices) const {
+  void get_enum(std::string_view table, std::string_view key, E& out) const {
+    const auto& choices = EnumNames<E>::kNames;
     const toml::node* n = node(table, key);
     if (n == nullptr) return;
     std::vector<std::string_view> names;
@@ -479,6 +473,64 @@ toml::table parse_toml(const std::string& text, const std::string& source) {
 }  // namespace
 
 // ---------------------------------------------------------------------------
+// the fields
+// ---------------------------------------------------------------------------
+
+std::span<const SceneField> scene_fields() {
+  constexpr std::int64_t kInt = std::numeric_limits<int>::max();
+  constexpr std::int64_t kI64 = std::numeric_limits<std::int64_t>::max();
+  using S = Scene;
+  // table, key, attribute, member, integer range, in the scene key, added with init.kind = "compress", doc
+  static const SceneField fields[] = {
+      {"scene", "name", "name", &S::name, 0, 0, false, false, "free text"},
+      {"scene", "seed", "seed", &S::seed, 0, kI64, false, false, "random seed"},
+      {"domain", "kind", "domain", &S::domain, 0, 0, true, false, "chute, periodic or box"},
+      {"domain", "width", "width", &S::width, 0, 0, true, false, "[length] x extent (chute: walls at +-W/2)"},
+      {"domain", "height", "height", &S::height, 0, 0, true, false, "[length] y extent (chute: ceiling height)"},
+      {"domain", "gravity", "gravity", &S::gravity, 0, 0, true, false, "[length/time^2] body force per unit mass"},
+      {"grains", "count", "grains", &S::grains, 1, kMaxGrains, true, false, "number of grains"},
+      {"grains", "eps_d", "eps_d", &S::eps_d, 0, 0, true, false, "polydispersity: d = 2 + eps_d delta"},
+      {"grains", "delta_cut", "delta_cut", &S::delta_cut, 0, 0, true, false, "delta redrawn until |delta| <= delta_cut"},
+      {"grains", "mass", "mass", &S::mass, 0, 0, true, false, "[mass] every grain's mass"},
+      {"collisions", "mu", "mu", &S::mu, 0, 0, true, false, "normal restitution between grains"},
+      {"collisions", "mu_wall", "mu_wall", &S::mu_wall, 0, 0, true, false, "tangential factor of the wall rule"},
+      {"collisions", "collapse_model", "collapse_model", &S::collapse_model, 0, 0, true, false, "none, tc or threshold"},
+      {"collisions", "tc", "tc", &S::tc, 0, 0, true, false, "[time] TC model duration"},
+      {"collisions", "v_threshold", "v_threshold", &S::v_threshold, 0, 0, true, false,
+       "[length/time] restitution threshold speed"},
+      {"collisions", "collapse_count", "collapse_count", &S::collapse_count, 2, kInt, false, false,
+       "consecutive quick collisions that stop a run as collapsed"},
+      {"collisions", "collapse_dt", "collapse_dt", &S::collapse_dt, 0, 0, false, false,
+       "[time] what counts as quick for collapse_count"},
+      {"sieve", "enabled", "sieve", &S::sieve, 0, 0, true, false, "false: the floor is a plain wall"},
+      {"sieve", "p", "p", &S::p, 0, 0, true, false, "probability that a grain hitting the floor is reflected"},
+      {"injection", "height", "inject_height", &S::inject_height, 0, 0, true, false, "[length] bottom of the injection band"},
+      {"injection", "velocity", "inject_velocity", &S::inject_velocity, 0, 0, true, false,
+       "[length/time] velocity of an injected grain"},
+      {"injection", "tries", "inject_tries", &S::inject_tries, 1, kInt, false, false, "placement draws per injection"},
+      {"init", "kind", "init", &S::init, 0, 0, false, false, "lattice, random, file or compress"},
+      {"init", "file", "init_file", &S::init_file, 0, 0, false, false, "initial state file (relative to the scene)"},
+      {"init", "temperature", "init_temperature", &S::init_temperature, 0, 0, false, false,
+       "[length^2/time^2] Gaussian velocities"},
+      {"init", "spacing", "init_spacing", &S::init_spacing, 0, 0, false, false, "lattice spacing / largest diameter"},
+      {"init", "fill_height", "init_fill_height", &S::init_fill_height, 0, 0, false, false,
+       "[length] random init: region height (0: auto)"},
+      {"init", "packing_fraction", "init_packing_fraction", &S::init_packing_fraction, 0, 0, false, true,
+       "compress: target area fraction"},
+      {"init", "start", "init_start", &S::init_start, 0, 0, false, true, "compress: random or lattice start"},
+      {"init", "growth_rate", "init_growth_rate", &S::init_growth_rate, 0, 0, false, true,
+       "compress: dD/dt of a mean grain"},
+      {"init", "max_events", "init_max_events", &S::init_max_events, 1, kI64, false, true,
+       "compress: events before the growth gives up"},
+      {"engine", "sync_every", "sync_every", &S::sync_every, 1, kI64, false, false,
+       "events between re-basing the clock"},
+      {"", "", "source", &S::source, 0, 0, false, false, "the file the scene was read from (messages)"},
+      {"", "", "text", &S::text, 0, 0, false, false, "the TOML text the scene was parsed from"},
+  };
+  return fields;
+}
+
+// ---------------------------------------------------------------------------
 // public API
 // ---------------------------------------------------------------------------
 
@@ -500,57 +552,23 @@ Scene parse_scene(const std::string& text, const std::string& source) {
   s.source = source;
   s.text = text;
 
-  r.get("scene", "name", s.name);
-  r.get_u64("scene", "seed", s.seed, 0);
-
-  r.get_enum("domain", "kind", s.domain,
-             std::vector<std::pair<std::string_view, DomainKind>>{
-                 {"chute", DomainKind::kChute}, {"periodic", DomainKind::kPeriodic}, {"box", DomainKind::kBox}});
-  r.get("domain", "width", s.width);
-  r.get("domain", "height", s.height);
-  r.get("domain", "gravity", s.gravity);
-
-  r.get_int("grains", "count", s.grains, 1, kMaxGrains);
-  r.get("grains", "eps_d", s.eps_d);
-  r.get("grains", "delta_cut", s.delta_cut);
-  r.get("grains", "mass", s.mass);
-
-  r.get("collisions", "mu", s.mu);
-  r.get("collisions", "mu_wall", s.mu_wall);
-  r.get_enum("collisions", "collapse_model", s.collapse_model,
-             std::vector<std::pair<std::string_view, CollapseModel>>{{"none", CollapseModel::kNone},
-                                                                    {"tc", CollapseModel::kTC},
-                                                                    {"threshold", CollapseModel::kThreshold}});
-  r.get("collisions", "tc", s.tc);
-  r.get("collisions", "v_threshold", s.v_threshold);
-  r.get_int("collisions", "collapse_count", s.collapse_count, 2);
-  r.get("collisions", "collapse_dt", s.collapse_dt);
-
-  r.get("sieve", "enabled", s.sieve);
-  r.get("sieve", "p", s.p);
+  for (const SceneField& f : scene_fields()) {
+    if (f.table.empty()) continue;  // provenance: set above
+    std::visit(
+        [&](auto m) {
+          using T = std::remove_reference_t<decltype(s.*m)>;
+          if constexpr (std::is_enum_v<T>) {
+            r.get_enum(f.table, f.key, s.*m);
+          } else if constexpr (std::is_same_v<T, int> || std::is_same_v<T, std::uint64_t>) {
+            if (auto v = r.integer(f.table, f.key, f.lo, f.hi)) s.*m = static_cast<T>(*v);
+          } else {
+            r.get(f.table, f.key, s.*m);
+          }
+        },
+        f.member);
+  }
   // Without a [sieve] table a non-chute domain simply has no sieve.
   if (!r.has_table("sieve") && s.domain != DomainKind::kChute) s.sieve = false;
-
-  r.get("injection", "height", s.inject_height);
-  r.get("injection", "velocity", s.inject_velocity);
-  r.get_int("injection", "tries", s.inject_tries, 1);
-
-  r.get_enum("init", "kind", s.init,
-             std::vector<std::pair<std::string_view, InitKind>>{
-                 {"lattice", InitKind::kLattice}, {"random", InitKind::kRandom}, {"file", InitKind::kFile},
-                 {"compress", InitKind::kCompress}});
-  r.get("init", "file", s.init_file);
-  r.get("init", "temperature", s.init_temperature);
-  r.get("init", "spacing", s.init_spacing);
-  r.get("init", "fill_height", s.init_fill_height);
-  r.get("init", "packing_fraction", s.init_packing_fraction);
-  r.get_enum("init", "start", s.init_start,
-             std::vector<std::pair<std::string_view, InitStart>>{{"random", InitStart::kRandom},
-                                                                {"lattice", InitStart::kLattice}});
-  r.get("init", "growth_rate", s.init_growth_rate);
-  r.get_u64("init", "max_events", s.init_max_events, 1);
-
-  r.get_u64("engine", "sync_every", s.sync_every, 1);
 
   validate(s);
   return s;

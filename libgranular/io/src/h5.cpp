@@ -6,6 +6,9 @@
 #include <sstream>
 #include <stdexcept>
 #include <type_traits>
+#include <variant>
+
+#include "granular/scene_fields.hpp"
 
 namespace granular::detail {
 
@@ -238,18 +241,6 @@ template std::vector<std::uint32_t> read_vector<std::uint32_t>(hid_t, const char
 
 namespace {
 
-// Every Scene field stored as one attribute of the same name.
-#define GRANULAR_SCENE_DOUBLES(X)                                                                  \
-  X(width) X(height) X(eps_d) X(delta_cut) X(mass) X(mu) X(mu_wall) X(tc) X(v_threshold)          \
-  X(collapse_dt) X(p) X(inject_height) X(init_temperature) X(init_spacing) X(init_fill_height)
-#define GRANULAR_SCENE_INTS(X) X(grains) X(collapse_count) X(sieve) X(inject_tries) X(seed) X(sync_every)
-#define GRANULAR_SCENE_ENUMS(X) X(domain) X(init) X(collapse_model)
-#define GRANULAR_SCENE_STRINGS(X) X(source) X(name) X(text) X(init_file)
-// init.kind = "compress" keys: absent from files written before that kind existed.
-#define GRANULAR_SCENE_LATER_DOUBLES(X) X(init_packing_fraction) X(init_growth_rate)
-#define GRANULAR_SCENE_LATER_INTS(X) X(init_max_events)
-#define GRANULAR_SCENE_LATER_ENUMS(X) X(init_start)
-
 // An integer attribute into a field of type T, refused when it does not fit.
 template <typename T>
 T read_int_field(hid_t g, const char* name, const std::string& where) {
@@ -267,48 +258,55 @@ const char* domain_name(DomainKind d) {
 
 }  // namespace
 
+// One attribute per Scene field (scene_fields(): named after the member; a
+// Vec2 as NAME_x, NAME_y; integers, enums and booleans as u64), and
+// domain_name for readers without the enum.
 void write_scene_attrs(hid_t g, const Scene& s, const std::string& where) {
-#define W_D(f) write_attr_double(g, #f, static_cast<double>(s.f), where);
-#define W_I(f) write_attr_u64(g, #f, static_cast<std::uint64_t>(s.f), where);
-#define W_S(f) write_attr_string(g, #f, s.f, where);
-  GRANULAR_SCENE_DOUBLES(W_D)
-  GRANULAR_SCENE_INTS(W_I)
-  GRANULAR_SCENE_ENUMS(W_I)
-  GRANULAR_SCENE_STRINGS(W_S)
-  GRANULAR_SCENE_LATER_DOUBLES(W_D)
-  GRANULAR_SCENE_LATER_INTS(W_I)
-  GRANULAR_SCENE_LATER_ENUMS(W_I)
-#undef W_D
-#undef W_I
-#undef W_S
-  write_attr_double(g, "gravity_x", s.gravity.x, where);
-  write_attr_double(g, "gravity_y", s.gravity.y, where);
-  write_attr_double(g, "inject_velocity_x", s.inject_velocity.x, where);
-  write_attr_double(g, "inject_velocity_y", s.inject_velocity.y, where);
-  write_attr_string(g, "domain_name", domain_name(s.domain), where);  // for readers without the enum
+  for (const SceneField& f : scene_fields()) {
+    const std::string name(f.attr);
+    std::visit(
+        [&](auto m) {
+          using T = std::remove_cvref_t<decltype(s.*m)>;
+          if constexpr (std::is_same_v<T, double>) {
+            write_attr_double(g, name.c_str(), s.*m, where);
+          } else if constexpr (std::is_same_v<T, Vec2>) {
+            write_attr_double(g, (name + "_x").c_str(), (s.*m).x, where);
+            write_attr_double(g, (name + "_y").c_str(), (s.*m).y, where);
+          } else if constexpr (std::is_same_v<T, std::string>) {
+            write_attr_string(g, name.c_str(), s.*m, where);
+          } else {
+            write_attr_u64(g, name.c_str(), static_cast<std::uint64_t>(s.*m), where);
+          }
+        },
+        f.member);
+  }
+  write_attr_string(g, "domain_name", domain_name(s.domain), where);
 }
 
+// The scene write_scene_attrs stored, validated; a field added later (f.later)
+// keeps its default when a file written before it lacks the attribute.
 Scene read_scene_attrs(hid_t g, const std::string& where) {
   Scene s;
-#define R_D(f) s.f = read_attr_double(g, #f, where);
-#define R_I(f) s.f = read_int_field<decltype(s.f)>(g, #f, where);
-#define R_S(f) s.f = read_attr_string(g, #f, where);
-#define R_LD(f) if (has_attr(g, #f)) R_D(f)
-#define R_LI(f) if (has_attr(g, #f)) R_I(f)
-  GRANULAR_SCENE_DOUBLES(R_D)
-  GRANULAR_SCENE_INTS(R_I)
-  GRANULAR_SCENE_ENUMS(R_I)
-  GRANULAR_SCENE_STRINGS(R_S)
-  GRANULAR_SCENE_LATER_DOUBLES(R_LD)
-  GRANULAR_SCENE_LATER_INTS(R_LI)
-  GRANULAR_SCENE_LATER_ENUMS(R_LI)
-#undef R_D
-#undef R_I
-#undef R_S
-#undef R_LD
-#undef R_LI
-  s.gravity = {read_attr_double(g, "gravity_x", where), read_attr_double(g, "gravity_y", where)};
-  s.inject_velocity = {read_attr_double(g, "inject_velocity_x", where), read_attr_double(g, "inject_velocity_y", where)};
+  for (const SceneField& f : scene_fields()) {
+    const std::string name(f.attr);
+    std::visit(
+        [&](auto m) {
+          using T = std::remove_cvref_t<decltype(s.*m)>;
+          if constexpr (std::is_same_v<T, Vec2>) {
+            s.*m = {read_attr_double(g, (name + "_x").c_str(), where), read_attr_double(g, (name + "_y").c_str(), where)};
+          } else {
+            if (f.later && !has_attr(g, name.c_str())) return;
+            if constexpr (std::is_same_v<T, double>) {
+              s.*m = read_attr_double(g, name.c_str(), where);
+            } else if constexpr (std::is_same_v<T, std::string>) {
+              s.*m = read_attr_string(g, name.c_str(), where);
+            } else {
+              s.*m = read_int_field<T>(g, name.c_str(), where);
+            }
+          }
+        },
+        f.member);
+  }
   try {
     validate(s);
   } catch (const std::exception& e) {
