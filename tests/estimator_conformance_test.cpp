@@ -446,6 +446,38 @@ TEST(Registry, EveryIssue4EstimatorIsRegistered) {
   for (const RegistryEntry& e : registered_estimators()) EXPECT_FALSE(e.description.empty()) << e.name;
 }
 
+// Every key an estimator accepts (the list its refusal of an unknown key
+// gives) is in its options(), and those options rebuild an estimator with the
+// same options(): no key is lost when results files store options or merges
+// compare them.
+TEST(Registry, OptionsHoldEveryAcceptedKeyAndRebuildTheSame) {
+  const Scene s;  // the paper's chute (W = 50, H = 300): every estimator's defaults fit it
+  for (const RegistryEntry& e : registered_estimators()) {
+    std::string known;
+    try {
+      make_estimator(e.name, s, {{"no_such_key", "1"}});
+      ADD_FAILURE() << e.name << ": an unknown key was accepted";
+      continue;
+    } catch (const ConfigError& err) {
+      const std::string what = err.what();
+      const auto at = what.find("(known: ");
+      ASSERT_NE(at, std::string::npos) << what;
+      known = what.substr(at + 8, what.rfind(')') - at - 8);
+    }
+    const Options written = make_estimator(e.name, s)->options();
+    std::size_t keys = 0;
+    for (std::size_t a = 0; a < known.size();) {
+      const std::size_t b = std::min(known.find(", ", a), known.size());
+      const std::string key = known.substr(a, b - a);
+      EXPECT_EQ(written.count(key), 1u) << e.name << ": accepts " << key << " but options() lacks it";
+      ++keys;
+      a = b + 2;
+    }
+    EXPECT_GE(keys, 6u) << e.name << ": the common keys at least";  // region, cells, window, t0, slices, slice_width
+    EXPECT_EQ(make_estimator(e.name, s, written)->options(), written) << e.name;
+  }
+}
+
 TEST(Registry, UnknownNamesAndBadOptionsAreRefusedWithTheKey) {
   const Scene s = small_chute();
   try {

@@ -29,6 +29,7 @@
 #include <vector>
 
 #include "granular/estimators/estimator.hpp"
+#include "granular/estimators/option_keys.hpp"
 
 namespace granular::estimators {
 namespace {
@@ -43,32 +44,40 @@ struct CorrelationConfig {
   double sample_interval = 1.0;  // [time]
   int k_min = 0, k_max = 0;      // bins kept: k_min .. k_max (reference k = 0)
   int bins() const { return k_max - k_min + 1; }
+  void validate(const Scene& scene);  // the rules across keys; sets k_min, k_max
 };
 
 
+// The keys of CorrelationConfig, each declared once.
+const OptionKeys<CorrelationConfig>& own_keys() {
+  using C = CorrelationConfig;
+  static const OptionKeys<C> keys({
+      point_key<C>("origin", &C::x0, &C::y0),
+      number_key<C>("strip", &C::strip, positive, "must be > 0 (length)"),
+      number_key<C>("bin_width", &C::bin_width, positive, "must be > 0 (length)"),
+      number_key<C>("sample_interval", &C::sample_interval, positive, "must be > 0 (time)"),
+  });
+  return keys;
+}
+
+// The bins across the width (k_min, k_max), refused above 1e5.
+void CorrelationConfig::validate(const Scene& scene) {
+  const double half = 0.5 * scene.width;
+  // In a periodic box x - x0 is taken as the minimum image, in [-W/2, W/2].
+  const double xc = scene.domain == DomainKind::kPeriodic ? 0.0 : x0;
+  const double lo = std::floor((-half - xc) / bin_width - 0.5) + 1.0;
+  const double hi = std::ceil((half - xc) / bin_width + 0.5) - 1.0;
+  if (hi - lo + 1.0 > 1e5) {
+    refuse_option(kName, "bin_width", format_number(bin_width), "more than 1e5 bins across the width");
+  }
+  k_min = static_cast<int>(lo);
+  k_max = static_cast<int>(hi);
+}
+
 CorrelationConfig parse_own(const Scene& scene, Options& o) {
   CorrelationConfig c;
-  const auto take = [&](const char* key, double& into, const char* rule) {
-    auto it = o.find(key);
-    if (it == o.end()) return;
-    into = parse_number(kName, key, it->second);
-    if (!(into > 0.0)) refuse_option(kName, key, it->second, rule);
-    o.erase(it);
-  };
-  parse_point(kName, scene, o, "origin", c.x0, c.y0);
-  const double half = 0.5 * scene.width;
-  take("strip", c.strip, "must be > 0 (length)");
-  take("bin_width", c.bin_width, "must be > 0 (length)");
-  take("sample_interval", c.sample_interval, "must be > 0 (time)");
-  // In a periodic box x - x0 is taken as the minimum image, in [-W/2, W/2].
-  const double xc = scene.domain == DomainKind::kPeriodic ? 0.0 : c.x0;
-  const double lo = std::floor((-half - xc) / c.bin_width - 0.5) + 1.0;
-  const double hi = std::ceil((half - xc) / c.bin_width + 0.5) - 1.0;
-  if (hi - lo + 1.0 > 1e5) {
-    refuse_option(kName, "bin_width", format_number(c.bin_width), "more than 1e5 bins across the width");
-  }
-  c.k_min = static_cast<int>(lo);
-  c.k_max = static_cast<int>(hi);
+  own_keys().read(kName, scene, o, c);
+  c.validate(scene);
   return c;
 }
 
@@ -103,10 +112,7 @@ class Correlation final : public Estimator {
 
   Options options() const override {
     Options o = to_options(config());
-    o["origin"] = format_number(cfg_.x0) + "," + format_number(cfg_.y0);
-    o["strip"] = format_number(cfg_.strip);
-    o["bin_width"] = format_number(cfg_.bin_width);
-    o["sample_interval"] = format_number(cfg_.sample_interval);
+    own_keys().write(cfg_, o);
     return o;
   }
 
@@ -240,9 +246,7 @@ class Correlation final : public Estimator {
     p.common = parse_common(kName, scene, o);
     p.own = parse_own(scene, o);
     p.layout = correlation_layout(p.own.bins(), p.off);
-    refuse_unknown(kName, o,
-                   {"origin", "strip", "bin_width",
-                    "sample_interval"});
+    refuse_unknown(kName, o, own_keys().names());
     return p;
   }
   Correlation(const Scene& scene, Parsed p)

@@ -38,6 +38,7 @@
 #include <vector>
 
 #include "granular/estimators/estimator.hpp"
+#include "granular/estimators/option_keys.hpp"
 
 namespace granular::estimators {
 namespace {
@@ -52,29 +53,37 @@ struct DiffusionConfig {
   double sample_interval = 0.5; // [time]
   double pair_distance = 2.2;   // [length]
   int lags = 0;                 // lag_max / sample_interval + 1
+  void validate();              // the rules across keys; sets lags
 };
 
 
-DiffusionConfig parse_own(const Scene& scene, Options& o) {
-  DiffusionConfig c;
-  const auto take = [&](const char* key, double& into, const char* rule, auto ok) {
-    auto it = o.find(key);
-    if (it == o.end()) return;
-    into = parse_number(kName, key, it->second);
-    if (!ok(into)) refuse_option(kName, key, it->second, rule);
-    o.erase(it);
-  };
-  parse_point(kName, scene, o, "origin", c.x0, c.y0);
-  take("tag_width", c.tag_width, "must be > 0 (length)", [](double v) { return v > 0.0; });
-  take("lag_max", c.lag_max, "must be > 0 (time)", [](double v) { return v > 0.0; });
-  take("sample_interval", c.sample_interval, "must be > 0 (time)", [](double v) { return v > 0.0; });
-  take("pair_distance", c.pair_distance, "must be >= 0 (length; 0: no pairs)", [](double v) { return v >= 0.0; });
-  const double n = std::floor(c.lag_max / c.sample_interval * (1.0 + 1e-12)) + 1.0;
+// The keys of DiffusionConfig, each declared once.
+const OptionKeys<DiffusionConfig>& own_keys() {
+  using C = DiffusionConfig;
+  static const OptionKeys<C> keys({
+      point_key<C>("origin", &C::x0, &C::y0),
+      number_key<C>("tag_width", &C::tag_width, positive, "must be > 0 (length)"),
+      number_key<C>("lag_max", &C::lag_max, positive, "must be > 0 (time)"),
+      number_key<C>("sample_interval", &C::sample_interval, positive, "must be > 0 (time)"),
+      number_key<C>("pair_distance", &C::pair_distance, non_negative, "must be >= 0 (length; 0: no pairs)"),
+  });
+  return keys;
+}
+
+// The lags (lag_max / sample_interval + 1), refused above 1e5.
+void DiffusionConfig::validate() {
+  const double n = std::floor(lag_max / sample_interval * (1.0 + 1e-12)) + 1.0;
   if (n > 1e5) {
-    refuse_option(kName, "lag_max", format_number(c.lag_max),
+    refuse_option(kName, "lag_max", format_number(lag_max),
            "lag_max / sample_interval = " + format_number(n - 1) + ": more than 1e5 lags");
   }
-  c.lags = static_cast<int>(n);
+  lags = static_cast<int>(n);
+}
+
+DiffusionConfig parse_own(const Scene& scene, Options& o) {
+  DiffusionConfig c;
+  own_keys().read(kName, scene, o, c);
+  c.validate();
   return c;
 }
 
@@ -131,11 +140,7 @@ class Diffusion final : public Estimator {
 
   Options options() const override {
     Options o = to_options(config());
-    o["origin"] = format_number(cfg_.x0) + "," + format_number(cfg_.y0);
-    o["tag_width"] = format_number(cfg_.tag_width);
-    o["lag_max"] = format_number(cfg_.lag_max);
-    o["sample_interval"] = format_number(cfg_.sample_interval);
-    o["pair_distance"] = format_number(cfg_.pair_distance);
+    own_keys().write(cfg_, o);
     return o;
   }
 
@@ -314,9 +319,7 @@ class Diffusion final : public Estimator {
     p.common = parse_common(kName, scene, o);
     p.own = parse_own(scene, o);
     p.layout = diffusion_layout(p.own.lags, p.off);
-    refuse_unknown(kName, o,
-                   {"origin", "tag_width", "lag_max",
-                    "sample_interval", "pair_distance"});
+    refuse_unknown(kName, o, own_keys().names());
     return p;
   }
   Diffusion(const Scene& scene, Parsed p)

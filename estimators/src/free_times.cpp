@@ -42,6 +42,7 @@
 #include <stdexcept>
 
 #include "granular/estimators/estimator.hpp"
+#include "granular/estimators/option_keys.hpp"
 #include "log_axis.hpp"
 
 namespace granular::estimators {
@@ -193,6 +194,7 @@ struct Config {
   Range tau{1e-6, 1e3}, path{1e-6, 1e3};
   std::int64_t raw_cap = 1000000;
   bool attribute_end = false;
+  void validate() const;  // the rules across keys
 };
 
 
@@ -252,36 +254,75 @@ struct Parsed {
   Config own;
 };
 
+// The keys of Config, each declared once.
+const OptionKeys<Config>& own_keys() {
+  using Key = OptionKey<Config>;
+  const auto count = [](std::int64_t lo, std::int64_t hi, std::string rule, auto set, auto get) {
+    return std::pair{[=](std::string_view, const std::string& k, const Scene&, Options& o, Config& c) {
+                       if (!o.count(k)) return;
+                       set(c, parse_count(o, k, 0, lo, hi, rule));
+                       o.erase(k);
+                     },
+                     [=](const Config& c) { return std::to_string(get(c)); }};
+  };
+  const auto range = [](std::string unit, Range Config::*field) {
+    return std::pair{[=](std::string_view, const std::string& k, const Scene&, Options& o, Config& c) {
+                       c.*field = parse_range(o, k, c.*field, unit);
+                       o.erase(k);
+                     },
+                     [=](const Config& c) { return format_number((c.*field).lo) + "," + format_number((c.*field).hi); }};
+  };
+  const auto bpd = count(1, 10000, "must be an integer in [1, 10000]",
+                         [](Config& c, std::int64_t v) { c.bins_per_decade = int(v); },
+                         [](const Config& c) { return std::int64_t(c.bins_per_decade); });
+  const auto cap = count(0, 1000000000, "must be an integer in [0, 1e9] (0: keep no raw values)",
+                         [](Config& c, std::int64_t v) { c.raw_cap = v; }, [](const Config& c) { return c.raw_cap; });
+  const auto tau = range("time", &Config::tau);
+  const auto path = range("length", &Config::path);
+  static const OptionKeys<Config> keys({
+      Key{"bins_per_decade", bpd.first, bpd.second},
+      Key{"tau_range", tau.first, tau.second},
+      Key{"path_range", path.first, path.second},
+      Key{"raw_cap", cap.first, cap.second},
+      Key{"attribute",
+          [](std::string_view, const std::string& k, const Scene&, Options& o, Config& c) {
+            auto it = o.find(k);
+            if (it == o.end()) return;
+            if (it->second == "start") {
+              c.attribute_end = false;
+            } else if (it->second == "end") {
+              c.attribute_end = true;
+            } else {
+              refuse_option(kName, k, it->second, "must be start or end");
+            }
+            o.erase(it);
+          },
+          [](const Config& c) { return std::string(c.attribute_end ? "end" : "start"); }},
+  });
+  return keys;
+}
+
+// The rule across keys: at most 1e5 bins over the ranges.
+void Config::validate() const {
+  const double bins = bins_per_decade * std::max(std::log10(tau.hi / tau.lo), std::log10(path.hi / path.lo));
+  if (bins > 1e5) {
+    refuse_option(kName, "bins_per_decade", std::to_string(bins_per_decade), "more than 1e5 bins over tau_range / path_range");
+  }
+}
+
 Parsed parse(const Scene& scene, const Options& options) {
   Options o = options;
   if (!o.count("cells")) o["cells"] = "1,1";
   Parsed p;
   p.common = parse_common(kName, scene, o);
-  Config& c = p.own;
-  c.bins_per_decade = int(parse_count(o, "bins_per_decade", 20, 1, 10000, "must be an integer in [1, 10000]"));
-  c.tau = parse_range(o, "tau_range", c.tau, "time");
-  c.path = parse_range(o, "path_range", c.path, "length");
-  c.raw_cap = parse_count(o, "raw_cap", 1000000, 0, 1000000000, "must be an integer in [0, 1e9] (0: keep no raw values)");
   if (auto it = o.find("raw_stride"); it != o.end()) {
     refuse_option(kName, "raw_stride", it->second,
                   "no longer an option: the raw values are a uniform sample of the whole run's flights, at most "
                   "raw_cap of them (docs/estimators.md, free-times)");
   }
-  if (auto it = o.find("attribute"); it != o.end()) {
-    if (it->second == "start") {
-      c.attribute_end = false;
-    } else if (it->second == "end") {
-      c.attribute_end = true;
-    } else {
-      refuse_option(kName, "attribute", it->second, "must be start or end");
-    }
-  }
-  for (const char* k : {"bins_per_decade", "tau_range", "path_range", "raw_cap", "attribute"}) o.erase(k);
-  refuse_unknown(kName, o, {"bins_per_decade", "tau_range", "path_range", "raw_cap", "attribute"});
-  const double bins = c.bins_per_decade * std::max(std::log10(c.tau.hi / c.tau.lo), std::log10(c.path.hi / c.path.lo));
-  if (bins > 1e5) {
-    refuse_option(kName, "bins_per_decade", std::to_string(c.bins_per_decade), "more than 1e5 bins over tau_range / path_range");
-  }
+  own_keys().read(kName, scene, o, p.own);
+  refuse_unknown(kName, o, own_keys().names());
+  p.own.validate();
   return p;
 }
 
@@ -293,11 +334,7 @@ class FreeTimes final : public Estimator {
 
   Options options() const override {
     Options o = to_options(config());
-    o["bins_per_decade"] = std::to_string(cfg_.bins_per_decade);
-    o["tau_range"] = format_number(cfg_.tau.lo) + "," + format_number(cfg_.tau.hi);
-    o["path_range"] = format_number(cfg_.path.lo) + "," + format_number(cfg_.path.hi);
-    o["raw_cap"] = std::to_string(cfg_.raw_cap);
-    o["attribute"] = cfg_.attribute_end ? "end" : "start";
+    own_keys().write(cfg_, o);
     return o;
   }
 

@@ -2,12 +2,14 @@
 // estimator, the key, the value and the constraint.
 #include "granular/estimators/grid.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <sstream>
 #include <type_traits>
 #include <variant>
 
+#include "granular/estimators/option_keys.hpp"
 #include "granular/scene_fields.hpp"
 
 namespace granular::estimators {
@@ -74,18 +76,22 @@ void parse_point(std::string_view estimator, const Scene& scene, Options& option
   }
 }
 
-CommonConfig parse_common(std::string_view estimator, const Scene& scene, Options& options) {
-  CommonConfig c;
+namespace {
+
+using Common = OptionKey<CommonConfig>;
+
+void read_region(std::string_view estimator, const std::string& key, const Scene& scene, Options& options,
+                 CommonConfig& c) {
   const double half = 0.5 * scene.width;
   c.grid.x0 = -half;
   c.grid.x1 = half;
   c.grid.y0 = 0.0;
   c.grid.y1 = scene.height;
-  if (auto it = options.find("region"); it != options.end()) {
-    const std::vector<double> r = parse_numbers(estimator, "region", it->second);
-    if (r.size() != 4) refuse_option(estimator, "region", it->second, "must be four numbers x0,x1,y0,y1");
+  if (auto it = options.find(key); it != options.end()) {
+    const std::vector<double> r = parse_numbers(estimator, key, it->second);
+    if (r.size() != 4) refuse_option(estimator, key, it->second, "must be four numbers x0,x1,y0,y1");
     if (!(r[0] < r[1]) || !(r[2] < r[3])) {
-      refuse_option(estimator, "region", it->second, "must have x0 < x1 and y0 < y1");
+      refuse_option(estimator, key, it->second, "must have x0 < x1 and y0 < y1");
     }
     c.grid.x0 = r[0];
     c.grid.x1 = r[1];
@@ -93,18 +99,24 @@ CommonConfig parse_common(std::string_view estimator, const Scene& scene, Option
     c.grid.y1 = r[3];
     options.erase(it);
   }
+}
+
+// The cells, then the rules of the whole grid (its size; a periodic domain's
+// region is the whole box).
+void read_cells(std::string_view estimator, const std::string& key, const Scene& scene, Options& options,
+                CommonConfig& c) {
   const double w = c.grid.x1 - c.grid.x0, h = c.grid.y1 - c.grid.y0;
   // Default cells: one mean diameter (2) across, two (4) along y: the paper's
   // profiles are across x, vertical gradients in the chute are weak, and the
   // per-window sums (and the cost per event) halve against 2 x 2 cells.
   c.grid.nx = std::max(1, static_cast<int>(std::lround(w / 2.0)));
   c.grid.ny = std::max(1, static_cast<int>(std::lround(h / 4.0)));
-  if (auto it = options.find("cells"); it != options.end()) {
-    const std::vector<double> n = parse_numbers(estimator, "cells", it->second);
-    if (n.size() != 2) refuse_option(estimator, "cells", it->second, "must be two counts nx,ny");
+  if (auto it = options.find(key); it != options.end()) {
+    const std::vector<double> n = parse_numbers(estimator, key, it->second);
+    if (n.size() != 2) refuse_option(estimator, key, it->second, "must be two counts nx,ny");
     for (double v : n) {
       if (!(v >= 1.0) || v != std::floor(v) || v > 1e6) {
-        refuse_option(estimator, "cells", it->second, "counts must be integers >= 1 (and <= 1e6)");
+        refuse_option(estimator, key, it->second, "counts must be integers >= 1 (and <= 1e6)");
       }
     }
     c.grid.nx = static_cast<int>(n[0]);
@@ -112,10 +124,11 @@ CommonConfig parse_common(std::string_view estimator, const Scene& scene, Option
     options.erase(it);
   }
   if (static_cast<double>(c.grid.nx) * c.grid.ny > 5e7) {
-    refuse_option(estimator, "cells", std::to_string(c.grid.nx) + "," + std::to_string(c.grid.ny),
+    refuse_option(estimator, key, std::to_string(c.grid.nx) + "," + std::to_string(c.grid.ny),
            "more than 5e7 cells");
   }
   if (scene.domain == DomainKind::kPeriodic) {
+    const double half = 0.5 * scene.width;
     const double tol = 1e-9 * std::max(scene.width, scene.height);
     const bool whole = std::abs(c.grid.x0 + half) <= tol && std::abs(c.grid.x1 - half) <= tol &&
                        std::abs(c.grid.y0) <= tol && std::abs(c.grid.y1 - scene.height) <= tol;
@@ -132,48 +145,61 @@ CommonConfig parse_common(std::string_view estimator, const Scene& scene, Option
     c.grid.y1 = scene.height;
     c.grid.periodic_x = c.grid.periodic_y = true;
   }
-  if (auto it = options.find("window"); it != options.end()) {
-    c.window = parse_number(estimator, "window", it->second);
-    if (!(c.window > 0.0)) refuse_option(estimator, "window", it->second, "must be > 0 (simulated time units)");
-    options.erase(it);
-  }
-  if (auto it = options.find("t0"); it != options.end()) {
-    c.t0 = parse_number(estimator, "t0", it->second);
-    options.erase(it);
-  }
-  if (auto it = options.find("slices"); it != options.end()) {
-    c.slices = parse_numbers(estimator, "slices", it->second);
+}
+
+void read_slices(std::string_view estimator, const std::string& key, const Scene&, Options& options,
+                 CommonConfig& c) {
+  if (auto it = options.find(key); it != options.end()) {
+    c.slices = parse_numbers(estimator, key, it->second);
     for (double y : c.slices) {
       if (!(y >= c.grid.y0 && y <= c.grid.y1)) {
-        refuse_option(estimator, "slices", it->second,
+        refuse_option(estimator, key, it->second,
                "every height must lie in the region's y range [" + format_number(c.grid.y0) + ", " +
                    format_number(c.grid.y1) + "]");
       }
     }
     options.erase(it);
   }
-  if (auto it = options.find("slice_width"); it != options.end()) {
-    c.slice_width = parse_number(estimator, "slice_width", it->second);
-    if (!(c.slice_width >= 0.0)) refuse_option(estimator, "slice_width", it->second, "must be >= 0 (length)");
-    options.erase(it);
-  }
+}
+
+bool any_number(double) { return true; }
+
+}  // namespace
+
+const OptionKeys<CommonConfig>& common_keys() {
+  static const OptionKeys<CommonConfig> keys({
+      Common{"region", read_region,
+             [](const CommonConfig& c) {
+               return format_number(c.grid.x0) + "," + format_number(c.grid.x1) + "," + format_number(c.grid.y0) +
+                      "," + format_number(c.grid.y1);
+             }},
+      Common{"cells", read_cells,
+             [](const CommonConfig& c) { return std::to_string(c.grid.nx) + "," + std::to_string(c.grid.ny); }},
+      number_key<CommonConfig>("window", &CommonConfig::window, positive, "must be > 0 (simulated time units)"),
+      number_key<CommonConfig>("t0", &CommonConfig::t0, any_number, ""),
+      Common{"slices", read_slices,
+             [](const CommonConfig& c) {
+               std::string s;
+               for (double y : c.slices) {
+                 if (!s.empty()) s += ",";
+                 s += format_number(y);
+               }
+               return s;
+             }},
+      number_key<CommonConfig>("slice_width", &CommonConfig::slice_width, non_negative, "must be >= 0 (length)"),
+  });
+  return keys;
+}
+
+CommonConfig parse_common(std::string_view estimator, const Scene& scene, Options& options) {
+  CommonConfig c;
+  common_keys().read(estimator, scene, options, c);
   return c;
 }
 
 Options to_options(const CommonConfig& c) {
   Options o;
-  o["region"] = format_number(c.grid.x0) + "," + format_number(c.grid.x1) + "," + format_number(c.grid.y0) + "," +
-                format_number(c.grid.y1);
-  o["cells"] = std::to_string(c.grid.nx) + "," + std::to_string(c.grid.ny);
-  o["window"] = format_number(c.window);
-  o["t0"] = format_number(c.t0);
-  std::string s;
-  for (double y : c.slices) {
-      if (!s.empty()) s += ",";
-      s += format_number(y);
-    }
-  o["slices"] = s;
-  o["slice_width"] = format_number(c.slice_width);
+  common_keys().write(c, o);
   return o;
 }
 
@@ -192,7 +218,8 @@ Options options_for(std::string_view estimator, const Options& all) {
 
 void refuse_unknown(std::string_view estimator, const Options& options, const std::vector<std::string>& own) {
   if (options.empty()) return;
-  std::string list = "region, cells, window, t0, slices, slice_width";
+  std::string list;
+  for (const std::string& k : common_keys().names()) list += (list.empty() ? "" : ", ") + k;
   for (const std::string& k : own) list += ", " + k;
   const auto& [key, value] = *options.begin();
   throw ConfigError(std::string(estimator) + ": " + key + " = " + value + ": unknown option (known: " + list + ")");
