@@ -1070,8 +1070,8 @@ class FitCommand {
   }
   }
 
-  void write_json() const {
-  const auto top_tail = [&](json& j, const TailFit& t, const std::string& p) {
+  // The top-level keys of one power-law tail (prefix p: "alpha", "path_alpha").
+  static void top_tail(json& j, const TailFit& t, const std::string& p) {
     const bool ok = t.done;
     j[p] = ok ? num(t.alpha().value) : json(nullptr);
     j[p + "_sigma"] = ok ? num(t.alpha().sigma) : json(nullptr);
@@ -1090,32 +1090,12 @@ class FitCommand {
     j[p + "_xmin_high"] = ok ? num(t.x_min().high) : json(nullptr);
     j[p + "_p_value"] = t.gof_done ? num(t.gof.p_value) : json(nullptr);
     j[p + "_source"] = ok ? json(t.data->source) : json(nullptr);
-  };
+  }
+
+  // <key>_converged for every reported key, and why each family is not.
+  void add_convergence(json& j) const {
   // <key>_converged for every reported key (the same flag for keys of one fit).
   const auto flag = [](json& j, const std::string& key, const Verdict& v) { j[key + "_converged"] = v.converged; };
-  json j;
-  j["file"] = file;
-  j["tool"] = std::string("granular fit (granular ") + granular::kVersion + ")";
-  j["convention"] = kConvention;
-  j["level"] = o.level;
-  j["bootstrap"] = boot;
-  j["gof_replicates"] = gof;
-  j["seed"] = o.seed;
-  top_tail(j, tau_fit, "alpha");
-  top_tail(j, path_fit, "path_alpha");
-  // The survival model's density exponent (alpha_survival + 1), comparable with the paper.
-  j["alpha_paper_model"] = sm_done ? num(sm.alpha_density.value) : json(nullptr);
-  j["alpha_paper_model_low"] = sm_done ? num(sm.alpha_density.low) : json(nullptr);
-  j["alpha_paper_model_high"] = sm_done ? num(sm.alpha_density.high) : json(nullptr);
-  j["alpha_paper_model_survival"] = sm_done ? num(sm.alpha_survival.value) : json(nullptr);
-  j["kappa"] = kappa_done ? num(cond.kappa.slope.value) : json(nullptr);
-  j["kappa_sigma"] = kappa_done ? num(cond.kappa.slope.sigma) : json(nullptr);
-  j["kappa_low"] = kappa_done ? num(cond.kappa.slope.low) : json(nullptr);
-  j["kappa_high"] = kappa_done ? num(cond.kappa.slope.high) : json(nullptr);
-  j["kappa_over_rho_fc"] = kappa_done ? num(cond.ratio.slope.value) : json(nullptr);
-  j["kappa_over_rho_fc_sigma"] = kappa_done ? num(cond.ratio.slope.sigma) : json(nullptr);
-  j["kappa_over_rho_fc_low"] = kappa_done ? num(cond.ratio.slope.low) : json(nullptr);
-  j["kappa_over_rho_fc_high"] = kappa_done ? num(cond.ratio.slope.high) : json(nullptr);
   for (const char* p : {"alpha", "path_alpha"}) {
     const bool path_p = std::strcmp(p, "path_alpha") == 0;
     const Verdict& v = path_p ? v_path : v_alpha;
@@ -1140,6 +1120,34 @@ class FitCommand {
       "% interval) with <= 10% failed, >= " + std::to_string(kMinGroups) + " grains, >= " +
       std::to_string(kMinCells) + " cells whose input errors (energy *_converged) converged; p: its verdict at 0.1 "
       "holds within 2 binomial sigma";
+  }
+
+  void write_json() const {
+
+  json j;
+  j["file"] = file;
+  j["tool"] = std::string("granular fit (granular ") + granular::kVersion + ")";
+  j["convention"] = kConvention;
+  j["level"] = o.level;
+  j["bootstrap"] = boot;
+  j["gof_replicates"] = gof;
+  j["seed"] = o.seed;
+  top_tail(j, tau_fit, "alpha");
+  top_tail(j, path_fit, "path_alpha");
+  // The survival model's density exponent (alpha_survival + 1), comparable with the paper.
+  j["alpha_paper_model"] = sm_done ? num(sm.alpha_density.value) : json(nullptr);
+  j["alpha_paper_model_low"] = sm_done ? num(sm.alpha_density.low) : json(nullptr);
+  j["alpha_paper_model_high"] = sm_done ? num(sm.alpha_density.high) : json(nullptr);
+  j["alpha_paper_model_survival"] = sm_done ? num(sm.alpha_survival.value) : json(nullptr);
+  j["kappa"] = kappa_done ? num(cond.kappa.slope.value) : json(nullptr);
+  j["kappa_sigma"] = kappa_done ? num(cond.kappa.slope.sigma) : json(nullptr);
+  j["kappa_low"] = kappa_done ? num(cond.kappa.slope.low) : json(nullptr);
+  j["kappa_high"] = kappa_done ? num(cond.kappa.slope.high) : json(nullptr);
+  j["kappa_over_rho_fc"] = kappa_done ? num(cond.ratio.slope.value) : json(nullptr);
+  j["kappa_over_rho_fc_sigma"] = kappa_done ? num(cond.ratio.slope.sigma) : json(nullptr);
+  j["kappa_over_rho_fc_low"] = kappa_done ? num(cond.ratio.slope.low) : json(nullptr);
+  j["kappa_over_rho_fc_high"] = kappa_done ? num(cond.ratio.slope.high) : json(nullptr);
+  add_convergence(j);
   json fits;
   fits["free_time"] = tail_json(tau_fit, tau.missing.empty() ? "" : "free time: " + tau.missing);
   fits["free_path"] = tail_json(path_fit, path.missing.empty() ? "" : "free path: " + path.missing);
