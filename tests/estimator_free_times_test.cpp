@@ -524,7 +524,10 @@ TEST(FreeTimes, CapKeepsTheSmallestKeysAndAttribution) {
   const std::int64_t fa = ivalue(set[0], "flights"), fc = ivalue(set[3], "flights"), fe = ivalue(set[4], "flights");
   EXPECT_GT(fc, 0);
   EXPECT_LT(fc, fa / 2);
-  EXPECT_NE(fc, fe);
+  // The two attributions count different flights (a flight that starts in
+  // the region and ends outside is in one only): their histograms differ,
+  // even where their totals happen to agree.
+  EXPECT_NE(f64(set[3].state(), "tau_hist"), f64(set[4].state(), "tau_hist"));
   EXPECT_NEAR(double(fc), double(fe), 0.1 * fc);  // a steady column: as many flights start as end there
   std::printf("flights: all %lld, centre by start %lld, by end %lld\n", (long long)fa, (long long)fc, (long long)fe);
 }
@@ -552,7 +555,7 @@ TEST(FreeTimes, SampleIsUniformOverTheRun) {
   const auto& ws = i64(ss, "raw_window");
   const double N = double(wa.size()), k = double(ws.size());
   ASSERT_EQ(k, 1500.0);
-  ASSERT_GT(N, 15000.0);
+  ASSERT_GT(N, 10.0 * k);  // the sample a small part of the run (k / N enters the variance below)
   const auto group = [&](std::int64_t w) { return std::clamp<std::int64_t>((w - w0) / 2, 0, 7); };
   std::vector<double> all(8), kept(8);
   for (std::int64_t w : wa) all[std::size_t(group(w))] += 1.0;

@@ -344,7 +344,7 @@ double elastic_gas_drift(std::uint64_t rule, std::uint64_t collisions) {
   s.width = 28.0;
   s.height = 28.0;
   EngineState st = Engine(s).capture_state();
-  EXPECT_EQ(st.impulse_rule, 1u) << "a new engine uses the unbiased rule";
+  EXPECT_EQ(st.impulse_rule, 0u) << "an engine built from a scene uses the unit normal";
   st.impulse_rule = rule;
   Engine e = Engine::restore(s, st, "drift test");
   const double k0 = e.kinetic_energy();

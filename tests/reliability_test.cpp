@@ -283,6 +283,23 @@ bool wait_for_rows(const std::string& stream, std::uint64_t rows) {
   return false;
 }
 
+// Waits until the process has a handler installed for `sig` (the SigCgt mask
+// of /proc/PID/status), at most 60 s: a fixed sleep raced the start-up of a
+// process on a loaded machine.
+bool wait_for_handler(pid_t pid, int sig) {
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+  while (std::chrono::steady_clock::now() < deadline) {
+    std::ifstream in("/proc/" + std::to_string(pid) + "/status");
+    for (std::string line; std::getline(in, line);) {
+      if (line.rfind("SigCgt:", 0) != 0) continue;
+      const unsigned long long mask = std::stoull(line.substr(7), nullptr, 16);
+      if (mask & (1ULL << (sig - 1))) return true;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  return false;
+}
+
 // SIGTERM (143) and SIGINT (130) while recording and measuring: the run stops
 // at the next chunk, the stream is closed (complete), the results, checkpoint
 // and summary are written, and the summary says "interrupted".
@@ -322,7 +339,7 @@ TEST_F(Tool, ASignalStopsARecordedRunCleanly) {
 TEST_F(Tool, ASecondSignalKillsAtOnce) {
   const pid_t pid = spawn({kTool, "run", kChute, "--collisions", "1e9", "--quiet"}, path("run.log").string());
   ASSERT_GT(pid, 0);
-  std::this_thread::sleep_for(std::chrono::milliseconds(500));
+  ASSERT_TRUE(wait_for_handler(pid, SIGINT)) << "the run did not install its signal handlers in 60 s";
   kill(pid, SIGSTOP);
   kill(pid, SIGINT);
   kill(pid, SIGTERM);

@@ -358,12 +358,13 @@ class EngineCore {
   // counters.energy_kept_by_model (the values reported are sum + compensation).
   double dissipated_comp = 0, kept_comp = 0;
   // The arithmetic of a pair collision's impulse (docs/physics.md, "Rounding
-  // in the collision rule"): kImpulseUnitNormal, the normal q = d / |d|, for
-  // states written before the unbiased rule (they continue bit for bit), and
-  // kImpulseUnbiased, the impulse along d itself, (Δv·d) / |d|², for every
-  // new engine: no square root, and no systematic energy gain per collision.
+  // in the collision rule"): kImpulseUnitNormal, along the normal
+  // q = d / |d| (every engine built from a scene, and every state written
+  // before the choice existed), or kImpulseUnbiased, along d itself with
+  // (Δv·d) / |d|²: no square root, and no systematic energy gain per
+  // collision (chosen through EngineState::impulse_rule).
   static constexpr std::uint64_t kImpulseUnitNormal = 0, kImpulseUnbiased = 1;
-  std::uint64_t impulse_rule = kImpulseUnbiased;
+  std::uint64_t impulse_rule = kImpulseUnitNormal;
   mutable Counters counters_view;  // what Engine::counters() returns
   detail::Rng rng;
 

@@ -42,9 +42,10 @@ struct EngineState {
   double stall_t0 = 0.0;
   double stall_ref = 0.0;
   std::uint64_t times_shifted = 0;
-  // The arithmetic of the pair impulse: 1 (along d, unbiased: every engine
-  // built now), 0 (along the unit normal: states written before, which lack
-  // the value and continue with it bit for bit). docs/physics.md.
+  // The arithmetic of the pair impulse: 0 (along the unit normal q: every
+  // engine built from a scene, and states written before the choice, which
+  // lack the value), 1 (along d: unbiased rounding, no linear energy drift;
+  // set it here and Engine::restore to run with it). docs/physics.md.
   std::uint64_t impulse_rule = 0;
   std::vector<std::uint64_t> rng_state;  // 4 words
   std::vector<std::uint64_t> counters;   // 10 Counters fields, in declaration order
