@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cstdint>
+#include <cstring>
 #include <functional>
 #include <limits>
 #include <vector>
@@ -176,7 +177,7 @@ class CellLists {
     // the sparse storage, so that a lookup needs no test of its result.
     empty_ = static_cast<std::uint32_t>(blocks);
     n_.assign(blocks + 1, 0);
-    m_.assign((blocks + 1) * cap, 0);
+    m_.assign((blocks + 1) * cap + kGatherCopy, 0);  // gather() reads kGatherCopy past a block's count
     if (sparse_) {
       table_.assign(table_size(grains), Slot{kNone, kNone});
       mask_ = table_.size() - 1;
@@ -205,6 +206,19 @@ class CellLists {
   }
   std::uint32_t block_count(std::uint32_t b) const { return n_[b]; }
   const std::uint32_t* block_members(std::uint32_t b) const { return &m_[static_cast<std::size_t>(b) * cap_]; }
+  // Appends cell c's members to out and returns their number. The first
+  // kGatherCopy slots are copied whatever the count (one fixed-size move, no
+  // branch on the count for the common few members); out must have room for
+  // cap() + kGatherCopy entries beyond what is filled.
+  static constexpr std::uint32_t kGatherCopy = 4;
+  std::uint32_t gather(std::uint32_t c, std::uint32_t* out) const {
+    const std::uint32_t b = find(c);
+    const std::uint32_t n = n_[b];
+    const std::uint32_t* m = block_members(b);
+    std::memcpy(out, m, kGatherCopy * sizeof(std::uint32_t));
+    for (std::uint32_t k = kGatherCopy; k < n; ++k) out[k] = m[k];
+    return n;
+  }
   // Number of grains in cell c and a pointer to them (valid until the next change).
   std::uint32_t count(std::uint32_t c) const { return block_count(find(c)); }
   const std::uint32_t* members(std::uint32_t c) const {

@@ -67,6 +67,7 @@ class Impl final : public EngineCore {
   RunResult run(const RunLimits& limits) override;
 
   void predict_all_grains() override {
+    size_scratch();
     for (std::uint32_t i = 0; i < g.size(); ++i) {
       if (g[i].cell == detail::kParked) continue;  // keeps its retry event
       advance(g[i], t_now);
@@ -113,22 +114,41 @@ class Impl final : public EngineCore {
     }
   }
 
-  // Pair prediction of grain i (at local time T == its t) against every grain
-  // of cell c; keeps the earliest in (best, partner) (pair_scan.hpp).
-  void scan_cell(std::uint32_t i, std::uint32_t c, double& best, std::uint32_t& partner) const {
-    const std::uint32_t blk = cells.find(c);
-    const std::uint32_t n = cells.block_count(blk);
-    const detail::PairScan<kGravity, kPeriodic> k{gx(), gy(), scene.width, scene.height};
-    k.scan(g[i], i, g.data(), cells.block_members(blk), n, best, partner);
+  // Scratch of the pair scans: the gathered candidates of up to 9 cells and
+  // pass 1's survivors (pair_scan.hpp, scan_gathered). Sized from the cell
+  // capacity by size_scratch() before any scan.
+  std::vector<std::uint32_t> cand_, sj_;
+  std::vector<double> sbb_, sc2_, saa_;
+
+  void size_scratch() {
+    const std::size_t need = 9 * static_cast<std::size_t>(cap) + detail::CellLists::kGatherCopy;
+    if (cand_.size() >= need) return;
+    cand_.resize(need);
+    sj_.resize(need);
+    sbb_.resize(need);
+    sc2_.resize(need);
+    saa_.resize(need);
   }
 
-  // Earliest pair event of grain i against all 9 neighbouring cells.
+  // Pair prediction of grain i (at local time T == its t) against the n
+  // candidates gathered in cand_; keeps the earliest in (best, partner)
+  // (pair_scan.hpp).
+  void scan_candidates(std::uint32_t i, std::uint32_t n, double& best, std::uint32_t& partner) {
+    const detail::PairScan<kGravity, kPeriodic> k{gx(), gy(), scene.width, scene.height};
+    const typename detail::PairScan<kGravity, kPeriodic>::Scratch s{sj_.data(), sbb_.data(), sc2_.data(), saa_.data()};
+    k.scan_gathered(g[i], i, g.data(), cand_.data(), n, s, best, partner);
+  }
+
+  // Earliest pair event of grain i against all 9 neighbouring cells: their
+  // members gathered in scan order (rows bottom to top, cells left to right),
+  // then scanned in one pass.
   void predict_pairs(std::uint32_t i) {
     const std::uint32_t c = g[i].cell;
     const int cx = cell_x(c);
     const int cy = cell_y(c);
     double best = kInf;
     std::uint32_t partner = i;
+    std::uint32_t n = 0;
     for (int oy = -1; oy <= 1; ++oy) {
       int yy = cy + oy;
       if constexpr (kPeriodic) {
@@ -143,9 +163,10 @@ class Impl final : public EngineCore {
         } else {
           if (xx < 0 || xx >= nx) continue;
         }
-        scan_cell(i, cell_at(xx, yy), best, partner);
+        n += cells.gather(cell_at(xx, yy), cand_.data() + n);
       }
     }
+    scan_candidates(i, n, best, partner);
     Pending& e = ev[i];
     e.t_pair = best;
     e.partner = partner;
@@ -161,6 +182,7 @@ class Impl final : public EngineCore {
     const int cy = cell_y(c);
     double best = kInf;
     std::uint32_t partner = i;
+    std::uint32_t n = 0;
     for (int k = -1; k <= 1; ++k) {
       int xx = sx != 0 ? cx + sx : cx + k;
       int yy = sy != 0 ? cy + sy : cy + k;
@@ -170,8 +192,9 @@ class Impl final : public EngineCore {
       } else {
         if (xx < 0 || xx >= nx || yy < 0 || yy >= ny) continue;
       }
-      scan_cell(i, cell_at(xx, yy), best, partner);
+      n += cells.gather(cell_at(xx, yy), cand_.data() + n);
     }
+    scan_candidates(i, n, best, partner);
     Pending& e = ev[i];
     if (best < e.t_pair) {
       e.t_pair = best;
@@ -654,6 +677,7 @@ class Impl final : public EngineCore {
 template <bool G, bool P, bool S>
 RunResult Impl<G, P, S>::run(const RunLimits& limits) {
   RunResult res;
+  size_scratch();
   const std::uint64_t c0 = counters.collisions, e0 = counters.events;
   const std::uint64_t cmax = limits.collisions ? c0 + limits.collisions : ~std::uint64_t{0};
   const std::uint64_t emax = limits.events ? e0 + limits.events : ~std::uint64_t{0};

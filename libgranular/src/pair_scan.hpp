@@ -116,7 +116,67 @@ struct PairScan {
     partner = who;
   }
 
-  // The engine's kernel: early exits for other-than-approaching pairs and for
+  // The engine's kernel, in two passes over candidates gathered from several
+  // cells (m: their indices, n of them, cell after cell in scan order):
+  // 1. branch-free: every candidate's bb, c2 and |u|^2, kept (compacted into
+  //    the scratch arrays) when it is another grain and approaching (bb < 0);
+  //    nothing in this pass depends on the best so far, so no branch depends
+  //    on the data;
+  // 2. the survivors in the same order with scan()'s pruning bound, square
+  //    root and minimum.
+  // scan() skips exactly the candidates pass 1 drops (j == i, bb >= 0)
+  // without touching the best, so both see the same best at every survivor
+  // and give the same result to the bit. The scratch arrays hold n entries.
+  struct Scratch {
+    std::uint32_t* j;
+    double* bb;
+    double* c2;
+    double* aa;
+  };
+  void scan_gathered(const Grain& a, std::uint32_t i, const Grain* g, const std::uint32_t* m, std::uint32_t n,
+                     const Scratch& s, double& best, std::uint32_t& partner) const {
+    const double T = a.t;
+    std::uint32_t kept = 0;
+    for (std::uint32_t k = 0; k < n; ++k) {
+      const std::uint32_t j = m[k];
+      const Grain& b = g[j];
+      double dx, dy, ux, uy;
+      relative(a, b, j, T, dx, dy, ux, uy);
+      const double bb = dx * ux + dy * uy;
+      const double sig = a.r + b.r;
+      s.j[kept] = j;
+      s.bb[kept] = bb;
+      s.c2[kept] = dx * dx + dy * dy - sig * sig;
+      s.aa[kept] = ux * ux + uy * uy;
+      kept += static_cast<std::uint32_t>((bb < 0.0) & (j != i));
+    }
+    survivors(T, s, kept, best, partner);
+  }
+
+  // Pass 2 of scan_gathered: the candidates kept by pass 1, in order.
+  static void survivors(double T, const Scratch& s, std::uint32_t kept, double& best, std::uint32_t& partner) {
+    for (std::uint32_t k = 0; k < kept; ++k) {
+      const double bb = s.bb[k];
+      const double c2 = s.c2[k];
+      double tau;
+      if (c2 <= 0.0) {
+        tau = 0.0;  // rounding overlap, approaching: collide now
+      } else {
+        if (c2 >= (best - T) * (-2.0 * bb)) continue;  // the pruning bound of scan()
+        const double disc = bb * bb - s.aa[k] * c2;
+        if (disc < 0.0) continue;
+        tau = c2 / (-bb + std::sqrt(disc));
+      }
+      const double t = T + tau;
+      const std::uint32_t j = s.j[k];
+      if (t < best || (t == best && j < partner && t < kInf)) {
+        best = t;
+        partner = j;
+      }
+    }
+  }
+
+  // The former engine kernel over one cell: early exits for other-than-approaching pairs and for
   // candidates whose lower bound cannot beat the best so far.
   void scan(const Grain& a, std::uint32_t i, const Grain* g, const std::uint32_t* m, std::uint32_t n,
                     double& best, std::uint32_t& partner) const {
