@@ -22,6 +22,9 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 
 #include "engine_core.hpp"
 
@@ -126,18 +129,28 @@ struct PairScan {
   //    root and minimum.
   // scan() skips exactly the candidates pass 1 drops (j == i, bb >= 0)
   // without touching the best, so both see the same best at every survivor
-  // and give the same result to the bit. The scratch arrays hold n entries.
+  // and give the same result to the bit. m and the scratch arrays have room for
+  // n + 1 entries.
   struct Scratch {
     std::uint32_t* j;
     double* bb;
     double* c2;
     double* aa;
   };
-  void scan_gathered(const Grain& a, std::uint32_t i, const Grain* g, const std::uint32_t* m, std::uint32_t n,
+  void scan_gathered(const Grain& a, std::uint32_t i, const Grain* g, std::uint32_t* m, std::uint32_t n,
                      const Scratch& s, double& best, std::uint32_t& partner) const {
     const double T = a.t;
     std::uint32_t kept = 0;
-    for (std::uint32_t k = 0; k < n; ++k) {
+    std::uint32_t k = 0;
+#if defined(__SSE2__)
+    // Not for periodic boxes: there the lanes' image selects cost more than
+    // the lanes save (docs/performance.md).
+    if constexpr (!kPeriodic) {
+      kept = pass1_sse2(a, i, g, m, n, s);
+      k = n;
+    }
+#endif
+    for (; k < n; ++k) {
       const std::uint32_t j = m[k];
       const Grain& b = g[j];
       double dx, dy, ux, uy;
@@ -152,6 +165,90 @@ struct PairScan {
     }
     survivors(T, s, kept, best, partner);
   }
+
+#if defined(__SSE2__)
+  // Pass 1 two candidates at a time in SSE2 lanes (part of every x86-64, so
+  // no dispatch): the scalar pass's operations in the same order on each lane
+  // (no FMA: the Release build has no -march), so the same bits. m must have
+  // room for one more entry: an odd count is padded with i itself, which the
+  // mask drops.
+  std::uint32_t pass1_sse2(const Grain& a, std::uint32_t i, const Grain* g, std::uint32_t* m, std::uint32_t n,
+                           const Scratch& s) const {
+    m[n] = i;
+    const __m128d T = _mm_set1_pd(a.t);
+    const __m128d ax = _mm_set1_pd(a.x), ay = _mm_set1_pd(a.y);
+    const __m128d avx = _mm_set1_pd(a.vx), avy = _mm_set1_pd(a.vy);
+    const __m128d ar = _mm_set1_pd(a.r);
+    const __m128d zero = _mm_setzero_pd();
+    std::uint32_t kept = 0;
+    for (std::uint32_t k = 0; k < n; k += 2) {
+      const std::uint32_t j0 = m[k], j1 = m[k + 1];
+      const Grain& b0 = g[j0];
+      const Grain& b1 = g[j1];
+      const __m128d p0 = _mm_loadu_pd(&b0.x), p1 = _mm_loadu_pd(&b1.x);
+      const __m128d v0 = _mm_loadu_pd(&b0.vx), v1 = _mm_loadu_pd(&b1.vx);
+      const __m128d q0 = _mm_loadu_pd(&b0.t), q1 = _mm_loadu_pd(&b1.t);
+      const __m128d X = _mm_unpacklo_pd(p0, p1), Y = _mm_unpackhi_pd(p0, p1);
+      const __m128d VX = _mm_unpacklo_pd(v0, v1), VY = _mm_unpackhi_pd(v0, v1);
+      const __m128d Tb = _mm_unpacklo_pd(q0, q1), R = _mm_unpackhi_pd(q0, q1);
+      const __m128d dt = _mm_sub_pd(T, Tb);
+      __m128d dx, dy, ux, uy;
+      if constexpr (kGravity) {
+        __m128d hgx, hgy, fgx, fgy;  // 0.5 gm g and gm g, as relative() rounds them
+        if (gm == nullptr) {
+          hgx = _mm_set1_pd(0.5 * gx);
+          hgy = _mm_set1_pd(0.5 * gy);
+          fgx = _mm_set1_pd(gx);
+          fgy = _mm_set1_pd(gy);
+        } else {
+          const __m128d f = _mm_set_pd(gm[j1], gm[j0]);
+          const __m128d hf = _mm_mul_pd(_mm_set1_pd(0.5), f);
+          hgx = _mm_mul_pd(hf, _mm_set1_pd(gx));
+          hgy = _mm_mul_pd(hf, _mm_set1_pd(gy));
+          fgx = _mm_mul_pd(f, _mm_set1_pd(gx));
+          fgy = _mm_mul_pd(f, _mm_set1_pd(gy));
+        }
+        dx = _mm_sub_pd(_mm_add_pd(X, _mm_mul_pd(_mm_add_pd(VX, _mm_mul_pd(hgx, dt)), dt)), ax);
+        dy = _mm_sub_pd(_mm_add_pd(Y, _mm_mul_pd(_mm_add_pd(VY, _mm_mul_pd(hgy, dt)), dt)), ay);
+        ux = _mm_sub_pd(_mm_add_pd(VX, _mm_mul_pd(fgx, dt)), avx);
+        uy = _mm_sub_pd(_mm_add_pd(VY, _mm_mul_pd(fgy, dt)), avy);
+      } else {
+        dx = _mm_sub_pd(_mm_add_pd(X, _mm_mul_pd(VX, dt)), ax);
+        dy = _mm_sub_pd(_mm_add_pd(Y, _mm_mul_pd(VY, dt)), ay);
+        ux = _mm_sub_pd(VX, avx);
+        uy = _mm_sub_pd(VY, avy);
+      }
+      if constexpr (kPeriodic) {
+        dx = wrap_lanes(dx, W);
+        dy = wrap_lanes(dy, H);
+      }
+      const __m128d bb = _mm_add_pd(_mm_mul_pd(dx, ux), _mm_mul_pd(dy, uy));
+      const __m128d sig = _mm_add_pd(ar, R);
+      const __m128d c2 = _mm_sub_pd(_mm_add_pd(_mm_mul_pd(dx, dx), _mm_mul_pd(dy, dy)), _mm_mul_pd(sig, sig));
+      const __m128d aa = _mm_add_pd(_mm_mul_pd(ux, ux), _mm_mul_pd(uy, uy));
+      const int approach = _mm_movemask_pd(_mm_cmplt_pd(bb, zero));
+      s.j[kept] = j0;
+      _mm_store_sd(s.bb + kept, bb);
+      _mm_store_sd(s.c2 + kept, c2);
+      _mm_store_sd(s.aa + kept, aa);
+      kept += static_cast<std::uint32_t>((approach & 1) & (j0 != i));
+      s.j[kept] = j1;
+      _mm_storeh_pd(s.bb + kept, bb);
+      _mm_storeh_pd(s.c2 + kept, c2);
+      _mm_storeh_pd(s.aa + kept, aa);
+      kept += static_cast<std::uint32_t>((approach >> 1) & (j1 != i));
+    }
+    return kept;
+  }
+  // wrap() on both lanes by selects: d - L where d > L/2, d + L where d < -L/2.
+  static __m128d wrap_lanes(__m128d d, double L) {
+    const __m128d hi = _mm_cmpgt_pd(d, _mm_set1_pd(0.5 * L));
+    const __m128d lo = _mm_cmplt_pd(d, _mm_set1_pd(-0.5 * L));
+    const __m128d Lv = _mm_set1_pd(L);
+    const __m128d keep = _mm_andnot_pd(_mm_or_pd(hi, lo), d);
+    return _mm_or_pd(keep, _mm_or_pd(_mm_and_pd(hi, _mm_sub_pd(d, Lv)), _mm_and_pd(lo, _mm_add_pd(d, Lv))));
+  }
+#endif
 
   // Pass 2 of scan_gathered: the candidates kept by pass 1, in order.
   static void survivors(double T, const Scratch& s, std::uint32_t kept, double& best, std::uint32_t& partner) {
