@@ -35,7 +35,7 @@ using detail::Pending;
 
 // First tau >= 0 at which a point at distance D >= 0 from a face, moving
 // toward it with speed w and acceleration a, reaches it; kInf if never.
-inline double first_hit(double D, double w, double a) {
+[[gnu::always_inline]] inline double first_hit(double D, double w, double a) {
   if (D <= 0.0) {  // on the face (rounding): only if moving or turning toward it
     if (w > 0.0) return 0.0;
     if (a > 0.0) return w == 0.0 ? 0.0 : -2.0 * w / a;
@@ -217,17 +217,23 @@ class Impl final : public EngineCore {
         kind = k;
       }
     };
+    // Only the faces the grain moves or accelerates toward: first_hit is
+    // kInf whenever w <= 0 and a <= 0 (moving away or along, never turned
+    // back), and kInf never changes the best, so skipping them changes no bit.
+    auto face = [&](double D, double w, double acc, std::uint8_t k) {
+      if (w > 0.0 || (kGravity && acc > 0.0)) consider(first_hit_g<kGravity>(D, w, acc), k);
+    };
     const double ax = kGravity ? gx() : 0.0, ay = kGravity ? gy() : 0.0;
-    if (kPeriodic || cx < nx - 1) consider(first_hit_g<kGravity>(xhi - a.x, a.vx, ax), detail::kCrossXHi);
-    if (kPeriodic || cx > 0) consider(first_hit_g<kGravity>(a.x - xlo, -a.vx, -ax), detail::kCrossXLo);
-    if (kPeriodic || cy < ny - 1) consider(first_hit_g<kGravity>(yhi - a.y, a.vy, ay), detail::kCrossYHi);
-    if (kPeriodic || cy > 0) consider(first_hit_g<kGravity>(a.y - ylo, -a.vy, -ay), detail::kCrossYLo);
+    if (kPeriodic || cx < nx - 1) face(xhi - a.x, a.vx, ax, detail::kCrossXHi);
+    if (kPeriodic || cx > 0) face(a.x - xlo, -a.vx, -ax, detail::kCrossXLo);
+    if (kPeriodic || cy < ny - 1) face(yhi - a.y, a.vy, ay, detail::kCrossYHi);
+    if (kPeriodic || cy > 0) face(a.y - ylo, -a.vy, -ay, detail::kCrossYLo);
     if constexpr (!kPeriodic) {
       const double half = 0.5 * scene.width;
-      if (cx == nx - 1) consider(first_hit_g<kGravity>(half - a.r - a.x, a.vx, ax), detail::kWallRight);
-      if (cx == 0) consider(first_hit_g<kGravity>(a.x - (a.r - half), -a.vx, -ax), detail::kWallLeft);
-      if (cy == ny - 1) consider(first_hit_g<kGravity>(scene.height - a.r - a.y, a.vy, ay), detail::kCeiling);
-      if (cy == 0) consider(first_hit_g<kGravity>(a.y - a.r, -a.vy, -ay), detail::kFloor);
+      if (cx == nx - 1) face(half - a.r - a.x, a.vx, ax, detail::kWallRight);
+      if (cx == 0) face(a.x - (a.r - half), -a.vx, -ax, detail::kWallLeft);
+      if (cy == ny - 1) face(scene.height - a.r - a.y, a.vy, ay, detail::kCeiling);
+      if (cy == 0) face(a.y - a.r, -a.vy, -ay, detail::kFloor);
     }
     Pending& e = ev[i];
     e.t_bound = a.t + best;
