@@ -65,35 +65,57 @@ struct Gas {
   }
 };
 
-// One 9-cell pair scan per iteration, over every grain in turn; kBranchFree
-// picks the branch-free kernel (PairScan::scan_branchfree) instead of the
-// engine's early-exit one (scan), which gives the same result.
-template <bool kGravity, bool kBranchFree>
+// One 9-cell pair scan per iteration, over every grain in turn, with one of
+// the kernels (which all give the same result):
+// - kPerCell: PairScan::scan over each cell in turn (the former engine kernel);
+// - kBranchFree: PairScan::scan_branchfree over each cell;
+// - kGathered: the engine's: the 9 cells' members gathered
+//   (CellLists::gather), then PairScan::scan_gathered (a branch-free pass 1,
+//   in SSE2 lanes for walled scenes, then the survivors).
+// kPeriodic false runs the walled scenes' kernel on the same (periodic)
+// configuration: the cost of the kernel without the image wrap.
+enum Kernel { kPerCell, kBranchFree, kGathered };
+template <bool kGravity, Kernel kKernel, bool kPeriodic = true>
 void BM_PairScan9(benchmark::State& state) {
   Gas gas(static_cast<int>(state.range(0)), state.range(1) / 100.0);
-  granular::detail::PairScan<kGravity, true> scan{0.0, kGravity ? -1e-9 : 0.0, gas.W, gas.H};
+  granular::detail::PairScan<kGravity, kPeriodic> scan{0.0, kGravity ? -1e-9 : 0.0, gas.W, gas.H};
   std::uint32_t i = 0;
   const auto n = static_cast<std::uint32_t>(gas.g.size());
   std::uint64_t candidates = 0;
+  const std::size_t room = 9 * std::size_t{8} + CellLists::kGatherCopy;
+  std::vector<std::uint32_t> cand(room), sj(room);
+  std::vector<double> sbb(room), sc2(room), saa(room);
+  const typename granular::detail::PairScan<kGravity, kPeriodic>::Scratch scratch{sj.data(), sbb.data(), sc2.data(),
+                                                                                 saa.data()};
   for (auto _ : state) {
     const Grain& a = gas.g[i];
     const int cx = static_cast<int>(a.cell % gas.nx), cy = static_cast<int>(a.cell / gas.nx);
     double best = granular::detail::kInf;
     std::uint32_t partner = i;
+    std::uint32_t gathered = 0;
     for (int oy = -1; oy <= 1; ++oy) {
       const int yy = (cy + oy + gas.ny) % gas.ny;
       for (int ox = -1; ox <= 1; ++ox) {
         const int xx = (cx + ox + gas.nx) % gas.nx;
-        const std::uint32_t b = gas.cells.find(static_cast<std::uint32_t>(yy * gas.nx + xx));
+        const auto c = static_cast<std::uint32_t>(yy * gas.nx + xx);
+        if constexpr (kKernel == kGathered) {
+          gathered += gas.cells.gather(c, cand.data() + gathered);
+          continue;
+        }
+        const std::uint32_t b = gas.cells.find(c);
         const std::uint32_t m = gas.cells.block_count(b);
         candidates += m;
         if (m == 0) continue;
-        if constexpr (kBranchFree) {
+        if constexpr (kKernel == kBranchFree) {
           scan.scan_branchfree(a, i, gas.g.data(), gas.cells.block_members(b), m, best, partner);
         } else {
           scan.scan(a, i, gas.g.data(), gas.cells.block_members(b), m, best, partner);
         }
       }
+    }
+    if constexpr (kKernel == kGathered) {
+      candidates += gathered;
+      scan.scan_gathered(a, i, gas.g.data(), cand.data(), gathered, scratch, best, partner);
     }
     benchmark::DoNotOptimize(best);
     benchmark::DoNotOptimize(partner);
@@ -102,10 +124,14 @@ void BM_PairScan9(benchmark::State& state) {
   state.counters["candidates_per_scan"] =
       benchmark::Counter(static_cast<double>(candidates) / static_cast<double>(state.iterations()));
 }
-BENCHMARK_TEMPLATE(BM_PairScan9, false, false)->Args({1000, 72})->Args({1000, 80})->Args({100000, 72});
-BENCHMARK_TEMPLATE(BM_PairScan9, false, true)->Args({1000, 72})->Args({1000, 80})->Args({100000, 72});
-BENCHMARK_TEMPLATE(BM_PairScan9, true, false)->Args({1000, 72});
-BENCHMARK_TEMPLATE(BM_PairScan9, true, true)->Args({1000, 72});
+BENCHMARK_TEMPLATE(BM_PairScan9, false, kPerCell)->Args({1000, 72})->Args({1000, 80})->Args({100000, 72});
+BENCHMARK_TEMPLATE(BM_PairScan9, false, kBranchFree)->Args({1000, 72})->Args({1000, 80})->Args({100000, 72});
+BENCHMARK_TEMPLATE(BM_PairScan9, false, kGathered)->Args({1000, 72})->Args({1000, 80})->Args({100000, 72});
+BENCHMARK_TEMPLATE(BM_PairScan9, true, kPerCell)->Args({1000, 72});
+BENCHMARK_TEMPLATE(BM_PairScan9, true, kBranchFree)->Args({1000, 72});
+BENCHMARK_TEMPLATE(BM_PairScan9, true, kGathered)->Args({1000, 72});
+BENCHMARK_TEMPLATE(BM_PairScan9, true, kPerCell, false)->Args({1000, 72});
+BENCHMARK_TEMPLATE(BM_PairScan9, true, kGathered, false)->Args({1000, 72});
 
 // The event loop's heap traffic: pop the earliest grain, give it a new key a
 // little later (its next event), and move one other grain (its partner).
