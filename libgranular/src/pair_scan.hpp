@@ -143,8 +143,8 @@ struct PairScan {
     std::uint32_t kept = 0;
     std::uint32_t k = 0;
 #if defined(__SSE2__)
-    // Not for periodic boxes: there the lanes' image selects cost more than
-    // the lanes save (docs/performance.md).
+    // Not for periodic boxes: there the lanes measured slower than the
+    // scalar pass (docs/performance.md).
     if constexpr (!kPeriodic) {
       kept = pass1_sse2(a, i, g, m, n, s);
       k = n;
