@@ -208,7 +208,7 @@ class Correlation final : public Estimator {
       vel[2 * b + 1] = n > 0.0 ? w[off_.v + 2 * b + 1] / n : kNaN;
     }
     std::vector<NamedArray> out;
-    const std::vector<std::size_t> s1{B}, s2{B, 2};
+    const Shape s1({B}, {"bin"}), s2({B, 2}, {"bin", "component"}, {"x", "y"});
     out.push_back(make_array("x", s1, x, "length", "bin centres x0 + k bin_width"));
     out.push_back(make_array("xi", s1, xi, "", "(x - x0) / W, W the scene's width (paper Fig. 2a abscissa)"));
     out.push_back(make_int_array("pairs", s1, pairs, "", "pairs (i in the reference bin, j in the bin, j != i)"));

@@ -265,7 +265,7 @@ class Diffusion final : public Estimator {
     const double exit_life = ratio(e[kExitLife], e[kExitCount]);
 
     std::vector<NamedArray> out;
-    const std::vector<std::size_t> s1{L};
+    const Shape s1({L}, {"lag"});
     out.push_back(make_array("lag", s1, lag, "time", "time since tagging, k * sample_interval"));
     out.push_back(make_int_array("tracers", s1, tracers, "", "tracers measured at each lag"));
     out.push_back(make_array("mean_abs_dx", s1, abs_dx, "length", "<|x(t) - x(0)|> over tracers (paper Fig. 2c, solid)", true));

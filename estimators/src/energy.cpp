@@ -224,7 +224,7 @@ class Energy final : public Estimator {
     }
     std::vector<NamedArray> out = grid_arrays();
     const std::size_t sx = std::size_t(nx), sy = std::size_t(ny);
-    const std::vector<std::size_t> s1{sy, sx}, s2{sy, sx, 2};
+    const Shape s1({sy, sx}, {"y", "x"}), s2({sy, sx, 2}, {"y", "x", "component"}, {"x", "y"});
     const char* fu = "mass length/time^3";     // energy flux in 2-D: energy / (length time)
     const char* pu = "mass/time^3";            // power per area
     out.push_back(make_array("temperature", s1, temp, "length^2/time^2", "T = (<v_x^2> + <(v_y - <v_y>)^2>)/2 (paper)", true));
@@ -279,7 +279,7 @@ class Energy final : public Estimator {
         srf[i] = 2.0 * cc.fc * scene().mass;  // rho nu = 2 m f_c
       }
     }
-    const std::vector<std::size_t> q1{ns, sx}, q2{ns, sx, 2};
+    const Shape q1({ns, sx}, {"slice", "x"}), q2({ns, sx, 2}, {"slice", "x", "component"}, {"x", "y"});
     out.push_back(make_array("slice_heat_flux", q2, sq, fu, "Q across x at each slice", true));
     out.push_back(make_array("slice_heat_flux_collisional", q2, sqc, fu, "Q_c across x at each slice (paper Fig. 3d, solid)", true));
     out.push_back(make_array("slice_fourier_paper", q2, sf, fu, "-rho nu grad T across x (paper Fig. 3d, dotted)", true));

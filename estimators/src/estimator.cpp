@@ -49,6 +49,21 @@ std::vector<std::size_t> site_dims(const Grid& g, const Field& f) {
   return d;
 }
 
+// The axis names of a state field: window, then the site's grid axes (y, x
+// for cells; the face lines for faces), then component.
+std::vector<std::string> site_axis_names(const Field& f) {
+  std::vector<std::string> d = {"window"};
+  switch (f.site) {
+    case Site::kCell:
+    case Site::kRareCell: d.insert(d.end(), {"y", "x"}); break;
+    case Site::kXFace: d.insert(d.end(), {"y", "x_face"}); break;
+    case Site::kYFace: d.insert(d.end(), {"y_face", "x"}); break;
+    case Site::kWindow: break;
+  }
+  if (f.components > 1) d.push_back("component");
+  return d;
+}
+
 std::size_t site_count(const BlockShape& s, Site site) {
   switch (site) {
     case Site::kCell:
@@ -153,9 +168,9 @@ std::vector<NamedArray> Estimator::state() const {
     index.push_back(k);
     observed.push_back(b.observed);
   }
-  out.push_back(make_int_array("window_index", {nw}, index, "",
+  out.push_back(make_int_array("window_index", Shape({nw}, {"window"}), index, "",
                                "window k covers [t0 + k window, t0 + (k+1) window)"));
-  out.push_back(make_array("observed_time", {nw}, observed, "time",
+  out.push_back(make_array("observed_time", Shape({nw}, {"window"}), observed, "time",
                            "time observed in the window, summed over merged inputs"));
   for (const Field& f : layout_.fields()) {
     std::vector<std::size_t> dims = site_dims(config_.grid, f);
@@ -170,7 +185,7 @@ std::vector<NamedArray> Estimator::state() const {
         for (int c = 0; c < f.components; ++c) data.push_back(p[c]);
       }
     }
-    out.push_back(make_array(f.name, dims, std::move(data), f.unit, f.description));
+    out.push_back(make_array(f.name, Shape(dims, site_axis_names(f)), std::move(data), f.unit, f.description));
   }
   for (NamedArray& a : extra_state()) {
     if (find_array_or_null(out, a.name) != nullptr) {
@@ -345,11 +360,12 @@ const std::vector<NamedArray>& Estimator::results() const {
         conv[c] = (r.converged && std::isfinite(err[c])) ? 1 : 0;
       }
     }
-    out.push_back(make_array(base.name + "_err", base.shape, std::move(err), base.unit,
+    const Shape labelled(base.shape, base.dims, base.components);
+    out.push_back(make_array(base.name + "_err", labelled, std::move(err), base.unit,
                              "standard error of " + base.name + " (block averaging over windows)"));
-    out.push_back(make_array(base.name + "_tau", base.shape, std::move(tau), "time",
+    out.push_back(make_array(base.name + "_tau", labelled, std::move(tau), "time",
                              "integrated autocorrelation time of " + base.name + " (from the chosen blocking level)"));
-    out.push_back(make_int_array(base.name + "_converged", base.shape, std::move(conv), "",
+    out.push_back(make_int_array(base.name + "_converged", labelled, std::move(conv), "",
                                  "1: the blocking test passed with >= 8 blocks; 0: run too short for " + base.name));
   }
   out.push_back(make_scalar("observed", total.observed, "time", "observed time (all windows)"));
@@ -368,11 +384,11 @@ std::vector<NamedArray> Estimator::grid_arrays() const {
   for (int i = 0; i <= g.nx; ++i) xf[i] = g.x_line(i);
   for (int i = 0; i <= g.ny; ++i) yf[i] = g.y_line(i);
   std::vector<NamedArray> out;
-  out.push_back(make_array("x", {std::size_t(g.nx)}, x, "length", "cell centres along x"));
-  out.push_back(make_array("y", {std::size_t(g.ny)}, y, "length", "cell centres along y"));
-  out.push_back(make_array("x_faces", {std::size_t(g.nx + 1)}, xf, "length", "cell boundaries along x"));
-  out.push_back(make_array("y_faces", {std::size_t(g.ny + 1)}, yf, "length", "cell boundaries along y"));
-  out.push_back(make_array("slice_y", {config_.slices.size()}, config_.slices, "length",
+  out.push_back(make_array("x", Shape({std::size_t(g.nx)}, {"x"}), x, "length", "cell centres along x"));
+  out.push_back(make_array("y", Shape({std::size_t(g.ny)}, {"y"}), y, "length", "cell centres along y"));
+  out.push_back(make_array("x_faces", Shape({std::size_t(g.nx + 1)}, {"x_face"}), xf, "length", "cell boundaries along x"));
+  out.push_back(make_array("y_faces", Shape({std::size_t(g.ny + 1)}, {"y_face"}), yf, "length", "cell boundaries along y"));
+  out.push_back(make_array("slice_y", Shape({config_.slices.size()}, {"slice"}), config_.slices, "length",
                            "heights of the slices (rows averaged: see slice_rows)"));
   return out;
 }

@@ -146,7 +146,7 @@ class Fabric final : public Estimator {
       ani[c] = d.aniso;
     }
     std::vector<NamedArray> out = grid_arrays();
-    const std::vector<std::size_t> s1{ny, nx}, s3{ny, nx, 3};
+    const Shape s1({ny, nx}, {"y", "x"}), s3({ny, nx, 3}, {"y", "x", "component"}, {"xx", "xy", "yy"});
     out.push_back(make_array("collision_frequency", s1, fc, "1/(length^2 time)",
                              "f_c: collisions per unit area and time (each shared over the cells its branch crosses)", true));
     out.push_back(make_array("q_q", s3, qq, "", "<q_a q_b> over collisions (xx, xy, yy): the collision-direction bias", true));
@@ -186,7 +186,7 @@ class Fabric final : public Estimator {
         fill(sfac, i, d.fxx, d.fxy, d.fyy);
       }
     }
-    const std::vector<std::size_t> q1{ns, nx}, q3{ns, nx, 3};
+    const Shape q1({ns, nx}, {"slice", "x"}), q3({ns, nx, 3}, {"slice", "x", "component"}, {"xx", "xy", "yy"});
     out.push_back(make_array("slice_collision_frequency", q1, sfc, "1/(length^2 time)", "f_c across x at each slice", true));
     out.push_back(make_array("slice_guarded_fraction", q1, sgd, "", "fraction of collisions made elastic by the collapse model across x at each slice", true));
     out.push_back(make_array("slice_normal_velocity", q1, svn, "length/time", "<(v1 - v2).q> across x at each slice", true));

@@ -534,7 +534,7 @@ class FreeTimes final : public Estimator {
     const auto family = [&](const std::string& name, const std::vector<double>& e, int off, int out_lo, const char* unit,
                             const char* inv_unit, const std::string& what, bool edges) {
       const std::size_t nb = e.size() - 1;
-      if (edges) out.push_back(make_array(name + "_edges", {nb + 1}, e, unit, "log bin edges of the " + what));
+      if (edges) out.push_back(make_array(name + "_edges", Shape({nb + 1}, {"edge"}), e, unit, "log bin edges of the " + what));
       std::vector<double> density(nb), survival(nb + 1);
       double above = w[off_.outside + out_lo + 1];
       survival[nb] = n > 0 ? above / n : kNaN;
@@ -544,9 +544,9 @@ class FreeTimes final : public Estimator {
         density[b] = n > 0 ? c / (n * (e[b + 1] - e[b])) : kNaN;
         survival[b] = n > 0 ? above / n : kNaN;
       }
-      out.push_back(make_array(name + "_density", {nb}, std::move(density), inv_unit,
+      out.push_back(make_array(name + "_density", Shape({nb}, {"bin"}), std::move(density), inv_unit,
                                "probability density of the " + what + " (counts / (completed flights x bin width))", true));
-      out.push_back(make_array(name + "_survival", {nb + 1}, std::move(survival), "",
+      out.push_back(make_array(name + "_survival", Shape({nb + 1}, {"edge"}), std::move(survival), "",
                                "fraction of completed flights with " + what + " >= edge (1 at the bottom edge less the underflow)",
                                true));
     };
@@ -565,8 +565,8 @@ class FreeTimes final : public Estimator {
       under[std::size_t(k)] = std::llround(w[off_.outside + 2 * k]);
       over[std::size_t(k)] = std::llround(w[off_.outside + 2 * k + 1]);
     }
-    out.push_back(make_int_array("underflow", {3}, under, "", "completed flights below the range: time, arc, chord"));
-    out.push_back(make_int_array("overflow", {3}, over, "", "completed flights at or above the range: time, arc, chord"));
+    out.push_back(make_int_array("underflow", Shape({3}, {"quantity"}, {"time", "arc", "chord"}), under, "", "completed flights below the range: time, arc, chord"));
+    out.push_back(make_int_array("overflow", Shape({3}, {"quantity"}, {"time", "arc", "chord"}), over, "", "completed flights at or above the range: time, arc, chord"));
     out.push_back(make_int_array("censored", {}, {std::llround(w[off_.censored])}, "",
                                  "flights right-censored by an escape (open flights at the end: raw_open)"));
     return out;

@@ -11,11 +11,27 @@ std::size_t NamedArray::size() const {
   return n;
 }
 
-NamedArray make_array(std::string name, std::vector<std::size_t> shape, std::vector<double> data,
+namespace {
+
+void set_shape(NamedArray& a, Shape&& shape, const char* builder) {
+  a.shape = std::move(shape.sizes);
+  a.dims = std::move(shape.dims);
+  a.components = std::move(shape.components);
+  if (!a.dims.empty() && a.dims.size() != a.shape.size()) {
+    throw std::logic_error(std::string(builder) + ": " + a.name + ": dims do not name every axis");
+  }
+  if (!a.components.empty() && (a.shape.empty() || a.components.size() != a.shape.back())) {
+    throw std::logic_error(std::string(builder) + ": " + a.name + ": components do not match the last axis");
+  }
+}
+
+}  // namespace
+
+NamedArray make_array(std::string name, Shape shape, std::vector<double> data,
                       std::string unit, std::string description, bool statistical) {
   NamedArray a;
   a.name = std::move(name);
-  a.shape = std::move(shape);
+  set_shape(a, std::move(shape), "make_array");
   a.f64 = std::move(data);
   a.unit = std::move(unit);
   a.description = std::move(description);
@@ -26,11 +42,11 @@ NamedArray make_array(std::string name, std::vector<std::size_t> shape, std::vec
   return a;
 }
 
-NamedArray make_int_array(std::string name, std::vector<std::size_t> shape, std::vector<std::int64_t> data,
+NamedArray make_int_array(std::string name, Shape shape, std::vector<std::int64_t> data,
                           std::string unit, std::string description) {
   NamedArray a;
   a.name = std::move(name);
-  a.shape = std::move(shape);
+  set_shape(a, std::move(shape), "make_int_array");
   a.integer = true;
   a.i64 = std::move(data);
   a.unit = std::move(unit);

@@ -99,7 +99,7 @@ class Profiles final : public Estimator {
       temp_full[c] = p.temp_full;
     }
     std::vector<NamedArray> out = grid_arrays();
-    const std::vector<std::size_t> s1{ny, nx}, s2{ny, nx, 2};
+    const Shape s1({ny, nx}, {"y", "x"}), s2({ny, nx, 2}, {"y", "x", "component"}, {"x", "y"});
     out.push_back(make_array("number_density", s1, n, "1/length^2", "grains per unit area", true));
     out.push_back(make_array("density", s1, rho, "mass/length^2", "mass density rho", true));
     out.push_back(make_array("packing_fraction", s1, phi, "", "area fraction (grain area of centres in the cell / cell area)", true));
@@ -134,7 +134,7 @@ class Profiles final : public Estimator {
         stemp[i] = p.temp;
       }
     }
-    const std::vector<std::size_t> q1{ns, nx}, q2{ns, nx, 2};
+    const Shape q1({ns, nx}, {"slice", "x"}), q2({ns, nx, 2}, {"slice", "x", "component"}, {"x", "y"});
     out.push_back(make_array("slice_number_density", q1, sn, "1/length^2", "number density across x at each slice", true));
     out.push_back(make_array("slice_density", q1, srho, "mass/length^2", "density across x at each slice (paper Fig. 1d)", true));
     out.push_back(make_array("slice_packing_fraction", q1, sphi, "", "packing fraction across x at each slice", true));

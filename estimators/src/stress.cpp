@@ -229,7 +229,8 @@ class Stress final : public Estimator {
     }
     std::vector<NamedArray> out = grid_arrays();
     const std::size_t sx = std::size_t(nx), sy = std::size_t(ny);
-    const std::vector<std::size_t> s1{sy, sx}, s2{sy, sx, 2}, s3{sy, sx, 3};
+    const Shape s1({sy, sx}, {"y", "x"}), s2({sy, sx, 2}, {"y", "x", "component"}, {"x", "y"}),
+        s3({sy, sx, 3}, {"y", "x", "component"}, {"xx", "xy", "yy"});
     const char* su = "mass/time^2";  // stress in 2-D: force per length
     const char* du = "mass/(length time^2)";
     out.push_back(make_array("density", s1, rho, "mass/length^2", "rho", true));
@@ -308,7 +309,7 @@ class Stress final : public Estimator {
       rdx[r] = sum / nx;
       rhres[r] = rsyy[r] - rhyd[r];
     }
-    const std::vector<std::size_t> r1{sy};
+    const Shape r1({sy}, {"y"});
     out.push_back(make_array("row_sigma_yy", r1, rsyy, su, "sigma_yy of each row (all its cells together)", true));
     out.push_back(make_array("row_sigma_xy", r1, rsxy, su, "sigma_xy of each row", true));
     out.push_back(make_array("row_dy_sigma_yy", r1, rdy, du, "d_y of row_sigma_yy", true));
@@ -346,7 +347,8 @@ class Stress final : public Estimator {
         srhog[i] = cc.rho * grav.y;
       }
     }
-    const std::vector<std::size_t> q1{ns, sx}, q2{ns, sx, 2}, q3{ns, sx, 3};
+    const Shape q1({ns, sx}, {"slice", "x"}), q2({ns, sx, 2}, {"slice", "x", "component"}, {"x", "y"}),
+        q3({ns, sx, 3}, {"slice", "x", "component"}, {"xx", "xy", "yy"});
     out.push_back(make_array("slice_sigma", q3, ss, su, "sigma across x at each slice (paper Fig. 3a, 3b)", true));
     out.push_back(make_array("slice_balance", q2, sbal, du, "balance across x at each slice (paper Fig. 3c)", true));
     out.push_back(make_array("slice_dx_sigma_xy", q1, sdx, du, "d_x sigma_xy across x at each slice", true));
@@ -365,7 +367,7 @@ class Stress final : public Estimator {
       bdx[k] = a_dx / nb, bdy[k] = a_dy / nb, brg[k] = a_rg / nb;
       bsf[k] = brg[k] != 0.0 ? bdx[k] / -brg[k] : kNaN;
     }
-    const std::vector<std::size_t> b1{ns};
+    const Shape b1({ns}, {"slice"});
     out.push_back(make_array("slice_bulk_dx_sigma_xy", b1, bdx, du, "d_x sigma_xy averaged over the bulk columns of each slice", true));
     out.push_back(make_array("slice_bulk_dy_sigma_yy", b1, bdy, du,
                              "d_y sigma_yy averaged over the bulk columns of each slice (paper: ~0.014)", true));

@@ -8,6 +8,7 @@ add_library(granular_io SHARED
   src/stream_writer.cpp
   src/stream_reader.cpp
   src/results.cpp
+  src/file_kind.cpp
 )
 add_library(granular::io ALIAS granular_io)
 target_include_directories(granular_io PUBLIC

@@ -92,6 +92,52 @@ def to_str(v):
     return v
 
 
+def attr_value(v):
+    """An attribute as a plain Python value. Results files of format 2 store /run attributes and
+    options with their type (int, float, bool, or a 1-D array of numbers); format 1 stored every
+    one as a string ("10000000", "25,150"). Both come out the same way here: strings as str,
+    numbers as int / float, arrays as lists."""
+    v = to_str(v)
+    if isinstance(v, np.ndarray):
+        return [attr_value(x) for x in v.tolist()]
+    if isinstance(v, np.generic):
+        return v.item()
+    return v
+
+
+def as_text(v):
+    """The text form of a typed or string-valued attribute (lists joined with ',')."""
+    v = attr_value(v)
+    if isinstance(v, list):
+        return ",".join(as_text(x) for x in v)
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    return str(v)
+
+
+def numbers(v):
+    """A list of numbers from a typed list, a single number, or a comma-separated string."""
+    v = attr_value(v)
+    if isinstance(v, list):
+        return [float(x) for x in v]
+    if isinstance(v, (int, float)) and not isinstance(v, bool):
+        return [float(v)]
+    return [float(x) for x in str(v).split(",") if x.strip() != ""]
+
+
+def file_kind(f):
+    """'stream', 'checkpoint', 'results' or None: the markers granular::io::file_kind reads
+    (docs/format.md)."""
+    fmt = to_str(f.attrs.get("format", ""))
+    if fmt == "granular-results":
+        return "results"
+    if fmt == "granular-checkpoint":
+        return "checkpoint"
+    if "h5md/modules/granular_events" in f:
+        return "stream"
+    return None
+
+
 def finite_or_none(v):
     try:
         v = float(v)
@@ -112,12 +158,19 @@ class Results:
         except OSError:
             raise ReportError(f"{path}: cannot open as HDF5 (not an HDF5 file, truncated or corrupt)")
         fmt = to_str(self.f.attrs.get("format", ""))
+        kind = file_kind(self.f)
+        if kind == "stream":
+            raise ReportError(f"{path}: this is an event stream, not a results file: run `granular estimate "
+                              f"{path} --estimators NAMES --out RESULTS.h5` to measure on it")
+        if kind == "checkpoint":
+            raise ReportError(f"{path}: this is a checkpoint, not a results file: run `granular run --resume "
+                              f"{path} --estimators NAMES --out RESULTS.h5` to continue the run and measure")
         if fmt != "granular-results":
             what = f"attribute format = {fmt!r}" if fmt else "no attribute format"
             raise ReportError(f"{path}: not a granular results file ({what}; "
                               "granular run --estimators ... --out FILE writes one)")
-        self.scene = {k: to_str(v) for k, v in self.f["scene"].attrs.items()} if "scene" in self.f else {}
-        self.run = {k: to_str(v) for k, v in self.f["run"].attrs.items()} if "run" in self.f else {}
+        self.scene = {k: attr_value(v) for k, v in self.f["scene"].attrs.items()} if "scene" in self.f else {}
+        self.run = {k: attr_value(v) for k, v in self.f["run"].attrs.items()} if "run" in self.f else {}
         self.estimators = sorted(self.f["estimators"].keys()) if "estimators" in self.f else []
 
     def has(self, est, name=None):
@@ -143,6 +196,8 @@ class Results:
         return np.asarray(self.f[f"estimators/{est}/results"][name + "_converged"][()], dtype=float)
 
     def option(self, est, key):
+        """The option's value: typed (int, float, bool, list of numbers) in format 2 files, a
+        string in format 1 files; numbers() and as_text() read either."""
         g = f"estimators/{est}"
         if g not in self.f:
             return None
@@ -164,10 +219,10 @@ class Results:
         i, _ = self.slice_index(est, height)
         y = height if i is None else float(self.arr(est, "slice_y")[0][i])
         try:
-            nx, ny = (int(v) for v in str(self.option(est, "cells")).split(","))
+            nx, ny = (int(v) for v in numbers(self.option(est, "cells")))
             reg = self.option(est, "region")
             if reg:
-                y0, y1 = (float(v) for v in str(reg).split(",")[2:4])
+                y0, y1 = numbers(reg)[2:4]
             else:
                 y0, y1 = 0.0, float(self.scene.get("height", "nan"))
             w = float(self.option(est, "slice_width") or 0.0)
@@ -1357,7 +1412,7 @@ def write_page(out, res, compare, table, figures, fit, quick=False):
             warn += "<p class=und>" + e("; ".join(f["notes"])) + "</p>"
         figs.append(f"<figure><img src=\"{e(f['file'])}\" alt=\"{e(f['title'])}\"><figcaption><b>{e(f['title'])}.</b> "
                     f"{e(f['caption'])}{warn}</figcaption></figure>")
-    run = ", ".join(f"{k} = {v}" for k, v in sorted(res.run.items()))
+    run = ", ".join(f"{k} = {as_text(v)}" for k, v in sorted(res.run.items()))
     page = f"""<!DOCTYPE html>
 <html><head><meta charset="utf-8"><title>granular report: {e(res.scene.get('name', ''))}</title>
 <style>body{{font-family:sans-serif;max-width:1100px;margin:auto}} table{{border-collapse:collapse}}

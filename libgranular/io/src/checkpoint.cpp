@@ -21,6 +21,7 @@
 
 #include "engine_group.hpp"
 #include "granular/atomic_file.hpp"
+#include "granular/io/file_kind.hpp"
 #include "granular/version.hpp"
 #include "h5.hpp"
 
@@ -126,6 +127,11 @@ constexpr std::uint64_t kFormatVersion = 3;
 
 Engine read_open_checkpoint(hid_t f, const std::string& path) {
   using namespace detail;
+  if (const Kind kind = kind_of(f); kind == Kind::kStream || kind == Kind::kResults) {
+    fail(path, io::wrong_kind_message(path, kind == Kind::kStream ? io::FileKind::kStream : io::FileKind::kResults,
+                                      io::FileKind::kCheckpoint)
+                   .substr(path.size() + 2));
+  }
   if (!has_attr(f, "format") || read_attr_string(f, "format", path) != kFormat) {
     fail(path, "not a granular checkpoint (attribute format != \"granular-checkpoint\")");
   }

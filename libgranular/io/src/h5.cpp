@@ -1,6 +1,11 @@
 // granular::io — the small HDF5 layer (h5.hpp).
 #include "h5.hpp"
 
+#include "granular/version.hpp"
+
+#include <charconv>
+#include <cmath>
+#include <cstdlib>
 #include <cstring>
 #include <limits>
 #include <sstream>
@@ -18,6 +23,8 @@ Silence::Silence() {
 Silence::~Silence() { H5Eset_auto2(H5E_DEFAULT, func_, data_); }
 
 namespace {
+
+std::vector<std::string> read_strings(hid_t a, hid_t t, hid_t sp, const char* name, const std::string& where);
 
 template <typename T>
 hid_t native_type() {
@@ -63,10 +70,38 @@ void write_attr_u64(hid_t loc, const char* name, std::uint64_t v, const std::str
   write_attr(loc, name, H5T_STD_U64LE, H5T_NATIVE_UINT64, &v, where);
 }
 
-void write_attr_string(hid_t loc, const char* name, const std::string& v, const std::string& where) {
+namespace {
+
+// The one string type of every file written: variable-length UTF-8.
+Handle utf8_string_type() {
   Handle t(H5Tcopy(H5T_C_S1), H5Tclose);
-  if (!t.ok() || H5Tset_size(t.get(), v.size() + 1) < 0) fail(where, std::string("cannot write attribute ") + name);
-  write_attr(loc, name, t.get(), t.get(), v.c_str(), where);
+  if (t.ok()) {
+    H5Tset_size(t.get(), H5T_VARIABLE);
+    H5Tset_cset(t.get(), H5T_CSET_UTF8);
+  }
+  return t;
+}
+
+}  // namespace
+
+void write_attr_string(hid_t loc, const char* name, const std::string& v, const std::string& where) {
+  const Handle t = utf8_string_type();
+  if (!t.ok()) fail(where, std::string("cannot write attribute ") + name);
+  const char* p = v.c_str();
+  write_attr(loc, name, t.get(), t.get(), &p, where);
+}
+
+void write_attr_strings(hid_t loc, const char* name, const std::vector<std::string>& v, const std::string& where) {
+  if (H5Aexists(loc, name) > 0) H5Adelete(loc, name);
+  const Handle t = utf8_string_type();
+  hsize_t dims[1] = {v.size()};
+  Handle sp(H5Screate_simple(1, dims, nullptr), H5Sclose);
+  Handle a(t.ok() && sp.ok() ? H5Acreate2(loc, name, t.get(), sp.get(), H5P_DEFAULT, H5P_DEFAULT) : -1, H5Aclose);
+  std::vector<const char*> p;
+  for (const std::string& x : v) p.push_back(x.c_str());
+  if (!a.ok() || (!p.empty() && H5Awrite(a.get(), t.get(), p.data()) < 0)) {
+    fail(where, std::string("cannot write attribute ") + name);
+  }
 }
 
 double read_attr_double(hid_t loc, const char* name, const std::string& where) {
@@ -93,25 +128,8 @@ std::uint64_t read_attr_u64(hid_t loc, const char* name, const std::string& wher
 std::string read_attr_string(hid_t loc, const char* name, const std::string& where) {
   Handle a = open_attr(loc, name, H5T_STRING, "a string", where);
   Handle t(H5Aget_type(a.get()), H5Tclose);
-  std::string s;
-  if (H5Tis_variable_str(t.get()) > 0) {
-    Handle mt(H5Tcopy(H5T_C_S1), H5Tclose);
-    H5Tset_size(mt.get(), H5T_VARIABLE);
-    H5Tset_cset(mt.get(), H5Tget_cset(t.get()));
-    char* p = nullptr;
-    if (H5Aread(a.get(), mt.get(), &p) < 0) fail(where, std::string("cannot read attribute ") + name);
-    if (p != nullptr) s = p;
-    H5free_memory(p);
-    return s;
-  }
-  const std::size_t n = H5Tget_size(t.get());
-  if (n == 0 || n > (std::size_t{1} << 30)) fail(where, std::string("attribute ") + name + " has an impossible length");
-  s.assign(n, '\0');
-  Handle mt(H5Tcopy(H5T_C_S1), H5Tclose);
-  H5Tset_size(mt.get(), n);
-  if (H5Aread(a.get(), mt.get(), s.data()) < 0) fail(where, std::string("cannot read attribute ") + name);
-  s.resize(std::strlen(s.c_str()));
-  return s;
+  Handle sp(H5Aget_space(a.get()), H5Sclose);
+  return read_strings(a.get(), t.get(), sp.get(), name, where).at(0);
 }
 
 std::vector<std::string> attr_names(hid_t loc) {
@@ -124,6 +142,293 @@ std::vector<std::string> attr_names(hid_t loc) {
       },
       &names);
   return names;
+}
+
+namespace {
+
+// Every element of a string attribute (scalar or 1-D, variable- or
+// fixed-length), bounded before anything is allocated.
+std::vector<std::string> read_strings(hid_t a, hid_t t, hid_t sp, const char* name, const std::string& where) {
+  const hssize_t n = H5Sget_simple_extent_npoints(sp);
+  if (n < 0 || n > (1 << 20)) fail(where, std::string("attribute ") + name + " has an impossible size");
+  std::vector<std::string> out(static_cast<std::size_t>(n));
+  if (n == 0) return out;
+  if (H5Tis_variable_str(t) > 0) {
+    Handle mt(H5Tcopy(H5T_C_S1), H5Tclose);
+    H5Tset_size(mt.get(), H5T_VARIABLE);
+    H5Tset_cset(mt.get(), H5Tget_cset(t));
+    std::vector<char*> p(out.size(), nullptr);
+    if (H5Aread(a, mt.get(), p.data()) < 0) fail(where, std::string("cannot read attribute ") + name);
+    for (std::size_t k = 0; k < p.size(); ++k) {
+      if (p[k] != nullptr) out[k] = p[k];
+      H5free_memory(p[k]);
+    }
+    return out;
+  }
+  const std::size_t len = H5Tget_size(t);
+  if (len == 0 || len > (std::size_t{1} << 30) / out.size()) {
+    fail(where, std::string("attribute ") + name + " has an impossible length");
+  }
+  std::string buf(len * out.size(), '\0');
+  Handle mt(H5Tcopy(H5T_C_S1), H5Tclose);
+  H5Tset_size(mt.get(), len);
+  if (H5Aread(a, mt.get(), buf.data()) < 0) fail(where, std::string("cannot read attribute ") + name);
+  for (std::size_t k = 0; k < out.size(); ++k) {
+    const char* p = buf.data() + k * len;
+    out[k].assign(p, strnlen(p, len));
+  }
+  return out;
+}
+
+bool is_integer_text(std::string_view s) {
+  std::size_t k = s.size() > 0 && s[0] == '-' ? 1 : 0;
+  if (k == s.size()) return false;
+  if (s[k] == '0' && s.size() > k + 1) return false;  // leading zeros: a label, not a number
+  if (k == 1 && s == "-0") return false;
+  for (std::size_t i = k; i < s.size(); ++i) {
+    if (s[i] < '0' || s[i] > '9') return false;
+  }
+  return true;
+}
+
+bool is_float_text(std::string_view s, double* out = nullptr) {
+  if (s.empty() || s.find_first_of(".eE") == std::string_view::npos) return false;
+  if (s.find_first_not_of("0123456789+-.eE") != std::string_view::npos) return false;
+  double v = 0;
+  const char* b = s.data();
+  const char* e = b + s.size();
+  if (*b == '+') ++b;
+  const auto r = std::from_chars(b, e, v);
+  if (r.ec != std::errc() || r.ptr != e || !std::isfinite(v)) return false;
+  if (out != nullptr) *out = v;
+  return true;
+}
+
+std::vector<std::string_view> split_commas(std::string_view s) {
+  std::vector<std::string_view> out;
+  std::size_t from = 0;
+  while (true) {
+    const std::size_t to = s.find(',', from);
+    out.push_back(s.substr(from, to == std::string_view::npos ? std::string_view::npos : to - from));
+    if (to == std::string_view::npos) return out;
+    from = to + 1;
+  }
+}
+
+bool fits_int64(std::string_view s) {
+  std::int64_t v = 0;
+  const auto r = std::from_chars(s.data(), s.data() + s.size(), v);
+  return r.ec == std::errc() && r.ptr == s.data() + s.size();
+}
+
+bool fits_uint64(std::string_view s) {
+  std::uint64_t v = 0;
+  const auto r = std::from_chars(s.data(), s.data() + s.size(), v);
+  return r.ec == std::errc() && r.ptr == s.data() + s.size();
+}
+
+// h5py's boolean: an 8-bit enum FALSE = 0, TRUE = 1.
+Handle bool_type() {
+  Handle t(H5Tenum_create(H5T_NATIVE_INT8), H5Tclose);
+  std::int8_t f = 0, tr = 1;
+  if (t.ok()) {
+    H5Tenum_insert(t.get(), "FALSE", &f);
+    H5Tenum_insert(t.get(), "TRUE", &tr);
+  }
+  return t;
+}
+
+template <typename T>
+void write_attr_array(hid_t loc, const char* name, hid_t file_type, hid_t mem_type, const std::vector<T>& v,
+                      const std::string& where) {
+  if (H5Aexists(loc, name) > 0) H5Adelete(loc, name);
+  hsize_t dims[1] = {v.size()};
+  Handle sp(H5Screate_simple(1, dims, nullptr), H5Sclose);
+  Handle a(sp.ok() ? H5Acreate2(loc, name, file_type, sp.get(), H5P_DEFAULT, H5P_DEFAULT) : -1, H5Aclose);
+  if (!a.ok() || H5Awrite(a.get(), mem_type, v.data()) < 0) fail(where, std::string("cannot write attribute ") + name);
+}
+
+}  // namespace
+
+std::vector<std::string> read_attr_strings(hid_t loc, const char* name, const std::string& where) {
+  if (!has_attr(loc, name)) fail(where, std::string("missing attribute ") + name);
+  Handle a(H5Aopen(loc, name, H5P_DEFAULT), H5Aclose);
+  Handle t(a.ok() ? H5Aget_type(a.get()) : -1, H5Tclose);
+  Handle sp(a.ok() ? H5Aget_space(a.get()) : -1, H5Sclose);
+  if (!a.ok() || !t.ok() || !sp.ok()) fail(where, std::string("cannot read attribute ") + name);
+  if (H5Tget_class(t.get()) != H5T_STRING) fail(where, std::string("attribute ") + name + " is not a string");
+  if (H5Sget_simple_extent_ndims(sp.get()) > 1) fail(where, std::string("attribute ") + name + " is not one-dimensional");
+  return read_strings(a.get(), t.get(), sp.get(), name, where);
+}
+
+std::string number_text(double v) {
+  char buf[64];
+  const auto r = std::to_chars(buf, buf + sizeof buf, v);
+  return std::string(buf, r.ptr);
+}
+
+ValueType value_type(std::string_view text) {
+  if (text == "true" || text == "false") return ValueType::kBool;
+  if (is_integer_text(text)) {
+    if (fits_int64(text)) return ValueType::kInt;
+    if (fits_uint64(text)) return ValueType::kUInt;
+    return ValueType::kString;
+  }
+  if (is_float_text(text)) return ValueType::kFloat;
+  if (text.find(',') == std::string_view::npos) return ValueType::kString;
+  bool all_int = true;
+  for (const std::string_view item : split_commas(text)) {
+    if (is_integer_text(item) && fits_int64(item)) continue;
+    if (!is_float_text(item)) return ValueType::kString;
+    all_int = false;
+  }
+  return all_int ? ValueType::kIntList : ValueType::kFloatList;
+}
+
+void write_attr_value(hid_t loc, const char* name, const std::string& text, const std::string& where) {
+  switch (value_type(text)) {
+    case ValueType::kString:
+      return write_attr_string(loc, name, text, where);
+    case ValueType::kBool: {
+      const Handle t = bool_type();
+      const std::int8_t v = text == "true" ? 1 : 0;
+      if (!t.ok()) fail(where, std::string("cannot write attribute ") + name);
+      return write_attr(loc, name, t.get(), t.get(), &v, where);
+    }
+    case ValueType::kInt: {
+      std::int64_t v = 0;
+      std::from_chars(text.data(), text.data() + text.size(), v);
+      return write_attr(loc, name, H5T_STD_I64LE, H5T_NATIVE_INT64, &v, where);
+    }
+    case ValueType::kUInt: {
+      std::uint64_t v = 0;
+      std::from_chars(text.data(), text.data() + text.size(), v);
+      return write_attr(loc, name, H5T_STD_U64LE, H5T_NATIVE_UINT64, &v, where);
+    }
+    case ValueType::kFloat: {
+      double v = 0;
+      is_float_text(text, &v);
+      return write_attr(loc, name, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, &v, where);
+    }
+    case ValueType::kIntList: {
+      std::vector<std::int64_t> v;
+      for (const std::string_view item : split_commas(text)) {
+        std::int64_t x = 0;
+        std::from_chars(item.data(), item.data() + item.size(), x);
+        v.push_back(x);
+      }
+      return write_attr_array(loc, name, H5T_STD_I64LE, H5T_NATIVE_INT64, v, where);
+    }
+    case ValueType::kFloatList: {
+      std::vector<double> v;
+      for (const std::string_view item : split_commas(text)) {
+        double x = 0;
+        if (!is_float_text(item, &x)) std::from_chars(item.data(), item.data() + item.size(), x);
+        v.push_back(x);
+      }
+      return write_attr_array(loc, name, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, v, where);
+    }
+  }
+}
+
+std::string read_attr_text(hid_t loc, const char* name, const std::string& where) {
+  if (!has_attr(loc, name)) fail(where, std::string("missing attribute ") + name);
+  Handle a(H5Aopen(loc, name, H5P_DEFAULT), H5Aclose);
+  Handle t(a.ok() ? H5Aget_type(a.get()) : -1, H5Tclose);
+  Handle sp(a.ok() ? H5Aget_space(a.get()) : -1, H5Sclose);
+  if (!a.ok() || !t.ok() || !sp.ok()) fail(where, std::string("cannot read attribute ") + name);
+  const int rank = H5Sget_simple_extent_ndims(sp.get());
+  const hssize_t n = H5Sget_simple_extent_npoints(sp.get());
+  if (rank < 0 || rank > 1 || n < 0 || n > (1 << 20)) {
+    fail(where, std::string("attribute ") + name + " is neither a scalar nor a short list");
+  }
+  const std::size_t count = static_cast<std::size_t>(n);
+  const auto join = [](const std::vector<std::string>& items) {
+    std::string s;
+    for (std::size_t k = 0; k < items.size(); ++k) s += (k ? "," : "") + items[k];
+    return s;
+  };
+  switch (H5Tget_class(t.get())) {
+    case H5T_STRING: {
+      if (rank != 0) fail(where, std::string("attribute ") + name + " is a list of strings, expected one value");
+      return read_strings(a.get(), t.get(), sp.get(), name, where).at(0);
+    }
+    case H5T_ENUM: {
+      // A boolean (h5py's enum FALSE = 0, TRUE = 1); other enums are refused.
+      std::int8_t v = 0;
+      Handle base(H5Tget_super(t.get()), H5Tclose);
+      if (rank != 0 || H5Tget_nmembers(t.get()) != 2 || !base.ok() || H5Tget_size(base.get()) != 1 ||
+          H5Aread(a.get(), H5T_NATIVE_INT8, &v) < 0) {
+        fail(where, std::string("attribute ") + name + " is an enumeration that is not a boolean");
+      }
+      return v != 0 ? "true" : "false";
+    }
+    case H5T_INTEGER: {
+      std::vector<std::string> items;
+      if (H5Tget_sign(t.get()) == H5T_SGN_NONE) {
+        std::vector<std::uint64_t> v(count);
+        if (count && H5Aread(a.get(), H5T_NATIVE_UINT64, v.data()) < 0) fail(where, std::string("cannot read attribute ") + name);
+        for (const std::uint64_t x : v) items.push_back(std::to_string(x));
+      } else {
+        std::vector<std::int64_t> v(count);
+        if (count && H5Aread(a.get(), H5T_NATIVE_INT64, v.data()) < 0) fail(where, std::string("cannot read attribute ") + name);
+        for (const std::int64_t x : v) items.push_back(std::to_string(x));
+      }
+      return join(items);
+    }
+    case H5T_FLOAT: {
+      std::vector<double> v(count);
+      if (count && H5Aread(a.get(), H5T_NATIVE_DOUBLE, v.data()) < 0) fail(where, std::string("cannot read attribute ") + name);
+      std::vector<std::string> items;
+      for (const double x : v) items.push_back(number_text(x));
+      return join(items);
+    }
+    default:
+      fail(where, std::string("attribute ") + name + " is not a number, a boolean or a string");
+  }
+}
+
+// --- H5MD -----------------------------------------------------------------------
+
+std::string default_author() {
+  const char* user = std::getenv("USER");
+  return user != nullptr && *user != '\0' ? user : "unknown";
+}
+
+Handle write_h5md(hid_t file, const std::string& author, const std::string& where) {
+  Handle h5md = create_group(file, "h5md", where);
+  write_attr_array(h5md.get(), "version", H5T_STD_I32LE, H5T_NATIVE_INT32, std::vector<std::int32_t>{1, 1}, where);
+  {
+    const Handle a = create_group(h5md.get(), "author", where);
+    write_attr_string(a.get(), "name", author.empty() ? default_author() : author, where);
+  }
+  {
+    const Handle c = create_group(h5md.get(), "creator", where);
+    write_attr_string(c.get(), "name", "granular", where);
+    write_attr_string(c.get(), "version", kVersion, where);
+  }
+  return h5md;
+}
+
+// --- file kinds -----------------------------------------------------------------
+
+Kind kind_of(hid_t file) {
+  const Silence quiet;
+  if (has_attr(file, "format")) {
+    std::string format;
+    try {
+      format = read_attr_string(file, "format", "");
+    } catch (const std::runtime_error&) {
+      return Kind::kOther;
+    }
+    if (format == "granular-results") return Kind::kResults;
+    if (format == "granular-checkpoint") return Kind::kCheckpoint;
+  }
+  if (H5Lexists(file, "h5md", H5P_DEFAULT) > 0 && H5Lexists(file, "h5md/modules", H5P_DEFAULT) > 0 &&
+      H5Lexists(file, "h5md/modules/granular_events", H5P_DEFAULT) > 0) {
+    return Kind::kStream;
+  }
+  return Kind::kOther;
 }
 
 // --- groups and datasets ---------------------------------------------------------

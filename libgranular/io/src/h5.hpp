@@ -9,6 +9,16 @@
 //              unsigned 64-bit little-endian (H5T_STD_U64LE); readers accept
 //              any integer type (results files before format 1.1 used
 //              int64) and refuse a negative value, naming the attribute
+//   strings    one string type: variable-length UTF-8 (what h5py writes for
+//              a Python str and returns as str); readers accept fixed-length
+//              strings too (streams and checkpoints before 0.2 wrote them)
+//   values     text that is a number, a list of numbers or a boolean stored
+//              as that type (/run attributes, estimator options), read back
+//              as text; string-valued attributes of older files read alike
+//   h5md       the /h5md group (H5MD 1.1: version, author, creator) shared
+//              by streams and results files
+//   kinds      what kind of granular file an open file is (stream,
+//              checkpoint, results file), for messages that name it
 //   datasets   typed reads check the stored class (integer / float), the rank
 //              and the length, and refuse a size that cannot fit before
 //              allocating, naming the dataset
@@ -93,6 +103,42 @@ double read_attr_double(hid_t loc, const char* name, const std::string& where);
 std::uint64_t read_attr_u64(hid_t loc, const char* name, const std::string& where);
 std::string read_attr_string(hid_t loc, const char* name, const std::string& where);
 std::vector<std::string> attr_names(hid_t loc);
+// A one-dimensional attribute of strings (e.g. a dataset's `dims`), and its reader.
+void write_attr_strings(hid_t loc, const char* name, const std::vector<std::string>& v, const std::string& where);
+std::vector<std::string> read_attr_strings(hid_t loc, const char* name, const std::string& where);
+
+// --- typed values ------------------------------------------------------------------
+// What type a value given as text is stored with (docs/format.md, "Encodings"):
+//   "true" / "false"                          bool (h5py's enum: numpy.bool_)
+//   an integer without leading zeros          int64 (uint64 above int64's range)
+//   a decimal with '.' or an exponent         float64 (finite only)
+//   two or more of these, comma-separated     a 1-D array: int64 if every item is
+//                                             an integer, else float64
+//   anything else (the empty text included)   a string
+// read_attr_text turns any of these (and any string) back into text: integers
+// in decimal, floats in the shortest form that reads back to the same double,
+// arrays joined with ','. So text -> attribute -> text keeps every number's
+// value (and integers', booleans' and strings' text exactly).
+enum class ValueType { kString, kBool, kInt, kUInt, kFloat, kIntList, kFloatList };
+ValueType value_type(std::string_view text);
+void write_attr_value(hid_t loc, const char* name, const std::string& text, const std::string& where);
+std::string read_attr_text(hid_t loc, const char* name, const std::string& where);
+// The shortest text that reads back to v (std::to_chars); integers in decimal.
+std::string number_text(double v);
+
+// --- H5MD -----------------------------------------------------------------------
+// /h5md with version = [1, 1], author/name and creator/name, version (the
+// program and its version): the part of H5MD 1.1 every granular file that
+// carries it shares. Returns the group (streams add their module to it).
+Handle write_h5md(hid_t file, const std::string& author, const std::string& where);
+// $USER, else "unknown".
+std::string default_author();
+
+// --- file kinds -----------------------------------------------------------------
+enum class Kind { kStream, kCheckpoint, kResults, kOther };
+// From the open file's markers: /h5md/modules/granular_events (stream), the
+// root attribute format = "granular-checkpoint" or "granular-results".
+Kind kind_of(hid_t file);
 
 // --- groups and datasets ---------------------------------------------------------
 Handle create_group(hid_t loc, const char* name, const std::string& where, bool track_order = false);

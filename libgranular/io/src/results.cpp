@@ -10,8 +10,10 @@
 #include <cstring>
 #include <filesystem>
 #include <limits>
+#include <optional>
 
 #include "granular/atomic_file.hpp"
+#include "granular/io/file_kind.hpp"
 #include "granular/version.hpp"
 #include "h5.hpp"
 
@@ -23,8 +25,12 @@ using estimators::Estimator;
 using estimators::NamedArray;
 using estimators::Options;
 
-// 1.1: integer attributes unsigned 64-bit (1.0: int64; both read).
-constexpr std::uint64_t kFormatMajor = 1, kFormatMinor = 1;
+// 2.0: /run attributes, estimator options and extra groups' attributes
+// stored with their type (numbers, lists of numbers, booleans; 1.x: all
+// strings), each dataset's `dims` and `components`, the /h5md group. 1.1:
+// integer attributes unsigned 64-bit (1.0: int64). Every 1.x file is read.
+constexpr std::uint64_t kFormatMajor = 2, kFormatMinor = 0;
+constexpr std::uint64_t kOldestMajor = 1;
 
 [[noreturn]] void fail(const std::string& where, const std::string& what) {
   throw ResultsFileError(where + ": " + what);
@@ -42,21 +48,73 @@ auto as_results_error(F&& f) {
   }
 }
 
-// Results files store strings as variable-length UTF-8 (what h5py writes for
-// a Python str); the readers accept fixed-length strings too.
+// Strings are variable-length UTF-8 (the io layer's one string type).
 void attr_string(hid_t loc, const std::string& name, const std::string& value, const std::string& where) {
-  Handle t(H5Tcopy(H5T_C_S1), H5Tclose);
-  H5Tset_size(t.get(), H5T_VARIABLE);
-  H5Tset_cset(t.get(), H5T_CSET_UTF8);
-  Handle sp(H5Screate(H5S_SCALAR), H5Sclose);
-  if (H5Aexists(loc, name.c_str()) > 0) H5Adelete(loc, name.c_str());
-  Handle a(H5Acreate2(loc, name.c_str(), t.get(), sp.get(), H5P_DEFAULT, H5P_DEFAULT), H5Aclose);
-  const char* p = value.c_str();
-  if (!a.ok() || H5Awrite(a.get(), t.get(), &p) < 0) fail(where, "cannot write attribute " + name);
+  as_results_error([&] {
+    detail::write_attr_string(loc, name.c_str(), value, where);
+    return 0;
+  });
+}
+
+// A value given as text, stored with its type (detail::write_attr_value).
+void attr_value(hid_t loc, const std::string& name, const std::string& value, const std::string& where) {
+  as_results_error([&] {
+    detail::write_attr_value(loc, name.c_str(), value, where);
+    return 0;
+  });
 }
 
 std::string read_attr_string(hid_t loc, const std::string& name, const std::string& where) {
   return as_results_error([&] { return detail::read_attr_string(loc, name.c_str(), where); });
+}
+
+// Any typed value (or the string of a 1.x file) as text.
+std::string read_attr_text(hid_t loc, const std::string& name, const std::string& where) {
+  return as_results_error([&] { return detail::read_attr_text(loc, name.c_str(), where); });
+}
+
+// An option's text as JSON of its type (the `options` attribute): the same
+// rule as the per-key attributes, so the two agree on reading.
+nlohmann::json json_value(const std::string& text) {
+  switch (detail::value_type(text)) {
+    case detail::ValueType::kString: return text;
+    case detail::ValueType::kBool: return text == "true";
+    case detail::ValueType::kInt: return std::stoll(text);
+    case detail::ValueType::kUInt: return std::stoull(text);
+    case detail::ValueType::kFloat: return std::stod(text);
+    case detail::ValueType::kIntList:
+    case detail::ValueType::kFloatList: {
+      nlohmann::json a = nlohmann::json::array();
+      std::size_t from = 0;
+      while (from <= text.size()) {
+        const std::size_t to = std::min(text.find(',', from), text.size());
+        a.push_back(json_value(text.substr(from, to - from)));
+        from = to + 1;
+      }
+      return a;
+    }
+  }
+  return text;
+}
+
+// The text of a JSON option value (strings of 1.x files as they are); empty
+// optional for a type options never have (objects, null, nested lists).
+std::optional<std::string> json_text(const nlohmann::json& v, bool nested = false) {
+  if (v.is_string()) return nested ? std::nullopt : std::optional<std::string>(v.get<std::string>());
+  if (v.is_boolean()) return v.get<bool>() ? "true" : "false";
+  if (v.is_number_unsigned()) return std::to_string(v.get<std::uint64_t>());
+  if (v.is_number_integer()) return std::to_string(v.get<std::int64_t>());
+  if (v.is_number_float()) return detail::number_text(v.get<double>());
+  if (v.is_array() && !nested) {
+    std::string s;
+    for (std::size_t k = 0; k < v.size(); ++k) {
+      const std::optional<std::string> item = json_text(v[k], true);
+      if (!item) return std::nullopt;
+      s += (k ? "," : "") + *item;
+    }
+    return s;
+  }
+  return std::nullopt;
 }
 
 void write_array(hid_t group, const NamedArray& a, const std::string& where) {
@@ -85,6 +143,24 @@ void write_array(hid_t group, const NamedArray& a, const std::string& where) {
   }
   attr_string(d.get(), "unit", a.unit, where + "/" + a.name);
   attr_string(d.get(), "description", a.description, where + "/" + a.name);
+  if (!a.dims.empty()) {
+    if (a.dims.size() != a.shape.size()) fail(where + "/" + a.name, "dims name " + std::to_string(a.dims.size()) +
+                                                  " axes, the array has " + std::to_string(a.shape.size()));
+    as_results_error([&] {
+      detail::write_attr_strings(d.get(), "dims", a.dims, where + "/" + a.name);
+      return 0;
+    });
+  }
+  if (!a.components.empty()) {
+    if (a.shape.empty() || a.components.size() != a.shape.back()) {
+      fail(where + "/" + a.name, "components name " + std::to_string(a.components.size()) +
+                                     " components, the last axis has " + std::to_string(a.shape.empty() ? 0 : a.shape.back()));
+    }
+    as_results_error([&] {
+      detail::write_attr_strings(d.get(), "components", a.components, where + "/" + a.name);
+      return 0;
+    });
+  }
 }
 
 void write_arrays(hid_t group, const std::vector<NamedArray>& arrays, const std::string& where) {
@@ -139,6 +215,18 @@ NamedArray read_dataset(hid_t group, const std::string& name, const std::string&
   }
   if (detail::has_attr(d.get(), "unit")) a.unit = read_attr_string(d.get(), "unit", at);
   if (detail::has_attr(d.get(), "description")) a.description = read_attr_string(d.get(), "description", at);
+  if (detail::has_attr(d.get(), "dims")) {
+    a.dims = as_results_error([&] { return detail::read_attr_strings(d.get(), "dims", at); });
+    if (a.dims.size() != a.shape.size()) fail(at, "attribute dims names " + std::to_string(a.dims.size()) +
+                                                      " axes, the dataset has " + std::to_string(a.shape.size()));
+  }
+  if (detail::has_attr(d.get(), "components")) {
+    a.components = as_results_error([&] { return detail::read_attr_strings(d.get(), "components", at); });
+    if (a.shape.empty() || a.components.size() != a.shape.back()) {
+      fail(at, "attribute components names " + std::to_string(a.components.size()) +
+                   " components, not the length of the last axis");
+    }
+  }
   return a;
 }
 
@@ -159,8 +247,8 @@ void write_estimator(hid_t all, const Estimator& e, const std::string& path) {
   attr_string(g.get(), "description", description, where);
   nlohmann::json opts = nlohmann::json::object();
   for (const auto& [k, v] : e.options()) {
-    opts[k] = v;
-    attr_string(g.get(), "option." + k, v, where);
+    opts[k] = json_value(v);
+    attr_value(g.get(), "option." + k, v, where);
   }
   attr_string(g.get(), "options", opts.dump(), where);
   {
@@ -175,15 +263,17 @@ void write_estimator(hid_t all, const Estimator& e, const std::string& path) {
 
 // The stored options: the JSON object `options`, which must agree with the
 // per-key attributes `option.KEY` (a file edited in one place and not the
-// other is refused, naming the key).
+// other is refused, naming the key). Both are typed (numbers, lists of
+// numbers, booleans) or, in 1.x files, strings; each becomes its text.
 Options read_options(hid_t g, const std::string& where) {
   Options opts;
   try {
     const nlohmann::json j = nlohmann::json::parse(read_attr_string(g, "options", where));
     if (!j.is_object()) fail(where, "attribute options is not a JSON object");
     for (const auto& [k, v] : j.items()) {
-      if (!v.is_string()) fail(where, "attribute options: key " + k + " is not a string");
-      opts[k] = v.get<std::string>();
+      const std::optional<std::string> text = json_text(v);
+      if (!text) fail(where, "attribute options: key " + k + " is not a string, a number, a boolean or a list of numbers");
+      opts[k] = *text;
     }
   } catch (const nlohmann::json::exception& e) {
     fail(where, std::string("bad options attribute: ") + e.what());
@@ -191,7 +281,7 @@ Options read_options(hid_t g, const std::string& where) {
   for (const std::string& a : detail::attr_names(g)) {
     if (a.rfind("option.", 0) != 0) continue;
     const std::string key = a.substr(7);
-    const std::string v = read_attr_string(g, a, where);
+    const std::string v = read_attr_text(g, a, where);
     const auto it = opts.find(key);
     if (it == opts.end() || it->second != v) {
       fail(where, "attribute " + a + " = \"" + v + "\" disagrees with the options attribute (" +
@@ -203,14 +293,20 @@ Options read_options(hid_t g, const std::string& where) {
 
 // The format tag and the major version, refused with the attribute named.
 ResultsSummary check_format(hid_t file, const std::string& path) {
-  if (!detail::has_attr(file, "format") || read_attr_string(file, "format", path) != "granular-results") {
+  const detail::Kind kind = detail::kind_of(file);
+  if (kind == detail::Kind::kStream || kind == detail::Kind::kCheckpoint) {
+    throw ResultsFileError(wrong_kind_message(path, kind == detail::Kind::kStream ? FileKind::kStream : FileKind::kCheckpoint,
+                                              FileKind::kResults));
+  }
+  if (kind != detail::Kind::kResults) {
     fail(path, "not a granular results file (attribute format != \"granular-results\")");
   }
   ResultsSummary out;
   out.format_major = as_results_error([&] { return detail::read_attr_u64(file, "format_version_major", path); });
-  if (out.format_major != kFormatMajor) {
+  if (out.format_major < kOldestMajor || out.format_major > kFormatMajor) {
     fail(path, "format_version_major: results format version " + std::to_string(out.format_major) +
-                   " is not supported (this build reads " + std::to_string(kFormatMajor) + ")");
+                   " is not supported (this build reads " + std::to_string(kOldestMajor) + " to " +
+                   std::to_string(kFormatMajor) + ")");
   }
   if (detail::has_attr(file, "format_version_minor")) {
     out.format_minor = as_results_error([&] { return detail::read_attr_u64(file, "format_version_minor", path); });
@@ -229,7 +325,7 @@ ResultsFile read_open_results(hid_t file, const std::string& path) {
   }
   if (H5Lexists(file, "run", H5P_DEFAULT) > 0) {
     const Handle g = as_results_error([&] { return detail::open_group(file, "run", path); });
-    for (const std::string& n : detail::attr_names(g.get())) out.run[n] = read_attr_string(g.get(), n, path + ": /run");
+    for (const std::string& n : detail::attr_names(g.get())) out.run[n] = read_attr_text(g.get(), n, path + ": /run");
   }
   const Handle all = as_results_error([&] { return detail::open_group(file, "estimators", path); });
   for (const std::string& name : detail::link_names(all.get())) {
@@ -293,13 +389,14 @@ void write_results(const std::string& path, const std::vector<const Estimator*>&
     detail::write_attr_u64(file.get(), "format_version_major", kFormatMajor, path);
     detail::write_attr_u64(file.get(), "format_version_minor", kFormatMinor, path);
     attr_string(file.get(), "creator", std::string("granular ") + kVersion, path);
+    detail::write_h5md(file.get(), "", path + ": /h5md");
     {
       const Handle g = detail::create_group(file.get(), "scene", path);
       detail::write_scene_attrs(g.get(), scene, path + ": /scene");
     }
     {
       const Handle g = detail::create_group(file.get(), "run", path);
-      for (const auto& [k, v] : run) attr_string(g.get(), k, v, path + ": /run");
+      for (const auto& [k, v] : run) attr_value(g.get(), k, v, path + ": /run");
     }
     const Handle all = detail::create_group(file.get(), "estimators", path, true);
     for (const Estimator* e : estimators) write_estimator(all.get(), *e, path);
@@ -319,7 +416,7 @@ void write_results(const std::string& path, const std::vector<const Estimator*>&
         from = to + 1;
       }
       if (levels.empty()) fail(where, "not a group path");
-      for (const auto& [k, v] : x.attributes) attr_string(levels.back().get(), k, v, where);
+      for (const auto& [k, v] : x.attributes) attr_value(levels.back().get(), k, v, where);
       write_arrays(levels.back().get(), x.arrays, where);
     }
     image = detail::take_image(file, path);

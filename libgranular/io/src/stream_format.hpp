@@ -19,7 +19,6 @@ inline constexpr int kVersionMajor = 1;
 inline constexpr int kVersionMinor = 2;
 inline constexpr const char* kCreatorName = "granular";
 inline constexpr const char* kModule = "granular_events";  // /h5md/modules/<kModule>
-inline constexpr int kH5mdVersion[2] = {1, 1};
 
 enum Col : int {
   kTime, kKind, kI, kJ, kOutcome,  // the minimal profile (always recorded)

@@ -31,6 +31,7 @@
 
 #include "engine_group.hpp"
 #include "granular/stream.hpp"
+#include "granular/io/file_kind.hpp"
 #include "stream_format.hpp"
 
 namespace granular {
@@ -338,11 +339,9 @@ void StreamReader::Impl::open() {
   info.file_bytes = std::filesystem::file_size(path, ec);
 
   // --- what kind of file
-  if (detail::has_attr(f, "format")) {
-    const std::string format = as_stream_error([&] { return detail::read_attr_string(f, "format", path); });
-    if (format == "granular-checkpoint") {
-      fail(path, "not a granular stream (it is a granular checkpoint: granular run --resume reads it)");
-    }
+  if (const detail::Kind kind = detail::kind_of(f); kind == detail::Kind::kCheckpoint || kind == detail::Kind::kResults) {
+    throw StreamError(io::wrong_kind_message(
+        path, kind == detail::Kind::kCheckpoint ? io::FileKind::kCheckpoint : io::FileKind::kResults, io::FileKind::kStream));
   }
   if (H5Lexists(f, "h5md", H5P_DEFAULT) <= 0) fail(path, "not a granular stream (no /h5md group: an HDF5 file of another kind)");
   if (H5Lexists(f, "h5md/creator", H5P_DEFAULT) <= 0) fail(path, "not a granular stream (no /h5md/creator)");

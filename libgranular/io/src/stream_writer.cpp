@@ -124,11 +124,6 @@ void append_rows(hid_t d, hsize_t start, hsize_t n, hsize_t width, hid_t mem_typ
   }
 }
 
-std::string default_author() {
-  const char* user = std::getenv("USER");
-  return user != nullptr && *user != '\0' ? user : "unknown";
-}
-
 const char* profile_name(StreamProfile p) { return p == StreamProfile::kMinimal ? "minimal" : "full"; }
 
 }  // namespace
@@ -281,13 +276,7 @@ void Recorder::Impl::create(const Engine& e) {
   // --- H5MD metadata
   {
     const std::string w = where("/h5md");
-    Hid h5md = make_group(root, "h5md", w);
-    attr_int2(h5md.get(), "version", kH5mdVersion, w);
-    Hid author = make_group(h5md.get(), "author", w);
-    detail::write_attr_string(author.get(), "name", opt.author.empty() ? default_author() : opt.author, w);
-    Hid creator = make_group(h5md.get(), "creator", w);
-    detail::write_attr_string(creator.get(), "name", kCreatorName, w);
-    detail::write_attr_string(creator.get(), "version", kVersion, w);
+    Hid h5md = as_stream_error([&] { return detail::write_h5md(root, opt.author, w); });
     Hid modules = make_group(h5md.get(), "modules", w);
     Hid mod = make_group(modules.get(), kModule, w);
     const int version[2] = {kVersionMajor, kVersionMinor};

@@ -3,5 +3,6 @@
 #pragma once
 
 #include "granular/checkpoint.hpp"
+#include "granular/io/file_kind.hpp"
 #include "granular/io/results.hpp"
 #include "granular/stream.hpp"
