@@ -40,6 +40,9 @@ if(TARGET granular_cli)  # the `granular` command, run end to end
   granular_test(reliability_test SOURCES reliability_test.cpp)
   target_link_libraries(reliability_test PRIVATE nlohmann_json::nlohmann_json)
   add_dependencies(reliability_test granular_cli)
+  # Self-describing files and the kind of file every command names (docs/format.md).
+  granular_test(results_format_test SOURCES results_format_test.cpp LIBS granular::estimators hdf5::hdf5)
+  add_dependencies(results_format_test granular_cli)
 endif()
 
 # The validation-test helpers (granular/testing.hpp, docs/testing.md).

@@ -283,7 +283,7 @@ TEST_F(ReportInputs, BadResultsFileGivesOneLineNamingIt) {
   r = report(q(cp.string()) + " --out " + q((dir_ / "o").string()));
   EXPECT_NE(r.rc, 0);
   EXPECT_EQ(lines(r.err), 1) << r.err;
-  EXPECT_NE(r.err.find(cp.string() + ": not a granular results file"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find(cp.string() + ": this is a checkpoint, not a results file"), std::string::npos) << r.err;
 }
 
 TEST_F(ReportInputs, MissingEstimatorsAreNotedNotFatal) {

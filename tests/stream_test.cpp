@@ -659,7 +659,7 @@ TEST(BadInput, MissingTruncatedTextAndOtherFiles) {
   // A checkpoint.
   const std::string checkpoint = temp_path("checkpoint.h5");
   granular::write_checkpoint(Engine(load_scene(kChute)), checkpoint);
-  expect_stream_error(checkpoint, "not a granular stream (it is a granular checkpoint");
+  expect_stream_error(checkpoint, "this is a checkpoint, not an event stream: `granular run --resume");
   // Another HDF5 file.
   const std::string other = temp_path("other.h5");
   {
