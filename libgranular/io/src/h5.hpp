@@ -11,7 +11,7 @@
 //              int64) and refuse a negative value, naming the attribute
 //   strings    one string type: variable-length UTF-8 (what h5py writes for
 //              a Python str and returns as str); readers accept fixed-length
-//              strings too (streams and checkpoints before 0.2 wrote them)
+//              strings too (streams and checkpoints before results format 2.0)
 //   values     text that is a number, a list of numbers or a boolean stored
 //              as that type (/run attributes, estimator options), read back
 //              as text; string-valued attributes of older files read alike

@@ -2,14 +2,19 @@
 // file; the estimators themselves know nothing of HDF5. Layout (docs/format.md, "Results files"):
 //
 //   /                           attrs: format = "granular-results", format_version, creator
+//   /h5md                       H5MD 1.1's version, author, creator (as a stream's)
 //   /scene                      attrs: every Scene field, and the TOML text
-//   /run                        attrs: what the tool recorded about the run (strings)
+//   /run                        attrs: what the tool recorded about the run, each stored
+//                               with the type its text has (number, list, boolean, string)
 //   /estimators/<name>          attrs: name, description, options (JSON object), and one
-//                               attribute per option key
+//                               attribute per option key (typed the same way)
 //   /estimators/<name>/state/   the raw sums (Estimator::state()), one dataset each
 //   /estimators/<name>/results/ the results with error bars (Estimator::results())
 //
-// Every dataset has attributes `unit` and `description`. Files are written to
+// Every dataset has attributes `unit` and `description`, and `dims` and
+// `components` where the array names its axes (NamedArray::dims, components).
+// `run` and the options are text in C++ either way: files of format 1.x,
+// which stored them as strings, read the same. Files are written to
 // PATH.tmp and renamed. Everything is readable with plain h5py. Readers check
 // every dataset's type and size before allocating, the options' consistency,
 // and (Estimator::load_state) each state array against the estimator's own
