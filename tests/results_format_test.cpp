@@ -245,13 +245,19 @@ TEST_F(ResultsFormat, EveryStringIsVariableLengthUtf8) {
 
 TEST_F(ResultsFormat, ResultsFilesCarryAnH5mdGroup) {
   make_files();
-  const std::string p = path("results.h5");
-  const AttrType v = attr_type(p, "/h5md", "version");
-  EXPECT_EQ(v.cls, H5T_INTEGER);
-  EXPECT_EQ(v.points, 2);
-  EXPECT_EQ(attr_type(p, "/h5md/creator", "name").cls, H5T_STRING);
-  EXPECT_EQ(attr_type(p, "/h5md/creator", "version").cls, H5T_STRING);
-  EXPECT_EQ(attr_type(p, "/h5md/author", "name").cls, H5T_STRING);
+  // H5MD 1.1's required part: h5md/version (two integers), author/name,
+  // creator/name and creator/version; the stream adds its module.
+  for (const char* file : {"results.h5", "stream.h5"}) {
+    const std::string p = path(file);
+    const AttrType v = attr_type(p, "/h5md", "version");
+    EXPECT_EQ(v.cls, H5T_INTEGER) << file;
+    EXPECT_EQ(v.points, 2) << file;
+    EXPECT_EQ(attr_type(p, "/h5md/creator", "name").cls, H5T_STRING) << file;
+    EXPECT_EQ(attr_type(p, "/h5md/creator", "version").cls, H5T_STRING) << file;
+    EXPECT_EQ(attr_type(p, "/h5md/author", "name").cls, H5T_STRING) << file;
+  }
+  EXPECT_EQ(attr_type(path("stream.h5"), "/h5md/modules/granular_events", "version").points, 2);
+  EXPECT_EQ(attr_type(path("results.h5"), "/h5md/modules/granular_events", "version").points, -1);  // none
   // The same group as the stream's, whose reader checks it: creator "granular".
   EXPECT_EQ(StreamReader(path("stream.h5")).info().creator, std::string("granular ") + kVersion);
 }
@@ -348,6 +354,9 @@ TEST_F(ResultsFormat, EveryCommandNamesTheKindItWasGiven) {
       {"info " + cp, "checkpoint.h5: this is a checkpoint, not an event stream"},
       {"run --resume " + str + " -n 10 --quiet", "stream.h5: this is an event stream, not a checkpoint"},
       {"run --resume " + res + " -n 10 --quiet", "results.h5: this is a results file, not a checkpoint"},
+      {"run " + str + " -n 10 --quiet", "stream.h5: this is an event stream, not a scene file (TOML)"},
+      {"run " + cp + " -n 10 --quiet", "checkpoint.h5: this is a checkpoint, not a scene file (TOML): `granular run --resume"},
+      {"ensemble " + res + " --replicas 2 --estimators energy --out " + q(path("ens")), "results.h5: this is a results file, not a scene file"},
   };
   for (const Case& c : cases) {
     const Result r = granular(c.args);

@@ -36,6 +36,7 @@
 
 #include "commands.hpp"
 #include "granular/estimators/estimators.hpp"
+#include "granular/io/file_kind.hpp"
 #include "granular/estimators/plugin.hpp"
 #include "granular/scene.hpp"
 #include "interrupt.hpp"
@@ -349,6 +350,7 @@ CLI::App* add_ensemble_command(CLI::App& app, std::shared_ptr<EnsembleOptions>& 
 
 int ensemble_command(const EnsembleOptions& o) {
   if (o.run.estimators.empty()) throw UsageError("--estimators is required: the replicas' estimators are what is merged");
+  io::require_kind(o.scene, io::FileKind::kScene);  // a stream, checkpoint or results file: say so
   const Scene scene = set_scene_keys(load_scene(o.scene), o.run.scene_set);  // refused here as granular run would
   const std::uint64_t base = o.command->count("--seed") > 0 ? o.seed : scene.seed;
   TaskPool pool;
@@ -520,6 +522,9 @@ int sweep_command(const SweepOptions& o) {
     const auto v = n->as_integer();
     if (v == nullptr || v->get() < 2 || v->get() > 100000) sweep_fail(o.file, "replicas", "must be an integer in [2, 100000]");
     replicas = static_cast<std::size_t>(v->get());
+  }
+  if (const std::string m = io::wrong_kind_message(scene_path, io::file_kind(scene_path), io::FileKind::kScene); !m.empty()) {
+    sweep_fail(o.file, "scene", m);  // a stream, checkpoint or results file: say so
   }
   const Scene base_scene = load_scene(scene_path);
   std::uint64_t base_seed = base_scene.seed;

@@ -28,6 +28,7 @@
 #include "granular/engine.hpp"
 #include "granular/scene.hpp"
 #include "granular/estimators/estimators.hpp"
+#include "granular/io/file_kind.hpp"
 #include "granular/stream.hpp"
 #include "granular/version.hpp"
 
@@ -337,6 +338,7 @@ int run_command(const RunOptions& o) {
 
   std::optional<Scene> scene;
   if (!o.scene.empty()) {
+    io::require_kind(o.scene, io::FileKind::kScene);  // a stream, checkpoint or results file: say so
     scene = set_scene_keys(load_scene(o.scene), o.scene_set);
     if (seed_given) scene->seed = o.seed;
   }

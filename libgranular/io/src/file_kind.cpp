@@ -17,6 +17,7 @@ const char* kind_name(FileKind kind) {
     case FileKind::kCheckpoint: return "a checkpoint";
     case FileKind::kResults: return "a results file";
     case FileKind::kOther: return "an HDF5 file of no granular kind";
+    case FileKind::kScene: return "a scene file (TOML)";
   }
   return "an unknown file";
 }
@@ -44,10 +45,12 @@ std::string wrong_kind_message(const std::string& path, FileKind have, FileKind 
   std::string what = path + ": this is " + kind_name(have) + ", not " + kind_name(want) + ": ";
   switch (have) {
     case FileKind::kStream:
+      if (want == FileKind::kScene) return what + "`granular replay` and `granular estimate` read it (its scene is stored in it, /scene)";
       return what + (want == FileKind::kResults
                          ? "run `granular estimate " + path + " --estimators NAMES --out RESULTS.h5` to measure on it"
                          : "`granular replay` and `granular estimate` read it");
     case FileKind::kCheckpoint:
+      if (want == FileKind::kScene) return what + "`granular run --resume " + path + "` continues the run it holds";
       return what + (want == FileKind::kResults
                          ? "run `granular run --resume " + path + " --estimators NAMES --out RESULTS.h5` to continue the run and measure"
                          : "`granular run --resume " + path + "` continues the run (add --record STREAM.h5 to record it)");

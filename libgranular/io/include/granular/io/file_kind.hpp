@@ -20,6 +20,7 @@ enum class FileKind {
   kCheckpoint,  // a checkpoint (granular run --checkpoint)
   kResults,     // a results file (--estimators ... --out)
   kOther,       // an HDF5 file of no granular kind
+  kScene,       // a scene file (TOML): never returned by file_kind, only wanted
 };
 
 // "an event stream", "a checkpoint", "a results file", "an HDF5 file of no granular kind", ...
