@@ -278,8 +278,8 @@ TEST_F(ResultsFormat, OldStringValuedFilesStillRead) {
 }
 
 TEST_F(ResultsFormat, CommandsReadOldFiles) {
-  // merge an old file with a new one of the same scene and options, then fit,
-  // plan and report on the old file.
+  // merge an old file with a new one of the same scene and options, then plan
+  // on the old file.
   Result r = granular("run " + q(kScene) + " -n 4000 --transient 1000 --seed 2 --quiet --estimators energy"
                       " --set cells=1,2 --set window=5 --out " + q(path("new.h5")));
   ASSERT_EQ(r.rc, 0) << r.err;
@@ -290,7 +290,11 @@ TEST_F(ResultsFormat, CommandsReadOldFiles) {
   EXPECT_EQ(attr_type(path("merged.h5"), "/run", "collisions").cls, H5T_INTEGER);
   r = granular("plan " + q(kOldResults) + " --all");
   EXPECT_EQ(r.rc, 0) << r.err;
-  r = sh("/usr/bin/python3 " + q(std::string(GRANULAR_SOURCE_DIR) + "/tools/report/report.py") + " --results " +
+}
+
+TEST_F(ResultsFormat, ReportReadsOldFiles) {
+  // report.py reads the typed attributes and the strings of format 1.1 alike.
+  const Result r = sh("/usr/bin/python3 " + q(std::string(GRANULAR_SOURCE_DIR) + "/tools/report/report.py") + " --results " +
          q(kOldResults) + " --out " + q(path("report")) + " --quick");
   EXPECT_EQ(r.rc, 0) << r.err;
   EXPECT_TRUE(fs::exists(path("report/index.html")));
