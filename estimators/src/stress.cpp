@@ -253,7 +253,8 @@ class Stress final : public Estimator {
         mass_rate[c] = (fl[kFM] - fr[kFM] + fb[kFM] - ft[kFM]) / at;
       }
     }
-    const std::vector<std::size_t> s1{sy, sx}, s2{sy, sx, 2}, s3{sy, sx, 3};
+    const Shape s1({sy, sx}, {"y", "x"}), s2({sy, sx, 2}, {"y", "x", "component"}, {"x", "y"}),
+        s3({sy, sx, 3}, {"y", "x", "component"}, {"xx", "xy", "yy"});
     out.push_back(make_array("density", s1, rho, "mass/length^2", "rho", true));
     out.push_back(make_array("velocity", s2, u, "length/time", "mean velocity u = P / M (x, y)", true));
     out.push_back(make_array("sigma_kinetic", s3, sk, su, "kinetic stress -rho <dv_a dv_b> (xx, xy, yy)", true));
@@ -344,7 +345,7 @@ class Stress final : public Estimator {
       rdx[r] = sum / nx;
       rhres[r] = rsyy[r] - rhyd[r];
     }
-    const std::vector<std::size_t> r1{sy};
+    const Shape r1({sy}, {"y"});
     out.push_back(make_array("row_sigma_yy", r1, rsyy, su, "sigma_yy of each row (all its cells together)", true));
     out.push_back(make_array("row_sigma_xy", r1, rsxy, su, "sigma_xy of each row", true));
     out.push_back(make_array("row_dy_sigma_yy", r1, rdy, du, "d_y of row_sigma_yy", true));
@@ -394,7 +395,8 @@ class Stress final : public Estimator {
         srhog[i] = cc.rho * grav.y;
       }
     }
-    const std::vector<std::size_t> q1{ns, sx}, q2{ns, sx, 2}, q3{ns, sx, 3};
+    const Shape q1({ns, sx}, {"slice", "x"}), q2({ns, sx, 2}, {"slice", "x", "component"}, {"x", "y"}),
+        q3({ns, sx, 3}, {"slice", "x", "component"}, {"xx", "xy", "yy"});
     out.push_back(make_array("slice_sigma", q3, ss, su, "sigma across x at each slice (paper Fig. 3a, 3b)", true));
     out.push_back(make_array("slice_balance", q2, sbal, du, "balance across x at each slice (paper Fig. 3c)", true));
     out.push_back(make_array("slice_dx_sigma_xy", q1, sdx, du, "d_x sigma_xy across x at each slice", true));
@@ -413,7 +415,7 @@ class Stress final : public Estimator {
       bdx[k] = a_dx / nb, bdy[k] = a_dy / nb, brg[k] = a_rg / nb;
       bsf[k] = brg[k] != 0.0 ? bdx[k] / -brg[k] : kNaN;
     }
-    const std::vector<std::size_t> b1{ns};
+    const Shape b1({ns}, {"slice"});
     out.push_back(make_array("slice_bulk_dx_sigma_xy", b1, bdx, du, "d_x sigma_xy averaged over the bulk columns of each slice", true));
     out.push_back(make_array("slice_bulk_dy_sigma_yy", b1, bdy, du,
                              "d_y sigma_yy averaged over the bulk columns of each slice (paper: ~0.014)", true));
