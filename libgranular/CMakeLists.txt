@@ -4,6 +4,7 @@ add_library(granular SHARED
   src/engine_impl.cpp
   src/compress.cpp
   src/engine_state.cpp
+  src/rest.cpp
   src/atomic_file.cpp
 )
 add_library(granular::granular ALIAS granular)

@@ -62,6 +62,13 @@ endif()
 # The edges of the scene space (docs/extremes.md): stalls, limits, injection
 # waits, the lattice, long-run precision.
 granular_test(extremes_test SOURCES extremes_test.cpp LABEL physics TIMEOUT 900)
+# Resting grains (docs/physics.md "Grains at rest"): piles come to rest, wake,
+# carry their weight (a force balance solved with Eigen), and restart
+# bit-identically; runs `granular run --until-rest`.
+granular_test(rest_test SOURCES rest_test.cpp LIBS Eigen3::Eigen LABEL physics)
+if(TARGET granular_cli)
+  add_dependencies(rest_test granular_cli)
+endif()
 
 # Estimators: the framework, the conformance suite run on every
 # registered estimator, and the physics checks (docs/estimators.md).

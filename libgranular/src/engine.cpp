@@ -26,6 +26,11 @@ void EngineCore::extrapolate(std::uint32_t i, double T, Vec2& r, Vec2& v) const 
     v = {0.0, 0.0};
     return;
   }
+  if (is_asleep(i)) {  // resting: a fixed obstacle
+    r = {a.x, a.y};
+    v = {0.0, 0.0};
+    return;
+  }
   const double dt = T - a.t;
   const Vec2 gv = scene.gravity;
   r = {a.x + (a.vx + 0.5 * gv.x * dt) * dt, a.y + (a.vy + 0.5 * gv.y * dt) * dt};
@@ -72,6 +77,10 @@ void EngineCore::reorder_spatially() {
   permute(t_last);
   permute(streak_start);
   permute(streak);
+  if (!gm.empty()) {
+    permute(gm);
+    permute(rest_since);
+  }
   if (stall_ncoll0.size() == n) permute(stall_ncoll0);
   for (auto& e : ev) e.partner = slot[e.partner];
   cells.clear();
@@ -148,6 +157,12 @@ const Counters& EngineCore::counters_out() const {
   counters_view = counters;
   counters_view.energy_dissipated += dissipated_comp;
   counters_view.energy_kept_by_model += kept_comp;
+  if (sleeping > 0) {  // the static load of the grains resting now, up to now
+    const double w = scene.mass * std::hypot(scene.gravity.x, scene.gravity.y);
+    for (std::size_t i = 0; i < g.size(); ++i) {
+      if (is_asleep(static_cast<std::uint32_t>(i))) counters_view.rest_load_impulse += w * (t_now - rest_since[i]);
+    }
+  }
   return counters_view;
 }
 
@@ -366,6 +381,7 @@ static void load_state(EngineCore& c, std::vector<GrainState> grains, bool draw_
   c.t_last.assign(n, -kInf);
   c.streak_start.assign(n, 0.0);
   c.streak.assign(n, 0);
+  c.init_rest();
 }
 
 // ---------------------------------------------------------------------------
@@ -511,6 +527,15 @@ double Engine::time() const { return core_->abs_time(); }
 std::size_t Engine::grains() const { return core_->g.size(); }
 const Counters& Engine::counters() const { return core_->counters_out(); }
 std::size_t Engine::waiting_grains() const { return core_->waiting; }
+std::size_t Engine::resting_grains() const { return core_->sleeping; }
+bool Engine::resting(std::uint32_t id) const {
+  const EngineCore& c = *core_;
+  if (c.gm.empty()) return false;
+  for (std::uint32_t i = 0; i < c.g.size(); ++i) {
+    if (c.ext[i] == id) return c.is_asleep(i);
+  }
+  return false;
+}
 Snapshot Engine::snapshot() const { return core_->snapshot_at(core_->t_now); }
 
 double Engine::kinetic_energy() const {
@@ -588,6 +613,7 @@ const char* stop_reason_name(StopReason reason) {
     case StopReason::kCpuTime: return "cpu_time";
     case StopReason::kStalled: return "stalled";
     case StopReason::kNoCollisions: return "no_collisions";
+    case StopReason::kAtRest: return "at_rest";
   }
   return "unknown";
 }

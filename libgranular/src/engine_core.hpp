@@ -36,6 +36,9 @@ enum Bound : std::uint8_t {
   // A grain held outside the domain until its injection is retried (at
   // t_bound): it is in no cell (cell == kParked) and has no pair event.
   kInjectWait,
+  // A resting grain (Scene::rest): velocity 0, no gravity, no pending event
+  // (t_pair = t_bound = inf); it moves again only when woken.
+  kAsleep,
 };
 
 // Grain::cell of a grain waiting for injection.
@@ -370,6 +373,25 @@ class EngineCore {
   std::vector<std::uint32_t> stall_ncoll0;  // ncoll at the window's start (for the report; not saved)
   std::uint64_t quiet_collisions = 0, quiet_events = 0;  // (not saved)
   std::uint32_t waiting = 0;  // grains with cell == kParked
+
+  // Resting grains (Scene::rest; rest_impl.hpp). Both vectors are empty when
+  // the scene has no resting grains. gm[i]: grain i's gravity factor, 1 in
+  // flight, 0 at rest (a fixed obstacle: velocity 0, ev.bound == kAsleep),
+  // what PairScan::gm reads. rest_since[i]: for a resting grain the time it
+  // fell asleep; for an awake one the start of its current run of calm
+  // events (+inf: none); on the shifted clock.
+  std::vector<double> gm;
+  std::vector<double> rest_since;
+  std::uint32_t sleeping = 0;  // grains at rest
+  bool is_asleep(std::uint32_t i) const { return !gm.empty() && gm[i] == 0.0; }
+  // Sizes gm and rest_since for the scene (every grain awake).
+  void init_rest() {
+    const bool on = scene.rest;
+    gm.assign(on ? g.size() : 0, 1.0);
+    rest_since.assign(on ? g.size() : 0, kInfRest);
+    sleeping = 0;
+  }
+  static constexpr double kInfRest = std::numeric_limits<double>::infinity();
 
   std::vector<Observer*> observers;
   std::vector<Observer*> pair_obs, wall_obs, sieve_obs, inj_obs, sample_obs;

@@ -24,6 +24,7 @@
 
 #include "engine_core.hpp"
 #include "pair_scan.hpp"
+#include "rest.hpp"
 
 namespace granular {
 namespace {
@@ -69,6 +70,7 @@ class Impl final : public EngineCore {
   void predict_all_grains() override {
     for (std::uint32_t i = 0; i < g.size(); ++i) {
       if (g[i].cell == detail::kParked) continue;  // keeps its retry event
+      if (is_asleep(i)) continue;                   // resting: no event until woken
       advance(g[i], t_now);
       predict_pairs(i);
       predict_bound(i);
@@ -118,8 +120,10 @@ class Impl final : public EngineCore {
   void scan_cell(std::uint32_t i, std::uint32_t c, double& best, std::uint32_t& partner) const {
     const std::uint32_t blk = cells.find(c);
     const std::uint32_t n = cells.block_count(blk);
-    const detail::PairScan<kGravity, kPeriodic> k{gx(), gy(), scene.width, scene.height};
+    detail::PairScan<kGravity, kPeriodic> k{gx(), gy(), scene.width, scene.height};
+    if (sleeping > 0) k.gm = gm.data();  // the scan skips resting grains ...
     k.scan(g[i], i, g.data(), cells.block_members(blk), n, best, partner);
+    if (sleeping > 0) scan_resting(i, blk, best, partner);  // ... predicted here as obstacles
   }
 
   // Earliest pair event of grain i against all 9 neighbouring cells.
@@ -261,6 +265,7 @@ class Impl final : public EngineCore {
 
   // Returns false on collapse.
   bool collide(std::uint32_t i, std::uint32_t j, double T, RunResult& res) {
+    if (is_asleep(j)) return hit_resting(i, j, T, res);
     Grain& a = g[i];
     Grain& b = g[j];
     advance(a, T);
@@ -314,6 +319,7 @@ class Impl final : public EngineCore {
     const bool cj = note_collision(j, T);
     predict_all(i);
     predict_all(j);
+    if (!gm.empty()) rest_after_pair(i, j, T);
     if (ci || cj) {
       collapse_report(res, ci ? i : j, ci ? j : i, T);
       return false;
@@ -400,7 +406,9 @@ class Impl final : public EngineCore {
       rec.restitution_t = ft;
       for (Observer* o : wall_obs) o->on_wall(rec);
     }
+    if (!gm.empty()) rest_face_rebound(i, kind);
     predict_all(i);
+    if (!gm.empty() && try_sleep(i, a.t, true)) return true;
     return !resting(i, kind, res);
   }
 
@@ -473,7 +481,9 @@ class Impl final : public EngineCore {
         SieveEvent rec{t_offset + T, ext[i], SieveOutcome::kReflected, {a.x, a.y}, vb, {a.vx, a.vy}};
         for (Observer* o : sieve_obs) o->on_sieve(rec);
       }
+      if (!gm.empty()) rest_face_rebound(i, detail::kFloor);
       predict_all(i);
+      if (!gm.empty() && try_sleep(i, T, true)) return true;
       return !resting(i, detail::kFloor, res);
     }
     ++counters.sieve_escapes;
@@ -562,10 +572,13 @@ class Impl final : public EngineCore {
   // Brings every grain to t_now and moves the clock origin there.
   void sync() {
     const double T = t_now;
-    for (auto& a : g) {
-      if (a.cell != detail::kParked) advance(a, T);  // a waiting grain stays where it is held
+    for (std::uint32_t k = 0; k < g.size(); ++k) {
+      Grain& a = g[k];
+      // a waiting grain stays where it is held, a resting one where it rests
+      if (a.cell != detail::kParked && !is_asleep(k)) advance(a, T);
       a.t = 0.0;
     }
+    for (double& t : rest_since) t -= T;  // +inf stays +inf
     for (auto& e : ev) {
       e.t_pair -= T;
       e.t_bound -= T;
@@ -608,7 +621,8 @@ class Impl final : public EngineCore {
     if (dc < window) return true;
     const double dt = t_now - stall_t0;
     const double tau = dt / static_cast<double>(dc);
-    if (limits.stall_ratio > 0 && stall_ref > 0 && tau < limits.stall_ratio * stall_ref) {
+    // With resting grains a pile is meant to slow down until it rests.
+    if (limits.stall_ratio > 0 && !scene.rest && stall_ref > 0 && tau < limits.stall_ratio * stall_ref) {
       stall_report(res, limits, dc, dt, tau);
       return false;
     }
@@ -649,7 +663,29 @@ class Impl final : public EngineCore {
     res.message = os.str();
     res.collapse_rate = dt > 0 ? static_cast<double>(dc) / dt : kInf;
   }
+
+  // --- resting grains (Scene::rest): rest_impl.hpp ---------------------------
+  static constexpr std::size_t kMaxCluster = 64;  // largest cluster falling asleep together
+  std::vector<std::uint32_t> cluster_;           // scratch of try_sleep
+  bool floor_closed() const;
+  template <typename F>
+  void for_neighbours(std::uint32_t i, F&& f) const;  // f(j) for every j != i in the 9 cells around i
+  double obstacle_time(const Grain& a, std::uint32_t j, double before) const;
+  void scan_resting(std::uint32_t i, std::uint32_t blk, double& best, std::uint32_t& partner) const;
+  template <typename With>
+  bool supported(std::uint32_t i, With&& with) const;
+  bool grow_cluster(std::uint32_t i, double T, std::vector<std::uint32_t>& c);
+  bool try_sleep(std::uint32_t i, double T, bool still = false);
+  void fall_asleep(std::uint32_t i, double T);
+  void wake(std::uint32_t j, double T);
+  double rebound_speed(double out);
+  void rest_face_rebound(std::uint32_t i, std::uint8_t kind);
+  bool hit_resting(std::uint32_t i, std::uint32_t j, double T, RunResult& res);
+  void rest_after_pair(std::uint32_t i, std::uint32_t j, double T);
+  bool stop_at_rest(const RunLimits& limits, double t_stop, RunResult& res) const;
 };
+
+#include "rest_impl.hpp"
 
 template <bool G, bool P, bool S>
 RunResult Impl<G, P, S>::run(const RunLimits& limits) {
@@ -687,6 +723,7 @@ RunResult Impl<G, P, S>::run(const RunLimits& limits) {
     }
     const auto top = heap.top();
     const double t_stop = t_stop_abs - t_offset;
+    if (top.key == kInf && stop_at_rest(limits, t_stop, res)) break;
     if (top.key == kInf && t_stop == kInf) {  // nothing will ever happen again
       res.reason = StopReason::kEvents;
       res.message = "no further events: every grain is at rest";

@@ -169,6 +169,8 @@ std::size_t StateSizes::of(std::string_view name) const {
   if (name == "counters") return kCounters;
   if (name == "cell_n") return cells;       // legacy
   if (name == "cell_m") return cell_slots;  // legacy
+  if (name == "rest_counts") return kRestCounts;
+  if (name == "rest_energy") return kRestEnergies;
   return grains;
 }
 
@@ -218,6 +220,11 @@ EngineState Engine::capture_state() const {
     while (m[k] != i) ++k;  // every grain not parked is in its cell's list
     s.cell_slot[i] = k;
   }
+  if (c.scene.rest) {
+    s.rest_since = c.rest_since;
+    s.rest_counts = {k.rest_sleeps, k.rest_wakes, k.rest_bounces, k.rest_elastic, k.rest_kicks};
+    s.rest_energy = {k.energy_removed_by_rest, k.energy_added_by_rest, k.energy_kept_by_rest, k.rest_load_impulse};
+  }
   return s;
 }
 
@@ -240,6 +247,10 @@ Engine Engine::restore(const Scene& s, EngineState st, const std::string& where)
   c.init_cells(n);
   visit_arrays(st, [&](const char* name, const auto& v) {
     if (legacy && optional_array(name)) return;
+    if (rest_array(name) && v.empty()) return;  // no resting grains stored: every grain awake
+    if (rest_array(name) && !s.rest) {
+      fail(where, std::string("dataset ") + name + " holds resting grains but the scene has rest.enabled = false");
+    }
     if (v.size() != z.of(name)) {
       std::ostringstream os;
       os << "dataset " << name << " has " << v.size() << " values, expected " << z.of(name);
@@ -277,9 +288,13 @@ Engine Engine::restore(const Scene& s, EngineState st, const std::string& where)
     a.x = st.x[i]; a.y = st.y[i]; a.vx = st.vx[i]; a.vy = st.vy[i]; a.t = st.t[i]; a.r = st.radius[i];
     a.cell = st.cell[i]; a.ncoll = st.ncoll[i];
     const bool parked = st.cell[i] == kParked && st.bound[i] == kInjectWait && s.has_injection();
-    if ((st.cell[i] >= c.cells.cells() && !parked) || st.partner[i] >= n || st.bound[i] > kInjectWait ||
-        (st.bound[i] == kInjectWait && !parked) || c.ext[i] >= n) {
+    const bool asleep = st.bound[i] == detail::kAsleep;
+    if ((st.cell[i] >= c.cells.cells() && !parked) || st.partner[i] >= n || st.bound[i] > detail::kAsleep ||
+        (st.bound[i] == kInjectWait && !parked) || c.ext[i] >= n || (asleep && (!s.rest || st.rest_since.empty()))) {
       fail(where, "grain " + std::to_string(i) + " has an out-of-range cell, partner or event kind");
+    }
+    if (asleep && (st.vx[i] != 0.0 || st.vy[i] != 0.0 || st.t_pair[i] != detail::kInf || st.t_bound[i] != detail::kInf)) {
+      fail(where, "grain " + std::to_string(i) + " rests (bound = asleep) but has a velocity or a pending event");
     }
     if (parked) ++c.waiting;
     auto& e = c.ev[i];
@@ -326,6 +341,26 @@ Engine Engine::restore(const Scene& s, EngineState st, const std::string& where)
                         " (slots of a cell run 0, 1, ... below " + std::to_string(c.cap) + ")");
       }
       c.cells.insert(c.g[i].cell, i);
+    }
+  }
+  // Resting grains: which rest is their bound; a state without the rest
+  // arrays (or with rest off) has every grain awake.
+  c.init_rest();
+  if (s.rest && !st.rest_since.empty()) {
+    c.rest_since = std::move(st.rest_since);
+    for (std::size_t i = 0; i < n; ++i) {
+      if (c.ev[i].bound == detail::kAsleep) {
+        c.gm[i] = 0.0;
+        ++c.sleeping;
+      }
+    }
+    if (st.rest_counts.size() == kRestCounts) {
+      k.rest_sleeps = st.rest_counts[0]; k.rest_wakes = st.rest_counts[1]; k.rest_bounces = st.rest_counts[2];
+      k.rest_elastic = st.rest_counts[3]; k.rest_kicks = st.rest_counts[4];
+    }
+    if (st.rest_energy.size() == kRestEnergies) {
+      k.energy_removed_by_rest = st.rest_energy[0]; k.energy_added_by_rest = st.rest_energy[1];
+      k.energy_kept_by_rest = st.rest_energy[2]; k.rest_load_impulse = st.rest_energy[3];
     }
   }
   validate_restored(c, s, where);

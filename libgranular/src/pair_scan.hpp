@@ -124,6 +124,11 @@ struct PairScan {
     for (std::uint32_t k = 0; k < n; ++k) {
       const std::uint32_t j = m[k];
       if (j == i) continue;
+      // A grain at rest (gm = 0) is a fixed obstacle: relative to it a falling
+      // grain moves on a parabola, not a line, so the caller predicts it.
+      if constexpr (kGravity) {
+        if (gm != nullptr && gm[j] == 0.0) continue;
+      }
       const Grain& b = g[j];
       double dx, dy, ux, uy;
       relative(a, b, j, T, dx, dy, ux, uy);

@@ -205,6 +205,7 @@ const std::vector<TableSchema>& schema() {
       {"injection", {"height", "velocity", "tries"}},
       {"init", {"kind", "file", "temperature", "spacing", "fill_height", "packing_fraction", "start", "growth_rate", "max_events"}},
       {"engine", {"sync_every"}},
+      {"rest", {"enabled", "v_sleep", "t_sleep", "v_wake", "gap", "v_elastic", "v_min"}},
   };
   return s;
 }
@@ -552,6 +553,14 @@ Scene parse_scene(const std::string& text, const std::string& source) {
 
   r.get_u64("engine", "sync_every", s.sync_every, 1);
 
+  r.get("rest", "enabled", s.rest);
+  r.get("rest", "v_sleep", s.rest_v_sleep);
+  r.get("rest", "t_sleep", s.rest_t_sleep);
+  r.get("rest", "v_wake", s.rest_v_wake);
+  r.get("rest", "gap", s.rest_gap);
+  r.get("rest", "v_elastic", s.rest_v_elastic);
+  r.get("rest", "v_min", s.rest_v_min);
+
   validate(s);
   return s;
 }
@@ -658,6 +667,23 @@ void validate(const Scene& s) {
   }
 
   if (s.init == InitKind::kCompress) validate_compress(s, c);
+
+  // rest
+  c.gt("rest.v_sleep", s.rest_v_sleep, 0.0);
+  c.ge("rest.t_sleep", s.rest_t_sleep, 0.0);
+  c.gt("rest.gap", s.rest_gap, 0.0);
+  if (s.rest_gap > 0.1) c.fail("rest.gap", fmt(s.rest_gap), "must be <= 0.1 (a contact tolerance, in radii)");
+  if (s.rest_v_wake < s.rest_v_sleep) {
+    c.fail("rest.v_wake", fmt(s.rest_v_wake), "must be >= rest.v_sleep = " + fmt(s.rest_v_sleep));
+  }
+  c.ge("rest.v_elastic", s.rest_v_elastic, 0.0);
+  c.gt("rest.v_min", s.rest_v_min, 0.0);
+  if (s.rest_v_min > s.rest_v_sleep) {
+    c.fail("rest.v_min", fmt(s.rest_v_min), "must be <= rest.v_sleep = " + fmt(s.rest_v_sleep));
+  }
+  if (s.rest && !s.has_gravity()) {
+    c.fail("rest.enabled", "true", "grains can rest only under gravity (domain.gravity = [0, 0])");
+  }
 
   // engine
   if (s.sync_every < 1) c.fail("engine.sync_every", std::to_string(s.sync_every), "must be >= 1");

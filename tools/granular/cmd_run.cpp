@@ -41,6 +41,47 @@ constexpr double kInf = std::numeric_limits<double>::infinity();
 
 const char* reason_name(StopReason reason) { return stop_reason_name(reason); }
 
+// Resting grains (docs/physics.md "Grains at rest"): what the model did in
+// the measured part, as summary keys (docs/cli.md).
+void add_rest_summary(nlohmann::json& j, const Scene& used, const Engine& engine, const Counters& a,
+                      const Counters& b, double dissipated) {
+  j["rest"] = used.rest;
+  if (!used.rest) return;
+  const double removed = b.energy_removed_by_rest - a.energy_removed_by_rest;
+  const double added = b.energy_added_by_rest - a.energy_added_by_rest;
+  const double kept = b.energy_kept_by_rest - a.energy_kept_by_rest;
+  j["grains_resting"] = engine.resting_grains();
+  j["rest_sleeps"] = b.rest_sleeps - a.rest_sleeps;
+  j["rest_wakes"] = b.rest_wakes - a.rest_wakes;
+  j["rest_bounces"] = b.rest_bounces - a.rest_bounces;
+  j["rest_elastic"] = b.rest_elastic - a.rest_elastic;
+  j["rest_kicks"] = b.rest_kicks - a.rest_kicks;
+  j["energy_removed_by_rest"] = removed;
+  j["energy_added_by_rest"] = added;
+  j["energy_kept_by_rest"] = kept;
+  const double total = dissipated + removed + kept;
+  j["energy_removed_by_rest_fraction"] = total > 0 ? nlohmann::json(removed / total) : nlohmann::json(nullptr);
+  j["energy_kept_by_rest_fraction"] = total > 0 ? nlohmann::json(kept / total) : nlohmann::json(nullptr);
+  j["rest_load_impulse"] = b.rest_load_impulse - a.rest_load_impulse;
+}
+
+template <typename Line>
+void print_rest_summary(const nlohmann::json& j, const Line& line) {
+  const auto pct = [&](const char* key) {
+    return j[key].is_null() ? std::string("-") : format("%.3g%%", 100.0 * j[key].get<double>());
+  };
+  line("resting grains", format("%llu now; %llu sleeps, %llu wakes, %llu bounces off resting grains (%llu elastic "
+                                "by rest.v_elastic), %llu rebounds raised to rest.v_min",
+                                j["grains_resting"].get<unsigned long long>(), j["rest_sleeps"].get<unsigned long long>(),
+                                j["rest_wakes"].get<unsigned long long>(), j["rest_bounces"].get<unsigned long long>(),
+                                j["rest_elastic"].get<unsigned long long>(), j["rest_kicks"].get<unsigned long long>()));
+  line("rest energy", format("removed by sleeping %.6g (%s of the dissipation), kept by rest.v_elastic %.6g (%s), "
+                             "added by rest.v_min %.6g",
+                             j["energy_removed_by_rest"].get<double>(), pct("energy_removed_by_rest_fraction").c_str(),
+                             j["energy_kept_by_rest"].get<double>(), pct("energy_kept_by_rest_fraction").c_str(),
+                             j["energy_added_by_rest"].get<double>()));
+}
+
 // The engine stopped because the run cannot go on as asked (exit codes 3, 4).
 bool is_failure(StopReason reason) {
   return reason == StopReason::kCollapse || reason == StopReason::kStalled || reason == StopReason::kNoCollisions;
@@ -66,6 +107,7 @@ struct PhaseLimits {
   double duration = kInf;
   double cpu_seconds = kInf;
   double stall_ratio = RunLimits{}.stall_ratio;
+  bool until_rest = false;
 };
 
 // Runs until the first limit is reached, or the engine stops the run
@@ -87,6 +129,7 @@ Phase run_phase(Engine& engine, const PhaseLimits& target, Progress& progress) {
     // The no-collision guard only where a collision count is what ends the run.
     if (collisions == 0) limits.max_events_without_collision = 0;
     limits.stall_ratio = target.stall_ratio;
+    limits.until_rest = target.until_rest;
     if (std::isfinite(target.duration)) {
       limits.duration = t_end - engine.time();
       if (!(limits.duration > 0.0)) {  // rounding left nothing to run (0 would mean no limit)
@@ -212,6 +255,9 @@ CLI::App* add_run_command(CLI::App& app, RunOptions& o) {
       ->type_name("R")
       ->default_val(RunLimits{}.stall_ratio)
       ->check(CLI::Range(0.0, 1.0));
+  cmd->add_flag("--until-rest", o.until_rest,
+                "Stop with stop reason at_rest (exit 0) as soon as every grain rests (needs rest.enabled = true; "
+                "with no other limit the run goes on until then)");
   cmd->add_option("--transient", o.transient,
                   "Collisions to run first and discard (reported separately)")
       ->type_name("COUNT")
@@ -311,7 +357,9 @@ int run_command(const RunOptions& o) {
   const std::uint64_t events = events_given ? parse_count(o.events, "--events") : 0;
   if (events_given && events == 0) throw UsageError("--events must be > 0");
   if (cpu_given && !std::isfinite(o.cpu_time)) throw UsageError("--cpu-time must be finite");
-  if (o.collisions.empty() && !time_given && !events_given && !cpu_given) collisions = kDefaultCollisions;
+  if (o.collisions.empty() && !time_given && !events_given && !cpu_given && !o.until_rest) {
+    collisions = kDefaultCollisions;
+  }
   const double duration = time_given ? o.time : kInf;
   const std::uint64_t transient = parse_count(o.transient, "--transient");
   check_writable(o.summary, "--summary");
@@ -347,6 +395,15 @@ int run_command(const RunOptions& o) {
   }
   const Scene& used = engine.scene();
   const std::string scene_label = o.resume.empty() ? o.scene : used.source;
+  if (o.until_rest && !used.rest) {
+    throw UsageError("--until-rest needs resting grains: " + used.source +
+                     " has rest.enabled = false (set it, e.g. --scene-set rest.enabled=true)");
+  }
+  if (used.rest && (!o.estimators.empty() || !o.record.empty())) {
+    throw UsageError(std::string(o.estimators.empty() ? "--record" : "--estimators") + " cannot be used with " +
+                     used.source + ": rest.enabled = true (the estimators and event streams do not follow grains "
+                     "falling asleep, docs/physics.md)");
+  }
   if ((collisions > 0 || transient > 0) && engine.grains() < 2) {
     throw UsageError(used.source + ": grains.count = " + std::to_string(engine.grains()) +
                      ": no pair collision can happen with fewer than 2 grains, so a collision count (--collisions, "
@@ -434,7 +491,8 @@ int run_command(const RunOptions& o) {
     progress.start("run", static_cast<double>(collisions), "collisions");
     run = run_phase(engine,
                     PhaseLimits{.collisions = collisions, .events = events, .duration = duration,
-                                .cpu_seconds = cpu_given ? o.cpu_time : kInf, .stall_ratio = o.stall_ratio},
+                                .cpu_seconds = cpu_given ? o.cpu_time : kInf, .stall_ratio = o.stall_ratio,
+                                .until_rest = o.until_rest},
                     progress);
   }
   std::uint64_t recorded = 0, record_bytes = 0;
@@ -514,6 +572,7 @@ int run_command(const RunOptions& o) {
   j["warnings"] = nlohmann::json::array();
   if (!guard_advice.empty()) j["warnings"].push_back(guard_advice);
   if (!record_warning.empty()) j["warnings"].push_back(record_warning);
+  add_rest_summary(j, used, engine, run.before, run.after, dissipated);
   j["kinetic_energy"] = ke;
   j["kinetic_energy_per_grain"] = ke_per_grain;
   j["mean_vy"] = mean_vy;
@@ -582,6 +641,7 @@ int run_command(const RunOptions& o) {
                                   static_cast<unsigned long long>(guard.elastic_by_model), 100.0 * guard.elastic_fraction,
                                   guard.effective_mu, used.mu, 100.0 * guard.energy_kept_fraction));
   }
+  if (used.rest) print_rest_summary(j, line);
   line("kinetic energy per grain", format("%.6g", ke_per_grain));
   line("mean v_y", format("%.6g", mean_vy));
   line("wall collisions", u64(walls));

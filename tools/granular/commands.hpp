@@ -65,6 +65,7 @@ struct RunOptions {
   std::string events;          // --events COUNT ("" = not given): events of the measured part
   double cpu_time = 0.0;       // --cpu-time S [s] (0 = not given): CPU seconds of the measured part
   double stall_ratio = 1e-4;   // --stall-ratio R: RunLimits::stall_ratio (0: no stall detection)
+  bool until_rest = false;     // --until-rest: stop as at_rest when every grain rests (rest.enabled)
   std::string transient = "0"; // --transient COUNT
   std::uint64_t seed = 0;      // --seed (used only when given)
   std::vector<std::string> scene_set;  // --scene-set TABLE.KEY=VALUE (repeatable)

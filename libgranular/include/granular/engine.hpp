@@ -56,6 +56,10 @@ struct RunLimits {
   double cpu_seconds = std::numeric_limits<double>::infinity();
   double stall_ratio = 1e-4;  // 0: no stall detection
   std::uint64_t max_events_without_collision = 100'000'000;  // 0: no guard; used only with `collisions`
+  // Scene::rest: stop with StopReason::kAtRest as soon as every grain rests.
+  // (Without it a run whose grains all rest also stops so, unless a duration
+  // is set: the clock then moves to the duration, the state unchanged.)
+  bool until_rest = false;
 };
 
 // Events between two checks of the limits that are not counted per event
@@ -70,9 +74,10 @@ enum class StopReason {
   kCpuTime,     // RunLimits::cpu_seconds was used up
   kStalled,     // the time per collision fell by RunLimits::stall_ratio (see RunResult::message)
   kNoCollisions,  // a collision limit that cannot be reached: < 2 grains, or no pair collision for a long time
+  kAtRest,      // Scene::rest: every grain rests (nothing can happen any more)
 };
 
-// "collisions", "events", "time", "collapse", "cpu_time", "stalled", "no_collisions".
+// "collisions", "events", "time", "collapse", "cpu_time", "stalled", "no_collisions", "at_rest".
 const char* stop_reason_name(StopReason reason);
 
 struct RunResult {
@@ -109,6 +114,24 @@ struct Counters {
   // Injection rounds that found no room in the band (each followed by a wait
   // of the retry delay with the grain held outside the domain, docs/physics.md).
   std::uint64_t injection_waits = 0;
+  // Resting grains (Scene::rest, docs/physics.md "Grains at rest"): what the
+  // model did, so that its effect on the physics can be reported.
+  std::uint64_t rest_sleeps = 0;   // grains put to sleep
+  std::uint64_t rest_wakes = 0;    // grains woken
+  std::uint64_t rest_bounces = 0;  // bounces of awake grains off resting ones (also in `collisions`)
+  std::uint64_t rest_elastic = 0;  // of them, made elastic by rest.v_elastic (not by the collapse model)
+  std::uint64_t rest_kicks = 0;    // obstacle rebounds (resting grains, floor, walls) raised to rest.v_min
+  // [energy] kinetic energy set to 0 when grains fell asleep (each less than
+  // m v_wake^2 / 2): removed besides the collisions' losses.
+  double energy_removed_by_rest = 0.0;
+  // [energy] kinetic energy added by the rebounds raised to rest.v_min.
+  double energy_added_by_rest = 0.0;
+  // [energy] what the bounces made elastic by rest.v_elastic would have lost
+  // at the scene's mu: sum of m (1 - mu^2) vn^2 / 2 over them.
+  double energy_kept_by_rest = 0.0;
+  // [mass length/time] the weight carried statically by resting grains: the
+  // integral over time of the sum over resting grains of m |g|.
+  double rest_load_impulse = 0.0;
 };
 
 // What the collapse model (Scene::collapse_model) did between two readings of
@@ -184,6 +207,10 @@ class Engine {
   // Grains escaped through the sieve and waiting for room in the injection
   // band (held outside the domain; they count in grains()).
   std::size_t waiting_grains() const;
+  // Scene::rest: grains resting now (velocity 0, out of the event queue).
+  std::size_t resting_grains() const;
+  // Scene::rest: whether the grain with this id rests now.
+  bool resting(std::uint32_t id) const;
   Snapshot snapshot() const;     // every grain at the current time
   double kinetic_energy() const;  // [energy]
   Vec2 momentum() const;         // [mass length/time]

@@ -49,6 +49,18 @@ struct EngineState {
   std::vector<std::uint32_t> cell, ncoll, partner, partner_ncoll, bound, id, streak;
   // Each grain's position in its cell's list (0 for a grain in no cell).
   std::vector<std::uint32_t> cell_slot;
+  // Resting grains (Scene::rest only; empty otherwise, and then neither
+  // written nor hashed, so a state without them is what it was before they
+  // existed). rest_since: per grain, the time it fell asleep or the start of
+  // its current run of calm events (+inf: none), on the shifted clock; which
+  // grains rest is their `bound` (kAsleep). rest_counts: Counters'
+  // rest_sleeps, rest_wakes, rest_bounces, rest_elastic, rest_kicks;
+  // rest_energy: energy_removed_by_rest, energy_added_by_rest,
+  // energy_kept_by_rest, rest_load_impulse. A state with rest on that lacks
+  // them (written before resting grains existed) restores with every grain awake.
+  std::vector<double> rest_since;
+  std::vector<std::uint64_t> rest_counts;
+  std::vector<double> rest_energy;
   // States written before cell_slot stored the engine's dense cell lists
   // instead (cell_n: nx * ny counts, cell_m: nx * ny * cap members). Read
   // only, when cell_slot is absent, and turned into cell_slot by
@@ -73,6 +85,13 @@ inline bool optional_scalar(std::string_view name) {
 // Arrays that states written by earlier versions lack: a reader that does not
 // find `cell_slot` reads the legacy `cell_n` and `cell_m` instead.
 inline bool optional_array(std::string_view name) { return name == "cell_slot"; }
+
+// Arrays a state holds only with resting grains (Scene::rest): empty
+// otherwise, and then not written, not hashed, and not required by readers.
+inline bool rest_array(std::string_view name) {
+  return name == "rest_since" || name == "rest_counts" || name == "rest_energy";
+}
+inline constexpr std::size_t kRestCounts = 5, kRestEnergies = 4;
 
 // Calls f(name, value&) for every scalar (double or std::uint64_t), in the
 // stored order. The names are the attribute names of a checkpoint's /engine.
@@ -119,6 +138,9 @@ void visit_arrays(S& s, F&& f) {
   f("streak_start", s.streak_start);
   f("streak", s.streak);
   f("cell_slot", s.cell_slot);
+  f("rest_since", s.rest_since);
+  f("rest_counts", s.rest_counts);
+  f("rest_energy", s.rest_energy);
 }
 
 // The array lengths a scene implies for `grains` grains: per grain,

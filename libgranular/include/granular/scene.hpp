@@ -84,6 +84,25 @@ struct Scene {
   int collapse_count = 10000;
   double collapse_dt = 1e-9;   // [time]
 
+  // --- resting grains ([rest], docs/physics.md "Grains at rest") ---------------
+  // Off by default (every scene then runs bit for bit as without it). When
+  // on, a grain slower than rest_v_sleep (at each of its events for
+  // rest_t_sleep) and held in frictionless equilibrium by static supports
+  // (the floor, walls, resting grains, each within rest_gap) falls asleep:
+  // velocity 0, out of the event queue, a fixed obstacle for the others. An
+  // impact on it slower than rest_v_wake (normal speed) bounces off it, and
+  // wakes it (and what it supports) otherwise. Impacts on obstacles slower
+  // than rest_v_elastic are elastic, and every obstacle rebound leaves with a
+  // normal speed of at least rest_v_min (so a grain at rest against a
+  // support it is not stable on slides off it in small hops).
+  bool rest = false;
+  double rest_v_sleep = 0.1;     // [length/time]
+  double rest_t_sleep = 0.0;     // [time] 0: at the first slow, supported event
+  double rest_v_wake = 0.5;      // [length/time]
+  double rest_gap = 1e-4;        // [length] largest gap to a support that counts as contact
+  double rest_v_elastic = 0.01;  // [length/time] obstacle impacts slower than this are elastic
+  double rest_v_min = 1e-3;      // [length/time] smallest normal speed of an obstacle rebound
+
   // --- sieve and injection (chute only) --------------------------------------
   bool sieve = true;           // false: the floor is a plain wall (wall rule); must be false unless chute
   double p = 0.5;              // probability that a grain hitting the floor is reflected

@@ -46,6 +46,7 @@ std::uint64_t state_checksum(const EngineState& st) {
   };
   const bool legacy = legacy_cells(st);
   visit_arrays(st, [&](const char* name, const auto& v) {
+    if (rest_array(name) && v.empty()) return;  // no resting grains: not stored
     if (legacy && optional_array(name)) {
       // A state written before cell_slot: its file stored (and hashed) the
       // dense lists in cell_slot's place.
@@ -66,7 +67,10 @@ void write_engine_group(hid_t eg, const EngineState& st, const std::string& wher
       write_attr_u64(eg, name, v, where);
     }
   });
-  visit_arrays(st, [&](const char* name, const auto& v) { write_vector(eg, name, v, where); });
+  visit_arrays(st, [&](const char* name, const auto& v) {
+    if (rest_array(name) && v.empty()) return;  // no resting grains: not stored
+    write_vector(eg, name, v, where);
+  });
   write_attr_u64(eg, "checksum", state_checksum(st), where);
 }
 
@@ -87,6 +91,7 @@ EngineState read_engine_group(hid_t eg, const Scene& scene, const std::string& w
   const StateSizes z = state_sizes(scene, st.grains);
   bool legacy = false;
   visit_arrays(st, [&](const char* name, auto& v) {
+    if (rest_array(name) && H5Lexists(eg, name, H5P_DEFAULT) <= 0) return;  // no resting grains stored
     if (optional_array(name) && H5Lexists(eg, name, H5P_DEFAULT) <= 0) {
       legacy = true;
       return;

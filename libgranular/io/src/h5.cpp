@@ -245,9 +245,10 @@ namespace {
 #define GRANULAR_SCENE_INTS(X) X(grains) X(collapse_count) X(sieve) X(inject_tries) X(seed) X(sync_every)
 #define GRANULAR_SCENE_ENUMS(X) X(domain) X(init) X(collapse_model)
 #define GRANULAR_SCENE_STRINGS(X) X(source) X(name) X(text) X(init_file)
-// init.kind = "compress" keys: absent from files written before that kind existed.
-#define GRANULAR_SCENE_LATER_DOUBLES(X) X(init_packing_fraction) X(init_growth_rate)
-#define GRANULAR_SCENE_LATER_INTS(X) X(init_max_events)
+// Keys absent from files written before they existed (init.kind = "compress", [rest]): read when present.
+#define GRANULAR_SCENE_LATER_DOUBLES(X) X(init_packing_fraction) X(init_growth_rate) \
+  X(rest_v_sleep) X(rest_t_sleep) X(rest_v_wake) X(rest_gap) X(rest_v_elastic) X(rest_v_min)
+#define GRANULAR_SCENE_LATER_INTS(X) X(init_max_events) X(rest)
 #define GRANULAR_SCENE_LATER_ENUMS(X) X(init_start)
 
 // An integer attribute into a field of type T, refused when it does not fit.

@@ -850,6 +850,7 @@ Engine StreamReader::Impl::engine_at(int keyframe) const {
   const StateSizes z = as_stream_error([&] { return state_sizes(info.scene, st.grains); });
   if (st.grains != info.grains) fail(w + "/grains", "keyframe " + std::to_string(k) + " has a different grain count");
   visit_arrays(st, [&](const char* name, auto& v) {
+    if (rest_array(name)) return;  // keyframes never hold resting grains
     using T = typename std::decay_t<decltype(v)>::value_type;
     const hid_t mt = std::is_same_v<T, double> ? H5T_NATIVE_DOUBLE
                      : std::is_same_v<T, std::uint64_t> ? H5T_NATIVE_UINT64

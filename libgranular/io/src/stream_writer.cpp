@@ -397,6 +397,7 @@ void Recorder::Impl::create(const Engine& e) {
       kf_scalars.push_back(extendible(eg.get(), name, dbl ? H5T_IEEE_F64LE : H5T_STD_U64LE, 0, 64, 0, false, w));
     });
     visit_arrays(probe, [&](const char* name, auto& v) {
+      if (rest_array(name)) return;  // streams refuse resting grains (Recorder's constructor)
       using T = typename std::decay_t<decltype(v)>::value_type;
       const hid_t ft = std::is_same_v<T, double> ? H5T_IEEE_F64LE
                        : std::is_same_v<T, std::uint64_t> ? H5T_STD_U64LE
@@ -479,6 +480,7 @@ void Recorder::Impl::write_keyframe() {
   });
   k = 0;
   visit_arrays(st, [&](const char* name, const auto& v) {
+    if (rest_array(name)) return;
     using T = typename std::decay_t<decltype(v)>::value_type;
     const hid_t mt = std::is_same_v<T, double> ? H5T_NATIVE_DOUBLE
                      : std::is_same_v<T, std::uint64_t> ? H5T_NATIVE_UINT64
@@ -530,6 +532,12 @@ void Recorder::Impl::close() {
 
 Recorder::Recorder(const std::string& path, const Engine& engine, const RecorderOptions& options)
     : impl_(std::make_unique<Impl>()) {
+  // A stream's events do not say when grains fall asleep (their velocity is
+  // set to 0 without an event), so a replay could not follow them.
+  if (engine.scene().rest) {
+    throw StreamError(path + ": " + engine.scene().source +
+                      ": rest.enabled = true: event streams cannot record resting grains (docs/physics.md)");
+  }
   impl_->path = path;
   impl_->opt = options;
   impl_->create(engine);
