@@ -32,6 +32,7 @@ double obstacle_contact_time(double px, double py, double vx, double vy, double 
   // pulled back by the acceleration, and its contact is when f returns to
   // where it started (f may never become positive again).
   double shift = 0.0;
+  bool touching = false;
   auto f = [&](double t) {
     const double dx = px + (wx + hx * t) * t, dy = py + (wy + hy * t) * t;
     return dx * dx + dy * dy - sig2 - shift;
@@ -41,11 +42,12 @@ double obstacle_contact_time(double px, double py, double vx, double vy, double 
     return dx * (wx + 2.0 * hx * t) + dy * (wy + 2.0 * hy * t);
   };
   const double f0 = f(0.0), d0 = df(0.0);
-  if (f0 <= 0.0) {
+  if (f0 <= 0.0) {  // touching (by rounding)
     // Approaching, or at rest relative to it with the acceleration pressing
     // in (f''(0) / 2 = |w|^2 + 2 p.h < 0): now.
     if (d0 < 0.0 || (d0 == 0.0 && wn * wn + 2.0 * (px * hx + py * hy) < 0.0)) return 0.0;
     shift = f0;
+    touching = true;
   }
   // Roots of f''/2 = 6|h|^2 t^2 + 6 (w.h) t + |w|^2 + 2 p.h in (0, t_hi).
   double cut[4];
@@ -90,6 +92,10 @@ double obstacle_contact_time(double px, double py, double vx, double vy, double 
     if (hi > crit[nk - 1]) crit[nk++] = hi;
   }
   crit[nk++] = t_hi;
+  // Touching and receding so slowly that the rise of f before it turns back
+  // is below rounding (f at its first maximum not above f(0)): the contact is
+  // that turning point (a grain sliding along the obstacle, pressed in).
+  if (touching && nk > 2 && !(f(crit[1]) > 0.0)) return crit[1];
   // The first monotone piece of f that falls through 0.
   for (int k = 0; k + 1 < nk; ++k) {
     double lo = crit[k], hi = crit[k + 1];

@@ -201,7 +201,16 @@ void Impl<G, P, S>::fall_asleep(std::uint32_t i, double T) {
   for_neighbours(i, [&](std::uint32_t j) {
     if (gm[j] == 0.0 || g[j].cell == detail::kParked) return;
     Pending& ej = ev[j];
-    const double t = obstacle_time(g[j], i, ej.t_pair);
+    // From j's state at T: before T the obstacle was not there.
+    Grain aj = g[j];
+    Vec2 r, v;
+    extrapolate(j, T, r, v);
+    aj.x = r.x;
+    aj.y = r.y;
+    aj.vx = v.x;
+    aj.vy = v.y;
+    aj.t = T;
+    const double t = obstacle_time(aj, i, ej.t_pair);
     if (t < ej.t_pair) {
       ej.t_pair = t;
       ej.partner = i;
