@@ -286,10 +286,10 @@ TEST(SceneErrors, UnknownKeysAndTables) {
             "v_threshold, collapse_count, collapse_dt)");
   EXPECT_EQ(parse_error("[chute]\nwidth = 50\n"),
             "scene.toml: chute: unknown table (known tables: scene, domain, grains, collisions, sieve, "
-            "injection, init, engine)");
+            "injection, init, engine, rest)");
   EXPECT_EQ(parse_error("width = 50\n"),
             "scene.toml: width: unknown key (known tables: scene, domain, grains, collisions, sieve, "
-            "injection, init, engine)");
+            "injection, init, engine, rest)");
   EXPECT_EQ(parse_error("[domain.walls]\nmu = 1\n"),
             "scene.toml: domain.walls: unknown key (known: kind, width, height, gravity)");
   EXPECT_EQ(parse_error("domain = 3\n"), "scene.toml: domain = 3: must be a table [domain]");
