@@ -5,6 +5,7 @@ add_library(granular SHARED
   src/dispatch.cpp
   src/compress.cpp
   src/engine_state.cpp
+  src/rest.cpp
   src/atomic_file.cpp
 )
 add_library(granular::granular ALIAS granular)

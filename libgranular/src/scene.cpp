@@ -524,6 +524,16 @@ std::span<const SceneField> scene_fields() {
        "compress: events before the growth gives up"},
       {"engine", "sync_every", "sync_every", &S::sync_every, 1, kI64, false, false,
        "events between re-basing the clock"},
+      {"rest", "enabled", "rest", &S::rest, 0, 0, false, true, "resting grains on (docs/physics.md)"},
+      {"rest", "v_sleep", "rest_v_sleep", &S::rest_v_sleep, 0, 0, false, true, "[length/time] sleep below this speed"},
+      {"rest", "t_sleep", "rest_t_sleep", &S::rest_t_sleep, 0, 0, false, true, "[time] ... for this long"},
+      {"rest", "v_wake", "rest_v_wake", &S::rest_v_wake, 0, 0, false, true,
+       "[length/time] an impact faster than this wakes a resting grain"},
+      {"rest", "gap", "rest_gap", &S::rest_gap, 0, 0, false, true, "[length] a support within this gap holds a grain"},
+      {"rest", "v_elastic", "rest_v_elastic", &S::rest_v_elastic, 0, 0, false, true,
+       "[length/time] obstacle impacts slower than this are elastic"},
+      {"rest", "v_min", "rest_v_min", &S::rest_v_min, 0, 0, false, true,
+       "[length/time] least normal speed of an obstacle rebound"},
       {"", "", "source", &S::source, 0, 0, false, false, "the file the scene was read from (messages)"},
       {"", "", "text", &S::text, 0, 0, false, false, "the TOML text the scene was parsed from"},
   };
@@ -676,6 +686,23 @@ void validate(const Scene& s) {
   }
 
   if (s.init == InitKind::kCompress) validate_compress(s, c);
+
+  // rest
+  c.gt("rest.v_sleep", s.rest_v_sleep, 0.0);
+  c.ge("rest.t_sleep", s.rest_t_sleep, 0.0);
+  c.gt("rest.gap", s.rest_gap, 0.0);
+  if (s.rest_gap > 0.1) c.fail("rest.gap", fmt(s.rest_gap), "must be <= 0.1 (a contact tolerance, in radii)");
+  if (s.rest_v_wake < s.rest_v_sleep) {
+    c.fail("rest.v_wake", fmt(s.rest_v_wake), "must be >= rest.v_sleep = " + fmt(s.rest_v_sleep));
+  }
+  c.ge("rest.v_elastic", s.rest_v_elastic, 0.0);
+  c.gt("rest.v_min", s.rest_v_min, 0.0);
+  if (s.rest_v_min > s.rest_v_sleep) {
+    c.fail("rest.v_min", fmt(s.rest_v_min), "must be <= rest.v_sleep = " + fmt(s.rest_v_sleep));
+  }
+  if (s.rest && !s.has_gravity()) {
+    c.fail("rest.enabled", "true", "grains can rest only under gravity (domain.gravity = [0, 0])");
+  }
 
   // engine
   if (s.sync_every < 1) c.fail("engine.sync_every", std::to_string(s.sync_every), "must be >= 1");
