@@ -355,7 +355,7 @@ class RunCommand {
     run_measured();
     summarise();
     const nlohmann::json j = summary_json();
-    print_summary();
+    print_summary(j);
     return write_outputs(j);
   }
 
@@ -658,7 +658,7 @@ class RunCommand {
   }
 
   // The summary for people (stdout).
-  void print_summary() const {
+  void print_summary(const nlohmann::json& j) const {
   const Engine& engine = *engine_;
   const Scene& used = engine.scene();
   const auto line = [](const char* key, const std::string& value) {
