@@ -40,7 +40,6 @@ using namespace detail::stream;  // NOLINT(google-build-using-namespace): the fo
 
 namespace {
 
-constexpr double kInf = std::numeric_limits<double>::infinity();
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
 
