@@ -86,7 +86,7 @@ void BM_PairScan9(benchmark::State& state) {
   std::vector<std::uint32_t> cand(room), sj(room);
   std::vector<double> sbb(room), sc2(room), saa(room);
   const typename granular::detail::PairScan<kGravity, kPeriodic>::Scratch scratch{sj.data(), sbb.data(), sc2.data(),
-                                                                                 saa.data()};
+                                                                                  saa.data()};
   for (auto _ : state) {
     const Grain& a = gas.g[i];
     const int cx = static_cast<int>(a.cell % gas.nx), cy = static_cast<int>(a.cell / gas.nx);

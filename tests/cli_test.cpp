@@ -46,8 +46,7 @@ class Cli : public ::testing::Test {
  protected:
   void SetUp() override {
     const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-    dir_ = fs::temp_directory_path() /
-           ("granular-cli-test-" + std::to_string(getpid()) + "-" + info->name());
+    dir_ = fs::temp_directory_path() / ("granular-cli-test-" + std::to_string(getpid()) + "-" + info->name());
     fs::remove_all(dir_);
     fs::create_directories(dir_);
   }
@@ -69,9 +68,7 @@ class Cli : public ::testing::Test {
     return r;
   }
 
-  nlohmann::json summary(const std::string& name) const {
-    return nlohmann::json::parse(slurp(path(name)));
-  }
+  nlohmann::json summary(const std::string& name) const { return nlohmann::json::parse(slurp(path(name))); }
 
   fs::path dir_;
 };
@@ -91,9 +88,10 @@ TEST_F(Cli, VersionPrintsTheLibraryVersion) {
 }
 
 TEST_F(Cli, BadCommandLineExitsTwoWithOneLine) {
-  for (const std::string& args : std::vector<std::string>{"", "nosuchcommand", "run " + kChute + " --bogus", "run " + kChute + " --collisions -5",
-        "run " + kChute + " --collisions 1.5", "run " + kChute + " --time -1",
-        "run --seed 3 --resume " + kChute, "run", "bench --case no-such-case"}) {
+  for (const std::string& args :
+       std::vector<std::string>{"", "nosuchcommand", "run " + kChute + " --bogus", "run " + kChute + " --collisions -5",
+                                "run " + kChute + " --collisions 1.5", "run " + kChute + " --time -1",
+                                "run --seed 3 --resume " + kChute, "run", "bench --case no-such-case"}) {
     const Result r = granular(args);
     EXPECT_EQ(r.rc, 2) << args << "\n" << r.err;
     EXPECT_EQ(lines(r.err).size(), 1u) << args << "\n" << r.err;
@@ -120,16 +118,16 @@ TEST_F(Cli, BadSceneExitsTwoNamingTheKey) {
 }
 
 TEST_F(Cli, RunWritesEveryRequiredSummaryKey) {
-  const Result r = granular("run " + kChute + " --collisions 20000 --transient 0 --summary '" +
-                            path("S.json").string() + "'");
+  const Result r =
+      granular("run " + kChute + " --collisions 20000 --transient 0 --summary '" + path("S.json").string() + "'");
   ASSERT_EQ(r.rc, 0) << r.err;
   EXPECT_EQ(r.err, "");  // stderr is not a terminal: no progress line
   EXPECT_NE(r.out.find("collisions:"), std::string::npos) << r.out;
   const nlohmann::json j = summary("S.json");
-  for (const char* key : {"collisions", "events", "simulated_time", "cpu_seconds", "wall_seconds",
-                          "collisions_per_cpu_second", "grains", "packing_fraction",
-                          "energy_dissipated", "seed", "transient_collisions", "sieve_reflections",
-                          "sieve_escapes", "wall_collisions", "kinetic_energy", "mean_vy"}) {
+  for (const char* key :
+       {"collisions", "events", "simulated_time", "cpu_seconds", "wall_seconds", "collisions_per_cpu_second", "grains",
+        "packing_fraction", "energy_dissipated", "seed", "transient_collisions", "sieve_reflections", "sieve_escapes",
+        "wall_collisions", "kinetic_energy", "mean_vy"}) {
     ASSERT_TRUE(j.contains(key)) << key;
     ASSERT_TRUE(j[key].is_number()) << key << " = " << j[key];
     EXPECT_TRUE(std::isfinite(j[key].get<double>())) << key << " = " << j[key];
@@ -150,8 +148,8 @@ TEST_F(Cli, RunWritesEveryRequiredSummaryKey) {
 }
 
 TEST_F(Cli, TransientIsCountedSeparately) {
-  const Result r = granular("run " + kChute + " --transient 5000 --collisions 7000 --summary '" +
-                            path("S.json").string() + "'");
+  const Result r =
+      granular("run " + kChute + " --transient 5000 --collisions 7000 --summary '" + path("S.json").string() + "'");
   ASSERT_EQ(r.rc, 0) << r.err;
   const nlohmann::json j = summary("S.json");
   EXPECT_EQ(j["transient_collisions"].get<std::uint64_t>(), 5000u);
@@ -160,8 +158,7 @@ TEST_F(Cli, TransientIsCountedSeparately) {
 }
 
 TEST_F(Cli, TimeLimitStopsAtThatTime) {
-  const Result r = granular("run " + kChute + " --time 0.5 --quiet --summary '" +
-                            path("S.json").string() + "'");
+  const Result r = granular("run " + kChute + " --time 0.5 --quiet --summary '" + path("S.json").string() + "'");
   ASSERT_EQ(r.rc, 0) << r.err;
   const nlohmann::json j = summary("S.json");
   EXPECT_EQ(j["stop_reason"], "time");
@@ -185,8 +182,8 @@ TEST_F(Cli, ResumeContinuesExactly) {
   ASSERT_EQ(granular("run " + kChute + " --collisions 10000 --summary '" + path("whole.json").string() + "'").rc, 0);
   ASSERT_EQ(granular("run " + kChute + " --collisions 6000 --checkpoint '" + ckpt + "'").rc, 0);
   ASSERT_TRUE(fs::exists(ckpt));
-  const Result r = granular("run --resume '" + ckpt + "' --collisions 4000 --summary '" +
-                            path("resumed.json").string() + "'");
+  const Result r =
+      granular("run --resume '" + ckpt + "' --collisions 4000 --summary '" + path("resumed.json").string() + "'");
   ASSERT_EQ(r.rc, 0) << r.err;
   const nlohmann::json whole = summary("whole.json"), resumed = summary("resumed.json");
   EXPECT_EQ(resumed["collisions"].get<std::uint64_t>(), 4000u);
@@ -207,13 +204,12 @@ TEST_F(Cli, ResumeRefusesADifferentScene) {
 // Strongly inelastic grains settling in a box with no collapse model and a
 // hair-trigger detector: the run must stop, say why, and still write the summary.
 TEST_F(Cli, CollapseExitsThreeAndStillWritesTheSummary) {
-  std::ofstream(path("collapse.toml"))
-      << "[domain]\nkind = \"box\"\nwidth = 30.0\nheight = 60.0\n"
-         "[grains]\ncount = 150\neps_d = 0.0\n"
-         "[collisions]\nmu = 0.5\nmu_wall = 0.5\ncollapse_model = \"none\"\n"
-         "collapse_count = 20\ncollapse_dt = 1e-2\n";
-  const Result r = granular("run '" + path("collapse.toml").string() +
-                            "' --collisions 1e6 --summary '" + path("S.json").string() + "'");
+  std::ofstream(path("collapse.toml")) << "[domain]\nkind = \"box\"\nwidth = 30.0\nheight = 60.0\n"
+                                          "[grains]\ncount = 150\neps_d = 0.0\n"
+                                          "[collisions]\nmu = 0.5\nmu_wall = 0.5\ncollapse_model = \"none\"\n"
+                                          "collapse_count = 20\ncollapse_dt = 1e-2\n";
+  const Result r = granular("run '" + path("collapse.toml").string() + "' --collisions 1e6 --summary '" +
+                            path("S.json").string() + "'");
   EXPECT_EQ(r.rc, 3) << r.err;
   EXPECT_NE(r.err.find("collapse"), std::string::npos) << r.err;
   const nlohmann::json j = summary("S.json");
@@ -242,8 +238,9 @@ TEST_F(Cli, BenchPrintsOneJsonLinePerCase) {
 // must be this run's own rate over it; a file that is not bench output is
 // refused naming its line.
 TEST_F(Cli, BenchComparesWithASavedRun) {
-  std::ofstream(path("saved.jsonl")) << "{\"case\": \"periodic-eta0.72-n1000\", \"grains\": 1000, "
-                                        "\"collisions_per_cpu_second\": 1000.0, \"simulated_time_per_cpu_second\": 2.0}\n";
+  std::ofstream(path("saved.jsonl"))
+      << "{\"case\": \"periodic-eta0.72-n1000\", \"grains\": 1000, "
+         "\"collisions_per_cpu_second\": 1000.0, \"simulated_time_per_cpu_second\": 2.0}\n";
   const Result r = granular("bench --json --case periodic-eta0.72-n1000 --min-time 0.2 --compare '" +
                             path("saved.jsonl").string() + "'");
   ASSERT_EQ(r.rc, 0) << r.err;
@@ -260,8 +257,9 @@ TEST_F(Cli, BenchComparesWithASavedRun) {
 // W = 50 chute the TC model makes far more than 5% of the collisions elastic
 // (docs/tradeoffs.md), so the default --guard-warn 0.05 warns, naming the key.
 TEST_F(Cli, RunReportsWhatTheCollapseModelChanged) {
-  const Result r = granular("run " + kChute + " --scene-set collisions.collapse_model=tc --scene-set collisions.tc=1e-3 " +
-                            "--transient 2e5 --collisions 2e5 -q --summary '" + path("S.json").string() + "'");
+  const Result r =
+      granular("run " + kChute + " --scene-set collisions.collapse_model=tc --scene-set collisions.tc=1e-3 " +
+               "--transient 2e5 --collisions 2e5 -q --summary '" + path("S.json").string() + "'");
   ASSERT_EQ(r.rc, 0) << r.err;
   const nlohmann::json j = summary("S.json");
   EXPECT_EQ(j["collapse_model"], "tc");
@@ -284,8 +282,9 @@ TEST_F(Cli, RunReportsWhatTheCollapseModelChanged) {
   EXPECT_NE(r.out.find("collapse model"), std::string::npos) << r.out;
   EXPECT_EQ(j["scene_set"].size(), 2u);
   // Above the threshold only: --guard-warn 1 never warns.
-  const Result quiet = granular("run " + kChute + " --scene-set collisions.collapse_model=tc --scene-set collisions.tc=1e-3 " +
-                                "--collisions 2e4 -q --guard-warn 1 --summary '" + path("Q.json").string() + "'");
+  const Result quiet =
+      granular("run " + kChute + " --scene-set collisions.collapse_model=tc --scene-set collisions.tc=1e-3 " +
+               "--collisions 2e4 -q --guard-warn 1 --summary '" + path("Q.json").string() + "'");
   ASSERT_EQ(quiet.rc, 0) << quiet.err;
   EXPECT_EQ(summary("Q.json")["warnings"].size(), 0u);
   EXPECT_EQ(quiet.err.find("warning"), std::string::npos) << quiet.err;
@@ -306,7 +305,8 @@ TEST_F(Cli, SceneSetIsValidatedLikeTheFile) {
   EXPECT_EQ(r.rc, 2);
   EXPECT_NE(r.err.find("TABLE.KEY=VALUE"), std::string::npos) << r.err;
   // A valid one changes the scene: grains.count = 1000 gives 1000 grains.
-  r = granular("run " + kChute + " --collisions 1000 -q --scene-set grains.count=1000 --summary '" + path("S.json").string() + "'");
+  r = granular("run " + kChute + " --collisions 1000 -q --scene-set grains.count=1000 --summary '" +
+               path("S.json").string() + "'");
   ASSERT_EQ(r.rc, 0) << r.err;
   EXPECT_EQ(summary("S.json")["grains"].get<int>(), 1000);
 }
@@ -315,7 +315,8 @@ TEST_F(Cli, TradeoffWritesJsonTableAndFigure) {
   const Result bad = granular("tradeoff " + kChute + " --knob nosuch=1,2 --out '" + path("T").string() + "'");
   EXPECT_EQ(bad.rc, 2);
   EXPECT_NE(bad.err.find("unknown knob"), std::string::npos) << bad.err;
-  const Result badvalue = granular("tradeoff " + kChute + " --knob collisions.mu=0.9,2 --out '" + path("T").string() + "'");
+  const Result badvalue =
+      granular("tradeoff " + kChute + " --knob collisions.mu=0.9,2 --out '" + path("T").string() + "'");
   EXPECT_EQ(badvalue.rc, 2);
   EXPECT_NE(badvalue.err.find("collisions.mu = 2"), std::string::npos) << badvalue.err;
   // A chute of 1200 grains: its column (about 110 high) stays clear of the
@@ -336,8 +337,8 @@ TEST_F(Cli, TradeoffWritesJsonTableAndFigure) {
   EXPECT_TRUE(ref["reference"].get<bool>());
   EXPECT_EQ(ref["elastic_by_model_fraction"].get<double>(), 0.0);  // no model: nothing changed
   EXPECT_GT(tc["elastic_by_model_fraction"].get<double>(), 0.05);
-  for (const char* name : {"packing_fraction", "vy_centre", "vy_wall", "temperature_centre", "sigma_yy_centre",
-                           "dissipation_rate"}) {
+  for (const char* name :
+       {"packing_fraction", "vy_centre", "vy_wall", "temperature_centre", "sigma_yy_centre", "dissipation_rate"}) {
     ASSERT_TRUE(tc["observables"].contains(name)) << name;
     EXPECT_EQ(ref["observables"][name]["deviation_sigma"].get<double>(), 0.0) << name;
     EXPECT_TRUE(tc["observables"][name]["value"].is_number()) << name;
@@ -358,7 +359,8 @@ namespace {
 
 // The limits of granular run and the runs that cannot progress (docs/cli.md).
 TEST_F(Cli, RunOneGrainWithCollisionsIsRefused) {
-  const Result r = granular("run '" + kChute + "' --scene-set grains.count=1 --scene-set sieve.p=1 --collisions 1e6 -q");
+  const Result r =
+      granular("run '" + kChute + "' --scene-set grains.count=1 --scene-set sieve.p=1 --collisions 1e6 -q");
   EXPECT_EQ(r.rc, 2) << r.err;
   EXPECT_NE(r.err.find("fewer than 2 grains"), std::string::npos) << r.err;
   // With a time limit it runs (and ends).
@@ -373,8 +375,8 @@ TEST_F(Cli, RunEventsAndCpuTimeLimits) {
   const auto je = summary("e.json");
   EXPECT_EQ(je["stop_reason"], "events");
   EXPECT_EQ(je["events"], 5000);
-  const Result c = granular("run '" + kChute + "' --collisions 1e12 --cpu-time 0.5 -q --summary '" +
-                            path("c.json").string() + "'");
+  const Result c =
+      granular("run '" + kChute + "' --collisions 1e12 --cpu-time 0.5 -q --summary '" + path("c.json").string() + "'");
   ASSERT_EQ(c.rc, 0) << c.err;
   const auto jc = summary("c.json");
   EXPECT_EQ(jc["stop_reason"], "cpu_time");
@@ -406,8 +408,9 @@ TEST_F(Cli, ProgressLinesInALog) {
   }
   EXPECT_TRUE(found) << r.err;
   // The offline tools report through the same helper.
-  const Result e = granular("estimate '" + stream + "' --estimators energy --set window=1 --progress-every 0.02 --out '" +
-                            path("r.h5").string() + "'");
+  const Result e =
+      granular("estimate '" + stream + "' --estimators energy --set window=1 --progress-every 0.02 --out '" +
+               path("r.h5").string() + "'");
   ASSERT_EQ(e.rc, 0) << e.err;
   EXPECT_NE(e.err.find("granular estimate: replay: "), std::string::npos) << e.err;
   EXPECT_NE(e.err.find(" events ("), std::string::npos) << e.err;
@@ -431,7 +434,8 @@ TEST_F(Cli, RecordDefaultsToMinimalAndWarnsBeforeALargeFullStream) {
   const Result full = granular("run '" + kChute + "' --collisions 1e8 --cpu-time 0.2 -q --profile full --record '" +
                                path("f.h5").string() + "' --summary '" + path("f.json").string() + "'");
   ASSERT_EQ(full.rc, 0) << full.err;
-  EXPECT_NE(full.err.find("warning: --record " + path("f.h5").string() + ": the stream will take about 15.5 GB (1e+08 "
+  EXPECT_NE(full.err.find("warning: --record " + path("f.h5").string() +
+                          ": the stream will take about 15.5 GB (1e+08 "
                           "events"),
             std::string::npos)
       << full.err;
@@ -440,7 +444,8 @@ TEST_F(Cli, RecordDefaultsToMinimalAndWarnsBeforeALargeFullStream) {
       << full.err;
   const nlohmann::json fj = summary("f.json");
   bool in_summary = false;
-  for (const auto& w : fj["warnings"]) in_summary = in_summary || w.get<std::string>().find("15.5 GB") != std::string::npos;
+  for (const auto& w : fj["warnings"])
+    in_summary = in_summary || w.get<std::string>().find("15.5 GB") != std::string::npos;
   EXPECT_TRUE(in_summary);
   const Result minimal = granular("run '" + kChute + "' --collisions 1e8 --cpu-time 0.2 -q --record '" +
                                   path("m.h5").string() + "' --summary '" + path("m.json").string() + "'");

@@ -146,13 +146,13 @@ class RuleChecker : public Observer {
 
   // Asserts every identity at the tolerances of the header comment.
   void expect_all_exact() const {
-    std::printf("%llu pairs, %llu walls, %llu sieve; worst: momentum %.1e, energy %.1e / %.1e, |q|-1 %.1e, "
-                "q dir %.1e, contact %.1e, normal %.1e, tangential %.1e, rule %.1e, wall contact %.1e, sieve "
-                "contact %.1e; %llu made elastic by TC\n",
-                static_cast<unsigned long long>(pairs), static_cast<unsigned long long>(walls),
-                static_cast<unsigned long long>(sieves), momentum, energy_balance, energy_formula, q_unit,
-                q_direction, contact, normal, tangential, rule, wall_contact, sieve_contact,
-                static_cast<unsigned long long>(elastic));
+    std::printf(
+        "%llu pairs, %llu walls, %llu sieve; worst: momentum %.1e, energy %.1e / %.1e, |q|-1 %.1e, "
+        "q dir %.1e, contact %.1e, normal %.1e, tangential %.1e, rule %.1e, wall contact %.1e, sieve "
+        "contact %.1e; %llu made elastic by TC\n",
+        static_cast<unsigned long long>(pairs), static_cast<unsigned long long>(walls),
+        static_cast<unsigned long long>(sieves), momentum, energy_balance, energy_formula, q_unit, q_direction, contact,
+        normal, tangential, rule, wall_contact, sieve_contact, static_cast<unsigned long long>(elastic));
     EXPECT_LT(momentum, 1e-14);
     EXPECT_LT(energy_balance, 1e-13);
     EXPECT_LT(energy_formula, 1e-13);
@@ -363,8 +363,8 @@ TEST(WallRule, ChuteCeilingIsElasticAndSieveReflects) {
 // after `gap`; B then stops (an elastic head-on swap) and A catches it.
 struct TcCase {
   CollapseModel model;
-  double gap;                        // [time] from the first to the second collision
-  std::vector<double> restitution;   // expected for the first three collisions
+  double gap;                       // [time] from the first to the second collision
+  std::vector<double> restitution;  // expected for the first three collisions
 };
 void PrintTo(const TcCase& c, std::ostream* os) {
   *os << (c.model == CollapseModel::kTC ? "tc model" : "no model") << ", second collision " << c.gap << " later";
@@ -399,14 +399,15 @@ TEST_P(TcModel, RestitutionOfQuickRecollisions) {
 // catches the stopped B at t = 1 + 6e-5) 4e-5 after B's second: both < tc,
 // both elastic. gap 2e-4 > tc: the second collision uses mu. Without the
 // model every collision uses mu.
-INSTANTIATE_TEST_SUITE_P(
-    LudingMcNamara, TcModel,
-    ::testing::Values(TcCase{CollapseModel::kTC, 2e-5, {0.5, 1.0, 1.0}},
-                      TcCase{CollapseModel::kTC, 2e-4, {0.5, 0.5, 0.5}},
-                      TcCase{CollapseModel::kNone, 2e-5, {0.5, 0.5, 0.5}}),
-    [](const auto& info) {
-      return std::string(info.index == 0 ? "TcWithinTc" : info.index == 1 ? "TcAfterTc" : "NoModel");
-    });
+INSTANTIATE_TEST_SUITE_P(LudingMcNamara, TcModel,
+                         ::testing::Values(TcCase{CollapseModel::kTC, 2e-5, {0.5, 1.0, 1.0}},
+                                           TcCase{CollapseModel::kTC, 2e-4, {0.5, 0.5, 0.5}},
+                                           TcCase{CollapseModel::kNone, 2e-5, {0.5, 0.5, 0.5}}),
+                         [](const auto& info) {
+                           return std::string(info.index == 0   ? "TcWithinTc"
+                                              : info.index == 1 ? "TcAfterTc"
+                                                                : "NoModel");
+                         });
 
 // The accounting of the same three collisions (gap 2e-5, tc model), by hand:
 // collision 1 (A at 1 on B at rest) uses mu = 0.5 and loses

@@ -168,7 +168,7 @@ TEST(CompressJamming, BidisperseJamsNearRandomClosePacking) {
   scene.sieve = false;
   scene.gravity = {0, 0};
   scene.grains = n;
-  scene.eps_d = 0.2;  // d_max = 2.6 holds the large grains (2.333)
+  scene.eps_d = 0.2;                                   // d_max = 2.6 holds the large grains (2.333)
   scene.width = scene.height = std::sqrt(area / 0.9);  // the target 0.9 lies above jamming
   scene.init = InitKind::kCompress;
   scene.init_start = InitStart::kRandom;
@@ -236,8 +236,8 @@ TEST(Compress, BoxAndChuteAt080) {
     const double w = chute ? 30.0 : side(n, 0.1, 0.8);
     const double h = chute ? 100.0 : w;
     os << "[domain]\nkind = \"" << kind << "\"\nwidth = " << w << "\nheight = " << h << "\n"
-       << (chute ? "gravity = [0.0, -1.0]\n[sieve]\np = 1.0\n" : "gravity = [0.0, -1.0]\n")
-       << "[grains]\ncount = " << n << "\n[collisions]\nmu = 0.9\nmu_wall = 0.9\n"
+       << (chute ? "gravity = [0.0, -1.0]\n[sieve]\np = 1.0\n" : "gravity = [0.0, -1.0]\n") << "[grains]\ncount = " << n
+       << "\n[collisions]\nmu = 0.9\nmu_wall = 0.9\n"
        << "[init]\nkind = \"compress\"\npacking_fraction = 0.8\n";
     const Scene scene = parse_scene(os.str(), std::string(kind) + ".toml");
     Engine engine(scene);
@@ -298,7 +298,8 @@ TEST(CompressKeys, BadValuesRefusedAtLoadNamingTheKey) {
   wrong.replace(wrong.find("packing_fraction = 0.8"), 22, "packing_fraction = 0.6");
   expect_refused(wrong, "init.packing_fraction = 0.6", "needs grains.count = 75");
   // A chute needs the fraction, and the fill height must fit under the ceiling.
-  const std::string chute = "[domain]\nwidth = 20.0\nheight = 40.0\n[sieve]\np = 1.0\n[grains]\ncount = 100\n[init]\nkind = \"compress\"\n";
+  const std::string chute =
+      "[domain]\nwidth = 20.0\nheight = 40.0\n[sieve]\np = 1.0\n[grains]\ncount = 100\n[init]\nkind = \"compress\"\n";
   expect_refused(chute, "init.packing_fraction = 0", "must be given");
   expect_refused(chute + "packing_fraction = 0.3\n", "init.packing_fraction = 0.3", "> domain.height = 40");
   // A valid scene still parses, and the keys are read.
@@ -335,8 +336,8 @@ TEST(CompressCli, RunReportsInitPackingFractionAndPressure) {
     std::ofstream f(scene);
     f << periodic_toml(300, 0.1, 0.85);
   }
-  const std::string cmd = "'" + tool + "' run '" + scene.string() +
-                          "' --collisions 3000 --summary '" + summary.string() + "' >'" + out.string() + "' 2>&1";
+  const std::string cmd = "'" + tool + "' run '" + scene.string() + "' --collisions 3000 --summary '" +
+                          summary.string() + "' >'" + out.string() + "' 2>&1";
   const int status = std::system(cmd.c_str());
   ASSERT_TRUE(WIFEXITED(status));
   EXPECT_EQ(WEXITSTATUS(status), 0);

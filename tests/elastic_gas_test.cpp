@@ -144,8 +144,8 @@ TEST(ElasticGas, EnergyConservedAndNoOverlapOver1e7Collisions) {
   ASSERT_EQ(guard.pairs_, 10'000'000u);
   ASSERT_GE(guard.samples_, 100u);
   const double drift = std::abs(e.kinetic_energy() - e0) / e0;
-  std::printf("energy drift %.3e, worst sampled %.3e, worst contact %.3e, min ratio - 1 = %.3e, samples %llu\n",
-              drift, guard.worst_energy_, guard.worst_contact_, guard.min_ratio_ - 1.0,
+  std::printf("energy drift %.3e, worst sampled %.3e, worst contact %.3e, min ratio - 1 = %.3e, samples %llu\n", drift,
+              guard.worst_energy_, guard.worst_contact_, guard.min_ratio_ - 1.0,
               static_cast<unsigned long long>(guard.samples_));
   EXPECT_LT(drift, 1e-10);
   EXPECT_LT(guard.worst_energy_, 1e-10);
@@ -302,12 +302,14 @@ TEST_P(EquationOfState, VirialPressureAndEnskogCollisionRate) {
   // autocorrelation of the block means is printed to show it (|r1| ~ 0.2 or
   // less is noise for 40 blocks), and the blocking analysis then keeps level 0
   // (tau = 0.5 blocks) with a converged error.
-  std::printf("eta %.2f: Z = %.5f +- %.5f (Henderson %.5f, %+.3f%%), omega = %.5f +- %.5f (Enskog %.5f, %+.3f%%), "
-              "lag-1 r %.2f / %.2f, %.0f collisions\n",
-              eta, zm.value, zm.error, z_h, 100 * (zm.value / z_h - 1), wm.value, wm.error, omega_e,
-              100 * (wm.value / omega_e - 1), gsl_stats_lag1_autocorrelation(z.data(), 1, z.size()),
-              gsl_stats_lag1_autocorrelation(omega.data(), 1, omega.size()), wm.value * n_grains * tau * kBlocks / 2);
-  std::printf("  blocking: tau_int %.2f / %.2f blocks, converged %d / %d\n", zm.tau, wm.tau, zm.converged, wm.converged);
+  std::printf(
+      "eta %.2f: Z = %.5f +- %.5f (Henderson %.5f, %+.3f%%), omega = %.5f +- %.5f (Enskog %.5f, %+.3f%%), "
+      "lag-1 r %.2f / %.2f, %.0f collisions\n",
+      eta, zm.value, zm.error, z_h, 100 * (zm.value / z_h - 1), wm.value, wm.error, omega_e,
+      100 * (wm.value / omega_e - 1), gsl_stats_lag1_autocorrelation(z.data(), 1, z.size()),
+      gsl_stats_lag1_autocorrelation(omega.data(), 1, omega.size()), wm.value * n_grains * tau * kBlocks / 2);
+  std::printf("  blocking: tau_int %.2f / %.2f blocks, converged %d / %d\n", zm.tau, wm.tau, zm.converged,
+              wm.converged);
   // Tolerance: max(1%, 3 standard errors). Henderson's EOS is an approximate
   // closed form: it agrees with accurate hard-disk fluid equations of state
   // to < 0.01% at eta <= 0.3 but is 0.5% high at eta = 0.5 (e.g. Liu,
@@ -316,8 +318,7 @@ TEST_P(EquationOfState, VirialPressureAndEnskogCollisionRate) {
   // omega_E, so the same accuracy applies to it.
   // The band is max(1%, 3 sigma): Tolerance::floor.
   EXPECT_TRUE(gt::within_sigma(zm, {z_h, 0.0, "Henderson"}, gt::Tolerance{.n_sigma = 3, .floor = 0.01 * z_h}));
-  EXPECT_TRUE(gt::within_sigma(wm, {omega_e, 0.0, "Enskog"},
-                                    gt::Tolerance{.n_sigma = 3, .floor = 0.01 * omega_e}));
+  EXPECT_TRUE(gt::within_sigma(wm, {omega_e, 0.0, "Enskog"}, gt::Tolerance{.n_sigma = 3, .floor = 0.01 * omega_e}));
 }
 
 // Block durations: ~25 collisions per grain per block (omega_E(T = 1) = 0.27,
@@ -377,9 +378,8 @@ TEST(Extremes, CollapseWithoutModelIsReportedNotHung) {
   Engine e(s);
   const std::uint64_t limit = 5'000'000;
   const RunResult res = e.run({.events = limit});
-  std::printf("collapse_model none, mu = 0.5: reason %d after %llu events, t = %g: %s\n",
-              static_cast<int>(res.reason), static_cast<unsigned long long>(res.events), res.time,
-              res.message.c_str());
+  std::printf("collapse_model none, mu = 0.5: reason %d after %llu events, t = %g: %s\n", static_cast<int>(res.reason),
+              static_cast<unsigned long long>(res.events), res.time, res.message.c_str());
   ASSERT_TRUE(res.reason == StopReason::kEvents || res.reason == StopReason::kCollapse);
   EXPECT_LE(res.events, limit);
   if (res.reason == StopReason::kCollapse) {
@@ -388,8 +388,7 @@ TEST(Extremes, CollapseWithoutModelIsReportedNotHung) {
       EXPECT_LT(id, e.grains());
     }
     EXPECT_NE(res.message.find("grain " + std::to_string(res.collapse_grains[0])), std::string::npos) << res.message;
-    EXPECT_NE(res.message.find("partner " + std::to_string(res.collapse_grains[1])), std::string::npos)
-        << res.message;
+    EXPECT_NE(res.message.find("partner " + std::to_string(res.collapse_grains[1])), std::string::npos) << res.message;
     EXPECT_GT(res.collapse_rate, 1.0 / s.collapse_dt);
   }
 }

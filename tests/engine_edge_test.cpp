@@ -60,8 +60,8 @@ TEST(EngineEdge, ObserversGetOnlyWhatTheyWant) {
   EXPECT_EQ(pairs.wall + pairs.sieve + pairs.inj, 0);
   EXPECT_EQ(walls.pair, 0);
   EXPECT_EQ(walls.wall, static_cast<long>(c.wall_collisions - c0.wall_collisions));
-  EXPECT_EQ(walls.sieve, static_cast<long>(c.sieve_reflections + c.sieve_escapes - c0.sieve_reflections -
-                                           c0.sieve_escapes));
+  EXPECT_EQ(walls.sieve,
+            static_cast<long>(c.sieve_reflections + c.sieve_escapes - c0.sieve_reflections - c0.sieve_escapes));
   EXPECT_GT(walls.sieve, 0);
   EXPECT_EQ(none.pair + none.wall + none.sieve + none.inj + none.samples, 0);
 }

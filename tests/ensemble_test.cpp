@@ -65,7 +65,8 @@ void expect_same_results(const std::string& a, const std::string& b) {
         ASSERT_EQ(xa[k].f64.size(), xb[k].f64.size());
         for (std::size_t i = 0; i < xa[k].f64.size(); ++i) {
           const double u = xa[k].f64[i], v = xb[k].f64[i];
-          EXPECT_TRUE((std::isnan(u) && std::isnan(v)) || std::memcmp(&u, &v, sizeof u) == 0) << i << ": " << u << " vs " << v;
+          EXPECT_TRUE((std::isnan(u) && std::isnan(v)) || std::memcmp(&u, &v, sizeof u) == 0)
+              << i << ": " << u << " vs " << v;
         }
       }
     }
@@ -87,7 +88,8 @@ TEST_F(Ensemble, OneProcessJobsMpiAndSeparateRunsMergeBitIdentically) {
   std::string files;
   for (int k = 0; k < 3; ++k) {
     const std::string seed = std::to_string(1ULL + (static_cast<unsigned long long>(k) << 32));
-    r = granular("run " + kGas + " " + kRun + " --seed " + seed + " -q --out " + path("sep" + std::to_string(k) + ".h5"));
+    r = granular("run " + kGas + " " + kRun + " --seed " + seed + " -q --out " +
+                 path("sep" + std::to_string(k) + ".h5"));
     ASSERT_EQ(r.rc, 0) << r.err;
     files.append(1, ' ').append(path("sep" + std::to_string(k) + ".h5"));
   }
@@ -196,8 +198,8 @@ TEST_F(Ensemble, SpreadOfAConservedEnergyIsTheInitialDraws) {
 }
 
 TEST_F(Ensemble, SceneSetIsRefusedLikeTheFile) {
-  const Result a = granular("ensemble " + kGas + " --replicas 2 --out " + path("x") + " " + kRun +
-                            " --scene-set collisions.mu=1.5");
+  const Result a =
+      granular("ensemble " + kGas + " --replicas 2 --out " + path("x") + " " + kRun + " --scene-set collisions.mu=1.5");
   const Result b = granular("run " + kGas + " --collisions 10 --scene-set collisions.mu=1.5");
   EXPECT_EQ(a.rc, 2);
   EXPECT_EQ(b.rc, 2);

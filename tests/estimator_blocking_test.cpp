@@ -40,9 +40,10 @@ TEST_P(Ar1, ErrorAndTauMatchTheory) {
   const BlockingResult r = block_average(x);
   const double g = (1 + phi) / (1 - phi);
   const double err_true = std::sqrt(g / (1 - phi * phi) / static_cast<double>(n));
-  std::printf("phi %.2f: err %.5g (theory %.5g, naive %.5g), tau_int %.3f (theory %.3f), level %zu, blocks %zu, "
-              "converged %d\n",
-              phi, r.error, err_true, r.levels[0].error, r.tau_int, g / 2, r.level, r.blocks, r.converged);
+  std::printf(
+      "phi %.2f: err %.5g (theory %.5g, naive %.5g), tau_int %.3f (theory %.3f), level %zu, blocks %zu, "
+      "converged %d\n",
+      phi, r.error, err_true, r.levels[0].error, r.tau_int, g / 2, r.level, r.blocks, r.converged);
   EXPECT_TRUE(r.converged);
   // At the chosen level with >= 64 blocks the error of the error is < ~10%;
   // blocking also underestimates slightly when blocks are only a few tau long.
@@ -55,7 +56,9 @@ TEST_P(Ar1, ErrorAndTauMatchTheory) {
 }
 
 INSTANTIATE_TEST_SUITE_P(Series, Ar1, ::testing::Values(Ar1Case{0.0}, Ar1Case{0.5}, Ar1Case{0.9}, Ar1Case{0.98}),
-                         [](const auto& info) { return "phi" + std::to_string(int(std::lround(info.param.phi * 100))); });
+                         [](const auto& info) {
+                           return "phi" + std::to_string(int(std::lround(info.param.phi * 100)));
+                         });
 
 // Coverage: over many independent replicas the true mean (0) lies within
 // 2 errors in about 95% of them.

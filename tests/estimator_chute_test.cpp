@@ -65,7 +65,8 @@ TEST(Chute, FabricGuardedFractionMatchesTheEngineCount) {
   double w = 0, guarded = 0;
   for (double x : find_array(st, "collisions").f64) w += x;
   for (double x : find_array(st, "guarded").f64) guarded += x;
-  const double n = double(after.collisions - before.collisions), e = double(after.elastic_by_model - before.elastic_by_model);
+  const double n = double(after.collisions - before.collisions),
+               e = double(after.elastic_by_model - before.elastic_by_model);
   ASSERT_GT(e, 1000.0);  // tc = 1e-3 guards several percent of the chute's collisions
   EXPECT_NEAR(w, n, 1e-9 * n);
   EXPECT_NEAR(guarded, e, 1e-9 * n);
@@ -120,10 +121,10 @@ TEST(Chute, SteadyStateBalances) {
       zy.add(bal.f64[2 * c + 1], bal_err.f64[2 * c + 1], bal_conv.i64[2 * c + 1]);
     }
   }
-  std::printf("balance (Eq. 4) over %d bulk cells: x: chi2/n %.2f, |z|>3 %d, max %.1f, unconverged %d; "
-              "y: chi2/n %.2f, |z|>3 %d, max %.1f, unconverged %d\n",
-              zx.n, zx.chi2 / zx.n, zx.over3, zx.worst, zx.unconverged, zy.chi2 / zy.n, zy.over3, zy.worst,
-              zy.unconverged);
+  std::printf(
+      "balance (Eq. 4) over %d bulk cells: x: chi2/n %.2f, |z|>3 %d, max %.1f, unconverged %d; "
+      "y: chi2/n %.2f, |z|>3 %d, max %.1f, unconverged %d\n",
+      zx.n, zx.chi2 / zx.n, zx.over3, zx.worst, zx.unconverged, zy.chi2 / zy.n, zy.over3, zy.worst, zy.unconverged);
   EXPECT_GT(zy.n, 600);
   EXPECT_LT(zy.chi2 / zy.n, 2.0);
   EXPECT_LT(zx.chi2 / zx.n, 2.0);
@@ -187,11 +188,12 @@ TEST(Chute, SteadyStateBalances) {
   const NamedArray& ff = find_array(fb, "slice_sigma_factorised");
   const NamedArray& fc = find_array(fb, "slice_collision_frequency");
   const NamedArray& vn = find_array(fb, "slice_normal_velocity");
-  std::printf("fabric at y = 100, x = -21, 0, +21: <qx qy> = %+.4f %+.4f %+.4f, <qy qy> = %.4f %.4f %.4f, "
-              "f_c = %.3f %.3f %.3f, <(v1-v2).q> = %.3f %.3f %.3f\n",
-              qq.f64[3 * 2 + 1], qq.f64[3 * (nx / 2) + 1], qq.f64[3 * (nx - 3) + 1], qq.f64[3 * 2 + 2],
-              qq.f64[3 * (nx / 2) + 2], qq.f64[3 * (nx - 3) + 2], fc.f64[2], fc.f64[nx / 2], fc.f64[nx - 3],
-              vn.f64[2], vn.f64[nx / 2], vn.f64[nx - 3]);
+  std::printf(
+      "fabric at y = 100, x = -21, 0, +21: <qx qy> = %+.4f %+.4f %+.4f, <qy qy> = %.4f %.4f %.4f, "
+      "f_c = %.3f %.3f %.3f, <(v1-v2).q> = %.3f %.3f %.3f\n",
+      qq.f64[3 * 2 + 1], qq.f64[3 * (nx / 2) + 1], qq.f64[3 * (nx - 3) + 1], qq.f64[3 * 2 + 2],
+      qq.f64[3 * (nx / 2) + 2], qq.f64[3 * (nx - 3) + 2], fc.f64[2], fc.f64[nx / 2], fc.f64[nx - 3], vn.f64[2],
+      vn.f64[nx / 2], vn.f64[nx - 3]);
   double num = 0, den = 0;
   for (std::size_t ix = 0; ix < nx; ++ix) {
     for (int k = 0; k < 3; ++k) {
@@ -199,10 +201,10 @@ TEST(Chute, SteadyStateBalances) {
       den += std::pow(fs.f64[3 * ix + k], 2);
     }
   }
-  std::printf("factorisation at y = 100: sigma_xy(x=-21) direct %.4f factorised %.4f; sigma_yy(0) direct %.4f "
-              "factorised %.4f; rms(direct - factorised)/rms(direct) = %.3f\n",
-              fs.f64[3 * 2 + 1], ff.f64[3 * 2 + 1], fs.f64[3 * (nx / 2) + 2], ff.f64[3 * (nx / 2) + 2],
-              std::sqrt(num / den));
+  std::printf(
+      "factorisation at y = 100: sigma_xy(x=-21) direct %.4f factorised %.4f; sigma_yy(0) direct %.4f "
+      "factorised %.4f; rms(direct - factorised)/rms(direct) = %.3f\n",
+      fs.f64[3 * 2 + 1], ff.f64[3 * 2 + 1], fs.f64[3 * (nx / 2) + 2], ff.f64[3 * (nx / 2) + 2], std::sqrt(num / den));
   EXPECT_LT(std::sqrt(num / den), 0.3);  // the paper: the factorisation holds well
   // The fabric's direct sigma is the stress estimator's collisional part.
   const NamedArray& sc = find_array(st, "sigma_collisional");
@@ -238,10 +240,11 @@ TEST(Chute, SteadyStateBalances) {
   EXPECT_LT(ze.chi2 / ze.n, 2.0);
   const NamedArray& qx = find_array(en, "slice_heat_flux_collisional");
   const NamedArray& fo = find_array(en, "slice_fourier_paper");
-  std::printf("Fig. 3d at y = 100, x = -21, -11, +11, +21: Q_x = %.3f %.3f %.3f %.3f, -rho nu d_x T = %.3f %.3f "
-              "%.3f %.3f\n",
-              qx.f64[2 * 2], qx.f64[2 * 7], qx.f64[2 * (nx - 8)], qx.f64[2 * (nx - 3)], fo.f64[2 * 2], fo.f64[2 * 7],
-              fo.f64[2 * (nx - 8)], fo.f64[2 * (nx - 3)]);
+  std::printf(
+      "Fig. 3d at y = 100, x = -21, -11, +11, +21: Q_x = %.3f %.3f %.3f %.3f, -rho nu d_x T = %.3f %.3f "
+      "%.3f %.3f\n",
+      qx.f64[2 * 2], qx.f64[2 * 7], qx.f64[2 * (nx - 8)], qx.f64[2 * (nx - 3)], fo.f64[2 * 2], fo.f64[2 * 7],
+      fo.f64[2 * (nx - 8)], fo.f64[2 * (nx - 3)]);
 }
 
 }  // namespace

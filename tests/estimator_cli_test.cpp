@@ -48,9 +48,8 @@ std::string slurp(const fs::path& p) {
 class EstimatorCli : public ::testing::Test {
  protected:
   void SetUp() override {
-    dir_ = fs::temp_directory_path() /
-           ("granular-estimator-cli-" + std::to_string(getpid()) + "-" +
-            ::testing::UnitTest::GetInstance()->current_test_info()->name());
+    dir_ = fs::temp_directory_path() / ("granular-estimator-cli-" + std::to_string(getpid()) + "-" +
+                                        ::testing::UnitTest::GetInstance()->current_test_info()->name());
     fs::remove_all(dir_);
     fs::create_directories(dir_);
   }
@@ -64,7 +63,6 @@ class EstimatorCli : public ::testing::Test {
   fs::path dir_;
 };
 
-
 TEST_F(EstimatorCli, ListNamesEveryEstimator) {
   const Result r = granular("estimate --list");
   ASSERT_EQ(r.rc, 0) << r.err;
@@ -75,9 +73,9 @@ TEST_F(EstimatorCli, ListNamesEveryEstimator) {
 
 TEST_F(EstimatorCli, OnlineEqualsOfflineAndMergeEqualsOneRun) {
   // Online, with the stream of the same measured part recorded.
-  Result r = granular("run " + kChute + " --transient 3e5 --collisions 3e5 -q --estimators profiles,stress,fabric,energy " +
-                      kOpts + " --out " + path("online.h5") + " --record " + path("run.h5") + " --summary " +
-                      path("run.json"));
+  Result r = granular("run " + kChute +
+                      " --transient 3e5 --collisions 3e5 -q --estimators profiles,stress,fabric,energy " + kOpts +
+                      " --out " + path("online.h5") + " --record " + path("run.h5") + " --summary " + path("run.json"));
   ASSERT_EQ(r.rc, 0) << r.err;
   EXPECT_NE(slurp(path("run.json")).find("\"results\""), std::string::npos);
   // Offline on the stream.
@@ -86,10 +84,10 @@ TEST_F(EstimatorCli, OnlineEqualsOfflineAndMergeEqualsOneRun) {
   ASSERT_EQ(r.rc, 0) << r.err;
   for (const char* n : {"profiles", "stress", "fabric", "energy"}) {
     const std::string g = std::string("/estimators/") + n;
-    expect_close_arrays(read_arrays(path("online.h5"), g + "/state"), read_arrays(path("offline.h5"), g + "/state"), 0.0,
-                       std::string("online vs offline state: ") + n);
-    expect_close_arrays(read_arrays(path("online.h5"), g + "/results"),
-                       read_arrays(path("offline.h5"), g + "/results"), 0.0, std::string("online vs offline: ") + n);
+    expect_close_arrays(read_arrays(path("online.h5"), g + "/state"), read_arrays(path("offline.h5"), g + "/state"),
+                        0.0, std::string("online vs offline state: ") + n);
+    expect_close_arrays(read_arrays(path("online.h5"), g + "/results"), read_arrays(path("offline.h5"), g + "/results"),
+                        0.0, std::string("online vs offline: ") + n);
   }
   // Two halves (the second resumed from a checkpoint of the first) merged
   // against the one run of the same measured collisions.
@@ -108,7 +106,7 @@ TEST_F(EstimatorCli, OnlineEqualsOfflineAndMergeEqualsOneRun) {
   for (const char* n : {"stress", "energy"}) {
     const std::string g = std::string("/estimators/") + n + "/state";
     expect_close_arrays(read_arrays(path("ab.h5"), g), read_arrays(path("whole.h5"), g), 1e-12,
-                       std::string("merged halves vs one run: ") + n);
+                        std::string("merged halves vs one run: ") + n);
   }
   // A merge of results with different estimators or options is refused.
   r = granular("merge " + path("a.h5") + " " + path("online.h5") + " --out " + path("bad.h5"));
@@ -119,8 +117,8 @@ TEST_F(EstimatorCli, OnlineEqualsOfflineAndMergeEqualsOneRun) {
 // Each --set takes one KEY=VALUE: a positional argument after it is not
 // swallowed as a second value.
 TEST_F(EstimatorCli, SetBeforeThePositional) {
-  const Result r = granular("run --set window=0.5 --set cells=5,10 " + kChute + " --collisions 1e4 -q -e stress -o " +
-                            path("s.h5"));
+  const Result r =
+      granular("run --set window=0.5 --set cells=5,10 " + kChute + " --collisions 1e4 -q -e stress -o " + path("s.h5"));
   ASSERT_EQ(r.rc, 0) << r.err;
   const ResultsFile f = read_results(path("s.h5"));
   ASSERT_EQ(f.estimators.size(), 1u);

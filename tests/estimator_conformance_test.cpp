@@ -116,12 +116,12 @@ bool tracks_across_cuts(const std::string& name) { return name == "diffusion"; }
 
 std::vector<SceneCase> scene_cases() {
   return {
-      {"chute", small_chute(), with_sampled({{"cells", "5,16"}, {"window", "0.25"}, {"slices", "20,40"}}, "0,50", "0,30"),
-       20000, 1.3, 2.1},
-      {"periodic", periodic_gas(), with_sampled({{"cells", "4,5"}, {"window", "0.5"}, {"slices", "10"}}, "0,20", "0,20"),
-       2000, 2.7, 1.9},
-      {"box", gravity_box(), with_sampled({{"cells", "3,4"}, {"window", "0.4"}, {"slices", "5"}}, "0,10", "0,10"),
-       2000, 1.1, 2.3},
+      {"chute", small_chute(),
+       with_sampled({{"cells", "5,16"}, {"window", "0.25"}, {"slices", "20,40"}}, "0,50", "0,30"), 20000, 1.3, 2.1},
+      {"periodic", periodic_gas(),
+       with_sampled({{"cells", "4,5"}, {"window", "0.5"}, {"slices", "10"}}, "0,20", "0,20"), 2000, 2.7, 1.9},
+      {"box", gravity_box(), with_sampled({{"cells", "3,4"}, {"window", "0.4"}, {"slices", "5"}}, "0,10", "0,10"), 2000,
+       1.1, 2.3},
   };
 }
 
@@ -164,7 +164,7 @@ void expect_arrays_near(const std::vector<NamedArray>& a, const std::vector<Name
       }
     }
     EXPECT_LE(worst, tol * scale + abs_floor) << what << ": " << x.name << "[" << at << "] " << x.f64[at] << " vs "
-                                  << y.f64[at] << " (scale " << scale << ")";
+                                              << y.f64[at] << " (scale " << scale << ")";
   }
 }
 

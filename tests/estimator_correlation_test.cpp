@@ -65,7 +65,6 @@ struct Feed {
 
 const NamedArray& get(const Estimator& e, const std::string& name) { return find_array(e.results(), name); }
 
-
 // Velocities of sample k: v_x = common * A_k + noise, v_y independent, N(0, 1).
 // Grains outside the strip get huge velocities (they must not count).
 void velocities(Feed& f, std::mt19937_64& rng, double common) {
@@ -211,8 +210,8 @@ TEST(Correlation, MergeOfHalvesResetAndRoundTrip) {
   run(f, *reset, r3, 1.0, 399, 1000);
   expect_same_arrays(reset->state(), second->state(), "reset then observe vs fresh");
   // Results file round trip.
-  const std::string path = (std::filesystem::temp_directory_path() /
-                            ("granular-correlation-" + std::to_string(getpid()) + ".h5")).string();
+  const std::string path =
+      (std::filesystem::temp_directory_path() / ("granular-correlation-" + std::to_string(getpid()) + ".h5")).string();
   write_results(path, {whole.get()}, {{"command", "test"}});
   ResultsFile file = read_results(path);
   ASSERT_EQ(file.estimators.size(), 1u);
@@ -246,7 +245,8 @@ TEST(Correlation, BadOptionsAreRefusedWithTheKey) {
   const auto expect_message = [&](const Scene& scene, const Options& o, const std::string& text) {
     expect_config_error("correlation", scene, o, text);
   };
-  expect_message(s, {{"origin", "30,133"}}, "correlation: origin = 30,133: must lie inside the domain [-25, 25] x [0, 300]");
+  expect_message(s, {{"origin", "30,133"}},
+                 "correlation: origin = 30,133: must lie inside the domain [-25, 25] x [0, 300]");
   expect_message(s, {{"origin", "0;1;2"}}, "correlation: origin = 0;1;2: must be two numbers x0,y0");
   expect_message(s, {{"strip", "0"}}, "correlation: strip = 0: must be > 0 (length)");
   expect_message(s, {{"bin_width", "-2"}}, "correlation: bin_width = -2: must be > 0 (length)");

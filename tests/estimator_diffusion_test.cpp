@@ -54,8 +54,8 @@ struct Feed {
   Scene scene;
   std::vector<Vec2> r, v;
   std::vector<double> radius, mass;
-  explicit Feed(int n) : scene(chute(n)), r(std::size_t(n)), v(std::size_t(n)), radius(std::size_t(n), 1.0),
-                         mass(std::size_t(n), 1.0) {}
+  explicit Feed(int n)
+      : scene(chute(n)), r(std::size_t(n)), v(std::size_t(n)), radius(std::size_t(n), 1.0), mass(std::size_t(n), 1.0) {}
   Sample at(double t) const { return {t, 0, r, v, radius, mass}; }
   void attach(Observer& o, double t) const { o.on_attach(scene, at(t)); }
   void sample(Observer& o, double t) const { o.on_sample(at(t)); }
@@ -81,7 +81,6 @@ struct Feed {
 const NamedArray& get(const Estimator& e, const std::string& name) { return find_array(e.results(), name); }
 double at(const Estimator& e, const std::string& name, std::size_t k = 0) { return get(e, name).f64.at(k); }
 std::int64_t count(const Estimator& e, const std::string& name, std::size_t k = 0) { return get(e, name).i64.at(k); }
-
 
 // Ballistic: grain i falls at speed V and crosses y = 180 at T_i
 // (between the samples at multiples of 0.5), with x = u_i (t - T_i), u_i = +-u.
@@ -161,8 +160,8 @@ TEST(Diffusion, RandomWalkGivesTwoDtAndSlopeOneHalf) {
   for (std::size_t k : {2u, 10u, 40u, 100u}) {
     const double t = 0.5 * double(k);
     const double z2 = (at(*d, "mean_dx2", k) - 2.0 * D * t) / at(*d, "mean_dx2_err", k);
-    const double z1 = (at(*d, "mean_abs_dx", k) - std::sqrt(4.0 * D * t / std::numbers::pi)) /
-                      at(*d, "mean_abs_dx_err", k);
+    const double z1 =
+        (at(*d, "mean_abs_dx", k) - std::sqrt(4.0 * D * t / std::numbers::pi)) / at(*d, "mean_abs_dx_err", k);
     worst = std::max({worst, std::abs(z1), std::abs(z2)});
     EXPECT_LT(std::abs(z2), 3.5) << "t = " << t << ": " << at(*d, "mean_dx2", k) << " +- " << at(*d, "mean_dx2_err", k);
     EXPECT_LT(std::abs(z1), 3.5) << "t = " << t;
@@ -245,9 +244,9 @@ TEST(Diffusion, NoPartnerBeyondPairDistance) {
 TEST(Diffusion, TaggingRule) {
   Feed f(3);
   auto d = make_estimator("diffusion", f.scene, {{"origin", "5,100"}, {"tag_width", "4"}});
-  f.r[0] = {6.9, 101.0};   // crosses at |x - 5| = 1.9: tagged
-  f.r[1] = {7.2, 101.0};   // |x - 5| = 2.2 > 2: not tagged
-  f.r[2] = {5.0, 99.0};    // moves up through y0: not tagged
+  f.r[0] = {6.9, 101.0};  // crosses at |x - 5| = 1.9: tagged
+  f.r[1] = {7.2, 101.0};  // |x - 5| = 2.2 > 2: not tagged
+  f.r[2] = {5.0, 99.0};   // moves up through y0: not tagged
   f.attach(*d, 0.0);
   f.sample(*d, 0.5);
   f.r[0].y = f.r[1].y = 99.0;
@@ -402,8 +401,8 @@ TEST(Diffusion, ResetAndResultsFileRoundTrip) {
   drive(b, {{fresh.get(), 120.0, 300.0}}, 0.0, 300.0);
   expect_same_arrays(reset->state(), fresh->state(), "reset then observe vs fresh");
   // Results file round trip: state, options and recomputed results.
-  const std::string path = (std::filesystem::temp_directory_path() /
-                            ("granular-diffusion-" + std::to_string(getpid()) + ".h5")).string();
+  const std::string path =
+      (std::filesystem::temp_directory_path() / ("granular-diffusion-" + std::to_string(getpid()) + ".h5")).string();
   write_results(path, {fresh.get()}, {{"command", "test"}});
   ResultsFile file = read_results(path);
   ASSERT_EQ(file.estimators.size(), 1u);
@@ -449,7 +448,8 @@ TEST(Diffusion, BadOptionsAreRefusedWithTheKey) {
   expect_message({{"lag_max", "-1"}}, "diffusion: lag_max = -1: must be > 0");
   expect_message({{"sample_interval", "abc"}}, "diffusion: sample_interval = abc: must be a number");
   expect_message({{"pair_distance", "-2"}}, "diffusion: pair_distance = -2: must be >= 0");
-  expect_message({{"lag_max", "1e6"}}, "diffusion: lag_max = 1000000: lag_max / sample_interval = 2000000: more than 1e5 lags");
+  expect_message({{"lag_max", "1e6"}},
+                 "diffusion: lag_max = 1000000: lag_max / sample_interval = 2000000: more than 1e5 lags");
   expect_message({{"strip", "4"}}, "diffusion: strip = 4: unknown option");
   Scene small = s;
   small.height = 80.0;
@@ -479,8 +479,8 @@ TEST(Diffusion, ChuteRunThroughTheTool) {
   const std::string out = (dir / "results.h5").string();
   const std::string cmd = "'" GRANULAR_BINARY_DIR "/tools/granular' run '" GRANULAR_SOURCE_DIR
                           "/data/scenes/chute-w50-mu0.9-p0.5.toml' --transient 1e6 --collisions 1.5e6"
-                          " --estimators diffusion,correlation --set window=0.5 --out '" + out + "' >'" +
-                          (dir / "log.txt").string() + "' 2>&1";
+                          " --estimators diffusion,correlation --set window=0.5 --out '" +
+                          out + "' >'" + (dir / "log.txt").string() + "' 2>&1";
   const int status = std::system(cmd.c_str());
   ASSERT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << cmd;
   ResultsFile f = read_results(out);

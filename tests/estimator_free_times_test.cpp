@@ -195,7 +195,8 @@ void sort_flights(std::vector<double>& tau, std::vector<double>& chord, std::vec
   tau.swap(t), chord.swap(c), arc.swap(r);
 }
 void sort_flights(std::vector<Ref>& f) {
-  std::sort(f.begin(), f.end(), [](const Ref& a, const Ref& b) { return std::tie(a.tau, a.chord) < std::tie(b.tau, b.chord); });
+  std::sort(f.begin(), f.end(),
+            [](const Ref& a, const Ref& b) { return std::tie(a.tau, a.chord) < std::tie(b.tau, b.chord); });
 }
 
 // The sample keys of a state, as the unsigned words they are compared as.
@@ -239,9 +240,10 @@ TEST(FreeTimes, ChuteEveryFlightEqualsTheIndependentRecomputation) {
     // rounding, ~1e-14 absolute at |r| ~ 80).
     min_excess = std::min(min_excess, arc[k] - chord[k]);
   }
-  std::printf("%zu flights (%d bent by walls or the sieve), %zu escapes; arc vs quadrature: %.2e relative; "
-              "min(arc - chord) = %.2e\n",
-              tau.size(), ref.walls_in_flight, ref.escapes.size(), worst_arc, min_excess);
+  std::printf(
+      "%zu flights (%d bent by walls or the sieve), %zu escapes; arc vs quadrature: %.2e relative; "
+      "min(arc - chord) = %.2e\n",
+      tau.size(), ref.walls_in_flight, ref.escapes.size(), worst_arc, min_excess);
   EXPECT_LT(worst_arc, 1e-10);
   EXPECT_GT(min_excess, -1e-12);
   EXPECT_GT(ref.walls_in_flight, 100);
@@ -347,10 +349,11 @@ TEST(FreeTimes, DiluteElasticGasMeanFreeTimeAndEnskogMeanFreePath) {
   const double over = double(find_array(est->results(), "overflow").i64[0]);
   EXPECT_NEAR(integral + (under + over) / n_flights, 1.0, 1e-12);
   EXPECT_NEAR(f64(est->results(), "tau_survival")[0], 1.0 - under / n_flights, 1e-15);
-  std::printf("%.0f collisions, %.0f flights: <tau> = %.5f (N T/(2C) %.5f), <l> = %.4f +- %.4f "
-              "(Enskog %.4f, %+.2f%%), P(tau > <tau>) = %.4f (exponential: %.4f)\n",
-              C, n_flights, mft, 200.0 * T / (2.0 * C), l, l_err, l_enskog, 100.0 * (l / l_enskog - 1.0), above,
-              std::exp(-1.0));
+  std::printf(
+      "%.0f collisions, %.0f flights: <tau> = %.5f (N T/(2C) %.5f), <l> = %.4f +- %.4f "
+      "(Enskog %.4f, %+.2f%%), P(tau > <tau>) = %.4f (exponential: %.4f)\n",
+      C, n_flights, mft, 200.0 * T / (2.0 * C), l, l_err, l_enskog, 100.0 * (l / l_enskog - 1.0), above,
+      std::exp(-1.0));
   EXPECT_GT(l_err, 0.0);
   EXPECT_NEAR(l, l_enskog, 3.0 * l_err + 0.015 * l_enskog);
   // Close to exponential at low density: stated tolerance 0.03 (measured
@@ -593,7 +596,8 @@ TEST(FreeTimes, OptionsRoundTripAndErrors) {
     expect_config_error("free-times", s, bad, text);
   };
   expect_message({{"bins_per_decade", "0"}}, "free-times: bins_per_decade = 0: must be an integer in [1, 10000]");
-  expect_message({{"tau_range", "1,0.5"}}, "free-times: tau_range = 1,0.5: must be two numbers lo,hi with 0 < lo < hi (time)");
+  expect_message({{"tau_range", "1,0.5"}},
+                 "free-times: tau_range = 1,0.5: must be two numbers lo,hi with 0 < lo < hi (time)");
   expect_message({{"path_range", "0,1"}}, "free-times: path_range = 0,1: must be two numbers");
   expect_message({{"raw_cap", "-1"}}, "free-times: raw_cap = -1: must be an integer in [0, 1e9]");
   expect_message({{"raw_stride", "400"}},

@@ -57,7 +57,8 @@ void expect_same_bins(const std::vector<double>& edges) {
   for (double x : {0.0, -1.0, 1e-300, 1e300, std::numeric_limits<double>::infinity()}) xs.push_back(x);
   int bad = 0;
   for (double x : xs) {
-    if (ax.index(x) != ref.index(x) && ++bad < 5) ADD_FAILURE() << "x = " << x << ": " << ax.index(x) << " vs " << ref.index(x);
+    if (ax.index(x) != ref.index(x) && ++bad < 5)
+      ADD_FAILURE() << "x = " << x << ": " << ax.index(x) << " vs " << ref.index(x);
   }
   EXPECT_EQ(bad, 0);
   EXPECT_EQ(ax.index(std::numeric_limits<double>::quiet_NaN()), -1);  // NaN counts as underflow
@@ -68,7 +69,7 @@ TEST(LogAxis, SameBinsAsBoostVariableAxis) {
   expect_same_bins(log_edges(1e-6, 1e3, 20));  // free-times' default tau_range and path_range
   expect_same_bins(log_edges(1e-6, 1e3, 1));
   expect_same_bins(log_edges(0.3, 7.0, 7));
-  expect_same_bins(log_edges(1e-3, 1e-2, 10000));  // bins far narrower than a table slot
+  expect_same_bins(log_edges(1e-3, 1e-2, 10000));         // bins far narrower than a table slot
   expect_same_bins({1.0, 1.5, 100.0, 100.0000001, 1e8});  // unequal bins
 }
 
@@ -115,9 +116,9 @@ TEST(CentredAxis, BinsCentredOnMultiplesOfTheWidth) {
     inside += (r >= 0 && r < nb);
   }
   EXPECT_GT(inside, 50000);
-  EXPECT_EQ(ax.index(0.0), -k_min);          // the reference bin k = 0 is centred on 0
-  EXPECT_EQ(ax.index(-1.0), -k_min);         // its lower edge -w/2 belongs to it
-  EXPECT_EQ(ax.index(1.0), -k_min + 1);      // its upper edge to the next bin
+  EXPECT_EQ(ax.index(0.0), -k_min);      // the reference bin k = 0 is centred on 0
+  EXPECT_EQ(ax.index(-1.0), -k_min);     // its lower edge -w/2 belongs to it
+  EXPECT_EQ(ax.index(1.0), -k_min + 1);  // its upper edge to the next bin
   EXPECT_EQ(ax.index(-1e9), -1);
   EXPECT_EQ(ax.index(1e9), nb);
 }

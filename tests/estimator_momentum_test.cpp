@@ -88,9 +88,10 @@ TEST(MomentumIdentity, ExactPerCellOnTheW50Chute) {
     escale = std::max(escale, std::abs(cb.e[k]) + std::abs(ca.e[k]));
     if (std::abs(in_coll.f64[2 * k + 1]) > 0) ++active;
   }
-  std::printf("momentum identity: max |dP - sum of terms| = %.3e, largest inflow per cell %.3e: relative %.2e "
-              "(%zu cells with collisional transfer)\n",
-              worst, scale, worst / scale, active);
+  std::printf(
+      "momentum identity: max |dP - sum of terms| = %.3e, largest inflow per cell %.3e: relative %.2e "
+      "(%zu cells with collisional transfer)\n",
+      worst, scale, worst / scale, active);
   std::printf("energy identity:   max |dE - sum of terms| = %.3e, largest cell energy %.3e: relative %.2e\n", eworst,
               escale, eworst / escale);
   EXPECT_GT(active, 1000u);

@@ -63,8 +63,8 @@ Bulk read_bulk(const Estimator& profiles, const Estimator& stress) {
   Bulk b{};
   const auto& p = profiles.results();
   const auto& s = stress.results();
-  const auto get = [](const std::vector<NamedArray>& r, const char* name, std::size_t i, double& v, double& e,
-                      bool& c, double& t) {
+  const auto get = [](const std::vector<NamedArray>& r, const char* name, std::size_t i, double& v, double& e, bool& c,
+                      double& t) {
     const std::string n(name);
     v = find_array(r, n).f64.at(i);
     e = find_array(r, n + "_err").f64.at(i);
@@ -155,10 +155,11 @@ TEST(Planning, ShortRunPredictsTheErrorOfALongerRun) {
   for (int q = 0; q < 3; ++q) {
     const double predicted = predicted_error(a.error[q], t_short, t_long);
     const double ratio = b.error[q] / predicted;
-    std::printf("%-17s short %.5g +- %.3g (tau %.3g, conv %d)  long %.5g +- %.3g (conv %d)  predicted %.3g  "
-                "measured/predicted %.3f\n",
-                kNames[q], a.value[q], a.error[q], a.tau[q], a.converged[q], b.value[q], b.error[q], b.converged[q],
-                predicted, ratio);
+    std::printf(
+        "%-17s short %.5g +- %.3g (tau %.3g, conv %d)  long %.5g +- %.3g (conv %d)  predicted %.3g  "
+        "measured/predicted %.3f\n",
+        kNames[q], a.value[q], a.error[q], a.tau[q], a.converged[q], b.value[q], b.error[q], b.converged[q], predicted,
+        ratio);
     ASSERT_TRUE(a.converged[q] && b.converged[q]) << kNames[q] << ": choose windows so that both errors converge";
     EXPECT_NEAR(ratio, 1.0, 0.30) << kNames[q];
     ++checked;
@@ -210,10 +211,11 @@ TEST(Calibration, ReplicaSpreadMatchesReportedErrors) {
       zmax = std::max(zmax, std::abs(z));
       std::printf(" %+.2f", z);
     }
-    std::printf("\n%-17s chi2 = %.2f for %g dof (%.0f%% interval [%.2f, %.2f]), p = %.3f, max |z| %.2f, "
-                "windows %lld\n",
-                "", chi2, df, 100 * (1 - alpha), lo, hi, gsl_cdf_chisq_Q(chi2, df), zmax,
-                static_cast<long long>(runs[0].windows));
+    std::printf(
+        "\n%-17s chi2 = %.2f for %g dof (%.0f%% interval [%.2f, %.2f]), p = %.3f, max |z| %.2f, "
+        "windows %lld\n",
+        "", chi2, df, 100 * (1 - alpha), lo, hi, gsl_cdf_chisq_Q(chi2, df), zmax,
+        static_cast<long long>(runs[0].windows));
     EXPECT_GT(chi2, lo) << kNames[q] << ": errors too large for the replicas' spread";
     EXPECT_LT(chi2, hi) << kNames[q] << ": errors too small for the replicas' spread";
   }

@@ -65,7 +65,8 @@ TEST_P(Hydrostatic, SigmaYYIsTheWeightAbove) {
   Engine engine(scene);
   engine.run({.duration = c.transient});
   const int rows = static_cast<int>(c.height);  // rows of height 1
-  auto stress = make_estimator("stress", scene, {{"cells", "1," + std::to_string(rows)}, {"window", std::to_string(c.window)}});
+  auto stress =
+      make_estimator("stress", scene, {{"cells", "1," + std::to_string(rows)}, {"window", std::to_string(c.window)}});
   engine.attach(stress.get());
   const RunResult r = engine.run({.duration = c.duration});
   ASSERT_EQ(r.reason, StopReason::kTime);
@@ -93,10 +94,11 @@ TEST_P(Hydrostatic, SigmaYYIsTheWeightAbove) {
   }
   const int bottom = 2;
   const double kin = sk.f64[3 * bottom + 2], col = sc.f64[3 * bottom + 2];
-  std::printf("%s: %.0f collisions; bottom row: sigma_yy %.4f (weight above %.4f), kinetic %.4f, collisional %.4f; "
-              "residual/error over %d rows: chi2/n = %.2f, max |z| = %.2f, |z| > 3 in %d, unconverged %d\n",
-              c.name, static_cast<double>(r.collisions), syy.f64[bottom], hyd.f64[bottom], kin, col, n, chi2 / n,
-              worst, outside3, unconverged);
+  std::printf(
+      "%s: %.0f collisions; bottom row: sigma_yy %.4f (weight above %.4f), kinetic %.4f, collisional %.4f; "
+      "residual/error over %d rows: chi2/n = %.2f, max |z| = %.2f, |z| > 3 in %d, unconverged %d\n",
+      c.name, static_cast<double>(r.collisions), syy.f64[bottom], hyd.f64[bottom], kin, col, n, chi2 / n, worst,
+      outside3, unconverged);
   for (int iy = 2; iy < rows; iy += rows / 8) {
     std::printf("  y = %5.1f: sigma_yy = %9.5f +- %.5f, weight above = %9.5f, residual %+.2e +- %.1e\n", iy + 0.5,
                 syy.f64[iy], find_array(res, "row_sigma_yy_err").f64[iy], hyd.f64[iy], d.f64[iy], derr.f64[iy]);
@@ -174,9 +176,10 @@ TEST(Virial, StressTraceIsTheVirialPressure) {
   }
   const double p_flux = 0.5 * trace / static_cast<double>(cells);
   p_mean /= static_cast<double>(cells);
-  std::printf("virial pressure %.10f; (1/2) trace of the momentum flux %.10f (relative %.2e); mean of the cells' "
-              "-(1/2) tr sigma %.6f +- %.6f (mean flow removed per cell)\n",
-              p_virial, p_flux, p_flux / p_virial - 1.0, p_mean, std::sqrt(p_err2) / static_cast<double>(cells));
+  std::printf(
+      "virial pressure %.10f; (1/2) trace of the momentum flux %.10f (relative %.2e); mean of the cells' "
+      "-(1/2) tr sigma %.6f +- %.6f (mean flow removed per cell)\n",
+      p_virial, p_flux, p_flux / p_virial - 1.0, p_mean, std::sqrt(p_err2) / static_cast<double>(cells));
   // Identical up to rounding: the same sums, grouped by cell.
   EXPECT_NEAR(p_flux / p_virial, 1.0, 1e-10);
   // sigma removes each cell's mean flow (rho u u): the difference is O(cells/N).

@@ -53,10 +53,10 @@ struct Tally : Observer {
   void on_injection(const Injection&) override { ++injections; }
   void on_pair(const PairCollision& c) override { pair_loss += c.energy_lost; }
   void on_wall(const WallCollision& w) override {
-    const long double b2 = static_cast<long double>(w.v_before.x) * w.v_before.x +
-                           static_cast<long double>(w.v_before.y) * w.v_before.y;
-    const long double a2 = static_cast<long double>(w.v_after.x) * w.v_after.x +
-                           static_cast<long double>(w.v_after.y) * w.v_after.y;
+    const long double b2 =
+        static_cast<long double>(w.v_before.x) * w.v_before.x + static_cast<long double>(w.v_before.y) * w.v_before.y;
+    const long double a2 =
+        static_cast<long double>(w.v_after.x) * w.v_after.x + static_cast<long double>(w.v_after.y) * w.v_after.y;
     wall_loss += 0.5L * (b2 - a2);  // unit mass
   }
 };
@@ -196,8 +196,8 @@ Scene chute_with(double mu, double mu_wall, double p, double g) {
   s.mu_wall = mu_wall;
   s.p = p;
   s.gravity = {0, -g};
-  s.name = "mu " + std::to_string(mu) + " mu_wall " + std::to_string(mu_wall) + " p " + std::to_string(p) +
-           " g " + std::to_string(g);
+  s.name = "mu " + std::to_string(mu) + " mu_wall " + std::to_string(mu_wall) + " p " + std::to_string(p) + " g " +
+           std::to_string(g);
   return s;
 }
 

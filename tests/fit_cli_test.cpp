@@ -64,7 +64,6 @@ std::size_t lines(const std::string& s) {
 
 namespace {
 
-
 class FitCli : public ::testing::Test {
  protected:
   void SetUp() override {
@@ -144,8 +143,8 @@ TEST_F(FitCli, RecoversPowerLawAndConductivity) {
   // and that the reported alpha_paper_model is its density exponent (alpha_survival + 1).
   EXPECT_TRUE(j["fits"]["paper_model"]["window"]["points"].is_number());
   if (j["alpha_paper_model"].is_number()) {
-    EXPECT_NEAR(double(j["alpha_paper_model"]),
-                double(j["fits"]["paper_model"]["alpha_survival"]["value"]) + 1.0, 1e-12);
+    EXPECT_NEAR(double(j["alpha_paper_model"]), double(j["fits"]["paper_model"]["alpha_survival"]["value"]) + 1.0,
+                1e-12);
   }
   // Conductivity, slice y = 100 (the first): kappa = 3, kappa/(rho nu) = 4.
   const double k = j["kappa"], ks = j["kappa_sigma"];
@@ -167,9 +166,8 @@ TEST_F(FitCli, RecoversPowerLawAndConductivity) {
   // Every reported quantity has its flag. Here each rests on enough data: 14000 tail values
   // from 400 grains, 100 bootstrap replicates (the 100 a 90% percentile interval needs: 5
   // beyond each end), 39 cells whose input errors are flagged converged by the writer.
-  for (const char* key : {"alpha", "alpha_density", "alpha_survival", "alpha_xmin", "path_alpha",
-                          "path_alpha_density", "path_alpha_survival", "path_alpha_xmin", "kappa",
-                          "kappa_over_rho_fc"}) {
+  for (const char* key : {"alpha", "alpha_density", "alpha_survival", "alpha_xmin", "path_alpha", "path_alpha_density",
+                          "path_alpha_survival", "path_alpha_xmin", "kappa", "kappa_over_rho_fc"}) {
     ASSERT_TRUE(j.contains(std::string(key) + "_converged")) << key;
     EXPECT_EQ(j[std::string(key) + "_converged"], true) << key << ": " << j["convergence"].dump();
   }
@@ -203,8 +201,10 @@ TEST_F(FitCli, ConvergedFlagsSayWhenAnErrorCannotBeUsed) {
   for (const char* key : {"alpha", "alpha_density", "alpha_survival", "alpha_xmin", "alpha_p_value", "path_alpha",
                           "alpha_paper_model", "kappa", "kappa_over_rho_fc"})
     EXPECT_EQ(j[std::string(key) + "_converged"], false) << key;
-  EXPECT_NE(j["convergence"]["alpha"]["why"].get<std::string>().find("20 successful bootstrap replicates, fewer than the 100"),
-            std::string::npos) << j["convergence"].dump();
+  EXPECT_NE(j["convergence"]["alpha"]["why"].get<std::string>().find(
+                "20 successful bootstrap replicates, fewer than the 100"),
+            std::string::npos)
+      << j["convergence"].dump();
   EXPECT_NE(j["convergence"]["alpha_p_value"]["why"].get<std::string>().find("skipped (--gof 0)"), std::string::npos);
   // 39 cells fitted (40 less cell 5, without an error bar), every one flagged 0.
   EXPECT_NE(j["convergence"]["kappa"]["why"].get<std::string>().find("39 of 39 fitted cells"), std::string::npos)
@@ -277,7 +277,7 @@ TEST_F(FitCli, FallsBackToTheHistogram) {
   // x_min is an edge (10 per decade): the cut-off's edge 1 or the next, 1.259.
   EXPECT_GE(double(j["alpha_xmin"]), 0.99);
   EXPECT_LE(double(j["alpha_xmin"]), 1.26);
-  EXPECT_TRUE(j["alpha_p_value"].is_null());        // no goodness of fit without raw values
+  EXPECT_TRUE(j["alpha_p_value"].is_null());  // no goodness of fit without raw values
   EXPECT_TRUE(j["fits"]["free_time"]["comparisons"].empty());
   EXPECT_TRUE(j["kappa"].is_null());
   EXPECT_EQ(j["missing"][0], "energy: not in " + file);
@@ -289,8 +289,10 @@ TEST_F(FitCli, FallsBackToTheHistogram) {
 TEST_F(FitCli, ReadsAResultsFileOfARun) {
   const std::string file = path("run.h5"), out = path("fit.json");
   const std::string chute = GRANULAR_SOURCE_DIR "/data/scenes/chute-w50-mu0.9-p0.5.toml";
-  Result r = granular("run '" + chute + "' --transient 1e5 --collisions 3e5 --estimators energy --set cells=25,75 "
-                      "--set window=2 --set slices=100 --out '" + file + "' --quiet");
+  Result r = granular("run '" + chute +
+                      "' --transient 1e5 --collisions 3e5 --estimators energy --set cells=25,75 "
+                      "--set window=2 --set slices=100 --out '" +
+                      file + "' --quiet");
   ASSERT_EQ(r.rc, 0) << r.err;
   r = granular("fit '" + file + "' --json '" + out + "' --quick");
   ASSERT_EQ(r.rc, 0) << r.err << r.out;
@@ -315,7 +317,10 @@ TEST_F(FitCli, RefusesBadInputWithOneLine) {
   EXPECT_EQ(lines(r.err), 1u) << r.err;
   EXPECT_NE(r.err.find("text.h5: not an HDF5 file"), std::string::npos) << r.err;
   // HDF5 but not a results file.
-  { Writer w(path("other.h5"), false); w.f64("/data", std::vector<double>{1.0}); }
+  {
+    Writer w(path("other.h5"), false);
+    w.f64("/data", std::vector<double>{1.0});
+  }
   r = granular("fit '" + path("other.h5") + "'");
   EXPECT_EQ(r.rc, 2);
   EXPECT_EQ(lines(r.err), 1u) << r.err;
@@ -378,6 +383,5 @@ TEST_F(FitCli, RefusesBadOptions) {
     EXPECT_EQ(r.err.rfind("granular fit: ", 0), 0u) << opt << ": " << r.err;
   }
 }
-
 
 }  // namespace

@@ -32,8 +32,7 @@ std::vector<gf::ConductivityCell> make_cells(std::size_t n, double kappa_scale, 
     c.x = -half + (static_cast<double>(i) + 0.5) * 2.0 * half / static_cast<double>(n);
     const double g_true = 0.02 * c.x / half + 0.05 * std::pow(c.x / half, 5);
     const double rho_fc = 2.0 + 0.5 * std::cos(M_PI * c.x / (2.0 * half));
-    const double kappa = (kappa_is_rho_fc ? rho_fc : 1.0) * kappa_scale *
-                         (std::abs(c.x) > 20.0 ? wall_factor : 1.0);
+    const double kappa = (kappa_is_rho_fc ? rho_fc : 1.0) * kappa_scale * (std::abs(c.x) > 20.0 ? wall_factor : 1.0);
     const double q_true = -kappa * g_true;
     c.grad_t_err = 0.002 * noise;
     c.q_err = 0.004 * noise + 0.02 * std::abs(q_true) * noise;

@@ -27,9 +27,7 @@ namespace {
 
 constexpr double kAlpha = 2.75;  // density exponent of the synthetic Pareto samples
 
-double uniform(std::mt19937_64& rng) {
-  return (static_cast<double>(rng() >> 11) + 0.5) * 0x1.0p-53;
-}
+double uniform(std::mt19937_64& rng) { return (static_cast<double>(rng() >> 11) + 0.5) * 0x1.0p-53; }
 
 // p(x) = (a-1)/x_min (x/x_min)^-a, x >= x_min.
 std::vector<double> pareto(std::size_t n, double a, double x_min, std::mt19937_64& rng) {
@@ -40,11 +38,9 @@ std::vector<double> pareto(std::size_t n, double a, double x_min, std::mt19937_6
 
 // A short-time cut-off: a fraction `body` of the samples is uniform in
 // (0, x_min) (N(tau) flattens as tau -> 0), the rest Pareto above x_min.
-std::vector<double> pareto_with_cutoff(std::size_t n, double a, double x_min, double body,
-                                       std::mt19937_64& rng) {
+std::vector<double> pareto_with_cutoff(std::size_t n, double a, double x_min, double body, std::mt19937_64& rng) {
   std::vector<double> x(n);
-  for (auto& v : x)
-    v = uniform(rng) < body ? x_min * uniform(rng) : x_min * std::pow(uniform(rng), -1.0 / (a - 1.0));
+  for (auto& v : x) v = uniform(rng) < body ? x_min * uniform(rng) : x_min * std::pow(uniform(rng), -1.0 / (a - 1.0));
   return x;
 }
 
@@ -297,7 +293,8 @@ TEST(PowerLawBias, LeastSquaresOnLogBinsIsBiasedMaximumLikelihoodIsNot) {
     // 2.666; docs/fits.md).
     const double issue = n == 1000 ? 2.53 : 2.67;
     EXPECT_NEAR(mean(ols), issue, 4.0 * sd(ols) / std::sqrt(sets)) << "n = " << n;
-    std::printf("n = %zu, %d sets: OLS %.3f (sd %.3f), ML %.4f (sd %.4f)\n", n, sets, mean(ols), sd(ols), mean(ml), sd(ml));
+    std::printf("n = %zu, %d sets: OLS %.3f (sd %.3f), ML %.4f (sd %.4f)\n", n, sets, mean(ols), sd(ols), mean(ml),
+                sd(ml));
   }
 }
 
@@ -410,7 +407,8 @@ TEST(PowerLawBinned, FixedXminAndFiniteLastEdge) {
   const auto edges = gf::log_edges(1.0, 100.0, 20);  // values above 100 are absent
   std::vector<double> counts(20, 0.0);
   for (double v : x)
-    if (v < 100.0) counts[static_cast<std::size_t>(std::upper_bound(edges.begin(), edges.end(), v) - edges.begin()) - 1] += 1.0;
+    if (v < 100.0)
+      counts[static_cast<std::size_t>(std::upper_bound(edges.begin(), edges.end(), v) - edges.begin()) - 1] += 1.0;
   gf::PowerLawOptions o = no_bootstrap();
   o.x_min.fixed = 1.0;
   const auto f = gf::fit_power_law_binned(gf::Histogram{edges, counts}, o);

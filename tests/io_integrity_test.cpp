@@ -59,10 +59,10 @@ std::string error_of(const std::function<void()>& f) {
   return "";
 }
 
-#define EXPECT_REFUSED(call, ...)                                                      \
-  do {                                                                                 \
-    const std::string msg_ = error_of([&] { (void)(call); });                          \
-    ASSERT_FALSE(msg_.empty()) << "accepted: " #call;                                  \
+#define EXPECT_REFUSED(call, ...)                                                                 \
+  do {                                                                                            \
+    const std::string msg_ = error_of([&] { (void)(call); });                                     \
+    ASSERT_FALSE(msg_.empty()) << "accepted: " #call;                                             \
     for (const char* part : {__VA_ARGS__}) EXPECT_NE(msg_.find(part), std::string::npos) << msg_; \
   } while (0)
 
@@ -87,7 +87,8 @@ void replace_dataset(const std::string& path, const std::string& name, hid_t typ
   H5Sclose(sp);
 }
 
-std::vector<double> read_doubles(const std::string& path, const std::string& name, std::vector<hsize_t>* dims_out = nullptr) {
+std::vector<double> read_doubles(const std::string& path, const std::string& name,
+                                 std::vector<hsize_t>* dims_out = nullptr) {
   File f(path);
   const hid_t d = H5Dopen2(f.id, name.c_str(), H5P_DEFAULT);
   const hid_t sp = H5Dget_space(d);
@@ -226,7 +227,9 @@ class RestoreValidation : public ::testing::Test {
     e.run({.collisions = 3000});
     state_ = e.capture_state();
   }
-  std::string refusal() { return error_of([&] { (void)Engine::restore(scene_, state_, "forged"); }); }
+  std::string refusal() {
+    return error_of([&] { (void)Engine::restore(scene_, state_, "forged"); });
+  }
   Scene scene_ = small_chute();
   EngineState state_;
 };
@@ -248,7 +251,7 @@ TEST_F(RestoreValidation, RadiusOutsideTheScenesRangeIsRefused) {
 TEST_F(RestoreValidation, GrainOutsideTheDomainIsRefused) {
   std::size_t i = 0;
   while (state_.cell[i] == 0xffffffffu) ++i;  // a grain in the domain (not waiting for injection)
-  state_.x[i] = scene_.width;  // beyond the right wall at W/2
+  state_.x[i] = scene_.width;                 // beyond the right wall at W/2
   EXPECT_NE(refusal().find("grain " + std::to_string(i) + " at ("), std::string::npos) << refusal();
   EXPECT_NE(refusal().find("lies outside the domain"), std::string::npos) << refusal();
 }

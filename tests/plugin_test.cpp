@@ -85,9 +85,11 @@ TEST_F(Plugin, BadPluginsAreRefusedNamingTheFile) {
       {"--plugin " + path("nosuch.so"), "", path("nosuch.so") + ": no such plug-in file"},
       {"--plugin " + path("text.so"), "", path("text.so") + ": cannot load the plug-in"},
       {"--plugin " + kNotAPlugin, "", kNotAPlugin + ": registers no estimator"},
-      {"--plugin " + kPlugin + " --plugin " + path("copy.so"), "", path("copy.so") + ": registers estimator sieve-impact, a name already registered"},
+      {"--plugin " + kPlugin + " --plugin " + path("copy.so"), "",
+       path("copy.so") + ": registers estimator sieve-impact, a name already registered"},
       {"--plugin " + path("dir"), "", "is a directory"},
-      {"", "GRANULAR_PLUGIN_PATH=" + path("nowhere"), "GRANULAR_PLUGIN_PATH = " + path("nowhere") + ": " + path("nowhere") + ": no such file or directory"},
+      {"", "GRANULAR_PLUGIN_PATH=" + path("nowhere"),
+       "GRANULAR_PLUGIN_PATH = " + path("nowhere") + ": " + path("nowhere") + ": no such file or directory"},
   };
   for (const auto& c : cases) {
     const Result r = granular("estimate --list " + c.args, c.env.empty() ? "env -u GRANULAR_PLUGIN_PATH" : c.env);

@@ -76,7 +76,8 @@ class Tool : public ::testing::Test {
   // under test, so that they are never lost to it).
   Result granular(const std::string& args) const {
     const fs::path out = path("stdout.txt"), err = path("stderr.txt");
-    const std::string command = "'" + kTool + "' " + args + " >'" + out.string() + "' 2>'" + err.string() + "' </dev/null";
+    const std::string command =
+        "'" + kTool + "' " + args + " >'" + out.string() + "' 2>'" + err.string() + "' </dev/null";
     const int status = std::system(command.c_str());
     Result r;
     r.rc = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
@@ -128,9 +129,10 @@ class Tool : public ::testing::Test {
   std::string mount_error_;
 };
 
-#define NEED_SMALL_DISK()                                                                                 \
-  if (!mount_small_disk()) GTEST_SKIP() << "cannot mount a 64 KiB tmpfs to fill (" << mount_error_       \
-                                        << "; needs root): the full-disk writers are not tested here"
+#define NEED_SMALL_DISK()                                                 \
+  if (!mount_small_disk())                                                \
+  GTEST_SKIP() << "cannot mount a 64 KiB tmpfs to fill (" << mount_error_ \
+               << "; needs root): the full-disk writers are not tested here"
 
 // An old file of some size, distinct from anything the tools write.
 std::string old_bytes(const std::string& tag) {
@@ -215,8 +217,8 @@ TEST_F(Tool, TradeoffOnAFullDiskKeepsItsOldFiles) {
   put(out / "steady.h5", old_bytes("steady"));
   fill_disk();
   // The steady state (a checkpoint) is the first file it writes.
-  const Result r = granular("tradeoff '" + kBox + "' --knob tc=0,1e-4 --time 1 --transient 1000 --at 30 -o '" +
-                            out.string() + "'");
+  const Result r =
+      granular("tradeoff '" + kBox + "' --knob tc=0,1e-4 --time 1 --transient 1000 --at 30 -o '" + out.string() + "'");
   expect_kept(r, out / "steady.h5", old_bytes("steady"));
   EXPECT_EQ(slurp(out / "tradeoff.json"), old_bytes("tradeoff"));
 }
@@ -227,9 +229,11 @@ TEST_F(Tool, ReportTableOnAFullDiskKeepsTheOldTable) {
   put(table, old_bytes("table"));
   fill_disk();
   // The report's own writer (tools/report/report.py replace_file), as main() calls it for table.json.
-  const std::string script = "import sys; sys.path.insert(0, '" GRANULAR_SOURCE_DIR "/tools/report'); import report\n"
-                             "try:\n    report.replace_file(sys.argv[1], 'x' * 100000)\n"
-                             "except report.ReportError as e:\n    print('granular report:', e, file=sys.stderr); sys.exit(1)\n";
+  const std::string script =
+      "import sys; sys.path.insert(0, '" GRANULAR_SOURCE_DIR
+      "/tools/report'); import report\n"
+      "try:\n    report.replace_file(sys.argv[1], 'x' * 100000)\n"
+      "except report.ReportError as e:\n    print('granular report:', e, file=sys.stderr); sys.exit(1)\n";
   put(path("t.py"), script);
   const std::string command = "MPLBACKEND=Agg /usr/bin/python3 '" + path("t.py").string() + "' '" + table.string() +
                               "' 2>'" + path("err.txt").string() + "'";
@@ -308,9 +312,10 @@ TEST_F(Tool, ASignalStopsARecordedRunCleanly) {
     const std::string tag = sig == SIGTERM ? "term" : "int";
     const std::string stream = path(tag + ".h5").string(), summary = path(tag + ".json").string();
     const std::string results = path(tag + "-r.h5").string(), checkpoint = path(tag + "-c.h5").string();
-    const pid_t pid = spawn({kTool, "run", kChute, "--collisions", "1e9", "--quiet", "--record", stream, "--flush-every",
-                             "10000", "--summary", summary, "--checkpoint", checkpoint, "-e", "profiles", "--out", results},
-                            path(tag + ".log").string());
+    const pid_t pid =
+        spawn({kTool, "run", kChute, "--collisions", "1e9", "--quiet", "--record", stream, "--flush-every", "10000",
+               "--summary", summary, "--checkpoint", checkpoint, "-e", "profiles", "--out", results},
+              path(tag + ".log").string());
     ASSERT_GT(pid, 0);
     ASSERT_TRUE(wait_for_rows(stream, 30000)) << "the run did not get going in 60 s";
     kill(pid, sig);
@@ -319,7 +324,8 @@ TEST_F(Tool, ASignalStopsARecordedRunCleanly) {
     ASSERT_TRUE(WIFEXITED(status)) << "killed by signal " << WTERMSIG(status);
     EXPECT_EQ(WEXITSTATUS(status), 128 + sig);
     const std::string log = slurp(path(tag + ".log"));
-    EXPECT_NE(log.find(std::string("interrupted by ") + (sig == SIGTERM ? "SIGTERM" : "SIGINT")), std::string::npos) << log;
+    EXPECT_NE(log.find(std::string("interrupted by ") + (sig == SIGTERM ? "SIGTERM" : "SIGINT")), std::string::npos)
+        << log;
 
     const Result info = granular("info '" + stream + "'");
     EXPECT_EQ(info.rc, 0) << info.err;
@@ -433,8 +439,8 @@ TEST_F(Tool, SeedsAndTimesAreParsedStrictly) {
     expect_refused(granular("run '" + kBox + "' -n 10 -q --seed " + seed),
                    {"--seed: must be an integer in [0, 9223372036854775807] (as scene.seed), not " + seed});
   }
-  const Result ok = granular("run '" + kBox + "' -n 10 -q --seed 9223372036854775807 --summary '" +
-                             path("s.json").string() + "'");
+  const Result ok =
+      granular("run '" + kBox + "' -n 10 -q --seed 9223372036854775807 --summary '" + path("s.json").string() + "'");
   ASSERT_EQ(ok.rc, 0) << ok.err;
   EXPECT_EQ(nlohmann::json::parse(slurp(path("s.json")))["seed"].get<std::uint64_t>(), 9223372036854775807ull);
   expect_refused(granular("fit x.h5 --seed -1"), {"--seed: must be an integer"});
@@ -456,7 +462,8 @@ TEST_F(Tool, ReversedReplayRangesAreRefused) {
   expect_refused(granular("replay '" + stream + "' --from-event 100 --to-event 50"),
                  {"--from-event 100 must be before --to-event 50"});
   expect_refused(granular("replay '" + stream + "' --from-event 50 --to-event 50"), {"selects no event"});
-  expect_refused(granular("replay '" + stream + "' --from-time 2 --to-time 1"), {"--from-time 2 must be before --to-time 1"});
+  expect_refused(granular("replay '" + stream + "' --from-time 2 --to-time 1"),
+                 {"--from-time 2 must be before --to-time 1"});
   expect_refused(granular("estimate '" + stream + "' -e stress --from-event 100 --to-event 50 --out '" +
                           path("r.h5").string() + "'"),
                  {"--from-event 100 must be before --to-event 50"});

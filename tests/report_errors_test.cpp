@@ -35,7 +35,7 @@ namespace fs = std::filesystem;
 using nlohmann::json;
 
 const std::string kTool = GRANULAR_BINARY_DIR "/tools/granular";
-constexpr double kZ90 = 1.6448536269514722;  // the standard normal's 95% quantile: 90% two-sided
+constexpr double kZ90 = 1.6448536269514722;            // the standard normal's 95% quantile: 90% two-sided
 constexpr double kClosePacking = 0.90689968211710892;  // pi / (2 sqrt 3), hexagonal close packing in 2-D
 
 std::string slurp(const fs::path& p) {

@@ -30,25 +30,24 @@ const std::string kReproduce = GRANULAR_SOURCE_DIR "/tools/reproduce.sh";
 const std::string kChute = GRANULAR_SOURCE_DIR "/data/scenes/chute-w50-mu0.9-p0.5.toml";
 
 // Every figure the report writes (docs/reproduce.md).
-const std::vector<std::string> kFigures = {
-    "fig1a_snapshot.png",  "fig1b_velocity.png",   "fig1c_fluctuations.png", "fig1d_density.png",
-    "fig2a_correlation.png", "fig2b_free_times.png", "fig2b_free_paths.png",  "fig2c_diffusion.png",
-    "fig3a_sigma_yy.png",  "fig3b_sigma_xy.png",   "fig3c_balance.png",      "fig3d_heat_flux.png",
-    "fig_paper.png"};
+const std::vector<std::string> kFigures = {"fig1a_snapshot.png",   "fig1b_velocity.png",    "fig1c_fluctuations.png",
+                                           "fig1d_density.png",    "fig2a_correlation.png", "fig2b_free_times.png",
+                                           "fig2b_free_paths.png", "fig2c_diffusion.png",   "fig3a_sigma_yy.png",
+                                           "fig3b_sigma_xy.png",   "fig3c_balance.png",     "fig3d_heat_flux.png",
+                                           "fig_paper.png"};
 
 // Every table entry, and the estimator each one needs ("" = the run itself).
-const std::vector<std::pair<std::string, std::string>> kEntries = {
-    {"alpha", "free-times"},
-    {"path_alpha", "free-times"},
-    {"packing_fraction_over_close_packing", "profiles"},
-    {"dy_sigma_yy", "stress"},
-    {"shear_carries_weight", "stress"},
-    {"kappa_over_rho_fc", "energy"},
-    {"lateral_motion_radii", "diffusion"},
-    {"collisions_discarded", ""},
-    {"collisions_tracked", ""},
-    {"collisions_per_grain", ""},
-    {"passes_through_system", ""}};
+const std::vector<std::pair<std::string, std::string>> kEntries = {{"alpha", "free-times"},
+                                                                   {"path_alpha", "free-times"},
+                                                                   {"packing_fraction_over_close_packing", "profiles"},
+                                                                   {"dy_sigma_yy", "stress"},
+                                                                   {"shear_carries_weight", "stress"},
+                                                                   {"kappa_over_rho_fc", "energy"},
+                                                                   {"lateral_motion_radii", "diffusion"},
+                                                                   {"collisions_discarded", ""},
+                                                                   {"collisions_tracked", ""},
+                                                                   {"collisions_per_grain", ""},
+                                                                   {"passes_through_system", ""}};
 
 std::string slurp(const fs::path& p) {
   std::ifstream in(p, std::ios::binary);
@@ -143,7 +142,8 @@ void QuickReproduce::TableHasTheFiveKeysAndFiniteNumbers() {
   ASSERT_TRUE(t.is_array());
   std::set<std::string> names;
   for (const auto& r : t) {
-    for (const char* k : {"name", "paper", "value", "error", "agrees"}) ASSERT_TRUE(r.contains(k)) << r.dump() << " " << k;
+    for (const char* k : {"name", "paper", "value", "error", "agrees"})
+      ASSERT_TRUE(r.contains(k)) << r.dump() << " " << k;
     const std::string name = r["name"];
     names.insert(name);
     EXPECT_TRUE(is_number_or_null(r["value"])) << name;
@@ -251,9 +251,8 @@ TEST_F(QuickReproduce, EndToEnd) {
 class ReportInputs : public ::testing::Test {
  protected:
   void SetUp() override {
-    dir_ = fs::temp_directory_path() /
-           ("granular-report-inputs-" + std::to_string(getpid()) + "-" +
-            ::testing::UnitTest::GetInstance()->current_test_info()->name());
+    dir_ = fs::temp_directory_path() / ("granular-report-inputs-" + std::to_string(getpid()) + "-" +
+                                        ::testing::UnitTest::GetInstance()->current_test_info()->name());
     fs::remove_all(dir_);
     fs::create_directories(dir_);
   }
@@ -278,7 +277,8 @@ TEST_F(ReportInputs, BadResultsFileGivesOneLineNamingIt) {
 
   // An HDF5 file of another kind: a checkpoint.
   const fs::path cp = dir_ / "state.h5";
-  const Result run = shell(q(kTool) + " run " + q(kChute) + " --collisions 1e4 --quiet --checkpoint " + q(cp.string()), dir_);
+  const Result run =
+      shell(q(kTool) + " run " + q(kChute) + " --collisions 1e4 --quiet --checkpoint " + q(cp.string()), dir_);
   ASSERT_EQ(run.rc, 0) << run.err;
   r = report(q(cp.string()) + " --out " + q((dir_ / "o").string()));
   EXPECT_NE(r.rc, 0);
@@ -291,7 +291,8 @@ TEST_F(ReportInputs, MissingEstimatorsAreNotedNotFatal) {
   const fs::path res = dir_ / "profiles.h5";
   const Result run = shell(q(kTool) + " run " + q(kChute) +
                                " --transient 2e5 --collisions 2e5 --quiet --estimators profiles --set slices=100"
-                               " --set window=0.2 --out " + q(res.string()),
+                               " --set window=0.2 --out " +
+                               q(res.string()),
                            dir_);
   ASSERT_EQ(run.rc, 0) << run.err;
   const fs::path out = dir_ / "o";

@@ -57,9 +57,9 @@ double potential(const Snapshot& s, double g) {
 // The shipped chute with a closed floor (the sieve reflects every grain),
 // narrower and with fewer grains so that it rests within seconds.
 Scene closed_chute(int grains, double width) {
-  Scene s = set_scene_keys(load_scene(kChute), {"sieve.p=1", "rest.enabled=true", "grains.count=" + std::to_string(grains),
-                                                "domain.width=" + std::to_string(width), "domain.height=120",
-                                                "injection.height=110"});
+  Scene s = set_scene_keys(load_scene(kChute),
+                           {"sieve.p=1", "rest.enabled=true", "grains.count=" + std::to_string(grains),
+                            "domain.width=" + std::to_string(width), "domain.height=120", "injection.height=110"});
   return s;
 }
 
@@ -82,7 +82,8 @@ TEST(RestScene, KeysHaveDefaultsAndAreChecked) {
   EXPECT_EQ(d.rest_v_elastic, 0.01);
   EXPECT_EQ(d.rest_v_min, 1e-3);
   const Scene s = parse_scene(
-      "[rest]\nenabled = true\nv_sleep = 0.02\nt_sleep = 0.5\nv_wake = 0.3\ngap = 1e-5\nv_elastic = 0.005\nv_min = 1e-4\n",
+      "[rest]\nenabled = true\nv_sleep = 0.02\nt_sleep = 0.5\nv_wake = 0.3\ngap = 1e-5\nv_elastic = 0.005\nv_min = "
+      "1e-4\n",
       "t.toml");
   EXPECT_TRUE(s.rest);
   EXPECT_EQ(s.rest_v_sleep, 0.02);
@@ -246,7 +247,8 @@ TEST(Rest, DroppedGrainWakesThePileWhichSettlesAgain) {
     // diameter wide, where a grain falling in bounces between two fixed
     // grains at zero gap (infinitely many collisions at one instant).
     grains.push_back({{-8.2 + 2.2 * col + 1.1 * (row % 2), 1.05 + 1.91 * row},
-                      {0.05 * std::sin(1.0 + k), 0.05 * std::cos(2.0 + k)}, 1.9 + 0.02 * (k % 7)});
+                      {0.05 * std::sin(1.0 + k), 0.05 * std::cos(2.0 + k)},
+                      1.9 + 0.02 * (k % 7)});
   }
   grains.push_back({{0.7, 2000.0}, {0.0, 0.0}, 2.0});
   Engine e(s, grains);
@@ -328,8 +330,8 @@ TEST(Rest, RestingColumnCarriesItsWeightOnTheFloor) {
   // engine); the floor's pressure sum f_floor / W must then equal the weight
   // N m g / W, and the two differ by at most the solve's vertical residual
   // sum |r_y| / W: that is the error it is compared within.
-  Scene s = set_scene_keys(load_scene(kBox), {"rest.enabled=true", "grains.count=60", "domain.width=16",
-                                              "domain.height=60"});
+  Scene s =
+      set_scene_keys(load_scene(kBox), {"rest.enabled=true", "grains.count=60", "domain.width=16", "domain.height=60"});
   Engine e(s);
   ASSERT_EQ(run_to_rest(e, 20'000'000).reason, StopReason::kAtRest);
   const Snapshot snap = e.snapshot();
@@ -381,9 +383,10 @@ TEST(Rest, RestingColumnCarriesItsWeightOnTheFloor) {
   double r1 = 0;
   for (Eigen::Index k = 0; k < res.size(); ++k) r1 += std::abs(res[k]);
   const double pressure = floor / s.width, err = ry / s.width;
-  std::printf("resting column: %zu grains, %zu contacts, floor pressure %.6g (weight / W = %.6g), error %.3g; "
-              "force imbalance sum |r| = %.3g (%.3g of the weight)\n",
-              n, cs.size(), pressure, weight / s.width, err, r1, r1 / weight);
+  std::printf(
+      "resting column: %zu grains, %zu contacts, floor pressure %.6g (weight / W = %.6g), error %.3g; "
+      "force imbalance sum |r| = %.3g (%.3g of the weight)\n",
+      n, cs.size(), pressure, weight / s.width, err, r1, r1 / weight);
   EXPECT_NEAR(pressure, weight / s.width, err + 1e-12 * weight) << "floor force " << floor << " of " << weight;
   // The sleep rule checks each grain's own supports only, so the frozen
   // network is not an exact frictionless equilibrium: the imbalance sum |r|
@@ -453,8 +456,8 @@ TEST(Rest, OlderCheckpointsLoadWithEveryGrainAwake) {
 TEST(Rest, OffChangesNothing) {
   // rest.enabled = false with every other rest key changed: the same bits as the default.
   const Scene s0 = load_scene(kBox);
-  const Scene s1 = set_scene_keys(s0, {"rest.v_sleep=0.5", "rest.v_wake=2.0", "rest.gap=0.01", "rest.v_elastic=0.3",
-                                       "rest.v_min=0.2"});
+  const Scene s1 = set_scene_keys(
+      s0, {"rest.v_sleep=0.5", "rest.v_wake=2.0", "rest.gap=0.01", "rest.v_elastic=0.3", "rest.v_min=0.2"});
   Engine a(s0), b(s1);
   RunLimits lim;
   lim.events = 200000;
@@ -491,8 +494,9 @@ class RestCli : public test::CliTest {
 };
 
 TEST_F(RestCli, UntilRestEndsAtRestWithExitZero) {
-  const test::Result t = sh("'" + test::kTool + "' run '" + kBox +
-                            "' --scene-set rest.enabled=true --until-rest --events 2e7 --summary '" + path("s.json") + "'");
+  const test::Result t =
+      sh("'" + test::kTool + "' run '" + kBox +
+         "' --scene-set rest.enabled=true --until-rest --events 2e7 --summary '" + path("s.json") + "'");
   ASSERT_EQ(t.rc, 0) << t.out << t.err;
   EXPECT_NE(t.out.find("stop reason:                at_rest"), std::string::npos) << t.out;
   EXPECT_NE(t.out.find("resting grains:             150 now"), std::string::npos) << t.out;
@@ -507,8 +511,9 @@ TEST_F(RestCli, UntilRestNeedsRestingGrains) {
   const test::Result t = sh("'" + test::kTool + "' run '" + kBox + "' --until-rest --events 1000");
   EXPECT_EQ(t.rc, 2);
   EXPECT_NE(t.err.find("--until-rest needs resting grains"), std::string::npos) << t.err;
-  const test::Result u = sh("'" + test::kTool + "' run '" + kBox +
-                            "' --scene-set rest.enabled=true --events 1000 --estimators stress --out '" + path("r.h5") + "'");
+  const test::Result u =
+      sh("'" + test::kTool + "' run '" + kBox +
+         "' --scene-set rest.enabled=true --events 1000 --estimators stress --out '" + path("r.h5") + "'");
   EXPECT_EQ(u.rc, 2);
   EXPECT_NE(u.err.find("--estimators cannot be used with"), std::string::npos) << u.err;
 }

@@ -43,8 +43,8 @@ std::string q(const std::string& s) { return "'" + s + "'"; }
 struct AttrType {
   H5T_class_t cls = H5T_NO_CLASS;
   bool is_signed = false;
-  bool variable = false;       // strings: variable-length
-  bool utf8 = false;           // strings: UTF-8
+  bool variable = false;  // strings: variable-length
+  bool utf8 = false;      // strings: UTF-8
   std::size_t bytes = 0;
   hssize_t points = -1;
   int rank = -1;
@@ -116,9 +116,11 @@ class ResultsFormat : public CliTest {
   Result granular(const std::string& args) const { return sh(q(kTool) + " " + args); }
   // A short run writing a results file, a stream and a checkpoint.
   void make_files() {
-    const Result r = granular("run " + q(kScene) + " -n 3000 --transient 500 --quiet --estimators energy,stress"
-                              " --set cells=1,2 --set window=5 --set slices=20 --out " + q(path("results.h5")) +
-                              " --record " + q(path("stream.h5")) + " --checkpoint " + q(path("checkpoint.h5")));
+    const Result r = granular("run " + q(kScene) +
+                              " -n 3000 --transient 500 --quiet --estimators energy,stress"
+                              " --set cells=1,2 --set window=5 --set slices=20 --out " +
+                              q(path("results.h5")) + " --record " + q(path("stream.h5")) + " --checkpoint " +
+                              q(path("checkpoint.h5")));
     ASSERT_EQ(r.rc, 0) << r.err;
   }
 };
@@ -135,12 +137,20 @@ TEST_F(ResultsFormat, RunAttributesAreStoredWithTheirType) {
   const Scene scene = load_scene(kScene);
   const auto e = estimators::make_estimator("energy", scene, {{"cells", "1,2"}});
   const std::string p = path("typed.h5");
-  const std::map<std::string, std::string> run = {
-      {"collisions", "10000000"},          {"seed", "18446744073709551615"}, {"negative", "-3"},
-      {"ratio", "0.25"},                   {"exponent", "1e-3"},              {"flag", "true"},
-      {"off", "false"},                    {"cells", "25,150"},               {"region", "-25,25,0.5,300"},
-      {"label", "007"},                    {"tool", "granular run"},          {"empty", ""},
-      {"not_a_list", "1,,2"},              {"infinite", "inf"}};
+  const std::map<std::string, std::string> run = {{"collisions", "10000000"},
+                                                  {"seed", "18446744073709551615"},
+                                                  {"negative", "-3"},
+                                                  {"ratio", "0.25"},
+                                                  {"exponent", "1e-3"},
+                                                  {"flag", "true"},
+                                                  {"off", "false"},
+                                                  {"cells", "25,150"},
+                                                  {"region", "-25,25,0.5,300"},
+                                                  {"label", "007"},
+                                                  {"tool", "granular run"},
+                                                  {"empty", ""},
+                                                  {"not_a_list", "1,,2"},
+                                                  {"infinite", "inf"}};
   io::write_results(p, {e.get()}, run);
 
   EXPECT_EQ(attr_type(p, "/run", "collisions").cls, H5T_INTEGER);
@@ -168,18 +178,27 @@ TEST_F(ResultsFormat, RunAttributesAreStoredWithTheirType) {
   // Read back as text: integers, booleans and strings exactly; floats in the
   // shortest form of the same double.
   const io::ResultsFile f = io::read_results(p);
-  const std::map<std::string, std::string> want = {
-      {"collisions", "10000000"}, {"seed", "18446744073709551615"}, {"negative", "-3"},
-      {"ratio", "0.25"},          {"exponent", "0.001"},            {"flag", "true"},
-      {"off", "false"},           {"cells", "25,150"},              {"region", "-25,25,0.5,300"},
-      {"label", "007"},           {"tool", "granular run"},         {"empty", ""},
-      {"not_a_list", "1,,2"},     {"infinite", "inf"}};
+  const std::map<std::string, std::string> want = {{"collisions", "10000000"},
+                                                   {"seed", "18446744073709551615"},
+                                                   {"negative", "-3"},
+                                                   {"ratio", "0.25"},
+                                                   {"exponent", "0.001"},
+                                                   {"flag", "true"},
+                                                   {"off", "false"},
+                                                   {"cells", "25,150"},
+                                                   {"region", "-25,25,0.5,300"},
+                                                   {"label", "007"},
+                                                   {"tool", "granular run"},
+                                                   {"empty", ""},
+                                                   {"not_a_list", "1,,2"},
+                                                   {"infinite", "inf"}};
   EXPECT_EQ(f.run, want);
 }
 
 TEST_F(ResultsFormat, OptionsAreTypedAndRebuildTheEstimator) {
   const Scene scene = load_scene(kScene);
-  const auto e = estimators::make_estimator("free-times", scene, {{"cells", "1,2"}, {"window", "2.5"}, {"raw_cap", "100"}});
+  const auto e =
+      estimators::make_estimator("free-times", scene, {{"cells", "1,2"}, {"window", "2.5"}, {"raw_cap", "100"}});
   const std::string p = path("options.h5");
   io::write_results(p, {e.get()});
   const std::string g = "/estimators/free-times";
@@ -274,14 +293,17 @@ TEST_F(ResultsFormat, OldStringValuedFilesStillRead) {
   EXPECT_EQ(f.estimators[0]->name(), "energy");
   EXPECT_EQ(f.estimators[0]->options().at("cells"), "1,2");
   // No dims in the old file: read as empty.
-  EXPECT_TRUE(estimators::find_array(io::read_arrays(kOldResults, "/estimators/energy/results"), "temperature").dims.empty());
+  EXPECT_TRUE(
+      estimators::find_array(io::read_arrays(kOldResults, "/estimators/energy/results"), "temperature").dims.empty());
 }
 
 TEST_F(ResultsFormat, CommandsReadOldFiles) {
   // merge an old file with a new one of the same scene and options, then plan
   // on the old file.
-  Result r = granular("run " + q(kScene) + " -n 4000 --transient 1000 --seed 2 --quiet --estimators energy"
-                      " --set cells=1,2 --set window=5 --out " + q(path("new.h5")));
+  Result r = granular("run " + q(kScene) +
+                      " -n 4000 --transient 1000 --seed 2 --quiet --estimators energy"
+                      " --set cells=1,2 --set window=5 --out " +
+                      q(path("new.h5")));
   ASSERT_EQ(r.rc, 0) << r.err;
   r = granular("merge " + q(kOldResults) + " " + q(path("new.h5")) + " --out " + q(path("merged.h5")));
   ASSERT_EQ(r.rc, 0) << r.err;
@@ -294,8 +316,8 @@ TEST_F(ResultsFormat, CommandsReadOldFiles) {
 
 TEST_F(ResultsFormat, ReportReadsOldFiles) {
   // report.py reads the typed attributes and the strings of format 1.1 alike.
-  const Result r = sh("/usr/bin/python3 " + q(std::string(GRANULAR_SOURCE_DIR) + "/tools/report/report.py") + " --results " +
-         q(kOldResults) + " --out " + q(path("report")) + " --quick");
+  const Result r = sh("/usr/bin/python3 " + q(std::string(GRANULAR_SOURCE_DIR) + "/tools/report/report.py") +
+                      " --results " + q(kOldResults) + " --out " + q(path("report")) + " --quick");
   EXPECT_EQ(r.rc, 0) << r.err;
   EXPECT_TRUE(fs::exists(path("report/index.html")));
 }
@@ -303,10 +325,13 @@ TEST_F(ResultsFormat, ReportReadsOldFiles) {
 TEST_F(ResultsFormat, FitReadsAFileWrittenInTheOldEncoding) {
   // The stored 1.1 file has no slices for the fit; a new file with slices,
   // rewritten in the 1.1 encoding (tests/downgrade_results.py), has.
-  Result r = granular("run " + q(kScene) + " -n 4000 --transient 1000 --quiet --estimators energy,free-times"
-                      " --set cells=1,2 --set window=5 --set slices=20 --out " + q(path("old.h5")));
+  Result r = granular("run " + q(kScene) +
+                      " -n 4000 --transient 1000 --quiet --estimators energy,free-times"
+                      " --set cells=1,2 --set window=5 --set slices=20 --out " +
+                      q(path("old.h5")));
   ASSERT_EQ(r.rc, 0) << r.err;
-  r = sh("/usr/bin/python3 " + q(std::string(GRANULAR_SOURCE_DIR) + "/tests/downgrade_results.py") + " " + q(path("old.h5")));
+  r = sh("/usr/bin/python3 " + q(std::string(GRANULAR_SOURCE_DIR) + "/tests/downgrade_results.py") + " " +
+         q(path("old.h5")));
   ASSERT_EQ(r.rc, 0) << r.err;
   ASSERT_EQ(attr_type(path("old.h5"), "/run", "collisions").cls, H5T_STRING);
   ASSERT_EQ(attr_type(path("old.h5"), "/estimators/energy", "option.cells").cls, H5T_STRING);
@@ -359,8 +384,10 @@ TEST_F(ResultsFormat, EveryCommandNamesTheKindItWasGiven) {
       {"run --resume " + str + " -n 10 --quiet", "stream.h5: this is an event stream, not a checkpoint"},
       {"run --resume " + res + " -n 10 --quiet", "results.h5: this is a results file, not a checkpoint"},
       {"run " + str + " -n 10 --quiet", "stream.h5: this is an event stream, not a scene file (TOML)"},
-      {"run " + cp + " -n 10 --quiet", "checkpoint.h5: this is a checkpoint, not a scene file (TOML): `granular run --resume"},
-      {"ensemble " + res + " --replicas 2 --estimators energy --out " + q(path("ens")), "results.h5: this is a results file, not a scene file"},
+      {"run " + cp + " -n 10 --quiet",
+       "checkpoint.h5: this is a checkpoint, not a scene file (TOML): `granular run --resume"},
+      {"ensemble " + res + " --replicas 2 --estimators energy --out " + q(path("ens")),
+       "results.h5: this is a results file, not a scene file"},
   };
   for (const Case& c : cases) {
     const Result r = granular(c.args);

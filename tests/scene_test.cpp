@@ -340,8 +340,7 @@ TEST(SceneConstraints, DomainSize) {
   EXPECT_EQ(parse_error("[domain]\nheight = -1.5\n"), "scene.toml: domain.height = -1.5: must be > 0");
   EXPECT_EQ(parse_error("[domain]\nwidth = inf\n"), "scene.toml: domain.width = inf: must be finite");
   EXPECT_EQ(parse_error("[domain]\nheight = nan\n"), "scene.toml: domain.height = nan: must be finite");
-  EXPECT_EQ(parse_error("[domain]\ngravity = [0.0, -inf]\n"),
-            "scene.toml: domain.gravity = [0, -inf]: must be finite");
+  EXPECT_EQ(parse_error("[domain]\ngravity = [0.0, -inf]\n"), "scene.toml: domain.gravity = [0, -inf]: must be finite");
   // the same rules apply to Scenes built in code
   Scene s;
   s.source = "code";
@@ -360,8 +359,7 @@ TEST(SceneConstraints, DomainFitsGrains) {
             "scene.toml: domain.width = 6: must be >= 3 * d_max = 6.9 for a periodic domain");
   EXPECT_EQ(parse_error("[domain]\nkind = \"periodic\"\nwidth = 40\nheight = 6.5\n[grains]\ncount = 1\n"),
             "scene.toml: domain.height = 6.5: must be >= 3 * d_max = 6.9 for a periodic domain");
-  EXPECT_EQ(parse_error("[domain]\nkind = \"periodic\"\nwidth = 7\nheight = 7\n[grains]\ncount = 1\n"),
-            "<no error>");
+  EXPECT_EQ(parse_error("[domain]\nkind = \"periodic\"\nwidth = 7\nheight = 7\n[grains]\ncount = 1\n"), "<no error>");
   // global area check
   EXPECT_EQ(parse_error("[domain]\nwidth = 10\nheight = 10\n[grains]\ncount = 100\neps_d = 0\n"
                         "[injection]\nheight = 5\n"),
@@ -482,8 +480,10 @@ class InitialState : public ::testing::Test {
   // A 3-grain periodic scene reading `file` (relative to the scene file).
   Scene scene(const std::string& file, int count = 3) {
     const fs::path p = dir_ / "scene.toml";
-    write(p, "[domain]\nkind = \"periodic\"\nwidth = 20\nheight = 20\ngravity = [0, 0]\n"
-             "[grains]\ncount = " + std::to_string(count) + "\n[init]\nkind = \"file\"\nfile = \"" + file + "\"\n");
+    write(p,
+          "[domain]\nkind = \"periodic\"\nwidth = 20\nheight = 20\ngravity = [0, 0]\n"
+          "[grains]\ncount = " +
+              std::to_string(count) + "\n[init]\nkind = \"file\"\nfile = \"" + file + "\"\n");
     return granular::load_scene(p.string());
   }
 

@@ -168,10 +168,18 @@ std::string compare_events(const Capture& want, std::size_t first, const Capture
     bool ok = w.kind == g.kind;
     if (ok) {
       switch (w.kind) {
-        case EventKind::kPair: ok = same_pair(want.pairs[w.index], got.pairs[g.index]); break;
-        case EventKind::kWall: ok = same_wall(want.walls[w.index], got.walls[g.index]); break;
-        case EventKind::kSieve: ok = same_sieve(want.sieves[w.index], got.sieves[g.index]); break;
-        case EventKind::kInjection: ok = same_injection(want.injections[w.index], got.injections[g.index]); break;
+        case EventKind::kPair:
+          ok = same_pair(want.pairs[w.index], got.pairs[g.index]);
+          break;
+        case EventKind::kWall:
+          ok = same_wall(want.walls[w.index], got.walls[g.index]);
+          break;
+        case EventKind::kSieve:
+          ok = same_sieve(want.sieves[w.index], got.sieves[g.index]);
+          break;
+        case EventKind::kInjection:
+          ok = same_injection(want.injections[w.index], got.injections[g.index]);
+          break;
       }
     }
     if (!ok) return "event " + std::to_string(first + k) + " differs";
@@ -186,7 +194,8 @@ double sample_difference(const Snapshot& a, const Snapshot& b) {
   if (a.r.size() != b.r.size()) return INFINITY;
   auto rel = [](double x, double y) { return std::abs(x - y) / std::max(1.0, std::abs(x)); };
   for (std::size_t k = 0; k < a.r.size(); ++k) {
-    d = std::max({d, rel(a.r[k].x, b.r[k].x), rel(a.r[k].y, b.r[k].y), rel(a.v[k].x, b.v[k].x), rel(a.v[k].y, b.v[k].y)});
+    d = std::max(
+        {d, rel(a.r[k].x, b.r[k].x), rel(a.r[k].y, b.r[k].y), rel(a.v[k].x, b.v[k].x), rel(a.v[k].y, b.v[k].y)});
     if (!same(a.radius[k], b.radius[k])) return INFINITY;
   }
   return d;
@@ -305,24 +314,50 @@ TEST(OnlineOffline, EveryColumnReadBackEqualsWhatTheEngineEmitted) {
       switch (row.kind) {
         case EventKind::kPair: {
           const PairCollision& e = on.pairs[row.index];
-          t = e.time; i = e.i; j = e.j; r1 = e.r1; r2 = e.r2; v1b = e.v1_before; v2b = e.v2_before;
-          v1a = e.v1_after; v2a = e.v2_after; q = e.q; dist = e.distance; rest = e.restitution; lost = e.energy_lost;
+          t = e.time;
+          i = e.i;
+          j = e.j;
+          r1 = e.r1;
+          r2 = e.r2;
+          v1b = e.v1_before;
+          v2b = e.v2_before;
+          v1a = e.v1_after;
+          v2a = e.v2_after;
+          q = e.q;
+          dist = e.distance;
+          rest = e.restitution;
+          lost = e.energy_lost;
           break;
         }
         case EventKind::kWall: {
           const WallCollision& e = on.walls[row.index];
-          t = e.time; i = e.id; wall = static_cast<std::uint8_t>(e.wall); r1 = e.r; v1b = e.v_before; v1a = e.v_after;
+          t = e.time;
+          i = e.id;
+          wall = static_cast<std::uint8_t>(e.wall);
+          r1 = e.r;
+          v1b = e.v_before;
+          v1a = e.v_after;
           rest = e.restitution_t;
           break;
         }
         case EventKind::kSieve: {
           const SieveEvent& e = on.sieves[row.index];
-          t = e.time; i = e.id; outcome = static_cast<std::uint8_t>(e.outcome); r1 = e.r; v1b = e.v_before; v1a = e.v_after;
+          t = e.time;
+          i = e.id;
+          outcome = static_cast<std::uint8_t>(e.outcome);
+          r1 = e.r;
+          v1b = e.v_before;
+          v1a = e.v_after;
           break;
         }
         case EventKind::kInjection: {
           const Injection& e = on.injections[row.index];
-          t = e.time; i = e.id; j = e.attempts; r1 = e.r; v1a = e.v; dist = e.radius;
+          t = e.time;
+          i = e.id;
+          j = e.attempts;
+          r1 = e.r;
+          v1a = e.v;
+          dist = e.radius;
           break;
         }
       }
@@ -501,9 +536,7 @@ void check_range(const ReplayRange& range, std::uint64_t want_from, std::uint64_
   EXPECT_TRUE(same(cols.run_end_time, a.time_end));
 }
 
-TEST(Ranges, ByEventNumber) {
-  check_range({.from_event = 450'123, .to_event = 470'000}, 450'123, 470'000);
-}
+TEST(Ranges, ByEventNumber) { check_range({.from_event = 450'123, .to_event = 470'000}, 450'123, 470'000); }
 
 TEST(Ranges, ByTime) {
   const Recorded& r = recorded();
@@ -513,10 +546,18 @@ TEST(Ranges, ByTime) {
     const Row row = r.online.rows[k];
     double t = 0;
     switch (row.kind) {
-      case EventKind::kPair: t = r.online.pairs[row.index].time; break;
-      case EventKind::kWall: t = r.online.walls[row.index].time; break;
-      case EventKind::kSieve: t = r.online.sieves[row.index].time; break;
-      case EventKind::kInjection: t = r.online.injections[row.index].time; break;
+      case EventKind::kPair:
+        t = r.online.pairs[row.index].time;
+        break;
+      case EventKind::kWall:
+        t = r.online.walls[row.index].time;
+        break;
+      case EventKind::kSieve:
+        t = r.online.sieves[row.index].time;
+        break;
+      case EventKind::kInjection:
+        t = r.online.injections[row.index].time;
+        break;
     }
     if (t < t0) from = k + 1;
     if (t <= t1) to = k + 1;
@@ -528,8 +569,8 @@ TEST(Ranges, ByTime) {
 TEST(Ranges, EmptyRangesDeliverTheStartAndTheEnd) {
   StreamReader full(small_stream("empty-ranges.h5"));
   const std::uint64_t rows = full.info().events;
-  for (const ReplayRange& range : {ReplayRange{.to_event = 0}, ReplayRange{.from_event = rows},
-                                   ReplayRange{.from_time = 1e9}}) {
+  for (const ReplayRange& range :
+       {ReplayRange{.to_event = 0}, ReplayRange{.from_event = rows}, ReplayRange{.from_time = 1e9}}) {
     Capture c;
     const ReplayResult res = full.replay({&c}, {.range = range});
     EXPECT_EQ(c.rows.size(), 0u);
@@ -595,7 +636,7 @@ TEST(CrashSafety, AKilledRunLeavesEveryFlushedRow) {
   StreamReader s(path);
   const std::uint64_t rows = s.info().events;
   EXPECT_FALSE(s.info().complete);
-  EXPECT_GE(rows, seen);  // nothing flushed before the kill is lost
+  EXPECT_GE(rows, seen);         // nothing flushed before the kill is lost
   EXPECT_EQ(rows % kFlush, 0u);  // rows are declared a flush at a time
   const StreamCheck check = s.verify();
   EXPECT_TRUE(check.ok) << (check.problems.empty() ? "" : check.problems.front());
@@ -764,7 +805,8 @@ void damage(const std::string& path, haddr_t at, std::size_t n) {
 TEST(BadInput, ACorruptChunkIsAnErrorOrAnAnnouncedStop) {
   for (int compression : {0, 1}) {
     SCOPED_TRACE("compression " + std::to_string(compression));
-    const std::string path = small_stream("corrupt" + std::to_string(compression) + ".h5", {.compression = compression});
+    const std::string path =
+        small_stream("corrupt" + std::to_string(compression) + ".h5", {.compression = compression});
     const std::uint64_t rows = StreamReader(path).info().events;
     // Damage the third chunk of v2_after (rows 8192..12287).
     const auto [at, size] = chunk_location(path, "v2_after", 8192);
@@ -863,8 +905,8 @@ TEST(Python, H5pyReadsWhatTheReaderReads) {
   EXPECT_EQ(j["time_unit"].get<std::string>(), "time");
   EXPECT_EQ(j["r1_unit"].get<std::string>(), "length");
   EXPECT_EQ(j["columns"].size(), info.columns.size());
-  EXPECT_EQ(j["kind_counts"], nlohmann::json::array({info.pairs, info.walls, info.sieve_reflections + info.sieve_escapes,
-                                                     info.injections}));
+  EXPECT_EQ(j["kind_counts"], nlohmann::json::array({info.pairs, info.walls,
+                                                     info.sieve_reflections + info.sieve_escapes, info.injections}));
   EXPECT_EQ(j["sieve_escapes"].get<std::uint64_t>(), info.sieve_escapes);
   const std::uint64_t p = j["first_pair_row"].get<std::uint64_t>();
   ASSERT_LT(p, c.count);
@@ -890,7 +932,8 @@ TEST(Python, H5pyReadsWhatTheReaderReads) {
   EXPECT_NEAR(j["energy_lost_sum"].get<double>(), lost, 1e-9 * lost);
   const Snapshot initial = s.initial_state();
   EXPECT_TRUE(same(j["initial_time"].get<double>(), initial.time));
-  EXPECT_TRUE(same(Vec2{j["initial_position_7"][0].get<double>(), j["initial_position_7"][1].get<double>()}, initial.r[7]));
+  EXPECT_TRUE(
+      same(Vec2{j["initial_position_7"][0].get<double>(), j["initial_position_7"][1].get<double>()}, initial.r[7]));
   EXPECT_TRUE(same(j["initial_radius_7"].get<double>(), initial.radius[7]));
   EXPECT_TRUE(same(j["scene_mu"].get<double>(), info.scene.mu));
   EXPECT_EQ(j["scene_text"].get<std::string>(), info.scene.text);
@@ -903,12 +946,14 @@ TEST(Python, H5pyReadsWhatTheReaderReads) {
     for (int d = 0; d < 2; ++d) {
       const double pr = j["state_r"][k][d].get<double>(), pv = j["state_v"][k][d].get<double>();
       const double cr = d == 0 ? at.attach.r[k].x : at.attach.r[k].y, cv = d == 0 ? at.attach.v[k].x : at.attach.v[k].y;
-      worst = std::max({worst, std::abs(pr - cr) / std::max(1.0, std::abs(cr)), std::abs(pv - cv) / std::max(1.0, std::abs(cv))});
+      worst = std::max(
+          {worst, std::abs(pr - cr) / std::max(1.0, std::abs(cr)), std::abs(pv - cv) / std::max(1.0, std::abs(cv))});
     }
   }
   EXPECT_LT(worst, 1e-12);
   ASSERT_EQ(j["index_rows"].size(), info.index_entries);
-  for (std::size_t k = 0; k < info.index_entries; ++k) EXPECT_EQ(j["index_rows"][k].get<std::uint64_t>(), k * info.index_every);
+  for (std::size_t k = 0; k < info.index_entries; ++k)
+    EXPECT_EQ(j["index_rows"][k].get<std::uint64_t>(), k * info.index_every);
 }
 
 // --- the tools ------------------------------------------------------------------------
@@ -985,10 +1030,9 @@ TEST(Tools, RecordInfoReplay) {
   EXPECT_NE(t.out.find("1000 (rows 1000..1999)"), std::string::npos) << t.out;
 
   // Usage errors: exit 2, one line.
-  for (const std::string& args : std::vector<std::string>{"run " + kChute + " --profile minimal",
-                                                          "run " + kChute + " --record x.h5 --profile tiny",
-                                                          "run " + kChute + " --record x.h5 --columns r1,nonsense",
-                                                          "info", "replay"}) {
+  for (const std::string& args : std::vector<std::string>{
+           "run " + kChute + " --profile minimal", "run " + kChute + " --record x.h5 --profile tiny",
+           "run " + kChute + " --record x.h5 --columns r1,nonsense", "info", "replay"}) {
     t = granular_tool(args);
     EXPECT_EQ(t.rc, 2) << args << "\n" << t.err;
     EXPECT_EQ(std::count(t.err.begin(), t.err.end(), '\n'), 1) << args << "\n" << t.err;

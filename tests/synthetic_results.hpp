@@ -92,8 +92,8 @@ class Writer {
     std::size_t size = 1;
     for (hsize_t d : shape) size *= d;
     require(size == n, "size of " + path);
-    const hid_t sp = shape.empty() ? H5Screate(H5S_SCALAR)
-                                   : H5Screate_simple(static_cast<int>(shape.size()), shape.data(), nullptr);
+    const hid_t sp =
+        shape.empty() ? H5Screate(H5S_SCALAR) : H5Screate_simple(static_cast<int>(shape.size()), shape.data(), nullptr);
     const hid_t d = H5Dcreate2(file_, path.c_str(), file_type, sp, H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
     require(d >= 0, "cannot create dataset " + path);
     if (n > 0) {
@@ -135,8 +135,8 @@ inline FreeTimes make_free_times(std::size_t n, std::uint64_t seed) {
 // Log-binned histogram of the completed flights: edges, density (per flight and
 // unit x), survival at the edges.
 inline void histogram(const std::vector<double>& x, const std::vector<std::int64_t>& cens, double lo, double hi,
-               std::size_t nb, std::vector<double>& edges, std::vector<double>& density, std::vector<double>& survival,
-               double& flights) {
+                      std::size_t nb, std::vector<double>& edges, std::vector<double>& density,
+                      std::vector<double>& survival, double& flights) {
   edges.assign(nb + 1, 0.0);
   for (std::size_t i = 0; i <= nb; ++i) edges[i] = lo * std::pow(hi / lo, double(i) / double(nb));
   std::vector<double> count(nb, 0.0);

@@ -251,9 +251,10 @@ TEST(RunEstimators, PeriodicGasDensityIsExact) {
   // The shipped periodic gas (200 grains in 40 x 40) measured in one cell:
   // the number density is N / A in every window, so its mean is exact and
   // its error 0 (to rounding).
-  const granular::Scene s = granular::load_scene(std::string(GRANULAR_SOURCE_DIR) + "/data/scenes/periodic-elastic.toml");
-  const RunOutput run =
-      run_estimators(s, {.transient = 20000, .collisions = 100000, .estimators = "profiles", .options = {{"cells", "1,1"}}});
+  const granular::Scene s =
+      granular::load_scene(std::string(GRANULAR_SOURCE_DIR) + "/data/scenes/periodic-elastic.toml");
+  const RunOutput run = run_estimators(
+      s, {.transient = 20000, .collisions = 100000, .estimators = "profiles", .options = {{"cells", "1,1"}}});
   EXPECT_EQ(run.measured.reason, granular::StopReason::kCollisions);
   const Measurement n = run.get("profiles", "number_density");
   std::printf("%s\n", compare(n, Reference{200.0 / 1600.0, 0.0, "N / A"}).message.c_str());

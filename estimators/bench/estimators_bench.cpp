@@ -104,7 +104,8 @@ int main(int argc, char** argv) {
   try {
     const std::string scene_path = std::string(GRANULAR_DATA_DIR) + "/scenes/chute-w50-mu0.9-p0.5.toml";
     const Scene scene = load_scene(scene_path);
-    const std::filesystem::path dir = std::filesystem::temp_directory_path() / ("granular-estimators-bench-" + std::to_string(getpid()));
+    const std::filesystem::path dir =
+        std::filesystem::temp_directory_path() / ("granular-estimators-bench-" + std::to_string(getpid()));
     std::filesystem::create_directories(dir);
     const std::string start = start_file.empty() ? (dir / "start.h5").string() : start_file;
     if (start_file.empty() || !std::filesystem::exists(start)) {
@@ -115,7 +116,8 @@ int main(int argc, char** argv) {
     const auto run_case = [&](const std::string& name, const std::function<void(Engine&)>& attach) {
       Engine e = granular::read_checkpoint(start);
       attach(e);
-      for (std::uint64_t done = 0; done < warm; done += 200'000) e.run({.collisions = std::min<std::uint64_t>(200'000, warm - done)});
+      for (std::uint64_t done = 0; done < warm; done += 200'000)
+        e.run({.collisions = std::min<std::uint64_t>(200'000, warm - done)});
       const std::uint64_t e0 = e.counters().events;
       const double c0 = cpu_now();
       for (std::uint64_t done = 0; done < collisions; done += 200'000) e.run({.collisions = 200'000});
@@ -176,12 +178,13 @@ int main(int argc, char** argv) {
       const double rate = static_cast<double>(r.collisions) / r.cpu;
       const double extra = r.cpu - base;
       if (json) {
-        std::printf("{\"case\": \"%s\", \"cpu_seconds\": %.4f, \"collisions\": %llu, \"events\": %llu, "
-                    "\"collisions_per_cpu_second\": %.6g, \"ratio\": %.4f, \"ns_per_event\": %.2f, "
-                    "\"ns_per_collision\": %.2f}\n",
-                    r.name.c_str(), r.cpu, static_cast<unsigned long long>(r.collisions),
-                    static_cast<unsigned long long>(r.events), rate, base / r.cpu, 1e9 * extra / events,
-                    1e9 * extra / static_cast<double>(r.collisions));
+        std::printf(
+            "{\"case\": \"%s\", \"cpu_seconds\": %.4f, \"collisions\": %llu, \"events\": %llu, "
+            "\"collisions_per_cpu_second\": %.6g, \"ratio\": %.4f, \"ns_per_event\": %.2f, "
+            "\"ns_per_collision\": %.2f}\n",
+            r.name.c_str(), r.cpu, static_cast<unsigned long long>(r.collisions),
+            static_cast<unsigned long long>(r.events), rate, base / r.cpu, 1e9 * extra / events,
+            1e9 * extra / static_cast<double>(r.collisions));
       } else {
         std::printf("%-30s %9.3f %14.4g %7.3f %12.1f %12.1f\n", r.name.c_str(), r.cpu, rate, base / r.cpu,
                     1e9 * extra / events, 1e9 * extra / static_cast<double>(r.collisions));

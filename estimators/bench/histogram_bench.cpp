@@ -140,7 +140,7 @@ void BM_fill_boost_default_log_axis(benchmark::State& st) {
 
 void BM_fill_boost_weight_regular_log(benchmark::State& st) {
   auto h = bh::make_histogram_with(bh::weight_storage(), bh::axis::regular<double, bh::axis::transform::log>(
-                                                              static_cast<unsigned>(edges().size() - 1), kLo, kHi));
+                                                             static_cast<unsigned>(edges().size() - 1), kLo, kHi));
   for (auto _ : st) {
     for (double x : values()) h(x, bh::weight(1.0));
     benchmark::DoNotOptimize(h.at(0));

@@ -50,7 +50,6 @@ struct CorrelationConfig {
   void validate(const Scene& scene);  // the rules across keys; sets k_min, k_max
 };
 
-
 // The keys of CorrelationConfig, each declared once.
 const OptionKeys<CorrelationConfig>& own_keys() {
   using C = CorrelationConfig;
@@ -219,15 +218,19 @@ class Correlation final : public Estimator {
     out.push_back(make_array("x", s1, x, "length", "bin centres x0 + k bin_width"));
     out.push_back(make_array("xi", s1, xi, "", "(x - x0) / W, W the scene's width (paper Fig. 2a abscissa)"));
     out.push_back(make_int_array("pairs", s1, pairs, "", "pairs (i in the reference bin, j in the bin, j != i)"));
-    out.push_back(make_array("cvx", s1, cx, "length^2/time^2", "<dv_x(r0) dv_x(r)>: covariance of v_x over the pairs", true));
-    out.push_back(make_array("cvy", s1, cy, "length^2/time^2", "<dv_y(r0) dv_y(r)>: covariance of v_y over the pairs", true));
+    out.push_back(
+        make_array("cvx", s1, cx, "length^2/time^2", "<dv_x(r0) dv_x(r)>: covariance of v_x over the pairs", true));
+    out.push_back(
+        make_array("cvy", s1, cy, "length^2/time^2", "<dv_y(r0) dv_y(r)>: covariance of v_y over the pairs", true));
     out.push_back(make_array("cvx_norm", s1, nx, "", "cvx / <dv_x^2>(r0) (paper Fig. 2a)", true));
     out.push_back(make_array("cvy_norm", s1, ny, "", "cvy / <dv_y^2>(r0)", true));
     out.push_back(make_array("occupancy", s1, occ, "", "mean number of grains in the strip and bin per sample", true));
-    out.push_back(make_array("velocity", s2, vel, "length/time", "mean velocity (x, y) of the grains in the strip and bin", true));
+    out.push_back(make_array("velocity", s2, vel, "length/time",
+                             "mean velocity (x, y) of the grains in the strip and bin", true));
     out.push_back(make_array("ref_variance", {2}, {var_x, var_y}, "length^2/time^2",
                              "<dv_x^2>, <dv_y^2> over the grains of the reference bin", true));
-    out.push_back(make_int_array("samples", {}, {static_cast<std::int64_t>(std::llround(samples))}, "", "samples used"));
+    out.push_back(
+        make_int_array("samples", {}, {static_cast<std::int64_t>(std::llround(samples))}, "", "samples used"));
     out.push_back(make_scalar("origin_x", cfg_.x0, "length", "x0 of the reference point"));
     out.push_back(make_scalar("origin_y", cfg_.y0, "length", "y0: the strip's centre line"));
     out.push_back(make_scalar("width", scene().width, "length", "W, the scene's width (xi = (x - x0) / W)"));
@@ -250,8 +253,7 @@ class Correlation final : public Estimator {
     refuse_unknown(kName, o, own_keys().names());
     return p;
   }
-  Correlation(const Scene& scene, Parsed p)
-      : Estimator(kName, scene, p.common, p.layout), off_(p.off), cfg_(p.own) {
+  Correlation(const Scene& scene, Parsed p) : Estimator(kName, scene, p.common, p.layout), off_(p.off), cfg_(p.own) {
     periodic_ = scene.domain == DomainKind::kPeriodic;
     width_ = scene.width;
     height_ = scene.height;

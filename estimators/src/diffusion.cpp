@@ -47,15 +47,14 @@ constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 constexpr const char* kName = "diffusion";
 
 struct DiffusionConfig {
-  double x0 = 0.0, y0 = 180.0;  // [length] the tagging point (the paper: (0, 180))
-  double tag_width = 2.0;       // [length]
-  double lag_max = 200.0;       // [time]
-  double sample_interval = 0.5; // [time]
-  double pair_distance = 2.2;   // [length]
-  int lags = 0;                 // lag_max / sample_interval + 1
-  void validate();              // the rules across keys; sets lags
+  double x0 = 0.0, y0 = 180.0;   // [length] the tagging point (the paper: (0, 180))
+  double tag_width = 2.0;        // [length]
+  double lag_max = 200.0;        // [time]
+  double sample_interval = 0.5;  // [time]
+  double pair_distance = 2.2;    // [length]
+  int lags = 0;                  // lag_max / sample_interval + 1
+  void validate();               // the rules across keys; sets lags
 };
-
 
 // The keys of DiffusionConfig, each declared once.
 const OptionKeys<DiffusionConfig>& own_keys() {
@@ -75,7 +74,7 @@ void DiffusionConfig::validate() {
   const double n = std::floor(lag_max / sample_interval * (1.0 + 1e-12)) + 1.0;
   if (n > 1e5) {
     refuse_option(kName, "lag_max", format_number(lag_max),
-           "lag_max / sample_interval = " + format_number(n - 1) + ": more than 1e5 lags");
+                  "lag_max / sample_interval = " + format_number(n - 1) + ": more than 1e5 lags");
   }
   lags = static_cast<int>(n);
 }
@@ -89,15 +88,15 @@ DiffusionConfig parse_own(const Scene& scene, Options& o) {
 
 // Per-lag fields in the window record, each `lags` long.
 enum Lag : int {
-  kCount = 0,      // tracers measured at the lag
-  kAbsDx,          // sum |dx|
-  kDx2,            // sum dx^2
-  kDy,             // sum dy
-  kPairCount,      // pairs measured
-  kPairAbsDx,      // sum |x_i - x_j|
-  kPairDist,       // sum |r_i - r_j|
-  kPairChange,     // sum (|r_i - r_j| - |r_i - r_j|_0)
-  kPairNearest,    // sum [partner is still the tracer's nearest grain]
+  kCount = 0,    // tracers measured at the lag
+  kAbsDx,        // sum |dx|
+  kDx2,          // sum dx^2
+  kDy,           // sum dy
+  kPairCount,    // pairs measured
+  kPairAbsDx,    // sum |x_i - x_j|
+  kPairDist,     // sum |r_i - r_j|
+  kPairChange,   // sum (|r_i - r_j| - |r_i - r_j|_0)
+  kPairNearest,  // sum [partner is still the tracer's nearest grain]
   kLagFields
 };
 // Exit record: count, sum |dx|, sum dx^2, sum lifetime.
@@ -110,20 +109,19 @@ struct Offsets {
 Layout diffusion_layout(int nl, Offsets& off) {
   Layout l;
   off.samples = l.add("samples", Site::kWindow, 1, "", "samples used (times k * sample_interval)");
-  const char* names[kLagFields] = {"lag_tracers",    "lag_abs_dx",   "lag_dx2",
-                                   "lag_dy",         "lag_pairs",    "lag_pair_abs_dx",
-                                   "lag_pair_dist",  "lag_pair_change", "lag_pair_nearest"};
+  const char* names[kLagFields] = {"lag_tracers",   "lag_abs_dx",      "lag_dx2",
+                                   "lag_dy",        "lag_pairs",       "lag_pair_abs_dx",
+                                   "lag_pair_dist", "lag_pair_change", "lag_pair_nearest"};
   const char* units[kLagFields] = {"", "length", "length^2", "length", "", "length", "length", "length", ""};
-  const char* what[kLagFields] = {
-      "per lag: tracers measured (booked in the window of the tag sample)",
-      "per lag: sum over tracers of |x(t) - x(0)|",
-      "per lag: sum over tracers of (x(t) - x(0))^2",
-      "per lag: sum over tracers of y(t) - y(0)",
-      "per lag: tracer-partner pairs measured",
-      "per lag: sum over pairs of |x_i - x_j|",
-      "per lag: sum over pairs of |r_i - r_j|",
-      "per lag: sum over pairs of |r_i - r_j| - |r_i - r_j| at the tag",
-      "per lag: pairs whose partner is still the tracer's nearest grain"};
+  const char* what[kLagFields] = {"per lag: tracers measured (booked in the window of the tag sample)",
+                                  "per lag: sum over tracers of |x(t) - x(0)|",
+                                  "per lag: sum over tracers of (x(t) - x(0))^2",
+                                  "per lag: sum over tracers of y(t) - y(0)",
+                                  "per lag: tracer-partner pairs measured",
+                                  "per lag: sum over pairs of |x_i - x_j|",
+                                  "per lag: sum over pairs of |r_i - r_j|",
+                                  "per lag: sum over pairs of |r_i - r_j| - |r_i - r_j| at the tag",
+                                  "per lag: pairs whose partner is still the tracer's nearest grain"};
   for (int f = 0; f < kLagFields; ++f) off.lag[f] = l.add(names[f], Site::kWindow, nl, units[f], what[f]);
   off.exit = l.add("exit_sums", Site::kWindow, kExitFields, "",
                    "tracers that escaped: count, sum |x_exit - x(0)| [length], sum (x_exit - x(0))^2 [length^2], "
@@ -273,28 +271,35 @@ class Diffusion final : public Estimator {
     const Shape s1({L}, {"lag"});
     out.push_back(make_array("lag", s1, lag, "time", "time since tagging, k * sample_interval"));
     out.push_back(make_int_array("tracers", s1, tracers, "", "tracers measured at each lag"));
-    out.push_back(make_array("mean_abs_dx", s1, abs_dx, "length", "<|x(t) - x(0)|> over tracers (paper Fig. 2c, solid)", true));
+    out.push_back(
+        make_array("mean_abs_dx", s1, abs_dx, "length", "<|x(t) - x(0)|> over tracers (paper Fig. 2c, solid)", true));
     out.push_back(make_array("mean_dx2", s1, dx2, "length^2", "<(x(t) - x(0))^2> over tracers", true));
     out.push_back(make_array("mean_dy", s1, dy, "length", "<y(t) - y(0)> over tracers (the fall since tagging)", true));
     out.push_back(make_int_array("pairs", s1, pairs, "", "tracer-partner pairs measured at each lag"));
-    out.push_back(make_array("pair_separation_x", s1, psx, "length", "<|x_i - x_j|> over pairs that started as nearest neighbours", true));
+    out.push_back(make_array("pair_separation_x", s1, psx, "length",
+                             "<|x_i - x_j|> over pairs that started as nearest neighbours", true));
     out.push_back(make_array("pair_distance", s1, pd, "length",
-                             "<|r_i - r_j|> over pairs that started as nearest neighbours (paper Fig. 2c, dashed)", true));
-    out.push_back(make_array("pair_distance_change", s1, pch, "length", "<|r_i - r_j| - |r_i - r_j| at the tag> over pairs", true));
+                             "<|r_i - r_j|> over pairs that started as nearest neighbours (paper Fig. 2c, dashed)",
+                             true));
+    out.push_back(make_array("pair_distance_change", s1, pch, "length",
+                             "<|r_i - r_j| - |r_i - r_j| at the tag> over pairs", true));
     out.push_back(make_array("pair_still_nearest", s1, pnn, "",
                              "fraction of pairs whose partner is still the tracer's nearest grain", true));
     out.push_back(make_array("sqrt_reference", s1, ref, "length",
                              "c t^(1/2), c = mean_abs_dx / t^(1/2) at sqrt_reference_lag (paper Fig. 2c, dot-dashed)"));
-    out.push_back(make_scalar("sqrt_reference_lag", kref > 0 ? lag[kref] : kNaN, "time",
-                              "the last lag holding at least half the tracers of lag 1 (where sqrt_reference meets mean_abs_dx)"));
+    out.push_back(make_scalar(
+        "sqrt_reference_lag", kref > 0 ? lag[kref] : kNaN, "time",
+        "the last lag holding at least half the tracers of lag 1 (where sqrt_reference meets mean_abs_dx)"));
     out.push_back(make_scalar("exit_abs_dx", exit_abs, "length",
                               "<|x_exit - x(0)|> over tracers that escaped (the paper: of order 1 radius)", true));
-    out.push_back(make_scalar("exit_rms_dx", exit_rms, "length", "sqrt(<(x_exit - x(0))^2>) over tracers that escaped", true));
-    out.push_back(make_scalar("exit_lifetime", exit_life, "time", "<time from tag to escape> over tracers that escaped", true));
+    out.push_back(
+        make_scalar("exit_rms_dx", exit_rms, "length", "sqrt(<(x_exit - x(0))^2>) over tracers that escaped", true));
+    out.push_back(
+        make_scalar("exit_lifetime", exit_life, "time", "<time from tag to escape> over tracers that escaped", true));
     out.push_back(make_int_array("exits", {}, {static_cast<std::int64_t>(std::llround(e[kExitCount]))}, "",
                                  "tracers that escaped through the sieve"));
-    out.push_back(make_int_array("samples", {}, {static_cast<std::int64_t>(std::llround(w[off_.samples]))}, "",
-                                 "samples used"));
+    out.push_back(
+        make_int_array("samples", {}, {static_cast<std::int64_t>(std::llround(w[off_.samples]))}, "", "samples used"));
     out.push_back(make_scalar("origin_x", cfg_.x0, "length", "x0 of the tagging point"));
     out.push_back(make_scalar("origin_y", cfg_.y0, "length", "y0 of the tagging line"));
     return out;
@@ -322,15 +327,14 @@ class Diffusion final : public Estimator {
     refuse_unknown(kName, o, own_keys().names());
     return p;
   }
-  Diffusion(const Scene& scene, Parsed p)
-      : Estimator(kName, scene, p.common, p.layout), off_(p.off), cfg_(p.own) {
+  Diffusion(const Scene& scene, Parsed p) : Estimator(kName, scene, p.common, p.layout), off_(p.off), cfg_(p.own) {
     periodic_ = scene.domain == DomainKind::kPeriodic;
     width_ = scene.width;
     height_ = scene.height;
     ensure(std::size_t(std::max(scene.grains, 0)));
   }
 
-  struct Memo {  // a grain at the previous sample of its life
+  struct Memo {                 // a grain at the previous sample of its life
     double x = 0.0, y = 0.0;    // as sampled (in a periodic box: wrapped)
     double ux = 0.0, uy = 0.0;  // unwrapped
     bool valid = false;
@@ -344,7 +348,7 @@ class Diffusion final : public Estimator {
     double ux0 = 0.0, uy0 = 0.0;
     std::int64_t partner = -1;
     std::uint64_t partner_life = 0;
-    double d0 = 0.0;          // [length] |r_i - r_j| at the tag
+    double d0 = 0.0;  // [length] |r_i - r_j| at the tag
   };
 
   double step_x(double d) const { return periodic_ ? d - width_ * std::round(d / width_) : d; }

@@ -47,7 +47,8 @@ Layout energy_layout() {
   l.add("energy_transfer", Site::kCell, 2, "mass length^3/time^2", "sum w E_tr r12");
   l.add("loss", Site::kCell, 1, "mass length^2/time^2", "sum of L/2 over the collisions of the cell's grains");
   l.add("collisions", Site::kCell, 1, "", "sum over collisions of w");
-  l.add("wall_work", Site::kRareCell, 1, "mass length^2/time^2", "kinetic energy change at walls and sieve reflections");
+  l.add("wall_work", Site::kRareCell, 1, "mass length^2/time^2",
+        "kinetic energy change at walls and sieve reflections");
   l.add("injected_energy", Site::kRareCell, 1, "mass length^2/time^2", "kinetic energy of grains injected");
   l.add("escaped_energy", Site::kRareCell, 1, "mass length^2/time^2", "kinetic energy of grains escaping");
   for (Site s : {Site::kXFace, Site::kYFace}) {
@@ -157,9 +158,15 @@ class Energy final : public Estimator {
     const double eb = 0.5 * p.mass * norm2(p.v_before), ea = 0.5 * p.mass * norm2(p.v_after);
     switch (p.kind) {
       case PointKind::kWall:
-      case PointKind::kSieveReflection: c[kWallE] += ea - eb; break;
-      case PointKind::kInjection: c[kInjE] += ea; break;
-      case PointKind::kEscape: c[kEscE] += eb; break;
+      case PointKind::kSieveReflection:
+        c[kWallE] += ea - eb;
+        break;
+      case PointKind::kInjection:
+        c[kInjE] += ea;
+        break;
+      case PointKind::kEscape:
+        c[kEscE] += eb;
+        break;
     }
   }
 
@@ -217,40 +224,48 @@ class Energy final : public Estimator {
         const double* fr = t.xface(detail::right_face(g, ix, iy));
         const double* fb = t.yface(detail::bottom_face(g, ix, iy));
         const double* ft = t.yface(detail::top_face(g, ix, iy));
-        const double in = fl[kFKin] - fr[kFKin] + fb[kFKin] - ft[kFKin] + fl[kFColl] - fr[kFColl] + fb[kFColl] -
-                          ft[kFColl];
+        const double in =
+            fl[kFKin] - fr[kFKin] + fb[kFKin] - ft[kFKin] + fl[kFColl] - fr[kFColl] + fb[kFColl] - ft[kFColl];
         rate[c] = (in + grav.x * cl[kPx] + grav.y * cl[kPy] - cl[kLoss] + rc[kWallE] + rc[kInjE] - rc[kEscE]) / at;
       }
     }
     std::vector<NamedArray> out = grid_arrays();
     const std::size_t sx = std::size_t(nx), sy = std::size_t(ny);
     const Shape s1({sy, sx}, {"y", "x"}), s2({sy, sx, 2}, {"y", "x", "component"}, {"x", "y"});
-    const char* fu = "mass length/time^3";     // energy flux in 2-D: energy / (length time)
-    const char* pu = "mass/time^3";            // power per area
-    out.push_back(make_array("temperature", s1, temp, "length^2/time^2", "T = (<v_x^2> + <(v_y - <v_y>)^2>)/2 (paper)", true));
+    const char* fu = "mass length/time^3";  // energy flux in 2-D: energy / (length time)
+    const char* pu = "mass/time^3";         // power per area
+    out.push_back(
+        make_array("temperature", s1, temp, "length^2/time^2", "T = (<v_x^2> + <(v_y - <v_y>)^2>)/2 (paper)", true));
     out.push_back(make_array("temperature_gradient", s2, gradT, "length/time^2", "grad T (finite differences)", true));
     out.push_back(make_array("dissipation", s1, dis, pu, "I = -(1/(A T)) sum L/2 (<= 0; paper Eq. 7)", true));
-    out.push_back(make_array("collision_frequency", s1, fc, "1/(length^2 time)", "f_c per unit area (branch-weighted)", true));
+    out.push_back(
+        make_array("collision_frequency", s1, fc, "1/(length^2 time)", "f_c per unit area (branch-weighted)", true));
     out.push_back(make_array("rho_fc", s1, rhofc, "mass/(length^4 time)", "rho f_c with f_c per unit area", true));
     out.push_back(make_array("collision_rate_per_grain", s1, rate_grain, "1/time",
                              "nu = 2 f_c m / rho: collisions per grain per unit time", true));
     out.push_back(make_array("rho_nu", s1, rho_nu, "mass/(length^2 time)",
                              "rho nu: the paper's conductivity kappa = rho f_c with f_c per grain", true));
-    out.push_back(make_array("energy_flux_collisional", s2, F, fu, "F = (1/(A T)) sum w E_tr r12 (paper: delta F)", true));
+    out.push_back(
+        make_array("energy_flux_collisional", s2, F, fu, "F = (1/(A T)) sum w E_tr r12 (paper: delta F)", true));
     out.push_back(make_array("heat_flux_collisional", s2, Qc, fu, "Q_c = F + sigma^c . u (the paper's Q)", true));
     out.push_back(make_array("heat_flux_kinetic", s2, qk, fu, "q_k = J_kin - e u + sigma^k . u", true));
     out.push_back(make_array("heat_flux", s2, Q, fu, "Q = Q_c + q_k", true));
     out.push_back(make_array("kinetic_energy_density", s1, e, "mass/time^2", "e = <sum m |v|^2/2> per area", true));
-    out.push_back(make_array("fourier_paper", s2, fourier, fu, "-rho nu grad T: the paper's model Q = -kappa grad T, kappa = rho f_c (f_c per grain; Fig. 3d, dotted)", true));
+    out.push_back(make_array(
+        "fourier_paper", s2, fourier, fu,
+        "-rho nu grad T: the paper's model Q = -kappa grad T, kappa = rho f_c (f_c per grain; Fig. 3d, dotted)", true));
     out.push_back(make_array("eq7_div_heat_flux", s1, divQ, pu, "-div Q", true));
     out.push_back(make_array("eq7_gravity_work", s1, wg, pu, "rho g . u", true));
     out.push_back(make_array("eq7_stress_work", s1, dsv, pu, "div(sigma . u)", true));
     out.push_back(make_array("eq7_convection", s1, deu, pu, "-div(e u) (zero in the paper's steady chute)", true));
-    out.push_back(make_array("eq7_wall_power", s1, wallp, pu, "kinetic energy given by walls (<= 0) per area and time", true));
-    out.push_back(make_array("eq7_residual", s1, res, pu,
-                             "-div Q + rho g.u + div(sigma.u) + I - div(e u) + wall power: zero in a steady state (Eq. 7)", true));
-    out.push_back(make_array("energy_rate", s1, rate, pu,
-                             "inflow + g.P - losses + walls + injected - escaped, / (A T) = (E(end) - E(start)) / (A T) exactly", true));
+    out.push_back(
+        make_array("eq7_wall_power", s1, wallp, pu, "kinetic energy given by walls (<= 0) per area and time", true));
+    out.push_back(make_array(
+        "eq7_residual", s1, res, pu,
+        "-div Q + rho g.u + div(sigma.u) + I - div(e u) + wall power: zero in a steady state (Eq. 7)", true));
+    out.push_back(make_array(
+        "energy_rate", s1, rate, pu,
+        "inflow + g.P - losses + walls + injected - escaped, / (A T) = (E(end) - E(start)) / (A T) exactly", true));
     const std::size_t ns = config().slices.size();
     std::vector<double> sq(2 * ns * sx), sqc(2 * ns * sx), sf(2 * ns * sx), st(ns * sx), sgt(ns * sx), sd(ns * sx),
         srf(ns * sx);
@@ -281,10 +296,13 @@ class Energy final : public Estimator {
     }
     const Shape q1({ns, sx}, {"slice", "x"}), q2({ns, sx, 2}, {"slice", "x", "component"}, {"x", "y"});
     out.push_back(make_array("slice_heat_flux", q2, sq, fu, "Q across x at each slice", true));
-    out.push_back(make_array("slice_heat_flux_collisional", q2, sqc, fu, "Q_c across x at each slice (paper Fig. 3d, solid)", true));
-    out.push_back(make_array("slice_fourier_paper", q2, sf, fu, "-rho nu grad T across x (paper Fig. 3d, dotted)", true));
+    out.push_back(make_array("slice_heat_flux_collisional", q2, sqc, fu,
+                             "Q_c across x at each slice (paper Fig. 3d, solid)", true));
+    out.push_back(
+        make_array("slice_fourier_paper", q2, sf, fu, "-rho nu grad T across x (paper Fig. 3d, dotted)", true));
     out.push_back(make_array("slice_temperature", q1, st, "length^2/time^2", "T across x at each slice", true));
-    out.push_back(make_array("slice_temperature_gradient_x", q1, sgt, "length/time^2", "d_x T across x at each slice", true));
+    out.push_back(
+        make_array("slice_temperature_gradient_x", q1, sgt, "length/time^2", "d_x T across x at each slice", true));
     out.push_back(make_array("slice_dissipation", q1, sd, pu, "I across x at each slice", true));
     out.push_back(make_array("slice_rho_nu", q1, srf, "mass/(length^2 time)", "rho nu across x at each slice", true));
     return out;
@@ -293,7 +311,8 @@ class Energy final : public Estimator {
 
 }  // namespace
 
-GRANULAR_REGISTER_ESTIMATOR(Energy, "energy",
-                            "dissipation I, energy flux F, heat flux Q = F + sigma.v, grad T, Eq. 7 balance per cell (Fig. 3d)")
+GRANULAR_REGISTER_ESTIMATOR(
+    Energy, "energy",
+    "dissipation I, energy flux F, heat flux Q = F + sigma.v, grad T, Eq. 7 balance per cell (Fig. 3d)")
 
 }  // namespace granular::estimators

@@ -40,10 +40,17 @@ std::vector<std::size_t> site_dims(const Grid& g, const Field& f) {
   std::vector<std::size_t> d;
   switch (f.site) {
     case Site::kCell:
-    case Site::kRareCell: d = {std::size_t(g.ny), std::size_t(g.nx)}; break;
-    case Site::kXFace: d = {std::size_t(g.ny), std::size_t(g.nx + 1)}; break;
-    case Site::kYFace: d = {std::size_t(g.ny + 1), std::size_t(g.nx)}; break;
-    case Site::kWindow: break;
+    case Site::kRareCell:
+      d = {std::size_t(g.ny), std::size_t(g.nx)};
+      break;
+    case Site::kXFace:
+      d = {std::size_t(g.ny), std::size_t(g.nx + 1)};
+      break;
+    case Site::kYFace:
+      d = {std::size_t(g.ny + 1), std::size_t(g.nx)};
+      break;
+    case Site::kWindow:
+      break;
   }
   if (f.components > 1) d.push_back(std::size_t(f.components));
   return d;
@@ -55,10 +62,17 @@ std::vector<std::string> site_axis_names(const Field& f) {
   std::vector<std::string> d = {"window"};
   switch (f.site) {
     case Site::kCell:
-    case Site::kRareCell: d.insert(d.end(), {"y", "x"}); break;
-    case Site::kXFace: d.insert(d.end(), {"y", "x_face"}); break;
-    case Site::kYFace: d.insert(d.end(), {"y_face", "x"}); break;
-    case Site::kWindow: break;
+    case Site::kRareCell:
+      d.insert(d.end(), {"y", "x"});
+      break;
+    case Site::kXFace:
+      d.insert(d.end(), {"y", "x_face"});
+      break;
+    case Site::kYFace:
+      d.insert(d.end(), {"y_face", "x"});
+      break;
+    case Site::kWindow:
+      break;
   }
   if (f.components > 1) d.push_back("component");
   return d;
@@ -67,32 +81,46 @@ std::vector<std::string> site_axis_names(const Field& f) {
 std::size_t site_count(const BlockShape& s, Site site) {
   switch (site) {
     case Site::kCell:
-    case Site::kRareCell: return std::size_t(s.cells);
-    case Site::kXFace: return std::size_t(s.xfaces);
-    case Site::kYFace: return std::size_t(s.yfaces);
-    case Site::kWindow: return 1;
+    case Site::kRareCell:
+      return std::size_t(s.cells);
+    case Site::kXFace:
+      return std::size_t(s.xfaces);
+    case Site::kYFace:
+      return std::size_t(s.yfaces);
+    case Site::kWindow:
+      return 1;
   }
   return 0;
 }
 
 std::size_t site_base(const BlockShape& s, Site site) {
   switch (site) {
-    case Site::kCell: return s.cell_base();
-    case Site::kXFace: return s.xface_base();
-    case Site::kYFace: return s.yface_base();
-    case Site::kWindow: return s.window_base();
-    case Site::kRareCell: return s.rare_base();
+    case Site::kCell:
+      return s.cell_base();
+    case Site::kXFace:
+      return s.xface_base();
+    case Site::kYFace:
+      return s.yface_base();
+    case Site::kWindow:
+      return s.window_base();
+    case Site::kRareCell:
+      return s.rare_base();
   }
   return 0;
 }
 
 std::size_t site_record(const BlockShape& s, Site site) {
   switch (site) {
-    case Site::kCell: return std::size_t(s.cell_record);
-    case Site::kXFace: return std::size_t(s.xface_record);
-    case Site::kYFace: return std::size_t(s.yface_record);
-    case Site::kWindow: return std::size_t(s.window_record);
-    case Site::kRareCell: return std::size_t(s.rare_record);
+    case Site::kCell:
+      return std::size_t(s.cell_record);
+    case Site::kXFace:
+      return std::size_t(s.xface_record);
+    case Site::kYFace:
+      return std::size_t(s.yface_record);
+    case Site::kWindow:
+      return std::size_t(s.window_record);
+    case Site::kRareCell:
+      return std::size_t(s.rare_record);
   }
   return 0;
 }
@@ -143,9 +171,7 @@ void Estimator::merge(const Estimator& other) {
   touch();
 }
 
-double Estimator::now() const {
-  return feeder_ != nullptr && feeder_->active() ? feeder_->now() : kNaN;
-}
+double Estimator::now() const { return feeder_ != nullptr && feeder_->active() ? feeder_->now() : kNaN; }
 
 void Estimator::reset() {
   const bool live = feeder_ != nullptr && feeder_->active();
@@ -289,7 +315,8 @@ void Estimator::load_state(const std::vector<NamedArray>& arrays) {
       for (std::size_t k = 0; k < per_window; ++k) sum += mt->f64[w * per_window + k];
       if (sum > total_mass * observed.f64[w] * (1 + 1e-9) + 1e-300) {
         throw std::invalid_argument(name_ + ": state: mass_time of window " + std::to_string(index.i64[w]) +
-                                    " sums to " + std::to_string(sum) + ", more than the total mass times the time observed (" +
+                                    " sums to " + std::to_string(sum) +
+                                    ", more than the total mass times the time observed (" +
                                     std::to_string(total_mass * observed.f64[w]) + ")");
       }
     }
@@ -386,8 +413,10 @@ std::vector<NamedArray> Estimator::grid_arrays() const {
   std::vector<NamedArray> out;
   out.push_back(make_array("x", Shape({std::size_t(g.nx)}, {"x"}), x, "length", "cell centres along x"));
   out.push_back(make_array("y", Shape({std::size_t(g.ny)}, {"y"}), y, "length", "cell centres along y"));
-  out.push_back(make_array("x_faces", Shape({std::size_t(g.nx + 1)}, {"x_face"}), xf, "length", "cell boundaries along x"));
-  out.push_back(make_array("y_faces", Shape({std::size_t(g.ny + 1)}, {"y_face"}), yf, "length", "cell boundaries along y"));
+  out.push_back(
+      make_array("x_faces", Shape({std::size_t(g.nx + 1)}, {"x_face"}), xf, "length", "cell boundaries along x"));
+  out.push_back(
+      make_array("y_faces", Shape({std::size_t(g.ny + 1)}, {"y_face"}), yf, "length", "cell boundaries along y"));
   out.push_back(make_array("slice_y", Shape({config_.slices.size()}, {"slice"}), config_.slices, "length",
                            "heights of the slices (rows averaged: see slice_rows)"));
   return out;

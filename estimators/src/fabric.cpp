@@ -22,9 +22,7 @@ namespace {
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
-enum : int {
-  kW = 0, kQxx, kQxy, kQyy, kVn, kVn2, kB, kBxx, kBxy, kByy, kD, kMu, kGuarded, kRecord
-};
+enum : int { kW = 0, kQxx, kQxy, kQyy, kVn, kVn2, kB, kBxx, kBxy, kByy, kD, kMu, kGuarded, kRecord };
 
 Layout fabric_layout() {
   Layout l;
@@ -42,9 +40,9 @@ Layout fabric_layout() {
 
 struct Derived {
   double fc, qxx, qxy, qyy, vn, vn_rms, b, d, mu, guarded;
-  double sxx, sxy, syy;     // direct collisional stress
-  double fxx, fxy, fyy;     // factorised
-  double angle, aniso;      // principal direction of <q q> [rad], lambda1 - lambda2
+  double sxx, sxy, syy;  // direct collisional stress
+  double fxx, fxy, fyy;  // factorised
+  double angle, aniso;   // principal direction of <q q> [rad], lambda1 - lambda2
 };
 
 Derived derive(const double* s, double area, double duration) {
@@ -148,26 +146,32 @@ class Fabric final : public Estimator {
     std::vector<NamedArray> out = grid_arrays();
     const Shape s1({ny, nx}, {"y", "x"}), s3({ny, nx, 3}, {"y", "x", "component"}, {"xx", "xy", "yy"});
     out.push_back(make_array("collision_frequency", s1, fc, "1/(length^2 time)",
-                             "f_c: collisions per unit area and time (each shared over the cells its branch crosses)", true));
-    out.push_back(make_array("q_q", s3, qq, "", "<q_a q_b> over collisions (xx, xy, yy): the collision-direction bias", true));
-    out.push_back(make_array("normal_velocity", s1, vn, "length/time", "<(v1 - v2).q> before the collision (> 0)", true));
+                             "f_c: collisions per unit area and time (each shared over the cells its branch crosses)",
+                             true));
+    out.push_back(
+        make_array("q_q", s3, qq, "", "<q_a q_b> over collisions (xx, xy, yy): the collision-direction bias", true));
+    out.push_back(
+        make_array("normal_velocity", s1, vn, "length/time", "<(v1 - v2).q> before the collision (> 0)", true));
     out.push_back(make_array("normal_velocity_rms", s1, vnr, "length/time", "sqrt(<((v1 - v2).q)^2>)", true));
     out.push_back(make_array("impulse_moment", s1, b, "mass length^2/time",
                              "<b>, b = (p_c . q)|r12| = (1 + mu)/2 m (v1 - v2).q |r12| for equal masses", true));
     out.push_back(make_array("distance", s1, dist, "length", "<|r12|> (sum of radii)", true));
     out.push_back(make_array("restitution", s1, mu, "", "<mu> used (the collapse model may set 1)", true));
     out.push_back(make_array("guarded_fraction", s1, gd, "",
-                             "fraction of the collisions the collapse model made elastic (restitution 1 instead of mu)", true));
+                             "fraction of the collisions the collapse model made elastic (restitution 1 instead of mu)",
+                             true));
     out.push_back(make_array("sigma", s3, sig, "mass/time^2",
                              "collisional stress -(1/(A T)) sum w b q_a q_b (xx, xy, yy) (paper Eq. 6)", true));
     out.push_back(make_array("sigma_factorised", s3, fac, "mass/time^2",
                              "-f_c <b> <q_a q_b>: the paper's factorised form", true));
     out.push_back(make_array("factorisation_residual", s3, res, "mass/time^2",
                              "sigma - sigma_factorised = -f_c cov(b, q_a q_b)", true));
-    out.push_back(make_array("fabric_angle", s1, ang, "rad", "direction of the major axis of <q q> from +x, in [-pi/2, pi/2)", true));
+    out.push_back(make_array("fabric_angle", s1, ang, "rad",
+                             "direction of the major axis of <q q> from +x, in [-pi/2, pi/2)", true));
     out.push_back(make_array("fabric_anisotropy", s1, ani, "", "lambda_max - lambda_min of <q q>", true));
     const std::size_t ns = config().slices.size();
-    std::vector<double> sfc(ns * nx), sqq(3 * ns * nx), ssig(3 * ns * nx), sfac(3 * ns * nx), svn(ns * nx), sgd(ns * nx);
+    std::vector<double> sfc(ns * nx), sqq(3 * ns * nx), ssig(3 * ns * nx), sfac(3 * ns * nx), svn(ns * nx),
+        sgd(ns * nx);
     for (std::size_t s = 0; s < ns; ++s) {
       const std::vector<int> rows = slice_rows(s);
       for (std::size_t ix = 0; ix < nx; ++ix) {
@@ -187,12 +191,18 @@ class Fabric final : public Estimator {
       }
     }
     const Shape q1({ns, nx}, {"slice", "x"}), q3({ns, nx, 3}, {"slice", "x", "component"}, {"xx", "xy", "yy"});
-    out.push_back(make_array("slice_collision_frequency", q1, sfc, "1/(length^2 time)", "f_c across x at each slice", true));
-    out.push_back(make_array("slice_guarded_fraction", q1, sgd, "", "fraction of collisions made elastic by the collapse model across x at each slice", true));
-    out.push_back(make_array("slice_normal_velocity", q1, svn, "length/time", "<(v1 - v2).q> across x at each slice", true));
-    out.push_back(make_array("slice_q_q", q3, sqq, "", "<q_a q_b> across x at each slice (paper Fig. 3b, right axis: xy)", true));
-    out.push_back(make_array("slice_sigma", q3, ssig, "mass/time^2", "direct collisional stress across x at each slice", true));
-    out.push_back(make_array("slice_sigma_factorised", q3, sfac, "mass/time^2", "factorised stress across x at each slice", true));
+    out.push_back(
+        make_array("slice_collision_frequency", q1, sfc, "1/(length^2 time)", "f_c across x at each slice", true));
+    out.push_back(make_array("slice_guarded_fraction", q1, sgd, "",
+                             "fraction of collisions made elastic by the collapse model across x at each slice", true));
+    out.push_back(
+        make_array("slice_normal_velocity", q1, svn, "length/time", "<(v1 - v2).q> across x at each slice", true));
+    out.push_back(
+        make_array("slice_q_q", q3, sqq, "", "<q_a q_b> across x at each slice (paper Fig. 3b, right axis: xy)", true));
+    out.push_back(
+        make_array("slice_sigma", q3, ssig, "mass/time^2", "direct collisional stress across x at each slice", true));
+    out.push_back(make_array("slice_sigma_factorised", q3, sfac, "mass/time^2",
+                             "factorised stress across x at each slice", true));
     return out;
   }
 };

@@ -38,8 +38,6 @@ inline int right_face(const Grid& g, int ix, int iy) {
   return g.xface(g.periodic_x && ix + 1 == g.nx ? 0 : ix + 1, iy);
 }
 inline int bottom_face(const Grid& g, int ix, int iy) { return g.yface(ix, iy); }
-inline int top_face(const Grid& g, int ix, int iy) {
-  return g.yface(ix, g.periodic_y && iy + 1 == g.ny ? 0 : iy + 1);
-}
+inline int top_face(const Grid& g, int ix, int iy) { return g.yface(ix, g.periodic_y && iy + 1 == g.ny ? 0 : iy + 1); }
 
 }  // namespace granular::estimators::detail

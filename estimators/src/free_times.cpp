@@ -88,13 +88,13 @@ enum SlotState : std::int64_t {
 
 struct Slot {
   std::int64_t state = kNone;
-  std::int64_t life = 0;    // unique per grain life
-  double t0 = kNaN;         // kKnown: start time; kPre: time of the first event seen
-  Vec2 r0{kNaN, kNaN};      // kKnown: position at the start (engine's)
-  double tv = kNaN;         // last velocity change (kKnown, kPre)
-  Vec2 v{kNaN, kNaN};       // velocity after it
-  double arc = 0.0;         // arc length from t0 to tv
-  Vec2 disp;                // displacement from t0 to tv
+  std::int64_t life = 0;  // unique per grain life
+  double t0 = kNaN;       // kKnown: start time; kPre: time of the first event seen
+  Vec2 r0{kNaN, kNaN};    // kKnown: position at the start (engine's)
+  double tv = kNaN;       // last velocity change (kKnown, kPre)
+  Vec2 v{kNaN, kNaN};     // velocity after it
+  double arc = 0.0;       // arc length from t0 to tv
+  Vec2 disp;              // displacement from t0 to tv
 };
 
 // The slot brought to time t (free flight under gravity g from tv).
@@ -114,7 +114,7 @@ struct RawEntry {
   std::uint64_t key = 0;  // the sample key: hash of the flight's start (flight_key)
   std::int64_t life = 0, window = 0;
   std::int8_t censored = 0;
-  std::int8_t open = 0;   // a flight still open when the state was read
+  std::int8_t open = 0;  // a flight still open when the state was read
 };
 
 // splitmix64's finaliser: a bijection of 64-bit words whose output bits each
@@ -154,11 +154,11 @@ bool stored_before(const RawEntry& a, const RawEntry& b) {
 struct Orphan {
   std::int64_t slot = 0;
   double t_end = 0;
-  Vec2 r_end{kNaN, kNaN};     // pair collisions: the engine's position
-  double first_t = 0;         // the first event of the slot since attach / reset
-  double arc = 0;             // from first_t to t_end
+  Vec2 r_end{kNaN, kNaN};  // pair collisions: the engine's position
+  double first_t = 0;      // the first event of the slot since attach / reset
+  double arc = 0;          // from first_t to t_end
   Vec2 disp;
-  Vec2 v_first{kNaN, kNaN};   // velocity before the first event when it was this pair collision
+  Vec2 v_first{kNaN, kNaN};  // velocity before the first event when it was this pair collision
   std::int64_t escape = 0;
 };
 
@@ -176,11 +176,11 @@ struct Sample {
 
 struct Extra {
   std::vector<Slot> slots;
-  Sample raw;                       // the sample of committed entries
+  Sample raw;  // the sample of committed entries
   std::vector<Orphan> orphans;
-  std::int64_t seen = 0;            // committed flights offered to the sample (completed and escaped)
-  std::int64_t lives = 0;           // life ids handed out
-  std::int64_t attach_base = 0;     // life id of slot 0 at attach / reset
+  std::int64_t seen = 0;         // committed flights offered to the sample (completed and escaped)
+  std::int64_t lives = 0;        // life ids handed out
+  std::int64_t attach_base = 0;  // life id of slot 0 at attach / reset
   double since = kNaN, until = kNaN;
   bool empty() const { return slots.empty() && raw.v.empty() && orphans.empty() && seen == 0; }
 };
@@ -197,9 +197,8 @@ struct Config {
   void validate() const;  // the rules across keys
 };
 
-
-std::int64_t parse_count(const Options& o, const std::string& key, std::int64_t def, std::int64_t lo,
-                         std::int64_t hi, const std::string& rule) {
+std::int64_t parse_count(const Options& o, const std::string& key, std::int64_t def, std::int64_t lo, std::int64_t hi,
+                         const std::string& rule) {
   auto it = o.find(key);
   if (it == o.end()) return def;
   const double v = parse_number(kName, key, it->second);
@@ -230,8 +229,7 @@ std::vector<double> log_edges(Range r, int bpd) {
 
 // Window record offsets.
 struct Offsets {
-  int tau = 0, path = 0, chord = 0, outside = 0, completed = 0, tau_sum = 0, path_sum = 0, chord_sum = 0,
-      censored = 0;
+  int tau = 0, path = 0, chord = 0, outside = 0, completed = 0, tau_sum = 0, path_sum = 0, chord_sum = 0, censored = 0;
 };
 
 Layout make_layout(int nb_tau, int nb_path, Offsets& off) {
@@ -266,17 +264,19 @@ const OptionKeys<Config>& own_keys() {
                      [=](const Config& c) { return std::to_string(get(c)); }};
   };
   const auto range = [](std::string unit, Range Config::*field) {
-    return std::pair{[=](std::string_view, const std::string& k, const Scene&, Options& o, Config& c) {
-                       c.*field = parse_range(o, k, c.*field, unit);
-                       o.erase(k);
-                     },
-                     [=](const Config& c) { return format_number((c.*field).lo) + "," + format_number((c.*field).hi); }};
+    return std::pair{
+        [=](std::string_view, const std::string& k, const Scene&, Options& o, Config& c) {
+          c.*field = parse_range(o, k, c.*field, unit);
+          o.erase(k);
+        },
+        [=](const Config& c) { return format_number((c.*field).lo) + "," + format_number((c.*field).hi); }};
   };
-  const auto bpd = count(1, 10000, "must be an integer in [1, 10000]",
-                         [](Config& c, std::int64_t v) { c.bins_per_decade = int(v); },
-                         [](const Config& c) { return std::int64_t(c.bins_per_decade); });
-  const auto cap = count(0, 1000000000, "must be an integer in [0, 1e9] (0: keep no raw values)",
-                         [](Config& c, std::int64_t v) { c.raw_cap = v; }, [](const Config& c) { return c.raw_cap; });
+  const auto bpd = count(
+      1, 10000, "must be an integer in [1, 10000]", [](Config& c, std::int64_t v) { c.bins_per_decade = int(v); },
+      [](const Config& c) { return std::int64_t(c.bins_per_decade); });
+  const auto cap = count(
+      0, 1000000000, "must be an integer in [0, 1e9] (0: keep no raw values)",
+      [](Config& c, std::int64_t v) { c.raw_cap = v; }, [](const Config& c) { return c.raw_cap; });
   const auto tau = range("time", &Config::tau);
   const auto path = range("length", &Config::path);
   static const OptionKeys<Config> keys({
@@ -306,7 +306,8 @@ const OptionKeys<Config>& own_keys() {
 void Config::validate() const {
   const double bins = bins_per_decade * std::max(std::log10(tau.hi / tau.lo), std::log10(path.hi / path.lo));
   if (bins > 1e5) {
-    refuse_option(kName, "bins_per_decade", std::to_string(bins_per_decade), "more than 1e5 bins over tau_range / path_range");
+    refuse_option(kName, "bins_per_decade", std::to_string(bins_per_decade),
+                  "more than 1e5 bins over tau_range / path_range");
   }
 }
 
@@ -418,12 +419,14 @@ class FreeTimes final : public Estimator {
     const auto i = [&](const char* n) -> const std::vector<std::int64_t>& { return find_array(a, n).i64; };
     const auto scalar_i = [&](const char* n) {
       const NamedArray& v = find_array(a, n);
-      if (!v.integer || v.i64.size() != 1) throw std::invalid_argument(std::string(kName) + ": state: " + n + " must be an integer scalar");
+      if (!v.integer || v.i64.size() != 1)
+        throw std::invalid_argument(std::string(kName) + ": state: " + n + " must be an integer scalar");
       return v.i64[0];
     };
     const auto scalar_f = [&](const char* n) {
       const NamedArray& v = find_array(a, n);
-      if (v.integer || v.f64.size() != 1) throw std::invalid_argument(std::string(kName) + ": state: " + n + " must be a scalar");
+      if (v.integer || v.f64.size() != 1)
+        throw std::invalid_argument(std::string(kName) + ": state: " + n + " must be a scalar");
       return v.f64[0];
     };
     const auto expect = [&](const char* n, std::size_t size, bool integer) {
@@ -449,7 +452,8 @@ class FreeTimes final : public Estimator {
                                   " raw entries, more than raw_cap = " + std::to_string(cfg_.raw_cap));
     }
     const std::int64_t open = scalar_i("raw_open");
-    if (open < 0 || std::size_t(open) > nr) throw std::invalid_argument(std::string(kName) + ": state: raw_open out of range");
+    if (open < 0 || std::size_t(open) > nr)
+      throw std::invalid_argument(std::string(kName) + ": state: raw_open out of range");
     const std::size_t committed = nr - std::size_t(open);
     for (std::size_t k = 0; k < committed; ++k) {
       const std::int64_t c = i("raw_censored")[k];
@@ -462,8 +466,8 @@ class FreeTimes final : public Estimator {
       // below 2^53 (where they would stop being exact as doubles in the fits).
       constexpr std::int64_t kIndexLimit = std::int64_t{1} << 53;
       if (e.life < 0 || e.life >= kIndexLimit || e.window <= -kIndexLimit || e.window >= kIndexLimit) {
-        throw std::invalid_argument(std::string(kName) + ": state: raw_grain[" + std::to_string(k) + "] = " +
-                                    std::to_string(e.life) + " or raw_window = " + std::to_string(e.window) +
+        throw std::invalid_argument(std::string(kName) + ": state: raw_grain[" + std::to_string(k) +
+                                    "] = " + std::to_string(e.life) + " or raw_window = " + std::to_string(e.window) +
                                     " is out of range (0 <= raw_grain < 2^53, |raw_window| < 2^53)");
       }
       e.censored = std::int8_t(c);
@@ -485,7 +489,8 @@ class FreeTimes final : public Estimator {
     for (std::size_t k = 0; k < ns; ++k) {
       Slot& s = x.slots[k];
       s.state = i("open_state")[k];
-      if (s.state < kNone || s.state > kDead) throw std::invalid_argument(std::string(kName) + ": state: open_state out of range");
+      if (s.state < kNone || s.state > kDead)
+        throw std::invalid_argument(std::string(kName) + ": state: open_state out of range");
       s.life = i("open_life")[k];
       s.t0 = f("open_start_time")[k];
       s.r0 = {f("open_start_position")[2 * k], f("open_start_position")[2 * k + 1]};
@@ -496,12 +501,14 @@ class FreeTimes final : public Estimator {
     }
     const std::size_t no = find_array(a, "orphan_slot").size();
     for (const char* n : {"orphan_end_time", "orphan_first_time", "orphan_arc"}) expect(n, no, false);
-    for (const char* n : {"orphan_end_position", "orphan_displacement", "orphan_first_velocity"}) expect(n, 2 * no, false);
+    for (const char* n : {"orphan_end_position", "orphan_displacement", "orphan_first_velocity"})
+      expect(n, 2 * no, false);
     expect("orphan_escape", no, true);
     for (std::size_t k = 0; k < no; ++k) {
       Orphan o;
       o.slot = i("orphan_slot")[k];
-      if (o.slot < 0 || std::size_t(o.slot) >= ns) throw std::invalid_argument(std::string(kName) + ": state: orphan_slot out of range");
+      if (o.slot < 0 || std::size_t(o.slot) >= ns)
+        throw std::invalid_argument(std::string(kName) + ": state: orphan_slot out of range");
       o.t_end = f("orphan_end_time")[k];
       o.r_end = {f("orphan_end_position")[2 * k], f("orphan_end_position")[2 * k + 1]};
       o.first_t = f("orphan_first_time")[k];
@@ -524,13 +531,14 @@ class FreeTimes final : public Estimator {
                                   std::to_string(reopened) + " of " + std::to_string(open_all) + " in the sample)");
     }
     if (scalar_i("raw_flights") != x.seen + open_all) {
-      throw std::invalid_argument(std::string(kName) + ": state: raw_flights = " + std::to_string(scalar_i("raw_flights")) +
+      throw std::invalid_argument(std::string(kName) +
+                                  ": state: raw_flights = " + std::to_string(scalar_i("raw_flights")) +
                                   " is not raw_seen + open flights = " + std::to_string(x.seen + open_all));
     }
     if (scalar_i("raw_dropped") != x.seen + open_all - std::int64_t(nr)) {
-      throw std::invalid_argument(std::string(kName) + ": state: raw_dropped = " + std::to_string(scalar_i("raw_dropped")) +
-                                  " is not raw_seen + open flights - raw entries = " +
-                                  std::to_string(x.seen + open_all - std::int64_t(nr)));
+      throw std::invalid_argument(
+          std::string(kName) + ": state: raw_dropped = " + std::to_string(scalar_i("raw_dropped")) +
+          " is not raw_seen + open flights - raw entries = " + std::to_string(x.seen + open_all - std::int64_t(nr)));
     }
     x_ = std::move(x);
     seen_since_ = observing_since();
@@ -568,10 +576,11 @@ class FreeTimes final : public Estimator {
     const double* w = t.window();
     const double n = w[off_.completed];
     std::vector<NamedArray> out;
-    const auto family = [&](const std::string& name, const std::vector<double>& e, int off, int out_lo, const char* unit,
-                            const char* inv_unit, const std::string& what, bool edges) {
+    const auto family = [&](const std::string& name, const std::vector<double>& e, int off, int out_lo,
+                            const char* unit, const char* inv_unit, const std::string& what, bool edges) {
       const std::size_t nb = e.size() - 1;
-      if (edges) out.push_back(make_array(name + "_edges", Shape({nb + 1}, {"edge"}), e, unit, "log bin edges of the " + what));
+      if (edges)
+        out.push_back(make_array(name + "_edges", Shape({nb + 1}, {"edge"}), e, unit, "log bin edges of the " + what));
       std::vector<double> density(nb), survival(nb + 1);
       double above = w[off_.outside + out_lo + 1];
       survival[nb] = n > 0 ? above / n : kNaN;
@@ -582,10 +591,11 @@ class FreeTimes final : public Estimator {
         survival[b] = n > 0 ? above / n : kNaN;
       }
       out.push_back(make_array(name + "_density", Shape({nb}, {"bin"}), std::move(density), inv_unit,
-                               "probability density of the " + what + " (counts / (completed flights x bin width))", true));
-      out.push_back(make_array(name + "_survival", Shape({nb + 1}, {"edge"}), std::move(survival), "",
-                               "fraction of completed flights with " + what + " >= edge (1 at the bottom edge less the underflow)",
+                               "probability density of the " + what + " (counts / (completed flights x bin width))",
                                true));
+      out.push_back(make_array(
+          name + "_survival", Shape({nb + 1}, {"edge"}), std::move(survival), "",
+          "fraction of completed flights with " + what + " >= edge (1 at the bottom edge less the underflow)", true));
     };
     family("tau", tau_edges_, off_.tau, 0, "time", "1/time", "free time", true);
     family("path", path_edges_, off_.path, 2, "length", "1/length", "arc length", true);
@@ -602,8 +612,10 @@ class FreeTimes final : public Estimator {
       under[std::size_t(k)] = std::llround(w[off_.outside + 2 * k]);
       over[std::size_t(k)] = std::llround(w[off_.outside + 2 * k + 1]);
     }
-    out.push_back(make_int_array("underflow", Shape({3}, {"quantity"}, {"time", "arc", "chord"}), under, "", "completed flights below the range: time, arc, chord"));
-    out.push_back(make_int_array("overflow", Shape({3}, {"quantity"}, {"time", "arc", "chord"}), over, "", "completed flights at or above the range: time, arc, chord"));
+    out.push_back(make_int_array("underflow", Shape({3}, {"quantity"}, {"time", "arc", "chord"}), under, "",
+                                 "completed flights below the range: time, arc, chord"));
+    out.push_back(make_int_array("overflow", Shape({3}, {"quantity"}, {"time", "arc", "chord"}), over, "",
+                                 "completed flights at or above the range: time, arc, chord"));
     out.push_back(make_int_array("censored", {}, {std::llround(w[off_.censored])}, "",
                                  "flights right-censored by an escape (open flights at the end: raw_open)"));
     return out;
@@ -761,8 +773,7 @@ class FreeTimes final : public Estimator {
 
   // A flight right-censored at t by an escape (a = the slot brought to t),
   // counted in the sums.
-  void censor(const Slot& a, double t, std::int64_t window, Sums* out, Sample& raw,
-              std::int64_t& seen) const {
+  void censor(const Slot& a, double t, std::int64_t window, Sums* out, Sample& raw, std::int64_t& seen) const {
     if (!inside(cfg_.attribute_end ? a.r0 + a.disp : a.r0)) return;
     out->window(window)[off_.censored] += 1.0;
     record(entry(a, t - a.t0, norm(a.disp), window, 1), raw, seen);
@@ -860,20 +871,25 @@ class FreeTimes final : public Estimator {
     }
     const std::int64_t flights = x.seen + open_all, dropped = flights - std::int64_t(nr);
     std::vector<NamedArray> out;
-    out.push_back(make_array("raw_time", {nr}, rt, "time", "free time of each kept flight (censored: time observed so far)"));
+    out.push_back(
+        make_array("raw_time", {nr}, rt, "time", "free time of each kept flight (censored: time observed so far)"));
     out.push_back(make_array("raw_path", {nr}, rp, "length", "arc length of each kept flight"));
     out.push_back(make_array("raw_chord", {nr}, rc, "length", "chord |r_end - r_start| of each kept flight"));
-    out.push_back(make_int_array("raw_censored", {nr}, rcen, "", "1: right-censored (escape, or still open at observed_until)"));
-    out.push_back(make_int_array("raw_grain", {nr}, rg, "", "life id of the grain (unique per grain life; for group resampling)"));
+    out.push_back(
+        make_int_array("raw_censored", {nr}, rcen, "", "1: right-censored (escape, or still open at observed_until)"));
+    out.push_back(make_int_array("raw_grain", {nr}, rg, "",
+                                 "life id of the grain (unique per grain life; for group resampling)"));
     out.push_back(make_int_array("raw_window", {nr}, rw, "", "window of the flight's end"));
     out.push_back(make_int_array("raw_key", {nr}, rk, "",
                                  "sample key: 64-bit hash of the flight's start (bits as int64); the kept flights are "
                                  "those with the smallest keys (unsigned)"));
-    out.push_back(make_int_array("raw_flights", {}, {flights}, "",
-                                 "flights offered to the sample: raw_seen + the open ones (the raw values are a uniform "
-                                 "sample of these)"));
+    out.push_back(
+        make_int_array("raw_flights", {}, {flights}, "",
+                       "flights offered to the sample: raw_seen + the open ones (the raw values are a uniform "
+                       "sample of these)"));
     out.push_back(make_int_array("raw_dropped", {}, {dropped}, "", "flights not in the sample: raw_flights - entries"));
-    out.push_back(make_int_array("raw_open", {}, {open}, "", "the last raw_open entries: flights open at observed_until"));
+    out.push_back(
+        make_int_array("raw_open", {}, {open}, "", "the last raw_open entries: flights open at observed_until"));
     out.push_back(make_int_array("raw_seen", {}, {x.seen}, "", "flights ended (completed or escaped) in the region"));
     out.push_back(make_int_array("life_count", {}, {x.lives}, "", "life ids handed out"));
     out.push_back(make_int_array("attach_life_base", {}, {x.attach_base}, "", "life id of slot 0 at attach / reset"));
@@ -899,10 +915,12 @@ class FreeTimes final : public Estimator {
                                  "per grain slot: 0 nothing seen, 1 reflections only, 2 flight from a pair collision, "
                                  "3 injected, 4 escaped"));
     out.push_back(make_int_array("open_life", {ns}, life, "", "life id per grain slot"));
-    out.push_back(make_array("open_start_time", {ns}, t0, "time", "start of the open flight (state 1: first event seen)"));
+    out.push_back(
+        make_array("open_start_time", {ns}, t0, "time", "start of the open flight (state 1: first event seen)"));
     out.push_back(make_array("open_start_position", {ns, 2}, r0, "length", "position at the start of the open flight"));
     out.push_back(make_array("open_arc", {ns}, arc, "length", "arc length of the open flight up to observed_until"));
-    out.push_back(make_array("open_displacement", {ns, 2}, disp, "length", "displacement of the open flight up to observed_until"));
+    out.push_back(make_array("open_displacement", {ns, 2}, disp, "length",
+                             "displacement of the open flight up to observed_until"));
     out.push_back(make_array("open_velocity", {ns, 2}, vel, "length/time", "velocity at observed_until"));
     std::vector<std::int64_t> os(no), oe(no);
     std::vector<double> ot(no), of(no), oa(no), orr(2 * no), od(2 * no), ov(2 * no);
@@ -919,7 +937,8 @@ class FreeTimes final : public Estimator {
     out.push_back(make_array("orphan_end_position", {no, 2}, orr, "length", "position at the ending pair collision"));
     out.push_back(make_array("orphan_first_time", {no}, of, "time", "first event of the slot seen"));
     out.push_back(make_array("orphan_arc", {no}, oa, "length", "arc length from the first event seen to the end"));
-    out.push_back(make_array("orphan_displacement", {no, 2}, od, "length", "displacement from the first event seen to the end"));
+    out.push_back(
+        make_array("orphan_displacement", {no, 2}, od, "length", "displacement from the first event seen to the end"));
     out.push_back(make_array("orphan_first_velocity", {no, 2}, ov, "length/time",
                              "velocity before the ending collision when it was the first event seen"));
     out.push_back(make_int_array("orphan_escape", {no}, oe, "", "1: ended by an escape"));

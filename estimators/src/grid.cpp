@@ -124,8 +124,7 @@ void read_cells(std::string_view estimator, const std::string& key, const Scene&
     options.erase(it);
   }
   if (static_cast<double>(c.grid.nx) * c.grid.ny > 5e7) {
-    refuse_option(estimator, key, std::to_string(c.grid.nx) + "," + std::to_string(c.grid.ny),
-           "more than 5e7 cells");
+    refuse_option(estimator, key, std::to_string(c.grid.nx) + "," + std::to_string(c.grid.ny), "more than 5e7 cells");
   }
   if (scene.domain == DomainKind::kPeriodic) {
     const double half = 0.5 * scene.width;
@@ -134,10 +133,10 @@ void read_cells(std::string_view estimator, const std::string& key, const Scene&
                        std::abs(c.grid.y0) <= tol && std::abs(c.grid.y1 - scene.height) <= tol;
     if (!whole) {
       refuse_option(estimator, "region",
-             format_number(c.grid.x0) + "," + format_number(c.grid.x1) + "," + format_number(c.grid.y0) + "," +
-                 format_number(c.grid.y1),
-             "in a periodic domain the region must be the whole box " + format_number(-half) + "," +
-                 format_number(half) + ",0," + format_number(scene.height));
+                    format_number(c.grid.x0) + "," + format_number(c.grid.x1) + "," + format_number(c.grid.y0) + "," +
+                        format_number(c.grid.y1),
+                    "in a periodic domain the region must be the whole box " + format_number(-half) + "," +
+                        format_number(half) + ",0," + format_number(scene.height));
     }
     c.grid.x0 = -half;
     c.grid.x1 = half;
@@ -147,15 +146,14 @@ void read_cells(std::string_view estimator, const std::string& key, const Scene&
   }
 }
 
-void read_slices(std::string_view estimator, const std::string& key, const Scene&, Options& options,
-                 CommonConfig& c) {
+void read_slices(std::string_view estimator, const std::string& key, const Scene&, Options& options, CommonConfig& c) {
   if (auto it = options.find(key); it != options.end()) {
     c.slices = parse_numbers(estimator, key, it->second);
     for (double y : c.slices) {
       if (!(y >= c.grid.y0 && y <= c.grid.y1)) {
         refuse_option(estimator, key, it->second,
-               "every height must lie in the region's y range [" + format_number(c.grid.y0) + ", " +
-                   format_number(c.grid.y1) + "]");
+                      "every height must lie in the region's y range [" + format_number(c.grid.y0) + ", " +
+                          format_number(c.grid.y1) + "]");
       }
     }
     options.erase(it);
@@ -170,8 +168,8 @@ const OptionKeys<CommonConfig>& common_keys() {
   static const OptionKeys<CommonConfig> keys({
       Common{"region", read_region,
              [](const CommonConfig& c) {
-               return format_number(c.grid.x0) + "," + format_number(c.grid.x1) + "," + format_number(c.grid.y0) +
-                      "," + format_number(c.grid.y1);
+               return format_number(c.grid.x0) + "," + format_number(c.grid.x1) + "," + format_number(c.grid.y0) + "," +
+                      format_number(c.grid.y1);
              }},
       Common{"cells", read_cells,
              [](const CommonConfig& c) { return std::to_string(c.grid.nx) + "," + std::to_string(c.grid.ny); }},

@@ -29,7 +29,6 @@ std::int32_t floor_div(std::int32_t a, std::int32_t n) {
   return q;
 }
 
-
 // Whether the apex s* = -v/g of p(s) = p0 + v s + g s^2/2 lies in (0, S).
 inline bool apex_inside(double v, double g, double S) {
   return g != 0.0 && ((v > 0.0) != (g > 0.0)) && v != 0.0 && std::abs(v) < std::abs(g) * S;
@@ -223,11 +222,13 @@ void Kinematics::walk(const Track& g, std::uint32_t id, double t_end, Track& end
     bool stays = ifloor((xe - grid_.x0) * inv_hx_) == g.ix && ifloor((ye - grid_.y0) * inv_hy_) == g.iy;
     if (stays && apex_inside(g.vx, g_.x, S)) {
       const double apex = -g.vx / g_.x;
-      if (apex > 0.0 && apex < S) stays = ifloor((g.x + (g.vx + 0.5 * g_.x * apex) * apex - grid_.x0) * inv_hx_) == g.ix;
+      if (apex > 0.0 && apex < S)
+        stays = ifloor((g.x + (g.vx + 0.5 * g_.x * apex) * apex - grid_.x0) * inv_hx_) == g.ix;
     }
     if (stays && apex_inside(g.vy, g_.y, S)) {
       const double apex = -g.vy / g_.y;
-      if (apex > 0.0 && apex < S) stays = ifloor((g.y + (g.vy + 0.5 * g_.y * apex) * apex - grid_.y0) * inv_hy_) == g.iy;
+      if (apex > 0.0 && apex < S)
+        stays = ifloor((g.y + (g.vy + 0.5 * g_.y * apex) * apex - grid_.y0) * inv_hy_) == g.iy;
     }
     if (stays) {
       const std::int32_t c = flat_cell(g.ix, g.iy);
@@ -275,7 +276,8 @@ void Kinematics::walk(const Track& g, std::uint32_t id, double t_end, Track& end
         double px = g.x + (g.vx + 0.5 * g_.x * s0) * s0, py = g.y + (g.vy + 0.5 * g_.y * s0) * s0;
         if (grid_.periodic_x) px -= floor_div(ix, grid_.nx) * (grid_.x1 - grid_.x0);
         if (grid_.periodic_y) py -= floor_div(iy, grid_.ny) * (grid_.y1 - grid_.y0);
-        pieces_.push_back(make_piece(g.t + s0, s1 - s0, {px, py}, {g.vx + g_.x * s0, g.vy + g_.y * s0}, c, g_, energy_flux_));
+        pieces_.push_back(
+            make_piece(g.t + s0, s1 - s0, {px, py}, {g.vx + g_.x * s0, g.vy + g_.y * s0}, c, g_, energy_flux_));
       };
       std::size_t a = 0, b = 0;
       while (a < xs_.size() || b < ys_.size()) {
@@ -349,8 +351,8 @@ void Kinematics::deliver_to(Estimator& m, const Flight& f, Sums& out) const {
       clip_pieces_.push_back(p);
     } else {
       const double cut = since - p.t;
-      clip_pieces_.push_back(make_piece(since, end - since, p.r + (p.v + 0.5 * cut * f.g) * cut, p.v + f.g * cut, p.cell, f.g,
-                                        energy_flux_));
+      clip_pieces_.push_back(make_piece(since, end - since, p.r + (p.v + 0.5 * cut * f.g) * cut, p.v + f.g * cut,
+                                        p.cell, f.g, energy_flux_));
     }
   }
   for (const FaceCrossing& c : f.crossings) {
@@ -492,8 +494,8 @@ void Kinematics::point(PointKind kind, double time, std::uint32_t id, const Trac
   }
 }
 
-void Kinematics::branch(const PairCollision& e, Vec2 r1, std::int32_t ix1, std::int32_t iy1, Vec2 r2,
-                        std::int32_t ix2, std::int32_t iy2, double m1, double m2) {
+void Kinematics::branch(const PairCollision& e, Vec2 r1, std::int32_t ix1, std::int32_t iy1, Vec2 r2, std::int32_t ix2,
+                        std::int32_t iy2, double m1, double m2) {
   if (branch_members_.empty()) {
     pair_only(e, m1, m2);
     return;

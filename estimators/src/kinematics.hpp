@@ -108,13 +108,13 @@ class Kinematics {
   void walk(const Track& g, std::uint32_t id, double t_end, Track& end, Sink&& sink) const;
   void axis_crossings(double p0, double v, double g, double s_lo, double s_hi, std::int32_t idx, double origin,
                       double h, double inv_h, std::vector<Cross>& out) const;
-  void advance(std::uint32_t id, double t);      // walk + sum / deliver + update
+  void advance(std::uint32_t id, double t);  // walk + sum / deliver + update
   void aggregate(std::uint32_t id, std::int64_t window, const FlightPiece& p);
-  void flush(std::uint32_t id);                  // deliver grain id's summed piece
-  void snap(Track& g, Vec2 r) const;             // adopt the engine's position if in the same cell
-  void deliver(const Flight& f) const;           // to every member that needs flights
+  void flush(std::uint32_t id);         // deliver grain id's summed piece
+  void snap(Track& g, Vec2 r) const;    // adopt the engine's position if in the same cell
+  void deliver(const Flight& f) const;  // to every member that needs flights
   void deliver_to(Estimator& member, const Flight& f, Sums& out) const;  // clipped at member.since_
-  void pair_only(const PairCollision& e, double m1, double m2);  // to pair_members_ (no split)
+  void pair_only(const PairCollision& e, double m1, double m2);          // to pair_members_ (no split)
   void branch(const PairCollision& e, Vec2 r1, std::int32_t ix1, std::int32_t iy1, Vec2 r2, std::int32_t ix2,
               std::int32_t iy2, double m1, double m2);
   void point(PointKind kind, double time, std::uint32_t id, const Track& g, Vec2 v_before, Vec2 v_after);
@@ -129,7 +129,7 @@ class Kinematics {
   std::vector<Estimator*> members_, flight_members_, branch_members_, point_members_, sample_members_;
   std::vector<Estimator*> pair_members_;  // kNeedPairs without kNeedBranches: the collision, not its split
   std::vector<Grain> grains_;
-  bool energy_flux_ = false;  // compute FlightPiece::ikev
+  bool energy_flux_ = false;                                     // compute FlightPiece::ikev
   double max_since_ = -std::numeric_limits<double>::infinity();  // latest member reset
   bool active_ = false;
   double now_ = 0.0;

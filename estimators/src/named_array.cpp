@@ -27,8 +27,8 @@ void set_shape(NamedArray& a, Shape&& shape, const char* builder) {
 
 }  // namespace
 
-NamedArray make_array(std::string name, Shape shape, std::vector<double> data,
-                      std::string unit, std::string description, bool statistical) {
+NamedArray make_array(std::string name, Shape shape, std::vector<double> data, std::string unit,
+                      std::string description, bool statistical) {
   NamedArray a;
   a.name = std::move(name);
   set_shape(a, std::move(shape), "make_array");
@@ -42,8 +42,8 @@ NamedArray make_array(std::string name, Shape shape, std::vector<double> data,
   return a;
 }
 
-NamedArray make_int_array(std::string name, Shape shape, std::vector<std::int64_t> data,
-                          std::string unit, std::string description) {
+NamedArray make_int_array(std::string name, Shape shape, std::vector<std::int64_t> data, std::string unit,
+                          std::string description) {
   NamedArray a;
   a.name = std::move(name);
   set_shape(a, std::move(shape), "make_int_array");
@@ -57,8 +57,7 @@ NamedArray make_int_array(std::string name, Shape shape, std::vector<std::int64_
   return a;
 }
 
-NamedArray make_scalar(std::string name, double value, std::string unit, std::string description,
-                       bool statistical) {
+NamedArray make_scalar(std::string name, double value, std::string unit, std::string description, bool statistical) {
   return make_array(std::move(name), {}, {value}, std::move(unit), std::move(description), statistical);
 }
 
@@ -73,9 +72,9 @@ const NamedArray& find_array(const std::vector<NamedArray>& arrays, std::string_
   if (const NamedArray* a = find_array_or_null(arrays, name)) return *a;
   std::string names;
   for (const NamedArray& a : arrays) {
-      if (!names.empty()) names += ", ";
-      names += a.name;
-    }
+    if (!names.empty()) names += ", ";
+    names += a.name;
+  }
   throw std::out_of_range("no array named " + std::string(name) + " (have: " + names + ")");
 }
 

@@ -88,7 +88,8 @@ ErrorTarget parse_error_target(std::string_view text) {
     used = 0;
   }
   if (s.empty() || used != s.size() || !std::isfinite(v) || !(v > 0)) {
-    throw std::invalid_argument("ERROR = " + t.text + ": must be a positive number (an absolute error) or a percentage such as 5%");
+    throw std::invalid_argument("ERROR = " + t.text +
+                                ": must be a positive number (an absolute error) or a percentage such as 5%");
   }
   t.value = t.relative ? v / 100.0 : v;
   return t;
@@ -169,7 +170,7 @@ ResultPlan plan_result(const std::string& name, const std::vector<NamedArray>& r
   p.converge_factor = conv_f;
   p.reliable = p.elements > 0 && p.unconverged == 0;
   if (p.elements == 0) {
-    add_note(p.note, n == 0             ? "empty (e.g. slice results without slices: set slices=Y,...)"
+    add_note(p.note, n == 0            ? "empty (e.g. slice results without slices: set slices=Y,...)"
                      : p.near_zero > 0 ? "every element is within its error of 0: give an absolute target"
                                        : "no element with a finite value and error");
   } else {
@@ -177,7 +178,8 @@ ResultPlan plan_result(const std::string& name, const std::vector<NamedArray>& r
     if (p.unconverged > 0) {
       add_note(p.note, std::to_string(p.unconverged) + " of " + std::to_string(p.elements) +
                            " elements not converged: their errors are underestimated, so the plan asks at least "
-                           "for a run that converges (" + g3(kConvergeTaus) + " tau_int) and is a lower bound");
+                           "for a run that converges (" +
+                           g3(kConvergeTaus) + " tau_int) and is a lower bound");
     }
   }
   if (p.near_zero > 0 && p.elements > 0) {

@@ -51,7 +51,8 @@ Plugin load_plugin(const std::string& path) {
   const std::vector<std::string> refused = detail::end_plugin_registration();
   if (handle == nullptr) {
     const char* why = dlerror();
-    throw PluginError(path + ": cannot load the plug-in: " + std::string(why != nullptr ? why : "unknown loader error"));
+    throw PluginError(path +
+                      ": cannot load the plug-in: " + std::string(why != nullptr ? why : "unknown loader error"));
   }
   if (!refused.empty()) {
     std::string names;
@@ -62,7 +63,8 @@ Plugin load_plugin(const std::string& path) {
   Plugin p;
   p.path = where;
   for (const RegistryEntry& e : registered_estimators()) {
-    const bool old = std::any_of(before.begin(), before.end(), [&](const RegistryEntry& b) { return b.name == e.name; });
+    const bool old =
+        std::any_of(before.begin(), before.end(), [&](const RegistryEntry& b) { return b.name == e.name; });
     if (!old) p.estimators.push_back(e.name);
   }
   if (p.estimators.empty()) {

@@ -25,8 +25,7 @@ Layout profiles_layout() {
   l.add("n_time", Site::kCell, 1, "time", "integral over time of the number of grains in the cell");
   l.add("area_time", Site::kCell, 1, "length^2 time", "integral over time of the grains' area pi r^2 in the cell");
   l.add("momentum_time", Site::kCell, 2, "mass length", "integral over time of sum m v (x, y)");
-  l.add("momentum_flux_time", Site::kCell, 3, "mass length^2/time",
-        "integral over time of sum m v_a v_b (xx, xy, yy)");
+  l.add("momentum_flux_time", Site::kCell, 3, "mass length^2/time", "integral over time of sum m v_a v_b (xx, xy, yy)");
   return l;
 }
 
@@ -102,18 +101,20 @@ class Profiles final : public Estimator {
     const Shape s1({ny, nx}, {"y", "x"}), s2({ny, nx, 2}, {"y", "x", "component"}, {"x", "y"});
     out.push_back(make_array("number_density", s1, n, "1/length^2", "grains per unit area", true));
     out.push_back(make_array("density", s1, rho, "mass/length^2", "mass density rho", true));
-    out.push_back(make_array("packing_fraction", s1, phi, "", "area fraction (grain area of centres in the cell / cell area)", true));
-    out.push_back(make_array("velocity", s2, u, "length/time", "mean velocity <v> (mass-weighted), components x, y", true));
+    out.push_back(make_array("packing_fraction", s1, phi, "",
+                             "area fraction (grain area of centres in the cell / cell area)", true));
+    out.push_back(
+        make_array("velocity", s2, u, "length/time", "mean velocity <v> (mass-weighted), components x, y", true));
     out.push_back(make_array("velocity_fluctuation", s2, dv, "length/time",
                              "rms velocity fluctuations delta v_x, delta v_y = sqrt(<v^2> - <v>^2)", true));
     out.push_back(make_array("temperature", s1, temp, "length^2/time^2",
-                             "granular temperature T = (<v_x^2> + <(v_y - <v_y>)^2>)/2 (the paper's definition)", true));
+                             "granular temperature T = (<v_x^2> + <(v_y - <v_y>)^2>)/2 (the paper's definition)",
+                             true));
     out.push_back(make_array("temperature_full", s1, temp_full, "length^2/time^2",
                              "T = (<(v_x - <v_x>)^2> + <(v_y - <v_y>)^2>)/2", true));
     // Slices across x at the configured heights (rows summed before dividing).
     const std::size_t ns = config().slices.size();
-    std::vector<double> sn(ns * nx), srho(ns * nx), sphi(ns * nx), su(ns * nx * 2), sdv(ns * nx * 2),
-        stemp(ns * nx);
+    std::vector<double> sn(ns * nx), srho(ns * nx), sphi(ns * nx), su(ns * nx * 2), sdv(ns * nx * 2), stemp(ns * nx);
     for (std::size_t s = 0; s < ns; ++s) {
       const std::vector<int> rows = slice_rows(s);
       for (std::size_t ix = 0; ix < nx; ++ix) {
@@ -135,13 +136,17 @@ class Profiles final : public Estimator {
       }
     }
     const Shape q1({ns, nx}, {"slice", "x"}), q2({ns, nx, 2}, {"slice", "x", "component"}, {"x", "y"});
-    out.push_back(make_array("slice_number_density", q1, sn, "1/length^2", "number density across x at each slice", true));
-    out.push_back(make_array("slice_density", q1, srho, "mass/length^2", "density across x at each slice (paper Fig. 1d)", true));
+    out.push_back(
+        make_array("slice_number_density", q1, sn, "1/length^2", "number density across x at each slice", true));
+    out.push_back(
+        make_array("slice_density", q1, srho, "mass/length^2", "density across x at each slice (paper Fig. 1d)", true));
     out.push_back(make_array("slice_packing_fraction", q1, sphi, "", "packing fraction across x at each slice", true));
-    out.push_back(make_array("slice_velocity", q2, su, "length/time", "<v> across x at each slice (paper Fig. 1b: y component)", true));
+    out.push_back(make_array("slice_velocity", q2, su, "length/time",
+                             "<v> across x at each slice (paper Fig. 1b: y component)", true));
     out.push_back(make_array("slice_velocity_fluctuation", q2, sdv, "length/time",
                              "delta v_x, delta v_y across x at each slice (paper Fig. 1c)", true));
-    out.push_back(make_array("slice_temperature", q1, stemp, "length^2/time^2", "temperature across x at each slice", true));
+    out.push_back(
+        make_array("slice_temperature", q1, stemp, "length^2/time^2", "temperature across x at each slice", true));
     // Bulk mean packing fraction of each slice (columns more than kBulkMargin from the edges).
     const std::vector<int> bulk = bulk_columns();
     std::vector<double> bphi(ns, std::numeric_limits<double>::quiet_NaN());
@@ -150,8 +155,9 @@ class Profiles final : public Estimator {
       for (int ix : bulk) a += sphi[k * nx + std::size_t(ix)];
       bphi[k] = a / double(bulk.size());
     }
-    out.push_back(make_array("slice_bulk_packing_fraction", {ns}, bphi, "",
-                             "packing fraction averaged over the bulk columns of each slice (paper: ~90% of close packing)", true));
+    out.push_back(make_array(
+        "slice_bulk_packing_fraction", {ns}, bphi, "",
+        "packing fraction averaged over the bulk columns of each slice (paper: ~90% of close packing)", true));
     return out;
   }
 };

@@ -40,7 +40,8 @@ Layout stress_layout() {
   l.add("momentum_flux_time", Site::kCell, 3, "mass length^2/time", "integral over time of sum m v_a v_b (xx, xy, yy)");
   l.add("collisional_virial", Site::kCell, 3, "mass length^2/time",
         "sum over collisions of w p_c,a r12_b (xx, xy, yy; symmetrised)");
-  l.add("mass_height_time", Site::kCell, 1, "mass length time", "integral over time of sum m y (for the hydrostatic weight)");
+  l.add("mass_height_time", Site::kCell, 1, "mass length time",
+        "integral over time of sum m y (for the hydrostatic weight)");
   l.add("wall_impulse", Site::kRareCell, 2, "mass length/time", "sum of m (v_after - v_before) at walls in the cell");
   l.add("sieve_impulse", Site::kRareCell, 2, "mass length/time", "sum of m (v_after - v_before) at sieve reflections");
   l.add("injected_momentum", Site::kRareCell, 2, "mass length/time", "sum of m v of grains injected in the cell");
@@ -48,7 +49,8 @@ Layout stress_layout() {
   for (Site s : {Site::kXFace, Site::kYFace}) {
     const char* axis = s == Site::kXFace ? "x" : "y";
     const std::string pre = std::string(axis) + "face_";
-    l.add(pre + "mass", s, 1, "mass", std::string("sum of dir m over grains crossing (dir = +1 towards +") + axis + ")");
+    l.add(pre + "mass", s, 1, "mass",
+          std::string("sum of dir m over grains crossing (dir = +1 towards +") + axis + ")");
     l.add(pre + "kinetic", s, 2, "mass length/time", "sum of dir m v over grains crossing");
     l.add(pre + "collisional", s, 2, "mass length/time", "sum of dir p_c over branch vectors crossing (grain 1 -> 2)");
   }
@@ -57,9 +59,9 @@ Layout stress_layout() {
 
 struct Cell {
   double rho = kNaN, ux = kNaN, uy = kNaN;
-  double kxx = kNaN, kxy = kNaN, kyy = kNaN;   // kinetic stress
-  double cxx = 0, cxy = 0, cyy = 0;           // collisional stress
-  double sxx = kNaN, sxy = kNaN, syy = kNaN;   // total
+  double kxx = kNaN, kxy = kNaN, kyy = kNaN;     // kinetic stress
+  double cxx = 0, cxy = 0, cyy = 0;              // collisional stress
+  double sxx = kNaN, sxy = kNaN, syy = kNaN;     // total
   double cvxx = kNaN, cvxy = kNaN, cvyy = kNaN;  // rho u_a u_b (convective flux)
 };
 
@@ -192,8 +194,8 @@ class Stress final : public Estimator {
     for (std::size_t c = 0; c < nc; ++c) cells[c] = derive(t.cell(int(c)), at);
     const auto at_cell = [&](int ix, int iy) -> const Cell& { return cells[std::size_t(g.cell(ix, iy))]; };
 
-    std::vector<double> rho(nc), u(2 * nc), sk(3 * nc), sc(3 * nc), s(3 * nc), flux(3 * nc), pressure(nc),
-        divs(2 * nc), rhog(2 * nc), divc(2 * nc);
+    std::vector<double> rho(nc), u(2 * nc), sk(3 * nc), sc(3 * nc), s(3 * nc), flux(3 * nc), pressure(nc), divs(2 * nc),
+        rhog(2 * nc), divc(2 * nc);
     d.bal.resize(2 * nc);
     d.dxsxy.resize(nc);
     d.dysyy.resize(nc);
@@ -260,26 +262,33 @@ class Stress final : public Estimator {
     out.push_back(make_array("sigma_kinetic", s3, sk, su, "kinetic stress -rho <dv_a dv_b> (xx, xy, yy)", true));
     out.push_back(make_array("sigma_collisional", s3, sc, su,
                              "collisional stress -(1/(A T)) sum w p_c,a r12_b (xx, xy, yy) (paper Eqs. 5-6)", true));
-    out.push_back(make_array("sigma", s3, s, su, "stress sigma = kinetic + collisional (xx, xy, yy); compression < 0", true));
-    out.push_back(make_array("momentum_flux", s3, flux, su,
-                             "total momentum flux Pi = rho u u - sigma (xx, xy, yy)", true));
+    out.push_back(
+        make_array("sigma", s3, s, su, "stress sigma = kinetic + collisional (xx, xy, yy); compression < 0", true));
+    out.push_back(
+        make_array("momentum_flux", s3, flux, su, "total momentum flux Pi = rho u u - sigma (xx, xy, yy)", true));
     out.push_back(make_array("pressure", s1, pressure, su, "p = -(sigma_xx + sigma_yy)/2", true));
     out.push_back(make_array("div_sigma", s2, divs, du, "d_k sigma_ik (finite differences; i = x, y)", true));
     out.push_back(make_array("rho_g", s2, rhog, du, "rho g_i", true));
     out.push_back(make_array("div_convective", s2, divc, du, "d_k (rho u_i u_k)", true));
     out.push_back(make_array("balance", s2, bal, du,
-                             "d_k sigma_ik + rho g_i - d_k(rho u_i u_k) + wall and sieve force density: zero in a steady state (paper Eq. 4, Fig. 3c)", true));
+                             "d_k sigma_ik + rho g_i - d_k(rho u_i u_k) + wall and sieve force density: zero in a "
+                             "steady state (paper Eq. 4, Fig. 3c)",
+                             true));
     out.push_back(make_array("dx_sigma_xy", s1, dxsxy, du, "d_x sigma_xy (the shear support of the weight)", true));
     out.push_back(make_array("dy_sigma_yy", s1, dysyy, du, "d_y sigma_yy (the pressure gradient)", true));
-    out.push_back(make_array("inflow_kinetic", s2, in_kin, du, "momentum carried into the cell by grains crossing its faces / (A T)", true));
-    out.push_back(make_array("inflow_collisional", s2, in_coll, du, "momentum carried into the cell by branch vectors crossing its faces / (A T)", true));
+    out.push_back(make_array("inflow_kinetic", s2, in_kin, du,
+                             "momentum carried into the cell by grains crossing its faces / (A T)", true));
+    out.push_back(make_array("inflow_collisional", s2, in_coll, du,
+                             "momentum carried into the cell by branch vectors crossing its faces / (A T)", true));
     out.push_back(make_array("wall_force", s2, wall, du, "wall impulses in the cell / (A T)", true));
     out.push_back(make_array("sieve_force", s2, sieve, du, "sieve impulses in the cell / (A T)", true));
     out.push_back(make_array("injection_rate", s2, inj, du, "momentum of injected grains / (A T)", true));
     out.push_back(make_array("escape_rate", s2, esc, du, "minus the momentum of escaping grains / (A T)", true));
-    out.push_back(make_array("momentum_rate", s2, rate, du,
-                             "sum of the inflows, gravity, walls, sieve, injection and escape = (P(end) - P(start)) / (A T) exactly", true));
-    out.push_back(make_array("mass_inflow", s1, mass_rate, "mass/(length^2 time)", "mass carried into the cell across its faces / (A T)", true));
+    out.push_back(make_array(
+        "momentum_rate", s2, rate, du,
+        "sum of the inflows, gravity, walls, sieve, injection and escape = (P(end) - P(start)) / (A T) exactly", true));
+    out.push_back(make_array("mass_inflow", s1, mass_rate, "mass/(length^2 time)",
+                             "mass carried into the cell across its faces / (A T)", true));
     return d;
   }
 
@@ -352,10 +361,13 @@ class Stress final : public Estimator {
     out.push_back(make_array("row_dx_sigma_xy", r1, rdx, du, "mean over the row of d_x sigma_xy", true));
     out.push_back(make_array("row_rho_g", r1, rrhog, du, "rho g_y of each row", true));
     out.push_back(make_array("row_hydrostatic_sigma_yy", r1, rhyd, su,
-                             "row average of g_y M_above(y) / width: sigma_yy of a column at rest carried from below", true));
-    out.push_back(make_array("row_hydrostatic_residual", r1, rhres, su,
-                             "row_sigma_yy - row_hydrostatic_sigma_yy (in a chute: the weight carried by the side walls)", true));
-    out.push_back(make_array("row_wall_force", r1, row_wall, du, "y wall impulses of each row / (row area T): the walls' support", true));
+                             "row average of g_y M_above(y) / width: sigma_yy of a column at rest carried from below",
+                             true));
+    out.push_back(
+        make_array("row_hydrostatic_residual", r1, rhres, su,
+                   "row_sigma_yy - row_hydrostatic_sigma_yy (in a chute: the weight carried by the side walls)", true));
+    out.push_back(make_array("row_wall_force", r1, row_wall, du,
+                             "y wall impulses of each row / (row area T): the walls' support", true));
   }
 
   // Across x at each slice, and the bulk means of each slice.
@@ -416,10 +428,12 @@ class Stress final : public Estimator {
       bsf[k] = brg[k] != 0.0 ? bdx[k] / -brg[k] : kNaN;
     }
     const Shape b1({ns}, {"slice"});
-    out.push_back(make_array("slice_bulk_dx_sigma_xy", b1, bdx, du, "d_x sigma_xy averaged over the bulk columns of each slice", true));
+    out.push_back(make_array("slice_bulk_dx_sigma_xy", b1, bdx, du,
+                             "d_x sigma_xy averaged over the bulk columns of each slice", true));
     out.push_back(make_array("slice_bulk_dy_sigma_yy", b1, bdy, du,
                              "d_y sigma_yy averaged over the bulk columns of each slice (paper: ~0.014)", true));
-    out.push_back(make_array("slice_bulk_rho_g", b1, brg, du, "rho g_y averaged over the bulk columns of each slice", true));
+    out.push_back(
+        make_array("slice_bulk_rho_g", b1, brg, du, "rho g_y averaged over the bulk columns of each slice", true));
     out.push_back(make_array("slice_bulk_shear_fraction", b1, bsf, "",
                              "bulk d_x sigma_xy / (-rho g_y): the share of the weight carried by shear", true));
   }
@@ -427,7 +441,8 @@ class Stress final : public Estimator {
 
 }  // namespace
 
-GRANULAR_REGISTER_ESTIMATOR(Stress, "stress",
-                            "stress tensor (kinetic + collisional, branch-vector split) and momentum balance per cell (Fig. 3a-c)")
+GRANULAR_REGISTER_ESTIMATOR(
+    Stress, "stress",
+    "stress tensor (kinetic + collisional, branch-vector split) and momentum balance per cell (Fig. 3a-c)")
 
 }  // namespace granular::estimators

@@ -54,6 +54,7 @@ struct VelocitySums {
   bool operator==(const VelocitySums& o) const noexcept = default;
 };
 
-using StripHistogram = boost::histogram::histogram<std::tuple<CentredAxis>, boost::histogram::dense_storage<VelocitySums>>;
+using StripHistogram =
+    boost::histogram::histogram<std::tuple<CentredAxis>, boost::histogram::dense_storage<VelocitySums>>;
 
 }  // namespace granular::estimators::detail

@@ -26,8 +26,9 @@ void Sums::fetch(std::int64_t k) {
   if (it == windows_.end()) {
     const std::size_t bytes = shape_.size() * sizeof(double);
     if (bytes > 0 && (windows_.size() + 1) > kWindowSumsBudget / bytes) {
-      throw std::length_error("per-window sums over the memory budget of 2 GiB: " + std::to_string(windows_.size() + 1) +
-                              " windows of " + std::to_string(bytes) + " bytes (use a longer --set window=... or fewer "
+      throw std::length_error("per-window sums over the memory budget of 2 GiB: " +
+                              std::to_string(windows_.size() + 1) + " windows of " + std::to_string(bytes) +
+                              " bytes (use a longer --set window=... or fewer "
                               "--set cells=...)");
     }
     Block b;

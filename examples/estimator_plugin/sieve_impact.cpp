@@ -62,4 +62,5 @@ class SieveImpact final : public Estimator {
 
 }  // namespace
 
-GRANULAR_REGISTER_ESTIMATOR(SieveImpact, "sieve-impact", "floor hits: reflected fraction, impact speed, hit rate (a plug-in)")
+GRANULAR_REGISTER_ESTIMATOR(SieveImpact, "sieve-impact",
+                            "floor hits: reflected fraction, impact speed, hit rate (a plug-in)")

@@ -102,8 +102,9 @@ class Grower {
     ly_ = s.domain == DomainKind::kChute ? area / (s.init_packing_fraction * s.width) : s.height;
     if (s.domain == DomainKind::kChute && ly_ > s.height) {
       std::ostringstream os;
-      os << s.source << ": init.packing_fraction = " << s.init_packing_fraction << ": the drawn grains fill the chute to h = "
-         << ly_ << " > domain.height = " << s.height << " (lower grains.count or raise the packing fraction)";
+      os << s.source << ": init.packing_fraction = " << s.init_packing_fraction
+         << ": the drawn grains fill the chute to h = " << ly_ << " > domain.height = " << s.height
+         << " (lower grains.count or raise the packing fraction)";
       throw SceneError(os.str());
     }
     target_ = area / (lx_ * ly_);
@@ -217,7 +218,8 @@ class Grower {
       s_base_ = std::sqrt(phi0 / target_);
       if (try_place()) return;
       if (attempt >= 30) {
-        throw SceneError(s_.source + ": init.kind = \"compress\": random sequential addition failed at packing fraction " +
+        throw SceneError(s_.source +
+                         ": init.kind = \"compress\": random sequential addition failed at packing fraction " +
                          fmtg(phi0));
       }
       phi0 *= 0.8;
@@ -230,7 +232,8 @@ class Grower {
   // (< 1) at which no two grains, and no grain and wall, touch.
   void place_lattice() {
     const std::size_t n = d_.size();
-    int ncol = std::max(1, static_cast<int>(std::lround(std::sqrt(static_cast<double>(n) * (std::sqrt(3.0) / 2.0) * lx_ / ly_))));
+    int ncol = std::max(
+        1, static_cast<int>(std::lround(std::sqrt(static_cast<double>(n) * (std::sqrt(3.0) / 2.0) * lx_ / ly_))));
     int nrow = static_cast<int>((n + static_cast<std::size_t>(ncol) - 1) / static_cast<std::size_t>(ncol));
     if (periodic_ && nrow % 2) ++nrow;
     ncol = static_cast<int>((n + static_cast<std::size_t>(nrow) - 1) / static_cast<std::size_t>(nrow));
@@ -357,7 +360,9 @@ class Grower {
         } else if (xx < 0 || xx >= nx_) {
           continue;
         }
-        for (std::uint32_t j : cells_[static_cast<std::size_t>(yy) * static_cast<std::size_t>(nx_) + static_cast<std::size_t>(xx)]) f(j);
+        for (std::uint32_t j :
+             cells_[static_cast<std::size_t>(yy) * static_cast<std::size_t>(nx_) + static_cast<std::size_t>(xx)])
+          f(j);
       }
     }
   }
@@ -492,7 +497,8 @@ class Grower {
     const Next e = next_[i];
     Disk& a = d_[i];
     switch (e.kind) {
-      case Kind::kNone: return;
+      case Kind::kNone:
+        return;
       case Kind::kPair: {
         Disk& b = d_[e.partner];
         advance(a, now_);
@@ -509,16 +515,28 @@ class Grower {
         cell_remove(i);
         switch (e.dir) {
           case 0:
-            if (++a.cx == nx_) { a.cx = 0; a.x -= lx_; }
+            if (++a.cx == nx_) {
+              a.cx = 0;
+              a.x -= lx_;
+            }
             break;
           case 1:
-            if (--a.cx < 0) { a.cx = nx_ - 1; a.x += lx_; }
+            if (--a.cx < 0) {
+              a.cx = nx_ - 1;
+              a.x += lx_;
+            }
             break;
           case 2:
-            if (++a.cy == ny_) { a.cy = 0; a.y -= ly_; }
+            if (++a.cy == ny_) {
+              a.cy = 0;
+              a.y -= ly_;
+            }
             break;
           default:
-            if (--a.cy < 0) { a.cy = ny_ - 1; a.y += ly_; }
+            if (--a.cy < 0) {
+              a.cy = ny_ - 1;
+              a.y += ly_;
+            }
             break;
         }
         cells_[cell_index(a)].push_back(i);
@@ -529,10 +547,18 @@ class Grower {
         advance(a, now_);
         const double rg2 = 2 * a.R * g_;
         switch (e.dir) {
-          case 0: a.vx = -a.vx - rg2; break;
-          case 1: a.vx = -a.vx + rg2; break;
-          case 2: a.vy = -a.vy - rg2; break;
-          default: a.vy = -a.vy + rg2; break;
+          case 0:
+            a.vx = -a.vx - rg2;
+            break;
+          case 1:
+            a.vx = -a.vx + rg2;
+            break;
+          case 2:
+            a.vy = -a.vy - rg2;
+            break;
+          default:
+            a.vy = -a.vy + rg2;
+            break;
         }
         ++a.count;
         predict(i);
@@ -549,7 +575,7 @@ class Grower {
     const double dist = std::sqrt(dx * dx + dy * dy);
     const double nx = dx / dist, ny = dy / dist;
     const double u = (b.vx - a.vx) * nx + (b.vy - a.vy) * ny;  // < 0: approaching
-    const double grow = (a.R + b.R) * g_;                       // d(contact distance)/dt
+    const double grow = (a.R + b.R) * g_;                      // d(contact distance)/dt
     const double delta = grow - u;
     if (delta > 0) {
       a.vx -= delta * nx;
@@ -574,16 +600,16 @@ class Grower {
                                    ? "init.packing_fraction = " + fmtg(s_.init_packing_fraction)
                                    : "the fraction grains.count = " + std::to_string(s_.grains) + " fills the domain";
     if (r.outcome == CompressOutcome::kJammed) {
-      os << s_.source << ": init.kind = \"compress\": the grains jammed at packing fraction " << fmt4(r.packing_fraction)
-         << " (reduced pressure " << fmtg(r.reduced_pressure) << " after " << r.events << " events), below the target "
-         << fmt4(r.target_packing_fraction) << " (" << target
-         << "): ask for less, or lower init.growth_rate = " << fmtg(s_.init_growth_rate)
-         << " so the packing can order";
+      os << s_.source << ": init.kind = \"compress\": the grains jammed at packing fraction "
+         << fmt4(r.packing_fraction) << " (reduced pressure " << fmtg(r.reduced_pressure) << " after " << r.events
+         << " events), below the target " << fmt4(r.target_packing_fraction) << " (" << target
+         << "): ask for less, or lower init.growth_rate = " << fmtg(s_.init_growth_rate) << " so the packing can order";
     } else {
       os << s_.source << ": init.max_events = " << s_.init_max_events << ": the growth stopped at packing fraction "
          << fmt4(r.packing_fraction) << " of the target " << fmt4(r.target_packing_fraction) << " (" << target
-         << "; reduced pressure " << fmtg(r.reduced_pressure) << "): raise init.max_events, or init.growth_rate = "
-         << fmtg(s_.init_growth_rate) << " (faster growth takes fewer events)";
+         << "; reduced pressure " << fmtg(r.reduced_pressure)
+         << "): raise init.max_events, or init.growth_rate = " << fmtg(s_.init_growth_rate)
+         << " (faster growth takes fewer events)";
     }
     return os.str();
   }
@@ -600,13 +626,13 @@ class Grower {
   double xlo_ = 0, lx_ = 0, ly_ = 0;
   int nx_ = 1, ny_ = 1;
   double cw_ = 1, ch_ = 1;
-  double target_ = 0;    // final packing fraction
-  double g_ = 0;         // ds/dt
-  double s_base_ = 1;    // s at the cycle's origin
-  double now_ = 0;       // local time
-  double virial_ = 0;    // sum of sigma_ij |u_n| over the cycle's collisions
-  double virial2_ = 0;   // sum of their squares
-  double z_err_ = 0;     // error of the last pressure()
+  double target_ = 0;   // final packing fraction
+  double g_ = 0;        // ds/dt
+  double s_base_ = 1;   // s at the cycle's origin
+  double now_ = 0;      // local time
+  double virial_ = 0;   // sum of sigma_ij |u_n| over the cycle's collisions
+  double virial2_ = 0;  // sum of their squares
+  double z_err_ = 0;    // error of the last pressure()
   std::uint64_t events_ = 0, collisions_ = 0, cycle_events_ = 0;
 };
 
@@ -637,8 +663,8 @@ CompressResult compress(const Scene& scene, Rng& rng, const std::vector<double>*
       const double d = (*diameters)[i];
       if (!(d > 0) || d > scene.d_max() * (1 + 1e-12)) {
         std::ostringstream os;
-        os << scene.source << ": compress_state: diameter " << i << " = " << d << " outside (0, d_max = " << scene.d_max()
-           << "]";
+        os << scene.source << ": compress_state: diameter " << i << " = " << d
+           << " outside (0, d_max = " << scene.d_max() << "]";
         throw SceneError(os.str());
       }
       radii.push_back(0.5 * d);
@@ -665,9 +691,12 @@ CompressResult compress_state(const Scene& scene, const std::vector<double>& dia
 
 const char* compress_outcome_name(CompressOutcome outcome) {
   switch (outcome) {
-    case CompressOutcome::kReached: return "reached";
-    case CompressOutcome::kJammed: return "jammed";
-    case CompressOutcome::kEventLimit: return "event_limit";
+    case CompressOutcome::kReached:
+      return "reached";
+    case CompressOutcome::kJammed:
+      return "jammed";
+    case CompressOutcome::kEventLimit:
+      return "event_limit";
   }
   return "unknown";
 }

@@ -353,7 +353,8 @@ static void load_state(EngineCore& c, std::vector<GrainState> grains, bool draw_
     const double r = 0.5 * gs.diameter;
     if (!(gs.diameter > 0) || r > 0.5 * s.d_max() * (1 + 1e-12)) {
       std::ostringstream os;
-      os << s.source << ": initial grain " << i << ": diameter " << gs.diameter << " outside (0, d_max = " << s.d_max() << "]";
+      os << s.source << ": initial grain " << i << ": diameter " << gs.diameter << " outside (0, d_max = " << s.d_max()
+         << "]";
       throw SceneError(os.str());
     }
     Vec2 p = gs.r;
@@ -445,9 +446,15 @@ Engine::Engine(const Scene& scene) {
   core_->rng.reseed(scene.seed);
   std::vector<GrainState> grains;
   switch (scene.init) {
-    case InitKind::kLattice: grains = lattice_state(scene); break;
-    case InitKind::kRandom: grains.resize(static_cast<std::size_t>(scene.grains)); break;
-    case InitKind::kFile: grains = load_initial_state(scene); break;
+    case InitKind::kLattice:
+      grains = lattice_state(scene);
+      break;
+    case InitKind::kRandom:
+      grains.resize(static_cast<std::size_t>(scene.grains));
+      break;
+    case InitKind::kFile:
+      grains = load_initial_state(scene);
+      break;
     case InitKind::kCompress: {  // sizes, positions and velocities from the growth (compress.cpp)
       CompressResult grown = detail::compress(scene, core_->rng, nullptr);
       if (grown.report.outcome != CompressOutcome::kReached) throw SceneError(grown.report.message);
@@ -591,23 +598,34 @@ std::uint64_t Engine::state_hash() const {
 
 const char* stop_reason_name(StopReason reason) {
   switch (reason) {
-    case StopReason::kCollisions: return "collisions";
-    case StopReason::kEvents: return "events";
-    case StopReason::kTime: return "time";
-    case StopReason::kCollapse: return "collapse";
-    case StopReason::kCpuTime: return "cpu_time";
-    case StopReason::kStalled: return "stalled";
-    case StopReason::kNoCollisions: return "no_collisions";
-    case StopReason::kAtRest: return "at_rest";
+    case StopReason::kCollisions:
+      return "collisions";
+    case StopReason::kEvents:
+      return "events";
+    case StopReason::kTime:
+      return "time";
+    case StopReason::kCollapse:
+      return "collapse";
+    case StopReason::kCpuTime:
+      return "cpu_time";
+    case StopReason::kStalled:
+      return "stalled";
+    case StopReason::kNoCollisions:
+      return "no_collisions";
+    case StopReason::kAtRest:
+      return "at_rest";
   }
   return "unknown";
 }
 
 const char* collapse_model_name(CollapseModel model) {
   switch (model) {
-    case CollapseModel::kNone: return "none";
-    case CollapseModel::kTC: return "tc";
-    case CollapseModel::kThreshold: return "threshold";
+    case CollapseModel::kNone:
+      return "none";
+    case CollapseModel::kTC:
+      return "tc";
+    case CollapseModel::kThreshold:
+      return "threshold";
   }
   return "unknown";
 }
@@ -616,7 +634,8 @@ GuardStats guard_stats(const Scene& scene, const Counters& before, const Counter
   GuardStats g;
   g.collisions = after.collisions - before.collisions;
   g.elastic_by_model = after.elastic_by_model - before.elastic_by_model;
-  g.elastic_fraction = g.collisions > 0 ? static_cast<double>(g.elastic_by_model) / static_cast<double>(g.collisions) : 0.0;
+  g.elastic_fraction =
+      g.collisions > 0 ? static_cast<double>(g.elastic_by_model) / static_cast<double>(g.collisions) : 0.0;
   g.effective_mu = scene.mu * (1.0 - g.elastic_fraction) + g.elastic_fraction;
   g.energy_dissipated = after.energy_dissipated - before.energy_dissipated;
   g.energy_kept = after.energy_kept_by_model - before.energy_kept_by_model;
@@ -630,8 +649,8 @@ std::string guard_warning(const Scene& scene, const GuardStats& g, double thresh
   const bool tc = scene.collapse_model == CollapseModel::kTC;
   std::ostringstream os;
   os.precision(4);
-  os << "the collapse model made " << 100.0 * g.elastic_fraction << "% of the pair collisions elastic ("
-     << scene.source << ": collisions.collapse_model = \"" << collapse_model_name(scene.collapse_model) << "\", "
+  os << "the collapse model made " << 100.0 * g.elastic_fraction << "% of the pair collisions elastic (" << scene.source
+     << ": collisions.collapse_model = \"" << collapse_model_name(scene.collapse_model) << "\", "
      << (tc ? "collisions.tc = " : "collisions.v_threshold = ") << (tc ? scene.tc : scene.v_threshold)
      << "): the restitution applied averages " << g.effective_mu << ", not mu = " << scene.mu << ", and "
      << 100.0 * g.energy_kept_fraction << "% of the dissipation was removed; lower "

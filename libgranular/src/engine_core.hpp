@@ -32,8 +32,14 @@ static_assert(sizeof(Grain) == 56);
 
 // What can end a grain's current flight segment besides a pair collision.
 enum Bound : std::uint8_t {
-  kCrossXLo = 0, kCrossXHi, kCrossYLo, kCrossYHi,
-  kWallLeft, kWallRight, kFloor, kCeiling,
+  kCrossXLo = 0,
+  kCrossXHi,
+  kCrossYLo,
+  kCrossYHi,
+  kWallLeft,
+  kWallRight,
+  kFloor,
+  kCeiling,
   kNoBound,
   // A grain held outside the domain until its injection is retried (at
   // t_bound): it is in no cell (cell == kParked) and has no pair event.
@@ -134,9 +140,7 @@ class EventHeap {
     std::uint64_t k;
     std::uint32_t id;
   };
-  static bool less(const Node& a, const Node& b) {
-    return (a.k < b.k) | ((a.k == b.k) & (a.id < b.id));
-  }
+  static bool less(const Node& a, const Node& b) { return (a.k < b.k) | ((a.k == b.k) & (a.id < b.id)); }
   void sift_up(std::uint32_t p) {
     const Node e = heap_[p];
     while (p > 0) {
@@ -280,7 +284,8 @@ class CellLists {
     std::uint32_t b = c;
     if (sparse_) {
       std::size_t h = hash(c);
-      for (; table_[h].key != kNone && table_[h].key != c; h = (h + 1) & mask_) {}
+      for (; table_[h].key != kNone && table_[h].key != c; h = (h + 1) & mask_) {
+      }
       if (table_[h].key == kNone) {
         if (free_.empty()) return false;  // more occupied cells than grains: cannot happen
         table_[h] = {c, free_.back()};
@@ -398,9 +403,9 @@ class EngineCore {
   // Collapse detection and the TC model, on the shifted clock (like every
   // time in the state, so their differences keep full resolution however
   // large the absolute time; sync() shifts them with the origin).
-  std::vector<double> t_last;        // time of the grain's last collision (-inf: none)
-  std::vector<double> streak_start;  // start of the current run of rapid collisions
-  std::vector<std::uint32_t> streak; // length of that run
+  std::vector<double> t_last;         // time of the grain's last collision (-inf: none)
+  std::vector<double> streak_start;   // start of the current run of rapid collisions
+  std::vector<std::uint32_t> streak;  // length of that run
 
   // Cell grid: nx * ny cells of size cw * ch >= d_max (at most 2^32 - 1
   // cells: a 32-bit index); cells holds each cell's grains (at most cap).
@@ -411,8 +416,8 @@ class EngineCore {
   detail::CellLists cells;
 
   detail::EventHeap heap;
-  double t_now = 0;     // current time on the shifted clock
-  double t_offset = 0;  // absolute time = t_offset + shifted time
+  double t_now = 0;             // current time on the shifted clock
+  double t_offset = 0;          // absolute time = t_offset + shifted time
   std::uint64_t next_sync = 0;  // event count at which the next re-synchronisation happens
   double sample_interval = 0;
   double next_sample = detail::kInf;  // shifted clock
@@ -438,9 +443,9 @@ class EngineCore {
   std::uint64_t stall_c0 = 0;
   double stall_t0 = 0;
   double stall_ref = 0;
-  std::vector<std::uint32_t> stall_ncoll0;  // ncoll at the window's start (for the report; not saved)
+  std::vector<std::uint32_t> stall_ncoll0;               // ncoll at the window's start (for the report; not saved)
   std::uint64_t quiet_collisions = 0, quiet_events = 0;  // (not saved)
-  std::uint32_t waiting = 0;  // grains with cell == kParked
+  std::uint32_t waiting = 0;                             // grains with cell == kParked
 
   // Resting grains (Scene::rest; rest_impl.hpp). Both vectors are empty when
   // the scene has no resting grains. gm[i]: grain i's gravity factor, 1 in

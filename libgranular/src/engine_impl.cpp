@@ -71,7 +71,7 @@ class Impl final : public EngineCore {
     size_scratch();
     for (std::uint32_t i = 0; i < g.size(); ++i) {
       if (g[i].cell == detail::kParked) continue;  // keeps its retry event
-      if (is_asleep(i)) continue;                   // resting: no event until woken
+      if (is_asleep(i)) continue;                  // resting: no event until woken
       advance(g[i], t_now);
       predict_pairs(i);
       predict_bound(i);
@@ -278,8 +278,9 @@ class Impl final : public EngineCore {
     const double span = t - streak_start[i];
     const double rate = span > 0 ? static_cast<double>(streak[i]) / span : kInf;
     std::ostringstream os;
-    os << "inelastic collapse at t = " << t_offset + t << ": grain " << ext[i] << " (last partner " << ext[j] << ") had "
-       << streak[i] << " collisions in a row less than collisions.collapse_dt = " << scene.collapse_dt << " apart, ";
+    os << "inelastic collapse at t = " << t_offset + t << ": grain " << ext[i] << " (last partner " << ext[j]
+       << ") had " << streak[i] << " collisions in a row less than collisions.collapse_dt = " << scene.collapse_dt
+       << " apart, ";
     if (span > 0) {
       os << "over " << span << " time units (rate " << rate << " per unit time)";
     } else {
@@ -288,8 +289,9 @@ class Impl final : public EngineCore {
     if (scene.collapse_model == CollapseModel::kNone) {
       os << "; set collisions.collapse_model = \"tc\" (Luding & McNamara 1998) or \"threshold\" in " << scene.source;
     } else {
-      os << " although collisions.collapse_model = \"" << collapse_model_name(scene.collapse_model) << "\" (" << scene.source
-         << "): raise " << (scene.collapse_model == CollapseModel::kTC ? "collisions.tc" : "collisions.v_threshold")
+      os << " although collisions.collapse_model = \"" << collapse_model_name(scene.collapse_model) << "\" ("
+         << scene.source << "): raise "
+         << (scene.collapse_model == CollapseModel::kTC ? "collisions.tc" : "collisions.v_threshold")
          << ", or give the grains a way out (a sieve, an open floor)";
     }
     res.reason = StopReason::kCollapse;
@@ -386,18 +388,38 @@ class Impl final : public EngineCore {
     int cy = cell_y(a.cell);
     int sx = 0, sy = 0;
     switch (kind) {
-      case detail::kCrossXHi: sx = 1; break;
-      case detail::kCrossXLo: sx = -1; break;
-      case detail::kCrossYHi: sy = 1; break;
-      default: sy = -1; break;
+      case detail::kCrossXHi:
+        sx = 1;
+        break;
+      case detail::kCrossXLo:
+        sx = -1;
+        break;
+      case detail::kCrossYHi:
+        sy = 1;
+        break;
+      default:
+        sy = -1;
+        break;
     }
     cx += sx;
     cy += sy;
     if constexpr (kPeriodic) {
-      if (cx == nx) { cx = 0; a.x -= scene.width; }
-      if (cx < 0) { cx = nx - 1; a.x += scene.width; }
-      if (cy == ny) { cy = 0; a.y -= scene.height; }
-      if (cy < 0) { cy = ny - 1; a.y += scene.height; }
+      if (cx == nx) {
+        cx = 0;
+        a.x -= scene.width;
+      }
+      if (cx < 0) {
+        cx = nx - 1;
+        a.x += scene.width;
+      }
+      if (cy == ny) {
+        cy = 0;
+        a.y -= scene.height;
+      }
+      if (cy < 0) {
+        cy = ny - 1;
+        a.y += scene.height;
+      }
     }
     cell_remove(i, a.cell);
     cell_insert(i, cell_at(cx, cy));
@@ -480,16 +502,25 @@ class Impl final : public EngineCore {
       const Grain& a = g[i];
       bool stuck = false;
       switch (kind) {
-        case detail::kWallLeft: stuck = a.vx == 0.0 && gx() < 0.0; break;
-        case detail::kWallRight: stuck = a.vx == 0.0 && gx() > 0.0; break;
-        case detail::kFloor: stuck = a.vy == 0.0 && gy() < 0.0; break;
-        case detail::kCeiling: stuck = a.vy == 0.0 && gy() > 0.0; break;
-        default: break;
+        case detail::kWallLeft:
+          stuck = a.vx == 0.0 && gx() < 0.0;
+          break;
+        case detail::kWallRight:
+          stuck = a.vx == 0.0 && gx() > 0.0;
+          break;
+        case detail::kFloor:
+          stuck = a.vy == 0.0 && gy() < 0.0;
+          break;
+        case detail::kCeiling:
+          stuck = a.vy == 0.0 && gy() > 0.0;
+          break;
+        default:
+          break;
       }
       if (!stuck) return false;
       std::ostringstream os;
-      os << "grain " << ext[i] << " rests on a " << (kind == detail::kFloor ? "floor" : "wall") << " at t = "
-         << t_offset + a.t << " (zero normal speed with gravity pushing it into the face): event-driven "
+      os << "grain " << ext[i] << " rests on a " << (kind == detail::kFloor ? "floor" : "wall")
+         << " at t = " << t_offset + a.t << " (zero normal speed with gravity pushing it into the face): event-driven "
          << "hard-disk dynamics cannot continue; give the initial state a temperature or a gap (" << scene.source
          << ")";
       res.reason = StopReason::kCollapse;
@@ -694,15 +725,16 @@ class Impl final : public EngineCore {
     std::iota(order.begin(), order.end(), 0u);
     auto hits = [&](std::uint32_t k) { return k < stall_ncoll0.size() ? g[k].ncoll - stall_ncoll0[k] : g[k].ncoll; };
     const std::size_t top = std::min<std::size_t>(5, n);
-    std::partial_sort(order.begin(), order.begin() + static_cast<std::ptrdiff_t>(top), order.end(),
-                      [&](std::uint32_t a, std::uint32_t b) { return hits(a) > hits(b) || (hits(a) == hits(b) && ext[a] < ext[b]); });
+    std::partial_sort(
+        order.begin(), order.begin() + static_cast<std::ptrdiff_t>(top), order.end(),
+        [&](std::uint32_t a, std::uint32_t b) { return hits(a) > hits(b) || (hits(a) == hits(b) && ext[a] < ext[b]); });
     std::ostringstream os;
     os.precision(4);
     os << "stalled at t = " << abs_time() << ": the last " << dc << " pair collisions advanced the clock by " << dt
        << " (" << tau << " per collision, " << (dt > 0 ? static_cast<double>(dc) / dt : kInf)
        << " collisions per unit time), " << (tau > 0 ? stall_ref / tau : kInf)
-       << " times less than the largest earlier time per collision (" << stall_ref
-       << "; the limit is a fall by 1/" << 1.0 / limits.stall_ratio << "); the grains with the most events in that window:";
+       << " times less than the largest earlier time per collision (" << stall_ref << "; the limit is a fall by 1/"
+       << 1.0 / limits.stall_ratio << "); the grains with the most events in that window:";
     res.collapse_grains.clear();
     for (std::size_t k = 0; k < top; ++k) {
       os << (k ? ", " : " ") << ext[order[k]] << " (" << hits(order[k]) << ")";
@@ -710,7 +742,8 @@ class Impl final : public EngineCore {
     }
     os << ". Hard disks cannot come to rest: a pile on a closed floor or in a box makes ever more collisions per "
           "unit time; give it a way out (a sieve with sieve.p < 1), a collapse model (collisions.collapse_model), or "
-          "bound the run by --time (" << scene.source << ")";
+          "bound the run by --time ("
+       << scene.source << ")";
     res.reason = StopReason::kStalled;
     res.message = os.str();
     res.collapse_rate = dt > 0 ? static_cast<double>(dc) / dt : kInf;
@@ -718,7 +751,7 @@ class Impl final : public EngineCore {
 
   // --- resting grains (Scene::rest): rest_impl.hpp ---------------------------
   static constexpr std::size_t kMaxCluster = 64;  // largest cluster falling asleep together
-  std::vector<std::uint32_t> cluster_;           // scratch of try_sleep
+  std::vector<std::uint32_t> cluster_;            // scratch of try_sleep
   bool floor_closed() const;
   template <typename F>
   void for_neighbours(std::uint32_t i, F&& f) const;  // f(j) for every j != i in the 9 cells around i
@@ -751,8 +784,10 @@ RunResult Impl<G, P, S>::run(const RunLimits& limits) {
   if (g.empty()) res.reason = StopReason::kEvents;
   if (running && limits.collisions > 0 && limits.max_events_without_collision > 0 && g.size() < 2) {  // provably none
     res.reason = StopReason::kNoCollisions;
-    res.message = "a scene with " + std::to_string(g.size()) + " grain can have no pair collision: the collision "
-                  "limit can never be reached; bound the run by --time or --events (" + scene.source + ")";
+    res.message = "a scene with " + std::to_string(g.size()) +
+                  " grain can have no pair collision: the collision "
+                  "limit can never be reached; bound the run by --time or --events (" +
+                  scene.source + ")";
     running = false;
   }
   const double cpu0 = limits.cpu_seconds < kInf ? cpu_now() : 0.0;
@@ -761,8 +796,14 @@ RunResult Impl<G, P, S>::run(const RunLimits& limits) {
   next_check = (counters.events + kCheckEvery - 1) / kCheckEvery * kCheckEvery;
   std::uint64_t next_house = std::min(next_sync, next_check);
   while (running) {
-    if (counters.collisions >= cmax) { res.reason = StopReason::kCollisions; break; }
-    if (counters.events >= emax) { res.reason = StopReason::kEvents; break; }
+    if (counters.collisions >= cmax) {
+      res.reason = StopReason::kCollisions;
+      break;
+    }
+    if (counters.events >= emax) {
+      res.reason = StopReason::kEvents;
+      break;
+    }
     if (counters.events >= next_house) {  // one predictable branch per event for both
       if (counters.events >= next_sync) {
         sync();

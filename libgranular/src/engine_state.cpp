@@ -47,7 +47,8 @@ void validate_restored(const EngineCore& c, const Scene& s, const std::string& w
     const auto& e = c.ev[i];
     if (!finite(a.x) || !finite(a.y) || !finite(a.vx) || !finite(a.vy) || !finite(a.t) || !finite(a.r) ||
         std::isnan(e.t_pair) || std::isnan(e.t_bound)) {
-      fail(where, "grain " + std::to_string(i) + " has a value that is not finite (position, velocity, time, radius or event time)");
+      fail(where, "grain " + std::to_string(i) +
+                      " has a value that is not finite (position, velocity, time, radius or event time)");
     }
     if (!(a.r > 0) || a.r > 0.5 * s.d_max() * (1 + 1e-12)) {
       std::ostringstream os;
@@ -72,13 +73,15 @@ void validate_restored(const EngineCore& c, const Scene& s, const std::string& w
     for (std::uint32_t k = 0; k < c.cells.block_count(b); ++k) {
       const std::uint32_t j = m[k];
       if (j >= n || c.g[j].cell != cc) {
-        fail(where, "cell " + std::to_string(cc) + " lists grain " + std::to_string(j) + " that is not its own or listed twice");
+        fail(where, "cell " + std::to_string(cc) + " lists grain " + std::to_string(j) +
+                        " that is not its own or listed twice");
       }
       listed += j == i;
     }
     if (listed == 0) fail(where, "grain " + std::to_string(i) + " is in no cell's list");
     if (listed > 1) {
-      fail(where, "cell " + std::to_string(cc) + " lists grain " + std::to_string(i) + " that is not its own or listed twice");
+      fail(where,
+           "cell " + std::to_string(cc) + " lists grain " + std::to_string(i) + " that is not its own or listed twice");
     }
   }
   std::vector<Vec2> pos(n);
@@ -186,8 +189,8 @@ EngineState Engine::capture_state() const {
   s.next_sample = c.next_sample;
   s.rng_state.assign(c.rng.state().begin(), c.rng.state().end());
   const Counters& k = c.counters;
-  s.counters = {k.events, k.collisions, k.wall_collisions, k.sieve_reflections, k.sieve_escapes,
-                k.cell_crossings, k.stale_events, k.samples, k.syncs, k.elastic_by_model};
+  s.counters = {k.events,       k.collisions, k.wall_collisions, k.sieve_reflections, k.sieve_escapes, k.cell_crossings,
+                k.stale_events, k.samples,    k.syncs,           k.elastic_by_model};
   s.energy_dissipated = k.energy_dissipated;
   s.energy_kept_by_model = k.energy_kept_by_model;
   s.dissipated_comp = c.dissipated_comp;
@@ -202,10 +205,19 @@ EngineState Engine::capture_state() const {
   for (auto* v : {&s.cell, &s.ncoll, &s.partner, &s.partner_ncoll, &s.bound}) v->resize(n);
   for (std::size_t i = 0; i < n; ++i) {
     const auto& a = c.g[i];
-    s.x[i] = a.x; s.y[i] = a.y; s.vx[i] = a.vx; s.vy[i] = a.vy; s.t[i] = a.t; s.radius[i] = a.r;
-    s.cell[i] = a.cell; s.ncoll[i] = a.ncoll;
+    s.x[i] = a.x;
+    s.y[i] = a.y;
+    s.vx[i] = a.vx;
+    s.vy[i] = a.vy;
+    s.t[i] = a.t;
+    s.radius[i] = a.r;
+    s.cell[i] = a.cell;
+    s.ncoll[i] = a.ncoll;
     const auto& e = c.ev[i];
-    s.t_pair[i] = e.t_pair; s.t_bound[i] = e.t_bound; s.partner[i] = e.partner; s.partner_ncoll[i] = e.partner_ncoll;
+    s.t_pair[i] = e.t_pair;
+    s.t_bound[i] = e.t_bound;
+    s.partner[i] = e.partner;
+    s.partner_ncoll[i] = e.partner_ncoll;
     s.bound[i] = e.bound;
   }
   s.id = c.ext;
@@ -272,9 +284,16 @@ Engine Engine::restore(const Scene& s, EngineState st, const std::string& where)
   c.rng.set_state({st.rng_state[0], st.rng_state[1], st.rng_state[2], st.rng_state[3]});
   const auto& cnt = st.counters;
   Counters& k = c.counters;
-  k.events = cnt[0]; k.collisions = cnt[1]; k.wall_collisions = cnt[2]; k.sieve_reflections = cnt[3];
-  k.sieve_escapes = cnt[4]; k.cell_crossings = cnt[5]; k.stale_events = cnt[6]; k.samples = cnt[7];
-  k.syncs = cnt[8]; k.elastic_by_model = cnt[9];
+  k.events = cnt[0];
+  k.collisions = cnt[1];
+  k.wall_collisions = cnt[2];
+  k.sieve_reflections = cnt[3];
+  k.sieve_escapes = cnt[4];
+  k.cell_crossings = cnt[5];
+  k.stale_events = cnt[6];
+  k.samples = cnt[7];
+  k.syncs = cnt[8];
+  k.elastic_by_model = cnt[9];
   k.energy_dissipated = st.energy_dissipated;
   k.energy_kept_by_model = st.energy_kept_by_model;
   k.injection_waits = st.injection_waits;
@@ -292,20 +311,30 @@ Engine Engine::restore(const Scene& s, EngineState st, const std::string& where)
   c.ev.resize(n);
   for (std::size_t i = 0; i < n; ++i) {
     auto& a = c.g[i];
-    a.x = st.x[i]; a.y = st.y[i]; a.vx = st.vx[i]; a.vy = st.vy[i]; a.t = st.t[i]; a.r = st.radius[i];
-    a.cell = st.cell[i]; a.ncoll = st.ncoll[i];
+    a.x = st.x[i];
+    a.y = st.y[i];
+    a.vx = st.vx[i];
+    a.vy = st.vy[i];
+    a.t = st.t[i];
+    a.r = st.radius[i];
+    a.cell = st.cell[i];
+    a.ncoll = st.ncoll[i];
     const bool parked = st.cell[i] == kParked && st.bound[i] == kInjectWait && s.has_injection();
     const bool asleep = st.bound[i] == detail::kAsleep;
     if ((st.cell[i] >= c.cells.cells() && !parked) || st.partner[i] >= n || st.bound[i] > detail::kAsleep ||
         (st.bound[i] == kInjectWait && !parked) || c.ext[i] >= n || (asleep && (!s.rest || st.rest_since.empty()))) {
       fail(where, "grain " + std::to_string(i) + " has an out-of-range cell, partner or event kind");
     }
-    if (asleep && (st.vx[i] != 0.0 || st.vy[i] != 0.0 || st.t_pair[i] != detail::kInf || st.t_bound[i] != detail::kInf)) {
+    if (asleep &&
+        (st.vx[i] != 0.0 || st.vy[i] != 0.0 || st.t_pair[i] != detail::kInf || st.t_bound[i] != detail::kInf)) {
       fail(where, "grain " + std::to_string(i) + " rests (bound = asleep) but has a velocity or a pending event");
     }
     if (parked) ++c.waiting;
     auto& e = c.ev[i];
-    e.t_pair = st.t_pair[i]; e.t_bound = st.t_bound[i]; e.partner = st.partner[i]; e.partner_ncoll = st.partner_ncoll[i];
+    e.t_pair = st.t_pair[i];
+    e.t_bound = st.t_bound[i];
+    e.partner = st.partner[i];
+    e.partner_ncoll = st.partner_ncoll[i];
     e.bound = static_cast<std::uint8_t>(st.bound[i]);
   }
   if (legacy) {  // slots from the dense lists, which must agree with the grains' cells
@@ -362,12 +391,17 @@ Engine Engine::restore(const Scene& s, EngineState st, const std::string& where)
       }
     }
     if (st.rest_counts.size() == kRestCounts) {
-      k.rest_sleeps = st.rest_counts[0]; k.rest_wakes = st.rest_counts[1]; k.rest_bounces = st.rest_counts[2];
-      k.rest_elastic = st.rest_counts[3]; k.rest_kicks = st.rest_counts[4];
+      k.rest_sleeps = st.rest_counts[0];
+      k.rest_wakes = st.rest_counts[1];
+      k.rest_bounces = st.rest_counts[2];
+      k.rest_elastic = st.rest_counts[3];
+      k.rest_kicks = st.rest_counts[4];
     }
     if (st.rest_energy.size() == kRestEnergies) {
-      k.energy_removed_by_rest = st.rest_energy[0]; k.energy_added_by_rest = st.rest_energy[1];
-      k.energy_kept_by_rest = st.rest_energy[2]; k.rest_load_impulse = st.rest_energy[3];
+      k.energy_removed_by_rest = st.rest_energy[0];
+      k.energy_added_by_rest = st.rest_energy[1];
+      k.energy_kept_by_rest = st.rest_energy[2];
+      k.rest_load_impulse = st.rest_energy[3];
     }
   }
   validate_restored(c, s, where);

@@ -91,8 +91,8 @@ struct PairScan {
   // slower than scan() (docs/performance.md: the square root and division of
   // every candidate cost more than the mispredictions they avoid), so the
   // engine does not use it; kept for the micro-benchmark.
-  void scan_branchfree(const Grain& a, std::uint32_t i, const Grain* g, const std::uint32_t* m, std::uint32_t n, double& best,
-            std::uint32_t& partner) const {
+  void scan_branchfree(const Grain& a, std::uint32_t i, const Grain* g, const std::uint32_t* m, std::uint32_t n,
+                       double& best, std::uint32_t& partner) const {
     const double T = a.t;
     double bst = best;
     std::uint32_t who = partner;
@@ -275,8 +275,8 @@ struct PairScan {
 
   // The former engine kernel over one cell: early exits for other-than-approaching pairs and for
   // candidates whose lower bound cannot beat the best so far.
-  void scan(const Grain& a, std::uint32_t i, const Grain* g, const std::uint32_t* m, std::uint32_t n,
-                    double& best, std::uint32_t& partner) const {
+  void scan(const Grain& a, std::uint32_t i, const Grain* g, const std::uint32_t* m, std::uint32_t n, double& best,
+            std::uint32_t& partner) const {
     const double T = a.t;
     for (std::uint32_t k = 0; k < n; ++k) {
       const std::uint32_t j = m[k];

@@ -19,8 +19,7 @@ namespace granular::detail {
 // predicted contact never overlaps). Already touching (f(0) <= 0, by
 // rounding) and approaching, or at rest and pressed in by the acceleration:
 // 0. Touching and receding: when f comes back to f(0).
-double obstacle_contact_time(double px, double py, double vx, double vy, double gx, double gy, double sig,
-                             double tmax);
+double obstacle_contact_time(double px, double py, double vx, double vy, double gx, double gy, double sig, double tmax);
 
 // Frictionless support: can contact forces f_c >= 0 along the unit normals
 // n_c (from each support to the grain) balance a weight along -u (u the unit

@@ -275,11 +275,20 @@ template <bool G, bool P, bool S>
 void Impl<G, P, S>::rest_face_rebound(std::uint32_t i, std::uint8_t kind) {
   Grain& a = g[i];
   switch (kind) {
-    case detail::kWallLeft: a.vx = rebound_speed(a.vx); break;
-    case detail::kWallRight: a.vx = -rebound_speed(-a.vx); break;
-    case detail::kFloor: a.vy = rebound_speed(a.vy); break;
-    case detail::kCeiling: a.vy = -rebound_speed(-a.vy); break;
-    default: break;
+    case detail::kWallLeft:
+      a.vx = rebound_speed(a.vx);
+      break;
+    case detail::kWallRight:
+      a.vx = -rebound_speed(-a.vx);
+      break;
+    case detail::kFloor:
+      a.vy = rebound_speed(a.vy);
+      break;
+    case detail::kCeiling:
+      a.vy = -rebound_speed(-a.vy);
+      break;
+    default:
+      break;
   }
 }
 

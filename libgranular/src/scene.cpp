@@ -41,9 +41,9 @@ constexpr double kMinDiameter = 0.2;
 constexpr double kMaxPacking = 0.9069;  // hexagonal close packing of equal disks, pi / sqrt(12)
 
 // Bounds on what a scene may ask of the engine (docs/reliability.md, "Bounds").
-constexpr std::uintmax_t kMaxSceneBytes = 16u << 20;       // a scene file: 16 MiB
-constexpr std::uintmax_t kInitFileBytesPerGrain = 256;     // init.file: 256 bytes per grain
-constexpr std::uintmax_t kInitFileSlack = 1u << 20;        //   + 1 MiB (comments)
+constexpr std::uintmax_t kMaxSceneBytes = 16u << 20;    // a scene file: 16 MiB
+constexpr std::uintmax_t kInitFileBytesPerGrain = 256;  // init.file: 256 bytes per grain
+constexpr std::uintmax_t kInitFileSlack = 1u << 20;     //   + 1 MiB (comments)
 // The diameter redraw loop accepts erf(delta_cut / sqrt 2) of its draws:
 // at least 1 in 1000 (erf(0.0013 / sqrt 2) = 1.04e-3).
 constexpr double kMinDeltaCut = 1.3e-3;
@@ -93,11 +93,21 @@ std::string quote(std::string_view s) {
   std::string out = "\"";
   for (char c : s) {
     switch (c) {
-      case '"': out += "\\\""; break;
-      case '\\': out += "\\\\"; break;
-      case '\n': out += "\\n"; break;
-      case '\r': out += "\\r"; break;
-      case '\t': out += "\\t"; break;
+      case '"':
+        out += "\\\"";
+        break;
+      case '\\':
+        out += "\\\\";
+        break;
+      case '\n':
+        out += "\\n";
+        break;
+      case '\r':
+        out += "\\r";
+        break;
+      case '\t':
+        out += "\\t";
+        break;
       default:
         if (static_cast<unsigned char>(c) < 0x20 || c == 0x7f) {
           char buf[8];
@@ -144,8 +154,7 @@ std::string fmt_node(const toml::node& n) {
   }
   std::ostringstream os;  // date, time, date-time
   n.visit([&](const auto& v) {
-    if constexpr (toml::is_date<decltype(v)> || toml::is_time<decltype(v)> ||
-                  toml::is_date_time<decltype(v)>) {
+    if constexpr (toml::is_date<decltype(v)> || toml::is_time<decltype(v)> || toml::is_date_time<decltype(v)>) {
       os << v;
     }
   });
@@ -173,19 +182,26 @@ std::string one_line(std::string_view s) {
 
 const char* domain_name(DomainKind k) {
   switch (k) {
-    case DomainKind::kChute: return "chute";
-    case DomainKind::kPeriodic: return "periodic";
-    case DomainKind::kBox: return "box";
+    case DomainKind::kChute:
+      return "chute";
+    case DomainKind::kPeriodic:
+      return "periodic";
+    case DomainKind::kBox:
+      return "box";
   }
   return "?";
 }
 
 const char* init_name(InitKind k) {
   switch (k) {
-    case InitKind::kLattice: return "lattice";
-    case InitKind::kRandom: return "random";
-    case InitKind::kFile: return "file";
-    case InitKind::kCompress: return "compress";
+    case InitKind::kLattice:
+      return "lattice";
+    case InitKind::kRandom:
+      return "random";
+    case InitKind::kFile:
+      return "file";
+    case InitKind::kCompress:
+      return "compress";
   }
   return "?";
 }
@@ -236,9 +252,8 @@ void check_known(const toml::table& root, const std::string& source) {
     for (const auto& t : schema())
       if (t.name == key) ts = &t;
     if (ts == nullptr) {
-      throw SceneError(one_line(source + ": " + key + ": unknown " +
-                                (v.is_table() ? "table" : "key") + " (known tables: " +
-                                join(table_names()) + ")"));
+      throw SceneError(one_line(source + ": " + key + ": unknown " + (v.is_table() ? "table" : "key") +
+                                " (known tables: " + join(table_names()) + ")"));
     }
     const toml::table* tbl = v.as_table();
     if (tbl == nullptr) fail(source, key, fmt_node(v), "must be a table [" + key + "]");
@@ -248,8 +263,7 @@ void check_known(const toml::table& root, const std::string& source) {
       for (const auto& name : ts->keys)
         if (name == key2) known = true;
       if (!known) {
-        throw SceneError(one_line(source + ": " + key + "." + key2 + ": unknown key (known: " +
-                                  join(ts->keys) + ")"));
+        throw SceneError(one_line(source + ": " + key + "." + key2 + ": unknown key (known: " + join(ts->keys) + ")"));
       }
     }
   }
@@ -321,8 +335,7 @@ class Reader {
     if (n == nullptr) return;
     std::vector<std::string_view> names;
     for (const auto& c : choices) names.push_back(c.first);
-    if (!n->is_string())
-      fail(source_, name(table, key), fmt_node(*n), "must be a string, one of " + join(names));
+    if (!n->is_string()) fail(source_, name(table, key), fmt_node(*n), "must be a string, one of " + join(names));
     const std::string& s = n->as_string()->get();
     for (const auto& c : choices) {
       if (c.first == s) {
@@ -412,8 +425,8 @@ void validate_compress(const Scene& s, const Checker& c) {
     }
     if (h < 2.0 * s.d_max()) {
       c.fail("init.packing_fraction", fmt(eta),
-             "the grains would fill the chute only to h = " + fmt_derived(h) + " < 2 d_max = " +
-                 fmt_derived(2.0 * s.d_max()) + " (lower it or raise grains.count)");
+             "the grains would fill the chute only to h = " + fmt_derived(h) +
+                 " < 2 d_max = " + fmt_derived(2.0 * s.d_max()) + " (lower it or raise grains.count)");
     }
   } else if (eta > 0.0) {
     const double cell = s.width * s.height;
@@ -421,8 +434,9 @@ void validate_compress(const Scene& s, const Checker& c) {
     if (std::abs(eta - nominal) > 0.5 * mean_area / cell) {
       const double need = std::round(eta * cell / mean_area);
       c.fail("init.packing_fraction", fmt(eta),
-             std::string("in a ") + domain_name(s.domain) + " domain the grains' own area sets the fraction: grains.count = " +
-                 std::to_string(s.grains) + " fills " + fmt_derived(nominal) + " of width * height; " + fmt(eta) +
+             std::string("in a ") + domain_name(s.domain) +
+                 " domain the grains' own area sets the fraction: grains.count = " + std::to_string(s.grains) +
+                 " fills " + fmt_derived(nominal) + " of width * height; " + fmt(eta) +
                  " needs grains.count = " + fmt_derived(need) + " (or leave init.packing_fraction out)");
     }
   }
@@ -490,11 +504,13 @@ std::span<const SceneField> scene_fields() {
       {"domain", "gravity", "gravity", &S::gravity, 0, 0, true, false, "[length/time^2] body force per unit mass"},
       {"grains", "count", "grains", &S::grains, 1, kMaxGrains, true, false, "number of grains"},
       {"grains", "eps_d", "eps_d", &S::eps_d, 0, 0, true, false, "polydispersity: d = 2 + eps_d delta"},
-      {"grains", "delta_cut", "delta_cut", &S::delta_cut, 0, 0, true, false, "delta redrawn until |delta| <= delta_cut"},
+      {"grains", "delta_cut", "delta_cut", &S::delta_cut, 0, 0, true, false,
+       "delta redrawn until |delta| <= delta_cut"},
       {"grains", "mass", "mass", &S::mass, 0, 0, true, false, "[mass] every grain's mass"},
       {"collisions", "mu", "mu", &S::mu, 0, 0, true, false, "normal restitution between grains"},
       {"collisions", "mu_wall", "mu_wall", &S::mu_wall, 0, 0, true, false, "tangential factor of the wall rule"},
-      {"collisions", "collapse_model", "collapse_model", &S::collapse_model, 0, 0, true, false, "none, tc or threshold"},
+      {"collisions", "collapse_model", "collapse_model", &S::collapse_model, 0, 0, true, false,
+       "none, tc or threshold"},
       {"collisions", "tc", "tc", &S::tc, 0, 0, true, false, "[time] TC model duration"},
       {"collisions", "v_threshold", "v_threshold", &S::v_threshold, 0, 0, true, false,
        "[length/time] restitution threshold speed"},
@@ -504,7 +520,8 @@ std::span<const SceneField> scene_fields() {
        "[time] what counts as quick for collapse_count"},
       {"sieve", "enabled", "sieve", &S::sieve, 0, 0, true, false, "false: the floor is a plain wall"},
       {"sieve", "p", "p", &S::p, 0, 0, true, false, "probability that a grain hitting the floor is reflected"},
-      {"injection", "height", "inject_height", &S::inject_height, 0, 0, true, false, "[length] bottom of the injection band"},
+      {"injection", "height", "inject_height", &S::inject_height, 0, 0, true, false,
+       "[length] bottom of the injection band"},
       {"injection", "velocity", "inject_velocity", &S::inject_velocity, 0, 0, true, false,
        "[length/time] velocity of an injected grain"},
       {"injection", "tries", "inject_tries", &S::inject_tries, 1, kInt, false, false, "placement draws per injection"},
@@ -599,10 +616,12 @@ Scene set_scene_keys(const Scene& scene, const std::vector<std::string>& assignm
     for (const auto& t : schema())
       if (t.name == table) ts = &t;
     if (ts == nullptr) {
-      throw SceneError(scene.source + ": " + a + ": unknown table " + table + " (known tables: " + join(table_names()) + ")");
+      throw SceneError(scene.source + ": " + a + ": unknown table " + table + " (known tables: " + join(table_names()) +
+                       ")");
     }
     if (std::find(ts->keys.begin(), ts->keys.end(), key) == ts->keys.end()) {
-      throw SceneError(scene.source + ": " + a + ": unknown key " + table + "." + key + " (known: " + join(ts->keys) + ")");
+      throw SceneError(scene.source + ": " + a + ": unknown key " + table + "." + key + " (known: " + join(ts->keys) +
+                       ")");
     }
     // VALUE is a TOML value (0.95, 4200, [0.0, -5.0], "tc", true); a bare word
     // that is not one is taken as a string, so collapse_model=tc needs no quotes.
@@ -646,8 +665,8 @@ void validate(const Scene& s) {
   c.gt("grains.delta_cut", s.delta_cut, 0.0);
   if (s.d_min() < kMinDiameter - 1e-12) {
     c.fail("grains.eps_d", fmt(s.eps_d),
-           "no diameter may be below 0.2: need eps_d * delta_cut <= 1.8 (grains.delta_cut = " +
-               fmt(s.delta_cut) + ", eps_d * delta_cut = " + fmt_derived(s.eps_d * s.delta_cut) + ")");
+           "no diameter may be below 0.2: need eps_d * delta_cut <= 1.8 (grains.delta_cut = " + fmt(s.delta_cut) +
+               ", eps_d * delta_cut = " + fmt_derived(s.eps_d * s.delta_cut) + ")");
   }
   c.gt("grains.mass", s.mass, 0.0);
 
@@ -677,12 +696,11 @@ void validate(const Scene& s) {
   c.ge("init.temperature", s.init_temperature, 0.0);
   c.ge("init.fill_height", s.init_fill_height, 0.0);
   if (s.init_fill_height > s.height) {
-    c.fail("init.fill_height", fmt(s.init_fill_height),
-           "must be <= domain.height = " + fmt(s.height));
+    c.fail("init.fill_height", fmt(s.init_fill_height), "must be <= domain.height = " + fmt(s.height));
   }
   if (s.init == InitKind::kFile && s.init_file.empty()) {
-    c.fail("init.file", quote(s.init_file), std::string("must be given when init.kind = \"") +
-                                                 init_name(s.init) + "\"");
+    c.fail("init.file", quote(s.init_file),
+           std::string("must be given when init.kind = \"") + init_name(s.init) + "\"");
   }
 
   if (s.init == InitKind::kCompress) validate_compress(s, c);
@@ -712,15 +730,19 @@ void validate(const Scene& s) {
   if (s.domain == DomainKind::kPeriodic) {
     // minimum-image convention: a cell of side >= d_max, at least 3 per direction
     if (s.width < 3.0 * dmax)
-      c.fail("domain.width", fmt(s.width), "must be >= 3 * d_max = " + fmt_derived(3.0 * dmax) + " for a periodic domain");
+      c.fail("domain.width", fmt(s.width),
+             "must be >= 3 * d_max = " + fmt_derived(3.0 * dmax) + " for a periodic domain");
     if (s.height < 3.0 * dmax)
-      c.fail("domain.height", fmt(s.height), "must be >= 3 * d_max = " + fmt_derived(3.0 * dmax) + " for a periodic domain");
+      c.fail("domain.height", fmt(s.height),
+             "must be >= 3 * d_max = " + fmt_derived(3.0 * dmax) + " for a periodic domain");
   } else {
     const std::string kind = domain_name(s.domain);
     if (s.width < 2.0 * dmax)
-      c.fail("domain.width", fmt(s.width), "must be >= 2 * d_max = " + fmt_derived(2.0 * dmax) + " for a " + kind + " domain");
+      c.fail("domain.width", fmt(s.width),
+             "must be >= 2 * d_max = " + fmt_derived(2.0 * dmax) + " for a " + kind + " domain");
     if (s.height < 2.0 * dmax)
-      c.fail("domain.height", fmt(s.height), "must be >= 2 * d_max = " + fmt_derived(2.0 * dmax) + " for a " + kind + " domain");
+      c.fail("domain.height", fmt(s.height),
+             "must be >= 2 * d_max = " + fmt_derived(2.0 * dmax) + " for a " + kind + " domain");
   }
   if (s.has_injection()) {
     const double lo = dmax / 2.0;
@@ -735,8 +757,9 @@ void validate(const Scene& s) {
   // magnitudes the engine can hold (the constants above)
   if (s.delta_cut < kMinDeltaCut) {
     c.fail("grains.delta_cut", fmt(s.delta_cut),
-           "must be >= " + fmt(kMinDeltaCut) + ": the diameter redraw loop (until |delta| <= delta_cut) would accept "
-           "fewer than 1 in 1000 normal draws");
+           "must be >= " + fmt(kMinDeltaCut) +
+               ": the diameter redraw loop (until |delta| <= delta_cut) would accept "
+               "fewer than 1 in 1000 normal draws");
   }
   const double cells = std::floor(s.width / dmax) * std::floor(s.height / dmax);
   if (!(cells <= kMaxCells)) {
@@ -786,9 +809,11 @@ std::vector<GrainState> load_initial_state(const Scene& scene) {
   const std::string text = read_file(file, ok, limit, why);
   if (!ok) {
     throw SceneError(file + ": cannot open initial state file (init.file in " + scene.source + ")" +
-                     (why.empty() ? "" : ": " + why +
-                                         (why.rfind("not", 0) == 0 ? "" : " (" + std::to_string(kInitFileBytesPerGrain) +
-                                                                   " bytes per grain of grains.count + 1 MiB)")));
+                     (why.empty() ? ""
+                                  : ": " + why +
+                                        (why.rfind("not", 0) == 0 ? ""
+                                                                  : " (" + std::to_string(kInitFileBytesPerGrain) +
+                                                                        " bytes per grain of grains.count + 1 MiB)")));
   }
 
   static constexpr std::string_view kFields[5] = {"x", "y", "vx", "vy", "diameter"};
@@ -832,15 +857,15 @@ std::vector<GrainState> load_initial_state(const Scene& scene) {
     }
     if (!(v[4] > 0.0)) throw SceneError(where + "diameter = " + fmt(v[4]) + ": must be > 0");
     if (grains.size() == static_cast<std::size_t>(scene.grains)) {
-      throw SceneError(where + "more grains than grains.count = " + std::to_string(scene.grains) + " (" +
-                       scene.source + ")");
+      throw SceneError(where + "more grains than grains.count = " + std::to_string(scene.grains) + " (" + scene.source +
+                       ")");
     }
     grains.push_back(GrainState{Vec2{v[0], v[1]}, Vec2{v[2], v[3]}, v[4]});
   }
 
   if (grains.size() != static_cast<std::size_t>(scene.grains)) {
-    throw SceneError(file + ": " + std::to_string(grains.size()) + " grains, but grains.count = " +
-                     std::to_string(scene.grains) + " (" + scene.source + ")");
+    throw SceneError(file + ": " + std::to_string(grains.size()) +
+                     " grains, but grains.count = " + std::to_string(scene.grains) + " (" + scene.source + ")");
   }
   return grains;
 }

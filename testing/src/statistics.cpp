@@ -113,16 +113,17 @@ Comparison compare(const Measurement& m, const Reference& r, const Tolerance& to
   Comparison c;
   c.difference = m.value - r.value;
   c.sigma = std::hypot(m.error, r.error);
-  c.z = c.sigma > 0.0 ? c.difference / c.sigma
-                      : (c.difference == 0.0 ? 0.0 : std::copysign(std::numeric_limits<double>::infinity(), c.difference));
+  c.z = c.sigma > 0.0
+            ? c.difference / c.sigma
+            : (c.difference == 0.0 ? 0.0 : std::copysign(std::numeric_limits<double>::infinity(), c.difference));
   c.band = std::max(tol.n_sigma * c.sigma + tol.allowance, tol.floor);
   const bool finite = std::isfinite(c.difference) && std::isfinite(c.band);
   const bool converged = m.converged || !tol.require_converged;
   c.pass = finite && converged && std::abs(c.difference) <= c.band;
   std::string ref = (r.source.empty() ? std::string("reference") : r.source) + " " + fmt("%.6g", r.value);
   if (r.error > 0.0) ref += " +- " + fmt("%.3g", r.error);
-  c.message = describe(m) + " against " + ref + ": difference " + fmt("%.3g", c.difference) + " = " +
-              fmt("%.2f", c.z) + " sigma, allowed " + fmt("%.3g", c.band) + " (" + fmt("%g", tol.n_sigma) + " sigma";
+  c.message = describe(m) + " against " + ref + ": difference " + fmt("%.3g", c.difference) + " = " + fmt("%.2f", c.z) +
+              " sigma, allowed " + fmt("%.3g", c.band) + " (" + fmt("%g", tol.n_sigma) + " sigma";
   if (tol.allowance > 0.0) c.message += " + " + fmt("%.3g", tol.allowance);
   if (tol.floor > 0.0) c.message += ", at least " + fmt("%.3g", tol.floor);
   c.message += ")";
@@ -175,7 +176,8 @@ GoodnessOfFit chi_square_counts(std::span<const double> observed, std::span<cons
   double chi2 = 0.0;
   for (std::size_t k = 0; k < em.size(); ++k) {
     // Counts where nothing was expected: the hypothesis is impossible.
-    chi2 += em[k] > 0.0 ? (om[k] - em[k]) * (om[k] - em[k]) / em[k] : (om[k] > 0.0 ? std::numeric_limits<double>::infinity() : 0.0);
+    chi2 += em[k] > 0.0 ? (om[k] - em[k]) * (om[k] - em[k]) / em[k]
+                        : (om[k] > 0.0 ? std::numeric_limits<double>::infinity() : 0.0);
   }
   const std::size_t bins = em.size();
   g.statistic = chi2;
@@ -190,7 +192,8 @@ GoodnessOfFit chi_square_counts(std::span<const double> observed, std::span<cons
 GoodnessOfFit chi_square_cdf(std::span<const double> sample, std::span<const double> edges,
                              const std::function<double(double)>& cdf, int fitted, double min_expected) {
   for (std::size_t k = 1; k < edges.size(); ++k) {
-    if (!(edges[k] > edges[k - 1])) throw std::invalid_argument("chi_square_cdf: edges must increase (edge " + std::to_string(k) + ")");
+    if (!(edges[k] > edges[k - 1]))
+      throw std::invalid_argument("chi_square_cdf: edges must increase (edge " + std::to_string(k) + ")");
   }
   const std::size_t nb = edges.size() + 1;
   std::vector<double> count(nb, 0.0), expect(nb, 0.0);
@@ -213,7 +216,8 @@ GoodnessOfFit chi_square_errors(std::span<const double> values, std::span<const 
   double chi2 = 0.0;
   std::size_t bins = 0;
   for (std::size_t k = 0; k < values.size(); ++k) {
-    if (!std::isfinite(values[k]) || !std::isfinite(errors[k]) || !(errors[k] > 0.0) || !std::isfinite(reference[k])) continue;
+    if (!std::isfinite(values[k]) || !std::isfinite(errors[k]) || !(errors[k] > 0.0) || !std::isfinite(reference[k]))
+      continue;
     const double d = (values[k] - reference[k]) / errors[k];
     chi2 += d * d;
     ++bins;

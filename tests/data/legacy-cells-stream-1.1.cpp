@@ -10,7 +10,9 @@
 #include "granular/stream.hpp"
 int main(int, char** argv) {
   granular::Scene s = granular::load_scene(argv[1]);
-  s.grains = 150; s.height = 80; s.inject_height = 60;
+  s.grains = 150;
+  s.height = 80;
+  s.inject_height = 60;
   granular::Engine e(s);
   granular::RecorderOptions o;
   o.profile = granular::StreamProfile::kMinimal;

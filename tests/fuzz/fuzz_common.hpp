@@ -46,8 +46,10 @@ inline void write_input(const std::string& path, const std::uint8_t* data, std::
 // GRANULAR_FUZZ_RAW=1, else one of the base files edited by the input
 // (h5_mutate.hpp). false: nothing to read (the edits left no valid image).
 inline bool prepare_file(const std::string& path, const std::uint8_t* data, std::size_t size) {
-  static const bool raw = std::getenv("GRANULAR_FUZZ_RAW") != nullptr && std::string(std::getenv("GRANULAR_FUZZ_RAW")) == "1";
-  static const std::vector<std::vector<std::uint8_t>> bases = raw ? std::vector<std::vector<std::uint8_t>>{} : load_bases();
+  static const bool raw =
+      std::getenv("GRANULAR_FUZZ_RAW") != nullptr && std::string(std::getenv("GRANULAR_FUZZ_RAW")) == "1";
+  static const std::vector<std::vector<std::uint8_t>> bases =
+      raw ? std::vector<std::vector<std::uint8_t>>{} : load_bases();
   if (raw) {
     write_input(path, data, size);
     return true;

@@ -108,21 +108,36 @@ inline herr_t collect(hid_t obj, const char* name, const H5O_info_t* info, void*
 // A value that readers of this kind of data should refuse or survive.
 inline double hostile(Script& s, double was) {
   switch (s.u8() % 16) {
-    case 0: return std::numeric_limits<double>::quiet_NaN();
-    case 1: return std::numeric_limits<double>::infinity();
-    case 2: return -std::numeric_limits<double>::infinity();
-    case 3: return -1.0;
-    case 4: return 0.0;
-    case 5: return 2147483648.0;
-    case 6: return 1099511627776.0;        // 2^40
-    case 7: return 4611686018427387904.0;  // 2^62
-    case 8: return 18446744073709551615.0;
-    case 9: return 1.4e298;
-    case 10: return was * 1000.0;
-    case 11: return was + 1.0;
-    case 12: return -was;
-    case 13: return 1e-300;
-    case 14: return std::numeric_limits<double>::max();
+    case 0:
+      return std::numeric_limits<double>::quiet_NaN();
+    case 1:
+      return std::numeric_limits<double>::infinity();
+    case 2:
+      return -std::numeric_limits<double>::infinity();
+    case 3:
+      return -1.0;
+    case 4:
+      return 0.0;
+    case 5:
+      return 2147483648.0;
+    case 6:
+      return 1099511627776.0;  // 2^40
+    case 7:
+      return 4611686018427387904.0;  // 2^62
+    case 8:
+      return 18446744073709551615.0;
+    case 9:
+      return 1.4e298;
+    case 10:
+      return was * 1000.0;
+    case 11:
+      return was + 1.0;
+    case 12:
+      return -was;
+    case 13:
+      return 1e-300;
+    case 14:
+      return std::numeric_limits<double>::max();
     default: {
       double d;
       const std::uint64_t bits = s.u64();
@@ -134,14 +149,22 @@ inline double hostile(Script& s, double was) {
 
 inline hid_t pick_type(Script& s) {
   switch (s.u8() % 8) {
-    case 0: return H5T_NATIVE_INT8;
-    case 1: return H5T_NATIVE_UINT8;
-    case 2: return H5T_NATIVE_INT32;
-    case 3: return H5T_NATIVE_UINT32;
-    case 4: return H5T_NATIVE_INT64;
-    case 5: return H5T_NATIVE_UINT64;
-    case 6: return H5T_NATIVE_FLOAT;
-    default: return H5T_NATIVE_DOUBLE;
+    case 0:
+      return H5T_NATIVE_INT8;
+    case 1:
+      return H5T_NATIVE_UINT8;
+    case 2:
+      return H5T_NATIVE_INT32;
+    case 3:
+      return H5T_NATIVE_UINT32;
+    case 4:
+      return H5T_NATIVE_INT64;
+    case 5:
+      return H5T_NATIVE_UINT64;
+    case 6:
+      return H5T_NATIVE_FLOAT;
+    default:
+      return H5T_NATIVE_DOUBLE;
   }
 }
 
@@ -157,12 +180,14 @@ inline bool read_numbers(hid_t id, bool attr, std::vector<double>& v, std::vecto
   if (n < 0 || n > (1 << 22)) return false;
   v.assign(static_cast<std::size_t>(n), 0.0);
   if (n == 0) return true;
-  return (attr ? H5Aread(id, H5T_NATIVE_DOUBLE, v.data()) : H5Dread(id, H5T_NATIVE_DOUBLE, H5S_ALL, H5S_ALL, H5P_DEFAULT, v.data())) >= 0;
+  return (attr ? H5Aread(id, H5T_NATIVE_DOUBLE, v.data())
+               : H5Dread(id, H5T_NATIVE_DOUBLE, H5S_ALL, H5S_ALL, H5P_DEFAULT, v.data())) >= 0;
 }
 
 inline bool write_numbers(hid_t id, bool attr, const std::vector<double>& v) {
   if (v.empty()) return true;
-  return (attr ? H5Awrite(id, H5T_NATIVE_DOUBLE, v.data()) : H5Dwrite(id, H5T_NATIVE_DOUBLE, H5S_ALL, H5S_ALL, H5P_DEFAULT, v.data())) >= 0;
+  return (attr ? H5Awrite(id, H5T_NATIVE_DOUBLE, v.data())
+               : H5Dwrite(id, H5T_NATIVE_DOUBLE, H5S_ALL, H5S_ALL, H5P_DEFAULT, v.data())) >= 0;
 }
 
 // Replaces the target by a new one of another type and shape holding (what
@@ -172,17 +197,30 @@ inline void recreate(hid_t file, const Target& t, Script& s, std::vector<double>
   const std::size_t n = v.size();
   std::vector<hsize_t> nd;
   switch (s.u8() % 6) {
-    case 0: nd = {0}; break;
-    case 1: nd = {1}; break;
-    case 2: nd = {n / 2}; break;
-    case 3: nd = {n + 1}; break;
-    case 4: nd = {n, 2}; break;  // 2-D
-    default: nd = dims.empty() ? std::vector<hsize_t>{} : dims; break;  // same shape, new type
+    case 0:
+      nd = {0};
+      break;
+    case 1:
+      nd = {1};
+      break;
+    case 2:
+      nd = {n / 2};
+      break;
+    case 3:
+      nd = {n + 1};
+      break;
+    case 4:
+      nd = {n, 2};
+      break;  // 2-D
+    default:
+      nd = dims.empty() ? std::vector<hsize_t>{} : dims;
+      break;  // same shape, new type
   }
   hsize_t total = 1;
   for (hsize_t d : nd) total *= d;
   v.resize(static_cast<std::size_t>(total), v.empty() ? 1.0 : v.back());
-  const hid_t space = nd.empty() ? H5Screate(H5S_SCALAR) : H5Screate_simple(static_cast<int>(nd.size()), nd.data(), nullptr);
+  const hid_t space =
+      nd.empty() ? H5Screate(H5S_SCALAR) : H5Screate_simple(static_cast<int>(nd.size()), nd.data(), nullptr);
   if (t.attr.empty()) {
     if (H5Ldelete(file, t.object.c_str(), H5P_DEFAULT) >= 0) {
       const hid_t d = H5Dcreate2(file, t.object.c_str(), type, space, H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);

@@ -24,9 +24,10 @@ double resolution_floor(const Scene& scene, double speed) {
 }
 
 std::string floor_reason(const Scene& scene, double speed) {
-  return format("shorter than %g of the time a grain takes to cross its diameter (d_max / v = %.4g / %.4g = %.4g; "
-                "v = max(rms speed, sqrt(2 |g| height), |injection.velocity|)): must be >= %.4g",
-                kMinCrossingFraction, scene.d_max(), speed, scene.d_max() / speed, resolution_floor(scene, speed));
+  return format(
+      "shorter than %g of the time a grain takes to cross its diameter (d_max / v = %.4g / %.4g = %.4g; "
+      "v = max(rms speed, sqrt(2 |g| height), |injection.velocity|)): must be >= %.4g",
+      kMinCrossingFraction, scene.d_max(), speed, scene.d_max() / speed, resolution_floor(scene, speed));
 }
 
 }  // namespace
@@ -51,10 +52,10 @@ void check_time_resolutions(const Scene& scene, double speed, double duration, c
     const double budget = static_cast<double>(estimators::kWindowSumsBudget);
     if (static_cast<double>(e.window_bytes()) > budget / 2.0) {
       const estimators::Grid& g = e.grid();
-      throw UsageError(format("--set cells=%d,%d (%s): one window's sums take %.3g GiB, more than half the memory "
-                              "budget of %.0f GiB for all windows: use fewer cells",
-                              g.nx, g.ny, e.name().c_str(), static_cast<double>(e.window_bytes()) / 1073741824.0,
-                              budget / 1073741824.0));
+      throw UsageError(format(
+          "--set cells=%d,%d (%s): one window's sums take %.3g GiB, more than half the memory "
+          "budget of %.0f GiB for all windows: use fewer cells",
+          g.nx, g.ny, e.name().c_str(), static_cast<double>(e.window_bytes()) / 1073741824.0, budget / 1073741824.0));
     }
     if (w < floor) throw UsageError(what + ": " + floor_reason(scene, speed));
     if (!std::isfinite(duration)) continue;

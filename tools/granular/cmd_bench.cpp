@@ -43,6 +43,7 @@ class SummingObserver : public Observer {
   void on_sieve(const SieveEvent& e) override { sum_ += e.v_after.y; }
   void on_injection(const Injection& e) override { sum_ += e.r.y; }
   void on_sample(const Sample& s) override { sum_ += s.time; }
+
  private:
   double sum_ = 0.0;
 };
@@ -109,8 +110,8 @@ std::vector<Case> all_cases() {
   for (double eta : {0.72, 0.80}) {
     const std::string group = format("periodic-eta%.2f", eta);
     for (int n : {1000, 10000, 100000, 1000000}) {
-      cases.push_back({format("%s-n%d", group.c_str(), n), group, n <= 10000,
-                       [=] { return periodic_gas(eta, n, false); }, 20.0});
+      cases.push_back(
+          {format("%s-n%d", group.c_str(), n), group, n <= 10000, [=] { return periodic_gas(eta, n, false); }, 20.0});
     }
   }
   cases.push_back({"chute-w50", "chute-w50", true, chute_w50, 50.0});
@@ -118,17 +119,18 @@ std::vector<Case> all_cases() {
   // The shipped chute uses the TC model (tc = 1e-4); without it the collision
   // rate is about the same, the simulated time per CPU second is not (what the
   // model changes in the physics: granular tradeoff, docs/tradeoffs.md).
-  cases.push_back({"chute-w50-no-model", "chute-w50", true, [] {
+  cases.push_back({"chute-w50-no-model", "chute-w50", true,
+                   [] {
                      Scene s = chute_w50();
                      s.collapse_model = CollapseModel::kNone;
                      return s;
-                   }, 50.0});
+                   },
+                   50.0});
   // The gravity group repeats its baseline so that the group is self-contained;
   // a case measured already is not measured again.
-  cases.push_back({"periodic-eta0.72-n10000", "gravity", true,
-                   [] { return periodic_gas(0.72, 10000, false); }, 20.0});
-  cases.push_back({"periodic-eta0.72-n10000-gravity", "gravity", true,
-                   [] { return periodic_gas(0.72, 10000, true); }, 20.0});
+  cases.push_back({"periodic-eta0.72-n10000", "gravity", true, [] { return periodic_gas(0.72, 10000, false); }, 20.0});
+  cases.push_back(
+      {"periodic-eta0.72-n10000-gravity", "gravity", true, [] { return periodic_gas(0.72, 10000, true); }, 20.0});
   return cases;
 }
 
@@ -224,12 +226,25 @@ std::vector<StreamCase> stream_cases() {
 class SumAll : public Observer {
  public:
   std::uint32_t wants() const override { return kAllEvents; }
-  void on_pair(const PairCollision& e) override { sum_ += e.energy_lost + e.r2.x; ++events; }
-  void on_wall(const WallCollision& e) override { sum_ += e.v_after.x; ++events; }
-  void on_sieve(const SieveEvent& e) override { sum_ += e.v_after.y; ++events; }
-  void on_injection(const Injection& e) override { sum_ += e.r.y; ++events; }
+  void on_pair(const PairCollision& e) override {
+    sum_ += e.energy_lost + e.r2.x;
+    ++events;
+  }
+  void on_wall(const WallCollision& e) override {
+    sum_ += e.v_after.x;
+    ++events;
+  }
+  void on_sieve(const SieveEvent& e) override {
+    sum_ += e.v_after.y;
+    ++events;
+  }
+  void on_injection(const Injection& e) override {
+    sum_ += e.r.y;
+    ++events;
+  }
   std::uint64_t events = 0;
   double sum() const { return sum_; }
+
  private:
   double sum_ = 0.0;
 };
@@ -387,12 +402,13 @@ int bench_streams(const BenchOptions& o) {
     }
     return kExitOk;
   }
-  std::printf("W = 50 chute, %llu collisions per run (%.0f recordable events); rates per CPU second;\n"
-              "medians of %d runs, each recorded run paired with an unrecorded one\n",
-              static_cast<unsigned long long>(collisions), rows_ref, reps);
+  std::printf(
+      "W = 50 chute, %llu collisions per run (%.0f recordable events); rates per CPU second;\n"
+      "medians of %d runs, each recorded run paired with an unrecorded one\n",
+      static_cast<unsigned long long>(collisions), rows_ref, reps);
   std::printf("unrecorded: %.4g events/cpu-s\n\n", rate(rows_ref, base_cpu));
-  std::printf("%-24s %12s %7s %9s %9s %-10s %12s %12s %12s\n", "case", "rec ev/cpu-s", "ratio", "B/event",
-              "col B/ev", "replay", "replay ev/s", "columns", "unverified");
+  std::printf("%-24s %12s %7s %9s %9s %-10s %12s %12s %12s\n", "case", "rec ev/cpu-s", "ratio", "B/event", "col B/ev",
+              "replay", "replay ev/s", "columns", "unverified");
   for (const Result& r : results) {
     const double n = static_cast<double>(r.rows);
     std::printf("%-24s %12.4g %7.3f %9.2f %9.2f %-10s %12.4g %12s %12s\n", r.name.c_str(), rate(n, r.record_cpu),
@@ -426,7 +442,8 @@ std::map<std::string, Saved> read_saved(const std::string& path) {
     if (text.find_first_not_of(" \t\r\n") == std::string::npos) return;
     const nlohmann::json j = nlohmann::json::parse(text, nullptr, false);
     const std::string at = "--compare " + path + ":" + std::to_string(lineno) + ": ";
-    if (j.is_discarded() || !j.is_object()) throw UsageError(at + "not a JSON object (expected granular bench --json output)");
+    if (j.is_discarded() || !j.is_object())
+      throw UsageError(at + "not a JSON object (expected granular bench --json output)");
     if (!j.contains("case") || !j["case"].is_string() || !j.contains("collisions_per_cpu_second") ||
         !j["collisions_per_cpu_second"].is_number()) {
       throw UsageError(at + "no \"case\" or \"collisions_per_cpu_second\" (expected granular bench --json output)");
@@ -450,24 +467,23 @@ std::map<std::string, Saved> read_saved(const std::string& path) {
   std::fclose(f);
   if (bad) throw UsageError("--compare " + path + ": read error");
   if (!line.empty()) parse(line);
-  if (out.empty()) throw UsageError("--compare " + path + ": no cases in the file (expected granular bench --json output)");
+  if (out.empty())
+    throw UsageError("--compare " + path + ": no cases in the file (expected granular bench --json output)");
   return out;
 }
 
 }  // namespace
 
 CLI::App* add_bench_command(CLI::App& app, BenchOptions& o) {
-  CLI::App* cmd = app.add_subcommand(
-      "bench",
-      "Measure collisions per CPU second on built-in scenes.\n"
-      "Groups: periodic elastic gas at eta = 0.72 and 0.80 for N = 1e3 .. 1e6;\n"
-      "the W = 50 chute without and with an observer of every event; the\n"
-      "periodic gas without and with a tiny gravity. ratio = rate / rate of the\n"
-      "first case of the group.");
+  CLI::App* cmd = app.add_subcommand("bench",
+                                     "Measure collisions per CPU second on built-in scenes.\n"
+                                     "Groups: periodic elastic gas at eta = 0.72 and 0.80 for N = 1e3 .. 1e6;\n"
+                                     "the W = 50 chute without and with an observer of every event; the\n"
+                                     "periodic gas without and with a tiny gravity. ratio = rate / rate of the\n"
+                                     "first case of the group.");
   cmd->add_flag("--json", o.json, "One JSON object per line per case instead of a table");
   cmd->add_flag("--quick", o.quick, "Only the small cases (N <= 1e4), 0.5 s each");
-  cmd->add_option("--case", o.cases, "Run only this case (repeatable; see --list)")
-      ->type_name("NAME");
+  cmd->add_option("--case", o.cases, "Run only this case (repeatable; see --list)")->type_name("NAME");
   cmd->add_option("--min-time", o.min_time, "CPU seconds to time each case (default 2; --quick 0.5)")
       ->type_name("SECONDS")
       ->check(CLI::PositiveNumber);
@@ -479,7 +495,8 @@ CLI::App* add_bench_command(CLI::App& app, BenchOptions& o) {
                   "A saved --json run of the same cases: print each case's collision rate over the saved one\n"
                   "(column 'vs saved'; JSON: compare_ratio, compare_time_ratio)")
       ->type_name("FILE");
-  cmd->add_option("--stream-dir", o.stream_dir, "With --streams: keep the streams in DIR (default: a temporary directory, removed)")
+  cmd->add_option("--stream-dir", o.stream_dir,
+                  "With --streams: keep the streams in DIR (default: a temporary directory, removed)")
       ->type_name("DIR");
   return cmd;
 }
@@ -522,8 +539,8 @@ int bench_command(const BenchOptions& o) {
   };
 
   if (!o.json) {
-    std::printf(kHeader, "case", "grains", "eta", "collisions", "cpu s", "coll/cpu-s", "events/cpu-s",
-                "time/cpu-s", "ratio", comparing ? "  vs saved" : "");
+    std::printf(kHeader, "case", "grains", "eta", "collisions", "cpu s", "coll/cpu-s", "events/cpu-s", "time/cpu-s",
+                "ratio", comparing ? "  vs saved" : "");
     std::fflush(stdout);
   }
   std::map<std::string, std::string> group_first;  // group -> name of its first case
@@ -552,7 +569,8 @@ int bench_command(const BenchOptions& o) {
     if (repeat && (o.json || !o.cases.empty())) continue;  // a repeated baseline row
     // Against the saved run: the same case with the same grain count.
     const auto old = saved.find(c.name);
-    const bool has_cmp = old != saved.end() && old->second.rate > 0 && (old->second.grains == 0 || old->second.grains == m.grains);
+    const bool has_cmp =
+        old != saved.end() && old->second.rate > 0 && (old->second.grains == 0 || old->second.grains == m.grains);
     const double cmp = has_cmp ? m.rate() / old->second.rate : 0.0;
     const double cmp_time = has_cmp && old->second.time_rate > 0 ? m.time_rate() / old->second.time_rate : 0.0;
     if (o.json) {
@@ -577,9 +595,8 @@ int bench_command(const BenchOptions& o) {
       std::printf("%s\n", j.dump().c_str());
     } else {
       if (!last_group.empty() && c.group != last_group) std::printf("\n");
-      std::printf(kRow, c.name.c_str(), m.grains, m.packing_fraction,
-                  static_cast<unsigned long long>(m.collisions), m.cpu, m.rate(), m.event_rate(), m.time_rate(),
-                  has_ratio ? format("%.3f", ratio).c_str() : "-",
+      std::printf(kRow, c.name.c_str(), m.grains, m.packing_fraction, static_cast<unsigned long long>(m.collisions),
+                  m.cpu, m.rate(), m.event_rate(), m.time_rate(), has_ratio ? format("%.3f", ratio).c_str() : "-",
                   comparing ? format("  %8s", has_cmp ? format("%.3f", cmp).c_str() : "-").c_str() : "");
     }
     last_group = c.group;

@@ -111,7 +111,7 @@ std::string numbered(const char* prefix, std::size_t k) {
 struct Task {
   std::size_t point = 0, replica = 0;
   std::uint64_t seed = 0;
-  fs::path result;             // DIR/.../replicas/rNNNN.h5 (exists once done)
+  fs::path result;                // DIR/.../replicas/rNNNN.h5 (exists once done)
   std::vector<std::string> argv;  // the child's command line (writes result + ".partial")
   std::string log;
 };
@@ -154,8 +154,8 @@ std::vector<Task> make_tasks(std::vector<Point>& points, const std::string& scen
 
 struct Progress {
   std::size_t done = 0, skipped = 0, failed = 0;
-  std::vector<std::string> produced;   // result files this rank wrote
-  std::vector<std::string> failures;   // "rNNNN (exit C, see LOG)"
+  std::vector<std::string> produced;  // result files this rank wrote
+  std::vector<std::string> failures;  // "rNNNN (exit C, see LOG)"
 };
 
 // Runs this rank's share of the tasks, at most `jobs` children at a time.
@@ -272,9 +272,10 @@ void print_spread(const nlohmann::json& summary, std::size_t replicas) {
     const std::size_t slash = key.find('/');
     by[key.substr(0, slash)].emplace_back(v["median_replica_over_block_error"].get<double>(), key.substr(slash + 1));
   }
-  std::printf("%-27s median over results of (replica error / block error); ~1 when both agree, each ratio\n"
-              "%-27s uncertain by ~%.0f%% with %zu replicas (every result: ensemble.json)\n",
-              "spread:", "", 100.0 / std::sqrt(2.0 * static_cast<double>(replicas - 1)), replicas);
+  std::printf(
+      "%-27s median over results of (replica error / block error); ~1 when both agree, each ratio\n"
+      "%-27s uncertain by ~%.0f%% with %zu replicas (every result: ensemble.json)\n",
+      "spread:", "", 100.0 / std::sqrt(2.0 * static_cast<double>(replicas - 1)), replicas);
   for (auto& [name, list] : by) {
     std::vector<double> r;
     for (const auto& [x, n] : list) r.push_back(x);
@@ -349,7 +350,8 @@ CLI::App* add_ensemble_command(CLI::App& app, std::shared_ptr<EnsembleOptions>& 
 }
 
 int ensemble_command(const EnsembleOptions& o) {
-  if (o.run.estimators.empty()) throw UsageError("--estimators is required: the replicas' estimators are what is merged");
+  if (o.run.estimators.empty())
+    throw UsageError("--estimators is required: the replicas' estimators are what is merged");
   io::require_kind(o.scene, io::FileKind::kScene);  // a stream, checkpoint or results file: say so
   const Scene scene = set_scene_keys(load_scene(o.scene), o.run.scene_set);  // refused here as granular run would
   const std::uint64_t base = o.command->count("--seed") > 0 ? o.seed : scene.seed;
@@ -520,10 +522,12 @@ int sweep_command(const SweepOptions& o) {
   std::size_t replicas = 2;
   if (const toml::node* n = spec.get("replicas")) {
     const auto v = n->as_integer();
-    if (v == nullptr || v->get() < 2 || v->get() > 100000) sweep_fail(o.file, "replicas", "must be an integer in [2, 100000]");
+    if (v == nullptr || v->get() < 2 || v->get() > 100000)
+      sweep_fail(o.file, "replicas", "must be an integer in [2, 100000]");
     replicas = static_cast<std::size_t>(v->get());
   }
-  if (const std::string m = io::wrong_kind_message(scene_path, io::file_kind(scene_path), io::FileKind::kScene); !m.empty()) {
+  if (const std::string m = io::wrong_kind_message(scene_path, io::file_kind(scene_path), io::FileKind::kScene);
+      !m.empty()) {
     sweep_fail(o.file, "scene", m);  // a stream, checkpoint or results file: say so
   }
   const Scene base_scene = load_scene(scene_path);
@@ -559,8 +563,12 @@ int sweep_command(const SweepOptions& o) {
         strings(run.scene_set);
       } else {
         static const std::map<std::string, std::string RunArgs::*> fields{
-            {"collisions", &RunArgs::collisions}, {"time", &RunArgs::time},         {"transient", &RunArgs::transient},
-            {"events", &RunArgs::events},         {"cpu_time", &RunArgs::cpu_time}, {"estimators", &RunArgs::estimators},
+            {"collisions", &RunArgs::collisions},
+            {"time", &RunArgs::time},
+            {"transient", &RunArgs::transient},
+            {"events", &RunArgs::events},
+            {"cpu_time", &RunArgs::cpu_time},
+            {"estimators", &RunArgs::estimators},
             {"sample_interval", &RunArgs::sample_interval}};
         const auto it = fields.find(key);
         if (it == fields.end()) {
@@ -572,7 +580,8 @@ int sweep_command(const SweepOptions& o) {
       }
     }
   }
-  if (run.estimators.empty()) sweep_fail(o.file, "run.estimators", "required: the replicas' estimators are what is merged");
+  if (run.estimators.empty())
+    sweep_fail(o.file, "run.estimators", "required: the replicas' estimators are what is merged");
   // The grid: every combination of the listed values, keys in sorted order,
   // the last key varying fastest.
   std::vector<std::pair<std::string, std::vector<std::string>>> axes;
@@ -705,7 +714,8 @@ int sweep_command(const SweepOptions& o) {
         ++complete;
         const io::ResultsFile f = io::read_results(merged.string());
         std::map<std::string, std::vector<es::NamedArray>> spread;
-        for (const auto& est : f.estimators) spread[est->name()] = io::read_arrays(merged.string(), "/ensemble/" + est->name());
+        for (const auto& est : f.estimators)
+          spread[est->name()] = io::read_arrays(merged.string(), "/ensemble/" + est->name());
         nlohmann::json obs = nlohmann::json::array();
         for (const ObservableRef& ob : observables) obs.push_back(observe(f, spread, ob));
         row["observables"] = obs;
@@ -717,7 +727,8 @@ int sweep_command(const SweepOptions& o) {
             std::ifstream in(fj);
             row["fit"] = nlohmann::json::parse(in, nullptr, false);
           } else {
-            row["fit"] = {{"error", "granular fit exited " + std::to_string(code) + ", see " + (pt.dir / "fit.log").string()}};
+            row["fit"] = {
+                {"error", "granular fit exited " + std::to_string(code) + ", see " + (pt.dir / "fit.log").string()}};
           }
         }
       } catch (const std::exception& ex) {
@@ -766,7 +777,8 @@ int sweep_command(const SweepOptions& o) {
                                     plot_x, "--y", plot_y, "--out", (fs::path(o.out) / "sweep.png").string()},
                                    (fs::path(o.out) / "sweep-plot.log").string());
     if (code != 0) {
-      std::fprintf(stderr, "granular sweep: the figure failed (see %s)\n", (fs::path(o.out) / "sweep-plot.log").c_str());
+      std::fprintf(stderr, "granular sweep: the figure failed (see %s)\n",
+                   (fs::path(o.out) / "sweep-plot.log").c_str());
     }
   }
   std::printf("%-27s %zu of %zu complete (%zu replicas each), %d rank%s\n", "points:", complete, points.size(),

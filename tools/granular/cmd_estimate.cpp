@@ -171,8 +171,8 @@ int estimate_command(const EstimateOptions& o) {
   run["estimators"] = names;
   write_estimator_results(o.out, *set, run);
   std::printf("%-27s %s\n", "stream:", o.replay.stream.c_str());
-  std::printf("%-27s %llu (events %llu to %llu), t = %.6g to %.6g, %s\n", "events:",
-              static_cast<unsigned long long>(r.events()), static_cast<unsigned long long>(r.first_event),
+  std::printf("%-27s %llu (events %llu to %llu), t = %.6g to %.6g, %s\n",
+              "events:", static_cast<unsigned long long>(r.events()), static_cast<unsigned long long>(r.first_event),
               static_cast<unsigned long long>(r.end_event), r.time_start, r.time_end, replay_mode_name(r.mode));
   for (std::size_t i = 0; i < set->size(); ++i) {
     const estimators::Estimator& e = (*set)[i];

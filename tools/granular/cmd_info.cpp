@@ -19,13 +19,14 @@
 namespace granular::cli {
 
 CLI::App* add_info_command(CLI::App& app, InfoOptions& o) {
-  CLI::App* cmd = app.add_subcommand(
-      "info",
-      "Describe an event stream (granular run --record): scene, event counts, time span,\n"
-      "columns and bytes per event, and check its integrity (every row is read).");
+  CLI::App* cmd =
+      app.add_subcommand("info",
+                         "Describe an event stream (granular run --record): scene, event counts, time span,\n"
+                         "columns and bytes per event, and check its integrity (every row is read).");
   cmd->add_option("FILE", o.stream, "Event stream (HDF5, docs/format.md)")->required();
   cmd->add_flag("--json", o.json, "Print one JSON object instead of the text");
-  cmd->add_flag("--no-check", o.no_check, "Do not read every row (no integrity check; counts only if the stream is complete)");
+  cmd->add_flag("--no-check", o.no_check,
+                "Do not read every row (no integrity check; counts only if the stream is complete)");
   return cmd;
 }
 
@@ -38,8 +39,9 @@ int info_command(const InfoOptions& o) {
     const std::uint64_t total = stream.info().events;
     check = stream.verify([&](const ReplayProgress& p) {
       if (tty) {
-        std::fprintf(stderr, "\rinfo: checking %llu / %llu events (%.0f%%)", static_cast<unsigned long long>(p.events_done),
-                     static_cast<unsigned long long>(total), total > 0 ? 100.0 * static_cast<double>(p.events_done) / static_cast<double>(total) : 100.0);
+        std::fprintf(stderr, "\rinfo: checking %llu / %llu events (%.0f%%)",
+                     static_cast<unsigned long long>(p.events_done), static_cast<unsigned long long>(total),
+                     total > 0 ? 100.0 * static_cast<double>(p.events_done) / static_cast<double>(total) : 100.0);
         std::fflush(stderr);
       }
     });
@@ -87,7 +89,8 @@ int info_command(const InfoOptions& o) {
                       {"components", c.components},
                       {"unit", c.unit},
                       {"stored_bytes", c.stored_bytes},
-                      {"bytes_per_event", in.events > 0 ? static_cast<double>(c.stored_bytes) / static_cast<double>(in.events) : 0.0}});
+                      {"bytes_per_event",
+                       in.events > 0 ? static_cast<double>(c.stored_bytes) / static_cast<double>(in.events) : 0.0}});
     }
     j["columns"] = cols;
     j["file_bytes"] = in.file_bytes;
@@ -111,24 +114,26 @@ int info_command(const InfoOptions& o) {
       std::printf("%-18s %s\n", (std::string(key) + ":").c_str(), value.c_str());
     };
     const auto u64 = [](std::uint64_t v) { return std::to_string(v); };
-    line("stream", in.path + (in.complete ? " (complete)" : " (incomplete: the writer was killed or is still running; "
-                                                           "events up to its last flush)"));
+    line("stream", in.path + (in.complete ? " (complete)"
+                                          : " (incomplete: the writer was killed or is still running; "
+                                            "events up to its last flush)"));
     line("format", format("granular event stream %d.%d, written by %s, author %s", in.version_major, in.version_minor,
                           in.creator.c_str(), in.author.c_str()));
-    line("scene", in.scene.source + (in.scene.name.empty() ? "" : " (" + in.scene.name + ")") + ", seed " +
-                      u64(in.scene.seed));
+    line("scene",
+         in.scene.source + (in.scene.name.empty() ? "" : " (" + in.scene.name + ")") + ", seed " + u64(in.scene.seed));
     line("grains", u64(in.grains));
     std::string counts = u64(in.events);
     if (in.counts_known) {
-      counts += format(" (pairs %llu, walls %llu, sieve reflections %llu, sieve escapes %llu, injections %llu)",
-                       static_cast<unsigned long long>(in.pairs), static_cast<unsigned long long>(in.walls),
-                       static_cast<unsigned long long>(in.sieve_reflections),
-                       static_cast<unsigned long long>(in.sieve_escapes), static_cast<unsigned long long>(in.injections));
+      counts +=
+          format(" (pairs %llu, walls %llu, sieve reflections %llu, sieve escapes %llu, injections %llu)",
+                 static_cast<unsigned long long>(in.pairs), static_cast<unsigned long long>(in.walls),
+                 static_cast<unsigned long long>(in.sieve_reflections),
+                 static_cast<unsigned long long>(in.sieve_escapes), static_cast<unsigned long long>(in.injections));
     }
     line("events", counts);
     line("time span", format("%.9g .. %.9g (%.9g)", in.time_start, in.time_end, in.time_end - in.time_start));
-    line("profile", format("%s, %s, deflate %d, checksums %s; replay from the columns %s", in.profile.c_str(), precision,
-                           in.compression, in.checksum || in.compression > 0 ? "yes" : "no",
+    line("profile", format("%s, %s, deflate %d, checksums %s; replay from the columns %s", in.profile.c_str(),
+                           precision, in.compression, in.checksum || in.compression > 0 ? "yes" : "no",
                            in.columns_complete ? "is exact" : "not exact: replay re-simulates"));
     std::string cols;
     for (const StreamColumn& c : in.columns) {
@@ -139,9 +144,10 @@ int info_command(const InfoOptions& o) {
     line("columns", u64(in.columns.size()) + cols);
     line("bytes per event", format("%.2f (file %llu bytes; event columns %.2f bytes/event)", per_event,
                                    static_cast<unsigned long long>(in.file_bytes), per_event_columns));
-    line("index", format("%llu entries (every %llu events); %llu keyframes (every %llu events)",
-                         static_cast<unsigned long long>(in.index_entries), static_cast<unsigned long long>(in.index_every),
-                         static_cast<unsigned long long>(in.keyframes), static_cast<unsigned long long>(in.keyframe_every)));
+    line("index",
+         format("%llu entries (every %llu events); %llu keyframes (every %llu events)",
+                static_cast<unsigned long long>(in.index_entries), static_cast<unsigned long long>(in.index_every),
+                static_cast<unsigned long long>(in.keyframes), static_cast<unsigned long long>(in.keyframe_every)));
     if (checked) {
       line("integrity", check.ok ? format("ok (%llu events read)", static_cast<unsigned long long>(check.rows_checked))
                                  : format("FAILED (%zu problems; the first: %s)", check.problems.size(),
@@ -152,7 +158,8 @@ int info_command(const InfoOptions& o) {
   }
   std::fflush(stdout);
   if (checked && !check.ok) {
-    std::fprintf(stderr, "granular info: %s\n", check.problems.empty() ? "integrity check failed" : check.problems.front().c_str());
+    std::fprintf(stderr, "granular info: %s\n",
+                 check.problems.empty() ? "integrity check failed" : check.problems.front().c_str());
     return kExitFailure;
   }
   return kExitOk;

@@ -17,11 +17,11 @@
 namespace granular::cli {
 
 CLI::App* add_merge_command(CLI::App& app, MergeOptions& o) {
-  CLI::App* cmd = app.add_subcommand(
-      "merge",
-      "Merge results files of runs of the same scene (halves of one run, or replicas) exactly.\n"
-      "Every file must hold the same estimators with the same options (grid, windows, ...).\n"
-      "With one file: rewrites its results from its state with this build's estimators.");
+  CLI::App* cmd =
+      app.add_subcommand("merge",
+                         "Merge results files of runs of the same scene (halves of one run, or replicas) exactly.\n"
+                         "Every file must hold the same estimators with the same options (grid, windows, ...).\n"
+                         "With one file: rewrites its results from its state with this build's estimators.");
   cmd->add_option("FILES", o.inputs, "Results files (written by granular run --out or granular estimate)")
       ->required()
       ->check(CLI::ExistingFile);

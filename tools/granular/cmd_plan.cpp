@@ -106,7 +106,8 @@ est::AlphaFit read_alpha(const json& fit, const std::string& path, const std::st
   const double dropped = number_or_nan(fit["fits"]["free_time"], "flights_not_recorded");
   a.flights_total = a.flights + (std::isfinite(dropped) ? dropped : 0.0);
   if (free_times != nullptr) {
-    if (const est::NamedArray* obs = est::find_array_or_null(free_times->results, "observed")) a.observed_time = obs->f64.at(0);
+    if (const est::NamedArray* obs = est::find_array_or_null(free_times->results, "observed"))
+      a.observed_time = obs->f64.at(0);
     auto it = free_times->options.find("raw_cap");
     if (it != free_times->options.end()) {
       try {
@@ -155,17 +156,16 @@ json plan_json(const est::ResultPlan& p) {
 CLI::App* add_plan_command(CLI::App& app, std::shared_ptr<PlanOptions>& options) {
   options = std::make_shared<PlanOptions>();
   PlanOptions& o = *options;
-  CLI::App* cmd = app.add_subcommand(
-      "plan",
-      "How long to run for a target error: from each result's error and autocorrelation time,\n"
-      "the simulated time, collisions and CPU time needed (T_needed = T (err / target)^2).\n"
-      "NAME is ESTIMATOR.ARRAY (e.g. stress.slice_bulk_dy_sigma_yy; --list names them), or alpha /\n"
-      "path_alpha with --fit. ERROR is absolute (in the result's unit) or relative (5%).");
+  CLI::App* cmd =
+      app.add_subcommand("plan",
+                         "How long to run for a target error: from each result's error and autocorrelation time,\n"
+                         "the simulated time, collisions and CPU time needed (T_needed = T (err / target)^2).\n"
+                         "NAME is ESTIMATOR.ARRAY (e.g. stress.slice_bulk_dy_sigma_yy; --list names them), or alpha /\n"
+                         "path_alpha with --fit. ERROR is absolute (in the result's unit) or relative (5%).");
   cmd->add_option("FILE", o.file, "Results file (granular run --out, granular estimate, granular merge)")
       ->required()
       ->check(CLI::ExistingFile);
-  cmd->add_option("--target", o.targets,
-                  "NAME=ERROR (repeatable); a bare ERROR is the target of --all (default 5%)")
+  cmd->add_option("--target", o.targets, "NAME=ERROR (repeatable); a bare ERROR is the target of --all (default 5%)")
       ->type_name("NAME=ERROR")
       ->allow_extra_args(false)
       ->multi_option_policy(CLI::MultiOptionPolicy::TakeAll);
@@ -235,21 +235,23 @@ int plan_command(const PlanOptions& o) {
   }
   if (o.all) {
     for (const Source& s : sources) {
-      for (const std::string& a : est::statistical_results(s.results)) requests.emplace_back(s.name + "." + a, all_target);
+      for (const std::string& a : est::statistical_results(s.results))
+        requests.emplace_back(s.name + "." + a, all_target);
     }
     if (!o.fit.empty()) {
       requests.emplace_back("alpha", all_target);
       requests.emplace_back("path_alpha", all_target);
     }
   }
-  if (requests.empty()) throw UsageError("nothing to plan: give --target NAME=ERROR or --all (--list names the results)");
+  if (requests.empty())
+    throw UsageError("nothing to plan: give --target NAME=ERROR or --all (--list names the results)");
 
   std::vector<est::ResultPlan> plans;
   for (const auto& [name, target] : requests) {
     if (name == "alpha" || name == "path_alpha") {
       if (o.fit.empty()) {
-        throw UsageError(o.file + ": " + name + " comes from granular fit: give --fit FIT.json (granular fit " + o.file +
-                         " --json FIT.json)");
+        throw UsageError(o.file + ": " + name + " comes from granular fit: give --fit FIT.json (granular fit " +
+                         o.file + " --json FIT.json)");
       }
       const est::AlphaFit a = read_alpha(fit, o.fit, name, find_source("free-times"));
       plans.push_back(est::plan_alpha(name, a, cost, target));
@@ -274,9 +276,11 @@ int plan_command(const PlanOptions& o) {
   }
 
   // ---- the table ----
-  std::printf("%s: observed %s time units, %s collisions, %s CPU s%s\n", o.file.c_str(), g3(cost.simulated_time).c_str(),
-              g3(cost.collisions).c_str(), g3(cost.cpu_seconds).c_str(),
-              std::isfinite(cost.cpu_seconds) ? "" : " (CPU time of the simulation not recorded: results from a stream or a merge)");
+  std::printf("%s: observed %s time units, %s collisions, %s CPU s%s\n", o.file.c_str(),
+              g3(cost.simulated_time).c_str(), g3(cost.collisions).c_str(), g3(cost.cpu_seconds).c_str(),
+              std::isfinite(cost.cpu_seconds)
+                  ? ""
+                  : " (CPU time of the simulation not recorded: results from a stream or a merge)");
   std::printf("%-44s %-24s %-5s %-11s %-10s %-10s %-10s %s\n", "name [worst element]", "value +- error", "conv",
               "target", "time", "collisions", "CPU s", "factor");
   for (const est::ResultPlan& p : plans) {
@@ -286,8 +290,8 @@ int plan_command(const PlanOptions& o) {
       continue;
     }
     std::string factor = !std::isfinite(p.factor) ? "unknown"
-                         : p.factor <= 1.0       ? format("met (%.2gx)", p.factor)
-                                                 : format("%.3gx", p.factor);
+                         : p.factor <= 1.0        ? format("met (%.2gx)", p.factor)
+                                                  : format("%.3gx", p.factor);
     if (!p.reliable && std::isfinite(p.factor)) factor += " (at least)";
     const std::string target = p.target.relative ? p.target.text + " = " + g3(p.target_error) : p.target.text;
     std::printf("%-44s %-24s %-5s %-11s %-10s %-10s %-10s %s\n", label.c_str(),

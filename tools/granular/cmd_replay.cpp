@@ -38,23 +38,51 @@ class Summary final : public Observer {
   void on_pair(const PairCollision& e) override {
     ++pairs;
     energy += e.energy_lost;
-    mix(e.time); mix(e.i); mix(e.j); mix(e.r1); mix(e.r2); mix(e.v1_before); mix(e.v2_before);
-    mix(e.v1_after); mix(e.v2_after); mix(e.q); mix(e.distance); mix(e.restitution); mix(e.energy_lost);
+    mix(e.time);
+    mix(e.i);
+    mix(e.j);
+    mix(e.r1);
+    mix(e.r2);
+    mix(e.v1_before);
+    mix(e.v2_before);
+    mix(e.v1_after);
+    mix(e.v2_after);
+    mix(e.q);
+    mix(e.distance);
+    mix(e.restitution);
+    mix(e.energy_lost);
   }
   void on_wall(const WallCollision& e) override {
     ++walls;
-    energy += 0.5 * mass_ * (e.v_before.x * e.v_before.x + e.v_before.y * e.v_before.y - e.v_after.x * e.v_after.x -
-                             e.v_after.y * e.v_after.y);
-    mix(e.time); mix(e.id); mix(static_cast<std::uint32_t>(e.wall)); mix(e.r); mix(e.v_before); mix(e.v_after);
+    energy += 0.5 * mass_ *
+              (e.v_before.x * e.v_before.x + e.v_before.y * e.v_before.y - e.v_after.x * e.v_after.x -
+               e.v_after.y * e.v_after.y);
+    mix(e.time);
+    mix(e.id);
+    mix(static_cast<std::uint32_t>(e.wall));
+    mix(e.r);
+    mix(e.v_before);
+    mix(e.v_after);
     mix(e.restitution_t);
   }
   void on_sieve(const SieveEvent& e) override {
     ++(e.outcome == SieveOutcome::kReflected ? reflections : escapes);
-    mix(e.time); mix(e.id); mix(static_cast<std::uint32_t>(e.outcome)); mix(e.r); mix(e.v_before); mix(e.v_after);
+    mix(e.time);
+    mix(e.id);
+    mix(static_cast<std::uint32_t>(e.outcome));
+    mix(e.r);
+    mix(e.v_before);
+    mix(e.v_after);
   }
   void on_injection(const Injection& e) override {
     ++injections;
-    mix(e.time); mix(e.id); mix(e.r); mix(e.v); mix(e.radius); mix(e.mass); mix(e.attempts);
+    mix(e.time);
+    mix(e.id);
+    mix(e.r);
+    mix(e.v);
+    mix(e.radius);
+    mix(e.mass);
+    mix(e.attempts);
   }
   void on_sample(const Sample& s) override {
     ++samples;
@@ -89,9 +117,12 @@ class Summary final : public Observer {
 void add_replay_options(CLI::App* cmd, ReplayCliOptions& o) {
   o.command = cmd;
   cmd->add_option("FILE", o.stream, "Event stream (HDF5, written by granular run --record)")->required();
-  cmd->add_option("--from-event", o.from_event, "First event (row number, from 0)")->type_name("COUNT")->check(count_validator());
+  cmd->add_option("--from-event", o.from_event, "First event (row number, from 0)")
+      ->type_name("COUNT")
+      ->check(count_validator());
   cmd->add_option("--to-event", o.to_event, "Stop before this event")->type_name("COUNT")->check(count_validator());
-  cmd->add_option("--from-time", o.from_time, "Start at this simulated time (first event with time >= T)")->type_name("T");
+  cmd->add_option("--from-time", o.from_time, "Start at this simulated time (first event with time >= T)")
+      ->type_name("T");
   cmd->add_option("--to-time", o.to_time, "Stop at this simulated time (last event with time <= T)")->type_name("T");
   cmd->add_option("--mode", o.mode,
                   "auto (columns when every column is float64, else resimulate), columns (build records from the\n"
@@ -107,7 +138,8 @@ void add_replay_options(CLI::App* cmd, ReplayCliOptions& o) {
   cmd->add_flag("--quiet,-q", o.quiet, "No progress line on stderr");
 }
 
-ReplayResult replay_stream(const ReplayCliOptions& o, const std::vector<Observer*>& observers, const std::string& label) {
+ReplayResult replay_stream(const ReplayCliOptions& o, const std::vector<Observer*>& observers,
+                           const std::string& label) {
   ReplayOptions ro;
   if (!o.from_event.empty()) ro.range.from_event = parse_count(o.from_event, "--from-event");
   if (!o.to_event.empty()) ro.range.to_event = parse_count(o.to_event, "--to-event");
@@ -126,10 +158,12 @@ ReplayResult replay_stream(const ReplayCliOptions& o, const std::vector<Observer
   }
   if (o.command != nullptr && o.command->count("--from-time") > 0 && o.command->count("--to-time") > 0 &&
       !(o.from_time < o.to_time)) {
-    throw UsageError(format("--from-time %g must be before --to-time %g (the range selects no event)", o.from_time,
-                            o.to_time));
+    throw UsageError(
+        format("--from-time %g must be before --to-time %g (the range selects no event)", o.from_time, o.to_time));
   }
-  ro.mode = o.mode == "columns" ? ReplayMode::kColumns : o.mode == "resimulate" ? ReplayMode::kResimulate : ReplayMode::kAuto;
+  ro.mode = o.mode == "columns"      ? ReplayMode::kColumns
+            : o.mode == "resimulate" ? ReplayMode::kResimulate
+                                     : ReplayMode::kAuto;
   ro.sample_interval = o.sample_interval;
   ro.up_to_last_valid = o.up_to_last_valid;
   ro.verify_checksums = !o.no_verify;
@@ -151,19 +185,21 @@ ReplayResult replay_stream(const ReplayCliOptions& o, const std::vector<Observer
   const ReplayResult r = stream.replay(observers, ro);
   progress.clear();
   if (!r.stream_complete) {
-    std::fprintf(stderr, "%s: note: %s is incomplete (its writer was killed or is still running): replayed the events up to "
-                 "its last flush\n", label.c_str(), o.stream.c_str());
+    std::fprintf(stderr,
+                 "%s: note: %s is incomplete (its writer was killed or is still running): replayed the events up to "
+                 "its last flush\n",
+                 label.c_str(), o.stream.c_str());
   }
   if (r.stopped_early) std::fprintf(stderr, "%s: warning: %s\n", label.c_str(), r.warning.c_str());
   return r;
 }
 
 CLI::App* add_replay_command(CLI::App& app, ReplayCommandOptions& o) {
-  CLI::App* cmd = app.add_subcommand(
-      "replay",
-      "Replay an event stream through the observer interface and summarise what was delivered:\n"
-      "counts per kind, energy dissipated, samples and a digest of every record (equal digests:\n"
-      "identical event sequences).");
+  CLI::App* cmd =
+      app.add_subcommand("replay",
+                         "Replay an event stream through the observer interface and summarise what was delivered:\n"
+                         "counts per kind, energy dissipated, samples and a digest of every record (equal digests:\n"
+                         "identical event sequences).");
   add_replay_options(cmd, o.replay);
   cmd->add_option("--summary", o.summary, "Also write the summary as JSON to FILE")->type_name("FILE");
   return cmd;

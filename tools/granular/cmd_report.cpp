@@ -32,7 +32,7 @@ struct ReportOptions {
   std::string python;      // --python EXE
   std::string script;      // --script FILE
   bool quiet = false;
-  bool quick = false;      // --quick: a quick run (fit with few replicates; every figure says so)
+  bool quick = false;  // --quick: a quick run (fit with few replicates; every figure says so)
 };
 
 namespace {
@@ -173,8 +173,8 @@ int report_command(const ReportOptions& o) {
     for (const std::string& a : progress_arguments()) fit_args.push_back(a);
     // Said in the progress lines while it runs, and once it is done (a failed
     // fit is reported with the script's outcome below).
-    progress.start("step 1 of 2, granular fit on " + o.results + ", run by the report because no --fit was given (log " +
-                   log + ")");
+    progress.start("step 1 of 2, granular fit on " + o.results +
+                   ", run by the report because no --fit was given (log " + log + ")");
     const double fit0 = wall_seconds();
     const int rc = spawn_process(fit_args, log);
     progress.clear();

@@ -53,9 +53,9 @@ struct TradeoffOptions {
   double window = 0.0;             // --window DT (0: T / 200)
   double at = 100.0;               // --at Y: the height of the profiles
   bool quick = false;
-  bool free_times = false;         // --free-times: add alpha (free-time density exponent)
-  std::string out;                 // --out DIR
-  std::string python;              // --python (the plot)
+  bool free_times = false;             // --free-times: add alpha (free-time density exponent)
+  std::string out;                     // --out DIR
+  std::string python;                  // --python (the plot)
   std::vector<std::string> scene_set;  // --scene-set TABLE.KEY=VALUE: the reference scene's keys
   CLI::App* command = nullptr;
 };
@@ -177,7 +177,8 @@ Knob parse_knob(const std::string& text) {
 std::vector<std::string> scene_assignments(const Knob& k, const std::string& v) {
   if (k.name == "tc" || k.name == "v_threshold") {
     if (number(v, k.name) == 0) return {"collisions.collapse_model=none"};
-    return {std::string("collisions.collapse_model=") + (k.name == "tc" ? "tc" : "threshold"), "collisions." + k.name + "=" + v};
+    return {std::string("collisions.collapse_model=") + (k.name == "tc" ? "tc" : "threshold"),
+            "collisions." + k.name + "=" + v};
   }
   if (k.name == "collapse_model") return {"collisions.collapse_model=" + v};
   if (k.name == "sync_every") return {"engine.sync_every=" + std::to_string(parse_count(v, "--knob sync_every"))};
@@ -195,18 +196,18 @@ struct Row {
   std::string knob, value;
   bool reference = false;
   std::uint64_t collisions = 0;
-  double simulated = 0.0, cpu = 0.0;  // of the run that gave the observables
+  double simulated = 0.0, cpu = 0.0;                   // of the run that gave the observables
   double engine_rate = kNaN, engine_time_rate = kNaN;  // scene knobs: engine alone
   GuardStats guard;
   std::string error;  // the run failed (e.g. injection failure): why; nothing else is set
-  double bytes_per_event = kNaN, replay_cpu = kNaN;    // stream knobs
-  double fit_cpu = kNaN;                                // fit knobs
+  double bytes_per_event = kNaN, replay_cpu = kNaN;  // stream knobs
+  double fit_cpu = kNaN;                             // fit knobs
   std::vector<Observable> observables;
 };
 
 struct Setup {
-  Scene scene;                    // the scene as given (the reference for every knob)
-  std::vector<GrainState> grains; // the steady state
+  Scene scene;                     // the scene as given (the reference for every knob)
+  std::vector<GrainState> grains;  // the steady state
   double duration = 0.0, window = 0.0, at = 100.0;
   bool free_times = false;
   fs::path dir;
@@ -214,7 +215,8 @@ struct Setup {
 
 std::unique_ptr<estimators::EstimatorSet> observers(const Setup& s, const Scene& scene, const std::string& cells,
                                                     double window, bool free_times) {
-  std::vector<std::string> set{"window=" + estimators::format_number(window), "slices=" + estimators::format_number(s.at)};
+  std::vector<std::string> set{"window=" + estimators::format_number(window),
+                               "slices=" + estimators::format_number(s.at)};
   if (!cells.empty()) set.push_back("cells=" + cells);
   std::string list = "profiles,stress";
   if (free_times) {
@@ -250,9 +252,8 @@ Observable pick(estimators::EstimatorSet& set, const std::string& who, const std
 
 // The observables of docs/tradeoffs.md from the estimators and the per-window
 // counters of the run.
-std::vector<Observable> measure(estimators::EstimatorSet& set,
-                                const std::vector<double>& dissipation_per_window, double window,
-                                std::size_t bootstrap) {
+std::vector<Observable> measure(estimators::EstimatorSet& set, const std::vector<double>& dissipation_per_window,
+                                double window, std::size_t bootstrap) {
   namespace es = granular::estimators;
   const es::Estimator* prof = set.find("profiles");
   const std::size_t nx = prof != nullptr ? std::size_t(prof->grid().nx) : 0;
@@ -264,7 +265,8 @@ std::vector<Observable> measure(estimators::EstimatorSet& set,
   out.push_back(pick(set, "profiles", "slice_velocity", 1, "vy_wall", "<v_y> in the wall cell (x = -W/2) at y = at"));
   out.push_back(pick(set, "profiles", "slice_temperature", ic, "temperature_centre",
                      "granular temperature in the centre cell at y = at"));
-  out.push_back(pick(set, "stress", "slice_sigma", 3 * ic + 2, "sigma_yy_centre", "sigma_yy in the centre cell at y = at"));
+  out.push_back(
+      pick(set, "stress", "slice_sigma", 3 * ic + 2, "sigma_yy_centre", "sigma_yy in the centre cell at y = at"));
   {
     Observable d;
     d.name = "dissipation_rate";
@@ -335,7 +337,9 @@ Row run_value(const Setup& s, const Knob& k, std::size_t vi) {
   double window = s.window;
   std::size_t bootstrap = 200;
   switch (k.kind) {
-    case KnobKind::kScene: scene = set_scene_keys(s.scene, scene_assignments(k, v)); break;
+    case KnobKind::kScene:
+      scene = set_scene_keys(s.scene, scene_assignments(k, v));
+      break;
     case KnobKind::kEstimator:
       if (k.name == "cells") {
         cells = v;
@@ -344,8 +348,11 @@ Row run_value(const Setup& s, const Knob& k, std::size_t vi) {
         window = number(v, k.name);
       }
       break;
-    case KnobKind::kStream: break;
-    case KnobKind::kFit: bootstrap = static_cast<std::size_t>(number(v, k.name)); break;
+    case KnobKind::kStream:
+      break;
+    case KnobKind::kFit:
+      bootstrap = static_cast<std::size_t>(number(v, k.name));
+      break;
   }
   const bool free_times = s.free_times || k.kind == KnobKind::kFit;
   if (k.kind == KnobKind::kScene) {  // the engine alone: what the knob costs
@@ -428,16 +435,23 @@ CLI::App* add_tradeoff_command(CLI::App& app, std::shared_ptr<TradeoffOptions>& 
       ->required()
       ->allow_extra_args(false)
       ->multi_option_policy(CLI::MultiOptionPolicy::TakeAll);
-  cmd->add_option("--time,-t", o.time, "Simulated time of every run (default 40; --quick 8)")->type_name("T")->check(CLI::PositiveNumber);
-  cmd->add_option("--transient", o.transient, "Collisions run once to reach the steady state (default 2e7; --quick 7e6)")
+  cmd->add_option("--time,-t", o.time, "Simulated time of every run (default 40; --quick 8)")
+      ->type_name("T")
+      ->check(CLI::PositiveNumber);
+  cmd->add_option("--transient", o.transient,
+                  "Collisions run once to reach the steady state (default 2e7; --quick 7e6)")
       ->type_name("COUNT")
       ->check(count_validator());
-  cmd->add_option("--window", o.window, "Estimator window (default: --time / 200)")->type_name("DT")->check(CLI::PositiveNumber);
+  cmd->add_option("--window", o.window, "Estimator window (default: --time / 200)")
+      ->type_name("DT")
+      ->check(CLI::PositiveNumber);
   cmd->add_option("--at", o.at, "Height of the profiles (default 100, the paper's)")->type_name("Y");
   cmd->add_flag("--quick", o.quick, "Short runs (a smoke test of the trade, not a measurement)");
-  cmd->add_flag("--free-times", o.free_times, "Also measure alpha (the free-time exponent; a bootstrap knob implies it)");
+  cmd->add_flag("--free-times", o.free_times,
+                "Also measure alpha (the free-time exponent; a bootstrap knob implies it)");
   cmd->add_option("--out,-o", o.out, "Output directory (created)")->type_name("DIR")->required();
-  cmd->add_option("--python", o.python, "Python with matplotlib for the figure (default /usr/bin/python3)")->type_name("EXE");
+  cmd->add_option("--python", o.python, "Python with matplotlib for the figure (default /usr/bin/python3)")
+      ->type_name("EXE");
   cmd->add_option("--scene-set", o.scene_set, "Scene key of the reference scene (repeatable; validated like the file)")
       ->type_name("TABLE.KEY=VALUE");
   return cmd;
@@ -456,7 +470,8 @@ int tradeoff_command(const TradeoffOptions& o) {
   // like the file, estimator values by building the estimators once.
   const auto check_window = [&](double w, const std::string& what) {
     if (!(w > 0) || s.duration / w < 2 || s.duration / w > 1e6) {
-      throw UsageError(what + ": must leave between 2 and 1e6 windows in --time " + estimators::format_number(s.duration));
+      throw UsageError(what + ": must leave between 2 and 1e6 windows in --time " +
+                       estimators::format_number(s.duration));
     }
   };
   check_window(s.window, "--window " + estimators::format_number(s.window));
@@ -515,11 +530,12 @@ int tradeoff_command(const TradeoffOptions& o) {
   j["quick"] = o.quick;
   j["steady_state"] = (s.dir / "steady.h5").string();
   j["rows"] = nlohmann::json::array();
-  std::string md = format("# granular tradeoff: %s\n\n%zu grains; every run starts from one steady state (after %llu "
-                          "collisions) and runs %g time units; errors are block-averaged (windows of %g); "
-                          "[±Nσ] is the deviation from the knob's reference row (★); (nc): error not converged.%s\n",
-                          o.scene.c_str(), s.grains.size(), static_cast<unsigned long long>(transient), s.duration,
-                          s.window, o.quick ? " **Quick run: a smoke test, not a measurement.**" : "");
+  std::string md = format(
+      "# granular tradeoff: %s\n\n%zu grains; every run starts from one steady state (after %llu "
+      "collisions) and runs %g time units; errors are block-averaged (windows of %g); "
+      "[±Nσ] is the deviation from the knob's reference row (★); (nc): error not converged.%s\n",
+      o.scene.c_str(), s.grains.size(), static_cast<unsigned long long>(transient), s.duration, s.window,
+      o.quick ? " **Quick run: a smoke test, not a measurement.**" : "");
   std::size_t values_total = 0, values_done = 0;
   for (const Knob& k : knobs) values_total += k.values.size();
   progress.start("runs", static_cast<double>(values_total), "knob values");
@@ -586,9 +602,11 @@ int tradeoff_command(const TradeoffOptions& o) {
       }
       if (k.kind == KnobKind::kFit) row["fit_cpu_seconds"] = num(r.fit_cpu);
       md += "| " + r.value + (r.reference ? " ★" : "") + " | " +
-            format("%.3g", ratio_or_nan(double(r.collisions), r.cpu)) + " | " + format("%.3g", ratio_or_nan(r.simulated, r.cpu)) + " |";
+            format("%.3g", ratio_or_nan(double(r.collisions), r.cpu)) + " | " +
+            format("%.3g", ratio_or_nan(r.simulated, r.cpu)) + " |";
       if (scene_knob) {
-        md += format(" %.3g | %.2f%% | %.4f |", r.engine_time_rate, 100.0 * r.guard.elastic_fraction, r.guard.effective_mu);
+        md += format(" %.3g | %.2f%% | %.4f |", r.engine_time_rate, 100.0 * r.guard.elastic_fraction,
+                     r.guard.effective_mu);
       }
       if (k.kind == KnobKind::kStream) md += format(" %.2f | %.2f |", r.bytes_per_event, r.replay_cpu);
       if (k.kind == KnobKind::kFit) md += format(" %.2f |", r.fit_cpu);
@@ -596,9 +614,8 @@ int tradeoff_command(const TradeoffOptions& o) {
       for (std::size_t q = 0; q < r.observables.size(); ++q) {
         const Observable& ob = r.observables[q];
         const double dev = r.reference ? 0.0 : q < ref.observables.size() ? deviation(ob, ref.observables[q]) : kNaN;
-        obs[ob.name] = {{"value", num(ob.value)},         {"error", num(ob.error)},
-                        {"converged", ob.converged},      {"deviation_sigma", num(dev)},
-                        {"unit", ob.unit},                {"description", ob.description}};
+        obs[ob.name] = {{"value", num(ob.value)},      {"error", num(ob.error)}, {"converged", ob.converged},
+                        {"deviation_sigma", num(dev)}, {"unit", ob.unit},        {"description", ob.description}};
         md += ' ';
         md += cell(ob, r.reference ? kNaN : dev);
         md += " |";
@@ -608,7 +625,8 @@ int tradeoff_command(const TradeoffOptions& o) {
       md += "\n";
     }
   }
-  const fs::path json_path = s.dir / "tradeoff.json", md_path = s.dir / "tradeoff.md", png_path = s.dir / "tradeoff.png";
+  const fs::path json_path = s.dir / "tradeoff.json", md_path = s.dir / "tradeoff.md",
+                 png_path = s.dir / "tradeoff.png";
   replace_file(json_path.string(), j.dump(2) + "\n");
   replace_file(md_path.string(), md);
   // The figure: deviation against speed, one panel per knob (plotting only).
@@ -617,11 +635,13 @@ int tradeoff_command(const TradeoffOptions& o) {
   progress.clear();
   const int rc = spawn_process({python, script, json_path.string(), png_path.string()});
   if (rc != 0) {
-    std::fprintf(stderr, "granular tradeoff: the figure was not made (%s %s exited %d); the JSON and the table are written\n",
+    std::fprintf(stderr,
+                 "granular tradeoff: the figure was not made (%s %s exited %d); the JSON and the table are written\n",
                  python.c_str(), script.c_str(), rc);
   }
   std::printf("%s", md.c_str());
-  std::printf("\nwritten: %s, %s%s\n", json_path.c_str(), md_path.c_str(), rc == 0 ? (", " + png_path.string()).c_str() : "");
+  std::printf("\nwritten: %s, %s%s\n", json_path.c_str(), md_path.c_str(),
+              rc == 0 ? (", " + png_path.string()).c_str() : "");
   bool failed = false;
   for (const auto& row : j["rows"]) failed = failed || row.contains("error");
   return rc == 0 && !failed ? kExitOk : kExitFailure;

@@ -59,23 +59,23 @@ class CollapseError : public std::runtime_error {
 
 // --- granular run --------------------------------------------------------------
 struct RunOptions {
-  std::string scene;           // SCENE (optional with --resume)
-  std::string collisions;      // --collisions COUNT ("" = not given)
-  double time = 0.0;           // --time T [time] (0 = not given)
-  std::string events;          // --events COUNT ("" = not given): events of the measured part
-  double cpu_time = 0.0;       // --cpu-time S [s] (0 = not given): CPU seconds of the measured part
-  double stall_ratio = 1e-4;   // --stall-ratio R: RunLimits::stall_ratio (0: no stall detection)
-  bool until_rest = false;     // --until-rest: stop as at_rest when every grain rests (rest.enabled)
-  std::string transient = "0"; // --transient COUNT
-  std::uint64_t seed = 0;      // --seed (used only when given)
+  std::string scene;                   // SCENE (optional with --resume)
+  std::string collisions;              // --collisions COUNT ("" = not given)
+  double time = 0.0;                   // --time T [time] (0 = not given)
+  std::string events;                  // --events COUNT ("" = not given): events of the measured part
+  double cpu_time = 0.0;               // --cpu-time S [s] (0 = not given): CPU seconds of the measured part
+  double stall_ratio = 1e-4;           // --stall-ratio R: RunLimits::stall_ratio (0: no stall detection)
+  bool until_rest = false;             // --until-rest: stop as at_rest when every grain rests (rest.enabled)
+  std::string transient = "0";         // --transient COUNT
+  std::uint64_t seed = 0;              // --seed (used only when given)
   std::vector<std::string> scene_set;  // --scene-set TABLE.KEY=VALUE (repeatable)
-  std::string summary;         // --summary FILE (JSON)
-  std::string checkpoint;      // --checkpoint FILE (HDF5, written at the end)
-  std::string resume;          // --resume FILE
-  bool quiet = false;          // --quiet: no progress line
-  double guard_warn = 0.05;    // --guard-warn F: warn when the collapse model made more than F of the collisions elastic
+  std::string summary;                 // --summary FILE (JSON)
+  std::string checkpoint;              // --checkpoint FILE (HDF5, written at the end)
+  std::string resume;                  // --resume FILE
+  bool quiet = false;                  // --quiet: no progress line
+  double guard_warn = 0.05;  // --guard-warn F: warn when the collapse model made more than F of the collisions elastic
   // Event stream (granular::Recorder, docs/format.md) of the measured part.
-  std::string record;          // --record FILE
+  std::string record;                  // --record FILE
   std::string profile = "minimal";     // --profile minimal|full (minimal: 12 bytes/event, the safe default)
   std::vector<std::string> columns;    // --columns NAME,... (added to the profile's)
   std::string precision = "float64";   // --precision float64|float32
@@ -84,34 +84,34 @@ struct RunOptions {
   bool no_checksum = false;            // --no-checksum
   std::string keyframe_every = "1e6";  // --keyframe-every COUNT
   // Estimators run online on the measured part (cmd_run.cpp, docs/estimators.md).
-  std::string estimators;          // --estimators NAME,... ("" = none)
-  std::string out;                 // --out FILE (results, HDF5)
-  std::vector<std::string> set;    // --set KEY=VALUE (estimator options)
-  double sample_interval = 0.0;    // --sample-interval DT (0: no samples)
-  CLI::App* command = nullptr; // the subcommand (to ask which options were given)
+  std::string estimators;        // --estimators NAME,... ("" = none)
+  std::string out;               // --out FILE (results, HDF5)
+  std::vector<std::string> set;  // --set KEY=VALUE (estimator options)
+  double sample_interval = 0.0;  // --sample-interval DT (0: no samples)
+  CLI::App* command = nullptr;   // the subcommand (to ask which options were given)
 };
 CLI::App* add_run_command(CLI::App& app, RunOptions& options);
 int run_command(const RunOptions& options);
 
 // --- granular bench ------------------------------------------------------------
 struct BenchOptions {
-  bool json = false;                // --json: one JSON object per line per case
-  bool quick = false;               // --quick: small cases only, shorter timing
-  std::vector<std::string> cases;   // --case NAME (repeatable; empty = all)
-  double min_time = 0.0;            // --min-time SECONDS (0 = default: 2, quick 0.5)
-  bool list = false;                // --list: print the case names and exit
-  bool streams = false;             // --streams: the event-stream benchmark instead
-  std::string stream_dir;           // --stream-dir DIR: where its files go (default: a temporary directory)
-  std::string compare;              // --compare FILE: a saved --json run; print each case's rate over it
+  bool json = false;               // --json: one JSON object per line per case
+  bool quick = false;              // --quick: small cases only, shorter timing
+  std::vector<std::string> cases;  // --case NAME (repeatable; empty = all)
+  double min_time = 0.0;           // --min-time SECONDS (0 = default: 2, quick 0.5)
+  bool list = false;               // --list: print the case names and exit
+  bool streams = false;            // --streams: the event-stream benchmark instead
+  std::string stream_dir;          // --stream-dir DIR: where its files go (default: a temporary directory)
+  std::string compare;             // --compare FILE: a saved --json run; print each case's rate over it
 };
 CLI::App* add_bench_command(CLI::App& app, BenchOptions& options);
 int bench_command(const BenchOptions& options);
 
 // --- granular info ---------------------------------------------------------------
 struct InfoOptions {
-  std::string stream;    // FILE
-  bool json = false;     // --json
-  bool no_check = false; // --no-check: skip reading every row
+  std::string stream;     // FILE
+  bool json = false;      // --json
+  bool no_check = false;  // --no-check: skip reading every row
 };
 CLI::App* add_info_command(CLI::App& app, InfoOptions& options);
 int info_command(const InfoOptions& options);
@@ -123,14 +123,14 @@ int info_command(const InfoOptions& options);
 // it is a terminal and not quiet) and returns what was replayed. Errors throw
 // granular::StreamError (one line, exit code 1).
 struct ReplayCliOptions {
-  std::string stream;            // FILE
-  std::string from_event, to_event;  // --from-event / --to-event COUNT ("" = not given)
+  std::string stream;                     // FILE
+  std::string from_event, to_event;       // --from-event / --to-event COUNT ("" = not given)
   double from_time = 0.0, to_time = 0.0;  // --from-time / --to-time T (used when given)
-  std::string mode = "auto";     // --mode auto|columns|resimulate
-  double sample_interval = 0.0;  // --sample-interval DT (0: none)
-  bool up_to_last_valid = false; // --up-to-last-valid
-  bool no_verify = false;        // --no-verify: skip checksum verification
-  bool quiet = false;            // --quiet
+  std::string mode = "auto";              // --mode auto|columns|resimulate
+  double sample_interval = 0.0;           // --sample-interval DT (0: none)
+  bool up_to_last_valid = false;          // --up-to-last-valid
+  bool no_verify = false;                 // --no-verify: skip checksum verification
+  bool quiet = false;                     // --quiet
   CLI::App* command = nullptr;
 };
 void add_replay_options(CLI::App* command, ReplayCliOptions& options);
@@ -146,11 +146,11 @@ int replay_command(const ReplayCommandOptions& options);
 
 // --- granular estimate, granular merge (cmd_estimate.cpp, cmd_merge.cpp) ------------
 struct EstimateOptions {
-  ReplayCliOptions replay;         // FILE and the range / mode / sample options
-  std::string estimators;          // --estimators NAME,... (default: every registered one)
-  std::string out;                 // --out FILE
-  std::vector<std::string> set;    // --set KEY=VALUE
-  bool list = false;               // --list: name every estimator and exit
+  ReplayCliOptions replay;       // FILE and the range / mode / sample options
+  std::string estimators;        // --estimators NAME,... (default: every registered one)
+  std::string out;               // --out FILE
+  std::vector<std::string> set;  // --set KEY=VALUE
+  bool list = false;             // --list: name every estimator and exit
 };
 CLI::App* add_estimate_command(CLI::App& app, EstimateOptions& options);
 int estimate_command(const EstimateOptions& options);

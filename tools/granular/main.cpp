@@ -73,8 +73,7 @@ int main(int argc, char** argv) {
       "Event-driven simulation of inelastic hard disks (Denniston & Li 1999).\n"
       "Run `granular <command> --help` for the options of a command.",
       "granular"};
-  app.set_version_flag("--version", std::string("granular ") + granular::kVersion,
-                       "Print the version and exit");
+  app.set_version_flag("--version", std::string("granular ") + granular::kVersion, "Print the version and exit");
   app.require_subcommand(1);
 
   granular::cli::RunOptions run_options;
@@ -83,34 +82,30 @@ int main(int argc, char** argv) {
   granular::cli::ReplayCommandOptions replay_options;
   granular::cli::EstimateOptions estimate_options;
   granular::cli::MergeOptions merge_options;
-  std::shared_ptr<granular::cli::FitOptions> fit_options;        // defined in cmd_fit.cpp
-  std::shared_ptr<granular::cli::ReportOptions> report_options;  // defined in cmd_report.cpp
+  std::shared_ptr<granular::cli::FitOptions> fit_options;            // defined in cmd_fit.cpp
+  std::shared_ptr<granular::cli::ReportOptions> report_options;      // defined in cmd_report.cpp
   std::shared_ptr<granular::cli::TradeoffOptions> tradeoff_options;  // defined in cmd_tradeoff.cpp
-  std::shared_ptr<granular::cli::PlanOptions> plan_options;      // defined in cmd_plan.cpp
+  std::shared_ptr<granular::cli::PlanOptions> plan_options;          // defined in cmd_plan.cpp
   std::shared_ptr<granular::cli::EnsembleOptions> ensemble_options;  // defined in cmd_ensemble.cpp
   std::shared_ptr<granular::cli::SweepOptions> sweep_options;        // defined in cmd_ensemble.cpp
   // The subcommands, in the order of `granular --help`.
   const std::vector<std::pair<CLI::App*, std::function<int()>>> commands = {
-      {granular::cli::add_run_command(app, run_options),
-       [&] { return granular::cli::run_command(run_options); }},
+      {granular::cli::add_run_command(app, run_options), [&] { return granular::cli::run_command(run_options); }},
       {granular::cli::add_bench_command(app, bench_options),
        [&] { return granular::cli::bench_command(bench_options); }},
-      {granular::cli::add_info_command(app, info_options),
-       [&] { return granular::cli::info_command(info_options); }},
+      {granular::cli::add_info_command(app, info_options), [&] { return granular::cli::info_command(info_options); }},
       {granular::cli::add_replay_command(app, replay_options),
        [&] { return granular::cli::replay_command(replay_options); }},
       {granular::cli::add_estimate_command(app, estimate_options),
        [&] { return granular::cli::estimate_command(estimate_options); }},
       {granular::cli::add_merge_command(app, merge_options),
        [&] { return granular::cli::merge_command(merge_options); }},
-      {granular::cli::add_fit_command(app, fit_options),
-       [&] { return granular::cli::fit_command(*fit_options); }},
+      {granular::cli::add_fit_command(app, fit_options), [&] { return granular::cli::fit_command(*fit_options); }},
       {granular::cli::add_report_command(app, report_options),
        [&] { return granular::cli::report_command(*report_options); }},
       {granular::cli::add_tradeoff_command(app, tradeoff_options),
        [&] { return granular::cli::tradeoff_command(*tradeoff_options); }},
-      {granular::cli::add_plan_command(app, plan_options),
-       [&] { return granular::cli::plan_command(*plan_options); }},
+      {granular::cli::add_plan_command(app, plan_options), [&] { return granular::cli::plan_command(*plan_options); }},
       {granular::cli::add_ensemble_command(app, ensemble_options),
        [&] { return granular::cli::ensemble_command(*ensemble_options); }},
       {granular::cli::add_sweep_command(app, sweep_options),
@@ -141,7 +136,8 @@ int main(int argc, char** argv) {
     const auto& command = entry.first;
     const auto& body = entry.second;
     if (!command->parsed()) continue;
-    const bool loads = std::find(plugin_commands.begin(), plugin_commands.end(), command->get_name()) != plugin_commands.end();
+    const bool loads =
+        std::find(plugin_commands.begin(), plugin_commands.end(), command->get_name()) != plugin_commands.end();
     return guarded("granular " + command->get_name(), [&] {
       if (loads) granular::cli::load_estimator_plugins(plugins);
       return body();

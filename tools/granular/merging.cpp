@@ -69,7 +69,8 @@ Merged merge_results_files(const std::vector<std::string>& paths, const std::str
       for (const auto& theirs : other.estimators) {
         if (theirs->name() == mine->name()) match = theirs.get();
       }
-      if (match == nullptr) throw UsageError(other.path + " has no estimator " + mine->name() + " (" + base.path + " has)");
+      if (match == nullptr)
+        throw UsageError(other.path + " has no estimator " + mine->name() + " (" + base.path + " has)");
       try {
         mine->merge(*match);
       } catch (const es::MergeError& e) {

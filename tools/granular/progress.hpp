@@ -72,17 +72,17 @@ class Progress {
   bool terminal_ = false;
   bool enabled_ = false;
   double interval_ = 0.0;
-  double wall0_ = 0.0;       // the command's start
+  double wall0_ = 0.0;  // the command's start
   mutable std::mutex mutex_;
   std::condition_variable wake_;
   bool stop_ = false;
-  bool active_ = false;      // inside a phase
+  bool active_ = false;  // inside a phase
   std::string phase_, unit_;
   double total_ = 0.0, done_ = 0.0;
   double t_ = std::numeric_limits<double>::quiet_NaN();
   double t_total_ = std::numeric_limits<double>::infinity();
-  double phase0_ = 0.0;      // the phase's start
-  std::size_t shown_ = 0;    // length of the terminal line on screen
+  double phase0_ = 0.0;    // the phase's start
+  std::size_t shown_ = 0;  // length of the terminal line on screen
   std::thread thread_;
 };
 

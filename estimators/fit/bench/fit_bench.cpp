@@ -69,8 +69,9 @@ int main(int argc, char** argv) {
   Timer t0;
   const gf::PowerLawFit f0 = gf::fit_power_law(s, o);
   const double t_fit = t0.wall_s(), c_fit = t0.cpu_s();
-  std::printf("sort + KS scan (%zu candidates) + Ceres refine: %.2f s wall, %.2f s CPU   alpha_density = %.4f, x_min = %.4g\n",
-              f0.n_candidates, t_fit, c_fit, f0.alpha_density.value, f0.x_min.value);
+  std::printf(
+      "sort + KS scan (%zu candidates) + Ceres refine: %.2f s wall, %.2f s CPU   alpha_density = %.4f, x_min = %.4g\n",
+      f0.n_candidates, t_fit, c_fit, f0.alpha_density.value, f0.x_min.value);
 
   o.bootstrap.replicates = reps;
   o.bootstrap.threads = threads;
@@ -92,8 +93,9 @@ int main(int argc, char** argv) {
   const std::vector<double> tau = gf::log_edges(1e-3, 1e3, 60);
   Timer t3;
   const gf::SurvivalModelFit sm = gf::fit_survival_model(gf::Samples{x}, tau, so);
-  std::printf("survival model (curve from samples + WLS): %.2f s wall, %.2f s CPU   alpha_survival = %.4f (1.75), "
-              "alpha_density = %.4f (2.75, the paper's alpha), tau0 = %.4f (0.1)\n", t3.wall_s(), t3.cpu_s(),
-              sm.alpha_survival.value, sm.alpha_density.value, sm.tau0.value);
+  std::printf(
+      "survival model (curve from samples + WLS): %.2f s wall, %.2f s CPU   alpha_survival = %.4f (1.75), "
+      "alpha_density = %.4f (2.75, the paper's alpha), tau0 = %.4f (0.1)\n",
+      t3.wall_s(), t3.cpu_s(), sm.alpha_survival.value, sm.alpha_density.value, sm.tau0.value);
   return f0.converged && f1.converged ? 0 : 1;
 }

@@ -19,15 +19,14 @@ namespace granular::fit {
 void SolverOptions::validate(const std::string& where) const {
   auto positive = [&](double v, const char* field) {
     if (!(v > 0.0) || !std::isfinite(v))
-      throw std::invalid_argument(where + ".solver." + field + " = " + detail::fmt(v) +
-                                  ": must be finite and > 0");
+      throw std::invalid_argument(where + ".solver." + field + " = " + detail::fmt(v) + ": must be finite and > 0");
   };
   positive(function_tolerance, "function_tolerance");
   positive(gradient_tolerance, "gradient_tolerance");
   positive(parameter_tolerance, "parameter_tolerance");
   if (max_iterations < 1)
-    throw std::invalid_argument(where + ".solver.max_iterations = " +
-                                std::to_string(max_iterations) + ": must be >= 1");
+    throw std::invalid_argument(where + ".solver.max_iterations = " + std::to_string(max_iterations) +
+                                ": must be >= 1");
 }
 
 double two_sided_z(double level) {
@@ -40,8 +39,8 @@ std::string format(const Estimate& e, int precision) {
   os << detail::fmt(e.value, precision);
   if (std::isfinite(e.sigma)) os << " ± " << detail::fmt(e.sigma, precision);
   if (e.has_interval())
-    os << " (" << detail::fmt(100.0 * e.level, 3) << "% [" << detail::fmt(e.low, precision)
-       << ", " << detail::fmt(e.high, precision) << "])";
+    os << " (" << detail::fmt(100.0 * e.level, 3) << "% [" << detail::fmt(e.low, precision) << ", "
+       << detail::fmt(e.high, precision) << "])";
   return os.str();
 }
 
@@ -59,8 +58,7 @@ unsigned thread_count(unsigned requested, std::size_t n) {
   return t;
 }
 
-void parallel_for(std::size_t n, unsigned threads,
-                  const std::function<void(std::size_t, unsigned)>& body) {
+void parallel_for(std::size_t n, unsigned threads, const std::function<void(std::size_t, unsigned)>& body) {
   const unsigned t = thread_count(threads, n);
   if (t <= 1) {
     for (std::size_t i = 0; i < n; ++i) body(i, 0);
@@ -120,8 +118,7 @@ void set_normal_interval(Estimate& e, double level, const std::string& method) {
 }
 
 void validate_level(double level, const std::string& where) {
-  if (!(level > 0.0 && level < 1.0))
-    throw std::invalid_argument(where + " = " + fmt(level) + ": must be in (0, 1)");
+  if (!(level > 0.0 && level < 1.0)) throw std::invalid_argument(where + " = " + fmt(level) + ": must be in (0, 1)");
 }
 
 std::string fmt(double x, int precision) {
@@ -143,9 +140,8 @@ ceres::GradientProblemSolver::Options gradient_options(const SolverOptions& s) {
   return o;
 }
 
-MinimiseResult finish(const ceres::GradientProblemSolver::Summary& summary,
-                      const ceres::GradientProblem& problem, std::vector<double> x,
-                      double accept_gradient) {
+MinimiseResult finish(const ceres::GradientProblemSolver::Summary& summary, const ceres::GradientProblem& problem,
+                      std::vector<double> x, double accept_gradient) {
   MinimiseResult r;
   r.iterations = static_cast<int>(summary.iterations.size());
   std::vector<double> g(x.size(), kNaN);
@@ -159,8 +155,8 @@ MinimiseResult finish(const ceres::GradientProblemSolver::Summary& summary,
   r.converged = finite && (summary.termination_type == ceres::CONVERGENCE ||
                            (summary.IsSolutionUsable() && r.gradient_norm < accept_gradient));
   if (!r.converged)
-    r.message = "Ceres: " + summary.message + " (gradient max-norm " + fmt(r.gradient_norm) +
-                " after " + std::to_string(r.iterations) + " iterations)";
+    r.message = "Ceres: " + summary.message + " (gradient max-norm " + fmt(r.gradient_norm) + " after " +
+                std::to_string(r.iterations) + " iterations)";
   r.x = std::move(x);
   return r;
 }

@@ -20,11 +20,16 @@ using detail::fmt;
 
 const char* name(CellVerdict v) {
   switch (v) {
-    case CellVerdict::holds: return "holds";
-    case CellVerdict::fails: return "fails";
-    case CellVerdict::unresolved: return "unresolved";
-    case CellVerdict::no_comparison: return "no comparison";
-    case CellVerdict::outside_window: return "outside window";
+    case CellVerdict::holds:
+      return "holds";
+    case CellVerdict::fails:
+      return "fails";
+    case CellVerdict::unresolved:
+      return "unresolved";
+    case CellVerdict::no_comparison:
+      return "no comparison";
+    case CellVerdict::outside_window:
+      return "outside window";
   }
   return "?";
 }
@@ -34,8 +39,7 @@ void ConductivityOptions::validate() const {
   if (!(x_hi > x_lo))
     throw std::invalid_argument(w + "x_lo, x_hi = " + fmt(x_lo) + ", " + fmt(x_hi) + ": need x_lo < x_hi");
   detail::validate_level(level, w + "level");
-  if (bootstrap_replicates == 1)
-    throw std::invalid_argument(w + "bootstrap_replicates = 1: use 0 (none) or >= 2");
+  if (bootstrap_replicates == 1) throw std::invalid_argument(w + "bootstrap_replicates = 1: use 0 (none) or >= 2");
   if (!(z_hold > 0.0)) throw std::invalid_argument(w + "z_hold = " + fmt(z_hold) + ": must be > 0");
   if (!(min_gradient_sigma >= 0.0))
     throw std::invalid_argument(w + "min_gradient_sigma = " + fmt(min_gradient_sigma) + ": must be >= 0");
@@ -169,9 +173,9 @@ ProportionalFit fit_prop(const std::vector<double>& y, const std::vector<double>
     if (reps.size() >= 2) {
       f.slope_bootstrap.sigma = detail::sample_sd(reps);
       f.slope_bootstrap.sigma_method = "bootstrap standard deviation";
-      detail::set_percentile_interval(f.slope_bootstrap, reps, opt.level,
-                                      "bootstrap percentile, " + std::to_string(reps.size()) +
-                                          " replicates over cells");
+      detail::set_percentile_interval(
+          f.slope_bootstrap, reps, opt.level,
+          "bootstrap percentile, " + std::to_string(reps.size()) + " replicates over cells");
     }
   }
   return f;
@@ -199,8 +203,7 @@ ProportionalFit fit_proportional(std::span<const double> y, std::span<const doub
   for (std::size_t i = 0; i < y.size(); ++i)
     if (!std::isfinite(y[i]) || !std::isfinite(u[i]))
       throw std::invalid_argument("fit_proportional: y or u [" + std::to_string(i) + "] is not finite");
-  return fit_prop({y.begin(), y.end()}, {sy.begin(), sy.end()}, {u.begin(), u.end()}, {su.begin(), su.end()},
-                  options);
+  return fit_prop({y.begin(), y.end()}, {sy.begin(), sy.end()}, {u.begin(), u.end()}, {su.begin(), su.end()}, options);
 }
 
 ConductivityFit fit_conductivity(std::span<const ConductivityCell> cells, const ConductivityOptions& options) {
@@ -271,7 +274,8 @@ ConductivityFit fit_conductivity(std::span<const ConductivityCell> cells, const 
   // Runs of equal verdicts in x order, and the summary.
   std::vector<std::size_t> order(fit.cells.size());
   std::iota(order.begin(), order.end(), 0);
-  std::stable_sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) { return fit.cells[a].x < fit.cells[b].x; });
+  std::stable_sort(order.begin(), order.end(),
+                   [&](std::size_t a, std::size_t b) { return fit.cells[a].x < fit.cells[b].x; });
   for (std::size_t i : order) {
     const auto& c = fit.cells[i];
     if (c.verdict == CellVerdict::holds) ++fit.cells_hold;
@@ -286,17 +290,18 @@ ConductivityFit fit_conductivity(std::span<const ConductivityCell> cells, const 
   }
   std::ostringstream os;
   const std::size_t tested = fit.cells_hold + fit.cells_fail;
-  os << "Q = -rho f_c dT/dx holds within " << fmt(options.z_hold) << " sigma in " << fit.cells_hold << " of "
-     << tested << " tested cells";
-  if (fit.cells_unresolved) os << " (" << fit.cells_unresolved << " more unresolved: |dT/dx| < "
-                               << fmt(options.min_gradient_sigma) << " sigma)";
+  os << "Q = -rho f_c dT/dx holds within " << fmt(options.z_hold) << " sigma in " << fit.cells_hold << " of " << tested
+     << " tested cells";
+  if (fit.cells_unresolved)
+    os << " (" << fit.cells_unresolved << " more unresolved: |dT/dx| < " << fmt(options.min_gradient_sigma)
+       << " sigma)";
   os << ".";
   for (CellVerdict v : {CellVerdict::holds, CellVerdict::fails, CellVerdict::unresolved}) {
     bool first = true;
     for (const auto& r : fit.ranges) {
       if (r.verdict != v) continue;
-      os << (first ? std::string(" ") + name(v) + " at x in " : ", ") << "[" << fmt(r.x_first) << ", "
-         << fmt(r.x_last) << "]";
+      os << (first ? std::string(" ") + name(v) + " at x in " : ", ") << "[" << fmt(r.x_first) << ", " << fmt(r.x_last)
+         << "]";
       first = false;
     }
     if (!first) os << ";";
@@ -313,8 +318,8 @@ std::string ConductivityFit::report() const {
      << "], " << kappa.cells << " cells, chi2/ndf = " << fmt(kappa.chi2) << "/" << kappa.ndf
      << " (p = " << fmt(kappa.p_value) << ")\n";
   if (ratio.converged)
-    os << "  Q = -c rho f_c dT/dx: c = " << format(ratio.slope) << " (paper: 1), chi2/ndf = " << fmt(ratio.chi2)
-       << "/" << ratio.ndf << " (p = " << fmt(ratio.p_value) << ")\n";
+    os << "  Q = -c rho f_c dT/dx: c = " << format(ratio.slope) << " (paper: 1), chi2/ndf = " << fmt(ratio.chi2) << "/"
+       << ratio.ndf << " (p = " << fmt(ratio.p_value) << ")\n";
   os << "  " << summary << "\n";
   return os.str();
 }

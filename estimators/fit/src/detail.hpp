@@ -22,15 +22,12 @@ std::mt19937_64 replicate_rng(std::uint64_t seed, std::uint64_t r);
 inline std::uint64_t bounded(std::mt19937_64& rng, std::uint64_t n) {
   return static_cast<std::uint64_t>((static_cast<unsigned __int128>(rng()) * n) >> 64);
 }
-inline double uniform_open(std::mt19937_64& rng) {
-  return (static_cast<double>(rng() >> 11) + 0.5) * 0x1.0p-53;
-}
+inline double uniform_open(std::mt19937_64& rng) { return (static_cast<double>(rng() >> 11) + 0.5) * 0x1.0p-53; }
 
 // Runs body(i, worker) for i in [0, n) on `threads` threads (0: all cores);
 // worker is in [0, used threads). Exceptions are rethrown on the caller.
 unsigned thread_count(unsigned requested, std::size_t n);
-void parallel_for(std::size_t n, unsigned threads,
-                  const std::function<void(std::size_t, unsigned)>& body);
+void parallel_for(std::size_t n, unsigned threads, const std::function<void(std::size_t, unsigned)>& body);
 
 // Linear-interpolation quantile (type 7) of unsorted values.
 double quantile(std::vector<double> v, double q);

@@ -33,14 +33,12 @@ void XminOptions::validate() const {
     throw std::invalid_argument(w + "lo, hi = " + fmt(lo) + ", " + fmt(hi) + ": need 0 <= lo < hi");
   if (max_candidates < 2)
     throw std::invalid_argument(w + "max_candidates = " + std::to_string(max_candidates) + ": must be >= 2");
-  if (min_tail < 2)
-    throw std::invalid_argument(w + "min_tail = " + std::to_string(min_tail) + ": must be >= 2");
+  if (min_tail < 2) throw std::invalid_argument(w + "min_tail = " + std::to_string(min_tail) + ": must be >= 2");
 }
 
 void BootstrapOptions::validate() const {
   detail::validate_level(level, "PowerLawOptions.bootstrap.level");
-  if (replicates == 1)
-    throw std::invalid_argument("PowerLawOptions.bootstrap.replicates = 1: use 0 (none) or >= 2");
+  if (replicates == 1) throw std::invalid_argument("PowerLawOptions.bootstrap.replicates = 1: use 0 (none) or >= 2");
 }
 
 void GofOptions::validate() const {
@@ -153,9 +151,8 @@ PowerLawFit fit_power_law(const Samples& samples, const PowerLawOptions& options
     fit.bootstrap_failed = bo.replicates - fit.bootstrap_alpha.size();
   }
   if (fit.bootstrap_alpha.size() >= 2) {
-    const std::string method = "bootstrap percentile, " + std::to_string(fit.bootstrap_alpha.size()) +
-                               " replicates " + group_phrase(s, grouped) +
-                               (bo.reselect_x_min ? ", x_min re-selected" : ", x_min fixed");
+    const std::string method = "bootstrap percentile, " + std::to_string(fit.bootstrap_alpha.size()) + " replicates " +
+                               group_phrase(s, grouped) + (bo.reselect_x_min ? ", x_min re-selected" : ", x_min fixed");
     detail::set_percentile_interval(fit.alpha_density, fit.bootstrap_alpha, level, method);
     detail::set_percentile_interval(fit.x_min, fit.bootstrap_x_min, level, method);
     fit.x_min.sigma = detail::sample_sd(fit.bootstrap_x_min);
@@ -172,22 +169,21 @@ PowerLawFit fit_power_law(const Samples& samples, const PowerLawOptions& options
 
 std::string PowerLawFit::report() const {
   std::ostringstream os;
-  os << "power law (ML, continuous" << (n_tail_censored ? ", censored" : "") << "): "
-     << (converged ? "converged" : "NOT converged: " + message) << "\n"
+  os << "power law (ML, continuous" << (n_tail_censored ? ", censored" : "")
+     << "): " << (converged ? "converged" : "NOT converged: " + message) << "\n"
      << "  alpha_density  = " << format(alpha_density) << "   <- compare with the paper's 2.75\n"
      << "  alpha_survival = " << format(alpha_survival) << "   (= alpha_density - 1)\n"
-     << "  window x >= x_min = " << format(x_min) << "; " << n_tail << " of " << n_total
-     << " samples in the tail (" << n_tail_censored << " censored), " << n_candidates
-     << " candidates\n"
-     << "  KS = " << fmt(ks) << ", log L = " << fmt(log_likelihood, 10) << ", interval: "
-     << alpha_density.interval_method << "\n";
+     << "  window x >= x_min = " << format(x_min) << "; " << n_tail << " of " << n_total << " samples in the tail ("
+     << n_tail_censored << " censored), " << n_candidates << " candidates\n"
+     << "  KS = " << fmt(ks) << ", log L = " << fmt(log_likelihood, 10)
+     << ", interval: " << alpha_density.interval_method << "\n";
   return os.str();
 }
 
 // ---------------------------------------------------------------------------
 
-GofResult power_law_gof(const Samples& samples, const PowerLawFit& fit,
-                        const PowerLawOptions& options, const GofOptions& gof) {
+GofResult power_law_gof(const Samples& samples, const PowerLawFit& fit, const PowerLawOptions& options,
+                        const GofOptions& gof) {
   options.x_min.validate();
   gof.validate();
   GofResult g;
@@ -260,8 +256,7 @@ std::vector<double> log_edges(double lo, double hi, std::size_t n) {
                                 "): need 0 < lo < hi < inf and n >= 1");
   std::vector<double> e(n + 1);
   const double r = std::log(hi / lo);
-  for (std::size_t i = 0; i <= n; ++i)
-    e[i] = lo * std::exp(r * static_cast<double>(i) / static_cast<double>(n));
+  for (std::size_t i = 0; i <= n; ++i) e[i] = lo * std::exp(r * static_cast<double>(i) / static_cast<double>(n));
   e.front() = lo;
   e.back() = hi;
   return e;

@@ -27,8 +27,8 @@ using detail::fmt;
 namespace {
 
 struct BinnedTail {
-  std::vector<double> r;   // r_i for i = j .. K (size bins + 1; last may be inf)
-  std::vector<double> h;   // counts of tail bins
+  std::vector<double> r;  // r_i for i = j .. K (size bins + 1; last may be inf)
+  std::vector<double> h;  // counts of tail bins
   double n = 0.0;
 };
 
@@ -65,8 +65,7 @@ double binned_loglik(const BinnedTail& t, double a) {
 BinnedTail make_tail(std::span<const double> edges, std::span<const double> counts, std::size_t j) {
   BinnedTail t;
   const double l0 = std::log(edges[j]);
-  for (std::size_t i = j; i < edges.size(); ++i)
-    t.r.push_back(std::isinf(edges[i]) ? kInf : std::log(edges[i]) - l0);
+  for (std::size_t i = j; i < edges.size(); ++i) t.r.push_back(std::isinf(edges[i]) ? kInf : std::log(edges[i]) - l0);
   t.h.assign(counts.begin() + static_cast<std::ptrdiff_t>(j), counts.end());
   t.n = std::accumulate(t.h.begin(), t.h.end(), 0.0);
   return t;
@@ -125,8 +124,8 @@ struct BinnedScan {
   std::string message;
 };
 
-BinnedScan scan_binned(std::span<const double> edges, std::span<const double> counts,
-                       const XminOptions& xo, const SolverOptions& so) {
+BinnedScan scan_binned(std::span<const double> edges, std::span<const double> counts, const XminOptions& xo,
+                       const SolverOptions& so) {
   BinnedScan best;
   const std::size_t k = counts.size();
   std::vector<double> tail_count(k + 1, 0.0);
@@ -200,8 +199,8 @@ BinnedPowerLawFit fit_power_law_binned(const Histogram& hist, const PowerLawOpti
   fit.x_min.value = e[best.j];
   // Observed Fisher information by a central second difference.
   const double step = 1e-4 * (a - 1.0);
-  const double d2 = (binned_loglik(t, a + step) - 2.0 * fit.log_likelihood + binned_loglik(t, a - step)) /
-                    (step * step);
+  const double d2 =
+      (binned_loglik(t, a + step) - 2.0 * fit.log_likelihood + binned_loglik(t, a - step)) / (step * step);
   fit.alpha_density.value = a;
   fit.alpha_density.sigma = d2 < 0.0 ? 1.0 / std::sqrt(-d2) : kNaN;
   fit.alpha_density.sigma_method = "asymptotic (observed Fisher information) at fixed x_min";
@@ -255,16 +254,15 @@ std::string BinnedPowerLawFit::report() const {
   std::ostringstream os;
   os << "power law (ML, binned multinomial): " << (converged ? "converged" : "NOT converged: " + message)
      << "\n  alpha_density  = " << format(alpha_density) << "   <- compare with the paper's 2.75"
-     << "\n  alpha_survival = " << format(alpha_survival) << "   (= alpha_density - 1)\n  window x >= x_min = " << format(x_min) << " (bin "
-     << bin_min << ", " << n_bins_tail << " tail bins, " << fmt(n_tail) << " of " << fmt(n_total)
-     << " counts), KS = " << fmt(ks) << "\n";
+     << "\n  alpha_survival = " << format(alpha_survival)
+     << "   (= alpha_density - 1)\n  window x >= x_min = " << format(x_min) << " (bin " << bin_min << ", "
+     << n_bins_tail << " tail bins, " << fmt(n_tail) << " of " << fmt(n_total) << " counts), KS = " << fmt(ks) << "\n";
   return os.str();
 }
 
 // ---------------------------------------------------------------------------
 
-OlsPowerLawFit fit_power_law_ols(std::span<const double> values, double x_min, double bins_per_decade,
-                                 double level) {
+OlsPowerLawFit fit_power_law_ols(std::span<const double> values, double x_min, double bins_per_decade, double level) {
   detail::validate_level(level, "fit_power_law_ols: level");
   if (!(x_min > 0.0) || !std::isfinite(x_min))
     throw std::invalid_argument("fit_power_law_ols: x_min = " + fmt(x_min) + ": must be finite and > 0");
@@ -285,8 +283,7 @@ OlsPowerLawFit fit_power_law_ols(std::span<const double> values, double x_min, d
   const auto nb = static_cast<std::size_t>(std::floor(std::log(x_max / x_min) / dl)) + 1;
   std::vector<double> count(nb, 0.0);
   for (double v : values)
-    if (v >= x_min && std::isfinite(v))
-      ++count[std::min(nb - 1, static_cast<std::size_t>(std::log(v / x_min) / dl))];
+    if (v >= x_min && std::isfinite(v)) ++count[std::min(nb - 1, static_cast<std::size_t>(std::log(v / x_min) / dl))];
   std::vector<double> X, Y;
   for (std::size_t i = 0; i < nb; ++i) {
     if (count[i] == 0.0) continue;

@@ -34,9 +34,12 @@ using detail::fmt;
 
 const char* name(Alternative a) {
   switch (a) {
-    case Alternative::lognormal: return "lognormal";
-    case Alternative::exponential: return "exponential";
-    case Alternative::truncated_power_law: return "truncated power law";
+    case Alternative::lognormal:
+      return "lognormal";
+    case Alternative::exponential:
+      return "exponential";
+    case Alternative::truncated_power_law:
+      return "truncated power law";
   }
   return "?";
 }
@@ -136,12 +139,12 @@ double log_upper_gamma(double s, double x) {
 namespace {
 
 struct TailData {
-  double log_l = 0.0;             // ln x_min
-  double n = 0.0;                 // all tail samples
+  double log_l = 0.0;  // ln x_min
+  double n = 0.0;      // all tail samples
   double n_obs = 0.0;
   double s1 = 0.0, s2 = 0.0, sy = 0.0;  // observed: sum ln y, sum ln^2 y, sum y
-  std::vector<double> cens_y;     // censored y
-  std::vector<double> y;          // every tail sample (pointwise terms)
+  std::vector<double> cens_y;           // censored y
+  std::vector<double> y;                // every tail sample (pointwise terms)
   std::vector<std::uint8_t> cens;
   std::vector<std::uint32_t> group;
   std::size_t n_groups = 0;
@@ -249,8 +252,7 @@ void power_law_pointwise(double a, const TailData& d, std::vector<double>& out) 
 
 }  // namespace
 
-PowerLawComparison compare_power_law(const Samples& samples, const PowerLawFit& fit,
-                                     const CompareOptions& options) {
+PowerLawComparison compare_power_law(const Samples& samples, const PowerLawFit& fit, const CompareOptions& options) {
   options.validate();
   PowerLawComparison out;
   if (!fit.converged || !std::isfinite(fit.alpha_density.value)) {
@@ -296,8 +298,8 @@ PowerLawComparison compare_power_law(const Samples& samples, const PowerLawFit& 
     return out;
   }
   const bool grouped = d.n_groups > 1;
-  out.sigma_method = grouped ? "cluster-robust over " + std::to_string(d.n_groups) + " groups"
-                             : "iid (pointwise differences)";
+  out.sigma_method =
+      grouped ? "cluster-robust over " + std::to_string(d.n_groups) + " groups" : "iid (pointwise differences)";
 
   std::vector<double> l_pl, l_alt;
   power_law_pointwise(a, d, l_pl);
@@ -321,8 +323,7 @@ PowerLawComparison compare_power_law(const Samples& samples, const PowerLawFit& 
       }
       case Alternative::lognormal: {
         // Seed: the untruncated moments of ln y.
-        m = detail::minimise_numeric<2>(LognormalNll{&d}, {mean_ly / var_ly, std::log(0.5 / var_ly)},
-                                        options.solver);
+        m = detail::minimise_numeric<2>(LognormalNll{&d}, {mean_ly / var_ly, std::log(0.5 / var_ly)}, options.solver);
         const double c = std::exp(m.x[1]), sigma2 = 0.5 / c;
         af.parameter_names = {"mu", "sigma"};
         af.parameters = {m.x[0] * sigma2 + d.log_l, std::sqrt(sigma2)};
@@ -361,8 +362,7 @@ PowerLawComparison compare_power_law(const Samples& samples, const PowerLawFit& 
     }
     af.normalised_R = var_r > 0.0 ? af.R / std::sqrt(var_r) : 0.0;
     af.p_value = std::erfc(std::abs(af.normalised_R) / std::sqrt(2.0));
-    if (alt == Alternative::truncated_power_law)
-      af.p_nested = af.R < 0.0 ? 0.5 * std::erfc(std::sqrt(-af.R)) : 0.5;
+    if (alt == Alternative::truncated_power_law) af.p_nested = af.R < 0.0 ? 0.5 * std::erfc(std::sqrt(-af.R)) : 0.5;
     // The nested truncated law can only tie or beat the power law: it wins
     // when the nested test rejects lambda = 0. Otherwise the sign of R decides
     // when Vuong's p says it is significant.
@@ -381,8 +381,8 @@ PowerLawComparison compare_power_law(const Samples& samples, const PowerLawFit& 
 
 std::string PowerLawComparison::report() const {
   std::ostringstream os;
-  os << "likelihood ratios above x_min = " << fmt(x_min) << " (" << n_tail << " samples, sigma_R "
-     << sigma_method << "); R > 0 favours the power law\n";
+  os << "likelihood ratios above x_min = " << fmt(x_min) << " (" << n_tail << " samples, sigma_R " << sigma_method
+     << "); R > 0 favours the power law\n";
   for (const auto& a : alternatives) {
     os << "  vs " << name(a.model) << ": R = " << fmt(a.R) << ", R/sigma = " << fmt(a.normalised_R)
        << ", p = " << fmt(a.p_value);

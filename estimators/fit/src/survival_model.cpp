@@ -24,11 +24,9 @@ void SurvivalModelOptions::validate() const {
   if (!(tau_lo >= 0.0) || !(tau_hi > tau_lo))
     throw std::invalid_argument(w + "tau_lo, tau_hi = " + fmt(tau_lo) + ", " + fmt(tau_hi) +
                                 ": need 0 <= tau_lo < tau_hi");
-  if (!(min_count > 0.0))
-    throw std::invalid_argument(w + "min_count = " + fmt(min_count) + ": must be > 0");
+  if (!(min_count > 0.0)) throw std::invalid_argument(w + "min_count = " + fmt(min_count) + ": must be > 0");
   detail::validate_level(level, w + "level");
-  if (bootstrap_replicates == 1)
-    throw std::invalid_argument(w + "bootstrap_replicates = 1: use 0 (none) or >= 2");
+  if (bootstrap_replicates == 1) throw std::invalid_argument(w + "bootstrap_replicates = 1: use 0 (none) or >= 2");
   solver.validate("SurvivalModelOptions");
 }
 
@@ -104,9 +102,9 @@ Solved solve(const std::vector<double>& tau, const std::vector<double>& n, const
 
   ceres::Problem problem;
   for (std::size_t j = 0; j < m; ++j)
-    problem.AddResidualBlock(new ceres::AutoDiffCostFunction<Residual, 1, 3>(
-                                 new Residual{tau[j], std::log(n[j]), std::sqrt(n[j])}),
-                             nullptr, s.p.data());
+    problem.AddResidualBlock(
+        new ceres::AutoDiffCostFunction<Residual, 1, 3>(new Residual{tau[j], std::log(n[j]), std::sqrt(n[j])}), nullptr,
+        s.p.data());
   ceres::Solver::Options o;
   o.linear_solver_type = ceres::DENSE_QR;
   o.function_tolerance = so.function_tolerance;
@@ -130,8 +128,8 @@ Solved solve(const std::vector<double>& tau, const std::vector<double>& n, const
   return s;
 }
 
-SurvivalModelFit fit_curve(const SurvivalCurve& curve, const SurvivalModelOptions& opt,
-                           std::vector<double>* tau_used, std::vector<std::size_t>* index_used) {
+SurvivalModelFit fit_curve(const SurvivalCurve& curve, const SurvivalModelOptions& opt, std::vector<double>* tau_used,
+                           std::vector<std::size_t>* index_used) {
   SurvivalModelFit fit;
   std::vector<double> tau, n;
   for (std::size_t j = 0; j < curve.tau.size(); ++j) {
@@ -143,8 +141,8 @@ SurvivalModelFit fit_curve(const SurvivalCurve& curve, const SurvivalModelOption
   }
   fit.points = tau.size();
   if (tau.size() < 5) {
-    fit.message = "fewer than 5 points with N >= min_count = " + fmt(opt.min_count) + " in [" +
-                  fmt(opt.tau_lo) + ", " + fmt(opt.tau_hi) + "]";
+    fit.message = "fewer than 5 points with N >= min_count = " + fmt(opt.min_count) + " in [" + fmt(opt.tau_lo) + ", " +
+                  fmt(opt.tau_hi) + "]";
     return fit;
   }
   fit.tau_lo = tau.front();
@@ -193,7 +191,8 @@ SurvivalCurve survival_curve(const Samples& samples, std::span<const double> tau
   std::vector<double> surv;
   detail::survival_before(s, nullptr, surv);
   std::vector<std::size_t> pos;
-  for (double t : tau) pos.push_back(static_cast<std::size_t>(std::upper_bound(s.x.begin(), s.x.end(), t) - s.x.begin()));
+  for (double t : tau)
+    pos.push_back(static_cast<std::size_t>(std::upper_bound(s.x.begin(), s.x.end(), t) - s.x.begin()));
   SurvivalCurve c;
   c.tau.assign(tau.begin(), tau.end());
   c.n_surviving = curve_at(s, nullptr, surv, pos);
@@ -232,7 +231,8 @@ SurvivalModelFit fit_survival_model(const Samples& samples, std::span<const doub
   check_tau(tau, "fit_survival_model");
   const detail::Sorted s = detail::sort_samples(samples, "fit_survival_model");
   std::vector<std::size_t> pos;
-  for (double t : tau) pos.push_back(static_cast<std::size_t>(std::upper_bound(s.x.begin(), s.x.end(), t) - s.x.begin()));
+  for (double t : tau)
+    pos.push_back(static_cast<std::size_t>(std::upper_bound(s.x.begin(), s.x.end(), t) - s.x.begin()));
   std::vector<double> surv;
   detail::survival_before(s, nullptr, surv);
   SurvivalCurve curve;
@@ -282,12 +282,11 @@ SurvivalModelFit fit_survival_model(const Samples& samples, std::span<const doub
 std::string SurvivalModelFit::report() const {
   std::ostringstream os;
   os << "survival model N = A (1 + tau/tau0)^-alpha (weighted LS): "
-     << (converged ? "converged" : "NOT converged: " + message) << "\n  alpha_density  = "
-     << format(alpha_density) << "   <- compare with the paper's 2.75 (density A alpha/tau0 (1 + tau/tau0)^-(alpha+1))"
+     << (converged ? "converged" : "NOT converged: " + message) << "\n  alpha_density  = " << format(alpha_density)
+     << "   <- compare with the paper's 2.75 (density A alpha/tau0 (1 + tau/tau0)^-(alpha+1))"
      << "\n  alpha_survival = " << format(alpha_survival) << "   (the model's alpha)\n  tau0 = " << format(tau0)
-     << ", A = " << format(amplitude) << "\n  window tau in [" << fmt(tau_lo) << ", " << fmt(tau_hi)
-     << "], " << points << " points, chi2/ndf = " << fmt(chi2) << "/" << ndf << ", interval: "
-     << alpha_survival.interval_method << "\n";
+     << ", A = " << format(amplitude) << "\n  window tau in [" << fmt(tau_lo) << ", " << fmt(tau_hi) << "], " << points
+     << " points, chi2/ndf = " << fmt(chi2) << "/" << ndf << ", interval: " << alpha_survival.interval_method << "\n";
   return os.str();
 }
 

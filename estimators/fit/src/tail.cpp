@@ -21,17 +21,17 @@ namespace granular::fit::detail {
 Sorted sort_samples(const Samples& in, const std::string& where) {
   const std::size_t n = in.values.size();
   if (!in.censored.empty() && in.censored.size() != n)
-    throw std::invalid_argument(where + ": censored has " + std::to_string(in.censored.size()) +
-                                " flags for " + std::to_string(n) + " values");
+    throw std::invalid_argument(where + ": censored has " + std::to_string(in.censored.size()) + " flags for " +
+                                std::to_string(n) + " values");
   if (!in.groups.empty() && in.groups.size() != n)
-    throw std::invalid_argument(where + ": groups has " + std::to_string(in.groups.size()) +
-                                " ids for " + std::to_string(n) + " values");
+    throw std::invalid_argument(where + ": groups has " + std::to_string(in.groups.size()) + " ids for " +
+                                std::to_string(n) + " values");
   if (n >= std::size_t{1} << 32)
     throw std::invalid_argument(where + ": " + std::to_string(n) + " values: at most 2^32 - 1");
   for (std::size_t i = 0; i < n; ++i)
     if (!(in.values[i] > 0.0) || !std::isfinite(in.values[i]))
-      throw std::invalid_argument(where + ": values[" + std::to_string(i) + "] = " +
-                                  fmt(in.values[i]) + ": must be finite and > 0");
+      throw std::invalid_argument(where + ": values[" + std::to_string(i) + "] = " + fmt(in.values[i]) +
+                                  ": must be finite and > 0");
 
   // Dense group indices (first-appearance order: deterministic). Small ids
   // (the usual grain ids or block indices) use a table, others a hash map.
@@ -69,11 +69,8 @@ Sorted sort_samples(const Samples& in, const std::string& where) {
   };
   std::vector<Key> key(n);
   for (std::size_t i = 0; i < n; ++i)
-    key[i] = {in.values[i], static_cast<std::uint32_t>(i),
-              in.censored.empty() ? 0u : (in.censored[i] ? 1u : 0u)};
-  std::sort(key.begin(), key.end(), [](const Key& a, const Key& b) {
-    return a.v < b.v || (a.v == b.v && a.c < b.c);
-  });
+    key[i] = {in.values[i], static_cast<std::uint32_t>(i), in.censored.empty() ? 0u : (in.censored[i] ? 1u : 0u)};
+  std::sort(key.begin(), key.end(), [](const Key& a, const Key& b) { return a.v < b.v || (a.v == b.v && a.c < b.c); });
 
   Sorted s;
   s.x.resize(n);
@@ -161,8 +158,7 @@ std::vector<std::size_t> candidate_starts(const Sorted& s, const XminOptions& o)
   const std::size_t half = o.max_candidates / 2;
   std::vector<std::size_t> pick;
   for (std::size_t k = 0; k < half; ++k)
-    pick.push_back(static_cast<std::size_t>(std::llround(static_cast<double>(k) *
-                                                         static_cast<double>(m - 1) /
+    pick.push_back(static_cast<std::size_t>(std::llround(static_cast<double>(k) * static_cast<double>(m - 1) /
                                                          static_cast<double>(half - 1 ? half - 1 : 1))));
   const double t_max = tail.front(), t_min = tail.back();
   const std::size_t rest = o.max_candidates - half;
@@ -170,8 +166,7 @@ std::vector<std::size_t> candidate_starts(const Sorted& s, const XminOptions& o)
     const double f = rest > 1 ? static_cast<double>(k) / static_cast<double>(rest - 1) : 0.0;
     const double target = t_max * std::pow(t_min / t_max, f);
     // tail is decreasing: the last entry with tail >= target.
-    const auto it = std::partition_point(tail.begin(), tail.end(),
-                                         [&](std::uint32_t t) { return t >= target; });
+    const auto it = std::partition_point(tail.begin(), tail.end(), [&](std::uint32_t t) { return t >= target; });
     const std::size_t idx = it == tail.begin() ? 0 : static_cast<std::size_t>(it - tail.begin()) - 1;
     pick.push_back(idx);
   }
@@ -181,14 +176,13 @@ std::vector<std::size_t> candidate_starts(const Sorted& s, const XminOptions& o)
   return out;
 }
 
-double ks_distance(const Sorted& s, const std::vector<double>& surv, std::size_t start,
-                   double log_x_min, double alpha, std::size_t ks_max_points) {
+double ks_distance(const Sorted& s, const std::vector<double>& surv, std::size_t start, double log_x_min, double alpha,
+                   std::size_t ks_max_points) {
   const std::size_t n = s.size();
   const double s0 = surv[start];
   if (!(s0 > 0.0)) return kInf;
   const std::size_t len = n - start;
-  const std::size_t stride =
-      ks_max_points == 0 || len <= ks_max_points ? 1 : (len + ks_max_points - 1) / ks_max_points;
+  const std::size_t stride = ks_max_points == 0 || len <= ks_max_points ? 1 : (len + ks_max_points - 1) / ks_max_points;
   const double b = alpha - 1.0, l0 = log_x_min, inv = 1.0 / s0;
   double d = 0.0;
   auto at = [&](std::size_t j) {

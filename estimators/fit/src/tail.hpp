@@ -49,10 +49,10 @@ void survival_before(const Sorted& s, const std::uint32_t* w, std::vector<double
 struct Tail {
   std::size_t start = 0;
   double x_min = 0.0;
-  double w_obs = 0.0;      // weight of uncensored samples >= x_min
-  double w_cens = 0.0;     // weight of censored samples >= x_min
-  double sum_obs = 0.0;    // sum w ln(x / x_min) over uncensored
-  double sum_cens = 0.0;   // sum w ln(c / x_min) over censored
+  double w_obs = 0.0;     // weight of uncensored samples >= x_min
+  double w_cens = 0.0;    // weight of censored samples >= x_min
+  double sum_obs = 0.0;   // sum w ln(x / x_min) over uncensored
+  double sum_cens = 0.0;  // sum w ln(c / x_min) over censored
   // The censored-likelihood ML exponent (closed form): a - 1 = w_obs / (sum_obs + sum_cens).
   double alpha() const { return 1.0 + w_obs / (sum_obs + sum_cens); }
 };
@@ -64,8 +64,8 @@ std::vector<std::size_t> candidate_starts(const Sorted& s, const XminOptions& o)
 // tail and (x / x_min)^-(a-1), evaluated at every stride-th index.
 // The model is anchored at log_x_min (= lx[start] unless x_min is fixed
 // between samples).
-double ks_distance(const Sorted& s, const std::vector<double>& surv, std::size_t start,
-                   double log_x_min, double alpha, std::size_t ks_max_points);
+double ks_distance(const Sorted& s, const std::vector<double>& surv, std::size_t start, double log_x_min, double alpha,
+                   std::size_t ks_max_points);
 
 struct ScanResult {
   bool ok = false;

@@ -50,13 +50,13 @@ struct CompressReport {
   // make it an underestimate). Z itself is measured during growth, out of
   // equilibrium: it depends on init.growth_rate.
   double reduced_pressure_err = 0.0;
-  double region_height = 0.0;             // [length] y extent of the growth region (chute: the fill height h)
-  double growth_rate = 0.0;               // init.growth_rate used
-  std::uint64_t events = 0;               // events processed (collisions, wall hits, cell crossings, stale pops)
-  std::uint64_t collisions = 0;           // pair collisions among them
-  std::uint64_t cycles = 0;               // velocity rescalings (one every 10 N events)
-  double cpu_seconds = 0.0;               // [s] processor time of the growth
-  std::string message;                    // kJammed / kEventLimit: one line naming the keys; empty when reached
+  double region_height = 0.0;    // [length] y extent of the growth region (chute: the fill height h)
+  double growth_rate = 0.0;      // init.growth_rate used
+  std::uint64_t events = 0;      // events processed (collisions, wall hits, cell crossings, stale pops)
+  std::uint64_t collisions = 0;  // pair collisions among them
+  std::uint64_t cycles = 0;      // velocity rescalings (one every 10 N events)
+  double cpu_seconds = 0.0;      // [s] processor time of the growth
+  std::string message;           // kJammed / kEventLimit: one line naming the keys; empty when reached
 };
 
 struct CompressResult {

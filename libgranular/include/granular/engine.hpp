@@ -48,13 +48,13 @@ namespace granular {
 //   with fewer than two grains the run stops at once (both only while
 //   max_events_without_collision > 0).
 struct RunLimits {
-  std::uint64_t collisions = 0;  // pair collisions to perform
-  std::uint64_t events = 0;      // events of any kind to process
+  std::uint64_t collisions = 0;                               // pair collisions to perform
+  std::uint64_t events = 0;                                   // events of any kind to process
   double duration = std::numeric_limits<double>::infinity();  // [time]
   // [s] CPU time of this process spent in this call (checked every
   // kCheckEvery events, so the call may overrun by that many events).
   double cpu_seconds = std::numeric_limits<double>::infinity();
-  double stall_ratio = 1e-4;  // 0: no stall detection
+  double stall_ratio = 1e-4;                                 // 0: no stall detection
   std::uint64_t max_events_without_collision = 100'000'000;  // 0: no guard; used only with `collisions`
   // Scene::rest: stop with StopReason::kAtRest as soon as every grain rests.
   // (Without it a run whose grains all rest also stops so, unless a duration
@@ -67,14 +67,14 @@ struct RunLimits {
 inline constexpr std::uint64_t kCheckEvery = 65536;
 
 enum class StopReason {
-  kCollisions,  // the collision limit was reached
-  kEvents,      // the event limit was reached
-  kTime,        // the duration was reached (the state is exactly at that time)
-  kCollapse,    // inelastic collapse detected (see RunResult::message)
-  kCpuTime,     // RunLimits::cpu_seconds was used up
-  kStalled,     // the time per collision fell by RunLimits::stall_ratio (see RunResult::message)
+  kCollisions,    // the collision limit was reached
+  kEvents,        // the event limit was reached
+  kTime,          // the duration was reached (the state is exactly at that time)
+  kCollapse,      // inelastic collapse detected (see RunResult::message)
+  kCpuTime,       // RunLimits::cpu_seconds was used up
+  kStalled,       // the time per collision fell by RunLimits::stall_ratio (see RunResult::message)
   kNoCollisions,  // a collision limit that cannot be reached: < 2 grains, or no pair collision for a long time
-  kAtRest,      // Scene::rest: every grain rests (nothing can happen any more)
+  kAtRest,        // Scene::rest: every grain rests (nothing can happen any more)
 };
 
 // "collisions", "events", "time", "collapse", "cpu_time", "stalled", "no_collisions", "at_rest".
@@ -90,18 +90,18 @@ struct RunResult {
   // kStalled: the grains with the most events in the stalled window (most
   // first) and that window's pair collisions per unit time.
   std::vector<std::uint32_t> collapse_grains;
-  double collapse_rate = 0.0;    // [1/time] collisions per unit time of the worst grain
+  double collapse_rate = 0.0;  // [1/time] collisions per unit time of the worst grain
 };
 
 // Cumulative counts since the engine was created (restored from checkpoints).
 struct Counters {
-  std::uint64_t events = 0;            // every event popped from the queue
-  std::uint64_t collisions = 0;        // pair collisions
-  std::uint64_t wall_collisions = 0;   // side walls, box walls, ceiling
+  std::uint64_t events = 0;           // every event popped from the queue
+  std::uint64_t collisions = 0;       // pair collisions
+  std::uint64_t wall_collisions = 0;  // side walls, box walls, ceiling
   std::uint64_t sieve_reflections = 0;
-  std::uint64_t sieve_escapes = 0;     // = injections
+  std::uint64_t sieve_escapes = 0;  // = injections
   std::uint64_t cell_crossings = 0;
-  std::uint64_t stale_events = 0;      // pair events invalidated before they came due
+  std::uint64_t stale_events = 0;  // pair events invalidated before they came due
   std::uint64_t samples = 0;
   std::uint64_t syncs = 0;
   std::uint64_t elastic_by_model = 0;  // collisions the collapse model made elastic
@@ -144,8 +144,8 @@ struct GuardStats {
   double elastic_fraction = 0.0;       // elastic_by_model / collisions (0 when there were none)
   // Mean restitution actually applied: mu (1 - f) + 1 f, f = elastic_fraction.
   double effective_mu = 0.0;
-  double energy_dissipated = 0.0;      // [energy] pair + wall losses in the interval
-  double energy_kept = 0.0;            // [energy] losses the model prevented (Counters::energy_kept_by_model)
+  double energy_dissipated = 0.0;  // [energy] pair + wall losses in the interval
+  double energy_kept = 0.0;        // [energy] losses the model prevented (Counters::energy_kept_by_model)
   // energy_kept / (energy_dissipated + energy_kept): the share of the
   // dissipation at the scene's mu that the model removed (0 when nothing was lost).
   double energy_kept_fraction = 0.0;
@@ -169,7 +169,7 @@ struct Snapshot {
   Sample view() const { return {time, collisions, r, v, radius, mass}; }
 };
 
-class EngineCore;  // the scene-specialised implementation (private)
+class EngineCore;       // the scene-specialised implementation (private)
 struct CompressReport;  // granular/compress.hpp
 
 class Engine {
@@ -211,9 +211,9 @@ class Engine {
   std::size_t resting_grains() const;
   // Scene::rest: whether the grain with this id rests now.
   bool resting(std::uint32_t id) const;
-  Snapshot snapshot() const;     // every grain at the current time
+  Snapshot snapshot() const;      // every grain at the current time
   double kinetic_energy() const;  // [energy]
-  Vec2 momentum() const;         // [mass length/time]
+  Vec2 momentum() const;          // [mass length/time]
   // Grain area / domain area; chute: the area fraction in the bulk of the
   // column, grains with centres in [h/4, 3h/4], h = 90th percentile of heights.
   double packing_fraction() const;

@@ -19,23 +19,23 @@ namespace granular {
 //   v1' = v1 + (1+mu)/2 ((v2 - v1).q) q,  v2' = v2 - (1+mu)/2 ((v2 - v1).q) q
 // The momentum transferred from grain i to grain j is m (v2' - v2).
 struct PairCollision {
-  double time = 0.0;        // [time]
-  std::uint32_t i = 0;      // first grain ("1" in the paper's formulas)
-  std::uint32_t j = 0;      // second grain ("2")
-  Vec2 r1, r2;              // [length] centres at contact (r2 as stored, wrapped)
+  double time = 0.0;          // [time]
+  std::uint32_t i = 0;        // first grain ("1" in the paper's formulas)
+  std::uint32_t j = 0;        // second grain ("2")
+  Vec2 r1, r2;                // [length] centres at contact (r2 as stored, wrapped)
   Vec2 v1_before, v2_before;  // [length/time]
   Vec2 v1_after, v2_after;    // [length/time]
-  Vec2 q;                   // unit normal from i to j
-  double distance = 0.0;    // [length] |r2 - r1| at contact (= sum of radii to rounding)
-  double restitution = 1.0; // mu actually used (the collapse models may set 1)
-  double energy_lost = 0.0; // [mass length^2/time^2] (1-mu^2)/4 m ((v1-v2).q)^2
+  Vec2 q;                     // unit normal from i to j
+  double distance = 0.0;      // [length] |r2 - r1| at contact (= sum of radii to rounding)
+  double restitution = 1.0;   // mu actually used (the collapse models may set 1)
+  double energy_lost = 0.0;   // [mass length^2/time^2] (1-mu^2)/4 m ((v1-v2).q)^2
 };
 
 enum class Wall : std::uint8_t { kLeft = 0, kRight = 1, kFloor = 2, kCeiling = 3 };
 
 // A grain meeting a wall: v' = (-v_n, mu_wall v_t) (paper: side walls).
 struct WallCollision {
-  double time = 0.0;           // [time]
+  double time = 0.0;  // [time]
   std::uint32_t id = 0;
   Wall wall = Wall::kLeft;
   Vec2 r;                      // [length] centre at contact
@@ -59,10 +59,10 @@ struct SieveEvent {
 struct Injection {
   double time = 0.0;
   std::uint32_t id = 0;
-  Vec2 r;                  // [length]
-  Vec2 v;                  // [length/time]
-  double radius = 1.0;     // [length]
-  double mass = 1.0;       // [mass]
+  Vec2 r;                      // [length]
+  Vec2 v;                      // [length/time]
+  double radius = 1.0;         // [length]
+  double mass = 1.0;           // [mass]
   std::uint32_t attempts = 1;  // placements tried before one fitted
 };
 
@@ -70,11 +70,11 @@ struct Injection {
 // initial state). Spans are valid only during the callback.
 struct Sample {
   double time = 0.0;
-  std::uint64_t collisions = 0;     // pair collisions so far
-  std::span<const Vec2> r;          // [length] indexed by id
-  std::span<const Vec2> v;          // [length/time]
-  std::span<const double> radius;   // [length]
-  std::span<const double> mass;     // [mass]
+  std::uint64_t collisions = 0;    // pair collisions so far
+  std::span<const Vec2> r;         // [length] indexed by id
+  std::span<const Vec2> v;         // [length/time]
+  std::span<const double> radius;  // [length]
+  std::span<const double> mass;    // [mass]
 };
 
 }  // namespace granular

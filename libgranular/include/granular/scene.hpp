@@ -35,10 +35,10 @@ enum class DomainKind {
 };
 
 enum class InitKind {
-  kLattice,  // triangular lattice filled row by row from the bottom
-  kRandom,   // random sequential addition (no overlaps), up to packing ~0.5
-  kFile,     // read from a text file: one grain per line "x y vx vy diameter"
-  kCompress, // Lubachevsky–Stillinger growth from a dilute start (granular/compress.hpp)
+  kLattice,   // triangular lattice filled row by row from the bottom
+  kRandom,    // random sequential addition (no overlaps), up to packing ~0.5
+  kFile,      // read from a text file: one grain per line "x y vx vy diameter"
+  kCompress,  // Lubachevsky–Stillinger growth from a dilute start (granular/compress.hpp)
 };
 
 // init.kind = "compress": where the growth starts from.
@@ -61,28 +61,28 @@ struct Scene {
 
   // --- domain ---------------------------------------------------------------
   DomainKind domain = DomainKind::kChute;
-  double width = 50.0;    // [length] chute width W (walls at ±W/2); box/periodic x extent
-  double height = 300.0;  // [length] y extent (chute: ceiling height)
+  double width = 50.0;      // [length] chute width W (walls at ±W/2); box/periodic x extent
+  double height = 300.0;    // [length] y extent (chute: ceiling height)
   Vec2 gravity{0.0, -1.0};  // [length/time^2] body force per unit mass
 
   // --- grains ---------------------------------------------------------------
-  int grains = 3100;           // number of grains (constant: every escape is re-injected)
-  double eps_d = 0.1;          // polydispersity: d_i = 2 + eps_d * delta_i, delta ~ N(0,1)
-  double delta_cut = 3.0;      // delta is redrawn until |delta| <= delta_cut
-  double mass = 1.0;           // [mass] every grain's mass (equal masses, paper Eq. 1)
+  int grains = 3100;       // number of grains (constant: every escape is re-injected)
+  double eps_d = 0.1;      // polydispersity: d_i = 2 + eps_d * delta_i, delta ~ N(0,1)
+  double delta_cut = 3.0;  // delta is redrawn until |delta| <= delta_cut
+  double mass = 1.0;       // [mass] every grain's mass (equal masses, paper Eq. 1)
 
   // --- collisions -----------------------------------------------------------
-  double mu = 0.9;             // normal restitution between grains, 0 < mu <= 1
-  double mu_wall = 0.9;        // wall rule v' = (-v_n, mu_wall * v_t); paper: mu_wall = mu
+  double mu = 0.9;       // normal restitution between grains, 0 < mu <= 1
+  double mu_wall = 0.9;  // wall rule v' = (-v_n, mu_wall * v_t); paper: mu_wall = mu
   CollapseModel collapse_model = CollapseModel::kNone;
-  double tc = 1e-4;            // [time] TC model duration
-  double v_threshold = 1e-6;   // [length/time] restitution threshold speed
+  double tc = 1e-4;           // [time] TC model duration
+  double v_threshold = 1e-6;  // [length/time] restitution threshold speed
 
   // Collapse detection (always on): a grain that suffers `collapse_count`
   // consecutive collisions each less than `collapse_dt` after the previous one
   // stops the run with a report (grains, time, rate).
   int collapse_count = 10000;
-  double collapse_dt = 1e-9;   // [time]
+  double collapse_dt = 1e-9;  // [time]
 
   // --- resting grains ([rest], docs/physics.md "Grains at rest") ---------------
   // Off by default (every scene then runs bit for bit as without it). When
@@ -104,8 +104,8 @@ struct Scene {
   double rest_v_min = 1e-3;      // [length/time] smallest normal speed of an obstacle rebound
 
   // --- sieve and injection (chute only) --------------------------------------
-  bool sieve = true;           // false: the floor is a plain wall (wall rule); must be false unless chute
-  double p = 0.5;              // probability that a grain hitting the floor is reflected
+  bool sieve = true;  // false: the floor is a plain wall (wall rule); must be false unless chute
+  double p = 0.5;     // probability that a grain hitting the floor is reflected
   // A grain that escapes is replaced by a new grain (new diameter drawn) with
   // x uniform in [-W/2 + r, W/2 - r] and y uniform in the injection band
   // [inject_height, height - r], velocity inject_velocity; the position is
@@ -117,14 +117,14 @@ struct Scene {
 
   // --- initial state -----------------------------------------------------------
   InitKind init = InitKind::kLattice;
-  std::string init_file;            // for InitKind::kFile (relative to the scene file)
-  double init_temperature = 1.0;    // [length^2/time^2] Gaussian velocities, zero mean
-  double init_spacing = 1.0;        // lattice spacing in units of the largest diameter
-  double init_fill_height = 0.0;    // [length] random init: region height (0 = auto)
+  std::string init_file;          // for InitKind::kFile (relative to the scene file)
+  double init_temperature = 1.0;  // [length^2/time^2] Gaussian velocities, zero mean
+  double init_spacing = 1.0;      // lattice spacing in units of the largest diameter
+  double init_fill_height = 0.0;  // [length] random init: region height (0 = auto)
   // init.kind = "compress" (docs/scenes.md, docs/physics.md):
   double init_packing_fraction = 0.0;  // target area fraction; 0 = the domain's own (periodic, box); chute: required
   InitStart init_start = InitStart::kLattice;
-  double init_growth_rate = 0.01;      // dD/dt of a mean grain, in units of the rms speed held at 1 during growth
+  double init_growth_rate = 0.01;  // dD/dt of a mean grain, in units of the rms speed held at 1 during growth
   std::uint64_t init_max_events = 200000000;  // growth stops with an error after this many events
 
   // --- engine ------------------------------------------------------------------

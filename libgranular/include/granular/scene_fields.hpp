@@ -42,14 +42,14 @@ struct EnumNames<CollapseModel> {
 template <>
 struct EnumNames<InitKind> {
   static constexpr std::pair<std::string_view, InitKind> kNames[] = {{"lattice", InitKind::kLattice},
-                                                                      {"random", InitKind::kRandom},
-                                                                      {"file", InitKind::kFile},
-                                                                      {"compress", InitKind::kCompress}};
+                                                                     {"random", InitKind::kRandom},
+                                                                     {"file", InitKind::kFile},
+                                                                     {"compress", InitKind::kCompress}};
 };
 template <>
 struct EnumNames<InitStart> {
   static constexpr std::pair<std::string_view, InitStart> kNames[] = {{"random", InitStart::kRandom},
-                                                                       {"lattice", InitStart::kLattice}};
+                                                                      {"lattice", InitStart::kLattice}};
 };
 
 struct SceneField {

@@ -260,7 +260,8 @@ std::vector<std::string> read_attr_strings(hid_t loc, const char* name, const st
   Handle sp(a.ok() ? H5Aget_space(a.get()) : -1, H5Sclose);
   if (!a.ok() || !t.ok() || !sp.ok()) fail(where, std::string("cannot read attribute ") + name);
   if (H5Tget_class(t.get()) != H5T_STRING) fail(where, std::string("attribute ") + name + " is not a string");
-  if (H5Sget_simple_extent_ndims(sp.get()) > 1) fail(where, std::string("attribute ") + name + " is not one-dimensional");
+  if (H5Sget_simple_extent_ndims(sp.get()) > 1)
+    fail(where, std::string("attribute ") + name + " is not one-dimensional");
   return read_strings(a.get(), t.get(), sp.get(), name, where);
 }
 
@@ -370,18 +371,21 @@ std::string read_attr_text(hid_t loc, const char* name, const std::string& where
       std::vector<std::string> items;
       if (H5Tget_sign(t.get()) == H5T_SGN_NONE) {
         std::vector<std::uint64_t> v(count);
-        if (count && H5Aread(a.get(), H5T_NATIVE_UINT64, v.data()) < 0) fail(where, std::string("cannot read attribute ") + name);
+        if (count && H5Aread(a.get(), H5T_NATIVE_UINT64, v.data()) < 0)
+          fail(where, std::string("cannot read attribute ") + name);
         for (const std::uint64_t x : v) items.push_back(std::to_string(x));
       } else {
         std::vector<std::int64_t> v(count);
-        if (count && H5Aread(a.get(), H5T_NATIVE_INT64, v.data()) < 0) fail(where, std::string("cannot read attribute ") + name);
+        if (count && H5Aread(a.get(), H5T_NATIVE_INT64, v.data()) < 0)
+          fail(where, std::string("cannot read attribute ") + name);
         for (const std::int64_t x : v) items.push_back(std::to_string(x));
       }
       return join(items);
     }
     case H5T_FLOAT: {
       std::vector<double> v(count);
-      if (count && H5Aread(a.get(), H5T_NATIVE_DOUBLE, v.data()) < 0) fail(where, std::string("cannot read attribute ") + name);
+      if (count && H5Aread(a.get(), H5T_NATIVE_DOUBLE, v.data()) < 0)
+        fail(where, std::string("cannot read attribute ") + name);
       std::vector<std::string> items;
       for (const double x : v) items.push_back(number_text(x));
       return join(items);
@@ -484,8 +488,10 @@ std::vector<hsize_t> checked_extent(hid_t d, std::size_t element_size, const std
   const std::uint64_t limit = file.ok() ? max_decoded_bytes(file.get()) : 0;
   std::uint64_t n = 1;
   for (const hsize_t k : dims) {
-    if (k != 0 && n > std::numeric_limits<std::uint64_t>::max() / k) n = std::numeric_limits<std::uint64_t>::max();
-    else n *= k;
+    if (k != 0 && n > std::numeric_limits<std::uint64_t>::max() / k)
+      n = std::numeric_limits<std::uint64_t>::max();
+    else
+      n *= k;
   }
   if (n != 0 && (n > limit / element_size)) {
     std::ostringstream os;
@@ -598,7 +604,8 @@ Scene read_scene_attrs(hid_t g, const std::string& where) {
         [&](auto m) {
           using T = std::remove_cvref_t<decltype(s.*m)>;
           if constexpr (std::is_same_v<T, Vec2>) {
-            s.*m = {read_attr_double(g, (name + "_x").c_str(), where), read_attr_double(g, (name + "_y").c_str(), where)};
+            s.*m = {read_attr_double(g, (name + "_x").c_str(), where),
+                    read_attr_double(g, (name + "_y").c_str(), where)};
           } else {
             if (f.later && !has_attr(g, name.c_str())) return;
             if constexpr (std::is_same_v<T, double>) {

@@ -77,11 +77,16 @@ std::string read_attr_text(hid_t loc, const std::string& name, const std::string
 // rule as the per-key attributes, so the two agree on reading.
 nlohmann::json json_value(const std::string& text) {
   switch (detail::value_type(text)) {
-    case detail::ValueType::kString: return text;
-    case detail::ValueType::kBool: return text == "true";
-    case detail::ValueType::kInt: return std::stoll(text);
-    case detail::ValueType::kUInt: return std::stoull(text);
-    case detail::ValueType::kFloat: return std::stod(text);
+    case detail::ValueType::kString:
+      return text;
+    case detail::ValueType::kBool:
+      return text == "true";
+    case detail::ValueType::kInt:
+      return std::stoll(text);
+    case detail::ValueType::kUInt:
+      return std::stoull(text);
+    case detail::ValueType::kFloat:
+      return std::stod(text);
     case detail::ValueType::kIntList:
     case detail::ValueType::kFloatList: {
       nlohmann::json a = nlohmann::json::array();
@@ -144,8 +149,9 @@ void write_array(hid_t group, const NamedArray& a, const std::string& where) {
   attr_string(d.get(), "unit", a.unit, where + "/" + a.name);
   attr_string(d.get(), "description", a.description, where + "/" + a.name);
   if (!a.dims.empty()) {
-    if (a.dims.size() != a.shape.size()) fail(where + "/" + a.name, "dims name " + std::to_string(a.dims.size()) +
-                                                  " axes, the array has " + std::to_string(a.shape.size()));
+    if (a.dims.size() != a.shape.size())
+      fail(where + "/" + a.name,
+           "dims name " + std::to_string(a.dims.size()) + " axes, the array has " + std::to_string(a.shape.size()));
     as_results_error([&] {
       detail::write_attr_strings(d.get(), "dims", a.dims, where + "/" + a.name);
       return 0;
@@ -154,7 +160,8 @@ void write_array(hid_t group, const NamedArray& a, const std::string& where) {
   if (!a.components.empty()) {
     if (a.shape.empty() || a.components.size() != a.shape.back()) {
       fail(where + "/" + a.name, "components name " + std::to_string(a.components.size()) +
-                                     " components, the last axis has " + std::to_string(a.shape.empty() ? 0 : a.shape.back()));
+                                     " components, the last axis has " +
+                                     std::to_string(a.shape.empty() ? 0 : a.shape.back()));
     }
     as_results_error([&] {
       detail::write_attr_strings(d.get(), "components", a.components, where + "/" + a.name);
@@ -217,8 +224,9 @@ NamedArray read_dataset(hid_t group, const std::string& name, const std::string&
   if (detail::has_attr(d.get(), "description")) a.description = read_attr_string(d.get(), "description", at);
   if (detail::has_attr(d.get(), "dims")) {
     a.dims = as_results_error([&] { return detail::read_attr_strings(d.get(), "dims", at); });
-    if (a.dims.size() != a.shape.size()) fail(at, "attribute dims names " + std::to_string(a.dims.size()) +
-                                                      " axes, the dataset has " + std::to_string(a.shape.size()));
+    if (a.dims.size() != a.shape.size())
+      fail(at, "attribute dims names " + std::to_string(a.dims.size()) + " axes, the dataset has " +
+                   std::to_string(a.shape.size()));
   }
   if (detail::has_attr(d.get(), "components")) {
     a.components = as_results_error([&] { return detail::read_attr_strings(d.get(), "components", at); });
@@ -232,7 +240,8 @@ NamedArray read_dataset(hid_t group, const std::string& name, const std::string&
 
 std::vector<NamedArray> read_group(hid_t group, const std::string& where) {
   std::vector<NamedArray> out;
-  for (const std::string& name : detail::link_names(group)) out.push_back(read_dataset(group, name, where + "/" + name));
+  for (const std::string& name : detail::link_names(group))
+    out.push_back(read_dataset(group, name, where + "/" + name));
   return out;
 }
 
@@ -272,7 +281,8 @@ Options read_options(hid_t g, const std::string& where) {
     if (!j.is_object()) fail(where, "attribute options is not a JSON object");
     for (const auto& [k, v] : j.items()) {
       const std::optional<std::string> text = json_text(v);
-      if (!text) fail(where, "attribute options: key " + k + " is not a string, a number, a boolean or a list of numbers");
+      if (!text)
+        fail(where, "attribute options: key " + k + " is not a string, a number, a boolean or a list of numbers");
       opts[k] = *text;
     }
   } catch (const nlohmann::json::exception& e) {
@@ -295,8 +305,8 @@ Options read_options(hid_t g, const std::string& where) {
 ResultsSummary check_format(hid_t file, const std::string& path) {
   const detail::Kind kind = detail::kind_of(file);
   if (kind == detail::Kind::kStream || kind == detail::Kind::kCheckpoint) {
-    throw ResultsFileError(wrong_kind_message(path, kind == detail::Kind::kStream ? FileKind::kStream : FileKind::kCheckpoint,
-                                              FileKind::kResults));
+    throw ResultsFileError(wrong_kind_message(
+        path, kind == detail::Kind::kStream ? FileKind::kStream : FileKind::kCheckpoint, FileKind::kResults));
   }
   if (kind != detail::Kind::kResults) {
     fail(path, "not a granular results file (attribute format != \"granular-results\")");
@@ -372,7 +382,8 @@ void write_results(const std::string& path, const std::vector<const Estimator*>&
   if (estimators.empty()) throw ResultsFileError(path + ": no estimators to write");
   const Scene& scene = estimators.front()->scene();
   for (const Estimator* e : estimators) {
-    if (estimators::scene_key(e->scene()) != estimators::scene_key(scene)) fail(path, e->name() + " was built for another scene");
+    if (estimators::scene_key(e->scene()) != estimators::scene_key(scene))
+      fail(path, e->name() + " was built for another scene");
     for (const Estimator* f : estimators) {
       if (f != e && f->name() == e->name()) fail(path, "two estimators named " + e->name());
     }

@@ -21,8 +21,22 @@ inline constexpr const char* kCreatorName = "granular";
 inline constexpr const char* kModule = "granular_events";  // /h5md/modules/<kModule>
 
 enum Col : int {
-  kTime, kKind, kI, kJ, kOutcome,  // the minimal profile (always recorded)
-  kWall, kR1, kR2, kV1b, kV2b, kV1a, kV2a, kQ, kDistance, kRestitution, kEnergyLost,
+  kTime,
+  kKind,
+  kI,
+  kJ,
+  kOutcome,  // the minimal profile (always recorded)
+  kWall,
+  kR1,
+  kR2,
+  kV1b,
+  kV2b,
+  kV1a,
+  kV2a,
+  kQ,
+  kDistance,
+  kRestitution,
+  kEnergyLost,
   kNumCols,
 };
 inline constexpr int kNumMinimal = 5;
@@ -32,9 +46,9 @@ enum class Type { kF64, kU8, kU32, kReal };  // kReal: float64 or float32 (the s
 struct ColumnSpec {
   const char* name;
   Type type;
-  int comps;         // 1, or 2 for (rows, 2) vectors
-  const char* unit;  // "" for integer codes
-  const char* kinds; // the kinds whose rows use the column
+  int comps;          // 1, or 2 for (rows, 2) vectors
+  const char* unit;   // "" for integer codes
+  const char* kinds;  // the kinds whose rows use the column
   const char* description;
 };
 

@@ -42,7 +42,6 @@ namespace {
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
-
 template <typename F>
 auto as_stream_error(F&& f) {
   try {
@@ -127,13 +126,15 @@ void unshuffle(const unsigned char* src, unsigned char* dst, std::size_t n, std:
 
 const char* replay_mode_name(ReplayMode mode) {
   switch (mode) {
-    case ReplayMode::kAuto: return "auto";
-    case ReplayMode::kColumns: return "columns";
-    case ReplayMode::kResimulate: return "resimulate";
+    case ReplayMode::kAuto:
+      return "auto";
+    case ReplayMode::kColumns:
+      return "columns";
+    case ReplayMode::kResimulate:
+      return "resimulate";
   }
   return "unknown";
 }
-
 
 hid_t ReaderState::group(const char* name) const {
   if (H5Lexists(file.get(), name, H5P_DEFAULT) <= 0) fail(where(std::string("/") + name), "group missing");
@@ -180,17 +181,19 @@ void ReaderState::open_file() {
   }
   info.path = path;
   info.file_bytes = std::filesystem::file_size(path, ec);
-
 }
 
 // Refuses anything but a granular stream of a major version this build reads.
 void ReaderState::check_kind() {
   const hid_t f = file.get();
-  if (const detail::Kind kind = detail::kind_of(f); kind == detail::Kind::kCheckpoint || kind == detail::Kind::kResults) {
+  if (const detail::Kind kind = detail::kind_of(f);
+      kind == detail::Kind::kCheckpoint || kind == detail::Kind::kResults) {
     throw StreamError(io::wrong_kind_message(
-        path, kind == detail::Kind::kCheckpoint ? io::FileKind::kCheckpoint : io::FileKind::kResults, io::FileKind::kStream));
+        path, kind == detail::Kind::kCheckpoint ? io::FileKind::kCheckpoint : io::FileKind::kResults,
+        io::FileKind::kStream));
   }
-  if (H5Lexists(f, "h5md", H5P_DEFAULT) <= 0) fail(path, "not a granular stream (no /h5md group: an HDF5 file of another kind)");
+  if (H5Lexists(f, "h5md", H5P_DEFAULT) <= 0)
+    fail(path, "not a granular stream (no /h5md group: an HDF5 file of another kind)");
   if (H5Lexists(f, "h5md/creator", H5P_DEFAULT) <= 0) fail(path, "not a granular stream (no /h5md/creator)");
   {
     Hid creator(H5Gopen2(f, "h5md/creator", H5P_DEFAULT), H5Gclose);
@@ -203,7 +206,8 @@ void ReaderState::check_kind() {
   if (H5Lexists(f, "h5md/author", H5P_DEFAULT) > 0) {
     Hid author(H5Gopen2(f, "h5md/author", H5P_DEFAULT), H5Gclose);
     if (detail::has_attr(author.get(), "name")) {
-      info.author = as_stream_error([&] { return detail::read_attr_string(author.get(), "name", where("/h5md/author")); });
+      info.author =
+          as_stream_error([&] { return detail::read_attr_string(author.get(), "name", where("/h5md/author")); });
     }
   }
   const std::string module = std::string("h5md/modules/") + kModule;
@@ -223,11 +227,10 @@ void ReaderState::check_kind() {
     info.version_major = v[0];
     info.version_minor = v[1];
     if (v[0] != kVersionMajor) {
-      fail(w, "format version " + std::to_string(v[0]) + "." + std::to_string(v[1]) + " not supported (this build reads " +
-                  std::to_string(kVersionMajor) + ".x)");
+      fail(w, "format version " + std::to_string(v[0]) + "." + std::to_string(v[1]) +
+                  " not supported (this build reads " + std::to_string(kVersionMajor) + ".x)");
     }
   }
-
 }
 
 // The scene and the initial state.
@@ -267,7 +270,6 @@ void ReaderState::read_initial() {
     read("mass", 1, initial.mass.data());
     if (H5Lexists(ig.get(), "engine", H5P_DEFAULT) <= 0) fail(where("/initial/engine"), "group missing");
   }
-
 }
 
 // /events: its attributes, the committed counts and every column's dataset.
@@ -321,7 +323,8 @@ void ReaderState::read_events(std::uint64_t com[3]) {
   if (info.complete) {
     as_stream_error([&] {
       const std::uint64_t total = detail::read_attr_u64(eg.get(), "rows", we);
-      if (total != rows) fail(we, "attribute rows = " + std::to_string(total) + " but committed rows = " + std::to_string(rows));
+      if (total != rows)
+        fail(we, "attribute rows = " + std::to_string(total) + " but committed rows = " + std::to_string(rows));
       info.time_end = detail::read_attr_double(eg.get(), "time_end", we);
       info.pairs = detail::read_attr_u64(eg.get(), "pairs", we);
       info.walls = detail::read_attr_u64(eg.get(), "walls", we);
@@ -331,7 +334,6 @@ void ReaderState::read_events(std::uint64_t com[3]) {
     });
     info.counts_known = true;
   }
-
 }
 
 // Opens column c and checks its type, shape and length; false when it is
@@ -354,9 +356,18 @@ bool ReaderState::open_column(const Hid& eg, int c, const std::string& precision
   std::string type;
   bool ok = false;
   switch (spec.type) {
-    case Type::kF64: ok = cls == H5T_FLOAT && size == 8; type = "float64"; break;
-    case Type::kU8: ok = cls == H5T_INTEGER && size == 1; type = "uint8"; break;
-    case Type::kU32: ok = cls == H5T_INTEGER && size == 4; type = "uint32"; break;
+    case Type::kF64:
+      ok = cls == H5T_FLOAT && size == 8;
+      type = "float64";
+      break;
+    case Type::kU8:
+      ok = cls == H5T_INTEGER && size == 1;
+      type = "uint8";
+      break;
+    case Type::kU32:
+      ok = cls == H5T_INTEGER && size == 4;
+      type = "uint32";
+      break;
     case Type::kReal:
       ok = cls == H5T_FLOAT && size == (info.precision == StreamPrecision::kFloat32 ? 4u : 8u);
       type = size == 4 ? "float32" : "float64";
@@ -375,7 +386,8 @@ bool ReaderState::open_column(const Hid& eg, int c, const std::string& precision
                 " committed (truncated or corrupt file)");
   }
   std::string unit;
-  if (detail::has_attr(ds[c].get(), "unit")) unit = as_stream_error([&] { return detail::read_attr_string(ds[c].get(), "unit", w); });
+  if (detail::has_attr(ds[c].get(), "unit"))
+    unit = as_stream_error([&] { return detail::read_attr_string(ds[c].get(), "unit", w); });
   info.columns.push_back({spec.name, type, spec.comps, unit, H5Dget_storage_size(ds[c].get())});
   info.event_bytes += H5Dget_storage_size(ds[c].get());
   return full;
@@ -442,7 +454,8 @@ void ReaderState::setup_direct(int c) {
     unsigned flags = 0, cd[8] = {}, config = 0;
     std::size_t ncd = 8;
     char name[64];
-    const H5Z_filter_t id = H5Pget_filter2(dcpl.get(), static_cast<unsigned>(i), &flags, &ncd, cd, sizeof name, name, &config);
+    const H5Z_filter_t id =
+        H5Pget_filter2(dcpl.get(), static_cast<unsigned>(i), &flags, &ncd, cd, sizeof name, name, &config);
     ok = id == H5Z_FILTER_SHUFFLE || id == H5Z_FILTER_DEFLATE || id == H5Z_FILTER_FLETCHER32;
     d.filters.push_back(id);
     d.shuffle_size.push_back(id == H5Z_FILTER_SHUFFLE && ncd > 0 ? cd[0] : d.elem);
@@ -458,11 +471,13 @@ void ReaderState::decode_chunk(int c, std::uint64_t k) const {
   const std::size_t chunk_bytes = cr * d.width * d.elem;
   auto bad = [&] {
     fail(where(std::string("/events/") + kColumns[c].name),
-         fmt_rows(k * cr, std::min((k + 1) * cr, rows)) + ": cannot read (corrupt data: checksum or decompression failed)");
+         fmt_rows(k * cr, std::min((k + 1) * cr, rows)) +
+             ": cannot read (corrupt data: checksum or decompression failed)");
   };
   hsize_t offset[2] = {k * cr, 0};
   hsize_t stored = 0;
-  if (H5Dget_chunk_storage_size(ds[c].get(), offset, &stored) < 0 || stored == 0 || stored > 4 * chunk_bytes + 4096) bad();
+  if (H5Dget_chunk_storage_size(ds[c].get(), offset, &stored) < 0 || stored == 0 || stored > 4 * chunk_bytes + 4096)
+    bad();
   raw_buf.resize(stored);
   std::uint32_t mask = 0;
   if (H5Dread_chunk(ds[c].get(), H5P_DEFAULT, offset, &mask, raw_buf.data()) < 0) bad();
@@ -662,7 +677,8 @@ std::string ReaderState::check_row(const Block& b, std::size_t k, double prev_ti
   } else if (kind > 3) {
     os << "event " << row << ": kind " << static_cast<int>(kind) << " is not 0..3";
   } else if (b.i[k] >= info.grains || kind == 0) {
-    os << "event " << row << ": grain ids " << b.i[k] << ", " << b.j[k] << " out of range (grains = " << info.grains << ")";
+    os << "event " << row << ": grain ids " << b.i[k] << ", " << b.j[k] << " out of range (grains = " << info.grains
+       << ")";
   } else if (kind == 2) {
     os << "event " << row << ": sieve outcome " << static_cast<int>(b.outcome[k]) << " is not 0 or 1";
   } else {
@@ -696,7 +712,8 @@ Engine ReaderState::engine_at(int keyframe) const {
     hsize_t dims[2] = {0, 0};
     if (!d.ok() || H5Sget_simple_extent_ndims(fs.get()) != rank) fail(wd, "has the wrong shape");
     H5Sget_simple_extent_dims(fs.get(), dims, nullptr);
-    if (dims[0] <= k || (rank == 2 && dims[1] != width)) fail(wd, "has the wrong shape for keyframe " + std::to_string(k));
+    if (dims[0] <= k || (rank == 2 && dims[1] != width))
+      fail(wd, "has the wrong shape for keyframe " + std::to_string(k));
     hsize_t offset[2] = {k, 0}, cnt[2] = {1, width};
     Hid ms(H5Screate_simple(rank, cnt, nullptr), H5Sclose);
     if (H5Sselect_hyperslab(fs.get(), H5S_SELECT_SET, offset, nullptr, cnt, nullptr) < 0 ||
@@ -714,7 +731,7 @@ Engine ReaderState::engine_at(int keyframe) const {
   visit_arrays(st, [&](const char* name, auto& v) {
     if (rest_array(name)) return;  // keyframes never hold resting grains
     using T = typename std::decay_t<decltype(v)>::value_type;
-    const hid_t mt = std::is_same_v<T, double> ? H5T_NATIVE_DOUBLE
+    const hid_t mt = std::is_same_v<T, double>          ? H5T_NATIVE_DOUBLE
                      : std::is_same_v<T, std::uint64_t> ? H5T_NATIVE_UINT64
                                                         : H5T_NATIVE_UINT32;
     if (optional_array(name) && H5Lexists(eg.get(), name, H5P_DEFAULT) <= 0) {
@@ -839,9 +856,9 @@ StreamCheck StreamReader::verify(const std::function<void(const ReplayProgress&)
     }
   }
   const std::uint64_t reflections = counts[2] - escapes;
-  if (m.info.counts_known && (m.info.pairs != counts[0] || m.info.walls != counts[1] ||
-                              m.info.sieve_reflections != reflections || m.info.sieve_escapes != escapes ||
-                              m.info.injections != counts[3])) {
+  if (m.info.counts_known &&
+      (m.info.pairs != counts[0] || m.info.walls != counts[1] || m.info.sieve_reflections != reflections ||
+       m.info.sieve_escapes != escapes || m.info.injections != counts[3])) {
     problem(m.where("/events") + ": the totals recorded at close differ from the rows counted");
   }
   if (escapes != counts[3] && m.info.complete) {

@@ -18,7 +18,9 @@
 
 namespace granular::detail::stream {
 
-[[noreturn]] inline void fail(const std::string& where, const std::string& what) { throw StreamError(where + ": " + what); }
+[[noreturn]] inline void fail(const std::string& where, const std::string& what) {
+  throw StreamError(where + ": " + what);
+}
 
 inline std::string fmt_rows(std::uint64_t a, std::uint64_t b) {  // rows [a, b)
   std::ostringstream os;
@@ -34,11 +36,16 @@ inline std::string fmt_time(double t) {
 
 inline const char* kind_name(std::uint8_t k) {
   switch (k) {
-    case 0: return "pair";
-    case 1: return "wall";
-    case 2: return "sieve";
-    case 3: return "injection";
-    default: return "unknown kind";
+    case 0:
+      return "pair";
+    case 1:
+      return "wall";
+    case 2:
+      return "sieve";
+    case 3:
+      return "injection";
+    default:
+      return "unknown kind";
   }
 }
 
@@ -136,9 +143,9 @@ struct ReaderState {
     bool on = false;
     std::vector<H5Z_filter_t> filters;  // in pipeline (write) order
     std::vector<std::size_t> shuffle_size;
-    std::size_t elem = 0, width = 1;    // bytes per stored value, values per row
+    std::size_t elem = 0, width = 1;  // bytes per stored value, values per row
     std::uint64_t cached = std::numeric_limits<std::uint64_t>::max();
-    std::vector<unsigned char> chunk;   // the decoded chunk `cached`
+    std::vector<unsigned char> chunk;  // the decoded chunk `cached`
   };
   mutable Direct direct[kNumCols];
   mutable std::vector<unsigned char> raw_buf, tmp_buf;

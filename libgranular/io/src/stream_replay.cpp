@@ -68,8 +68,8 @@ ReplayMode resolve_mode(const ReaderState& m, ReplayMode requested) {
   if (mode == ReplayMode::kColumns) {
     for (int c : {kR1, kR2, kV1a, kV2a, kDistance}) {
       if (!m.on[c]) {
-        fail(m.path, std::string("replay from the columns needs column ") + kColumns[c].name + " (profile " + in.profile +
-                         "): replay by re-simulation instead");
+        fail(m.path, std::string("replay from the columns needs column ") + kColumns[c].name + " (profile " +
+                         in.profile + "): replay by re-simulation instead");
       }
     }
   }
@@ -139,8 +139,14 @@ struct Replay {
 class ColumnReplay {
  public:
   explicit ColumnReplay(Replay& rp)
-      : rp_(rp), m_(rp.m), sp_(rp.sp), dt_(rp.dt), track_(rp.dt > 0 || !rp.exact_start), row_(rp.sp.kf_row),
-        prev_(rp.sp.kf_time), stop_row_(rp.sp.r1) {
+      : rp_(rp),
+        m_(rp.m),
+        sp_(rp.sp),
+        dt_(rp.dt),
+        track_(rp.dt > 0 || !rp.exact_start),
+        row_(rp.sp.kf_row),
+        prev_(rp.sp.kf_time),
+        stop_row_(rp.sp.r1) {
     need_[kR1] = need_[kR2] = need_[kV1a] = need_[kV2a] = need_[kDistance] = true;  // the tracker's
     ij_.mass = m_.info.scene.mass;
   }
@@ -188,7 +194,9 @@ class ColumnReplay {
         tr_.set(b_.j[k], b_.time[k], b_.vec[kR2][k], b_.vec[kV2a][k]);
         tr_.count_pair();
         break;
-      case 1: tr_.set(i, b_.time[k], b_.vec[kR1][k], b_.vec[kV1a][k]); break;
+      case 1:
+        tr_.set(i, b_.time[k], b_.vec[kR1][k], b_.vec[kV1a][k]);
+        break;
       case 2:
         if (b_.outcome[k] == 0) tr_.set(i, b_.time[k], b_.vec[kR1][k], b_.vec[kV1a][k]);
         break;
@@ -355,14 +363,23 @@ class ColumnReplay {
 class Gate final : public Observer {
  public:
   Gate(Replay& rp, bool track)
-      : rp_(rp), m_(rp.m), obs_(rp.obs), sp_(rp.sp), opt_(rp.opt), dt_(rp.dt), track_(track), res_(rp.res),
+      : rp_(rp),
+        m_(rp.m),
+        obs_(rp.obs),
+        sp_(rp.sp),
+        opt_(rp.opt),
+        dt_(rp.dt),
+        track_(track),
+        res_(rp.res),
         row_(rp.sp.kf_row) {}
   std::uint32_t wants() const override {
     return kPairEvents | kWallEvents | kSieveEvents | kInjectionEvents | (dt_ > 0 ? kSampleEvents : 0u);
   }
   void start(const Snapshot& s) {
-    if (track_) tr_.init(m_.info.scene, s);
-    else attach_ = s;
+    if (track_)
+      tr_.init(m_.info.scene, s);
+    else
+      attach_ = s;
   }
   void on_pair(const PairCollision& e) override {
     if (!check(e.time, 0, e.i, e.j, 0)) return;
@@ -529,7 +546,8 @@ void replay_resimulate(Replay& rp) {
           if (gate.observer_error()) throw;  // an observer's own error
           // The recorded run may have ended in the same way (e.g. a failed
           // injection): only an error before the range's end is one.
-          if (gate.row() < sp.r1) fail(m.path, std::string("re-simulation failed at event ") + std::to_string(gate.row()) + ": " + e.what());
+          if (gate.row() < sp.r1)
+            fail(m.path, std::string("re-simulation failed at event ") + std::to_string(gate.row()) + ": " + e.what());
         }
       }
     }

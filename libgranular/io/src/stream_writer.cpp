@@ -65,7 +65,8 @@ void attr_int2(hid_t loc, const char* name, const int v[2], const std::string& w
   hsize_t dims[1] = {2};
   Hid sp(H5Screate_simple(1, dims, nullptr), H5Sclose);
   Hid a(H5Acreate2(loc, name, H5T_STD_I32LE, sp.get(), H5P_DEFAULT, H5P_DEFAULT), H5Aclose);
-  if (!sp.ok() || !a.ok() || H5Awrite(a.get(), H5T_NATIVE_INT, v) < 0) fail(where, std::string("cannot write attribute ") + name);
+  if (!sp.ok() || !a.ok() || H5Awrite(a.get(), H5T_NATIVE_INT, v) < 0)
+    fail(where, std::string("cannot write attribute ") + name);
 }
 
 template <typename T>
@@ -115,7 +116,8 @@ void append_rows(hid_t d, hsize_t start, hsize_t n, hsize_t width, hid_t mem_typ
   bool ok = H5Dset_extent(d, dims) >= 0;
   Hid fs(ok ? H5Dget_space(d) : -1, H5Sclose);
   Hid ms(H5Screate_simple(rank, count, nullptr), H5Sclose);
-  ok = ok && fs.ok() && ms.ok() && H5Sselect_hyperslab(fs.get(), H5S_SELECT_SET, offset, nullptr, count, nullptr) >= 0 &&
+  ok = ok && fs.ok() && ms.ok() &&
+       H5Sselect_hyperslab(fs.get(), H5S_SELECT_SET, offset, nullptr, count, nullptr) >= 0 &&
        H5Dwrite(d, mem_type, ms.get(), fs.get(), H5P_DEFAULT, buf) >= 0;
   if (!ok) {
     std::ostringstream os;
@@ -283,7 +285,8 @@ void Recorder::Impl::create(const Engine& e) {
     attr_int2(mod.get(), "version", version, w);
     detail::write_attr_string(mod.get(), "description",
                               "event stream of an event-driven hard-disk simulation: /scene, /initial, /events, "
-                              "/index, /keyframes (docs/format.md)", w);
+                              "/index, /keyframes (docs/format.md)",
+                              w);
     detail::write_attr_string(mod.get(), "length_unit", "mean grain radius", w);
     detail::write_attr_string(mod.get(), "mass_unit", "grain mass", w);
     detail::write_attr_string(mod.get(), "time_unit", "sqrt(length_unit / |gravity|) (the scene's time unit)", w);
@@ -337,7 +340,8 @@ void Recorder::Impl::create(const Engine& e) {
       if (spec.type == Type::kReal && f32) ft = H5T_IEEE_F32LE;
       const std::string wc = path + ": /events/" + spec.name;
       const bool integer = spec.type == Type::kU8 || spec.type == Type::kU32;
-      ds[c] = extendible(eg.get(), spec.name, ft, spec.comps == 2 ? 2 : 0, cap, opt.compression, opt.checksum, wc, integer);
+      ds[c] =
+          extendible(eg.get(), spec.name, ft, spec.comps == 2 ? 2 : 0, cap, opt.compression, opt.checksum, wc, integer);
       detail::write_attr_string(ds[c].get(), "unit", spec.unit, wc);
       detail::write_attr_string(ds[c].get(), "kinds", spec.kinds, wc);
       detail::write_attr_string(ds[c].get(), "description", spec.description, wc);
@@ -388,7 +392,7 @@ void Recorder::Impl::create(const Engine& e) {
     visit_arrays(probe, [&](const char* name, auto& v) {
       if (rest_array(name)) return;  // streams refuse resting grains (Recorder's constructor)
       using T = typename std::decay_t<decltype(v)>::value_type;
-      const hid_t ft = std::is_same_v<T, double> ? H5T_IEEE_F64LE
+      const hid_t ft = std::is_same_v<T, double>          ? H5T_IEEE_F64LE
                        : std::is_same_v<T, std::uint64_t> ? H5T_STD_U64LE
                                                           : H5T_STD_U32LE;
       // Written once per keyframe_every rows: always deflated (cheap at that rate).
@@ -410,12 +414,24 @@ void Recorder::Impl::write_buffer() {
       const hid_t d = ds[c].get();
       const hsize_t width = spec.comps == 2 ? 2 : 0;
       switch (c) {
-        case kTime: append_rows(d, written, n, 0, H5T_NATIVE_DOUBLE, time.data(), w); break;
-        case kKind: append_rows(d, written, n, 0, H5T_NATIVE_UINT8, kind.data(), w); break;
-        case kI: append_rows(d, written, n, 0, H5T_NATIVE_UINT32, ci.data(), w); break;
-        case kJ: append_rows(d, written, n, 0, H5T_NATIVE_UINT32, cj.data(), w); break;
-        case kOutcome: append_rows(d, written, n, 0, H5T_NATIVE_UINT8, outcome.data(), w); break;
-        case kWall: append_rows(d, written, n, 0, H5T_NATIVE_UINT8, wall.data(), w); break;
+        case kTime:
+          append_rows(d, written, n, 0, H5T_NATIVE_DOUBLE, time.data(), w);
+          break;
+        case kKind:
+          append_rows(d, written, n, 0, H5T_NATIVE_UINT8, kind.data(), w);
+          break;
+        case kI:
+          append_rows(d, written, n, 0, H5T_NATIVE_UINT32, ci.data(), w);
+          break;
+        case kJ:
+          append_rows(d, written, n, 0, H5T_NATIVE_UINT32, cj.data(), w);
+          break;
+        case kOutcome:
+          append_rows(d, written, n, 0, H5T_NATIVE_UINT8, outcome.data(), w);
+          break;
+        case kWall:
+          append_rows(d, written, n, 0, H5T_NATIVE_UINT8, wall.data(), w);
+          break;
         default:
           if (f32) {
             const std::size_t m = n * static_cast<std::size_t>(spec.comps);
@@ -430,7 +446,8 @@ void Recorder::Impl::write_buffer() {
     n = 0;
   }
   if (!index_rows.empty()) {
-    append_rows(index_row.get(), index_written, index_rows.size(), 0, H5T_NATIVE_UINT64, index_rows.data(), where("/index/row"));
+    append_rows(index_row.get(), index_written, index_rows.size(), 0, H5T_NATIVE_UINT64, index_rows.data(),
+                where("/index/row"));
     append_rows(index_time.get(), index_written, index_times.size(), 0, H5T_NATIVE_DOUBLE, index_times.data(),
                 where("/index/time"));
     index_written += index_rows.size();
@@ -471,7 +488,7 @@ void Recorder::Impl::write_keyframe() {
   visit_arrays(st, [&](const char* name, const auto& v) {
     if (rest_array(name)) return;
     using T = typename std::decay_t<decltype(v)>::value_type;
-    const hid_t mt = std::is_same_v<T, double> ? H5T_NATIVE_DOUBLE
+    const hid_t mt = std::is_same_v<T, double>          ? H5T_NATIVE_DOUBLE
                      : std::is_same_v<T, std::uint64_t> ? H5T_NATIVE_UINT64
                                                         : H5T_NATIVE_UINT32;
     append_rows(kf_arrays[k++].get(), keyframes, 1, v.size(), mt, v.data(), w + "/engine/" + name);

@@ -32,17 +32,17 @@
 namespace granular::estimators {
 
 struct BlockingLevel {
-  std::size_t blocks = 0;   // n_k, the length of the series at this level
-  double variance = 0.0;    // s_k, population variance of the level-k series
-  double gamma1 = 0.0;      // lag-1 autocovariance (sum over n_k - 1 pairs, divided by n_k)
-  double error = 0.0;       // sqrt(s_k / n_k): standard error if level k were uncorrelated
+  std::size_t blocks = 0;  // n_k, the length of the series at this level
+  double variance = 0.0;   // s_k, population variance of the level-k series
+  double gamma1 = 0.0;     // lag-1 autocovariance (sum over n_k - 1 pairs, divided by n_k)
+  double error = 0.0;      // sqrt(s_k / n_k): standard error if level k were uncorrelated
 };
 
 struct BlockingResult {
-  double mean = 0.0;        // mean of the series
-  double error = 0.0;       // standard error of the mean at the chosen level (NaN if n < 2)
-  std::size_t level = 0;    // chosen level
-  std::size_t blocks = 0;   // blocks at the chosen level
+  double mean = 0.0;          // mean of the series
+  double error = 0.0;         // standard error of the mean at the chosen level (NaN if n < 2)
+  std::size_t level = 0;      // chosen level
+  std::size_t blocks = 0;     // blocks at the chosen level
   double inefficiency = 1.0;  // g = n var_mean / s_0 (1 for uncorrelated data)
   double n_eff = 0.0;         // n / g
   double tau_int = 0.5;       // g / 2, in units of the series' spacing (windows)

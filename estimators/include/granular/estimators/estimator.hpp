@@ -167,8 +167,8 @@ class Estimator : public Observer {
   BlockShape shape_;
   Sums sums_;
   double since_ = std::numeric_limits<double>::quiet_NaN();  // open observation segment start
-  Kinematics* feeder_ = nullptr;        // the tracker that feeds this estimator
-  std::unique_ptr<Kinematics> own_;     // when attached on its own
+  Kinematics* feeder_ = nullptr;                             // the tracker that feeds this estimator
+  std::unique_ptr<Kinematics> own_;                          // when attached on its own
   mutable std::vector<NamedArray> results_;
   mutable bool results_valid_ = false;
   void touch() { results_valid_ = false; }
@@ -199,15 +199,12 @@ std::vector<std::string> parse_estimator_list(std::string_view list);
 #define GRANULAR_ESTIMATOR_CONCAT(a, b) GRANULAR_ESTIMATOR_CONCAT2(a, b)
 // In an estimator's .cpp: GRANULAR_REGISTER_ESTIMATOR(Stress, "stress", "one line").
 // The class needs a constructor Class(const Scene&, const Options&).
-#define GRANULAR_REGISTER_ESTIMATOR(Class, name, description)                                          \
-  namespace {                                                                                         \
-  const bool GRANULAR_ESTIMATOR_CONCAT(granular_registered_, Class) =                                \
-      ::granular::estimators::register_estimator(                                                     \
-          name, description,                                                                          \
-          [](const ::granular::Scene& s,                                                              \
-             const ::granular::estimators::Options& o) -> std::unique_ptr<::granular::estimators::Estimator> { \
-            return std::make_unique<Class>(s, o);                                                     \
-          });                                                                                         \
+#define GRANULAR_REGISTER_ESTIMATOR(Class, name, description)                                                     \
+  namespace {                                                                                                     \
+  const bool GRANULAR_ESTIMATOR_CONCAT(granular_registered_, Class) = ::granular::estimators::register_estimator( \
+      name, description,                                                                                          \
+      [](const ::granular::Scene& s, const ::granular::estimators::Options& o)                                    \
+          -> std::unique_ptr<::granular::estimators::Estimator> { return std::make_unique<Class>(s, o); });       \
   }
 
 // --- many estimators as one observer ------------------------------------------------

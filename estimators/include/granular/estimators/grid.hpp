@@ -43,10 +43,10 @@ class ConfigError : public std::invalid_argument {
 
 struct Grid {
   double x0 = 0.0, x1 = 1.0, y0 = 0.0, y1 = 1.0;  // [length] the region
-  int nx = 1, ny = 1;                              // cells along x and y
-  bool periodic_x = false, periodic_y = false;     // the region is a periodic box
+  int nx = 1, ny = 1;                             // cells along x and y
+  bool periodic_x = false, periodic_y = false;    // the region is a periodic box
 
-  double hx() const { return (x1 - x0) / nx; }     // [length]
+  double hx() const { return (x1 - x0) / nx; }  // [length]
   double hy() const { return (y1 - y0) / ny; }
   double cell_area() const { return hx() * hy(); }  // [length^2]
   int cells() const { return nx * ny; }

@@ -40,11 +40,11 @@ namespace granular::estimators {
 
 // What an estimator needs from the kinematics (a bitwise OR).
 enum Need : std::uint32_t {
-  kNeedFlights = 1u << 0,   // Flight pieces and face crossings (implies grain tracking)
-  kNeedBranches = 1u << 1,  // Branch for every pair collision
-  kNeedPoints = 1u << 2,    // PointEvent for walls, sieve, escapes, injections
+  kNeedFlights = 1u << 0,     // Flight pieces and face crossings (implies grain tracking)
+  kNeedBranches = 1u << 1,    // Branch for every pair collision
+  kNeedPoints = 1u << 2,      // PointEvent for walls, sieve, escapes, injections
   kNeedEnergyFlux = 1u << 3,  // FlightPiece::ikev (int (|v|^2/2) v ds) filled in
-  kNeedSamples = 1u << 4,   // the engine's scheduled samples (Estimator::on_state_sample)
+  kNeedSamples = 1u << 4,     // the engine's scheduled samples (Estimator::on_state_sample)
   // A Branch for every pair collision without the split: event, window, r12
   // and masses only (cell1 = cell2 = -1, no pieces, no crossings), for an
   // estimator that needs the collision but not where its branch lies. When
@@ -58,33 +58,33 @@ enum Need : std::uint32_t {
 // same cell and window: then t, r and v describe the start of the first
 // segment only, and dt and the integrals the whole.
 struct FlightPiece {
-  double t = 0.0;       // [time] absolute start of the (first) segment
-  double dt = 0.0;      // [time] total duration (> 0)
-  Vec2 r;               // [length] position at t (in a periodic grid: the image inside the box)
-  Vec2 v;               // [length/time] velocity at t
+  double t = 0.0;   // [time] absolute start of the (first) segment
+  double dt = 0.0;  // [time] total duration (> 0)
+  Vec2 r;           // [length] position at t (in a periodic grid: the image inside the box)
+  Vec2 v;           // [length/time] velocity at t
   std::int32_t cell = 0;
   // Exact time integrals over the piece, computed once for every estimator:
-  Vec2 iv;              // [length] int v ds
+  Vec2 iv;                                 // [length] int v ds
   double ixx = 0.0, ixy = 0.0, iyy = 0.0;  // [length^2/time] int v_a v_b ds
-  Vec2 ir;              // [length time] int r ds
-  Vec2 ikev;            // [length^3/time^2] int (|v|^2/2) v ds (only with kNeedEnergyFlux)
+  Vec2 ir;                                 // [length time] int r ds
+  Vec2 ikev;                               // [length^3/time^2] int (|v|^2/2) v ds (only with kNeedEnergyFlux)
 };
 
 enum class Axis : std::int8_t { kX = 0, kY = 1 };
 
 struct FaceCrossing {
-  double t = 0.0;        // [time]
-  Vec2 v;                // [length/time] velocity at the crossing (flights only)
-  std::int32_t face = 0; // flat x-face or y-face index (grid.hpp)
-  Axis axis = Axis::kX;  // kX: an x-face (vertical line), kY: a y-face
-  std::int8_t dir = 1;   // +1: crossing towards +x (+y); -1 towards -x (-y)
+  double t = 0.0;         // [time]
+  Vec2 v;                 // [length/time] velocity at the crossing (flights only)
+  std::int32_t face = 0;  // flat x-face or y-face index (grid.hpp)
+  Axis axis = Axis::kX;   // kX: an x-face (vertical line), kY: a y-face
+  std::int8_t dir = 1;    // +1: crossing towards +x (+y); -1 towards -x (-y)
 };
 
 struct Flight {
   std::uint32_t id = 0;
-  double mass = 1.0;     // [mass]
-  double radius = 1.0;   // [length]
-  Vec2 g;                // [length/time^2] gravity
+  double mass = 1.0;        // [mass]
+  double radius = 1.0;      // [length]
+  Vec2 g;                   // [length/time^2] gravity
   std::int64_t window = 0;  // every piece and crossing lies in this window
   std::span<const FlightPiece> pieces;
   std::span<const FaceCrossing> crossings;
@@ -92,15 +92,15 @@ struct Flight {
 
 struct BranchPiece {
   std::int32_t cell = 0;
-  double w = 0.0;        // fraction of |r12| inside the cell
+  double w = 0.0;  // fraction of |r12| inside the cell
 };
 
 struct Branch {
   const PairCollision* event = nullptr;  // the engine's record (velocities, q, restitution)
   std::int64_t window = 0;
-  std::int32_t cell1 = -1, cell2 = -1;   // cells of grain 1 and grain 2 (-1: outside the grid)
-  Vec2 r12;              // [length] branch vector r2 - r1 (minimum image), = distance * q
-  double mass1 = 1.0, mass2 = 1.0;       // [mass]
+  std::int32_t cell1 = -1, cell2 = -1;  // cells of grain 1 and grain 2 (-1: outside the grid)
+  Vec2 r12;                             // [length] branch vector r2 - r1 (minimum image), = distance * q
+  double mass1 = 1.0, mass2 = 1.0;      // [mass]
   std::span<const BranchPiece> pieces;
   std::span<const FaceCrossing> crossings;  // t = collision time, v unused
 };

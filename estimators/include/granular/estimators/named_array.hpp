@@ -20,13 +20,13 @@
 namespace granular::estimators {
 
 struct NamedArray {
-  std::string name;                 // unique within its list; [a-z0-9_]
-  std::vector<std::size_t> shape;   // row-major; {} for a scalar
-  bool integer = false;             // true: data in i64, else in f64
+  std::string name;                // unique within its list; [a-z0-9_]
+  std::vector<std::size_t> shape;  // row-major; {} for a scalar
+  bool integer = false;            // true: data in i64, else in f64
   std::vector<double> f64;
   std::vector<std::int64_t> i64;
-  std::string unit;                 // e.g. "mass/time^2" ("" for pure numbers)
-  std::string description;          // one line
+  std::string unit;         // e.g. "mass/time^2" ("" for pure numbers)
+  std::string description;  // one line
   // The name of each axis (empty, or one per entry of shape), e.g.
   // {"y", "x", "component"}, and of each entry of the last axis (empty, or
   // shape.back() of them), e.g. {"xx", "xy", "yy"}. Stored as the dataset's
@@ -40,7 +40,7 @@ struct NamedArray {
   // a file). load_state refuses a narrower type than the estimator writes.
   int stored_bits = 0;
 
-  std::size_t size() const;         // product of shape (1 for a scalar)
+  std::size_t size() const;  // product of shape (1 for a scalar)
 };
 
 // A shape with, optionally, the names of its axes and components: what an
@@ -60,10 +60,10 @@ struct Shape {
 
 // Builders (throw std::logic_error when the data, the dims or the components
 // do not match the shape).
-NamedArray make_array(std::string name, Shape shape, std::vector<double> data,
-                      std::string unit, std::string description, bool statistical = false);
-NamedArray make_int_array(std::string name, Shape shape, std::vector<std::int64_t> data,
-                          std::string unit, std::string description);
+NamedArray make_array(std::string name, Shape shape, std::vector<double> data, std::string unit,
+                      std::string description, bool statistical = false);
+NamedArray make_int_array(std::string name, Shape shape, std::vector<std::int64_t> data, std::string unit,
+                          std::string description);
 NamedArray make_scalar(std::string name, double value, std::string unit, std::string description,
                        bool statistical = false);
 

@@ -40,7 +40,7 @@ inline constexpr double kConvergeTaus = 32.0;
 struct RunCost {
   double simulated_time = std::numeric_limits<double>::quiet_NaN();  // [time]
   double collisions = std::numeric_limits<double>::quiet_NaN();      // pair collisions
-  double cpu_seconds = std::numeric_limits<double>::quiet_NaN();     // of the simulation (unknown for a replayed stream)
+  double cpu_seconds = std::numeric_limits<double>::quiet_NaN();  // of the simulation (unknown for a replayed stream)
 };
 
 // From a results file's /run attributes: simulated_time (else time_end -
@@ -50,9 +50,9 @@ RunCost run_cost(const std::map<std::string, std::string>& run);
 // A target error: absolute ("0.002", in the result's unit) or relative to
 // |value| ("5%").
 struct ErrorTarget {
-  double value = 0.0;     // absolute error, or the fraction (0.05 for "5%")
+  double value = 0.0;  // absolute error, or the fraction (0.05 for "5%")
   bool relative = false;
-  std::string text;       // as given
+  std::string text;  // as given
   double absolute(double result_value) const { return relative ? value * std::abs(result_value) : value; }
 };
 // Throws std::invalid_argument("ERROR = TEXT: ...") for anything but a
@@ -69,17 +69,17 @@ double plan_factor(double error, double tau, bool converged, double observed_tim
 
 // The plan for one named result (every element of an array).
 struct ResultPlan {
-  std::string name;                 // "stress.slice_bulk_dy_sigma_yy", "alpha"
+  std::string name;  // "stress.slice_bulk_dy_sigma_yy", "alpha"
   std::string unit;
-  std::vector<std::size_t> shape;   // {} for a scalar
+  std::vector<std::size_t> shape;  // {} for a scalar
   ErrorTarget target;
-  std::size_t elements = 0;         // elements planned (finite value and error)
-  std::size_t undefined = 0;        // NaN value or error: not planned
-  std::size_t near_zero = 0;        // relative target and |value| <= error: not planned (5% of ~0 is no target)
-  std::size_t unconverged = 0;      // planned elements whose error did not converge
-  std::size_t missing = 0;          // planned elements whose error exceeds the target
+  std::size_t elements = 0;     // elements planned (finite value and error)
+  std::size_t undefined = 0;    // NaN value or error: not planned
+  std::size_t near_zero = 0;    // relative target and |value| <= error: not planned (5% of ~0 is no target)
+  std::size_t unconverged = 0;  // planned elements whose error did not converge
+  std::size_t missing = 0;      // planned elements whose error exceeds the target
   // The element that needs the longest run (the worst), and its numbers.
-  std::size_t worst = 0;            // flat index (row-major)
+  std::size_t worst = 0;  // flat index (row-major)
   double value = std::numeric_limits<double>::quiet_NaN();
   double error = std::numeric_limits<double>::quiet_NaN();
   double tau = std::numeric_limits<double>::quiet_NaN();  // [time]
@@ -90,12 +90,12 @@ struct ResultPlan {
   // T_needed / T_obs for every unconverged element to converge (kConvergeTaus
   // tau_int); NaN when every element converged.
   double converge_factor = std::numeric_limits<double>::quiet_NaN();
-  double observed_time = std::numeric_limits<double>::quiet_NaN();  // [time] T_obs of the estimator
-  double time_needed = std::numeric_limits<double>::quiet_NaN();    // [time] factor * T_obs
-  double collisions_needed = std::numeric_limits<double>::quiet_NaN();  // NaN: collisions unknown
-  double cpu_seconds_needed = std::numeric_limits<double>::quiet_NaN(); // NaN: CPU time unknown
-  bool reliable = false;            // every planned element converged
-  std::string note;                 // why not reliable, what else to know ("" if nothing)
+  double observed_time = std::numeric_limits<double>::quiet_NaN();       // [time] T_obs of the estimator
+  double time_needed = std::numeric_limits<double>::quiet_NaN();         // [time] factor * T_obs
+  double collisions_needed = std::numeric_limits<double>::quiet_NaN();   // NaN: collisions unknown
+  double cpu_seconds_needed = std::numeric_limits<double>::quiet_NaN();  // NaN: CPU time unknown
+  bool reliable = false;                                                 // every planned element converged
+  std::string note;  // why not reliable, what else to know ("" if nothing)
 };
 
 // The statistical results of an estimator's results list: the arrays X with

@@ -70,11 +70,19 @@ struct BlockShape {
 class Totals {
  public:
   Totals(const BlockShape& shape, const Block& block) : shape_(&shape), block_(&block) {}
-  const double* cell(int c) const { return block_->data.data() + shape_->cell_base() + std::size_t(c) * shape_->cell_record; }
-  const double* xface(int f) const { return block_->data.data() + shape_->xface_base() + std::size_t(f) * shape_->xface_record; }
-  const double* yface(int f) const { return block_->data.data() + shape_->yface_base() + std::size_t(f) * shape_->yface_record; }
+  const double* cell(int c) const {
+    return block_->data.data() + shape_->cell_base() + std::size_t(c) * shape_->cell_record;
+  }
+  const double* xface(int f) const {
+    return block_->data.data() + shape_->xface_base() + std::size_t(f) * shape_->xface_record;
+  }
+  const double* yface(int f) const {
+    return block_->data.data() + shape_->yface_base() + std::size_t(f) * shape_->yface_record;
+  }
   const double* window() const { return block_->data.data() + shape_->window_base(); }
-  const double* rare(int c) const { return block_->data.data() + shape_->rare_base() + std::size_t(c) * shape_->rare_record; }
+  const double* rare(int c) const {
+    return block_->data.data() + shape_->rare_base() + std::size_t(c) * shape_->rare_record;
+  }
   double duration() const { return block_->observed; }  // [time] observed time
   const BlockShape& shape() const { return *shape_; }
 
@@ -129,14 +137,14 @@ class Sums {
     windows_.clear();
     invalidate();
   }
-  Block total() const;          // every window added together
+  Block total() const;  // every window added together
   const std::map<std::int64_t, Block>& windows() const { return windows_; }
   std::map<std::int64_t, Block>& windows() {
     invalidate();
     return windows_;
   }
   const BlockShape& shape() const { return shape_; }
-  double observed() const;      // [time] summed over windows
+  double observed() const;  // [time] summed over windows
 
  private:
   static constexpr std::int64_t kNoWindow = INT64_MIN;

@@ -73,11 +73,11 @@ struct RecorderOptions {
   // none. Integer columns are always bit-packed (lossless). Costly: see
   // docs/performance.md (minimal profile: 12 -> 8.4 bytes/event for ~10% more CPU).
   int compression = 0;
-  bool checksum = true;        // Fletcher-32 per chunk of every column that is not deflated (deflate has its own check)
-  std::uint64_t chunk_rows = 16384;      // rows per HDF5 chunk
-  std::uint64_t index_every = 65536;     // rows per index entry (event number, time)
+  bool checksum = true;  // Fletcher-32 per chunk of every column that is not deflated (deflate has its own check)
+  std::uint64_t chunk_rows = 16384;          // rows per HDF5 chunk
+  std::uint64_t index_every = 65536;         // rows per index entry (event number, time)
   std::uint64_t keyframe_every = 1'000'000;  // rows between keyframes (0: only the initial state)
-  std::string author{};        // /h5md/author name (default: $USER, else "unknown")
+  std::string author{};                      // /h5md/author name (default: $USER, else "unknown")
 };
 
 // The names of every column, in file order (docs/format.md).
@@ -119,8 +119,8 @@ class Recorder final : public Observer {
 // What a stream holds (StreamReader::info()).
 struct StreamColumn {
   std::string name;
-  std::string type;         // "float64", "float32", "uint8", "uint32"
-  int components = 1;       // 2 for vectors (datasets of shape (rows, 2))
+  std::string type;    // "float64", "float32", "uint8", "uint32"
+  int components = 1;  // 2 for vectors (datasets of shape (rows, 2))
   std::string unit;
   std::uint64_t stored_bytes = 0;  // bytes on disk (after compression)
 };
@@ -128,10 +128,10 @@ struct StreamColumn {
 struct StreamInfo {
   std::string path;
   Scene scene;
-  std::string creator;       // "granular 0.1.0"
+  std::string creator;  // "granular 0.1.0"
   std::string author;
   int version_major = 0, version_minor = 0;  // format version
-  std::string profile;       // "full", "minimal" or "custom"
+  std::string profile;                       // "full", "minimal" or "custom"
   StreamPrecision precision = StreamPrecision::kFloat64;
   int compression = 0;
   bool checksum = false;
@@ -144,13 +144,13 @@ struct StreamInfo {
   // counted when counts_known is set by StreamReader::verify()).
   bool counts_known = false;
   std::uint64_t pairs = 0, walls = 0, sieve_reflections = 0, sieve_escapes = 0, injections = 0;
-  double time_start = 0.0;   // [time] the state the recording started from
-  double time_end = 0.0;     // [time] engine time at the end (incomplete: last row's time)
+  double time_start = 0.0;             // [time] the state the recording started from
+  double time_end = 0.0;               // [time] engine time at the end (incomplete: last row's time)
   std::uint64_t collisions_start = 0;  // the engine's pair-collision count at time_start
   std::uint64_t file_bytes = 0;
-  std::uint64_t event_bytes = 0;  // bytes of the event columns on disk
+  std::uint64_t event_bytes = 0;                   // bytes of the event columns on disk
   std::uint64_t index_entries = 0, keyframes = 0;  // keyframes after the initial state
-  bool columns_complete = false;  // every column at float64: replay from the columns is exact
+  bool columns_complete = false;                   // every column at float64: replay from the columns is exact
 };
 
 // The result of a full read of every row (StreamReader::verify()).
@@ -208,13 +208,13 @@ struct ReplayOptions {
 };
 
 struct ReplayResult {
-  ReplayMode mode = ReplayMode::kColumns;  // the mode used
+  ReplayMode mode = ReplayMode::kColumns;        // the mode used
   std::uint64_t first_event = 0, end_event = 0;  // rows [first_event, end_event) were delivered
   std::uint64_t samples = 0;
   double time_start = 0.0, time_end = 0.0;  // on_attach time and on_run_end time
-  bool stream_complete = true;   // false: the stream's writer did not close it
-  bool stopped_early = false;    // up_to_last_valid cut the range at a corrupt row
-  std::string warning;           // one line, when stopped_early
+  bool stream_complete = true;              // false: the stream's writer did not close it
+  bool stopped_early = false;               // up_to_last_valid cut the range at a corrupt row
+  std::string warning;                      // one line, when stopped_early
   std::uint64_t events() const { return end_event - first_event; }
 };
 

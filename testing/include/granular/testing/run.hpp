@@ -15,11 +15,11 @@
 namespace granular::testing {
 
 struct RunSpec {
-  std::uint64_t transient = 0;   // pair collisions run before the estimators are attached
-  std::uint64_t collisions = 0;  // pair collisions measured (> 0)
-  std::string estimators = {};        // "energy,profiles" (registered names, plug-ins included)
-  estimators::Options options = {};   // KEY -> VALUE, or NAME.KEY -> VALUE for one (as --set)
-  double sample_interval = 0.0;  // [time]; 0: the estimators' own (EstimatorSet::sample_interval)
+  std::uint64_t transient = 0;       // pair collisions run before the estimators are attached
+  std::uint64_t collisions = 0;      // pair collisions measured (> 0)
+  std::string estimators = {};       // "energy,profiles" (registered names, plug-ins included)
+  estimators::Options options = {};  // KEY -> VALUE, or NAME.KEY -> VALUE for one (as --set)
+  double sample_interval = 0.0;      // [time]; 0: the estimators' own (EstimatorSet::sample_interval)
 };
 
 struct RunOutput {

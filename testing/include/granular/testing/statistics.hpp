@@ -35,7 +35,7 @@ struct Measurement {
   double error = kNaN;     // standard error of value
   double tau = kNaN;       // integrated autocorrelation time (estimator results: [time]; series: in samples)
   bool converged = false;  // the error is trustworthy (blocking test passed with >= 8 blocks)
-  std::string what = {};        // what was measured, for messages
+  std::string what = {};   // what was measured, for messages
 };
 
 struct Reference {
@@ -43,8 +43,8 @@ struct Reference {
   // Reference{value}, Reference{value, error}, Reference{value, error, "source"}.
   Reference(double v, double e = 0.0, std::string s = {}) : value(v), error(e), source(std::move(s)) {}
   double value = kNaN;
-  double error = 0.0;      // the reference's own standard error (0: exact)
-  std::string source = {};      // where it comes from, for messages
+  double error = 0.0;       // the reference's own standard error (0: exact)
+  std::string source = {};  // where it comes from, for messages
 };
 
 // --- measurements ---------------------------------------------------------------
@@ -56,8 +56,7 @@ Measurement from_blocking(const estimators::BlockingResult& r, std::string what 
 Measurement block_mean(std::span<const double> series, std::string what = "");
 // sum a / sum b over windows with the jackknife-influence error
 // (estimators::block_average_ratio): a fraction of events, a per-event mean.
-Measurement ratio_mean(std::span<const double> numerators, std::span<const double> denominators,
-                       std::string what = "");
+Measurement ratio_mean(std::span<const double> numerators, std::span<const double> denominators, std::string what = "");
 // sum w x / sum w (estimators::block_average_weighted).
 Measurement weighted_mean(std::span<const double> values, std::span<const double> weights, std::string what = "");
 // The mean of independent replicas (no time order): error = sample standard
@@ -97,7 +96,7 @@ struct Comparison {
   double sigma = kNaN;       // sqrt(err^2 + ref_err^2)
   double z = kNaN;           // difference / sigma
   double band = kNaN;        // the allowed |difference|
-  std::string message = {};       // one line: the numbers and the verdict
+  std::string message = {};  // one line: the numbers and the verdict
 };
 
 Comparison compare(const Measurement& m, const Reference& r, const Tolerance& tol = {});
@@ -110,8 +109,8 @@ struct GoodnessOfFit {
   double statistic = kNaN;  // chi^2, or the KS distance D
   double ndf = kNaN;        // degrees of freedom (chi^2); the sample size used (KS)
   double p_value = kNaN;
-  std::size_t bins = 0;     // bins used (chi^2, after merging); sample size (KS)
-  std::string message = {};      // one line
+  std::size_t bins = 0;      // bins used (chi^2, after merging); sample size (KS)
+  std::string message = {};  // one line
 };
 
 // Pearson's chi^2 of counts against expected counts (same length, expected >

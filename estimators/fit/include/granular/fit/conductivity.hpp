@@ -44,23 +44,23 @@
 namespace granular::fit {
 
 struct ConductivityCell {
-  double x = 0.0;          // cell centre across the chute
-  double q = 0.0;          // Q_x
-  double q_err = 0.0;      // its standard error (> 0)
-  double grad_t = 0.0;     // dT/dx
-  double grad_t_err = 0.0; // its standard error (>= 0; 0 = exact regressor)
-  double rho_fc = kNaN;    // rho f_c (NaN: no comparison for this cell)
-  double rho_fc_err = 0.0; // its standard error (>= 0)
+  double x = 0.0;           // cell centre across the chute
+  double q = 0.0;           // Q_x
+  double q_err = 0.0;       // its standard error (> 0)
+  double grad_t = 0.0;      // dT/dx
+  double grad_t_err = 0.0;  // its standard error (>= 0; 0 = exact regressor)
+  double rho_fc = kNaN;     // rho f_c (NaN: no comparison for this cell)
+  double rho_fc_err = 0.0;  // its standard error (>= 0)
 };
 
 struct ConductivityOptions {
-  double x_lo = -kInf;               // cells with x in [x_lo, x_hi] are used
+  double x_lo = -kInf;  // cells with x in [x_lo, x_hi] are used
   double x_hi = kInf;
-  double level = 0.9;                // interval level
+  double level = 0.9;                      // interval level
   std::size_t bootstrap_replicates = 200;  // over cells; 0: none
   std::uint64_t seed = 19990302;
-  double z_hold = 2.0;               // |z_i| <= z_hold: the relation holds in cell i
-  double min_gradient_sigma = 2.0;   // |g_i| < this * sg_i: unresolved
+  double z_hold = 2.0;              // |z_i| <= z_hold: the relation holds in cell i
+  double min_gradient_sigma = 2.0;  // |g_i| < this * sg_i: unresolved
   SolverOptions solver;
   void validate() const;
 };
@@ -70,13 +70,13 @@ const char* name(CellVerdict v);
 
 struct CellComparison {
   double x = 0.0;
-  double kappa = kNaN;       // -Q_i / g_i
-  double kappa_err = kNaN;   // first-order propagation
+  double kappa = kNaN;      // -Q_i / g_i
+  double kappa_err = kNaN;  // first-order propagation
   double rho_fc = kNaN;
   double rho_fc_err = kNaN;
-  double ratio = kNaN;       // kappa_i / (rho f_c)_i
+  double ratio = kNaN;  // kappa_i / (rho f_c)_i
   double ratio_err = kNaN;
-  double z = kNaN;           // residual of Q = -rho f_c g in sigmas
+  double z = kNaN;  // residual of Q = -rho f_c g in sigmas
   CellVerdict verdict = CellVerdict::no_comparison;
 };
 
@@ -95,35 +95,33 @@ struct ProportionalFit {
   // Bootstrap percentile interval over cells (NaN when no replicates).
   Estimate slope_bootstrap;
   std::size_t cells = 0;
-  double chi2 = kNaN;        // at the minimum (= the profiled effective-variance chi2)
-  int ndf = 0;               // cells - 1
-  double p_value = kNaN;     // P(chi2_ndf > chi2): small means the model is wrong
+  double chi2 = kNaN;     // at the minimum (= the profiled effective-variance chi2)
+  int ndf = 0;            // cells - 1
+  double p_value = kNaN;  // P(chi2_ndf > chi2): small means the model is wrong
   int iterations = 0;
   bool converged = false;
   std::string message;
 };
 
 struct ConductivityFit {
-  ProportionalFit kappa;     // Q = -kappa g
-  ProportionalFit ratio;     // Q = -c rho f_c g (c = 1 in the paper); needs rho_fc
-  double x_lo = kNaN;        // the window used (first and last cell in it)
+  ProportionalFit kappa;  // Q = -kappa g
+  ProportionalFit ratio;  // Q = -c rho f_c g (c = 1 in the paper); needs rho_fc
+  double x_lo = kNaN;     // the window used (first and last cell in it)
   double x_hi = kNaN;
-  std::vector<CellComparison> cells;   // every input cell, input order
-  std::vector<CellRange> ranges;       // runs of equal verdicts, in x order
+  std::vector<CellComparison> cells;  // every input cell, input order
+  std::vector<CellRange> ranges;      // runs of equal verdicts, in x order
   std::size_t cells_hold = 0, cells_fail = 0, cells_unresolved = 0;
-  std::string summary;       // where the relation holds and where it fails
-  bool converged = false;    // the kappa fit converged
+  std::string summary;     // where the relation holds and where it fails
+  bool converged = false;  // the kappa fit converged
   std::string message;
   std::string report() const;
 };
 
-ConductivityFit fit_conductivity(std::span<const ConductivityCell> cells,
-                                 const ConductivityOptions& options = {});
+ConductivityFit fit_conductivity(std::span<const ConductivityCell> cells, const ConductivityOptions& options = {});
 
 // The errors-in-variables fit alone: y_i = -slope * u_i, errors sy_i (> 0) and
 // su_i (>= 0). Exposed for other proportional relations.
-ProportionalFit fit_proportional(std::span<const double> y, std::span<const double> sy,
-                                 std::span<const double> u, std::span<const double> su,
-                                 const ConductivityOptions& options = {});
+ProportionalFit fit_proportional(std::span<const double> y, std::span<const double> sy, std::span<const double> u,
+                                 std::span<const double> su, const ConductivityOptions& options = {});
 
 }  // namespace granular::fit

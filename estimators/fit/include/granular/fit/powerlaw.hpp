@@ -94,11 +94,11 @@ struct XminOptions {
 };
 
 struct BootstrapOptions {
-  std::size_t replicates = 200;  // 0: no bootstrap (interval from the asymptotic error)
-  std::uint64_t seed = 20090201; // replicate r uses std::mt19937_64(seed_seq{seed, r})
-  double level = 0.9;            // two-sided level of the percentile interval
-  bool reselect_x_min = true;    // re-run the KS scan in every replicate
-  unsigned threads = 0;          // 0: std::thread::hardware_concurrency()
+  std::size_t replicates = 200;   // 0: no bootstrap (interval from the asymptotic error)
+  std::uint64_t seed = 20090201;  // replicate r uses std::mt19937_64(seed_seq{seed, r})
+  double level = 0.9;             // two-sided level of the percentile interval
+  bool reselect_x_min = true;     // re-run the KS scan in every replicate
+  unsigned threads = 0;           // 0: std::thread::hardware_concurrency()
   // Results do not depend on `threads`: each replicate has its own generator.
 
   void validate() const;
@@ -137,10 +137,10 @@ struct PowerLawFit {
   std::vector<double> bootstrap_x_min;
   std::size_t bootstrap_failed = 0;  // replicates with no admissible candidate
   bool converged = false;
-  std::string message;               // why not, when !converged
+  std::string message;  // why not, when !converged
 
   double paper_alpha() const { return alpha_density.value; }  // the paper's alpha (density)
-  std::string report() const;        // a few lines a person can read
+  std::string report() const;                                 // a few lines a person can read
 };
 
 // Maximum-likelihood fit of the continuous power law above x_min.
@@ -177,8 +177,8 @@ struct GofResult {
   std::string message;
 };
 
-GofResult power_law_gof(const Samples& samples, const PowerLawFit& fit,
-                        const PowerLawOptions& options = {}, const GofOptions& gof = {});
+GofResult power_law_gof(const Samples& samples, const PowerLawFit& fit, const PowerLawOptions& options = {},
+                        const GofOptions& gof = {});
 
 // ---------------------------------------------------------------------------
 // Likelihood-ratio comparison (Vuong 1989; Clauset et al. 2009 Sec. 5).
@@ -202,30 +202,30 @@ struct AlternativeFit {
   std::vector<double> parameters;
   std::vector<std::string> parameter_names;
   double log_likelihood = kNaN;
-  double R = kNaN;                 // log-likelihood ratio PL - alternative
-  double normalised_R = kNaN;      // R / sigma_R
-  double p_value = kNaN;           // Vuong's two-sided p
+  double R = kNaN;             // log-likelihood ratio PL - alternative
+  double normalised_R = kNaN;  // R / sigma_R
+  double p_value = kNaN;       // Vuong's two-sided p
   // Only for the nested truncated power law: the likelihood-ratio test of
   // lambda = 0, p = 0.5 P(chi2_1 > 2 (l_alt - l_PL)) (boundary of the space).
   double p_nested = kNaN;
-  std::string verdict;             // "power law", "alternative" or "inconclusive"
+  std::string verdict;  // "power law", "alternative" or "inconclusive"
   int iterations = 0;
   bool converged = false;
   std::string message;
 };
 
 struct CompareOptions {
-  double p_threshold = 0.1;        // |R| significant when p < p_threshold
+  double p_threshold = 0.1;  // |R| significant when p < p_threshold
   SolverOptions solver;
   void validate() const;
 };
 
 struct PowerLawComparison {
-  double x_min = kNaN;             // the window [x_min, inf) from the fit
+  double x_min = kNaN;  // the window [x_min, inf) from the fit
   std::size_t n_tail = 0;
-  std::string sigma_method;        // "cluster-robust over N groups" or "iid"
+  std::string sigma_method;                  // "cluster-robust over N groups" or "iid"
   std::vector<AlternativeFit> alternatives;  // lognormal, exponential, truncated PL
-  bool converged = false;          // every alternative converged
+  bool converged = false;                    // every alternative converged
   std::string message;
   std::string report() const;
 };
@@ -250,13 +250,13 @@ struct Histogram {
 };
 
 struct BinnedPowerLawFit {
-  Estimate alpha_density;          // the paper's alpha; sigma from the observed Fisher information
-  Estimate alpha_survival;         // alpha_density - 1
-  Estimate x_min;                  // an edge; interval = bootstrap spread
-  std::size_t bin_min = 0;         // index of the first tail bin
+  Estimate alpha_density;   // the paper's alpha; sigma from the observed Fisher information
+  Estimate alpha_survival;  // alpha_density - 1
+  Estimate x_min;           // an edge; interval = bootstrap spread
+  std::size_t bin_min = 0;  // index of the first tail bin
   std::size_t n_bins_tail = 0;
-  double n_total = 0.0;            // total count
-  double n_tail = 0.0;             // count in the tail bins
+  double n_total = 0.0;  // total count
+  double n_tail = 0.0;   // count in the tail bins
   double ks = kNaN;
   double log_likelihood = kNaN;
   int iterations = 0;
@@ -271,8 +271,7 @@ struct BinnedPowerLawFit {
 // x_min options apply to edges: `fixed` snaps to the nearest edge at or below
 // it; `min_tail` counts the tail; `max_candidates` and `ks_max_points` are
 // not used (every edge is a candidate).
-BinnedPowerLawFit fit_power_law_binned(const Histogram& histogram,
-                                       const PowerLawOptions& options = {});
+BinnedPowerLawFit fit_power_law_binned(const Histogram& histogram, const PowerLawOptions& options = {});
 
 // ---------------------------------------------------------------------------
 // Ordinary least squares on a log-binned density histogram: the estimator the
@@ -282,7 +281,7 @@ BinnedPowerLawFit fit_power_law_binned(const Histogram& histogram,
 // centre; empty bins are skipped (taking a log of zero is impossible — one
 // source of the bias; the other is the weight the sparse tail bins get).
 struct OlsPowerLawFit {
-  Estimate alpha_density;          // minus the slope; sigma from the regression
+  Estimate alpha_density;  // minus the slope; sigma from the regression
   Estimate alpha_survival;
   double x_min = kNaN;
   double x_max = kNaN;
@@ -291,8 +290,8 @@ struct OlsPowerLawFit {
   std::string message;
 };
 
-OlsPowerLawFit fit_power_law_ols(std::span<const double> values, double x_min,
-                                 double bins_per_decade = 10.0, double level = 0.9);
+OlsPowerLawFit fit_power_law_ols(std::span<const double> values, double x_min, double bins_per_decade = 10.0,
+                                 double level = 0.9);
 
 // ---------------------------------------------------------------------------
 // Helpers.

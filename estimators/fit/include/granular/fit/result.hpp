@@ -25,11 +25,11 @@ inline constexpr double kInf = std::numeric_limits<double>::infinity();
 
 // A point estimate with its uncertainty.
 struct Estimate {
-  double value = kNaN;   // the point estimate
-  double sigma = kNaN;   // standard error (see `sigma_method`)
-  double low = kNaN;     // lower end of the interval at `level`
-  double high = kNaN;    // upper end of the interval at `level`
-  double level = kNaN;   // two-sided confidence level of [low, high], e.g. 0.9
+  double value = kNaN;          // the point estimate
+  double sigma = kNaN;          // standard error (see `sigma_method`)
+  double low = kNaN;            // lower end of the interval at `level`
+  double high = kNaN;           // upper end of the interval at `level`
+  double level = kNaN;          // two-sided confidence level of [low, high], e.g. 0.9
   std::string sigma_method;     // e.g. "asymptotic (observed Fisher information)"
   std::string interval_method;  // e.g. "bootstrap percentile, 200 replicates over groups"
 

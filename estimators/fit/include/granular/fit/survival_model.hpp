@@ -53,10 +53,10 @@ SurvivalCurve survival_curve(const Samples& samples, std::span<const double> tau
 SurvivalCurve survival_curve(const Histogram& histogram);
 
 struct SurvivalModelOptions {
-  double tau_lo = 0.0;         // fit window [tau_lo, tau_hi] ...
+  double tau_lo = 0.0;  // fit window [tau_lo, tau_hi] ...
   double tau_hi = kInf;
-  double min_count = 10.0;     // ... and points with N_j >= min_count only
-  double level = 0.9;          // interval level
+  double min_count = 10.0;  // ... and points with N_j >= min_count only
+  double level = 0.9;       // interval level
   SolverOptions solver;
   // Only for the fit from raw samples: bootstrap over groups (0: none).
   std::size_t bootstrap_replicates = 200;
@@ -65,15 +65,15 @@ struct SurvivalModelOptions {
 };
 
 struct SurvivalModelFit {
-  Estimate alpha_survival;     // alpha of the model's survival curve
-  Estimate alpha_density;      // alpha_survival + 1: compare with the paper's 2.75
-  Estimate tau0;               // the cut-off time
-  Estimate amplitude;          // A
-  double tau_lo = kNaN;        // the window actually used (first / last point)
+  Estimate alpha_survival;  // alpha of the model's survival curve
+  Estimate alpha_density;   // alpha_survival + 1: compare with the paper's 2.75
+  Estimate tau0;            // the cut-off time
+  Estimate amplitude;       // A
+  double tau_lo = kNaN;     // the window actually used (first / last point)
   double tau_hi = kNaN;
-  std::size_t points = 0;      // points in the window
-  double chi2 = kNaN;          // sum r_j^2 at the estimate (independent-Poisson)
-  int ndf = 0;                 // points - 3
+  std::size_t points = 0;  // points in the window
+  double chi2 = kNaN;      // sum r_j^2 at the estimate (independent-Poisson)
+  int ndf = 0;             // points - 3
   int iterations = 0;
   std::vector<double> bootstrap_alpha;
   bool converged = false;
@@ -83,8 +83,7 @@ struct SurvivalModelFit {
 };
 
 // Interval from ceres::Covariance (value -+ z sigma; too narrow, see above).
-SurvivalModelFit fit_survival_model(const SurvivalCurve& curve,
-                                    const SurvivalModelOptions& options = {});
+SurvivalModelFit fit_survival_model(const SurvivalCurve& curve, const SurvivalModelOptions& options = {});
 // Builds the curve at `tau` and, with bootstrap_replicates > 0, replaces the
 // interval by the bootstrap percentile interval over groups.
 SurvivalModelFit fit_survival_model(const Samples& samples, std::span<const double> tau,
