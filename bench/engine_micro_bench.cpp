@@ -31,7 +31,7 @@ using granular::detail::Grain;
 // velocities and local times spread over [0, 0.01) (grains are advanced lazily
 // in the engine, so partners' times differ).
 struct Gas {
-  std::vector<Grain> g;
+  std::vector<Grain> grains;
   CellLists cells;
   int nx = 0, ny = 0;
   double W = 0, H = 0;
@@ -42,7 +42,7 @@ struct Gas {
     W = H = std::sqrt(area);
     const double a = W / side;
     nx = ny = std::max(3, static_cast<int>(std::floor(W / 2.0)));
-    const double cw = W / nx;
+    const double cell_w = W / nx;
     std::mt19937_64 rng(seed);
     std::normal_distribution<double> normal;
     std::uniform_real_distribution<double> uni(0.0, 1.0);
@@ -56,10 +56,10 @@ struct Gas {
       b.vy = normal(rng);
       b.t = 0.01 * uni(rng);
       b.r = 1.0;
-      const int cx = std::clamp(static_cast<int>(std::floor((b.x + 0.5 * W) / cw)), 0, nx - 1);
-      const int cy = std::clamp(static_cast<int>(std::floor(b.y / cw)), 0, ny - 1);
+      const int cx = std::clamp(static_cast<int>(std::floor((b.x + 0.5 * W) / cell_w)), 0, nx - 1);
+      const int cy = std::clamp(static_cast<int>(std::floor(b.y / cell_w)), 0, ny - 1);
       b.cell = static_cast<std::uint32_t>(cy * nx + cx);
-      g.push_back(b);
+      grains.push_back(b);
       cells.insert(b.cell, static_cast<std::uint32_t>(k));
     }
   }
@@ -80,7 +80,7 @@ void BM_PairScan9(benchmark::State& state) {
   Gas gas(static_cast<int>(state.range(0)), state.range(1) / 100.0);
   granular::detail::PairScan<kGravity, kPeriodic> scan{0.0, kGravity ? -1e-9 : 0.0, gas.W, gas.H};
   std::uint32_t i = 0;
-  const auto n = static_cast<std::uint32_t>(gas.g.size());
+  const auto n = static_cast<std::uint32_t>(gas.grains.size());
   std::uint64_t candidates = 0;
   const std::size_t room = 9 * std::size_t{8} + CellLists::kGatherCopy;
   std::vector<std::uint32_t> cand(room), sj(room);
@@ -88,7 +88,7 @@ void BM_PairScan9(benchmark::State& state) {
   const typename granular::detail::PairScan<kGravity, kPeriodic>::Scratch scratch{sj.data(), sbb.data(), sc2.data(),
                                                                                   saa.data()};
   for (auto _ : state) {
-    const Grain& a = gas.g[i];
+    const Grain& a = gas.grains[i];
     const int cx = static_cast<int>(a.cell % gas.nx), cy = static_cast<int>(a.cell / gas.nx);
     double best = granular::detail::kInf;
     std::uint32_t partner = i;
@@ -107,15 +107,15 @@ void BM_PairScan9(benchmark::State& state) {
         candidates += m;
         if (m == 0) continue;
         if constexpr (kKernel == kBranchFree) {
-          scan.scan_branchfree(a, i, gas.g.data(), gas.cells.block_members(b), m, best, partner);
+          scan.scan_branchfree(a, i, gas.grains.data(), gas.cells.block_members(b), m, best, partner);
         } else {
-          scan.scan(a, i, gas.g.data(), gas.cells.block_members(b), m, best, partner);
+          scan.scan(a, i, gas.grains.data(), gas.cells.block_members(b), m, best, partner);
         }
       }
     }
     if constexpr (kKernel == kGathered) {
       candidates += gathered;
-      scan.scan_gathered(a, i, gas.g.data(), cand.data(), gathered, scratch, best, partner);
+      scan.scan_gathered(a, i, gas.grains.data(), cand.data(), gathered, scratch, best, partner);
     }
     benchmark::DoNotOptimize(best);
     benchmark::DoNotOptimize(partner);

@@ -259,9 +259,9 @@ TEST(CellLists, VersionTwoCheckpointsWithDenseListsVerifyTheirChecksumAndContinu
   const std::string p = copy_to_temp(kData + "legacy-cells-v2-0.h5", "swapped.h5");
   const std::vector<std::uint32_t> n = u32_dataset(p, "/engine/cell_n");
   std::vector<std::uint32_t> m = u32_dataset(p, "/engine/cell_m");
-  const std::size_t cap = m.size() / n.size();
+  const std::size_t cell_cap = m.size() / n.size();
   const std::uint32_t c = crowded_cell(n);
-  std::swap(m[c * cap], m[c * cap + 1]);
+  std::swap(m[c * cell_cap], m[c * cell_cap + 1]);
   u32_dataset(p, "/engine/cell_m", &m);
   const std::string msg = error_of([&] { (void)read_checkpoint(p); });
   EXPECT_NE(msg.find("checksum mismatch"), std::string::npos) << msg;
@@ -273,7 +273,7 @@ TEST(CellLists, VersionTwoCheckpointsWithDenseListsVerifyTheirChecksumAndContinu
   const std::vector<std::uint32_t> cell = u32_dataset(q, "/engine/cell");
   std::uint32_t other = 0;
   while (cell[other] == c) ++other;  // a grain of another cell (or waiting)
-  mq[c * cap] = other;
+  mq[c * cell_cap] = other;
   u32_dataset(q, "/engine/cell_m", &mq);
   const std::string msg_q = error_of([&] { (void)read_checkpoint(q); });
   EXPECT_NE(msg_q.find("cell " + std::to_string(c) + " lists a grain out of range, of another cell or twice"),

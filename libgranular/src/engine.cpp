@@ -20,7 +20,7 @@ using detail::kInf;
 // EngineCore helpers
 
 void EngineCore::extrapolate(std::uint32_t i, double T, Vec2& r, Vec2& v) const {
-  const detail::Grain& a = g[i];
+  const detail::Grain& a = grains[i];
   if (a.cell == detail::kParked) {  // waiting for injection: held at rest outside the domain
     r = {a.x, a.y};
     v = {0.0, 0.0};
@@ -44,7 +44,7 @@ void EngineCore::extrapolate(std::uint32_t i, double T, Vec2& r, Vec2& v) const 
 
 Snapshot EngineCore::snapshot_at(double T) const {
   Snapshot s;
-  const std::size_t n = g.size();
+  const std::size_t n = grains.size();
   s.time = t_offset + T;
   s.collisions = counters.collisions;
   s.r.resize(n);
@@ -52,40 +52,40 @@ Snapshot EngineCore::snapshot_at(double T) const {
   s.radius.resize(n);
   s.mass.assign(n, scene.mass);
   for (std::size_t i = 0; i < n; ++i) {
-    const std::uint32_t id = ext[i];
+    const std::uint32_t id = grain_id[i];
     extrapolate(static_cast<std::uint32_t>(i), T, s.r[id], s.v[id]);
-    s.radius[id] = g[i].r;
+    s.radius[id] = grains[i].r;
   }
   return s;
 }
 
 void EngineCore::reorder_spatially() {
-  const std::size_t n = g.size();
+  const std::size_t n = grains.size();
   std::vector<std::uint32_t> order(n);  // new slot -> old slot
   for (std::uint32_t i = 0; i < n; ++i) order[i] = i;
   std::stable_sort(order.begin(), order.end(),
-                   [this](std::uint32_t a, std::uint32_t b) { return g[a].cell < g[b].cell; });
+                   [this](std::uint32_t a, std::uint32_t b) { return grains[a].cell < grains[b].cell; });
   std::vector<std::uint32_t> slot(n);  // old slot -> new slot
   for (std::uint32_t k = 0; k < n; ++k) slot[order[k]] = k;
   auto permute = [&](auto& v) {
     auto copy = v;
     for (std::size_t k = 0; k < n; ++k) v[k] = copy[order[k]];
   };
-  permute(g);
-  permute(ev);
-  permute(ext);
+  permute(grains);
+  permute(pending);
+  permute(grain_id);
   permute(t_last);
   permute(streak_start);
   permute(streak);
-  if (!gm.empty()) {
-    permute(gm);
+  if (!gravity_factor.empty()) {
+    permute(gravity_factor);
     permute(rest_since);
   }
   if (stall_ncoll0.size() == n) permute(stall_ncoll0);
-  for (auto& e : ev) e.partner = slot[e.partner];
+  for (auto& e : pending) e.partner = slot[e.partner];
   cells.clear();
   for (std::uint32_t k = 0; k < n; ++k) {
-    const std::uint32_t c = g[k].cell;
+    const std::uint32_t c = grains[k].cell;
     if (c == detail::kParked) continue;  // waiting grains sort last and are in no cell
     cells.insert(c, k);
   }
@@ -96,24 +96,24 @@ GridShape grid_shape(const Scene& scene) {
   GridShape z;
   z.nx = std::max(1, static_cast<int>(std::floor(scene.width / dmax)));
   z.ny = std::max(1, static_cast<int>(std::floor(scene.height / dmax)));
-  z.cw = scene.width / z.nx;
-  z.ch = scene.height / z.ny;
+  z.cell_w = scene.width / z.nx;
+  z.cell_h = scene.height / z.ny;
   // Capacity from an area bound: disks of radius >= r_min with centres in a
-  // cw x ch rectangle lie inside (cw + 2 r_min)(ch + 2 r_min).
+  // cell_w x cell_h rectangle lie inside (cell_w + 2 r_min)(cell_h + 2 r_min).
   const double rmin = 0.5 * scene.d_min();
-  const double bound = (z.cw + 2 * rmin) * (z.ch + 2 * rmin) / (std::numbers::pi * rmin * rmin);
-  z.cap = static_cast<std::uint32_t>(std::ceil(bound)) + 2;
+  const double bound = (z.cell_w + 2 * rmin) * (z.cell_h + 2 * rmin) / (std::numbers::pi * rmin * rmin);
+  z.cell_cap = static_cast<std::uint32_t>(std::ceil(bound)) + 2;
   return z;
 }
 
-void EngineCore::init_cells(std::size_t grains) {
+void EngineCore::init_cells(std::size_t n_grains) {
   const GridShape z = grid_shape(scene);
   x0 = -0.5 * scene.width;
   nx = z.nx;
   ny = z.ny;
-  cw = z.cw;
-  ch = z.ch;
-  cap = z.cap;
+  cell_w = z.cell_w;
+  cell_h = z.cell_h;
+  cell_cap = z.cell_cap;
   const std::size_t ncell = z.cells();
   if (ncell >= detail::kParked) {  // validate() refuses such scenes; kept for states built in code
     std::ostringstream os;
@@ -121,19 +121,20 @@ void EngineCore::init_cells(std::size_t grains) {
     throw SceneError(os.str());
   }
   try {
-    cells.init(ncell, grains, cap);
+    cells.init(ncell, n_grains, cell_cap);
   } catch (const std::bad_alloc&) {
     std::ostringstream os;
-    os << scene.source << ": the cell lists for " << grains << " grains (" << nx << " x " << ny << " cells of at most "
-       << cap << " grains) need " << static_cast<double>(detail::CellLists::bytes_for(ncell, grains, cap)) / 1048576.0
+    os << scene.source << ": the cell lists for " << n_grains << " grains (" << nx << " x " << ny
+       << " cells of at most " << cell_cap << " grains) need "
+       << static_cast<double>(detail::CellLists::bytes_for(ncell, n_grains, cell_cap)) / 1048576.0
        << " MiB, more than this process can allocate";
     throw SceneError(os.str());
   }
 }
 
 std::uint32_t EngineCore::cell_of(double x, double y) const {
-  int cx = static_cast<int>(std::floor((x - x0) / cw));
-  int cy = static_cast<int>(std::floor(y / ch));
+  int cx = static_cast<int>(std::floor((x - x0) / cell_w));
+  int cy = static_cast<int>(std::floor(y / cell_h));
   cx = std::clamp(cx, 0, nx - 1);
   cy = std::clamp(cy, 0, ny - 1);
   return cell_at(cx, cy);
@@ -142,11 +143,11 @@ std::uint32_t EngineCore::cell_of(double x, double y) const {
 void EngineCore::cell_insert(std::uint32_t i, std::uint32_t c) {
   if (!cells.insert(c, i)) {
     std::ostringstream os;
-    os << "granular: cell " << c << " holds more than " << cap
+    os << "granular: cell " << c << " holds more than " << cell_cap
        << " grains: grains overlap (bad initial state or engine bug)";
     throw std::logic_error(os.str());
   }
-  g[i].cell = c;
+  grains[i].cell = c;
 }
 
 void EngineCore::cell_remove(std::uint32_t i, std::uint32_t c) {
@@ -159,7 +160,7 @@ const Counters& EngineCore::counters_out() const {
   counters_view.energy_kept_by_model += kept_comp;
   if (sleeping > 0) {  // the static load of the grains resting now, up to now
     const double w = scene.mass * std::hypot(scene.gravity.x, scene.gravity.y);
-    for (std::size_t i = 0; i < g.size(); ++i) {
+    for (std::size_t i = 0; i < grains.size(); ++i) {
       if (is_asleep(static_cast<std::uint32_t>(i))) counters_view.rest_load_impulse += w * (t_now - rest_since[i]);
     }
   }
@@ -177,15 +178,15 @@ void EngineCore::reset_checks() {
   stall_c0 = counters.collisions;
   stall_t0 = t_now;
   stall_ref = 0;
-  stall_ncoll0.resize(g.size());
-  for (std::size_t k = 0; k < g.size(); ++k) stall_ncoll0[k] = g[k].ncoll;
+  stall_ncoll0.resize(grains.size());
+  for (std::size_t k = 0; k < grains.size(); ++k) stall_ncoll0[k] = grains[k].ncoll;
   quiet_collisions = counters.collisions;
   quiet_events = counters.events;
 }
 
 void EngineCore::rebuild_heap() {
-  std::vector<double> keys(ev.size());
-  for (std::size_t i = 0; i < ev.size(); ++i) keys[i] = std::min(ev[i].t_pair, ev[i].t_bound);
+  std::vector<double> keys(pending.size());
+  for (std::size_t i = 0; i < pending.size(); ++i) keys[i] = std::min(pending[i].t_pair, pending[i].t_bound);
   heap.build(keys);
 }
 
@@ -277,8 +278,8 @@ static void load_state(EngineCore& c, std::vector<GrainState> grains, bool draw_
   if (s.init == InitKind::kRandom && draw_sizes) {
     const bool per = s.domain == DomainKind::kPeriodic;
     const double top = s.init_fill_height > 0 ? s.init_fill_height : s.height;
-    c.g.assign(0, {});
-    c.g.resize(n);
+    c.grains.assign(0, {});
+    c.grains.resize(n);
     c.init_cells();
     for (std::size_t i = 0; i < n; ++i) {
       const double r = 0.5 * grains[i].diameter;
@@ -302,21 +303,21 @@ static void load_state(EngineCore& c, std::vector<GrainState> grains, bool draw_
             const std::uint32_t nb = c.cells.find(c.cell_at(xx, yy));
             for (std::uint32_t k = 0; k < c.cells.block_count(nb); ++k) {
               const std::uint32_t j = c.cells.block_members(nb)[k];
-              double dx = c.g[j].x - x, dy = c.g[j].y - y;
+              double dx = c.grains[j].x - x, dy = c.grains[j].y - y;
               if (per) {
                 dx -= s.width * std::round(dx / s.width);
                 dy -= s.height * std::round(dy / s.height);
               }
-              const double sg = r + c.g[j].r;
+              const double sg = r + c.grains[j].r;
               if (dx * dx + dy * dy < sg * sg) ok = false;
             }
           }
         }
         if (ok) {
           grains[i].r = {x, y};
-          c.g[i].x = x;
-          c.g[i].y = y;
-          c.g[i].r = r;
+          c.grains[i].x = x;
+          c.grains[i].y = y;
+          c.grains[i].r = r;
           c.cell_insert(static_cast<std::uint32_t>(i), cc);
         }
       }
@@ -344,7 +345,7 @@ static void load_state(EngineCore& c, std::vector<GrainState> grains, bool draw_
     }
   }
   // Load into the engine's records and check the state is legal.
-  c.g.assign(n, {});
+  c.grains.assign(n, {});
   c.init_cells();
   const double half = 0.5 * s.width;
   const bool per = s.domain == DomainKind::kPeriodic;
@@ -367,7 +368,7 @@ static void load_state(EngineCore& c, std::vector<GrainState> grains, bool draw_
          << " lies outside the domain";
       throw SceneError(os.str());
     }
-    auto& a = c.g[i];
+    auto& a = c.grains[i];
     a.x = p.x;
     a.y = p.y;
     a.vx = gs.v.x;
@@ -376,9 +377,9 @@ static void load_state(EngineCore& c, std::vector<GrainState> grains, bool draw_
     a.t = 0;
     c.cell_insert(static_cast<std::uint32_t>(i), c.cell_of(p.x, p.y));
   }
-  c.ev.assign(n, {});
-  c.ext.resize(n);
-  for (std::uint32_t i = 0; i < n; ++i) c.ext[i] = i;
+  c.pending.assign(n, {});
+  c.grain_id.resize(n);
+  for (std::uint32_t i = 0; i < n; ++i) c.grain_id[i] = i;
   c.t_last.assign(n, -kInf);
   c.streak_start.assign(n, 0.0);
   c.streak.assign(n, 0);
@@ -393,9 +394,9 @@ namespace {
 // Checks overlaps among the loaded grains (cells are built).
 void check_overlaps(const EngineCore& c) {
   const Scene& s = c.scene;
-  for (std::uint32_t i = 0; i < c.g.size(); ++i) {
-    const int cx = c.cell_x(c.g[i].cell);
-    const int cy = c.cell_y(c.g[i].cell);
+  for (std::uint32_t i = 0; i < c.grains.size(); ++i) {
+    const int cx = c.cell_x(c.grains[i].cell);
+    const int cy = c.cell_y(c.grains[i].cell);
     for (int oy = -1; oy <= 1; ++oy) {
       for (int ox = -1; ox <= 1; ++ox) {
         int xx = cx + ox, yy = cy + oy;
@@ -409,12 +410,12 @@ void check_overlaps(const EngineCore& c) {
         for (std::uint32_t k = 0; k < c.cells.block_count(nb); ++k) {
           const std::uint32_t j = c.cells.block_members(nb)[k];
           if (j <= i) continue;
-          double dx = c.g[j].x - c.g[i].x, dy = c.g[j].y - c.g[i].y;
+          double dx = c.grains[j].x - c.grains[i].x, dy = c.grains[j].y - c.grains[i].y;
           if (s.domain == DomainKind::kPeriodic) {
             dx -= s.width * std::round(dx / s.width);
             dy -= s.height * std::round(dy / s.height);
           }
-          const double sg = c.g[i].r + c.g[j].r;
+          const double sg = c.grains[i].r + c.grains[j].r;
           if (dx * dx + dy * dy < sg * sg * (1 - 1e-12)) {
             std::ostringstream os;
             os << s.source << ": initial grains " << i << " and " << j << " overlap (distance "
@@ -432,7 +433,7 @@ void start(EngineCore& c) {
   c.t_now = 0;
   c.t_offset = 0;
   c.next_sync = c.scene.sync_every;
-  for (std::uint32_t i = 0; i < c.g.size(); ++i) c.ev[i] = {};
+  for (std::uint32_t i = 0; i < c.grains.size(); ++i) c.pending[i] = {};
   c.rebuild_heap();
   c.reset_checks();
 }
@@ -516,15 +517,15 @@ RunResult Engine::run(const RunLimits& limits) {
 }
 
 double Engine::time() const { return core_->abs_time(); }
-std::size_t Engine::grains() const { return core_->g.size(); }
+std::size_t Engine::grains() const { return core_->grains.size(); }
 const Counters& Engine::counters() const { return core_->counters_out(); }
 std::size_t Engine::waiting_grains() const { return core_->waiting; }
 std::size_t Engine::resting_grains() const { return core_->sleeping; }
 bool Engine::resting(std::uint32_t id) const {
   const EngineCore& c = *core_;
-  if (c.gm.empty()) return false;
-  for (std::uint32_t i = 0; i < c.g.size(); ++i) {
-    if (c.ext[i] == id) return c.is_asleep(i);
+  if (c.gravity_factor.empty()) return false;
+  for (std::uint32_t i = 0; i < c.grains.size(); ++i) {
+    if (c.grain_id[i] == id) return c.is_asleep(i);
   }
   return false;
 }
@@ -547,7 +548,7 @@ Vec2 Engine::momentum() const {
 double Engine::packing_fraction() const {
   const auto& c = *core_;
   double area = 0;
-  for (const auto& a : c.g) area += std::numbers::pi * a.r * a.r;
+  for (const auto& a : c.grains) area += std::numbers::pi * a.r * a.r;
   if (c.scene.domain == DomainKind::kChute) {
     // The bulk of the column: grains whose centres lie in the band
     // [h/4, 3h/4], h = the 90th percentile of the grains' heights (so the
@@ -578,7 +579,7 @@ std::uint64_t Engine::state_hash() const {
     }
   };
   const auto& c = *core_;
-  for (const auto& a : c.g) {
+  for (const auto& a : c.grains) {
     mix(&a.x, sizeof a.x);
     mix(&a.y, sizeof a.y);
     mix(&a.vx, sizeof a.vx);
@@ -631,29 +632,29 @@ const char* collapse_model_name(CollapseModel model) {
 }
 
 GuardStats guard_stats(const Scene& scene, const Counters& before, const Counters& after) {
-  GuardStats g;
-  g.collisions = after.collisions - before.collisions;
-  g.elastic_by_model = after.elastic_by_model - before.elastic_by_model;
-  g.elastic_fraction =
-      g.collisions > 0 ? static_cast<double>(g.elastic_by_model) / static_cast<double>(g.collisions) : 0.0;
-  g.effective_mu = scene.mu * (1.0 - g.elastic_fraction) + g.elastic_fraction;
-  g.energy_dissipated = after.energy_dissipated - before.energy_dissipated;
-  g.energy_kept = after.energy_kept_by_model - before.energy_kept_by_model;
-  const double total = g.energy_dissipated + g.energy_kept;
-  g.energy_kept_fraction = total > 0.0 ? g.energy_kept / total : 0.0;
-  return g;
+  GuardStats stats;
+  stats.collisions = after.collisions - before.collisions;
+  stats.elastic_by_model = after.elastic_by_model - before.elastic_by_model;
+  stats.elastic_fraction =
+      stats.collisions > 0 ? static_cast<double>(stats.elastic_by_model) / static_cast<double>(stats.collisions) : 0.0;
+  stats.effective_mu = scene.mu * (1.0 - stats.elastic_fraction) + stats.elastic_fraction;
+  stats.energy_dissipated = after.energy_dissipated - before.energy_dissipated;
+  stats.energy_kept = after.energy_kept_by_model - before.energy_kept_by_model;
+  const double total = stats.energy_dissipated + stats.energy_kept;
+  stats.energy_kept_fraction = total > 0.0 ? stats.energy_kept / total : 0.0;
+  return stats;
 }
 
-std::string guard_warning(const Scene& scene, const GuardStats& g, double threshold) {
-  if (scene.collapse_model == CollapseModel::kNone || !(g.elastic_fraction > threshold)) return {};
+std::string guard_warning(const Scene& scene, const GuardStats& stats, double threshold) {
+  if (scene.collapse_model == CollapseModel::kNone || !(stats.elastic_fraction > threshold)) return {};
   const bool tc = scene.collapse_model == CollapseModel::kTC;
   std::ostringstream os;
   os.precision(4);
-  os << "the collapse model made " << 100.0 * g.elastic_fraction << "% of the pair collisions elastic (" << scene.source
-     << ": collisions.collapse_model = \"" << collapse_model_name(scene.collapse_model) << "\", "
+  os << "the collapse model made " << 100.0 * stats.elastic_fraction << "% of the pair collisions elastic ("
+     << scene.source << ": collisions.collapse_model = \"" << collapse_model_name(scene.collapse_model) << "\", "
      << (tc ? "collisions.tc = " : "collisions.v_threshold = ") << (tc ? scene.tc : scene.v_threshold)
-     << "): the restitution applied averages " << g.effective_mu << ", not mu = " << scene.mu << ", and "
-     << 100.0 * g.energy_kept_fraction << "% of the dissipation was removed; lower "
+     << "): the restitution applied averages " << stats.effective_mu << ", not mu = " << scene.mu << ", and "
+     << 100.0 * stats.energy_kept_fraction << "% of the dissipation was removed; lower "
      << (tc ? "collisions.tc" : "collisions.v_threshold")
      << " (docs/tradeoffs.md measures what each value changes), or set collisions.collapse_model = \"none\" if the "
         "scene does not collapse without it";

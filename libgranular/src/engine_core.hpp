@@ -372,12 +372,12 @@ class CellLists {
 
 }  // namespace detail
 
-// The cell grid a scene implies: nx * ny cells of cw * ch (each side >= d_max),
-// at most cap grains per cell (an area bound).
+// The cell grid a scene implies: nx * ny cells of cell_w * cell_h (each side >= d_max),
+// at most cell_cap grains per cell (an area bound).
 struct GridShape {
   int nx = 1, ny = 1;
-  double cw = 1, ch = 1;
-  std::uint32_t cap = 8;
+  double cell_w = 1, cell_h = 1;
+  std::uint32_t cell_cap = 8;
   std::size_t cells() const { return static_cast<std::size_t>(nx) * static_cast<std::size_t>(ny); }
 };
 GridShape grid_shape(const Scene& scene);
@@ -395,11 +395,11 @@ class EngineCore {
 
   Scene scene;
   // Grains are stored in spatial order (re-sorted by cell at every
-  // re-synchronisation) so that neighbours are close in memory; ext maps a
+  // re-synchronisation) so that neighbours are close in memory; grain_id maps a
   // storage slot to the grain's id (what observers and snapshots see).
-  std::vector<detail::Grain> g;
-  std::vector<detail::Pending> ev;
-  std::vector<std::uint32_t> ext;
+  std::vector<detail::Grain> grains;
+  std::vector<detail::Pending> pending;
+  std::vector<std::uint32_t> grain_id;
   // Collapse detection and the TC model, on the shifted clock (like every
   // time in the state, so their differences keep full resolution however
   // large the absolute time; sync() shifts them with the origin).
@@ -407,12 +407,12 @@ class EngineCore {
   std::vector<double> streak_start;   // start of the current run of rapid collisions
   std::vector<std::uint32_t> streak;  // length of that run
 
-  // Cell grid: nx * ny cells of size cw * ch >= d_max (at most 2^32 - 1
-  // cells: a 32-bit index); cells holds each cell's grains (at most cap).
+  // Cell grid: nx * ny cells of size cell_w * cell_h >= d_max (at most 2^32 - 1
+  // cells: a 32-bit index); cells holds each cell's grains (at most cell_cap).
   int nx = 1, ny = 1;
-  double cw = 1, ch = 1;
+  double cell_w = 1, cell_h = 1;
   double x0 = 0;  // left edge (-width/2)
-  std::uint32_t cap = 8;
+  std::uint32_t cell_cap = 8;
   detail::CellLists cells;
 
   detail::EventHeap heap;
@@ -448,20 +448,20 @@ class EngineCore {
   std::uint32_t waiting = 0;                             // grains with cell == kParked
 
   // Resting grains (Scene::rest; rest_impl.hpp). Both vectors are empty when
-  // the scene has no resting grains. gm[i]: grain i's gravity factor, 1 in
-  // flight, 0 at rest (a fixed obstacle: velocity 0, ev.bound == kAsleep),
+  // the scene has no resting grains. gravity_factor[i]: grain i's gravity factor, 1 in
+  // flight, 0 at rest (a fixed obstacle: velocity 0, pending.bound == kAsleep),
   // what PairScan::gm reads. rest_since[i]: for a resting grain the time it
   // fell asleep; for an awake one the start of its current run of calm
   // events (+inf: none); on the shifted clock.
-  std::vector<double> gm;
+  std::vector<double> gravity_factor;
   std::vector<double> rest_since;
   std::uint32_t sleeping = 0;  // grains at rest
-  bool is_asleep(std::uint32_t i) const { return !gm.empty() && gm[i] == 0.0; }
-  // Sizes gm and rest_since for the scene (every grain awake).
+  bool is_asleep(std::uint32_t i) const { return !gravity_factor.empty() && gravity_factor[i] == 0.0; }
+  // Sizes gravity_factor and rest_since for the scene (every grain awake).
   void init_rest() {
     const bool on = scene.rest;
-    gm.assign(on ? g.size() : 0, 1.0);
-    rest_since.assign(on ? g.size() : 0, kInfRest);
+    gravity_factor.assign(on ? grains.size() : 0, 1.0);
+    rest_since.assign(on ? grains.size() : 0, kInfRest);
     sleeping = 0;
   }
   static constexpr double kInfRest = std::numeric_limits<double>::infinity();
@@ -483,8 +483,8 @@ class EngineCore {
   Snapshot snapshot_at(double T) const;
   // Sizes the grid for the scene and `grains` grains (all cells empty);
   // throws SceneError naming the memory it would need when that cannot be had.
-  void init_cells(std::size_t grains);
-  void init_cells() { init_cells(g.size()); }
+  void init_cells(std::size_t n_grains);
+  void init_cells() { init_cells(grains.size()); }
   std::uint32_t cell_of(double x, double y) const;
   std::uint32_t cell_at(int cx, int cy) const {
     return static_cast<std::uint32_t>(cy) * static_cast<std::uint32_t>(nx) + static_cast<std::uint32_t>(cx);

@@ -69,10 +69,10 @@ class Impl final : public EngineCore {
 
   void predict_all_grains() override {
     size_scratch();
-    for (std::uint32_t i = 0; i < g.size(); ++i) {
-      if (g[i].cell == detail::kParked) continue;  // keeps its retry event
-      if (is_asleep(i)) continue;                  // resting: no event until woken
-      advance(g[i], t_now);
+    for (std::uint32_t i = 0; i < grains.size(); ++i) {
+      if (grains[i].cell == detail::kParked) continue;  // keeps its retry event
+      if (is_asleep(i)) continue;                       // resting: no event until woken
+      advance(grains[i], t_now);
       predict_pairs(i);
       predict_bound(i);
     }
@@ -123,7 +123,7 @@ class Impl final : public EngineCore {
   std::vector<double> sbb_, sc2_, saa_;
 
   void size_scratch() {
-    const std::size_t need = 9 * static_cast<std::size_t>(cap) + detail::CellLists::kGatherCopy;
+    const std::size_t need = 9 * static_cast<std::size_t>(cell_cap) + detail::CellLists::kGatherCopy;
     if (cand_.size() >= need) return;
     cand_.resize(need);
     sj_.resize(need);
@@ -136,22 +136,22 @@ class Impl final : public EngineCore {
   // candidates gathered in cand_; keeps the earliest in (best, partner)
   // (pair_scan.hpp).
   void scan_candidates(std::uint32_t i, std::uint32_t n, double& best, std::uint32_t& partner) {
-    if (sleeping > 0) {  // the scalar scan skips resting grains (gm = 0): scan_resting predicts them
+    if (sleeping > 0) {  // the scalar scan skips resting grains (gravity_factor 0): scan_resting predicts them
       detail::PairScan<kGravity, kPeriodic> k{gx(), gy(), scene.width, scene.height};
-      k.gm = gm.data();
-      k.scan(g[i], i, g.data(), cand_.data(), n, best, partner);
+      k.gm = gravity_factor.data();
+      k.scan(grains[i], i, grains.data(), cand_.data(), n, best, partner);
       return;
     }
     const detail::PairScan<kGravity, kPeriodic> k{gx(), gy(), scene.width, scene.height};
     const typename detail::PairScan<kGravity, kPeriodic>::Scratch s{sj_.data(), sbb_.data(), sc2_.data(), saa_.data()};
-    k.scan_gathered(g[i], i, g.data(), cand_.data(), n, s, best, partner);
+    k.scan_gathered(grains[i], i, grains.data(), cand_.data(), n, s, best, partner);
   }
 
   // Earliest pair event of grain i against all 9 neighbouring cells: their
   // members gathered in scan order (rows bottom to top, cells left to right),
   // then scanned in one pass.
   void predict_pairs(std::uint32_t i) {
-    const std::uint32_t c = g[i].cell;
+    const std::uint32_t c = grains[i].cell;
     const int cx = cell_x(c);
     const int cy = cell_y(c);
     double best = kInf;
@@ -176,17 +176,17 @@ class Impl final : public EngineCore {
       }
     }
     scan_candidates(i, n, best, partner);
-    Pending& e = ev[i];
+    Pending& e = pending[i];
     e.t_pair = best;
     e.partner = partner;
-    e.partner_ncoll = g[partner].ncoll;
+    e.partner_ncoll = grains[partner].ncoll;
   }
 
   // After grain i entered its cell moving in direction (sx, sy) (one of them
   // zero), scan only the three newly adjacent cells and keep the earlier of
   // those and the pending pair event.
   void predict_pairs_new_cells(std::uint32_t i, int sx, int sy) {
-    const std::uint32_t c = g[i].cell;
+    const std::uint32_t c = grains[i].cell;
     const int cx = cell_x(c);
     const int cy = cell_y(c);
     double best = kInf;
@@ -205,20 +205,20 @@ class Impl final : public EngineCore {
       if (sleeping > 0) scan_resting(i, cells.find(cell_at(xx, yy)), best, partner);
     }
     scan_candidates(i, n, best, partner);
-    Pending& e = ev[i];
+    Pending& e = pending[i];
     if (best < e.t_pair) {
       e.t_pair = best;
       e.partner = partner;
-      e.partner_ncoll = g[partner].ncoll;
+      e.partner_ncoll = grains[partner].ncoll;
     }
   }
 
   void predict_bound(std::uint32_t i) {
-    const Grain& a = g[i];
+    const Grain& a = grains[i];
     const int cx = cell_x(a.cell);
     const int cy = cell_y(a.cell);
-    const double xlo = x0 + cx * cw, xhi = xlo + cw;
-    const double ylo = cy * ch, yhi = ylo + ch;
+    const double xlo = x0 + cx * cell_w, xhi = xlo + cell_w;
+    const double ylo = cy * cell_h, yhi = ylo + cell_h;
     double best = kInf;
     std::uint8_t kind = detail::kNoBound;
     auto consider = [&](double t, std::uint8_t k) {
@@ -245,13 +245,13 @@ class Impl final : public EngineCore {
       if (cy == ny - 1) face(scene.height - a.r - a.y, a.vy, ay, detail::kCeiling);
       if (cy == 0) face(a.y - a.r, -a.vy, -ay, detail::kFloor);
     }
-    Pending& e = ev[i];
+    Pending& e = pending[i];
     e.t_bound = a.t + best;
     e.bound = kind;
   }
 
   void reschedule(std::uint32_t i) {
-    const Pending& e = ev[i];
+    const Pending& e = pending[i];
     heap.update(i, std::min(e.t_pair, e.t_bound));
   }
 
@@ -278,7 +278,7 @@ class Impl final : public EngineCore {
     const double span = t - streak_start[i];
     const double rate = span > 0 ? static_cast<double>(streak[i]) / span : kInf;
     std::ostringstream os;
-    os << "inelastic collapse at t = " << t_offset + t << ": grain " << ext[i] << " (last partner " << ext[j]
+    os << "inelastic collapse at t = " << t_offset + t << ": grain " << grain_id[i] << " (last partner " << grain_id[j]
        << ") had " << streak[i] << " collisions in a row less than collisions.collapse_dt = " << scene.collapse_dt
        << " apart, ";
     if (span > 0) {
@@ -296,15 +296,15 @@ class Impl final : public EngineCore {
     }
     res.reason = StopReason::kCollapse;
     res.message = os.str();
-    res.collapse_grains = {ext[i], ext[j]};
+    res.collapse_grains = {grain_id[i], grain_id[j]};
     res.collapse_rate = rate;
   }
 
   // Returns false on collapse.
   bool collide(std::uint32_t i, std::uint32_t j, double T, RunResult& res) {
     if (is_asleep(j)) return hit_resting(i, j, T, res);
-    Grain& a = g[i];
-    Grain& b = g[j];
+    Grain& a = grains[i];
+    Grain& b = grains[j];
     advance(a, T);
     advance(b, T);
     double dx = b.x - a.x, dy = b.y - a.y;
@@ -354,8 +354,8 @@ class Impl final : public EngineCore {
     if (observers.wants_pair()) {
       PairCollision rec;
       rec.time = tabs;
-      rec.i = ext[i];
-      rec.j = ext[j];
+      rec.i = grain_id[i];
+      rec.j = grain_id[j];
       rec.r1 = {a.x, a.y};
       rec.r2 = {b.x, b.y};
       rec.v1_before = v1b;
@@ -373,7 +373,7 @@ class Impl final : public EngineCore {
     const bool cj = note_collision(j, T);
     predict_all(i);
     predict_all(j);
-    if (!gm.empty()) rest_after_pair(i, j, T);
+    if (!gravity_factor.empty()) rest_after_pair(i, j, T);
     if (ci || cj) {
       collapse_report(res, ci ? i : j, ci ? j : i, T);
       return false;
@@ -382,8 +382,8 @@ class Impl final : public EngineCore {
   }
 
   void cross(std::uint32_t i, std::uint8_t kind) {
-    Grain& a = g[i];
-    advance(a, ev[i].t_bound);
+    Grain& a = grains[i];
+    advance(a, pending[i].t_bound);
     int cx = cell_x(a.cell);
     int cy = cell_y(a.cell);
     int sx = 0, sy = 0;
@@ -431,8 +431,8 @@ class Impl final : public EngineCore {
 
   // Returns false when the grain is left resting on the wall (see resting()).
   bool wall(std::uint32_t i, std::uint8_t kind, RunResult& res) {
-    Grain& a = g[i];
-    advance(a, ev[i].t_bound);
+    Grain& a = grains[i];
+    advance(a, pending[i].t_bound);
     const Vec2 vb{a.vx, a.vy};
     double ft = scene.mu_wall;
     Wall w = Wall::kLeft;
@@ -472,7 +472,7 @@ class Impl final : public EngineCore {
     if (observers.wants_wall()) {
       WallCollision rec;
       rec.time = t_offset + a.t;
-      rec.id = ext[i];
+      rec.id = grain_id[i];
       rec.wall = w;
       rec.r = {a.x, a.y};
       rec.v_before = vb;
@@ -480,9 +480,9 @@ class Impl final : public EngineCore {
       rec.restitution_t = ft;
       observers.wall(rec);
     }
-    if (!gm.empty()) rest_face_rebound(i, kind);
+    if (!gravity_factor.empty()) rest_face_rebound(i, kind);
     predict_all(i);
-    if (!gm.empty() && try_sleep(i, a.t, true)) return true;
+    if (!gravity_factor.empty() && try_sleep(i, a.t, true)) return true;
     return !resting(i, kind, res);
   }
 
@@ -499,7 +499,7 @@ class Impl final : public EngineCore {
       (void)res;
       return false;
     } else {
-      const Grain& a = g[i];
+      const Grain& a = grains[i];
       bool stuck = false;
       switch (kind) {
         case detail::kWallLeft:
@@ -519,13 +519,13 @@ class Impl final : public EngineCore {
       }
       if (!stuck) return false;
       std::ostringstream os;
-      os << "grain " << ext[i] << " rests on a " << (kind == detail::kFloor ? "floor" : "wall")
+      os << "grain " << grain_id[i] << " rests on a " << (kind == detail::kFloor ? "floor" : "wall")
          << " at t = " << t_offset + a.t << " (zero normal speed with gravity pushing it into the face): event-driven "
          << "hard-disk dynamics cannot continue; give the initial state a temperature or a gap (" << scene.source
          << ")";
       res.reason = StopReason::kCollapse;
       res.message = os.str();
-      res.collapse_grains = {ext[i]};
+      res.collapse_grains = {grain_id[i]};
       res.collapse_rate = detail::kInf;
       return true;
     }
@@ -542,7 +542,7 @@ class Impl final : public EngineCore {
           Vec2 rj, vj;
           const std::uint32_t j = cells.block_members(cb)[k];
           extrapolate(j, T, rj, vj);
-          const double dx = rj.x - x, dy = rj.y - y, s = r + g[j].r;
+          const double dx = rj.x - x, dy = rj.y - y, s = r + grains[j].r;
           if (dx * dx + dy * dy < s * s) return true;
         }
       }
@@ -551,8 +551,8 @@ class Impl final : public EngineCore {
   }
 
   bool sieve(std::uint32_t i, RunResult& res) {
-    Grain& a = g[i];
-    const double T = ev[i].t_bound;
+    Grain& a = grains[i];
+    const double T = pending[i].t_bound;
     advance(a, T);
     const Vec2 vb{a.vx, a.vy};
     const bool reflect = scene.p >= 1.0 || rng.uniform() < scene.p;
@@ -561,17 +561,17 @@ class Impl final : public EngineCore {
       ++a.ncoll;
       ++counters.sieve_reflections;
       if (observers.wants_sieve()) {
-        SieveEvent rec{t_offset + T, ext[i], SieveOutcome::kReflected, {a.x, a.y}, vb, {a.vx, a.vy}};
+        SieveEvent rec{t_offset + T, grain_id[i], SieveOutcome::kReflected, {a.x, a.y}, vb, {a.vx, a.vy}};
         observers.sieve(rec);
       }
-      if (!gm.empty()) rest_face_rebound(i, detail::kFloor);
+      if (!gravity_factor.empty()) rest_face_rebound(i, detail::kFloor);
       predict_all(i);
-      if (!gm.empty() && try_sleep(i, T, true)) return true;
+      if (!gravity_factor.empty() && try_sleep(i, T, true)) return true;
       return !resting(i, detail::kFloor, res);
     }
     ++counters.sieve_escapes;
     if (observers.wants_sieve()) {
-      SieveEvent rec{t_offset + T, ext[i], SieveOutcome::kEscaped, {a.x, a.y}, vb, vb};
+      SieveEvent rec{t_offset + T, grain_id[i], SieveOutcome::kEscaped, {a.x, a.y}, vb, vb};
       observers.sieve(rec);
     }
     inject(i, T);
@@ -583,7 +583,7 @@ class Impl final : public EngineCore {
   // height - r], redrawn until the grain overlaps nothing, up to inject_tries.
   // When every draw overlaps, the grain waits outside the domain (place()).
   void inject(std::uint32_t i, double T) {
-    Grain& a = g[i];
+    Grain& a = grains[i];
     cell_remove(i, a.cell);
     double delta;
     do {
@@ -598,7 +598,7 @@ class Impl final : public EngineCore {
   // rest one d_max below the floor, in no cell, with no pair event) until
   // T + inject_retry_delay(), when the run loop calls place() again.
   void place(std::uint32_t i, double T) {
-    Grain& a = g[i];
+    Grain& a = grains[i];
     const double r = a.r;
     const double half = 0.5 * scene.width;
     const double ylo = scene.inject_height, yhi = scene.height - r;
@@ -623,7 +623,7 @@ class Impl final : public EngineCore {
       a.y = -scene.d_max();
       a.vx = 0.0;
       a.vy = 0.0;
-      Pending& e = ev[i];
+      Pending& e = pending[i];
       e.t_pair = kInf;
       e.partner = i;
       e.partner_ncoll = a.ncoll;
@@ -639,7 +639,7 @@ class Impl final : public EngineCore {
     a.vy = scene.inject_velocity.y;
     cell_insert(i, cell_of(x, y));
     if (observers.wants_injection()) {
-      Injection rec{t_offset + T, ext[i], {x, y}, {a.vx, a.vy}, r, scene.mass, attempts};
+      Injection rec{t_offset + T, grain_id[i], {x, y}, {a.vx, a.vy}, r, scene.mass, attempts};
       observers.injection(rec);
     }
     predict_all(i);
@@ -655,14 +655,14 @@ class Impl final : public EngineCore {
   // Brings every grain to t_now and moves the clock origin there.
   void sync() {
     const double T = t_now;
-    for (std::uint32_t k = 0; k < g.size(); ++k) {
-      Grain& a = g[k];
+    for (std::uint32_t k = 0; k < grains.size(); ++k) {
+      Grain& a = grains[k];
       // a waiting grain stays where it is held, a resting one where it rests
       if (a.cell != detail::kParked && !is_asleep(k)) advance(a, T);
       a.t = 0.0;
     }
     for (double& t : rest_since) t -= T;  // +inf stays +inf
-    for (auto& e : ev) {
+    for (auto& e : pending) {
       e.t_pair -= T;
       e.t_bound -= T;
     }
@@ -693,13 +693,13 @@ class Impl final : public EngineCore {
                counters.events - quiet_events >= limits.max_events_without_collision) {
       std::ostringstream os;
       os << "no pair collision in the last " << counters.events - quiet_events << " events (up to t = " << abs_time()
-         << ", " << g.size() << " grains): the collision limit may never be reached; bound the run by --time or "
+         << ", " << grains.size() << " grains): the collision limit may never be reached; bound the run by --time or "
          << "--events instead (" << scene.source << ")";
       res.reason = StopReason::kNoCollisions;
       res.message = os.str();
       return false;
     }
-    const std::uint64_t window = std::max<std::uint64_t>(100'000, 100 * static_cast<std::uint64_t>(g.size()));
+    const std::uint64_t window = std::max<std::uint64_t>(100'000, 100 * static_cast<std::uint64_t>(grains.size()));
     const std::uint64_t dc = counters.collisions - stall_c0;
     if (dc < window) return true;
     const double dt = t_now - stall_t0;
@@ -712,22 +712,25 @@ class Impl final : public EngineCore {
     stall_ref = std::max(stall_ref, tau);
     stall_c0 = counters.collisions;
     stall_t0 = t_now;
-    stall_ncoll0.resize(g.size());
-    for (std::size_t k = 0; k < g.size(); ++k) stall_ncoll0[k] = g[k].ncoll;
+    stall_ncoll0.resize(grains.size());
+    for (std::size_t k = 0; k < grains.size(); ++k) stall_ncoll0[k] = grains[k].ncoll;
     return true;
   }
 
   void stall_report(RunResult& res, const RunLimits& limits, std::uint64_t dc, double dt, double tau) {
     // The grains with the most velocity changes (collisions, wall and floor
     // hits) in the stalled window.
-    const std::size_t n = g.size();
+    const std::size_t n = grains.size();
     std::vector<std::uint32_t> order(n);
     std::iota(order.begin(), order.end(), 0u);
-    auto hits = [&](std::uint32_t k) { return k < stall_ncoll0.size() ? g[k].ncoll - stall_ncoll0[k] : g[k].ncoll; };
+    auto hits = [&](std::uint32_t k) {
+      return k < stall_ncoll0.size() ? grains[k].ncoll - stall_ncoll0[k] : grains[k].ncoll;
+    };
     const std::size_t top = std::min<std::size_t>(5, n);
-    std::partial_sort(
-        order.begin(), order.begin() + static_cast<std::ptrdiff_t>(top), order.end(),
-        [&](std::uint32_t a, std::uint32_t b) { return hits(a) > hits(b) || (hits(a) == hits(b) && ext[a] < ext[b]); });
+    std::partial_sort(order.begin(), order.begin() + static_cast<std::ptrdiff_t>(top), order.end(),
+                      [&](std::uint32_t a, std::uint32_t b) {
+                        return hits(a) > hits(b) || (hits(a) == hits(b) && grain_id[a] < grain_id[b]);
+                      });
     std::ostringstream os;
     os.precision(4);
     os << "stalled at t = " << abs_time() << ": the last " << dc << " pair collisions advanced the clock by " << dt
@@ -737,8 +740,8 @@ class Impl final : public EngineCore {
        << 1.0 / limits.stall_ratio << "); the grains with the most events in that window:";
     res.collapse_grains.clear();
     for (std::size_t k = 0; k < top; ++k) {
-      os << (k ? ", " : " ") << ext[order[k]] << " (" << hits(order[k]) << ")";
-      res.collapse_grains.push_back(ext[order[k]]);
+      os << (k ? ", " : " ") << grain_id[order[k]] << " (" << hits(order[k]) << ")";
+      res.collapse_grains.push_back(grain_id[order[k]]);
     }
     os << ". Hard disks cannot come to rest: a pile on a closed floor or in a box makes ever more collisions per "
           "unit time; give it a way out (a sieve with sieve.p < 1), a collapse model (collisions.collapse_model), or "
@@ -780,11 +783,12 @@ RunResult Impl<G, P, S>::run(const RunLimits& limits) {
   const std::uint64_t cmax = limits.collisions ? c0 + limits.collisions : ~std::uint64_t{0};
   const std::uint64_t emax = limits.events ? e0 + limits.events : ~std::uint64_t{0};
   const double t_stop_abs = abs_time() + limits.duration;
-  bool running = !g.empty();
-  if (g.empty()) res.reason = StopReason::kEvents;
-  if (running && limits.collisions > 0 && limits.max_events_without_collision > 0 && g.size() < 2) {  // provably none
+  bool running = !grains.empty();
+  if (grains.empty()) res.reason = StopReason::kEvents;
+  if (running && limits.collisions > 0 && limits.max_events_without_collision > 0 &&
+      grains.size() < 2) {  // provably none
     res.reason = StopReason::kNoCollisions;
-    res.message = "a scene with " + std::to_string(g.size()) +
+    res.message = "a scene with " + std::to_string(grains.size()) +
                   " grain can have no pair collision: the collision "
                   "limit can never be reached; bound the run by --time or --events (" +
                   scene.source + ")";
@@ -837,14 +841,14 @@ RunResult Impl<G, P, S>::run(const RunLimits& limits) {
       break;
     }
     const std::uint32_t i = top.id;
-    Pending& e = ev[i];
+    Pending& e = pending[i];
     t_now = top.key;
     ++counters.events;
     if (e.t_pair <= e.t_bound) {
       const std::uint32_t j = e.partner;
-      if (g[j].ncoll != e.partner_ncoll) {  // the partner changed course: re-predict
+      if (grains[j].ncoll != e.partner_ncoll) {  // the partner changed course: re-predict
         ++counters.stale_events;
-        advance(g[i], t_now);
+        advance(grains[i], t_now);
         predict_pairs(i);
         reschedule(i);
         continue;

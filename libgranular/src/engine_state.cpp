@@ -36,15 +36,15 @@ using detail::kParked;
 // grid of its own (cells of one maximum diameter), so the check costs O(N)
 // whatever the engine's cell structure.
 void validate_restored(const EngineCore& c, const Scene& s, const std::string& where) {
-  const std::size_t n = c.g.size();
+  const std::size_t n = c.grains.size();
   const auto finite = [](double v) { return std::isfinite(v); };
   if (!finite(c.t_now) || !finite(c.t_offset) || !finite(c.sample_interval) || c.sample_interval < 0 ||
       std::isnan(c.next_sample)) {
     fail(where, "the clock (t_now, t_offset, sample_interval, next_sample) is not finite");
   }
   for (std::size_t i = 0; i < n; ++i) {
-    const auto& a = c.g[i];
-    const auto& e = c.ev[i];
+    const auto& a = c.grains[i];
+    const auto& e = c.pending[i];
     if (!finite(a.x) || !finite(a.y) || !finite(a.vx) || !finite(a.vy) || !finite(a.t) || !finite(a.r) ||
         std::isnan(e.t_pair) || std::isnan(e.t_bound)) {
       fail(where, "grain " + std::to_string(i) +
@@ -59,20 +59,21 @@ void validate_restored(const EngineCore& c, const Scene& s, const std::string& w
   // Ids a permutation; every grain listed once, in its own cell's list, and
   // every cell's list holding only its own grains (so no list holds a grain
   // of another cell, a waiting grain or a grain twice). Cells are reached
-  // through the grains, so this costs O(N cap) whatever the grid's size.
+  // through the grains, so this costs O(N cell_cap) whatever the grid's size.
   std::vector<std::uint8_t> seen(n, 0);
   for (std::size_t i = 0; i < n; ++i) {
-    if (seen[c.ext[i]]++) fail(where, "grain " + std::to_string(i) + " repeats the id " + std::to_string(c.ext[i]));
+    if (seen[c.grain_id[i]]++)
+      fail(where, "grain " + std::to_string(i) + " repeats the id " + std::to_string(c.grain_id[i]));
   }
   for (std::uint32_t i = 0; i < n; ++i) {
-    const std::uint32_t cc = c.g[i].cell;
+    const std::uint32_t cc = c.grains[i].cell;
     if (cc == kParked) continue;
     const std::uint32_t b = c.cells.find(cc);
     const std::uint32_t* m = c.cells.block_members(b);
     std::uint32_t listed = 0;
     for (std::uint32_t k = 0; k < c.cells.block_count(b); ++k) {
       const std::uint32_t j = m[k];
-      if (j >= n || c.g[j].cell != cc) {
+      if (j >= n || c.grains[j].cell != cc) {
         fail(where, "cell " + std::to_string(cc) + " lists grain " + std::to_string(j) +
                         " that is not its own or listed twice");
       }
@@ -103,9 +104,9 @@ void validate_restored(const EngineCore& c, const Scene& s, const std::string& w
   };
   const std::int64_t ncx = static_cast<std::int64_t>(std::ceil(s.width / cell)) + 1;
   for (std::uint32_t i = 0; i < n; ++i) {
-    if (c.g[i].cell == kParked) continue;  // waiting for injection: held outside the domain
+    if (c.grains[i].cell == kParked) continue;  // waiting for injection: held outside the domain
     const Vec2 p = pos[i];
-    const double r = c.g[i].r;
+    const double r = c.grains[i].r;
     if (!per && (p.x < -half + r - 1e-9 || p.x > half - r + 1e-9 || p.y < r - 1e-9 || p.y > s.height - r + 1e-9)) {
       std::ostringstream os;
       os << "grain " << i << " at (" << p.x << ", " << p.y << ") with radius " << r << " lies outside the domain";
@@ -139,7 +140,7 @@ void validate_restored(const EngineCore& c, const Scene& s, const std::string& w
               dx -= s.width * std::round(dx / s.width);
               dy -= s.height * std::round(dy / s.height);
             }
-            const double sg = c.g[i].r + c.g[j].r;
+            const double sg = c.grains[i].r + c.grains[j].r;
             if (dx * dx + dy * dy < sg * sg * (1 - 2e-9)) {
               std::ostringstream os;
               os << "grains " << i << " and " << j << " overlap (distance " << std::sqrt(dx * dx + dy * dy) << " < "
@@ -163,7 +164,7 @@ StateSizes state_sizes(const Scene& scene, std::size_t grains) {
   StateSizes z;
   z.grains = grains;
   z.cells = gs.cells();
-  z.cell_slots = gs.cells() * gs.cap;
+  z.cell_slots = gs.cells() * gs.cell_cap;
   return z;
 }
 
@@ -180,7 +181,7 @@ std::size_t StateSizes::of(std::string_view name) const {
 EngineState Engine::capture_state() const {
   const EngineCore& c = *core_;
   EngineState s;
-  const std::size_t n = c.g.size();
+  const std::size_t n = c.grains.size();
   s.grains = n;
   s.t_now = c.t_now;
   s.t_offset = c.t_offset;
@@ -204,7 +205,7 @@ EngineState Engine::capture_state() const {
   for (auto* v : {&s.x, &s.y, &s.vx, &s.vy, &s.t, &s.radius, &s.t_pair, &s.t_bound}) v->resize(n);
   for (auto* v : {&s.cell, &s.ncoll, &s.partner, &s.partner_ncoll, &s.bound}) v->resize(n);
   for (std::size_t i = 0; i < n; ++i) {
-    const auto& a = c.g[i];
+    const auto& a = c.grains[i];
     s.x[i] = a.x;
     s.y[i] = a.y;
     s.vx[i] = a.vx;
@@ -213,21 +214,21 @@ EngineState Engine::capture_state() const {
     s.radius[i] = a.r;
     s.cell[i] = a.cell;
     s.ncoll[i] = a.ncoll;
-    const auto& e = c.ev[i];
+    const auto& e = c.pending[i];
     s.t_pair[i] = e.t_pair;
     s.t_bound[i] = e.t_bound;
     s.partner[i] = e.partner;
     s.partner_ncoll[i] = e.partner_ncoll;
     s.bound[i] = e.bound;
   }
-  s.id = c.ext;
+  s.id = c.grain_id;
   s.t_last = c.t_last;
   s.streak_start = c.streak_start;
   s.streak = c.streak;
   s.cell_slot.assign(n, 0);
   for (std::uint32_t i = 0; i < n; ++i) {
-    if (c.g[i].cell == kParked) continue;
-    const std::uint32_t b = c.cells.find(c.g[i].cell);
+    if (c.grains[i].cell == kParked) continue;
+    const std::uint32_t b = c.cells.find(c.grains[i].cell);
     const std::uint32_t* m = c.cells.block_members(b);
     std::uint32_t k = 0;
     while (m[k] != i) ++k;  // every grain not parked is in its cell's list
@@ -303,14 +304,14 @@ Engine Engine::restore(const Scene& s, EngineState st, const std::string& where)
     for (double& t : st.t_last) t -= st.t_offset;
     for (double& t : st.streak_start) t -= st.t_offset;
   }
-  c.ext = std::move(st.id);
+  c.grain_id = std::move(st.id);
   c.t_last = std::move(st.t_last);
   c.streak_start = std::move(st.streak_start);
   c.streak = std::move(st.streak);
-  c.g.resize(n);
-  c.ev.resize(n);
+  c.grains.resize(n);
+  c.pending.resize(n);
   for (std::size_t i = 0; i < n; ++i) {
-    auto& a = c.g[i];
+    auto& a = c.grains[i];
     a.x = st.x[i];
     a.y = st.y[i];
     a.vx = st.vx[i];
@@ -322,7 +323,8 @@ Engine Engine::restore(const Scene& s, EngineState st, const std::string& where)
     const bool parked = st.cell[i] == kParked && st.bound[i] == kInjectWait && s.has_injection();
     const bool asleep = st.bound[i] == detail::kAsleep;
     if ((st.cell[i] >= c.cells.cells() && !parked) || st.partner[i] >= n || st.bound[i] > detail::kAsleep ||
-        (st.bound[i] == kInjectWait && !parked) || c.ext[i] >= n || (asleep && (!s.rest || st.rest_since.empty()))) {
+        (st.bound[i] == kInjectWait && !parked) || c.grain_id[i] >= n ||
+        (asleep && (!s.rest || st.rest_since.empty()))) {
       fail(where, "grain " + std::to_string(i) + " has an out-of-range cell, partner or event kind");
     }
     if (asleep &&
@@ -330,7 +332,7 @@ Engine Engine::restore(const Scene& s, EngineState st, const std::string& where)
       fail(where, "grain " + std::to_string(i) + " rests (bound = asleep) but has a velocity or a pending event");
     }
     if (parked) ++c.waiting;
-    auto& e = c.ev[i];
+    auto& e = c.pending[i];
     e.t_pair = st.t_pair[i];
     e.t_bound = st.t_bound[i];
     e.partner = st.partner[i];
@@ -341,10 +343,10 @@ Engine Engine::restore(const Scene& s, EngineState st, const std::string& where)
     st.cell_slot.assign(n, kParked);
     for (std::size_t cc = 0; cc < z.cells; ++cc) {
       const std::uint32_t cnt_c = st.legacy_cell_n[cc];
-      if (cnt_c > c.cap) fail(where, "cell " + std::to_string(cc) + " lists more grains than a cell can hold");
+      if (cnt_c > c.cell_cap) fail(where, "cell " + std::to_string(cc) + " lists more grains than a cell can hold");
       for (std::uint32_t m = 0; m < cnt_c; ++m) {
-        const std::uint32_t j = st.legacy_cell_m[cc * c.cap + m];
-        if (j >= n || c.g[j].cell != cc || st.cell_slot[j] != kParked) {
+        const std::uint32_t j = st.legacy_cell_m[cc * c.cell_cap + m];
+        if (j >= n || c.grains[j].cell != cc || st.cell_slot[j] != kParked) {
           fail(where, "cell " + std::to_string(cc) + " lists a grain out of range, of another cell or twice");
         }
         st.cell_slot[j] = m;
@@ -352,31 +354,33 @@ Engine Engine::restore(const Scene& s, EngineState st, const std::string& where)
     }
     for (std::size_t i = 0; i < n; ++i) {
       if (st.cell_slot[i] == kParked) {
-        if (c.g[i].cell != kParked) fail(where, "grain " + std::to_string(i) + " is missing from its cell's list");
+        if (c.grains[i].cell != kParked) fail(where, "grain " + std::to_string(i) + " is missing from its cell's list");
         st.cell_slot[i] = 0;
       }
     }
   }
   // The cell lists, rebuilt in their stored order: grains sorted by (cell,
-  // slot) must give each cell the slots 0, 1, 2, ... (at most cap of them).
+  // slot) must give each cell the slots 0, 1, 2, ... (at most cell_cap of them).
   {
     std::vector<std::uint32_t> order;
     order.reserve(n);
     for (std::uint32_t i = 0; i < n; ++i) {
-      if (c.g[i].cell != kParked) order.push_back(i);
+      if (c.grains[i].cell != kParked) order.push_back(i);
     }
     std::sort(order.begin(), order.end(), [&](std::uint32_t a, std::uint32_t b) {
-      return c.g[a].cell != c.g[b].cell ? c.g[a].cell < c.g[b].cell : st.cell_slot[a] < st.cell_slot[b];
+      return c.grains[a].cell != c.grains[b].cell ? c.grains[a].cell < c.grains[b].cell
+                                                  : st.cell_slot[a] < st.cell_slot[b];
     });
     for (std::size_t k = 0; k < order.size(); ++k) {
       const std::uint32_t i = order[k];
-      const std::uint32_t expect = k > 0 && c.g[order[k - 1]].cell == c.g[i].cell ? st.cell_slot[order[k - 1]] + 1 : 0;
-      if (st.cell_slot[i] != expect || expect >= c.cap) {
+      const std::uint32_t expect =
+          k > 0 && c.grains[order[k - 1]].cell == c.grains[i].cell ? st.cell_slot[order[k - 1]] + 1 : 0;
+      if (st.cell_slot[i] != expect || expect >= c.cell_cap) {
         fail(where, "grain " + std::to_string(i) + " has cell_slot " + std::to_string(st.cell_slot[i]) + " in cell " +
-                        std::to_string(c.g[i].cell) + ", expected " + std::to_string(expect) +
-                        " (slots of a cell run 0, 1, ... below " + std::to_string(c.cap) + ")");
+                        std::to_string(c.grains[i].cell) + ", expected " + std::to_string(expect) +
+                        " (slots of a cell run 0, 1, ... below " + std::to_string(c.cell_cap) + ")");
       }
-      c.cells.insert(c.g[i].cell, i);
+      c.cells.insert(c.grains[i].cell, i);
     }
   }
   // Resting grains: which rest is their bound; a state without the rest
@@ -385,8 +389,8 @@ Engine Engine::restore(const Scene& s, EngineState st, const std::string& where)
   if (s.rest && !st.rest_since.empty()) {
     c.rest_since = std::move(st.rest_since);
     for (std::size_t i = 0; i < n; ++i) {
-      if (c.ev[i].bound == detail::kAsleep) {
-        c.gm[i] = 0.0;
+      if (c.pending[i].bound == detail::kAsleep) {
+        c.gravity_factor[i] = 0.0;
         ++c.sleeping;
       }
     }

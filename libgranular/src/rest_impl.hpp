@@ -4,7 +4,7 @@
 // by engine_impl.cpp after Impl's definition, inside its namespace; nothing
 // here runs unless the scene has rest.enabled = true.
 //
-// A resting grain is a fixed obstacle: velocity 0, no gravity (gm = 0), no
+// A resting grain is a fixed obstacle: velocity 0, no gravity (gravity_factor 0), no
 // pending event. Awake grains predict their contacts with it exactly (their
 // motion relative to it is a parabola: obstacle_contact_time); a contact is a
 // bounce off an immovable disk (hit_resting) or wakes it.
@@ -22,7 +22,7 @@ bool Impl<G, P, S>::floor_closed() const {
 template <bool G, bool P, bool S>
 template <typename F>
 void Impl<G, P, S>::for_neighbours(std::uint32_t i, F&& f) const {
-  const std::uint32_t c = g[i].cell;
+  const std::uint32_t c = grains[i].cell;
   const int cx = cell_x(c);
   const int cy = cell_y(c);
   for (int oy = -1; oy <= 1; ++oy) {
@@ -52,7 +52,7 @@ void Impl<G, P, S>::for_neighbours(std::uint32_t i, F&& f) const {
 // time, with resting grain j, if earlier than `before`; kInf otherwise.
 template <bool G, bool P, bool S>
 double Impl<G, P, S>::obstacle_time(const detail::Grain& a, std::uint32_t j, double before) const {
-  const detail::Grain& b = g[j];
+  const detail::Grain& b = grains[j];
   double px = b.x - a.x, py = b.y - a.y;
   wrap(px, py);
   const double tau = detail::obstacle_contact_time(px, py, a.vx, a.vy, gx(), gy(), a.r + b.r, before - a.t);
@@ -66,8 +66,8 @@ void Impl<G, P, S>::scan_resting(std::uint32_t i, std::uint32_t blk, double& bes
   const std::uint32_t n = cells.block_count(blk);
   for (std::uint32_t k = 0; k < n; ++k) {
     const std::uint32_t j = m[k];
-    if (j == i || gm[j] != 0.0) continue;
-    const double t = obstacle_time(g[i], j, best);
+    if (j == i || gravity_factor[j] != 0.0) continue;
+    const double t = obstacle_time(grains[i], j, best);
     if (t < best || (t == best && j < partner && t < kInf)) {
       best = t;
       partner = j;
@@ -82,7 +82,7 @@ void Impl<G, P, S>::scan_resting(std::uint32_t i, std::uint32_t blk, double& bes
 template <bool G, bool P, bool S>
 template <typename With>
 bool Impl<G, P, S>::supported(std::uint32_t i, With&& with) const {
-  const Grain& a = g[i];
+  const Grain& a = grains[i];
   const double gn = std::hypot(gx(), gy());
   detail::SupportCone cone(-gx() / gn, -gy() / gn);
   const double tol = scene.rest_gap;
@@ -94,8 +94,8 @@ bool Impl<G, P, S>::supported(std::uint32_t i, With&& with) const {
     if (a.y - a.r <= tol && floor_closed()) cone.add(0.0, 1.0);
   }
   for_neighbours(i, [&](std::uint32_t j) {
-    if (gm[j] != 0.0 && !with(j)) return;
-    const Grain& b = g[j];
+    if (gravity_factor[j] != 0.0 && !with(j)) return;
+    const Grain& b = grains[j];
     double dx = a.x - b.x, dy = a.y - b.y;
     wrap(dx, dy);
     const double dist = std::sqrt(dx * dx + dy * dy);
@@ -124,19 +124,20 @@ bool Impl<G, P, S>::grow_cluster(std::uint32_t i, double T, std::vector<std::uin
       const std::uint32_t k = c[m];
       if (supported(k, member)) continue;
       all = false;
-      const Grain& a = g[k];
+      const Grain& a = grains[k];
       bool added = false;
       for_neighbours(k, [&](std::uint32_t j) {
-        if (gm[j] == 0.0 || member(j) || c.size() > kMaxCluster || g[j].cell == detail::kParked) return;
+        if (gravity_factor[j] == 0.0 || member(j) || c.size() > kMaxCluster || grains[j].cell == detail::kParked)
+          return;
         Vec2 r, v;
         extrapolate(j, T, r, v);
         if (!(v.x * v.x + v.y * v.y < vs2)) return;
         double dx = r.x - a.x, dy = r.y - a.y;  // from k to j
         wrap(dx, dy);
         const double dist = std::sqrt(dx * dx + dy * dy);
-        if (dist - (a.r + g[j].r) > scene.rest_gap) return;
+        if (dist - (a.r + grains[j].r) > scene.rest_gap) return;
         if (-(dx * gx() + dy * gy()) > 0.5 * dist * gn) return;  // more than 30 degrees above k
-        advance(g[j], T);
+        advance(grains[j], T);
         c.push_back(j);
         added = true;
       });
@@ -157,8 +158,8 @@ bool Impl<G, P, S>::grow_cluster(std::uint32_t i, double T, std::vector<std::uin
 // it fell asleep.
 template <bool G, bool P, bool S>
 bool Impl<G, P, S>::try_sleep(std::uint32_t i, double T, bool still) {
-  const Grain& a = g[i];
-  if (gm[i] == 0.0) return true;
+  const Grain& a = grains[i];
+  if (gravity_factor[i] == 0.0) return true;
   const double v2 = a.vx * a.vx + a.vy * a.vy;
   const bool slow = v2 < scene.rest_v_sleep * scene.rest_v_sleep;
   const bool gentle = still && v2 < scene.rest_v_wake * scene.rest_v_wake;
@@ -177,19 +178,19 @@ bool Impl<G, P, S>::try_sleep(std::uint32_t i, double T, bool still) {
 
 template <bool G, bool P, bool S>
 void Impl<G, P, S>::fall_asleep(std::uint32_t i, double T) {
-  Grain& a = g[i];
+  Grain& a = grains[i];
   counters.energy_removed_by_rest += 0.5 * scene.mass * (a.vx * a.vx + a.vy * a.vy);
   a.vx = 0.0;
   a.vy = 0.0;
   a.t = T;
   ++a.ncoll;  // every prediction against its old trajectory is stale
-  gm[i] = 0.0;
+  gravity_factor[i] = 0.0;
   rest_since[i] = T;
   ++sleeping;
   ++counters.rest_sleeps;
   t_last[i] = -kInf;
   streak[i] = 0;
-  Pending& e = ev[i];
+  Pending& e = pending[i];
   e.t_pair = kInf;
   e.t_bound = kInf;
   e.partner = i;
@@ -199,10 +200,10 @@ void Impl<G, P, S>::fall_asleep(std::uint32_t i, double T) {
   // A resting grain predicts nothing, so the awake grains around it must see
   // it: each takes its contact with it if that is its earliest pair event.
   for_neighbours(i, [&](std::uint32_t j) {
-    if (gm[j] == 0.0 || g[j].cell == detail::kParked) return;
-    Pending& ej = ev[j];
+    if (gravity_factor[j] == 0.0 || grains[j].cell == detail::kParked) return;
+    Pending& ej = pending[j];
     // From j's state at T: before T the obstacle was not there.
-    Grain aj = g[j];
+    Grain aj = grains[j];
     Vec2 r, v;
     extrapolate(j, T, r, v);
     aj.x = r.x;
@@ -232,21 +233,21 @@ void Impl<G, P, S>::wake(std::uint32_t j, double T) {
   const double ux = -gx(), uy = -gy();
   std::vector<std::uint32_t> woken{j};
   auto wake_one = [&](std::uint32_t k) {
-    gm[k] = 1.0;
+    gravity_factor[k] = 1.0;
     --sleeping;
     ++counters.rest_wakes;
     counters.rest_load_impulse += w * (T - rest_since[k]);
     rest_since[k] = kInf;
-    g[k].t = T;
-    ++g[k].ncoll;
+    grains[k].t = T;
+    ++grains[k].ncoll;
   };
   wake_one(j);
   for (std::size_t n = 0; n < woken.size(); ++n) {
     const std::uint32_t k = woken[n];
-    const Grain& a = g[k];
+    const Grain& a = grains[k];
     for_neighbours(k, [&](std::uint32_t m) {
-      if (gm[m] != 0.0) return;
-      const Grain& b = g[m];
+      if (gravity_factor[m] != 0.0) return;
+      const Grain& b = grains[m];
       double dx = b.x - a.x, dy = b.y - a.y;
       wrap(dx, dy);
       const double dist = std::sqrt(dx * dx + dy * dy);
@@ -273,7 +274,7 @@ double Impl<G, P, S>::rebound_speed(double out) {
 // it is pressed into would otherwise be reflected at zero speed forever).
 template <bool G, bool P, bool S>
 void Impl<G, P, S>::rest_face_rebound(std::uint32_t i, std::uint8_t kind) {
-  Grain& a = g[i];
+  Grain& a = grains[i];
   switch (kind) {
     case detail::kWallLeft:
       a.vx = rebound_speed(a.vx);
@@ -299,8 +300,8 @@ void Impl<G, P, S>::rest_face_rebound(std::uint32_t i, std::uint8_t kind) {
 // for a pair) or below rest.v_elastic, and at least rest.v_min; j does not move.
 template <bool G, bool P, bool S>
 bool Impl<G, P, S>::hit_resting(std::uint32_t i, std::uint32_t j, double T, RunResult& res) {
-  Grain& a = g[i];
-  const Grain& b = g[j];
+  Grain& a = grains[i];
+  const Grain& b = grains[j];
   advance(a, T);
   double dx = b.x - a.x, dy = b.y - a.y;
   wrap(dx, dy);
@@ -340,8 +341,8 @@ bool Impl<G, P, S>::hit_resting(std::uint32_t i, std::uint32_t j, double T, RunR
   if (observers.wants_pair()) {
     PairCollision rec;
     rec.time = t_offset + T;
-    rec.i = ext[i];
-    rec.j = ext[j];
+    rec.i = grain_id[i];
+    rec.j = grain_id[j];
     rec.r1 = {a.x, a.y};
     rec.r2 = {b.x, b.y};
     rec.v1_before = v1b;
@@ -368,8 +369,8 @@ bool Impl<G, P, S>::hit_resting(std::uint32_t i, std::uint32_t j, double T, RunR
 // lower first (it may become the other's support).
 template <bool G, bool P, bool S>
 void Impl<G, P, S>::rest_after_pair(std::uint32_t i, std::uint32_t j, double T) {
-  const Grain& a = g[i];
-  const Grain& b = g[j];
+  const Grain& a = grains[i];
+  const Grain& b = grains[j];
   const bool i_lower = a.x * gx() + a.y * gy() >= b.x * gx() + b.y * gy();
   try_sleep(i_lower ? i : j, T);
   try_sleep(i_lower ? j : i, T);
@@ -378,7 +379,7 @@ void Impl<G, P, S>::rest_after_pair(std::uint32_t i, std::uint32_t j, double T) 
 // The run's stop when no event is left and every grain rests.
 template <bool G, bool P, bool S>
 bool Impl<G, P, S>::stop_at_rest(const RunLimits& limits, double t_stop, RunResult& res) const {
-  if (!scene.rest || sleeping != g.size() || !(limits.until_rest || t_stop == kInf)) return false;
+  if (!scene.rest || sleeping != grains.size() || !(limits.until_rest || t_stop == kInf)) return false;
   res.reason = StopReason::kAtRest;
   std::ostringstream os;
   os << "every grain rests at t = " << abs_time() << " (" << counters.rest_sleeps << " sleeps, " << counters.rest_wakes
