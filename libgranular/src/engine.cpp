@@ -264,116 +264,144 @@ std::vector<GrainState> lattice_state(const Scene& s) {
   return out;
 }
 
-}  // namespace
+// Calls f(j) for every grain j in the 3 x 3 cells around cell cc (wrapped in
+// periodic domains, clipped at the walls): the neighbour walk of the set-up
+// checks (the engine's predictions have their own, in engine_impl.cpp).
+template <class F>
+void for_each_near(const EngineCore& c, std::uint32_t cc, F&& f) {
+  const bool per = c.scene.domain == DomainKind::kPeriodic;
+  const int cx = c.cell_x(cc), cy = c.cell_y(cc);
+  for (int oy = -1; oy <= 1; ++oy) {
+    for (int ox = -1; ox <= 1; ++ox) {
+      int xx = cx + ox, yy = cy + oy;
+      if (per) {
+        xx = (xx + c.nx) % c.nx;
+        yy = (yy + c.ny) % c.ny;
+      } else if (xx < 0 || yy < 0 || xx >= c.nx || yy >= c.ny) {
+        continue;
+      }
+      const std::uint32_t nb = c.cells.find(c.cell_at(xx, yy));
+      for (std::uint32_t k = 0; k < c.cells.block_count(nb); ++k) f(c.cells.block_members(nb)[k]);
+    }
+  }
+}
+
+// Separation of grain j's centre from (x, y), minimum image in periodic domains.
+Vec2 separation(const EngineCore& c, std::uint32_t j, double x, double y) {
+  const Scene& s = c.scene;
+  double dx = c.grains[j].x - x, dy = c.grains[j].y - y;
+  if (s.domain == DomainKind::kPeriodic) {
+    dx -= s.width * std::round(dx / s.width);
+    dy -= s.height * std::round(dy / s.height);
+  }
+  return {dx, dy};
+}
+
+// Random sequential addition: places every grain (sizes drawn) at a uniform
+// position below init.fill_height that overlaps no grain placed before it,
+// 1000 tries each.
+void place_randomly(EngineCore& c, std::vector<GrainState>& grains) {
+  const Scene& s = c.scene;
+  const std::size_t n = grains.size();
+  const bool per = s.domain == DomainKind::kPeriodic;
+  const double top = s.init_fill_height > 0 ? s.init_fill_height : s.height;
+  c.grains.assign(0, {});
+  c.grains.resize(n);
+  c.init_cells();
+  for (std::size_t i = 0; i < n; ++i) {
+    const double r = 0.5 * grains[i].diameter;
+    bool ok = false;
+    for (int tries = 0; tries < 1000 && !ok; ++tries) {
+      const double x = per ? c.x0 + c.rng.uniform() * s.width : c.x0 + r + c.rng.uniform() * (s.width - 2 * r);
+      const double y = per ? c.rng.uniform() * top : r + c.rng.uniform() * (top - 2 * r);
+      ok = true;
+      const std::uint32_t cc = c.cell_of(x, y);
+      for_each_near(c, cc, [&](std::uint32_t j) {
+        const Vec2 d = separation(c, j, x, y);
+        const double sg = r + c.grains[j].r;
+        if (d.x * d.x + d.y * d.y < sg * sg) ok = false;
+      });
+      if (ok) {
+        grains[i].r = {x, y};
+        c.grains[i].x = x;
+        c.grains[i].y = y;
+        c.grains[i].r = r;
+        c.cell_insert(static_cast<std::uint32_t>(i), cc);
+      }
+    }
+    if (!ok) {
+      std::ostringstream os;
+      os << s.source << ": init.kind = \"random\": could not place grain " << i << " of " << n
+         << " without overlap after 1000 tries (random addition jams near packing 0.5; use init.kind = \"lattice\")";
+      throw SceneError(os.str());
+    }
+  }
+}
+
+// Maxwellian velocities at init.temperature, with the mean removed. The
+// granular temperature is per unit mass, as the estimators define it:
+// T = (<dvx^2> + <dvy^2>) / 2, so each component has variance T whatever the
+// mass (docs/scenes.md).
+void draw_velocities(EngineCore& c, std::vector<GrainState>& grains) {
+  const double sd = std::sqrt(c.scene.init_temperature);
+  Vec2 mean{};
+  for (auto& gs : grains) {
+    gs.v = {sd * c.rng.normal(), sd * c.rng.normal()};
+    mean += gs.v;
+  }
+  if (grains.size() > 1) {
+    mean *= 1.0 / static_cast<double>(grains.size());
+    for (auto& gs : grains) gs.v -= mean;
+  }
+}
+
+// Grain i's position, folded into a periodic box; refuses a diameter outside
+// (0, d_max] or a walled grain outside the domain.
+Vec2 checked_position(const Scene& s, std::size_t i, const GrainState& gs) {
+  const double half = 0.5 * s.width;
+  const double r = 0.5 * gs.diameter;
+  if (!(gs.diameter > 0) || r > 0.5 * s.d_max() * (1 + 1e-12)) {
+    std::ostringstream os;
+    os << s.source << ": initial grain " << i << ": diameter " << gs.diameter << " outside (0, d_max = " << s.d_max()
+       << "]";
+    throw SceneError(os.str());
+  }
+  Vec2 p = gs.r;
+  if (s.domain == DomainKind::kPeriodic) {
+    p.x -= s.width * std::floor((p.x + half) / s.width);
+    p.y -= s.height * std::floor(p.y / s.height);
+  } else if (p.x < -half + r - 1e-9 || p.x > half - r + 1e-9 || p.y < r - 1e-9 || p.y > s.height - r + 1e-9) {
+    std::ostringstream os;
+    os << s.source << ": initial grain " << i << " at (" << p.x << ", " << p.y << ") with radius " << r
+       << " lies outside the domain";
+    throw SceneError(os.str());
+  }
+  return p;
+}
 
 // Fills grains (positions, radii, velocities) for the scene's init kind and
 // loads them into the core.
-static void load_state(EngineCore& c, std::vector<GrainState> grains, bool draw_sizes) {
+void load_state(EngineCore& c, std::vector<GrainState> grains, bool draw_sizes) {
   const Scene& s = c.scene;
   const std::size_t n = grains.size();
   if (draw_sizes) {
     for (auto& gs : grains) gs.diameter = 2.0 * draw_radius(s, c.rng);
   }
   // Random sequential addition needs the sizes first, so it is done here.
-  if (s.init == InitKind::kRandom && draw_sizes) {
-    const bool per = s.domain == DomainKind::kPeriodic;
-    const double top = s.init_fill_height > 0 ? s.init_fill_height : s.height;
-    c.grains.assign(0, {});
-    c.grains.resize(n);
-    c.init_cells();
-    for (std::size_t i = 0; i < n; ++i) {
-      const double r = 0.5 * grains[i].diameter;
-      bool ok = false;
-      for (int tries = 0; tries < 1000 && !ok; ++tries) {
-        const double x = per ? c.x0 + c.rng.uniform() * s.width : c.x0 + r + c.rng.uniform() * (s.width - 2 * r);
-        const double y = per ? c.rng.uniform() * top : r + c.rng.uniform() * (top - 2 * r);
-        ok = true;
-        const std::uint32_t cc = c.cell_of(x, y);
-        const int cx = c.cell_x(cc);
-        const int cy = c.cell_y(cc);
-        for (int oy = -1; oy <= 1 && ok; ++oy) {
-          for (int ox = -1; ox <= 1 && ok; ++ox) {
-            int xx = cx + ox, yy = cy + oy;
-            if (per) {
-              xx = (xx + c.nx) % c.nx;
-              yy = (yy + c.ny) % c.ny;
-            } else if (xx < 0 || yy < 0 || xx >= c.nx || yy >= c.ny) {
-              continue;
-            }
-            const std::uint32_t nb = c.cells.find(c.cell_at(xx, yy));
-            for (std::uint32_t k = 0; k < c.cells.block_count(nb); ++k) {
-              const std::uint32_t j = c.cells.block_members(nb)[k];
-              double dx = c.grains[j].x - x, dy = c.grains[j].y - y;
-              if (per) {
-                dx -= s.width * std::round(dx / s.width);
-                dy -= s.height * std::round(dy / s.height);
-              }
-              const double sg = r + c.grains[j].r;
-              if (dx * dx + dy * dy < sg * sg) ok = false;
-            }
-          }
-        }
-        if (ok) {
-          grains[i].r = {x, y};
-          c.grains[i].x = x;
-          c.grains[i].y = y;
-          c.grains[i].r = r;
-          c.cell_insert(static_cast<std::uint32_t>(i), cc);
-        }
-      }
-      if (!ok) {
-        std::ostringstream os;
-        os << s.source << ": init.kind = \"random\": could not place grain " << i << " of " << n
-           << " without overlap after 1000 tries (random addition jams near packing 0.5; use init.kind = \"lattice\")";
-        throw SceneError(os.str());
-      }
-    }
-  }
-  if (draw_sizes && s.init_temperature > 0) {
-    // Granular temperature per unit mass, as the estimators define it:
-    // T = (<dvx^2> + <dvy^2>) / 2, so each component has variance T
-    // whatever the mass (docs/scenes.md).
-    const double sd = std::sqrt(s.init_temperature);
-    Vec2 mean{};
-    for (auto& gs : grains) {
-      gs.v = {sd * c.rng.normal(), sd * c.rng.normal()};
-      mean += gs.v;
-    }
-    if (n > 1) {
-      mean *= 1.0 / static_cast<double>(n);
-      for (auto& gs : grains) gs.v -= mean;
-    }
-  }
+  if (s.init == InitKind::kRandom && draw_sizes) place_randomly(c, grains);
+  if (draw_sizes && s.init_temperature > 0) draw_velocities(c, grains);
   // Load into the engine's records and check the state is legal.
   c.grains.assign(n, {});
   c.init_cells();
-  const double half = 0.5 * s.width;
-  const bool per = s.domain == DomainKind::kPeriodic;
   for (std::size_t i = 0; i < n; ++i) {
     const GrainState& gs = grains[i];
-    const double r = 0.5 * gs.diameter;
-    if (!(gs.diameter > 0) || r > 0.5 * s.d_max() * (1 + 1e-12)) {
-      std::ostringstream os;
-      os << s.source << ": initial grain " << i << ": diameter " << gs.diameter << " outside (0, d_max = " << s.d_max()
-         << "]";
-      throw SceneError(os.str());
-    }
-    Vec2 p = gs.r;
-    if (per) {
-      p.x -= s.width * std::floor((p.x + half) / s.width);
-      p.y -= s.height * std::floor(p.y / s.height);
-    } else if (p.x < -half + r - 1e-9 || p.x > half - r + 1e-9 || p.y < r - 1e-9 || p.y > s.height - r + 1e-9) {
-      std::ostringstream os;
-      os << s.source << ": initial grain " << i << " at (" << p.x << ", " << p.y << ") with radius " << r
-         << " lies outside the domain";
-      throw SceneError(os.str());
-    }
+    const Vec2 p = checked_position(s, i, gs);
     auto& a = c.grains[i];
     a.x = p.x;
     a.y = p.y;
     a.vx = gs.v.x;
     a.vy = gs.v.y;
-    a.r = r;
+    a.r = 0.5 * gs.diameter;
     a.t = 0;
     c.cell_insert(static_cast<std::uint32_t>(i), c.cell_of(p.x, p.y));
   }
@@ -386,45 +414,21 @@ static void load_state(EngineCore& c, std::vector<GrainState> grains, bool draw_
   c.init_rest();
 }
 
-// ---------------------------------------------------------------------------
-// Engine
-
-namespace {
-
 // Checks overlaps among the loaded grains (cells are built).
 void check_overlaps(const EngineCore& c) {
   const Scene& s = c.scene;
   for (std::uint32_t i = 0; i < c.grains.size(); ++i) {
-    const int cx = c.cell_x(c.grains[i].cell);
-    const int cy = c.cell_y(c.grains[i].cell);
-    for (int oy = -1; oy <= 1; ++oy) {
-      for (int ox = -1; ox <= 1; ++ox) {
-        int xx = cx + ox, yy = cy + oy;
-        if (s.domain == DomainKind::kPeriodic) {
-          xx = (xx + c.nx) % c.nx;
-          yy = (yy + c.ny) % c.ny;
-        } else if (xx < 0 || yy < 0 || xx >= c.nx || yy >= c.ny) {
-          continue;
-        }
-        const std::uint32_t nb = c.cells.find(c.cell_at(xx, yy));
-        for (std::uint32_t k = 0; k < c.cells.block_count(nb); ++k) {
-          const std::uint32_t j = c.cells.block_members(nb)[k];
-          if (j <= i) continue;
-          double dx = c.grains[j].x - c.grains[i].x, dy = c.grains[j].y - c.grains[i].y;
-          if (s.domain == DomainKind::kPeriodic) {
-            dx -= s.width * std::round(dx / s.width);
-            dy -= s.height * std::round(dy / s.height);
-          }
-          const double sg = c.grains[i].r + c.grains[j].r;
-          if (dx * dx + dy * dy < sg * sg * (1 - 1e-12)) {
-            std::ostringstream os;
-            os << s.source << ": initial grains " << i << " and " << j << " overlap (distance "
-               << std::sqrt(dx * dx + dy * dy) << " < " << sg << ")";
-            throw SceneError(os.str());
-          }
-        }
+    for_each_near(c, c.grains[i].cell, [&](std::uint32_t j) {
+      if (j <= i) return;
+      const Vec2 d = separation(c, j, c.grains[i].x, c.grains[i].y);
+      const double sg = c.grains[i].r + c.grains[j].r;
+      if (d.x * d.x + d.y * d.y < sg * sg * (1 - 1e-12)) {
+        std::ostringstream os;
+        os << s.source << ": initial grains " << i << " and " << j << " overlap (distance "
+           << std::sqrt(d.x * d.x + d.y * d.y) << " < " << sg << ")";
+        throw SceneError(os.str());
       }
-    }
+    });
   }
 }
 
@@ -439,6 +443,9 @@ void start(EngineCore& c) {
 }
 
 }  // namespace
+
+// ---------------------------------------------------------------------------
+// Engine
 
 Engine::Engine(const Scene& scene) {
   validate(scene);
