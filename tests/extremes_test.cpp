@@ -360,6 +360,42 @@ TEST(Precision, UnbiasedImpulseRuleRemovesTheLinearEnergyDrift) {
   EXPECT_LT(std::abs(along_d), 1e-12);
 }
 
+// collisions.impulse_rule chooses the rule from the scene: the engine built
+// from it is the engine built from the default scene with its state switched
+// to the rule (the same trajectory, bit for bit: the rule only enters the
+// collisions, and both engines start from the same predictions).
+TEST(Precision, SceneKeyChoosesTheImpulseRule) {
+  // set_scene_keys edits the scene's TOML text, so every change goes through it.
+  const Scene file = load_scene(std::string(GRANULAR_SOURCE_DIR) + "/data/scenes/periodic-elastic.toml");
+  const std::vector<std::string> small = {"grains.count=100", "domain.width=28.0", "domain.height=28.0"};
+  const Scene s = set_scene_keys(file, small);
+  std::vector<std::string> with_rule = small;
+  with_rule.push_back("collisions.impulse_rule=unbiased");
+  const Scene unbiased = set_scene_keys(file, with_rule);
+  ASSERT_EQ(unbiased.impulse_rule, ImpulseRule::kUnbiased);
+  Engine direct(unbiased);
+  EXPECT_EQ(direct.capture_state().impulse_rule, 1u);
+  EngineState st = Engine(s).capture_state();
+  st.impulse_rule = 1;
+  Engine patched = Engine::restore(s, st, "patched state");
+  EXPECT_EQ(patched.scene().impulse_rule, ImpulseRule::kUnbiased) << "the scene reports the state's rule";
+  ASSERT_EQ(direct.run({.collisions = 200'000}).reason, StopReason::kCollisions);
+  ASSERT_EQ(patched.run({.collisions = 200'000}).reason, StopReason::kCollisions);
+  EXPECT_EQ(direct.state_hash(), patched.state_hash());
+  // A state keeps its rule when restored with a scene that says otherwise.
+  Engine kept = Engine::restore(s, direct.capture_state(), "unbiased state");
+  EXPECT_EQ(kept.capture_state().impulse_rule, 1u);
+  // An unknown name is refused naming the key and the choices.
+  try {
+    (void)set_scene_keys(s, {"collisions.impulse_rule=exact"});
+    FAIL() << "expected a refusal";
+  } catch (const SceneError& e) {
+    const std::string m = e.what();
+    EXPECT_NE(m.find("impulse_rule"), std::string::npos) << m;
+    EXPECT_NE(m.find("unbiased"), std::string::npos) << m;
+  }
+}
+
 TEST(Precision, UnknownImpulseRuleIsRefused) {
   const Scene s = load_scene(std::string(GRANULAR_SOURCE_DIR) + "/data/scenes/periodic-elastic.toml");
   EngineState st = Engine(s).capture_state();

@@ -283,7 +283,7 @@ TEST(SceneErrors, UnknownKeysAndTables) {
             "scene.toml: domain.widht: unknown key (known: kind, width, height, gravity)");
   EXPECT_EQ(parse_error("[collisions]\nrestitution = 0.9\n"),
             "scene.toml: collisions.restitution: unknown key (known: mu, mu_wall, collapse_model, tc, "
-            "v_threshold, collapse_count, collapse_dt)");
+            "v_threshold, impulse_rule, collapse_count, collapse_dt)");
   EXPECT_EQ(parse_error("[chute]\nwidth = 50\n"),
             "scene.toml: chute: unknown table (known tables: scene, domain, grains, collisions, sieve, "
             "injection, init, engine, rest)");

@@ -452,6 +452,8 @@ Engine::Engine(const Scene& scene) {
   core_ = make_core(scene);
   core_->scene = scene;
   core_->rng.reseed(scene.seed);
+  core_->impulse_rule =
+      scene.impulse_rule == ImpulseRule::kUnbiased ? EngineCore::kImpulseUnbiased : EngineCore::kImpulseUnitNormal;
   std::vector<GrainState> grains;
   switch (scene.init) {
     case InitKind::kLattice:
@@ -482,6 +484,8 @@ Engine::Engine(const Scene& scene, const std::vector<GrainState>& grains) {
   core_->scene = scene;
   core_->scene.grains = static_cast<int>(grains.size());
   core_->rng.reseed(scene.seed);
+  core_->impulse_rule =
+      scene.impulse_rule == ImpulseRule::kUnbiased ? EngineCore::kImpulseUnbiased : EngineCore::kImpulseUnitNormal;
   load_state(*core_, grains, false);
   start(*core_);
   core_->predict_all_grains();

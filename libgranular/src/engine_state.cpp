@@ -277,6 +277,9 @@ Engine Engine::restore(const Scene& s, EngineState st, const std::string& where)
                     "version of granular");
   }
   c.impulse_rule = st.impulse_rule;
+  // The state decides (a state patched to the other rule keeps it); the scene says what it decided.
+  c.scene.impulse_rule =
+      st.impulse_rule == EngineCore::kImpulseUnbiased ? ImpulseRule::kUnbiased : ImpulseRule::kUnitNormal;
   c.t_now = st.t_now;
   c.t_offset = st.t_offset;
   c.next_sync = st.next_sync;

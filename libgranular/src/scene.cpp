@@ -514,6 +514,8 @@ std::span<const SceneField> scene_fields() {
       {"collisions", "tc", "tc", &S::tc, 0, 0, true, false, "[time] TC model duration"},
       {"collisions", "v_threshold", "v_threshold", &S::v_threshold, 0, 0, true, false,
        "[length/time] restitution threshold speed"},
+      {"collisions", "impulse_rule", "impulse_rule", &S::impulse_rule, 0, 0, false, true,
+       "unit_normal or unbiased: the impulse's rounding (docs/physics.md)"},
       {"collisions", "collapse_count", "collapse_count", &S::collapse_count, 2, kInt, false, false,
        "consecutive quick collisions that stop a run as collapsed"},
       {"collisions", "collapse_dt", "collapse_dt", &S::collapse_dt, 0, 0, false, false,

@@ -53,6 +53,13 @@ enum class CollapseModel {
   kThreshold,  // mu -> 1 if the normal approach speed |(v1-v2).q| < v_threshold
 };
 
+// How a pair collision's impulse is evaluated (docs/physics.md, "Rounding in
+// the collision rule"): the same rule in exact arithmetic, different rounding.
+enum class ImpulseRule {
+  kUnitNormal,  // along q = d / |d|: every elastic collision gains ~0.35 ulp of its normal energy
+  kUnbiased,    // along d with (dv.d) / |d|^2: no square root, rounding without a sign
+};
+
 struct Scene {
   // --- provenance -----------------------------------------------------------
   std::string source = "<memory>";  // file name used in messages
@@ -77,6 +84,9 @@ struct Scene {
   CollapseModel collapse_model = CollapseModel::kNone;
   double tc = 1e-4;           // [time] TC model duration
   double v_threshold = 1e-6;  // [length/time] restitution threshold speed
+  // The arithmetic of the impulse; an engine's state carries it from then on
+  // (EngineState::impulse_rule), so a restored run keeps the rule it had.
+  ImpulseRule impulse_rule = ImpulseRule::kUnitNormal;
 
   // Collapse detection (always on): a grain that suffers `collapse_count`
   // consecutive collisions each less than `collapse_dt` after the previous one

@@ -40,6 +40,11 @@ struct EnumNames<CollapseModel> {
       {"none", CollapseModel::kNone}, {"tc", CollapseModel::kTC}, {"threshold", CollapseModel::kThreshold}};
 };
 template <>
+struct EnumNames<ImpulseRule> {
+  static constexpr std::pair<std::string_view, ImpulseRule> kNames[] = {{"unit_normal", ImpulseRule::kUnitNormal},
+                                                                        {"unbiased", ImpulseRule::kUnbiased}};
+};
+template <>
 struct EnumNames<InitKind> {
   static constexpr std::pair<std::string_view, InitKind> kNames[] = {{"lattice", InitKind::kLattice},
                                                                      {"random", InitKind::kRandom},
@@ -54,8 +59,8 @@ struct EnumNames<InitStart> {
 
 struct SceneField {
   using Member = std::variant<double Scene::*, int Scene::*, std::uint64_t Scene::*, bool Scene::*, Vec2 Scene::*,
-                              std::string Scene::*, DomainKind Scene::*, CollapseModel Scene::*, InitKind Scene::*,
-                              InitStart Scene::*>;
+                              std::string Scene::*, DomainKind Scene::*, CollapseModel Scene::*, ImpulseRule Scene::*,
+                              InitKind Scene::*, InitStart Scene::*>;
   std::string_view table;  // TOML table; "" for provenance (not a key of the file)
   std::string_view key;    // TOML key in that table
   std::string_view attr;   // the member's name: its attribute in files
