@@ -98,6 +98,57 @@ TEST(Stall, ClosedFloorPileWithoutModelStopsAsStalled) {
   EXPECT_GT(min_contact_ratio(e.snapshot()), 1.0 - 1e-10);
 }
 
+TEST(Stall, ClosedFloorPileBouncingOnTheFloorStopsAsStalled) {
+  // The same pile with the impulse along d (impulse_rule = 1, set through
+  // EngineState): its trajectory differs, and a grain ends bouncing on the
+  // elastic floor at ever shorter intervals under inelastic neighbours, with
+  // few pair collisions (this trajectory ran 1e8 events with 8e5 pair
+  // collisions unreported while the detector counted pair collisions only).
+  // Counting every velocity change, the detector stops it and names grains.
+  const Scene s = closed_pile(400, CollapseModel::kNone);
+  EngineState st = Engine(s).capture_state();
+  st.impulse_rule = 1;
+  Engine e = Engine::restore(s, st, "closed pile along d");
+  const RunResult r = e.run({.events = 100'000'000});
+  const Counters& k = e.counters();
+  std::printf(
+      "closed pile along d: reason %s after %llu events, %llu collisions, %llu wall and %llu floor hits, "
+      "t = %g\n%s\n",
+      stop_reason_name(r.reason), static_cast<unsigned long long>(r.events),
+      static_cast<unsigned long long>(r.collisions), static_cast<unsigned long long>(k.wall_collisions),
+      static_cast<unsigned long long>(k.sieve_reflections), r.time, r.message.c_str());
+  ASSERT_EQ(r.reason, StopReason::kStalled) << r.message;
+  ASSERT_FALSE(r.collapse_grains.empty());
+  for (std::uint32_t id : r.collapse_grains) EXPECT_LT(id, e.grains());
+  EXPECT_NE(r.message.find(std::to_string(r.collapse_grains[0]) + " ("), std::string::npos) << r.message;
+  EXPECT_NE(r.message.find("velocity changes"), std::string::npos) << r.message;
+  EXPECT_GT(min_contact_ratio(e.snapshot()), 1.0 - 1e-10);
+}
+
+TEST(Stall, WindowIsSavedAndOlderStatesWithoutItContinue) {
+  // The window's start in velocity changes travels with the state; a state
+  // without it (written before it existed) restores, counting from stall_c0,
+  // and continues the same trajectory bit for bit.
+  const Scene s = closed_pile(400, CollapseModel::kNone);
+  Engine a(s);
+  ASSERT_EQ(a.run({.events = 3 * kCheckEvery + 17}).reason, StopReason::kEvents);
+  EngineState st = a.capture_state();
+  ASSERT_NE(st.stall_v0, EngineState::kStallV0Absent);
+  EXPECT_GE(st.stall_v0, st.stall_c0);
+  Engine b = Engine::restore(s, st, "with stall_v0");
+  EXPECT_EQ(b.capture_state().stall_v0, st.stall_v0);
+  EngineState old = st;
+  old.stall_v0 = EngineState::kStallV0Absent;
+  Engine c = Engine::restore(s, old, "without stall_v0");
+  const Counters& k = a.counters();
+  EXPECT_EQ(c.capture_state().stall_v0, st.stall_c0 + k.wall_collisions + k.sieve_reflections);
+  for (Engine* x : {&a, &b, &c}) x->run({.events = 200'000});
+  EXPECT_EQ(b.state_hash(), a.state_hash());
+  EXPECT_EQ(c.state_hash(), a.state_hash());
+  old.stall_v0 = a.counters().events * 4;  // more than every velocity change: refused
+  EXPECT_THROW(Engine::restore(s, old, "edited.h5"), std::exception);
+}
+
 TEST(Stall, DetectionOffRunsToTheLimit) {
   Scene s = closed_pile(400, CollapseModel::kNone);
   Engine e(s);

@@ -176,6 +176,7 @@ double EngineCore::inject_retry_delay() const {
 
 void EngineCore::reset_checks() {
   stall_c0 = counters.collisions;
+  stall_v0 = velocity_changes();
   stall_t0 = t_now;
   stall_ref = 0;
   stall_ncoll0.resize(grains.size());

@@ -437,10 +437,12 @@ class EngineCore {
   detail::Rng rng;
 
   // The checks made every kCheckEvery events (RunLimits): the stall window
-  // (start collision count and shifted time, the largest time per collision
-  // of any earlier window, 0 before the first) and the no-collision guard.
+  // (its start in pair collisions and in velocity changes, its start on the
+  // shifted clock, the largest time per velocity change of any earlier
+  // window, 0 before the first) and the no-collision guard.
   std::uint64_t next_check = 0;  // derived: the next multiple of kCheckEvery
   std::uint64_t stall_c0 = 0;
+  std::uint64_t stall_v0 = 0;
   double stall_t0 = 0;
   double stall_ref = 0;
   std::vector<std::uint32_t> stall_ncoll0;               // ncoll at the window's start (for the report; not saved)
@@ -477,6 +479,13 @@ class EngineCore {
   double inject_retry_delay() const;
   // Starts the stall window and the no-collision guard afresh at the current state.
   void reset_checks();
+  // Every velocity change so far: pair collisions (bounces off resting grains
+  // included), wall and ceiling hits, floor (sieve) reflections. What the
+  // stall window counts: a grain bouncing on a face at ever shorter intervals
+  // stalls the clock without any pair collision.
+  std::uint64_t velocity_changes() const {
+    return counters.collisions + counters.wall_collisions + counters.sieve_reflections;
+  }
   // Position and velocity of grain i extrapolated to shifted time T (wrapped
   // into the box for periodic domains).
   void extrapolate(std::uint32_t i, double T, Vec2& r, Vec2& v) const;

@@ -700,24 +700,25 @@ class Impl final : public EngineCore {
       return false;
     }
     const std::uint64_t window = std::max<std::uint64_t>(100'000, 100 * static_cast<std::uint64_t>(grains.size()));
-    const std::uint64_t dc = counters.collisions - stall_c0;
-    if (dc < window) return true;
+    const std::uint64_t dv = velocity_changes() - stall_v0;
+    if (dv < window) return true;
     const double dt = t_now - stall_t0;
-    const double tau = dt / static_cast<double>(dc);
+    const double tau = dt / static_cast<double>(dv);
     // With resting grains a pile is meant to slow down until it rests.
     if (limits.stall_ratio > 0 && !scene.rest && stall_ref > 0 && tau < limits.stall_ratio * stall_ref) {
-      stall_report(res, limits, dc, dt, tau);
+      stall_report(res, limits, dv, dt, tau);
       return false;
     }
     stall_ref = std::max(stall_ref, tau);
     stall_c0 = counters.collisions;
+    stall_v0 = velocity_changes();
     stall_t0 = t_now;
     stall_ncoll0.resize(grains.size());
     for (std::size_t k = 0; k < grains.size(); ++k) stall_ncoll0[k] = grains[k].ncoll;
     return true;
   }
 
-  void stall_report(RunResult& res, const RunLimits& limits, std::uint64_t dc, double dt, double tau) {
+  void stall_report(RunResult& res, const RunLimits& limits, std::uint64_t dv, double dt, double tau) {
     // The grains with the most velocity changes (collisions, wall and floor
     // hits) in the stalled window.
     const std::size_t n = grains.size();
@@ -733,13 +734,16 @@ class Impl final : public EngineCore {
                       });
     std::ostringstream os;
     os.precision(4);
-    os << "stalled at t = " << abs_time() << ": the last " << dc << " pair collisions advanced the clock by " << dt
-       << " (" << tau << " per collision, " << (dt > 0 ? static_cast<double>(dc) / dt : kInf)
-       << " collisions per unit time), " << (tau > 0 ? stall_ref / tau : kInf)
-       << " times less than the largest earlier time per collision (" << stall_ref << "; the limit is a fall by 1/"
-       << 1.0 / limits.stall_ratio << "); the grains with the most events in that window:";
+    os << "stalled at t = " << abs_time() << ": the last " << dv << " velocity changes ("
+       << counters.collisions - stall_c0 << " pair collisions, the rest wall and floor hits) advanced the clock by "
+       << dt << " (" << tau << " per velocity change, " << (dt > 0 ? static_cast<double>(dv) / dt : kInf)
+       << " per unit time), " << (tau > 0 ? stall_ref / tau : kInf)
+       << " times less than the largest earlier time per velocity change (" << stall_ref
+       << "; the limit is a fall by 1/" << 1.0 / limits.stall_ratio
+       << "); the grains with the most events in that window:";
     res.collapse_grains.clear();
     for (std::size_t k = 0; k < top; ++k) {
+      if (k > 0 && hits(order[k]) == 0) break;  // grains with no event in the window are not named
       os << (k ? ", " : " ") << grain_id[order[k]] << " (" << hits(order[k]) << ")";
       res.collapse_grains.push_back(grain_id[order[k]]);
     }
@@ -749,7 +753,7 @@ class Impl final : public EngineCore {
        << scene.source << ")";
     res.reason = StopReason::kStalled;
     res.message = os.str();
-    res.collapse_rate = dt > 0 ? static_cast<double>(dc) / dt : kInf;
+    res.collapse_rate = dt > 0 ? static_cast<double>(dv) / dt : kInf;
   }
 
   // --- resting grains (Scene::rest): rest_impl.hpp ---------------------------

@@ -200,6 +200,7 @@ EngineState Engine::capture_state() const {
   s.stall_c0 = c.stall_c0;
   s.stall_t0 = c.stall_t0;
   s.stall_ref = c.stall_ref;
+  s.stall_v0 = c.stall_v0;
   s.times_shifted = 1;
   s.impulse_rule = c.impulse_rule;
   for (auto* v : {&s.x, &s.y, &s.vx, &s.vy, &s.t, &s.radius, &s.t_pair, &s.t_bound}) v->resize(n);
@@ -412,9 +413,19 @@ Engine Engine::restore(const Scene& s, EngineState st, const std::string& where)
   c.rebuild_heap();
   c.reset_checks();
   if (st.times_shifted != 0) {  // the stall window was stored: continue it
+    if (st.stall_c0 > c.counters.collisions ||
+        (st.stall_v0 != EngineState::kStallV0Absent && st.stall_v0 > c.velocity_changes())) {
+      fail(where, "the stall window starts after the counted collisions (stall_c0 = " + std::to_string(st.stall_c0) +
+                      ", stall_v0 = " + std::to_string(st.stall_v0) + ")");
+    }
     c.stall_c0 = st.stall_c0;
     c.stall_t0 = st.stall_t0;
     c.stall_ref = st.stall_ref;
+    // Without stall_v0 (an older state) the window goes on from stall_c0 in
+    // pair collisions and counts the other velocity changes from here.
+    c.stall_v0 = st.stall_v0 != EngineState::kStallV0Absent
+                     ? st.stall_v0
+                     : st.stall_c0 + c.counters.wall_collisions + c.counters.sieve_reflections;
   }
   return Engine(std::move(core));
 }

@@ -42,6 +42,13 @@ struct EngineState {
   double stall_t0 = 0.0;
   double stall_ref = 0.0;
   std::uint64_t times_shifted = 0;
+  // The stall window's start in velocity changes (pair collisions + wall and
+  // floor hits, what the window counts). States written before the window
+  // counted them lack it (kStallV0Absent): restored, the window then counts
+  // its pair collisions since stall_c0 plus every velocity change since the
+  // restore, and the trajectory continues bit for bit.
+  static constexpr std::uint64_t kStallV0Absent = ~std::uint64_t{0};
+  std::uint64_t stall_v0 = kStallV0Absent;
   // The arithmetic of the pair impulse: 0 (along the unit normal q: every
   // engine built from a scene, and states written before the choice, which
   // lack the value), 1 (along d: unbiased rounding, no linear energy drift;
@@ -84,7 +91,7 @@ inline bool legacy_cells(const EngineState& s) {
 inline bool optional_scalar(std::string_view name) {
   return name == "energy_kept_by_model" || name == "dissipated_comp" || name == "kept_comp" ||
          name == "injection_waits" || name == "stall_c0" || name == "stall_t0" || name == "stall_ref" ||
-         name == "times_shifted" || name == "impulse_rule";
+         name == "times_shifted" || name == "impulse_rule" || name == "stall_v0";
 }
 
 // Arrays that states written by earlier versions lack: a reader that does not
@@ -118,6 +125,7 @@ void visit_scalars(S& s, F&& f) {
   f("stall_ref", s.stall_ref);
   f("times_shifted", s.times_shifted);
   f("impulse_rule", s.impulse_rule);
+  f("stall_v0", s.stall_v0);
 }
 
 // Calls f(name, vector&) for every array, in the stored order (the dataset

@@ -44,6 +44,8 @@ std::uint64_t state_checksum(const EngineState& st) {
     // impulse_rule came after the checksum: hashed only when non-zero, so the
     // checksums of states written before it (which lack it: 0) still match.
     if (std::string_view(name) == "impulse_rule" && v == 0) return;
+    // stall_v0 too: hashed only when stored (absent from older states).
+    if (std::string_view(name) == "stall_v0" && v == EngineState::kStallV0Absent) return;
     hash_value(h, v);
   });
   const auto hash_array = [&](const auto& v) {
