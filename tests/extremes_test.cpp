@@ -408,7 +408,10 @@ TEST(Precision, UnbiasedImpulseRuleRemovesTheLinearEnergyDrift) {
   const double along_d = elastic_gas_drift(1, 3'000'000);
   std::printf("relative energy drift after 3e6 collisions: along q %.3e, along d %.3e\n", along_q, along_d);
   EXPECT_GT(along_q, 3e-12) << "the bias of the unit-normal rule (the diagnosis) did not show";
-  EXPECT_LT(std::abs(along_d), 1e-12);
+  // Measured along d on this scene: 1.6e-14 (docs/extremes.md). The bound
+  // leaves a factor ~6 for other compilers' rounding of the same arithmetic,
+  // and stays ~80 times below the drift along q.
+  EXPECT_LT(std::abs(along_d), 1e-13);
 }
 
 TEST(Precision, UnknownImpulseRuleIsRefused) {

@@ -147,35 +147,65 @@ class Impl final : public EngineCore {
     k.scan_gathered(grains[i], i, grains.data(), cand_.data(), n, s, best, partner);
   }
 
-  // Earliest pair event of grain i against all 9 neighbouring cells: their
-  // members gathered in scan order (rows bottom to top, cells left to right),
-  // then scanned in one pass.
-  void predict_pairs(std::uint32_t i) {
-    const std::uint32_t c = grains[i].cell;
+  // The one walk over neighbouring cells: f(cell) for the 3x3 block around
+  // cell c (sx = sy = 0; rows bottom to top, cells left to right) or, after a
+  // move into c in direction (sx, sy) (one of them zero), for the three cells
+  // that just became adjacent; wrapped in a periodic domain, clipped at walls.
+  template <typename F>
+  void for_cells(std::uint32_t c, int sx, int sy, F&& f) const {
     const int cx = cell_x(c);
     const int cy = cell_y(c);
-    double best = kInf;
-    std::uint32_t partner = i;
-    std::uint32_t n = 0;
-    for (int oy = -1; oy <= 1; ++oy) {
-      int yy = cy + oy;
+    if (sx == 0 && sy == 0) {  // passed as constants there: the branch folds once inlined
+      for (int oy = -1; oy <= 1; ++oy) {
+        int yy = cy + oy;
+        if constexpr (kPeriodic) {
+          yy = yy < 0 ? yy + ny : (yy >= ny ? yy - ny : yy);
+        } else {
+          if (yy < 0 || yy >= ny) continue;
+        }
+        for (int ox = -1; ox <= 1; ++ox) {
+          int xx = cx + ox;
+          if constexpr (kPeriodic) {
+            xx = xx < 0 ? xx + nx : (xx >= nx ? xx - nx : xx);
+          } else {
+            if (xx < 0 || xx >= nx) continue;
+          }
+          f(cell_at(xx, yy));
+        }
+      }
+      return;
+    }
+    for (int k = -1; k <= 1; ++k) {
+      int xx = sx != 0 ? cx + sx : cx + k;
+      int yy = sy != 0 ? cy + sy : cy + k;
       if constexpr (kPeriodic) {
+        xx = xx < 0 ? xx + nx : (xx >= nx ? xx - nx : xx);
         yy = yy < 0 ? yy + ny : (yy >= ny ? yy - ny : yy);
       } else {
-        if (yy < 0 || yy >= ny) continue;
+        if (xx < 0 || xx >= nx || yy < 0 || yy >= ny) continue;
       }
-      for (int ox = -1; ox <= 1; ++ox) {
-        int xx = cx + ox;
-        if constexpr (kPeriodic) {
-          xx = xx < 0 ? xx + nx : (xx >= nx ? xx - nx : xx);
-        } else {
-          if (xx < 0 || xx >= nx) continue;
-        }
-        n += cells.gather(cell_at(xx, yy), cand_.data() + n);
-        if (sleeping > 0) scan_resting(i, cells.find(cell_at(xx, yy)), best, partner);
-      }
+      f(cell_at(xx, yy));
     }
+  }
+
+  // Earliest pair event of grain i against the cells for_cells(sx, sy) walks:
+  // their members gathered in walk order and scanned in one pass (resting
+  // members, when there are any, taken as obstacles cell by cell). Forced
+  // inline so that the walk costs what two hand-written loops cost.
+  [[gnu::always_inline]] void scan_cells(std::uint32_t i, int sx, int sy, double& best, std::uint32_t& partner) {
+    std::uint32_t n = 0;
+    for_cells(grains[i].cell, sx, sy, [&](std::uint32_t cell) {
+      n += cells.gather(cell, cand_.data() + n);
+      if (sleeping > 0) scan_resting(i, cells.find(cell), best, partner);
+    });
     scan_candidates(i, n, best, partner);
+  }
+
+  // Earliest pair event of grain i against all 9 neighbouring cells.
+  void predict_pairs(std::uint32_t i) {
+    double best = kInf;
+    std::uint32_t partner = i;
+    scan_cells(i, 0, 0, best, partner);
     Pending& e = pending[i];
     e.t_pair = best;
     e.partner = partner;
@@ -186,25 +216,9 @@ class Impl final : public EngineCore {
   // zero), scan only the three newly adjacent cells and keep the earlier of
   // those and the pending pair event.
   void predict_pairs_new_cells(std::uint32_t i, int sx, int sy) {
-    const std::uint32_t c = grains[i].cell;
-    const int cx = cell_x(c);
-    const int cy = cell_y(c);
     double best = kInf;
     std::uint32_t partner = i;
-    std::uint32_t n = 0;
-    for (int k = -1; k <= 1; ++k) {
-      int xx = sx != 0 ? cx + sx : cx + k;
-      int yy = sy != 0 ? cy + sy : cy + k;
-      if constexpr (kPeriodic) {
-        xx = xx < 0 ? xx + nx : (xx >= nx ? xx - nx : xx);
-        yy = yy < 0 ? yy + ny : (yy >= ny ? yy - ny : yy);
-      } else {
-        if (xx < 0 || xx >= nx || yy < 0 || yy >= ny) continue;
-      }
-      n += cells.gather(cell_at(xx, yy), cand_.data() + n);
-      if (sleeping > 0) scan_resting(i, cells.find(cell_at(xx, yy)), best, partner);
-    }
-    scan_candidates(i, n, best, partner);
+    scan_cells(i, sx, sy, best, partner);
     Pending& e = pending[i];
     if (best < e.t_pair) {
       e.t_pair = best;
@@ -230,7 +244,9 @@ class Impl final : public EngineCore {
     // Only the faces the grain moves or accelerates toward: first_hit is
     // kInf whenever w <= 0 and a <= 0 (moving away or along, never turned
     // back), and kInf never changes the best, so skipping them changes no bit.
-    auto face = [&](double D, double w, double acc, std::uint8_t k) {
+    // Forced inline: left to the inliner it is outlined as the code around
+    // it grows (3% more instructions on the chute).
+    auto face = [&](double D, double w, double acc, std::uint8_t k) __attribute__((always_inline)) {
       if (w > 0.0 || (kGravity && acc > 0.0)) consider(first_hit_g<kGravity>(D, w, acc), k);
     };
     const double ax = kGravity ? gx() : 0.0, ay = kGravity ? gy() : 0.0;

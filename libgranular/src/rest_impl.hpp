@@ -22,30 +22,13 @@ bool Impl<G, P, S>::floor_closed() const {
 template <bool G, bool P, bool S>
 template <typename F>
 void Impl<G, P, S>::for_neighbours(std::uint32_t i, F&& f) const {
-  const std::uint32_t c = grains[i].cell;
-  const int cx = cell_x(c);
-  const int cy = cell_y(c);
-  for (int oy = -1; oy <= 1; ++oy) {
-    int yy = cy + oy;
-    if constexpr (P) {
-      yy = yy < 0 ? yy + ny : (yy >= ny ? yy - ny : yy);
-    } else {
-      if (yy < 0 || yy >= ny) continue;
+  for_cells(grains[i].cell, 0, 0, [&](std::uint32_t cell) {
+    const std::uint32_t b = cells.find(cell);
+    const std::uint32_t* m = cells.block_members(b);
+    for (std::uint32_t k = 0; k < cells.block_count(b); ++k) {
+      if (m[k] != i) f(m[k]);
     }
-    for (int ox = -1; ox <= 1; ++ox) {
-      int xx = cx + ox;
-      if constexpr (P) {
-        xx = xx < 0 ? xx + nx : (xx >= nx ? xx - nx : xx);
-      } else {
-        if (xx < 0 || xx >= nx) continue;
-      }
-      const std::uint32_t b = cells.find(cell_at(xx, yy));
-      const std::uint32_t* m = cells.block_members(b);
-      for (std::uint32_t k = 0; k < cells.block_count(b); ++k) {
-        if (m[k] != i) f(m[k]);
-      }
-    }
-  }
+  });
 }
 
 // Contact time (absolute on the shifted clock) of awake grain a, at its local
