@@ -8,6 +8,7 @@
 #include <gtest/gtest.h>
 
 #include <Eigen/Dense>
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -272,6 +273,52 @@ TEST(Rest, DroppedGrainWakesThePileWhichSettlesAgain) {
   EXPECT_EQ(e.kinetic_energy(), 0.0);
 }
 
+// Counts the bounces off resting grains with restitution 0: the wedge rule
+// (a grain in a slot exactly one diameter wide, docs/physics.md).
+struct WedgeCount : Observer {
+  int wedges = 0;
+  std::uint32_t wants() const override { return kPairEvents; }
+  void on_pair(const PairCollision& c) override {
+    wedges += c.restitution == 0.0 && c.v2_before.x == 0.0 && c.v2_before.y == 0.0;
+  }
+};
+
+TEST(Rest, MonodispersePileWithSlotsOneDiameterWideComesToRest) {
+  // The pile of DroppedGrainWakesThePileWhichSettlesAgain with every diameter
+  // 2: its floor row settles with slots exactly one diameter wide between
+  // resting grains, and a grain that falls into one touches both at zero gap
+  // (without the wedge rule it bounced between them at one instant until the
+  // collapse detector stopped the run, at t = 102.6). With it the grain stops
+  // along the slot and rests; the run ends at_rest with no overlap.
+  Scene s;
+  s.domain = DomainKind::kBox;
+  s.sieve = false;
+  s.width = 20;
+  s.height = 2100;
+  s.grains = 61;
+  s.collapse_model = CollapseModel::kTC;
+  s.rest = true;
+  std::vector<GrainState> grains;
+  for (int k = 0; k < 60; ++k) {
+    const int row = k / 8, col = k % 8;
+    grains.push_back({{-8.2 + 2.2 * col + 1.1 * (row % 2), 1.05 + 1.91 * row},
+                      {0.05 * std::sin(1.0 + k), 0.05 * std::cos(2.0 + k)},
+                      2.0});
+  }
+  grains.push_back({{0.7, 2000.0}, {0.0, 0.0}, 2.0});
+  Engine e(s, grains);
+  WedgeCount w;
+  e.attach(&w);
+  const RunResult r = run_to_rest(e, 20'000'000);
+  std::printf("monodisperse pile: %s at t = %g after %llu collisions, %d wedge stops\n", stop_reason_name(r.reason),
+              r.time, static_cast<unsigned long long>(r.collisions), w.wedges);
+  ASSERT_EQ(r.reason, StopReason::kAtRest) << r.message;
+  EXPECT_GE(w.wedges, 1) << "the slot was not met: the test no longer covers the wedge rule";
+  EXPECT_EQ(e.resting_grains(), 61u);
+  EXPECT_GT(min_gap(e.snapshot()), -2e-10);
+  EXPECT_EQ(e.kinetic_energy(), 0.0);
+}
+
 // Non-negative least squares (Lawson & Hanson 1974, ch. 23): min |A x - b|, x >= 0.
 Eigen::VectorXd nnls(const Eigen::MatrixXd& A, const Eigen::VectorXd& b) {
   const Eigen::Index n = A.cols();
@@ -322,27 +369,33 @@ Eigen::VectorXd nnls(const Eigen::MatrixXd& A, const Eigen::VectorXd& b) {
   return x;
 }
 
-TEST(Rest, RestingColumnCarriesItsWeightOnTheFloor) {
-  // The frictionless force balance of the resting network: every contact
-  // (grain pairs and grain-face pairs within rest.gap) carries a force
-  // f_c >= 0 along its normal, with sum_c f_c n_c = m g u on every grain
-  // (u = up). Solved by non-negative least squares (independent of the
-  // engine); the floor's pressure sum f_floor / W must then equal the weight
-  // N m g / W, and the two differ by at most the solve's vertical residual
-  // sum |r_y| / W: that is the error it is compared within.
-  Scene s =
-      set_scene_keys(load_scene(kBox), {"rest.enabled=true", "grains.count=60", "domain.width=16", "domain.height=60"});
-  Engine e(s);
-  ASSERT_EQ(run_to_rest(e, 20'000'000).reason, StopReason::kAtRest);
-  const Snapshot snap = e.snapshot();
-  const std::size_t n = snap.r.size();
-  const double tol = s.rest_gap * (1.0 + 1e-9), half = 0.5 * s.width, g = 1.0;
+// The frictionless force balance of a resting network: every contact (grain
+// pairs and grain-face pairs of a box within `gap`) carries a force f_c >= 0
+// along its normal, with sum_c f_c n_c = m g u on every grain (u = up, g = 1
+// downward). Solved by non-negative least squares (independent of the
+// engine); `res` = A f - b, two rows per grain (x, y).
+struct ForceBalance {
   struct Contact {
     std::size_t i, j;  // j == n: a face
     double nx, ny;     // from the support to grain i
     bool floor;
   };
-  std::vector<Contact> cs;
+  std::vector<Contact> contacts;
+  Eigen::MatrixXd A;  // 2N x contacts: the unit normals
+  Eigen::VectorXd b;  // 2N: the weights (0, m g)
+  Eigen::VectorXd f, res;
+  double floor_force = 0;
+  // |(r_x, r_y)| of grain i
+  double imbalance(std::size_t i) const {
+    return std::hypot(res[static_cast<Eigen::Index>(2 * i)], res[static_cast<Eigen::Index>(2 * i + 1)]);
+  }
+};
+
+ForceBalance solve_balance(const Snapshot& snap, const Scene& s, double gap) {
+  ForceBalance fb;
+  const std::size_t n = snap.r.size();
+  const double tol = gap * (1.0 + 1e-9), half = 0.5 * s.width, g = 1.0;
+  auto& cs = fb.contacts;
   for (std::size_t i = 0; i < n; ++i) {
     const Vec2 p = snap.r[i];
     const double r = snap.radius[i];
@@ -356,11 +409,13 @@ TEST(Rest, RestingColumnCarriesItsWeightOnTheFloor) {
       if (dist - (r + snap.radius[j]) <= tol) cs.push_back({i, j, d.x / dist, d.y / dist, false});
     }
   }
-  Eigen::MatrixXd A = Eigen::MatrixXd::Zero(static_cast<Eigen::Index>(2 * n), static_cast<Eigen::Index>(cs.size()));
-  Eigen::VectorXd b(static_cast<Eigen::Index>(2 * n));
+  Eigen::MatrixXd& A = fb.A;
+  Eigen::VectorXd& b = fb.b;
+  A = Eigen::MatrixXd::Zero(static_cast<Eigen::Index>(2 * n), static_cast<Eigen::Index>(cs.size()));
+  b.resize(static_cast<Eigen::Index>(2 * n));
   for (std::size_t i = 0; i < n; ++i) {
     b[static_cast<Eigen::Index>(2 * i)] = 0.0;
-    b[static_cast<Eigen::Index>(2 * i + 1)] = s.mass * g;
+    b[static_cast<Eigen::Index>(2 * i + 1)] = snap.mass[i] * g;
   }
   for (std::size_t k = 0; k < cs.size(); ++k) {
     const auto& c = cs[k];
@@ -372,26 +427,114 @@ TEST(Rest, RestingColumnCarriesItsWeightOnTheFloor) {
       A(static_cast<Eigen::Index>(2 * c.j + 1), col) -= c.ny;
     }
   }
-  const Eigen::VectorXd f = nnls(A, b);
-  const Eigen::VectorXd res = A * f - b;
-  double floor = 0, ry = 0;
+  fb.f = nnls(A, b);
+  fb.res = A * fb.f - b;
   for (std::size_t k = 0; k < cs.size(); ++k) {
-    if (cs[k].floor) floor += f[static_cast<Eigen::Index>(k)];
+    if (cs[k].floor) fb.floor_force += fb.f[static_cast<Eigen::Index>(k)];
   }
-  for (std::size_t i = 0; i < n; ++i) ry += std::abs(res[static_cast<Eigen::Index>(2 * i + 1)]);
-  const double weight = static_cast<double>(n) * s.mass * g;
-  double r1 = 0;
-  for (Eigen::Index k = 0; k < res.size(); ++k) r1 += std::abs(res[k]);
-  const double pressure = floor / s.width, err = ry / s.width;
+  return fb;
+}
+
+TEST(RestForceBalance, SolverBalancesAKnownStaticStack) {
+  // The control for the two tests below: three equal grains in a box two
+  // diameters wide, two on the floor touching each other and the walls, one
+  // on top of them: an exact frictionless equilibrium (each upper contact
+  // carries m g / sqrt(3), each wall m g / (2 sqrt(3)), the floor m g 3/2
+  // under each lower grain). The solver must find it to rounding.
+  Scene s;
+  s.domain = DomainKind::kBox;
+  s.width = 4;
+  s.height = 20;
+  Snapshot snap;
+  const double h = std::sqrt(3.0);
+  snap.r = {{-1.0, 1.0}, {1.0, 1.0}, {0.0, 1.0 + h}};
+  snap.v.assign(3, {0.0, 0.0});
+  snap.radius.assign(3, 1.0);
+  snap.mass.assign(3, 1.0);
+  const ForceBalance fb = solve_balance(snap, s, 1e-9);
+  ASSERT_EQ(fb.contacts.size(), 7u);  // two floor and two wall contacts, three grain pairs
+  for (std::size_t i = 0; i < 3; ++i) EXPECT_LT(fb.imbalance(i), 1e-12) << "grain " << i;
+  EXPECT_NEAR(fb.floor_force, 3.0, 1e-12);
+  for (std::size_t k = 0; k < fb.contacts.size(); ++k) {
+    const auto& c = fb.contacts[k];
+    if (c.j == 2 || c.i == 2) {
+      EXPECT_NEAR(fb.f[static_cast<Eigen::Index>(k)], 1.0 / h, 1e-12);
+    }
+  }
+}
+
+Scene resting_column() {
+  return set_scene_keys(load_scene(kBox),
+                        {"rest.enabled=true", "grains.count=60", "domain.width=16", "domain.height=60"});
+}
+
+TEST(Rest, RestingColumnCarriesItsWeightOnTheFloor) {
+  // The floor's pressure sum f_floor / W from the force balance must equal
+  // the weight N m g / W, and the two differ by at most the solve's vertical
+  // residual sum |r_y| / W: that is the error it is compared within.
+  const Scene s = resting_column();
+  Engine e(s);
+  ASSERT_EQ(run_to_rest(e, 20'000'000).reason, StopReason::kAtRest);
+  const Snapshot snap = e.snapshot();
+  const std::size_t n = snap.r.size();
+  const ForceBalance fb = solve_balance(snap, s, s.rest_gap);
+  double ry = 0, r1 = 0;
+  for (std::size_t i = 0; i < n; ++i) ry += std::abs(fb.res[static_cast<Eigen::Index>(2 * i + 1)]);
+  for (Eigen::Index k = 0; k < fb.res.size(); ++k) r1 += std::abs(fb.res[k]);
+  const double weight = static_cast<double>(n) * s.mass;
+  const double pressure = fb.floor_force / s.width, err = ry / s.width;
   std::printf(
       "resting column: %zu grains, %zu contacts, floor pressure %.6g (weight / W = %.6g), error %.3g; "
       "force imbalance sum |r| = %.3g (%.3g of the weight)\n",
-      n, cs.size(), pressure, weight / s.width, err, r1, r1 / weight);
-  EXPECT_NEAR(pressure, weight / s.width, err + 1e-12 * weight) << "floor force " << floor << " of " << weight;
-  // The sleep rule checks each grain's own supports only, so the frozen
-  // network is not an exact frictionless equilibrium: the imbalance sum |r|
-  // is printed, and docs/physics.md records it (28% of the weight for this
-  // pile), which is why the error above is large.
+      n, fb.contacts.size(), pressure, weight / s.width, err, r1, r1 / weight);
+  EXPECT_NEAR(pressure, weight / s.width, err + 1e-12 * weight) << "floor force " << fb.floor_force << " of " << weight;
+}
+
+TEST(Rest, RestingColumnForceBalancePerGrain) {
+  // The same network grain by grain. The sleep rule checks each grain against
+  // its own supports (SupportCone: -g inside the cone of its contact normals)
+  // and a cluster falling asleep together against each other, never the load
+  // the resting grains then carry from above, so the frozen network is not an
+  // exact frictionless equilibrium (docs/physics.md "Grains at rest"). Measured
+  // on this pile (docs/extremes.md): the least imbalance any contact forces
+  // f >= 0 can leave is 0.29 m g for the median grain, 0.89 m g at most, and
+  // one grain of 60 balances to 1e-9 m g. Asserted: the solve is optimal (the
+  // Karush-Kuhn-Tucker conditions of NNLS hold, so the imbalance is the
+  // network's and not the solver's), and every grain's imbalance is below its
+  // own weight m g: the network carries part of every grain (a grain at m g
+  // would be held by nothing). An exact balance (imbalance ~1e-12 m g, the
+  // rounding of the contact normals, as in the control above) is what the
+  // model does not reach.
+  const Scene s = resting_column();
+  Engine e(s);
+  ASSERT_EQ(run_to_rest(e, 20'000'000).reason, StopReason::kAtRest);
+  const Snapshot snap = e.snapshot();
+  const std::size_t n = snap.r.size();
+  const ForceBalance fb = solve_balance(snap, s, s.rest_gap);
+  // KKT: w = A^T (b - A f) <= 0 on every contact, = 0 where f > 0.
+  const Eigen::VectorXd w = fb.A.transpose() * (fb.b - fb.A * fb.f);
+  const double wtol = 1e-9 * fb.b.norm();
+  for (Eigen::Index k = 0; k < w.size(); ++k) {
+    EXPECT_LT(w[k], wtol) << "contact " << k << ": NNLS not optimal";
+    if (fb.f[k] > 0) {
+      EXPECT_LT(std::abs(w[k]), wtol) << "contact " << k << ": NNLS not optimal";
+    }
+  }
+  std::vector<double> im(n);
+  for (std::size_t i = 0; i < n; ++i) im[i] = fb.imbalance(i) / snap.mass[i];
+  std::vector<double> sorted = im;
+  std::sort(sorted.begin(), sorted.end());
+  std::size_t exact = 0;
+  double sum = 0;
+  for (double x : im) {
+    exact += x < 1e-9;
+    sum += x;
+  }
+  std::printf("per-grain imbalance / (m g): median %.3g, 90%% %.3g, max %.3g, mean %.3g; %zu of %zu balanced to 1e-9\n",
+              sorted[n / 2], sorted[(9 * n) / 10], sorted[n - 1], sum / static_cast<double>(n), exact, n);
+  for (std::size_t i = 0; i < n; ++i) {
+    EXPECT_LT(im[i], 1.0) << "grain " << i << " at " << snap.r[i].x << ", " << snap.r[i].y;
+  }
 }
 
 // --- checkpoints, the default, the stall detector ------------------------------------

@@ -276,6 +276,34 @@ void Impl<G, P, S>::rest_face_rebound(std::uint32_t i, std::uint8_t kind) {
   }
 }
 
+// Whether awake grain i, touching resting grain j along q (unit, from i to
+// j), touches another fixed obstacle (a resting grain or a face) on the
+// opposite side, within kWedgeGap of contact and within 8 degrees of -q: a
+// slot exactly one diameter wide (a monodisperse pile makes them), where
+// bounces off the two would follow each other at zero gap without end.
+template <bool G, bool P, bool S>
+bool Impl<G, P, S>::wedged(std::uint32_t i, std::uint32_t j, double qx, double qy) const {
+  constexpr double kWedgeGap = 1e-9, kOpposite = -0.99;
+  const Grain& a = grains[i];
+  if constexpr (!P) {
+    const double half = 0.5 * scene.width, tol = kWedgeGap * a.r;
+    if (a.x - a.r + half <= tol && -qx < kOpposite) return true;  // left wall, normal (-1, 0) from i
+    if (half - a.r - a.x <= tol && qx < kOpposite) return true;
+    if (scene.height - a.r - a.y <= tol && qy < kOpposite) return true;
+    if (a.y - a.r <= tol && floor_closed() && -qy < kOpposite) return true;
+  }
+  bool found = false;
+  for_neighbours(i, [&](std::uint32_t k) {
+    if (found || k == j || gravity_factor[k] != 0.0) return;
+    const Grain& b = grains[k];
+    double dx = b.x - a.x, dy = b.y - a.y;
+    wrap(dx, dy);
+    const double dist = std::sqrt(dx * dx + dy * dy);
+    found = dist - (a.r + b.r) <= kWedgeGap * (a.r + b.r) && (dx * qx + dy * qy) < kOpposite * dist;
+  });
+  return found;
+}
+
 // Awake grain i meets resting grain j at T, with normal approach speed s.
 // From rest.v_wake on, j (and what it supports) wakes and the two collide as
 // a pair. Slower, i bounces off j as off an immovable disk: its normal speed
@@ -295,6 +323,7 @@ bool Impl<G, P, S>::hit_resting(std::uint32_t i, std::uint32_t j, double T, RunR
     wake(j, T);
     return collide(i, j, T, res);
   }
+  if (wedged(i, j, qx, qy)) return hit_wedge(i, j, T, qx, qy, s, dist);
   double mu = scene.mu;
   bool by_model = false;
   if (scene.collapse_model == CollapseModel::kTC) {
@@ -345,6 +374,48 @@ bool Impl<G, P, S>::hit_resting(std::uint32_t i, std::uint32_t j, double T, RunR
     collapse_report(res, i, j, T);
     return false;
   }
+  return true;
+}
+
+// Awake grain i (at T) wedged between resting grain j and a fixed obstacle
+// opposite it (wedged()): it cannot move along q, so its normal velocity is
+// removed (restitution 0, the loss m s^2 / 2 counted as dissipated) instead
+// of reflected, and it falls asleep at once when static supports hold it
+// (its remaining kinetic energy counted as removed by sleeping); otherwise it
+// moves on across the slot's line.
+template <bool G, bool P, bool S>
+bool Impl<G, P, S>::hit_wedge(std::uint32_t i, std::uint32_t j, double T, double qx, double qy, double s, double dist) {
+  Grain& a = grains[i];
+  const Vec2 v1b{a.vx, a.vy};
+  a.vx -= s * qx;
+  a.vy -= s * qy;
+  ++a.ncoll;
+  const double lost = 0.5 * scene.mass * s * s;
+  detail::neumaier_add(counters.energy_dissipated, dissipated_comp, lost);
+  ++counters.collisions;
+  ++counters.rest_bounces;
+  if (observers.wants_pair()) {
+    PairCollision rec;
+    rec.time = t_offset + T;
+    rec.i = grain_id[i];
+    rec.j = grain_id[j];
+    rec.r1 = {a.x, a.y};
+    rec.r2 = {grains[j].x, grains[j].y};
+    rec.v1_before = v1b;
+    rec.v2_before = {0.0, 0.0};
+    rec.v1_after = {a.vx, a.vy};
+    rec.v2_after = {0.0, 0.0};
+    rec.q = {qx, qy};
+    rec.distance = dist;
+    rec.restitution = 0.0;
+    rec.energy_lost = lost;
+    observers.pair(rec);
+  }
+  if (supported(i, [](std::uint32_t) { return false; })) {
+    fall_asleep(i, T);
+    return true;
+  }
+  predict_all(i);
   return true;
 }
 
