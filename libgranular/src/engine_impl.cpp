@@ -790,7 +790,8 @@ class Impl final : public EngineCore {
   void rest_face_rebound(std::uint32_t i, std::uint8_t kind);
   bool hit_resting(std::uint32_t i, std::uint32_t j, double T, RunResult& res);
   bool wedged(std::uint32_t i, std::uint32_t j, double qx, double qy) const;
-  bool hit_wedge(std::uint32_t i, std::uint32_t j, double T, double qx, double qy, double s, double dist);
+  bool hit_wedge(std::uint32_t i, std::uint32_t j, double T, double qx, double qy, double s, double dist,
+                 RunResult& res);
   void rest_after_pair(std::uint32_t i, std::uint32_t j, double T);
   bool stop_at_rest(const RunLimits& limits, double t_stop, RunResult& res) const;
 };

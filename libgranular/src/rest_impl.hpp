@@ -323,7 +323,7 @@ bool Impl<G, P, S>::hit_resting(std::uint32_t i, std::uint32_t j, double T, RunR
     wake(j, T);
     return collide(i, j, T, res);
   }
-  if (wedged(i, j, qx, qy)) return hit_wedge(i, j, T, qx, qy, s, dist);
+  if (wedged(i, j, qx, qy)) return hit_wedge(i, j, T, qx, qy, s, dist, res);
   double mu = scene.mu;
   bool by_model = false;
   if (scene.collapse_model == CollapseModel::kTC) {
@@ -384,7 +384,8 @@ bool Impl<G, P, S>::hit_resting(std::uint32_t i, std::uint32_t j, double T, RunR
 // (its remaining kinetic energy counted as removed by sleeping); otherwise it
 // moves on across the slot's line.
 template <bool G, bool P, bool S>
-bool Impl<G, P, S>::hit_wedge(std::uint32_t i, std::uint32_t j, double T, double qx, double qy, double s, double dist) {
+bool Impl<G, P, S>::hit_wedge(std::uint32_t i, std::uint32_t j, double T, double qx, double qy, double s, double dist,
+                              RunResult& res) {
   Grain& a = grains[i];
   const Vec2 v1b{a.vx, a.vy};
   a.vx -= s * qx;
@@ -410,6 +411,12 @@ bool Impl<G, P, S>::hit_wedge(std::uint32_t i, std::uint32_t j, double T, double
     rec.restitution = 0.0;
     rec.energy_lost = lost;
     observers.pair(rec);
+  }
+  // Counted by the collapse detector like any bounce: a run of wedge stops at
+  // one instant ends as `collapse` instead of looping.
+  if (note_collision(i, T)) {
+    collapse_report(res, i, j, T);
+    return false;
   }
   if (supported(i, [](std::uint32_t) { return false; })) {
     fall_asleep(i, T);
