@@ -147,35 +147,65 @@ class Impl final : public EngineCore {
     k.scan_gathered(grains[i], i, grains.data(), cand_.data(), n, s, best, partner);
   }
 
-  // Earliest pair event of grain i against all 9 neighbouring cells: their
-  // members gathered in scan order (rows bottom to top, cells left to right),
-  // then scanned in one pass.
-  void predict_pairs(std::uint32_t i) {
-    const std::uint32_t c = grains[i].cell;
+  // The one walk over neighbouring cells: f(cell) for the 3x3 block around
+  // cell c (sx = sy = 0; rows bottom to top, cells left to right) or, after a
+  // move into c in direction (sx, sy) (one of them zero), for the three cells
+  // that just became adjacent; wrapped in a periodic domain, clipped at walls.
+  template <typename F>
+  void for_cells(std::uint32_t c, int sx, int sy, F&& f) const {
     const int cx = cell_x(c);
     const int cy = cell_y(c);
-    double best = kInf;
-    std::uint32_t partner = i;
-    std::uint32_t n = 0;
-    for (int oy = -1; oy <= 1; ++oy) {
-      int yy = cy + oy;
+    if (sx == 0 && sy == 0) {  // passed as constants there: the branch folds once inlined
+      for (int oy = -1; oy <= 1; ++oy) {
+        int yy = cy + oy;
+        if constexpr (kPeriodic) {
+          yy = yy < 0 ? yy + ny : (yy >= ny ? yy - ny : yy);
+        } else {
+          if (yy < 0 || yy >= ny) continue;
+        }
+        for (int ox = -1; ox <= 1; ++ox) {
+          int xx = cx + ox;
+          if constexpr (kPeriodic) {
+            xx = xx < 0 ? xx + nx : (xx >= nx ? xx - nx : xx);
+          } else {
+            if (xx < 0 || xx >= nx) continue;
+          }
+          f(cell_at(xx, yy));
+        }
+      }
+      return;
+    }
+    for (int k = -1; k <= 1; ++k) {
+      int xx = sx != 0 ? cx + sx : cx + k;
+      int yy = sy != 0 ? cy + sy : cy + k;
       if constexpr (kPeriodic) {
+        xx = xx < 0 ? xx + nx : (xx >= nx ? xx - nx : xx);
         yy = yy < 0 ? yy + ny : (yy >= ny ? yy - ny : yy);
       } else {
-        if (yy < 0 || yy >= ny) continue;
+        if (xx < 0 || xx >= nx || yy < 0 || yy >= ny) continue;
       }
-      for (int ox = -1; ox <= 1; ++ox) {
-        int xx = cx + ox;
-        if constexpr (kPeriodic) {
-          xx = xx < 0 ? xx + nx : (xx >= nx ? xx - nx : xx);
-        } else {
-          if (xx < 0 || xx >= nx) continue;
-        }
-        n += cells.gather(cell_at(xx, yy), cand_.data() + n);
-        if (sleeping > 0) scan_resting(i, cells.find(cell_at(xx, yy)), best, partner);
-      }
+      f(cell_at(xx, yy));
     }
+  }
+
+  // Earliest pair event of grain i against the cells for_cells(sx, sy) walks:
+  // their members gathered in walk order and scanned in one pass (resting
+  // members, when there are any, taken as obstacles cell by cell). Forced
+  // inline so that the walk costs what two hand-written loops cost.
+  [[gnu::always_inline]] void scan_cells(std::uint32_t i, int sx, int sy, double& best, std::uint32_t& partner) {
+    std::uint32_t n = 0;
+    for_cells(grains[i].cell, sx, sy, [&](std::uint32_t cell) {
+      n += cells.gather(cell, cand_.data() + n);
+      if (sleeping > 0) scan_resting(i, cells.find(cell), best, partner);
+    });
     scan_candidates(i, n, best, partner);
+  }
+
+  // Earliest pair event of grain i against all 9 neighbouring cells.
+  void predict_pairs(std::uint32_t i) {
+    double best = kInf;
+    std::uint32_t partner = i;
+    scan_cells(i, 0, 0, best, partner);
     Pending& e = pending[i];
     e.t_pair = best;
     e.partner = partner;
@@ -186,25 +216,9 @@ class Impl final : public EngineCore {
   // zero), scan only the three newly adjacent cells and keep the earlier of
   // those and the pending pair event.
   void predict_pairs_new_cells(std::uint32_t i, int sx, int sy) {
-    const std::uint32_t c = grains[i].cell;
-    const int cx = cell_x(c);
-    const int cy = cell_y(c);
     double best = kInf;
     std::uint32_t partner = i;
-    std::uint32_t n = 0;
-    for (int k = -1; k <= 1; ++k) {
-      int xx = sx != 0 ? cx + sx : cx + k;
-      int yy = sy != 0 ? cy + sy : cy + k;
-      if constexpr (kPeriodic) {
-        xx = xx < 0 ? xx + nx : (xx >= nx ? xx - nx : xx);
-        yy = yy < 0 ? yy + ny : (yy >= ny ? yy - ny : yy);
-      } else {
-        if (xx < 0 || xx >= nx || yy < 0 || yy >= ny) continue;
-      }
-      n += cells.gather(cell_at(xx, yy), cand_.data() + n);
-      if (sleeping > 0) scan_resting(i, cells.find(cell_at(xx, yy)), best, partner);
-    }
-    scan_candidates(i, n, best, partner);
+    scan_cells(i, sx, sy, best, partner);
     Pending& e = pending[i];
     if (best < e.t_pair) {
       e.t_pair = best;
@@ -230,7 +244,9 @@ class Impl final : public EngineCore {
     // Only the faces the grain moves or accelerates toward: first_hit is
     // kInf whenever w <= 0 and a <= 0 (moving away or along, never turned
     // back), and kInf never changes the best, so skipping them changes no bit.
-    auto face = [&](double D, double w, double acc, std::uint8_t k) {
+    // Forced inline: left to the inliner it is outlined as the code around
+    // it grows (3% more instructions on the chute).
+    auto face = [&](double D, double w, double acc, std::uint8_t k) __attribute__((always_inline)) {
       if (w > 0.0 || (kGravity && acc > 0.0)) consider(first_hit_g<kGravity>(D, w, acc), k);
     };
     const double ax = kGravity ? gx() : 0.0, ay = kGravity ? gy() : 0.0;
@@ -700,24 +716,25 @@ class Impl final : public EngineCore {
       return false;
     }
     const std::uint64_t window = std::max<std::uint64_t>(100'000, 100 * static_cast<std::uint64_t>(grains.size()));
-    const std::uint64_t dc = counters.collisions - stall_c0;
-    if (dc < window) return true;
+    const std::uint64_t dv = velocity_changes() - stall_v0;
+    if (dv < window) return true;
     const double dt = t_now - stall_t0;
-    const double tau = dt / static_cast<double>(dc);
+    const double tau = dt / static_cast<double>(dv);
     // With resting grains a pile is meant to slow down until it rests.
     if (limits.stall_ratio > 0 && !scene.rest && stall_ref > 0 && tau < limits.stall_ratio * stall_ref) {
-      stall_report(res, limits, dc, dt, tau);
+      stall_report(res, limits, dv, dt, tau);
       return false;
     }
     stall_ref = std::max(stall_ref, tau);
     stall_c0 = counters.collisions;
+    stall_v0 = velocity_changes();
     stall_t0 = t_now;
     stall_ncoll0.resize(grains.size());
     for (std::size_t k = 0; k < grains.size(); ++k) stall_ncoll0[k] = grains[k].ncoll;
     return true;
   }
 
-  void stall_report(RunResult& res, const RunLimits& limits, std::uint64_t dc, double dt, double tau) {
+  void stall_report(RunResult& res, const RunLimits& limits, std::uint64_t dv, double dt, double tau) {
     // The grains with the most velocity changes (collisions, wall and floor
     // hits) in the stalled window.
     const std::size_t n = grains.size();
@@ -733,13 +750,16 @@ class Impl final : public EngineCore {
                       });
     std::ostringstream os;
     os.precision(4);
-    os << "stalled at t = " << abs_time() << ": the last " << dc << " pair collisions advanced the clock by " << dt
-       << " (" << tau << " per collision, " << (dt > 0 ? static_cast<double>(dc) / dt : kInf)
-       << " collisions per unit time), " << (tau > 0 ? stall_ref / tau : kInf)
-       << " times less than the largest earlier time per collision (" << stall_ref << "; the limit is a fall by 1/"
-       << 1.0 / limits.stall_ratio << "); the grains with the most events in that window:";
+    os << "stalled at t = " << abs_time() << ": the last " << dv << " velocity changes ("
+       << counters.collisions - stall_c0 << " pair collisions, the rest wall and floor hits) advanced the clock by "
+       << dt << " (" << tau << " per velocity change, " << (dt > 0 ? static_cast<double>(dv) / dt : kInf)
+       << " per unit time), " << (tau > 0 ? stall_ref / tau : kInf)
+       << " times less than the largest earlier time per velocity change (" << stall_ref
+       << "; the limit is a fall by 1/" << 1.0 / limits.stall_ratio
+       << "); the grains with the most events in that window:";
     res.collapse_grains.clear();
     for (std::size_t k = 0; k < top; ++k) {
+      if (k > 0 && hits(order[k]) == 0) break;  // grains with no event in the window are not named
       os << (k ? ", " : " ") << grain_id[order[k]] << " (" << hits(order[k]) << ")";
       res.collapse_grains.push_back(grain_id[order[k]]);
     }
@@ -749,7 +769,7 @@ class Impl final : public EngineCore {
        << scene.source << ")";
     res.reason = StopReason::kStalled;
     res.message = os.str();
-    res.collapse_rate = dt > 0 ? static_cast<double>(dc) / dt : kInf;
+    res.collapse_rate = dt > 0 ? static_cast<double>(dv) / dt : kInf;
   }
 
   // --- resting grains (Scene::rest): rest_impl.hpp ---------------------------
@@ -769,6 +789,9 @@ class Impl final : public EngineCore {
   double rebound_speed(double out);
   void rest_face_rebound(std::uint32_t i, std::uint8_t kind);
   bool hit_resting(std::uint32_t i, std::uint32_t j, double T, RunResult& res);
+  bool wedged(std::uint32_t i, std::uint32_t j, double qx, double qy) const;
+  bool hit_wedge(std::uint32_t i, std::uint32_t j, double T, double qx, double qy, double s, double dist,
+                 RunResult& res);
   void rest_after_pair(std::uint32_t i, std::uint32_t j, double T);
   bool stop_at_rest(const RunLimits& limits, double t_stop, RunResult& res) const;
 };
