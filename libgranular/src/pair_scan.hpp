@@ -85,6 +85,48 @@ struct PairScan {
     wrap(dx, dy);
   }
 
+  // The terms every kernel computes for a candidate b, written once so that
+  // they round alike everywhere: u (relative()), bb = d.u and
+  // c2 = |d|^2 - (a.r + b.r)^2, in this order of operations. |u|^2 is
+  // speed2(), computed only by the kernels that need it.
+  struct Terms {
+    double bb, c2, ux, uy;
+    double speed2() const { return ux * ux + uy * uy; }
+  };
+  [[gnu::always_inline]] Terms terms(const Grain& a, const Grain& b, std::uint32_t j, double T) const {
+    double dx, dy, ux, uy;
+    relative(a, b, j, T, dx, dy, ux, uy);
+    const double bb = dx * ux + dy * uy;
+    const double sig = a.r + b.r;
+    return {bb, dx * dx + dy * dy - sig * sig, ux, uy};
+  }
+
+  // The contact time tau of an approaching candidate (bb < 0) with terms bb
+  // and c2, when it may beat best: tau = 0 for c2 <= 0 (a rounding overlap:
+  // collide now), else c2 / (-bb + sqrt(bb^2 - |u|^2 c2)). False when the
+  // pruning bound tau >= c2 / (-2 bb) is no earlier than best - T (best - T =
+  // inf never prunes) or the discriminant is negative (a miss). aa() gives
+  // |u|^2, asked for only past the bound.
+  template <typename Speed2>
+  [[gnu::always_inline]] static bool contact(double T, double best, double bb, double c2, Speed2 aa, double& tau) {
+    if (c2 <= 0.0) {
+      tau = 0.0;
+      return true;
+    }
+    if (c2 >= (best - T) * (-2.0 * bb)) return false;
+    const double disc = bb * bb - aa() * c2;
+    if (disc < 0.0) return false;
+    tau = c2 / (-bb + std::sqrt(disc));
+    return true;
+  }
+  // The minimum with exact ties broken by the smaller index.
+  [[gnu::always_inline]] static void keep_earliest(double t, std::uint32_t j, double& best, std::uint32_t& partner) {
+    if (t < best || (t == best && j < partner && t < kInf)) {
+      best = t;
+      partner = j;
+    }
+  }
+
   // Branch-free: every candidate is computed in full (square root included)
   // and the tests are folded into one mask, so the loop has no data-dependent
   // branch to mispredict; best and partner are updated by selects. Measured
@@ -98,13 +140,9 @@ struct PairScan {
     std::uint32_t who = partner;
     for (std::uint32_t k = 0; k < n; ++k) {
       const std::uint32_t j = m[k];
-      const Grain& b = g[j];
-      double dx, dy, ux, uy;
-      relative(a, b, j, T, dx, dy, ux, uy);
-      const double bb = dx * ux + dy * uy;
-      const double sig = a.r + b.r;
-      const double c2 = dx * dx + dy * dy - sig * sig;
-      const double aa = ux * ux + uy * uy;
+      const Terms c = terms(a, g[j], j, T);
+      const double bb = c.bb, c2 = c.c2;
+      const double aa = c.speed2();
       const double disc = bb * bb - aa * c2;
       const double root = std::sqrt(std::max(disc, 0.0));
       const bool overlap = c2 <= 0.0;
@@ -152,16 +190,12 @@ struct PairScan {
 #endif
     for (; k < n; ++k) {
       const std::uint32_t j = m[k];
-      const Grain& b = g[j];
-      double dx, dy, ux, uy;
-      relative(a, b, j, T, dx, dy, ux, uy);
-      const double bb = dx * ux + dy * uy;
-      const double sig = a.r + b.r;
+      const Terms c = terms(a, g[j], j, T);
       s.j[kept] = j;
-      s.bb[kept] = bb;
-      s.c2[kept] = dx * dx + dy * dy - sig * sig;
-      s.aa[kept] = ux * ux + uy * uy;
-      kept += static_cast<std::uint32_t>((bb < 0.0) & (j != i));
+      s.bb[kept] = c.bb;
+      s.c2[kept] = c.c2;
+      s.aa[kept] = c.speed2();
+      kept += static_cast<std::uint32_t>((c.bb < 0.0) & (j != i));
     }
     survivors(T, s, kept, best, partner);
   }
@@ -253,23 +287,11 @@ struct PairScan {
   // Pass 2 of scan_gathered: the candidates kept by pass 1, in order.
   static void survivors(double T, const Scratch& s, std::uint32_t kept, double& best, std::uint32_t& partner) {
     for (std::uint32_t k = 0; k < kept; ++k) {
-      const double bb = s.bb[k];
-      const double c2 = s.c2[k];
       double tau;
-      if (c2 <= 0.0) {
-        tau = 0.0;  // rounding overlap, approaching: collide now
-      } else {
-        if (c2 >= (best - T) * (-2.0 * bb)) continue;  // the pruning bound of scan()
-        const double disc = bb * bb - s.aa[k] * c2;
-        if (disc < 0.0) continue;
-        tau = c2 / (-bb + std::sqrt(disc));
-      }
-      const double t = T + tau;
-      const std::uint32_t j = s.j[k];
-      if (t < best || (t == best && j < partner && t < kInf)) {
-        best = t;
-        partner = j;
-      }
+      if (!contact(
+              T, best, s.bb[k], s.c2[k], [&] { return s.aa[k]; }, tau))
+        continue;
+      keep_earliest(T + tau, s.j[k], best, partner);
     }
   }
 
@@ -286,30 +308,13 @@ struct PairScan {
       if constexpr (kGravity) {
         if (gm != nullptr && gm[j] == 0.0) continue;
       }
-      const Grain& b = g[j];
-      double dx, dy, ux, uy;
-      relative(a, b, j, T, dx, dy, ux, uy);
-      const double bb = dx * ux + dy * uy;
-      if (bb >= 0.0) continue;  // receding (or tangent): never
-      const double sig = a.r + b.r;
-      const double c2 = dx * dx + dy * dy - sig * sig;
+      const Terms c = terms(a, g[j], j, T);
+      if (c.bb >= 0.0) continue;  // receding (or tangent): never
       double tau;
-      if (c2 <= 0.0) {
-        tau = 0.0;  // rounding overlap, approaching: collide now
-      } else {
-        // tau >= c2 / (-2 bb): skip the square root when even that bound is
-        // no earlier than the best so far (best - T = inf never prunes).
-        if (c2 >= (best - T) * (-2.0 * bb)) continue;
-        const double aa = ux * ux + uy * uy;
-        const double disc = bb * bb - aa * c2;
-        if (disc < 0.0) continue;
-        tau = c2 / (-bb + std::sqrt(disc));
-      }
-      const double t = T + tau;
-      if (t < best || (t == best && j < partner && t < kInf)) {
-        best = t;
-        partner = j;
-      }
+      if (!contact(
+              T, best, c.bb, c.c2, [&] { return c.speed2(); }, tau))
+        continue;
+      keep_earliest(T + tau, j, best, partner);
     }
   }
 };
