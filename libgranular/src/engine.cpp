@@ -62,9 +62,24 @@ Snapshot EngineCore::snapshot_at(double T) const {
 void EngineCore::reorder_spatially() {
   const std::size_t n = grains.size();
   std::vector<std::uint32_t> order(n);  // new slot -> old slot
-  for (std::uint32_t i = 0; i < n; ++i) order[i] = i;
-  std::stable_sort(order.begin(), order.end(),
-                   [this](std::uint32_t a, std::uint32_t b) { return grains[a].cell < grains[b].cell; });
+  const std::size_t ncell = cells.cells();
+  if (ncell <= detail::CellLists::kDenseCellsPerGrain * n + detail::CellLists::kDenseCellsAlways) {
+    // A counting sort by cell, stable (slots in their old order within a
+    // cell), grains waiting for injection (cell kParked) last: the order of
+    // the stable comparison sort below, in O(N + cells).
+    std::vector<std::uint32_t> start(ncell + 2, 0);
+    auto key = [&](std::uint32_t i) -> std::size_t {
+      const std::uint32_t c = grains[i].cell;
+      return c == detail::kParked ? ncell : c;
+    };
+    for (std::uint32_t i = 0; i < n; ++i) ++start[key(i) + 1];
+    for (std::size_t c = 1; c < start.size(); ++c) start[c] += start[c - 1];
+    for (std::uint32_t i = 0; i < n; ++i) order[start[key(i)]++] = i;
+  } else {
+    for (std::uint32_t i = 0; i < n; ++i) order[i] = i;
+    std::stable_sort(order.begin(), order.end(),
+                     [this](std::uint32_t a, std::uint32_t b) { return grains[a].cell < grains[b].cell; });
+  }
   std::vector<std::uint32_t> slot(n);  // old slot -> new slot
   for (std::uint32_t k = 0; k < n; ++k) slot[order[k]] = k;
   auto permute = [&](auto& v) {
