@@ -21,6 +21,13 @@ for s in "$here"/data/scenes/*.toml; do
   b=$(run_new run "$s" --collisions 100000 -q 2>/dev/null | sed -n 's/^state hash: *//p')
   echo "$(basename "$s") ${a:-none} ${b:-none} $([ "$a" = "$b" ] && echo same || echo DIFFERENT)"
 done
+# Periodic gases above the sizes of the shipped scenes: 40000 grains (the
+# heap's large-N branches) from random addition, 3e5 collisions.
+s=$here/data/scenes/periodic-elastic.toml
+gas=(--scene-set grains.count=40000 --scene-set domain.width=800 --scene-set domain.height=800 --collisions 300000 -q)
+a=$(run_old run "$s" "${gas[@]}" 2>/dev/null | sed -n 's/^state hash: *//p')
+b=$(run_new run "$s" "${gas[@]}" 2>/dev/null | sed -n 's/^state hash: *//p')
+echo "gas-40000 ${a:-none} ${b:-none} $([ "$a" = "$b" ] && echo same || echo DIFFERENT)"
 echo "# interleaved bench: collisions per CPU second (old new new/old)"
 for c in "${cases[@]}"; do
   ratios=()

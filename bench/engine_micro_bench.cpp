@@ -22,6 +22,7 @@
 
 namespace {
 
+using granular::detail::CalendarQueue;
 using granular::detail::CellLists;
 using granular::detail::EventHeap;
 using granular::detail::Grain;
@@ -133,26 +134,32 @@ BENCHMARK_TEMPLATE(BM_PairScan9, true, kGathered)->Args({1000, 72});
 BENCHMARK_TEMPLATE(BM_PairScan9, true, kPerCell, false)->Args({1000, 72});
 BENCHMARK_TEMPLATE(BM_PairScan9, true, kGathered, false)->Args({1000, 72});
 
-// The event loop's heap traffic: pop the earliest grain, give it a new key a
-// little later (its next event), and move one other grain (its partner).
-void BM_HeapUpdate(benchmark::State& state) {
+// The event loop's queue traffic: pop the earliest grain, give it a new key a
+// little later (its next event), and move one other grain (its partner). The
+// 4-ary heap (BM_HeapUpdate) and the calendar queue (BM_CalendarUpdate) on
+// the same sequence of keys.
+template <typename Queue>
+void BM_QueueUpdate(benchmark::State& state) {
   const auto n = static_cast<std::uint32_t>(state.range(0));
   std::mt19937_64 rng(7);
   std::exponential_distribution<double> next(1.0);
   std::vector<double> keys(n);
   for (auto& k : keys) k = next(rng) * n;
-  EventHeap heap;
-  heap.build(keys);
+  Queue queue;
+  queue.build(keys);
   std::uniform_int_distribution<std::uint32_t> pick(0, n - 1);
   for (auto _ : state) {
-    const auto top = heap.top();
-    heap.update(top.id, top.key + next(rng) * n * 0.5);
+    const auto top = queue.top();
+    queue.update(top.id, top.key + next(rng) * n * 0.5);
     const std::uint32_t j = pick(rng);
-    heap.update(j, top.key + next(rng) * n * 0.5);
+    queue.update(j, top.key + next(rng) * n * 0.5);
   }
   state.SetItemsProcessed(state.iterations() * 2);
 }
-BENCHMARK(BM_HeapUpdate)->Arg(1000)->Arg(100000)->Arg(1000000);
+void BM_HeapUpdate(benchmark::State& state) { BM_QueueUpdate<EventHeap>(state); }
+void BM_CalendarUpdate(benchmark::State& state) { BM_QueueUpdate<CalendarQueue>(state); }
+BENCHMARK(BM_HeapUpdate)->Arg(1000)->Arg(10000)->Arg(100000)->Arg(1000000);
+BENCHMARK(BM_CalendarUpdate)->Arg(1000)->Arg(10000)->Arg(100000)->Arg(1000000);
 
 // A cell crossing's list traffic: remove a grain from its cell, insert it in
 // the next, in the dense and the sparse storage (arg 1: 0 dense, 1 sparse).

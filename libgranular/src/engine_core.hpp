@@ -11,6 +11,7 @@
 
 #include "granular/dispatch.hpp"
 #include "granular/engine.hpp"
+#include "event_queue.hpp"
 #include "rng.hpp"
 
 namespace granular {
@@ -71,124 +72,6 @@ struct Pending {
   std::uint32_t partner = 0;
   std::uint32_t partner_ncoll = 0;
   std::uint8_t bound = kNoBound;
-};
-
-// Indexed 4-ary min-heap of grains keyed by (time, id): a strict total order,
-// so the pop sequence does not depend on the heap's internal layout (which is
-// what makes a restored checkpoint continue bit-identically). Four children
-// per node halve the depth of a binary heap and keep siblings in one cache line.
-//
-// Times are stored as order-preserving 64-bit integers (ordered(): the sign
-// bit flipped for positive values, every bit for negative ones; -0 folded into
-// +0 first), so that a comparison of (time, id) is two integer compares that
-// the compiler turns into flags and conditional moves: which of four children
-// is least is data no branch predictor can guess. The order is the order of
-// the doubles (NaN excluded: no time is NaN), so the pops are the same.
-class EventHeap {
- public:
-  struct Entry {
-    double key;
-    std::uint32_t id;
-  };
-  static constexpr std::uint32_t kArity = 4;
-  // Largest heap whose sift_down picks children by selects (16-byte nodes:
-  // 512 kB, half a typical L2 cache).
-  static constexpr std::uint32_t kSelectMax = 1u << 15;
-
-  void build(const std::vector<double>& keys) {
-    const auto n = static_cast<std::uint32_t>(keys.size());
-    heap_.resize(n);
-    pos_.resize(n);
-    select_ = n <= kSelectMax;
-    for (std::uint32_t i = 0; i < n; ++i) heap_[i] = {ordered(keys[i]), i};
-    for (std::int64_t k = n > 1 ? (static_cast<std::int64_t>(n) - 2) / kArity : -1; k >= 0; --k) {
-      sift_down(static_cast<std::uint32_t>(k));
-    }
-    for (std::uint32_t k = 0; k < n; ++k) pos_[heap_[k].id] = k;
-  }
-  Entry top() const { return {unordered(heap_[0].k), heap_[0].id}; }
-  bool empty() const { return heap_.empty(); }
-  void update(std::uint32_t id, double key) {
-    const std::uint32_t p = pos_[id];
-    const std::uint64_t k = ordered(key);
-    const std::uint64_t old = heap_[p].k;
-    heap_[p].k = k;
-    if (k < old) {
-      sift_up(p);
-    } else {
-      sift_down(p);
-    }
-  }
-  double key(std::uint32_t id) const { return unordered(heap_[pos_[id]].k); }
-
-  // The order-preserving integer image of a time and its inverse.
-  static std::uint64_t ordered(double t) {
-    const double z = t + 0.0;  // -0 -> +0 (equal as doubles, so one image)
-    std::uint64_t b;
-    std::memcpy(&b, &z, sizeof b);
-    return (b >> 63) != 0 ? ~b : b | (std::uint64_t{1} << 63);
-  }
-  static double unordered(std::uint64_t k) {
-    const std::uint64_t b = (k >> 63) != 0 ? k & ~(std::uint64_t{1} << 63) : ~k;
-    double t;
-    std::memcpy(&t, &b, sizeof t);
-    return t;
-  }
-
- private:
-  struct Node {
-    std::uint64_t k;
-    std::uint32_t id;
-  };
-  static bool less(const Node& a, const Node& b) { return (a.k < b.k) | ((a.k == b.k) & (a.id < b.id)); }
-  void sift_up(std::uint32_t p) {
-    const Node e = heap_[p];
-    while (p > 0) {
-      const std::uint32_t parent = (p - 1) / kArity;
-      if (!less(e, heap_[parent])) break;
-      heap_[p] = heap_[parent];
-      pos_[heap_[p].id] = p;
-      p = parent;
-    }
-    heap_[p] = e;
-    pos_[e.id] = p;
-  }
-  void sift_down(std::uint32_t p) {
-    const auto n = static_cast<std::uint32_t>(heap_.size());
-    const Node e = heap_[p];
-    const Node* h = heap_.data();
-    for (;;) {
-      const std::uint32_t first = kArity * p + 1;
-      if (first >= n) break;
-      std::uint32_t c;
-      if (first + kArity <= n && select_) {
-        // A full family: the least of four by index arithmetic on the
-        // comparisons' outcomes (no branch on them). Only in heaps that fit
-        // the cache: in larger ones the branches' speculation, which starts
-        // loading the next family before the comparisons are known, is worth
-        // more than the mispredictions (docs/performance.md).
-        const std::uint32_t c01 = first + static_cast<std::uint32_t>(less(h[first + 1], h[first]));
-        const std::uint32_t c23 = first + 2 + static_cast<std::uint32_t>(less(h[first + 3], h[first + 2]));
-        const std::uint32_t w = static_cast<std::uint32_t>(less(h[c23], h[c01]));
-        c = c01 + w * (c23 - c01);
-      } else {
-        c = first;
-        const std::uint32_t last = std::min(first + kArity, n);
-        for (std::uint32_t k = first + 1; k < last; ++k) {
-          if (less(h[k], h[c])) c = k;
-        }
-      }
-      if (!less(h[c], e)) break;
-      heap_[p] = h[c];
-      pos_[heap_[p].id] = p;
-      p = c;
-    }
-    heap_[p] = e;
-    pos_[e.id] = p;
-  }
-  std::vector<Node> heap_;
-  std::vector<std::uint32_t> pos_;
-  bool select_ = true;
 };
 
 // The cell lists: the grains of cell c (c = cy * nx + cx, a 32-bit index) in
