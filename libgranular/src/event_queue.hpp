@@ -44,19 +44,21 @@ class EventHeap {
     layout(n);
     pos_.resize(n);
     select_ = n <= kSelectMax;
-    for (std::uint32_t i = 0; i < n; ++i) nodes()[i] = {ordered(keys[i]), i};
+    Node* const h = nodes();
+    for (std::uint32_t i = 0; i < n; ++i) h[i] = {ordered(keys[i]), i};
     for (std::int64_t k = n > 1 ? (static_cast<std::int64_t>(n) - 2) / kArity : -1; k >= 0; --k) {
       sift_down(static_cast<std::uint32_t>(k));
     }
-    for (std::uint32_t k = 0; k < n; ++k) pos_[nodes()[k].id] = k;
+    for (std::uint32_t k = 0; k < n; ++k) pos_[h[k].id] = k;
   }
   Entry top() const { return {unordered(nodes()[0].k), nodes()[0].id}; }
   bool empty() const { return (n_ == 0); }
   void update(std::uint32_t id, double key) {
     const std::uint32_t p = pos_[id];
     const std::uint64_t k = ordered(key);
-    const std::uint64_t old = nodes()[p].k;
-    nodes()[p].k = k;
+    Node* const h = nodes();
+    const std::uint64_t old = h[p].k;
+    h[p].k = k;
     if (k < old) {
       sift_up(p);
     } else {
@@ -85,22 +87,24 @@ class EventHeap {
     std::uint32_t id;
   };
   static bool less(const Node& a, const Node& b) { return (a.k < b.k) | ((a.k == b.k) & (a.id < b.id)); }
+  // (h: the nodes' base, read once: off_ could alias the pos_ stores.)
   void sift_up(std::uint32_t p) {
-    const Node e = nodes()[p];
+    Node* const h = nodes();
+    const Node e = h[p];
     while (p > 0) {
       const std::uint32_t parent = (p - 1) / kArity;
-      if (!less(e, nodes()[parent])) break;
-      nodes()[p] = nodes()[parent];
-      pos_[nodes()[p].id] = p;
+      if (!less(e, h[parent])) break;
+      h[p] = h[parent];
+      pos_[h[p].id] = p;
       p = parent;
     }
-    nodes()[p] = e;
+    h[p] = e;
     pos_[e.id] = p;
   }
   void sift_down(std::uint32_t p) {
-    const auto n = static_cast<std::uint32_t>(n_);
-    const Node e = nodes()[p];
-    const Node* h = nodes();
+    const std::uint32_t n = n_;
+    Node* const h = nodes();
+    const Node e = h[p];
     for (;;) {
       const std::uint32_t first = kArity * p + 1;
       if (first >= n) break;
@@ -123,11 +127,11 @@ class EventHeap {
         }
       }
       if (!less(h[c], e)) break;
-      nodes()[p] = h[c];
-      pos_[nodes()[p].id] = p;
+      h[p] = h[c];
+      pos_[h[p].id] = p;
       p = c;
     }
-    nodes()[p] = e;
+    h[p] = e;
     pos_[e.id] = p;
   }
   // The nodes live in store_ from offset off_, chosen so that node 1 (and so
