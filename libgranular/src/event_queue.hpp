@@ -1,10 +1,11 @@
 // granular — the event queue: grains ordered by the time of their pending
 // event, ties broken by slot (a strict total order). Two implementations with
 // the same pop order: the indexed 4-ary heap the engine uses (EventHeap), and
-// a calendar queue (CalendarQueue), whose work per update does not grow with
-// the number of grains but which measured no faster in the engine at 1e5 and
-// 1e6 grains on the project's machine (more memory per grain, so more misses
-// in the last-level cache; docs/performance.md). The calendar queue is kept
+// a calendar queue (CalendarQueue), whose instructions per update do not grow
+// with the number of grains but which measured no faster in the engine at 1e5
+// and 1e6 grains on the project's machine (three times the heap's memory per
+// grain: more last-level misses at 1e5, and at 1e6 fewer instructions and
+// misses that did not show in the timings; docs/performance.md). It is kept
 // for the micro-benchmarks (bench/) and tested to pop in the heap's order.
 #pragma once
 
