@@ -77,6 +77,7 @@ endif()
 # registered estimator, and the physics checks (docs/estimators.md).
 granular_test(estimator_blocking_test SOURCES estimator_blocking_test.cpp LIBS granular::estimators)
 granular_test(estimator_conformance_test SOURCES estimator_conformance_test.cpp LIBS granular::estimators)
+granular_test(estimator_configs_test SOURCES estimator_configs_test.cpp LIBS granular::estimators)
 granular_test(estimator_momentum_test SOURCES estimator_momentum_test.cpp LIBS granular::estimators LABEL physics TIMEOUT 900)
 
 # Fits: power laws and conductivity on synthetic data with known

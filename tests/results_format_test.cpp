@@ -36,6 +36,11 @@ const std::string kScene = std::string(GRANULAR_SOURCE_DIR) + "/data/scenes/peri
 // --estimators energy --set cells=1,2 --set window=5` of commit 3aaf161 (results
 // format 1.1: every /run attribute and option a string).
 const std::string kOldResults = std::string(GRANULAR_SOURCE_DIR) + "/tests/data/results-1.1.h5";
+// Written by `granular run data/scenes/periodic-elastic.toml -n 4000 --transient 1000
+// --estimators energy,free-times --set cells=1,2 --set window=5 --set free-times.raw_cap=50
+// --set free-times.bins_per_decade=5` of commit 45d6373 (results format 2.0, where an
+// option's type followed its text: window, t0, slice_width and region stored as int64).
+const std::string kResults20 = std::string(GRANULAR_SOURCE_DIR) + "/tests/data/results-2.0.h5";
 
 std::string q(const std::string& s) { return "'" + s + "'"; }
 
@@ -211,6 +216,56 @@ TEST_F(ResultsFormat, OptionsAreTypedAndRebuildTheEstimator) {
   ASSERT_EQ(f.estimators.size(), 1u);
   EXPECT_EQ(f.estimators[0]->options(), e->options());
   EXPECT_EQ(f.estimators[0]->options().at("cells"), "1,2");
+}
+
+// Each option is stored with its key's declared type, whatever its text looks
+// like: a float written as a whole number (window=5, t0=0, region -20,20,0,40)
+// is a double, an empty list the empty string.
+TEST_F(ResultsFormat, OptionsAreStoredWithTheirDeclaredType) {
+  const Scene scene = load_scene(kScene);
+  const auto e = estimators::make_estimator("free-times", scene, {{"window", "5"}, {"bins_per_decade", "5"}});
+  const std::string p = path("declared.h5");
+  io::write_results(p, {e.get()});
+  const std::string g = "/estimators/free-times";
+  EXPECT_EQ(attr_type(p, g, "option.window").cls, H5T_FLOAT);
+  EXPECT_EQ(attr_type(p, g, "option.t0").cls, H5T_FLOAT);
+  EXPECT_EQ(attr_type(p, g, "option.slice_width").cls, H5T_FLOAT);
+  EXPECT_EQ(attr_type(p, g, "option.region").cls, H5T_FLOAT);
+  EXPECT_EQ(attr_type(p, g, "option.region").points, 4);
+  EXPECT_EQ(attr_type(p, g, "option.cells").cls, H5T_INTEGER);
+  EXPECT_EQ(attr_type(p, g, "option.bins_per_decade").cls, H5T_INTEGER);
+  EXPECT_EQ(attr_type(p, g, "option.slices").cls, H5T_STRING);  // no slices: the empty string
+  const io::ResultsFile f = io::read_results(p);
+  ASSERT_EQ(f.estimators.size(), 1u);
+  EXPECT_EQ(f.estimators[0]->options(), e->options());
+  EXPECT_EQ(f.estimators[0]->options().at("window"), "5");
+}
+
+// Files of format 2.0 written before the options had declared types (a
+// whole-number float stored as int64) still read, rebuild the same
+// estimators, and merge with files written now.
+TEST_F(ResultsFormat, FilesWithFloatOptionsStoredAsIntegersStillRead) {
+  ASSERT_EQ(attr_type(kResults20, "/estimators/energy", "option.window").cls, H5T_INTEGER);  // the old encoding
+  ASSERT_EQ(attr_type(kResults20, "/estimators/energy", "option.region").cls, H5T_INTEGER);
+  const io::ResultsFile f = io::read_results(kResults20);
+  ASSERT_EQ(f.estimators.size(), 2u);
+  EXPECT_EQ(f.estimators[0]->name(), "energy");
+  EXPECT_EQ(f.estimators[0]->options().at("window"), "5");
+  EXPECT_EQ(f.estimators[0]->config().window, 5.0);
+  EXPECT_EQ(f.estimators[0]->options().at("region"), "-20,20,0,40");
+  EXPECT_EQ(f.estimators[1]->name(), "free-times");
+  EXPECT_EQ(f.estimators[1]->options().at("bins_per_decade"), "5");
+  EXPECT_EQ(f.estimators[1]->options().at("raw_cap"), "50");
+  // The same run now: equal options, so the two merge.
+  const Result r = granular("run " + q(kScene) +
+                            " -n 4000 --transient 1000 --quiet --estimators energy,free-times --set cells=1,2"
+                            " --set window=5 --set free-times.raw_cap=50 --set free-times.bins_per_decade=5 --out " +
+                            q(path("new.h5")));
+  ASSERT_EQ(r.rc, 0) << r.err;
+  EXPECT_EQ(attr_type(path("new.h5"), "/estimators/energy", "option.window").cls, H5T_FLOAT);
+  const Result m = granular("merge " + q(kResults20) + " " + q(path("new.h5")) + " --out " + q(path("merged.h5")));
+  ASSERT_EQ(m.rc, 0) << m.err;
+  EXPECT_EQ(io::read_results(path("merged.h5")).estimators.at(0)->options(), f.estimators[0]->options());
 }
 
 // --- axes and components -----------------------------------------------------------

@@ -30,6 +30,7 @@
 #include <tuple>
 #include <vector>
 
+#include "granular/estimators/configs.hpp"
 #include "granular/estimators/estimator.hpp"
 #include "strip_bins.hpp"
 #include "granular/estimators/option_keys.hpp"
@@ -40,15 +41,21 @@ namespace {
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 constexpr const char* kName = "correlation";
 
-struct CorrelationConfig {
-  double x0 = 0.0, y0 = 133.0;   // [length] the reference point (the paper: (0, 133))
-  double strip = 4.0;            // [length] height of the strip centred on y0
-  double bin_width = 2.0;        // [length] one mean diameter
-  double sample_interval = 1.0;  // [time]
-  int k_min = 0, k_max = 0;      // bins kept: k_min .. k_max (reference k = 0)
-  int bins() const { return k_max - k_min + 1; }
-  void validate(const Scene& scene);  // the rules across keys; sets k_min, k_max
+// The bins kept: k_min .. k_max (reference k = 0), those that overlap the
+// domain; nullopt above 1e5.
+struct Bins {
+  int k_min = 0, k_max = 0;
+  int count() const { return k_max - k_min + 1; }
 };
+std::optional<Bins> bins_of(const Scene& scene, const CorrelationConfig& c) {
+  const double half = 0.5 * scene.width;
+  // In a periodic box x - x0 is taken as the minimum image, in [-W/2, W/2].
+  const double xc = scene.domain == DomainKind::kPeriodic ? 0.0 : c.x0;
+  const double lo = std::floor((-half - xc) / c.bin_width - 0.5) + 1.0;
+  const double hi = std::ceil((half - xc) / c.bin_width + 0.5) - 1.0;
+  if (!(hi - lo + 1.0 <= 1e5)) return std::nullopt;
+  return Bins{static_cast<int>(lo), static_cast<int>(hi)};
+}
 
 // The keys of CorrelationConfig, each declared once.
 const OptionKeys<CorrelationConfig>& own_keys() {
@@ -56,31 +63,17 @@ const OptionKeys<CorrelationConfig>& own_keys() {
   static const OptionKeys<C> keys({
       point_key<C>("origin", &C::x0, &C::y0),
       number_key<C>("strip", &C::strip, positive, "must be > 0 (length)"),
-      number_key<C>("bin_width", &C::bin_width, positive, "must be > 0 (length)"),
+      [] {
+        OptionKey<C> k = number_key<C>("bin_width", &C::bin_width, positive, "must be > 0 (length)");
+        k.settle = [](const Scene& scene, C& c) -> std::string {
+          if (!(c.bin_width > 0.0)) return "must be > 0 (length)";
+          return bins_of(scene, c) ? "" : "more than 1e5 bins across the width";
+        };
+        return k;
+      }(),
       number_key<C>("sample_interval", &C::sample_interval, positive, "must be > 0 (time)"),
   });
   return keys;
-}
-
-// The bins across the width (k_min, k_max), refused above 1e5.
-void CorrelationConfig::validate(const Scene& scene) {
-  const double half = 0.5 * scene.width;
-  // In a periodic box x - x0 is taken as the minimum image, in [-W/2, W/2].
-  const double xc = scene.domain == DomainKind::kPeriodic ? 0.0 : x0;
-  const double lo = std::floor((-half - xc) / bin_width - 0.5) + 1.0;
-  const double hi = std::ceil((half - xc) / bin_width + 0.5) - 1.0;
-  if (hi - lo + 1.0 > 1e5) {
-    refuse_option(kName, "bin_width", format_number(bin_width), "more than 1e5 bins across the width");
-  }
-  k_min = static_cast<int>(lo);
-  k_max = static_cast<int>(hi);
-}
-
-CorrelationConfig parse_own(const Scene& scene, Options& o) {
-  CorrelationConfig c;
-  own_keys().read(kName, scene, o, c);
-  c.validate(scene);
-  return c;
 }
 
 using detail::CentredAxis;
@@ -109,27 +102,34 @@ Layout correlation_layout(int nb, Offsets& off) {
   return l;
 }
 
+Layout correlation_layout(int nb) {
+  Offsets off;
+  return correlation_layout(nb, off);
+}
+Offsets correlation_offsets(int nb) {
+  Offsets off;
+  correlation_layout(nb, off);
+  return off;
+}
+
 class Correlation final : public Estimator {
  public:
-  Correlation(const Scene& scene, const Options& options) : Correlation(scene, parsed(scene, options)) {}
+  Correlation(const Scene& scene, const Options& options)
+      : Correlation(scene, own_keys().parse(kName, scene, options)) {}
+  Correlation(const Scene& scene, const CorrelationConfig& config)
+      : Correlation(scene, settled(own_keys(), kName, scene, config), 0) {}
 
   std::uint32_t needs() const override { return kNeedSamples; }
   double sample_interval() const override { return cfg_.sample_interval; }
 
-  Options options() const override {
-    Options o = to_options(config());
-    own_keys().write(cfg_, o);
-    return o;
-  }
-
   void on_state_sample(const Sample& s, std::int64_t window, Sums& out) override {
     const double r = s.time / cfg_.sample_interval;
     if (!(std::abs(r - std::round(r)) <= 1e-6)) return;  // not one of this estimator's sample times
-    const int nb = cfg_.bins();
-    const int ref = -cfg_.k_min;
+    const int nb = bins_.count();
+    const int ref = -bins_.k_min;
     if (!strip_) {
       strip_.emplace(boost::histogram::make_histogram_with(boost::histogram::dense_storage<VelocitySums>(),
-                                                           CentredAxis(1.0 / cfg_.bin_width, cfg_.k_min, nb)));
+                                                           CentredAxis(1.0 / cfg_.bin_width, bins_.k_min, nb)));
     }
     StripHistogram& h = *strip_;
     h.reset();
@@ -177,7 +177,7 @@ class Correlation final : public Estimator {
 
  protected:
   std::vector<NamedArray> evaluate(const Totals& t) const override {
-    const int nb = cfg_.bins();
+    const int nb = bins_.count();
     const std::size_t B = std::size_t(nb);
     const double* w = t.window();
     const double* q = w + off_.ref;
@@ -192,7 +192,7 @@ class Correlation final : public Estimator {
     std::vector<std::int64_t> pairs(B);
     const double samples = w[off_.samples];
     for (std::size_t b = 0; b < B; ++b) {
-      const double k = double(cfg_.k_min + int(b));
+      const double k = double(bins_.k_min + int(b));
       x[b] = cfg_.x0 + k * cfg_.bin_width;
       xi[b] = k * cfg_.bin_width / scene().width;
       const double P = w[off_.pairs + b];
@@ -238,22 +238,11 @@ class Correlation final : public Estimator {
   }
 
  private:
-  struct Parsed {
-    CommonConfig common;
-    CorrelationConfig own;
-    Offsets off;
-    Layout layout;
-  };
-  static Parsed parsed(const Scene& scene, const Options& options) {
-    Options o = options;
-    Parsed p;
-    p.common = parse_common(kName, scene, o);
-    p.own = parse_own(scene, o);
-    p.layout = correlation_layout(p.own.bins(), p.off);
-    refuse_unknown(kName, o, own_keys().names());
-    return p;
-  }
-  Correlation(const Scene& scene, Parsed p) : Estimator(kName, scene, p.common, p.layout), off_(p.off), cfg_(p.own) {
+  Correlation(const Scene& scene, const CorrelationConfig& c, int /*settled*/)
+      : Estimator(kName, scene, c, correlation_layout(bins_of(scene, c)->count()), own_keys().list(c)),
+        off_(correlation_offsets(bins_of(scene, c)->count())),
+        cfg_(c),
+        bins_(*bins_of(scene, c)) {
     periodic_ = scene.domain == DomainKind::kPeriodic;
     width_ = scene.width;
     height_ = scene.height;
@@ -263,6 +252,7 @@ class Correlation final : public Estimator {
 
   Offsets off_;
   CorrelationConfig cfg_;
+  Bins bins_;
   bool periodic_ = false;
   double width_ = 1.0, height_ = 1.0;
   std::optional<StripHistogram> strip_;  // one sample's sums per bin (scratch, made on first use)
@@ -272,5 +262,9 @@ class Correlation final : public Estimator {
 
 GRANULAR_REGISTER_ESTIMATOR(Correlation, "correlation",
                             "velocity correlation <dv(r0) dv(r)> across x from a point, against (x - x0)/W (Fig. 2a)")
+
+std::unique_ptr<Estimator> make_correlation(const Scene& scene, const CorrelationConfig& config) {
+  return std::make_unique<Correlation>(scene, config);
+}
 
 }  // namespace granular::estimators

@@ -37,6 +37,7 @@
 #include <numbers>
 #include <vector>
 
+#include "granular/estimators/configs.hpp"
 #include "granular/estimators/estimator.hpp"
 #include "granular/estimators/option_keys.hpp"
 
@@ -46,15 +47,11 @@ namespace {
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 constexpr const char* kName = "diffusion";
 
-struct DiffusionConfig {
-  double x0 = 0.0, y0 = 180.0;   // [length] the tagging point (the paper: (0, 180))
-  double tag_width = 2.0;        // [length]
-  double lag_max = 200.0;        // [time]
-  double sample_interval = 0.5;  // [time]
-  double pair_distance = 2.2;    // [length]
-  int lags = 0;                  // lag_max / sample_interval + 1
-  void validate();               // the rules across keys; sets lags
-};
+// The lags booked: lag_max / sample_interval + 1 (0 above 1e5).
+int lags_of(const DiffusionConfig& c) {
+  const double n = std::floor(c.lag_max / c.sample_interval * (1.0 + 1e-12)) + 1.0;
+  return n <= 1e5 ? static_cast<int>(n) : 0;
+}
 
 // The keys of DiffusionConfig, each declared once.
 const OptionKeys<DiffusionConfig>& own_keys() {
@@ -62,28 +59,20 @@ const OptionKeys<DiffusionConfig>& own_keys() {
   static const OptionKeys<C> keys({
       point_key<C>("origin", &C::x0, &C::y0),
       number_key<C>("tag_width", &C::tag_width, positive, "must be > 0 (length)"),
-      number_key<C>("lag_max", &C::lag_max, positive, "must be > 0 (time)"),
       number_key<C>("sample_interval", &C::sample_interval, positive, "must be > 0 (time)"),
+      [] {  // after sample_interval: the lag count needs it
+        OptionKey<C> k = number_key<C>("lag_max", &C::lag_max, positive, "must be > 0 (time)");
+        k.settle = [](const Scene&, C& c) -> std::string {
+          if (!(c.lag_max > 0.0)) return "must be > 0 (time)";
+          if (lags_of(c) > 0) return "";
+          return "lag_max / sample_interval = " + format_number(std::floor(c.lag_max / c.sample_interval)) +
+                 ": more than 1e5 lags";
+        };
+        return k;
+      }(),
       number_key<C>("pair_distance", &C::pair_distance, non_negative, "must be >= 0 (length; 0: no pairs)"),
   });
   return keys;
-}
-
-// The lags (lag_max / sample_interval + 1), refused above 1e5.
-void DiffusionConfig::validate() {
-  const double n = std::floor(lag_max / sample_interval * (1.0 + 1e-12)) + 1.0;
-  if (n > 1e5) {
-    refuse_option(kName, "lag_max", format_number(lag_max),
-                  "lag_max / sample_interval = " + format_number(n - 1) + ": more than 1e5 lags");
-  }
-  lags = static_cast<int>(n);
-}
-
-DiffusionConfig parse_own(const Scene& scene, Options& o) {
-  DiffusionConfig c;
-  own_keys().read(kName, scene, o, c);
-  c.validate();
-  return c;
 }
 
 // Per-lag fields in the window record, each `lags` long.
@@ -129,18 +118,24 @@ Layout diffusion_layout(int nl, Offsets& off) {
   return l;
 }
 
+Layout diffusion_layout(int nl) {
+  Offsets off;
+  return diffusion_layout(nl, off);
+}
+Offsets diffusion_offsets(int nl) {
+  Offsets off;
+  diffusion_layout(nl, off);
+  return off;
+}
+
 class Diffusion final : public Estimator {
  public:
-  Diffusion(const Scene& scene, const Options& options) : Diffusion(scene, parsed(scene, options)) {}
+  Diffusion(const Scene& scene, const Options& options) : Diffusion(scene, own_keys().parse(kName, scene, options)) {}
+  Diffusion(const Scene& scene, const DiffusionConfig& config)
+      : Diffusion(scene, settled(own_keys(), kName, scene, config), 0) {}
 
   std::uint32_t needs() const override { return kNeedSamples | kNeedPoints; }
   double sample_interval() const override { return cfg_.sample_interval; }
-
-  Options options() const override {
-    Options o = to_options(config());
-    own_keys().write(cfg_, o);
-    return o;
-  }
 
   void on_point(const PointEvent& p, Sums& out) override {
     if (p.kind != PointKind::kEscape && p.kind != PointKind::kInjection) return;
@@ -200,8 +195,8 @@ class Diffusion final : public Estimator {
     for (std::size_t t = 0; t < tracers_.size();) {
       Tracer& tr = tracers_[t];
       const std::int64_t lag = k - tr.k0;
-      if (lag >= 0 && lag < cfg_.lags) book(tr, static_cast<int>(lag), s, out);
-      if (!escapes && lag >= cfg_.lags - 1) {
+      if (lag >= 0 && lag < lags_) book(tr, static_cast<int>(lag), s, out);
+      if (!escapes && lag >= lags_ - 1) {
         drop(t);  // no escape will end it: the track is complete
         continue;
       }
@@ -232,7 +227,7 @@ class Diffusion final : public Estimator {
 
  protected:
   std::vector<NamedArray> evaluate(const Totals& t) const override {
-    const int nl = cfg_.lags;
+    const int nl = lags_;
     const std::size_t L = std::size_t(nl);
     const double* w = t.window();
     const double* f[kLagFields];
@@ -312,22 +307,11 @@ class Diffusion final : public Estimator {
   }
 
  private:
-  struct Parsed {
-    CommonConfig common;
-    DiffusionConfig own;
-    Offsets off;
-    Layout layout;
-  };
-  static Parsed parsed(const Scene& scene, const Options& options) {
-    Options o = options;
-    Parsed p;
-    p.common = parse_common(kName, scene, o);
-    p.own = parse_own(scene, o);
-    p.layout = diffusion_layout(p.own.lags, p.off);
-    refuse_unknown(kName, o, own_keys().names());
-    return p;
-  }
-  Diffusion(const Scene& scene, Parsed p) : Estimator(kName, scene, p.common, p.layout), off_(p.off), cfg_(p.own) {
+  Diffusion(const Scene& scene, const DiffusionConfig& c, int /*settled*/)
+      : Estimator(kName, scene, c, diffusion_layout(lags_of(c)), own_keys().list(c)),
+        off_(diffusion_offsets(lags_of(c))),
+        cfg_(c),
+        lags_(lags_of(c)) {
     periodic_ = scene.domain == DomainKind::kPeriodic;
     width_ = scene.width;
     height_ = scene.height;
@@ -410,6 +394,7 @@ class Diffusion final : public Estimator {
 
   Offsets off_;
   DiffusionConfig cfg_;
+  int lags_ = 0;
   bool periodic_ = false;
   double width_ = 1.0, height_ = 1.0;
   std::vector<Memo> memo_;
@@ -424,5 +409,9 @@ class Diffusion final : public Estimator {
 GRANULAR_REGISTER_ESTIMATOR(Diffusion, "diffusion",
                             "tracers tagged passing a point: <|x(t) - x(0)|>, <dx^2>, neighbour pairs' separation, "
                             "exit displacement (Fig. 2c)")
+
+std::unique_ptr<Estimator> make_diffusion(const Scene& scene, const DiffusionConfig& config) {
+  return std::make_unique<Diffusion>(scene, config);
+}
 
 }  // namespace granular::estimators

@@ -25,7 +25,9 @@
 #include <limits>
 
 #include "fields.hpp"
+#include "granular/estimators/configs.hpp"
 #include "granular/estimators/estimator.hpp"
+#include "granular/estimators/option_keys.hpp"
 
 namespace granular::estimators {
 namespace {
@@ -99,8 +101,14 @@ Cell derive(const double* s, double at) {
 
 class Energy final : public Estimator {
  public:
-  Energy(const Scene& scene, const Options& options)
-      : Estimator("energy", scene, parse_common_only("energy", scene, options), energy_layout()) {}
+  Energy(const Scene& scene, const Options& options) : Energy(scene, keys().parse("energy", scene, options)) {}
+  Energy(const Scene& scene, const EnergyConfig& config)
+      : Estimator("energy", scene, settled(keys(), "energy", scene, config), energy_layout()) {}
+
+  static const OptionKeys<EnergyConfig>& keys() {
+    static const OptionKeys<EnergyConfig> k({});  // the common keys only
+    return k;
+  }
 
   std::uint32_t needs() const override { return kNeedFlights | kNeedBranches | kNeedPoints | kNeedEnergyFlux; }
 
@@ -314,5 +322,9 @@ class Energy final : public Estimator {
 GRANULAR_REGISTER_ESTIMATOR(
     Energy, "energy",
     "dissipation I, energy flux F, heat flux Q = F + sigma.v, grad T, Eq. 7 balance per cell (Fig. 3d)")
+
+std::unique_ptr<Estimator> make_energy(const Scene& scene, const EnergyConfig& config) {
+  return std::make_unique<Energy>(scene, config);
+}
 
 }  // namespace granular::estimators

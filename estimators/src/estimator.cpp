@@ -10,11 +10,14 @@
 // delta method with the exact weights of each window.
 #include "granular/estimators/estimator.hpp"
 
+#include "granular/estimators/option_keys.hpp"
+
 #include <cmath>
 #include <limits>
 #include <stdexcept>
 
 #include "granular/estimators/blocking.hpp"
+#include "granular/estimators/option_keys.hpp"
 #include "kinematics.hpp"
 
 namespace granular::estimators {
@@ -127,13 +130,17 @@ std::size_t site_record(const BlockShape& s, Site site) {
 
 }  // namespace
 
-Estimator::Estimator(std::string name, const Scene& scene, CommonConfig config, Layout layout)
+Estimator::Estimator(std::string name, const Scene& scene, CommonConfig config, Layout layout, OptionList options)
     : name_(std::move(name)),
       scene_(scene),
       config_(std::move(config)),
+      options_(std::move(options)),
       layout_(std::move(layout)),
       shape_(make_shape(config_.grid, layout_)),
       sums_(shape_) {}
+
+Estimator::Estimator(std::string name, const Scene& scene, CommonConfig config, Layout layout)
+    : Estimator(std::move(name), scene, config, std::move(layout), common_keys().list(config)) {}
 
 Estimator::~Estimator() = default;
 

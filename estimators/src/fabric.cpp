@@ -15,7 +15,9 @@
 #include <limits>
 #include <numbers>
 
+#include "granular/estimators/configs.hpp"
 #include "granular/estimators/estimator.hpp"
+#include "granular/estimators/option_keys.hpp"
 
 namespace granular::estimators {
 namespace {
@@ -84,8 +86,14 @@ Derived derive(const double* s, double area, double duration) {
 
 class Fabric final : public Estimator {
  public:
-  Fabric(const Scene& scene, const Options& options)
-      : Estimator("fabric", scene, parse_common_only("fabric", scene, options), fabric_layout()) {}
+  Fabric(const Scene& scene, const Options& options) : Fabric(scene, keys().parse("fabric", scene, options)) {}
+  Fabric(const Scene& scene, const FabricConfig& config)
+      : Estimator("fabric", scene, settled(keys(), "fabric", scene, config), fabric_layout()) {}
+
+  static const OptionKeys<FabricConfig>& keys() {
+    static const OptionKeys<FabricConfig> k({});  // the common keys only
+    return k;
+  }
 
   std::uint32_t needs() const override { return kNeedBranches; }
 
@@ -211,5 +219,9 @@ class Fabric final : public Estimator {
 
 GRANULAR_REGISTER_ESTIMATOR(Fabric, "fabric",
                             "collision-direction bias <q q>, f_c, <(v1-v2).q>, both sides of the stress factorisation")
+
+std::unique_ptr<Estimator> make_fabric(const Scene& scene, const FabricConfig& config) {
+  return std::make_unique<Fabric>(scene, config);
+}
 
 }  // namespace granular::estimators

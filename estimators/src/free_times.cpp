@@ -41,6 +41,7 @@
 #include <tuple>
 #include <stdexcept>
 
+#include "granular/estimators/configs.hpp"
 #include "granular/estimators/estimator.hpp"
 #include "granular/estimators/option_keys.hpp"
 #include "log_axis.hpp"
@@ -185,45 +186,16 @@ struct Extra {
   bool empty() const { return slots.empty() && raw.v.empty() && orphans.empty() && seen == 0; }
 };
 
-struct Range {
-  double lo = 1e-6, hi = 1e3;
-};
-
-struct Config {
-  int bins_per_decade = 20;
-  Range tau{1e-6, 1e3}, path{1e-6, 1e3};
-  std::int64_t raw_cap = 1000000;
-  bool attribute_end = false;
-  void validate() const;  // the rules across keys
-};
-
-std::int64_t parse_count(const Options& o, const std::string& key, std::int64_t def, std::int64_t lo, std::int64_t hi,
-                         const std::string& rule) {
-  auto it = o.find(key);
-  if (it == o.end()) return def;
-  const double v = parse_number(kName, key, it->second);
-  if (v != std::floor(v) || v < double(lo) || v > double(hi)) refuse_option(kName, key, it->second, rule);
-  return static_cast<std::int64_t>(v);
-}
-
-Range parse_range(const Options& o, const std::string& key, Range def, const std::string& unit) {
-  auto it = o.find(key);
-  if (it == o.end()) return def;
-  const std::vector<double> r = parse_numbers(kName, key, it->second);
-  if (r.size() != 2 || !(r[0] > 0.0) || !(r[1] > r[0])) {
-    refuse_option(kName, key, it->second, "must be two numbers lo,hi with 0 < lo < hi (" + unit + ")");
-  }
-  return {r[0], r[1]};
-}
+using Config = FreeTimesConfig;
 
 // nb equal logarithmic bins spanning [lo, hi] exactly, nb = ceil(bpd log10(hi/lo)).
-std::vector<double> log_edges(Range r, int bpd) {
-  const double decades = std::log10(r.hi / r.lo);
+std::vector<double> log_edges(double lo, double hi, int bpd) {
+  const double decades = std::log10(hi / lo);
   const int nb = std::max(1, static_cast<int>(std::ceil(bpd * decades - 1e-9)));
   std::vector<double> e(std::size_t(nb) + 1);
-  for (int i = 0; i <= nb; ++i) e[std::size_t(i)] = r.lo * std::pow(r.hi / r.lo, double(i) / nb);
-  e.front() = r.lo;
-  e.back() = r.hi;
+  for (int i = 0; i <= nb; ++i) e[std::size_t(i)] = lo * std::pow(hi / lo, double(i) / nb);
+  e.front() = lo;
+  e.back() = hi;
   return e;
 }
 
@@ -247,97 +219,69 @@ Layout make_layout(int nb_tau, int nb_path, Offsets& off) {
   return l;
 }
 
-struct Parsed {
-  CommonConfig common;
-  Config own;
-};
+// A range "lo,hi" with 0 < lo < hi.
+OptionKey<Config> range_key(std::string key, double Config::*lo, double Config::*hi, std::string unit) {
+  const std::string rule = "must be two numbers lo,hi with 0 < lo < hi (" + unit + ")";
+  return {std::move(key), OptionType::kFloatList,
+          [lo, hi, rule](std::string_view est, const std::string& k, const std::string& text, Config& c) {
+            const std::vector<double> r = parse_numbers(est, k, text);
+            if (r.size() != 2) refuse_option(est, k, text, rule);
+            c.*lo = r[0];
+            c.*hi = r[1];
+          },
+          [lo, hi, rule](const Scene&, Config& c) { return c.*lo > 0.0 && c.*hi > c.*lo ? std::string() : rule; },
+          [lo, hi](const Config& c) { return format_number(c.*lo) + "," + format_number(c.*hi); }};
+}
 
 // The keys of Config, each declared once.
 const OptionKeys<Config>& own_keys() {
-  using Key = OptionKey<Config>;
-  const auto count = [](std::int64_t lo, std::int64_t hi, std::string rule, auto set, auto get) {
-    return std::pair{[=](std::string_view, const std::string& k, const Scene&, Options& o, Config& c) {
-                       if (!o.count(k)) return;
-                       set(c, parse_count(o, k, 0, lo, hi, rule));
-                       o.erase(k);
-                     },
-                     [=](const Config& c) { return std::to_string(get(c)); }};
-  };
-  const auto range = [](std::string unit, Range Config::*field) {
-    return std::pair{
-        [=](std::string_view, const std::string& k, const Scene&, Options& o, Config& c) {
-          c.*field = parse_range(o, k, c.*field, unit);
-          o.erase(k);
-        },
-        [=](const Config& c) { return format_number((c.*field).lo) + "," + format_number((c.*field).hi); }};
-  };
-  const auto bpd = count(
-      1, 10000, "must be an integer in [1, 10000]", [](Config& c, std::int64_t v) { c.bins_per_decade = int(v); },
-      [](const Config& c) { return std::int64_t(c.bins_per_decade); });
-  const auto cap = count(
-      0, 1000000000, "must be an integer in [0, 1e9] (0: keep no raw values)",
-      [](Config& c, std::int64_t v) { c.raw_cap = v; }, [](const Config& c) { return c.raw_cap; });
-  const auto tau = range("time", &Config::tau);
-  const auto path = range("length", &Config::path);
   static const OptionKeys<Config> keys({
-      Key{"bins_per_decade", bpd.first, bpd.second},
-      Key{"tau_range", tau.first, tau.second},
-      Key{"path_range", path.first, path.second},
-      Key{"raw_cap", cap.first, cap.second},
-      Key{"attribute",
-          [](std::string_view, const std::string& k, const Scene&, Options& o, Config& c) {
-            auto it = o.find(k);
-            if (it == o.end()) return;
-            if (it->second == "start") {
-              c.attribute_end = false;
-            } else if (it->second == "end") {
-              c.attribute_end = true;
-            } else {
-              refuse_option(kName, k, it->second, "must be start or end");
-            }
-            o.erase(it);
-          },
-          [](const Config& c) { return std::string(c.attribute_end ? "end" : "start"); }},
+      range_key("tau_range", &Config::tau_lo, &Config::tau_hi, "time"),
+      range_key("path_range", &Config::path_lo, &Config::path_hi, "length"),
+      [] {  // after the ranges: the rule across keys, at most 1e5 bins over them
+        OptionKey<Config> k = integer_key<Config>("bins_per_decade", &Config::bins_per_decade, 1, 10000,
+                                                  "must be an integer in [1, 10000]");
+        k.settle = [](const Scene&, Config& c) -> std::string {
+          if (c.bins_per_decade < 1 || c.bins_per_decade > 10000) return "must be an integer in [1, 10000]";
+          const double bins =
+              c.bins_per_decade * std::max(std::log10(c.tau_hi / c.tau_lo), std::log10(c.path_hi / c.path_lo));
+          return bins > 1e5 ? "more than 1e5 bins over tau_range / path_range" : "";
+        };
+        return k;
+      }(),
+      integer_key<Config>("raw_cap", &Config::raw_cap, 0, 1000000000,
+                          "must be an integer in [0, 1e9] (0: keep no raw values)"),
+      OptionKey<Config>{"attribute", OptionType::kString,
+                        [](std::string_view est, const std::string& k, const std::string& text, Config& c) {
+                          if (text == "start") {
+                            c.attribute_end = false;
+                          } else if (text == "end") {
+                            c.attribute_end = true;
+                          } else {
+                            refuse_option(est, k, text, "must be start or end");
+                          }
+                        },
+                        nullptr, [](const Config& c) { return std::string(c.attribute_end ? "end" : "start"); }},
   });
   return keys;
 }
 
-// The rule across keys: at most 1e5 bins over the ranges.
-void Config::validate() const {
-  const double bins = bins_per_decade * std::max(std::log10(tau.hi / tau.lo), std::log10(path.hi / path.lo));
-  if (bins > 1e5) {
-    refuse_option(kName, "bins_per_decade", std::to_string(bins_per_decade),
-                  "more than 1e5 bins over tau_range / path_range");
-  }
-}
-
-Parsed parse(const Scene& scene, const Options& options) {
-  Options o = options;
-  if (!o.count("cells")) o["cells"] = "1,1";
-  Parsed p;
-  p.common = parse_common(kName, scene, o);
-  if (auto it = o.find("raw_stride"); it != o.end()) {
+Config parse(const Scene& scene, const Options& options) {
+  if (auto it = options.find("raw_stride"); it != options.end()) {
     refuse_option(kName, "raw_stride", it->second,
                   "no longer an option: the raw values are a uniform sample of the whole run's flights, at most "
                   "raw_cap of them (docs/estimators.md, free-times)");
   }
-  own_keys().read(kName, scene, o, p.own);
-  refuse_unknown(kName, o, own_keys().names());
-  p.own.validate();
-  return p;
+  return own_keys().parse(kName, scene, options);  // FreeTimesConfig's default cells: 1,1
 }
 
 class FreeTimes final : public Estimator {
  public:
-  FreeTimes(const Scene& scene, const Options& options) : FreeTimes(scene, parse(scene, options)) {}
+  FreeTimes(const Scene& scene, const Options& options) : FreeTimes(scene, parse(scene, options), 0) {}
+  FreeTimes(const Scene& scene, const Config& config)
+      : FreeTimes(scene, settled(own_keys(), kName, scene, config), 0) {}
 
   std::uint32_t needs() const override { return kNeedPairs | kNeedPoints; }
-
-  Options options() const override {
-    Options o = to_options(config());
-    own_keys().write(cfg_, o);
-    return o;
-  }
 
   void prefetch(std::uint32_t i, std::uint32_t j) const override {
     if (i >= x_.slots.size() || j >= x_.slots.size()) return;
@@ -622,20 +566,20 @@ class FreeTimes final : public Estimator {
   }
 
  private:
-  FreeTimes(const Scene& scene, Parsed p)
-      : Estimator(kName, scene, p.common, layout_for(p.own)),
-        cfg_(p.own),
+  FreeTimes(const Scene& scene, const Config& c, int /*settled*/)
+      : Estimator(kName, scene, c, layout_for(c), own_keys().list(c)),
+        cfg_(c),
         g_(scene.gravity),
-        tau_edges_(log_edges(cfg_.tau, cfg_.bins_per_decade)),
-        path_edges_(log_edges(cfg_.path, cfg_.bins_per_decade)),
+        tau_edges_(log_edges(cfg_.tau_lo, cfg_.tau_hi, cfg_.bins_per_decade)),
+        path_edges_(log_edges(cfg_.path_lo, cfg_.path_hi, cfg_.bins_per_decade)),
         tau_axis_(tau_edges_),
         path_axis_(path_edges_) {
     make_layout(int(tau_edges_.size()) - 1, int(path_edges_.size()) - 1, off_);  // the offsets of layout_for's fields
   }
   static Layout layout_for(const Config& c) {
     Offsets off;
-    return make_layout(int(log_edges(c.tau, c.bins_per_decade).size()) - 1,
-                       int(log_edges(c.path, c.bins_per_decade).size()) - 1, off);
+    return make_layout(int(log_edges(c.tau_lo, c.tau_hi, c.bins_per_decade).size()) - 1,
+                       int(log_edges(c.path_lo, c.path_hi, c.bins_per_decade).size()) - 1, off);
   }
 
   // --- the per-grain table -----------------------------------------------------
@@ -1060,5 +1004,9 @@ class FreeTimes final : public Estimator {
 GRANULAR_REGISTER_ESTIMATOR(FreeTimes, "free-times",
                             "free times and free paths (arc, chord) between pair collisions: N(tau), densities, raw "
                             "values with censoring (paper's alpha)")
+
+std::unique_ptr<Estimator> make_free_times(const Scene& scene, const FreeTimesConfig& config) {
+  return std::make_unique<FreeTimes>(scene, config);
+}
 
 }  // namespace granular::estimators

@@ -10,7 +10,9 @@
 #include <limits>
 #include <numbers>
 
+#include "granular/estimators/configs.hpp"
 #include "granular/estimators/estimator.hpp"
+#include "granular/estimators/option_keys.hpp"
 
 namespace granular::estimators {
 namespace {
@@ -59,8 +61,14 @@ Profile derive(const double* s, double mass, double area, double duration) {
 
 class Profiles final : public Estimator {
  public:
-  Profiles(const Scene& scene, const Options& options)
-      : Estimator("profiles", scene, parse_common_only("profiles", scene, options), profiles_layout()) {}
+  Profiles(const Scene& scene, const Options& options) : Profiles(scene, keys().parse("profiles", scene, options)) {}
+  Profiles(const Scene& scene, const ProfilesConfig& config)
+      : Estimator("profiles", scene, settled(keys(), "profiles", scene, config), profiles_layout()) {}
+
+  static const OptionKeys<ProfilesConfig>& keys() {
+    static const OptionKeys<ProfilesConfig> k({});  // the common keys only
+    return k;
+  }
 
   std::uint32_t needs() const override { return kNeedFlights; }
 
@@ -166,5 +174,9 @@ class Profiles final : public Estimator {
 
 GRANULAR_REGISTER_ESTIMATOR(Profiles, "profiles",
                             "density, packing fraction, <v>, rms fluctuations, temperature on the grid (Fig. 1b-d)")
+
+std::unique_ptr<Estimator> make_profiles(const Scene& scene, const ProfilesConfig& config) {
+  return std::make_unique<Profiles>(scene, config);
+}
 
 }  // namespace granular::estimators

@@ -21,7 +21,9 @@
 #include <limits>
 
 #include "fields.hpp"
+#include "granular/estimators/configs.hpp"
 #include "granular/estimators/estimator.hpp"
+#include "granular/estimators/option_keys.hpp"
 
 namespace granular::estimators {
 namespace {
@@ -93,8 +95,14 @@ Cell derive(const double* s, double at) {
 
 class Stress final : public Estimator {
  public:
-  Stress(const Scene& scene, const Options& options)
-      : Estimator("stress", scene, parse_common_only("stress", scene, options), stress_layout()) {}
+  Stress(const Scene& scene, const Options& options) : Stress(scene, keys().parse("stress", scene, options)) {}
+  Stress(const Scene& scene, const StressConfig& config)
+      : Estimator("stress", scene, settled(keys(), "stress", scene, config), stress_layout()) {}
+
+  static const OptionKeys<StressConfig>& keys() {
+    static const OptionKeys<StressConfig> k({});  // the common keys only
+    return k;
+  }
 
   std::uint32_t needs() const override { return kNeedFlights | kNeedBranches | kNeedPoints; }
 
@@ -444,5 +452,9 @@ class Stress final : public Estimator {
 GRANULAR_REGISTER_ESTIMATOR(
     Stress, "stress",
     "stress tensor (kinetic + collisional, branch-vector split) and momentum balance per cell (Fig. 3a-c)")
+
+std::unique_ptr<Estimator> make_stress(const Scene& scene, const StressConfig& config) {
+  return std::make_unique<Stress>(scene, config);
+}
 
 }  // namespace granular::estimators

@@ -289,11 +289,30 @@ ValueType value_type(std::string_view text) {
   return all_int ? ValueType::kIntList : ValueType::kFloatList;
 }
 
-void write_attr_value(hid_t loc, const char* name, const std::string& text, const std::string& where) {
-  switch (value_type(text)) {
+namespace {
+
+// `text` as a double (digits, or a float's text); false if it is neither.
+bool number_of(std::string_view text, double* out) {
+  if (is_float_text(text, out)) return true;
+  if (!is_integer_text(text)) return false;
+  const char* b = text.data() + (text.starts_with('+') ? 1 : 0);
+  return std::from_chars(b, text.data() + text.size(), *out).ec == std::errc();
+}
+
+}  // namespace
+
+void write_attr_typed(hid_t loc, const char* name, const std::string& text, ValueType type, const std::string& where) {
+  const auto wrong = [&](const char* what) {
+    fail(where, std::string("attribute ") + name + " = \"" + text + "\": not " + what);
+  };
+  if (text.empty() && (type == ValueType::kIntList || type == ValueType::kFloatList)) {
+    return write_attr_string(loc, name, text, where);  // an empty list
+  }
+  switch (type) {
     case ValueType::kString:
       return write_attr_string(loc, name, text, where);
     case ValueType::kBool: {
+      if (text != "true" && text != "false") wrong("a boolean");
       const Handle t = bool_type();
       const std::int8_t v = text == "true" ? 1 : 0;
       if (!t.ok()) fail(where, std::string("cannot write attribute ") + name);
@@ -301,24 +320,27 @@ void write_attr_value(hid_t loc, const char* name, const std::string& text, cons
     }
     case ValueType::kInt: {
       std::int64_t v = 0;
-      std::from_chars(text.data(), text.data() + text.size(), v);
+      if (!is_integer_text(text) || !fits_int64(text)) wrong("a 64-bit integer");
+      std::from_chars(text.data() + (text.starts_with('+') ? 1 : 0), text.data() + text.size(), v);
       return write_attr(loc, name, H5T_STD_I64LE, H5T_NATIVE_INT64, &v, where);
     }
     case ValueType::kUInt: {
       std::uint64_t v = 0;
-      std::from_chars(text.data(), text.data() + text.size(), v);
+      if (!is_integer_text(text) || !fits_uint64(text)) wrong("an unsigned 64-bit integer");
+      std::from_chars(text.data() + (text.starts_with('+') ? 1 : 0), text.data() + text.size(), v);
       return write_attr(loc, name, H5T_STD_U64LE, H5T_NATIVE_UINT64, &v, where);
     }
     case ValueType::kFloat: {
       double v = 0;
-      is_float_text(text, &v);
+      if (!number_of(text, &v)) wrong("a number");
       return write_attr(loc, name, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, &v, where);
     }
     case ValueType::kIntList: {
       std::vector<std::int64_t> v;
       for (const std::string_view item : split_commas(text)) {
         std::int64_t x = 0;
-        std::from_chars(item.data(), item.data() + item.size(), x);
+        if (!is_integer_text(item) || !fits_int64(item)) wrong("a list of 64-bit integers");
+        std::from_chars(item.data() + (item.starts_with('+') ? 1 : 0), item.data() + item.size(), x);
         v.push_back(x);
       }
       return write_attr_array(loc, name, H5T_STD_I64LE, H5T_NATIVE_INT64, v, where);
@@ -327,12 +349,16 @@ void write_attr_value(hid_t loc, const char* name, const std::string& text, cons
       std::vector<double> v;
       for (const std::string_view item : split_commas(text)) {
         double x = 0;
-        if (!is_float_text(item, &x)) std::from_chars(item.data(), item.data() + item.size(), x);
+        if (!number_of(item, &x)) wrong("a list of numbers");
         v.push_back(x);
       }
       return write_attr_array(loc, name, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, v, where);
     }
   }
+}
+
+void write_attr_value(hid_t loc, const char* name, const std::string& text, const std::string& where) {
+  write_attr_typed(loc, name, text, value_type(text), where);
 }
 
 std::string read_attr_text(hid_t loc, const char* name, const std::string& where) {

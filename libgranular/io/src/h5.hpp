@@ -122,6 +122,9 @@ std::vector<std::string> read_attr_strings(hid_t loc, const char* name, const st
 enum class ValueType { kString, kBool, kInt, kUInt, kFloat, kIntList, kFloatList };
 ValueType value_type(std::string_view text);
 void write_attr_value(hid_t loc, const char* name, const std::string& text, const std::string& where);
+// `text` stored as `type` (a float given as digits is stored as a double; an
+// empty list as the empty string); text that is not of `type` is refused.
+void write_attr_typed(hid_t loc, const char* name, const std::string& text, ValueType type, const std::string& where);
 std::string read_attr_text(hid_t loc, const char* name, const std::string& where);
 // The shortest text that reads back to v (std::to_chars); integers in decimal.
 std::string number_text(double v);

@@ -73,10 +73,33 @@ std::string read_attr_text(hid_t loc, const std::string& name, const std::string
   return as_results_error([&] { return detail::read_attr_text(loc, name.c_str(), where); });
 }
 
+// The HDF5 type an estimator's option is stored with: its declared type
+// (a float written as "1" is still a double); the empty text of an empty list
+// is a string.
+detail::ValueType stored_type(estimators::OptionType declared, const std::string& text) {
+  using detail::ValueType;
+  using estimators::OptionType;
+  switch (declared) {
+    case OptionType::kBool:
+      return ValueType::kBool;
+    case OptionType::kInteger:
+      return ValueType::kInt;
+    case OptionType::kFloat:
+      return ValueType::kFloat;
+    case OptionType::kString:
+      return ValueType::kString;
+    case OptionType::kIntegerList:
+      return text.empty() ? ValueType::kString : ValueType::kIntList;
+    case OptionType::kFloatList:
+      return text.empty() ? ValueType::kString : ValueType::kFloatList;
+  }
+  return detail::value_type(text);
+}
+
 // An option's text as JSON of its type (the `options` attribute): the same
-// rule as the per-key attributes, so the two agree on reading.
-nlohmann::json json_value(const std::string& text) {
-  switch (detail::value_type(text)) {
+// type as the per-key attribute, so the two agree on reading.
+nlohmann::json json_value(const std::string& text, detail::ValueType type) {
+  switch (type) {
     case detail::ValueType::kString:
       return text;
     case detail::ValueType::kBool:
@@ -89,11 +112,13 @@ nlohmann::json json_value(const std::string& text) {
       return std::stod(text);
     case detail::ValueType::kIntList:
     case detail::ValueType::kFloatList: {
+      const detail::ValueType item =
+          type == detail::ValueType::kIntList ? detail::ValueType::kInt : detail::ValueType::kFloat;
       nlohmann::json a = nlohmann::json::array();
       std::size_t from = 0;
       while (from <= text.size()) {
         const std::size_t to = std::min(text.find(',', from), text.size());
-        a.push_back(json_value(text.substr(from, to - from)));
+        a.push_back(json_value(text.substr(from, to - from), item));
         from = to + 1;
       }
       return a;
@@ -256,8 +281,14 @@ void write_estimator(hid_t all, const Estimator& e, const std::string& path) {
   attr_string(g.get(), "description", description, where);
   nlohmann::json opts = nlohmann::json::object();
   for (const auto& [k, v] : e.options()) {
-    opts[k] = json_value(v);
-    attr_value(g.get(), "option." + k, v, where);
+    const auto declared = e.option_types().find(k);
+    const detail::ValueType type =
+        declared == e.option_types().end() ? detail::value_type(v) : stored_type(declared->second, v);
+    opts[k] = json_value(v, type);
+    as_results_error([&] {
+      detail::write_attr_typed(g.get(), ("option." + k).c_str(), v, type, where);
+      return 0;
+    });
   }
   attr_string(g.get(), "options", opts.dump(), where);
   {

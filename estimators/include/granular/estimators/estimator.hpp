@@ -31,6 +31,7 @@
 #include <cstdint>
 #include <functional>
 #include <limits>
+#include <map>
 #include <memory>
 #include <stdexcept>
 #include <string>
@@ -56,6 +57,10 @@ class Kinematics;  // the per-grid grain tracker (private)
 
 class Estimator : public Observer {
  public:
+  // `options`: every option (common and own) as text with its declared type,
+  // from the estimator's OptionKeys (OptionKeys::list of its settled config).
+  Estimator(std::string name, const Scene& scene, CommonConfig config, Layout layout, OptionList options);
+  // An estimator with the common keys only.
   Estimator(std::string name, const Scene& scene, CommonConfig config, Layout layout);
   ~Estimator() override;
   Estimator(const Estimator&) = delete;
@@ -71,8 +76,11 @@ class Estimator : public Observer {
   // the window count by kWindowSumsBudget).
   std::size_t window_bytes() const { return shape_.size() * sizeof(double); }
   // Every option (common and own) as text: make_estimator(name(), scene(),
-  // options()) builds an identical, empty estimator.
-  virtual Options options() const { return to_options(config_); }
+  // options()) builds an identical, empty estimator. Given at construction
+  // (the config is fixed from then on), so no key can be left out.
+  const Options& options() const { return options_.values; }
+  // Each option's declared type (what results files store it as).
+  const std::map<std::string, OptionType>& option_types() const { return options_.types; }
 
   // --- accumulation (called by the kinematics layer) -------------------------
   virtual std::uint32_t needs() const = 0;  // Need flags
@@ -163,6 +171,7 @@ class Estimator : public Observer {
   std::string name_;
   Scene scene_;
   CommonConfig config_;
+  OptionList options_;
   Layout layout_;
   BlockShape shape_;
   Sums sums_;

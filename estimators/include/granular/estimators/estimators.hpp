@@ -2,6 +2,7 @@
 #pragma once
 
 #include "granular/estimators/blocking.hpp"
+#include "granular/estimators/configs.hpp"
 #include "granular/estimators/estimator.hpp"
 #include "granular/estimators/event_log.hpp"
 #include "granular/estimators/grid.hpp"

@@ -63,7 +63,10 @@ struct Grid {
 };
 
 struct CommonConfig {
-  Grid grid;
+  // Left as it is (region NaN, cells 0), the grid takes the scene's defaults
+  // when the config is settled (OptionKeys::settle): the whole domain, cells
+  // of about 2 x 4 (the `region` and `cells` keys below).
+  Grid grid{std::nan(""), std::nan(""), std::nan(""), std::nan(""), 0, 0};
   double window = 10.0;  // [time] duration of one time window (block analysis unit)
   double t0 = 0.0;       // [time] origin of window 0
   // Heights [length] at which 1-D profiles across x are reported (the paper's
@@ -73,6 +76,18 @@ struct CommonConfig {
   std::vector<double> slices;
   double slice_width = 0.0;  // [length]
   bool operator==(const CommonConfig&) const = default;
+};
+
+// An option's type: how its text is parsed and refused, and the HDF5 type a
+// results file stores it with (integers int64, floats IEEE double, booleans
+// an enum of int8, strings variable-length UTF-8, lists 1-D arrays; an empty
+// list is stored as the empty string).
+enum class OptionType { kBool, kInteger, kFloat, kString, kIntegerList, kFloatList };
+
+// An estimator's options as text, with each key's declared type.
+struct OptionList {
+  Options values;
+  std::map<std::string, OptionType> types;
 };
 
 // Reads the common keys from `options` (removing them):
@@ -105,8 +120,16 @@ CommonConfig parse_common_only(std::string_view estimator, const Scene& scene, c
 [[noreturn]] void refuse_option(std::string_view estimator, const std::string& key, const std::string& value,
                                 const std::string& rule);
 
-// Number parsing helpers with the ConfigError message convention.
+// Throws ConfigError if `options` still holds a key; the message lists `known`.
+void refuse_unknown_keys(std::string_view estimator, const Options& options, const std::vector<std::string>& known);
+
+// Parsing helpers with the ConfigError message convention, one per type.
 double parse_number(std::string_view estimator, const std::string& key, const std::string& value);
+// An integer (written as digits, or as a number with an integral value such
+// as 1e3); "must be an integer" otherwise.
+std::int64_t parse_integer(std::string_view estimator, const std::string& key, const std::string& value);
+// "true" or "false" (also 1 and 0); "must be true or false" otherwise.
+bool parse_bool(std::string_view estimator, const std::string& key, const std::string& value);
 std::vector<double> parse_numbers(std::string_view estimator, const std::string& key, const std::string& value);
 std::string format_number(double v);  // %.17g
 
@@ -116,6 +139,10 @@ std::string format_number(double v);  // %.17g
 // otherwise ConfigError "estimator: key = x,y: must lie inside the domain ...".
 void parse_point(std::string_view estimator, const Scene& scene, Options& options, const std::string& key, double& x,
                  double& y);
+
+// "" if (x, y) lies inside the scene's domain [-W/2, W/2] x [0, height],
+// else the rule "must lie inside the domain [..]".
+std::string domain_rule(const Scene& scene, double x, double y);
 
 // Window index of time t: floor((t - t0) / window).
 inline std::int64_t window_of(double t, double t0, double window) {
