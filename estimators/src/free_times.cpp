@@ -45,9 +45,15 @@
 #include "granular/estimators/estimator.hpp"
 #include "granular/estimators/option_keys.hpp"
 #include "log_axis.hpp"
+#include "raw_sample.hpp"
 
 namespace granular::estimators {
 namespace {
+
+using detail::flight_key;
+using detail::RawEntry;
+using detail::Sample;
+using detail::stored_before;
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 constexpr const char* kName = "free-times";
@@ -110,46 +116,6 @@ Slot advanced(const Slot& s, Vec2 g, double t) {
   return a;
 }
 
-struct RawEntry {
-  double tau = 0, path = 0, chord = 0;
-  std::uint64_t key = 0;  // the sample key: hash of the flight's start (flight_key)
-  std::int64_t life = 0, window = 0;
-  std::int8_t censored = 0;
-  std::int8_t open = 0;  // a flight still open when the state was read
-};
-
-// splitmix64's finaliser: a bijection of 64-bit words whose output bits each
-// depend on every input bit.
-std::uint64_t mix64(std::uint64_t z) {
-  z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
-  z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
-  return z ^ (z >> 31);
-}
-
-// The sample key of a flight that began at a pair collision at time t0 and
-// the engine's position r0: a flight is identified by where it began (two
-// grains of one collision have different positions), which every pass over
-// the trajectory, and either half of a split run, sees with the same bits.
-std::uint64_t flight_key(double t0, Vec2 r0) {
-  std::uint64_t h = mix64(std::bit_cast<std::uint64_t>(t0) + 0x9e3779b97f4a7c15ULL);
-  h = mix64(h ^ std::bit_cast<std::uint64_t>(r0.x));
-  return mix64(h ^ std::bit_cast<std::uint64_t>(r0.y));
-}
-
-// The sample's order: by key (ties, which need equal 64-bit hashes, broken by
-// the values so that the order stays total).
-bool sample_before(const RawEntry& a, const RawEntry& b) {
-  return std::tie(a.key, a.window, a.tau, a.path, a.chord, a.censored, a.life) <
-         std::tie(b.key, b.window, b.tau, b.path, b.chord, b.censored, b.life);
-}
-
-// The stored order: committed entries by window, then open ones; then by key.
-bool stored_before(const RawEntry& a, const RawEntry& b) {
-  if (a.open != b.open) return a.open < b.open;
-  if (a.window != b.window) return a.window < b.window;
-  return sample_before(a, b);
-}
-
 // The end of a flight that began before attach / reset: joined with the other
 // half of a run by merge().
 struct Orphan {
@@ -161,18 +127,6 @@ struct Orphan {
   Vec2 disp;
   Vec2 v_first{kNaN, kNaN};  // velocity before the first event when it was this pair collision
   std::int64_t escape = 0;
-};
-
-// A bottom-k sample being filled: every entry offered that can still be among
-// the k first in sample_before order. `v` holds at most k + slack entries;
-// when it overflows it is cut to the k first (nth_element) and the k-th
-// becomes the threshold that later offers must beat. Cutting a superset of
-// the k first to its k first gives them, so the threshold never drops an
-// entry of the final sample.
-struct Sample {
-  std::vector<RawEntry> v;
-  RawEntry threshold;  // valid when full
-  bool full = false;
 };
 
 struct Extra {
@@ -641,40 +595,12 @@ class FreeTimes final : public Estimator {
     return norm(d);
   }
 
-  // Offers e to the bottom-raw_cap sample: one comparison with the threshold
-  // once the sample is full, amortised O(1) otherwise.
-  void offer(const RawEntry& e, Sample& sm) const {
-    // (The key decides unless the two keys are equal.)
-    if (cfg_.raw_cap == 0 ||
-        (sm.full && (e.key > sm.threshold.key || (e.key == sm.threshold.key && !sample_before(e, sm.threshold))))) {
-      return;
-    }
-    const std::size_t cap = std::size_t(cfg_.raw_cap), limit = cap + std::max<std::size_t>(cap / 4, 64);
-    // Reserved once (address space only: pages are touched as entries
-    // arrive), so that filling the sample never moves it: growing it by
-    // doubling copied every entry about twice over and evicted the engine's
-    // working set from the caches. Larger samples still grow geometrically.
-    if (sm.v.capacity() < limit && sm.v.size() == sm.v.capacity()) {
-      sm.v.reserve(std::max(sm.v.size() * 2, std::min<std::size_t>(limit, std::size_t{1} << 21)));
-    }
-    sm.v.push_back(e);
-    if (sm.v.size() >= limit) cut(sm);
-  }
-
-  // The sample cut to its raw_cap first entries (in no particular order).
-  void cut(Sample& sm) const {
-    const std::size_t cap = std::size_t(cfg_.raw_cap);
-    if (sm.v.size() <= cap) return;
-    std::nth_element(sm.v.begin(), sm.v.begin() + std::ptrdiff_t(cap - 1), sm.v.end(), sample_before);
-    sm.threshold = sm.v[cap - 1];
-    sm.v.resize(cap);
-    sm.full = true;
-  }
-
   void record(const RawEntry& e, Sample& raw, std::int64_t& seen) const {
     ++seen;
     offer(e, raw);
   }
+  void offer(const RawEntry& e, Sample& sm) const { sm.offer(e, std::size_t(cfg_.raw_cap)); }
+  void cut(Sample& sm) const { sm.cut(std::size_t(cfg_.raw_cap)); }
 
   void fill(Sums& out, std::int64_t window, double tau, double path, double chord) const {
     double* w = out.window(window);
