@@ -205,6 +205,34 @@ TEST(TypedConfigs, RulesHoldForConfigsBuiltInCode) {
   refused([&] { return make_free_times(s, ft); }, "free-times: tau_range = 2,1: must be two numbers lo,hi");
 }
 
+// An estimator of the common keys only (as a plug-in writes one), given a
+// CommonConfig built in code: the base settles it.
+class CommonOnly final : public Estimator {
+ public:
+  CommonOnly(const Scene& scene, const CommonConfig& c) : Estimator("common-only", scene, c, layout()) {}
+  std::uint32_t needs() const override { return kNeedPoints; }
+
+ protected:
+  std::vector<NamedArray> evaluate(const Totals&) const override { return {}; }
+
+ private:
+  static Layout layout() {
+    Layout l;
+    l.add("points", Site::kWindow, 1, "", "points");
+    return l;
+  }
+};
+
+TEST(TypedConfigs, TheBaseSettlesACommonConfigBuiltInCode) {
+  const Scene s;
+  const CommonOnly e(s, CommonConfig{});
+  EXPECT_EQ(e.grid(), make_stress(s)->grid());  // the scene's default grid
+  EXPECT_EQ(e.options(), make_estimator("stress", s)->options());
+  CommonConfig bad;
+  bad.window = 0.0;
+  EXPECT_THROW(CommonOnly(s, bad), ConfigError);
+}
+
 TEST(TypedOptions, TextIsParsedByTheKeysType) {
   const Scene s;
   expect_config_error("free-times", s, {{"bins_per_decade", "2.5"}},

@@ -139,8 +139,11 @@ Estimator::Estimator(std::string name, const Scene& scene, CommonConfig config, 
       shape_(make_shape(config_.grid, layout_)),
       sums_(shape_) {}
 
+// The config is settled here too (idempotent for one parse_common gave), so
+// that a CommonConfig built in code gets the scene's grid and its rules.
 Estimator::Estimator(std::string name, const Scene& scene, CommonConfig config, Layout layout)
-    : Estimator(std::move(name), scene, config, std::move(layout), common_keys().list(config)) {}
+    : Estimator(name, scene, settled(common_keys(), name, scene, config), std::move(layout),
+                common_keys().list(settled(common_keys(), name, scene, config))) {}
 
 Estimator::~Estimator() = default;
 

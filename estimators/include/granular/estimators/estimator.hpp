@@ -60,7 +60,8 @@ class Estimator : public Observer {
   // `options`: every option (common and own) as text with its declared type,
   // from the estimator's OptionKeys (OptionKeys::list of its settled config).
   Estimator(std::string name, const Scene& scene, CommonConfig config, Layout layout, OptionList options);
-  // An estimator with the common keys only.
+  // An estimator with the common keys only; `config` is settled (the grid
+  // left unset takes the scene's, every common rule is checked: ConfigError).
   Estimator(std::string name, const Scene& scene, CommonConfig config, Layout layout);
   ~Estimator() override;
   Estimator(const Estimator&) = delete;
