@@ -10,11 +10,14 @@
 // delta method with the exact weights of each window.
 #include "granular/estimators/estimator.hpp"
 
+#include "granular/estimators/option_keys.hpp"
+
 #include <cmath>
 #include <limits>
 #include <stdexcept>
 
 #include "granular/estimators/blocking.hpp"
+#include "granular/estimators/option_keys.hpp"
 #include "kinematics.hpp"
 
 namespace granular::estimators {
@@ -127,13 +130,20 @@ std::size_t site_record(const BlockShape& s, Site site) {
 
 }  // namespace
 
-Estimator::Estimator(std::string name, const Scene& scene, CommonConfig config, Layout layout)
+Estimator::Estimator(std::string name, const Scene& scene, CommonConfig config, Layout layout, OptionList options)
     : name_(std::move(name)),
       scene_(scene),
       config_(std::move(config)),
+      options_(std::move(options)),
       layout_(std::move(layout)),
       shape_(make_shape(config_.grid, layout_)),
       sums_(shape_) {}
+
+// The config is settled here too (idempotent for one parse_common gave), so
+// that a CommonConfig built in code gets the scene's grid and its rules.
+Estimator::Estimator(std::string name, const Scene& scene, CommonConfig config, Layout layout)
+    : Estimator(name, scene, settled(common_keys(), name, scene, config), std::move(layout),
+                common_keys().list(settled(common_keys(), name, scene, config))) {}
 
 Estimator::~Estimator() = default;
 
