@@ -438,7 +438,7 @@ INSTANTIATE_TEST_SUITE_P(Registry, Conformance, ::testing::ValuesIn(params()), [
   return id + "_" + scene_cases()[info.param.scene].name;
 });
 
-TEST(Registry, EveryIssue4EstimatorIsRegistered) {
+TEST(Registry, TheFourFieldEstimatorsAreRegistered) {
   const std::vector<std::string> names = estimator_names();
   for (const char* n : {"profiles", "fabric", "stress", "energy"}) {
     EXPECT_NE(std::find(names.begin(), names.end(), n), names.end()) << n;
