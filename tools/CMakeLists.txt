@@ -7,6 +7,7 @@ add_executable(granular_cli
   granular/cmd_estimate.cpp
   granular/cmd_merge.cpp
   granular/cmd_fit.cpp
+  granular/fit_output.cpp
   granular/cmd_report.cpp
   granular/cmd_tradeoff.cpp
   granular/process.cpp
