@@ -32,7 +32,8 @@ if(TARGET granular_cli)  # the `granular` command, run end to end
   add_dependencies(cli_test granular_cli)
   # Event streams (docs/format.md): record, read, replay, kill, damage; runs
   # `granular` and /usr/bin/python3 tests/read_stream.py.
-  granular_test(stream_test SOURCES stream_test.cpp)
+  granular_test(stream_test SOURCES stream_writer_test.cpp stream_reader_test.cpp stream_replay_test.cpp
+                stream_test_util.cpp)
   target_link_libraries(stream_test PRIVATE nlohmann_json::nlohmann_json hdf5::hdf5)
   add_dependencies(stream_test granular_cli)
   # Full disks (a 64 KiB tmpfs; skipped where it cannot be mounted), signals,
