@@ -1,5 +1,7 @@
 // The `granular` command end to end: runs the built binary and checks exit
 // codes, messages, the JSON summary and the bench output (docs/cli.md).
+#include "cli_test_util.hpp"
+
 #include <gtest/gtest.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -18,22 +20,13 @@
 
 namespace {
 
+using granular::test::kTool;
+using granular::test::Result;
+using granular::test::slurp;
+
 namespace fs = std::filesystem;
 
-const std::string kTool = GRANULAR_BINARY_DIR "/tools/granular";
 const std::string kChute = GRANULAR_SOURCE_DIR "/data/scenes/chute-w50-mu0.9-p0.5.toml";
-
-struct Result {
-  int rc = -1;
-  std::string out, err;
-};
-
-std::string slurp(const fs::path& path) {
-  std::ifstream in(path);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
 
 std::vector<std::string> lines(const std::string& text) {
   std::vector<std::string> out;
@@ -42,35 +35,11 @@ std::vector<std::string> lines(const std::string& text) {
   return out;
 }
 
-class Cli : public ::testing::Test {
+class Cli : public granular::test::CliTest {
  protected:
-  void SetUp() override {
-    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-    dir_ = fs::temp_directory_path() / ("granular-cli-test-" + std::to_string(getpid()) + "-" + info->name());
-    fs::remove_all(dir_);
-    fs::create_directories(dir_);
-  }
-  void TearDown() override { fs::remove_all(dir_); }
-
-  fs::path path(const std::string& name) const { return dir_ / name; }
-
-  // Runs `granular ARGS` with stdout and stderr captured separately (so
-  // stderr is not a terminal and no progress line is printed).
-  Result granular(const std::string& args) const {
-    const fs::path out = path("stdout.txt"), err = path("stderr.txt");
-    const std::string command =
-        "'" + kTool + "' " + args + " >'" + out.string() + "' 2>'" + err.string() + "' </dev/null";
-    const int status = std::system(command.c_str());
-    Result r;
-    r.rc = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-    r.out = slurp(out);
-    r.err = slurp(err);
-    return r;
-  }
+  Cli() : CliTest("granular-cli-test") {}
 
   nlohmann::json summary(const std::string& name) const { return nlohmann::json::parse(slurp(path(name))); }
-
-  fs::path dir_;
 };
 
 TEST_F(Cli, HelpOfEveryCommandExitsZero) {
@@ -100,7 +69,7 @@ TEST_F(Cli, BadCommandLineExitsTwoWithOneLine) {
 }
 
 TEST_F(Cli, MissingSceneFileIsNamedInOneLine) {
-  const std::string missing = path("no-such-scene.toml").string();
+  const std::string missing = path("no-such-scene.toml");
   const Result r = granular("run '" + missing + "' --collisions 10");
   EXPECT_NE(r.rc, 0);
   ASSERT_EQ(lines(r.err).size(), 1u) << r.err;
@@ -110,7 +79,7 @@ TEST_F(Cli, MissingSceneFileIsNamedInOneLine) {
 
 TEST_F(Cli, BadSceneExitsTwoNamingTheKey) {
   std::ofstream(path("bad.toml")) << "[domain]\nkind = \"chute\"\nwidth = -3\n";
-  const Result r = granular("run '" + path("bad.toml").string() + "' --collisions 10");
+  const Result r = granular("run '" + path("bad.toml") + "' --collisions 10");
   EXPECT_EQ(r.rc, 2) << r.err;
   ASSERT_EQ(lines(r.err).size(), 1u) << r.err;
   EXPECT_EQ(r.err.rfind("granular run: ", 0), 0u) << r.err;
@@ -118,8 +87,7 @@ TEST_F(Cli, BadSceneExitsTwoNamingTheKey) {
 }
 
 TEST_F(Cli, RunWritesEveryRequiredSummaryKey) {
-  const Result r =
-      granular("run " + kChute + " --collisions 20000 --transient 0 --summary '" + path("S.json").string() + "'");
+  const Result r = granular("run " + kChute + " --collisions 20000 --transient 0 --summary '" + path("S.json") + "'");
   ASSERT_EQ(r.rc, 0) << r.err;
   EXPECT_EQ(r.err, "");  // stderr is not a terminal: no progress line
   EXPECT_NE(r.out.find("collisions:"), std::string::npos) << r.out;
@@ -148,8 +116,7 @@ TEST_F(Cli, RunWritesEveryRequiredSummaryKey) {
 }
 
 TEST_F(Cli, TransientIsCountedSeparately) {
-  const Result r =
-      granular("run " + kChute + " --transient 5000 --collisions 7000 --summary '" + path("S.json").string() + "'");
+  const Result r = granular("run " + kChute + " --transient 5000 --collisions 7000 --summary '" + path("S.json") + "'");
   ASSERT_EQ(r.rc, 0) << r.err;
   const nlohmann::json j = summary("S.json");
   EXPECT_EQ(j["transient_collisions"].get<std::uint64_t>(), 5000u);
@@ -158,7 +125,7 @@ TEST_F(Cli, TransientIsCountedSeparately) {
 }
 
 TEST_F(Cli, TimeLimitStopsAtThatTime) {
-  const Result r = granular("run " + kChute + " --time 0.5 --quiet --summary '" + path("S.json").string() + "'");
+  const Result r = granular("run " + kChute + " --time 0.5 --quiet --summary '" + path("S.json") + "'");
   ASSERT_EQ(r.rc, 0) << r.err;
   const nlohmann::json j = summary("S.json");
   EXPECT_EQ(j["stop_reason"], "time");
@@ -166,7 +133,7 @@ TEST_F(Cli, TimeLimitStopsAtThatTime) {
 }
 
 TEST_F(Cli, SeedOptionOverridesTheScene) {
-  const std::string s1 = path("s1.json").string(), s2 = path("s2.json").string();
+  const std::string s1 = path("s1.json"), s2 = path("s2.json");
   ASSERT_EQ(granular("run " + kChute + " --collisions 2000 --seed 7 --summary '" + s1 + "'").rc, 0);
   ASSERT_EQ(granular("run " + kChute + " --collisions 2000 --seed 8 --summary '" + s2 + "'").rc, 0);
   const nlohmann::json a = summary("s1.json"), b = summary("s2.json");
@@ -178,12 +145,11 @@ TEST_F(Cli, SeedOptionOverridesTheScene) {
 // Checkpoint after 6000 collisions and resume for 4000 more: the same state as
 // 10000 collisions in one go (the engine promises a bit-identical restart).
 TEST_F(Cli, ResumeContinuesExactly) {
-  const std::string ckpt = path("c.h5").string();
-  ASSERT_EQ(granular("run " + kChute + " --collisions 10000 --summary '" + path("whole.json").string() + "'").rc, 0);
+  const std::string ckpt = path("c.h5");
+  ASSERT_EQ(granular("run " + kChute + " --collisions 10000 --summary '" + path("whole.json") + "'").rc, 0);
   ASSERT_EQ(granular("run " + kChute + " --collisions 6000 --checkpoint '" + ckpt + "'").rc, 0);
   ASSERT_TRUE(fs::exists(ckpt));
-  const Result r =
-      granular("run --resume '" + ckpt + "' --collisions 4000 --summary '" + path("resumed.json").string() + "'");
+  const Result r = granular("run --resume '" + ckpt + "' --collisions 4000 --summary '" + path("resumed.json") + "'");
   ASSERT_EQ(r.rc, 0) << r.err;
   const nlohmann::json whole = summary("whole.json"), resumed = summary("resumed.json");
   EXPECT_EQ(resumed["collisions"].get<std::uint64_t>(), 4000u);
@@ -192,7 +158,7 @@ TEST_F(Cli, ResumeContinuesExactly) {
 }
 
 TEST_F(Cli, ResumeRefusesADifferentScene) {
-  const std::string ckpt = path("c.h5").string();
+  const std::string ckpt = path("c.h5");
   ASSERT_EQ(granular("run " + kChute + " --collisions 1000 --checkpoint '" + ckpt + "'").rc, 0);
   const std::string other = GRANULAR_SOURCE_DIR "/data/scenes/box-inelastic.toml";
   const Result r = granular("run " + other + " --resume '" + ckpt + "' --collisions 1000");
@@ -208,8 +174,7 @@ TEST_F(Cli, CollapseExitsThreeAndStillWritesTheSummary) {
                                           "[grains]\ncount = 150\neps_d = 0.0\n"
                                           "[collisions]\nmu = 0.5\nmu_wall = 0.5\ncollapse_model = \"none\"\n"
                                           "collapse_count = 20\ncollapse_dt = 1e-2\n";
-  const Result r = granular("run '" + path("collapse.toml").string() + "' --collisions 1e6 --summary '" +
-                            path("S.json").string() + "'");
+  const Result r = granular("run '" + path("collapse.toml") + "' --collisions 1e6 --summary '" + path("S.json") + "'");
   EXPECT_EQ(r.rc, 3) << r.err;
   EXPECT_NE(r.err.find("collapse"), std::string::npos) << r.err;
   const nlohmann::json j = summary("S.json");
@@ -241,14 +206,14 @@ TEST_F(Cli, BenchComparesWithASavedRun) {
   std::ofstream(path("saved.jsonl"))
       << "{\"case\": \"periodic-eta0.72-n1000\", \"grains\": 1000, "
          "\"collisions_per_cpu_second\": 1000.0, \"simulated_time_per_cpu_second\": 2.0}\n";
-  const Result r = granular("bench --json --case periodic-eta0.72-n1000 --min-time 0.2 --compare '" +
-                            path("saved.jsonl").string() + "'");
+  const Result r =
+      granular("bench --json --case periodic-eta0.72-n1000 --min-time 0.2 --compare '" + path("saved.jsonl") + "'");
   ASSERT_EQ(r.rc, 0) << r.err;
   const nlohmann::json j = nlohmann::json::parse(lines(r.out).at(0));
   EXPECT_DOUBLE_EQ(j["compare_ratio"].get<double>(), j["collisions_per_cpu_second"].get<double>() / 1000.0);
   EXPECT_DOUBLE_EQ(j["compare_time_ratio"].get<double>(), j["simulated_time_per_cpu_second"].get<double>() / 2.0);
   std::ofstream(path("bad.jsonl")) << "{\"case\": \"x\", \"collisions_per_cpu_second\": 1}\nnot json\n";
-  const Result bad = granular("bench --case periodic-eta0.72-n1000 --compare '" + path("bad.jsonl").string() + "'");
+  const Result bad = granular("bench --case periodic-eta0.72-n1000 --compare '" + path("bad.jsonl") + "'");
   EXPECT_EQ(bad.rc, 2);
   EXPECT_NE(bad.err.find("bad.jsonl:2: not a JSON object"), std::string::npos) << bad.err;
 }
@@ -259,7 +224,7 @@ TEST_F(Cli, BenchComparesWithASavedRun) {
 TEST_F(Cli, RunReportsWhatTheCollapseModelChanged) {
   const Result r =
       granular("run " + kChute + " --scene-set collisions.collapse_model=tc --scene-set collisions.tc=1e-3 " +
-               "--transient 2e5 --collisions 2e5 -q --summary '" + path("S.json").string() + "'");
+               "--transient 2e5 --collisions 2e5 -q --summary '" + path("S.json") + "'");
   ASSERT_EQ(r.rc, 0) << r.err;
   const nlohmann::json j = summary("S.json");
   EXPECT_EQ(j["collapse_model"], "tc");
@@ -284,7 +249,7 @@ TEST_F(Cli, RunReportsWhatTheCollapseModelChanged) {
   // Above the threshold only: --guard-warn 1 never warns.
   const Result quiet =
       granular("run " + kChute + " --scene-set collisions.collapse_model=tc --scene-set collisions.tc=1e-3 " +
-               "--collisions 2e4 -q --guard-warn 1 --summary '" + path("Q.json").string() + "'");
+               "--collisions 2e4 -q --guard-warn 1 --summary '" + path("Q.json") + "'");
   ASSERT_EQ(quiet.rc, 0) << quiet.err;
   EXPECT_EQ(summary("Q.json")["warnings"].size(), 0u);
   EXPECT_EQ(quiet.err.find("warning"), std::string::npos) << quiet.err;
@@ -305,18 +270,17 @@ TEST_F(Cli, SceneSetIsValidatedLikeTheFile) {
   EXPECT_EQ(r.rc, 2);
   EXPECT_NE(r.err.find("TABLE.KEY=VALUE"), std::string::npos) << r.err;
   // A valid one changes the scene: grains.count = 1000 gives 1000 grains.
-  r = granular("run " + kChute + " --collisions 1000 -q --scene-set grains.count=1000 --summary '" +
-               path("S.json").string() + "'");
+  r = granular("run " + kChute + " --collisions 1000 -q --scene-set grains.count=1000 --summary '" + path("S.json") +
+               "'");
   ASSERT_EQ(r.rc, 0) << r.err;
   EXPECT_EQ(summary("S.json")["grains"].get<int>(), 1000);
 }
 
 TEST_F(Cli, TradeoffWritesJsonTableAndFigure) {
-  const Result bad = granular("tradeoff " + kChute + " --knob nosuch=1,2 --out '" + path("T").string() + "'");
+  const Result bad = granular("tradeoff " + kChute + " --knob nosuch=1,2 --out '" + path("T") + "'");
   EXPECT_EQ(bad.rc, 2);
   EXPECT_NE(bad.err.find("unknown knob"), std::string::npos) << bad.err;
-  const Result badvalue =
-      granular("tradeoff " + kChute + " --knob collisions.mu=0.9,2 --out '" + path("T").string() + "'");
+  const Result badvalue = granular("tradeoff " + kChute + " --knob collisions.mu=0.9,2 --out '" + path("T") + "'");
   EXPECT_EQ(badvalue.rc, 2);
   EXPECT_NE(badvalue.err.find("collisions.mu = 2"), std::string::npos) << badvalue.err;
   // A chute of 1200 grains: its column (about 110 high) stays clear of the
@@ -326,10 +290,10 @@ TEST_F(Cli, TradeoffWritesJsonTableAndFigure) {
   ASSERT_NE(at, std::string::npos);
   text.replace(at, 12, "count = 1200");
   std::ofstream(path("small.toml")) << text;
-  const Result r = granular("tradeoff '" + path("small.toml").string() +
-                            "' --knob tc=0,1e-3 --time 1 --at 40 --transient 3e5 --out '" + path("T").string() + "'");
+  const Result r = granular("tradeoff '" + path("small.toml") +
+                            "' --knob tc=0,1e-3 --time 1 --at 40 --transient 3e5 --out '" + path("T") + "'");
   ASSERT_EQ(r.rc, 0) << r.err;
-  const nlohmann::json j = nlohmann::json::parse(slurp(path("T") / "tradeoff.json"));
+  const nlohmann::json j = nlohmann::json::parse(slurp(fs::path(path("T")) / "tradeoff.json"));
   ASSERT_EQ(j["rows"].size(), 2u);
   const nlohmann::json& ref = j["rows"][0];
   const nlohmann::json& tc = j["rows"][1];
@@ -348,9 +312,9 @@ TEST_F(Cli, TradeoffWritesJsonTableAndFigure) {
     EXPECT_GT(row["engine_simulated_time_per_cpu_second"].get<double>(), 0.0);
     EXPECT_NEAR(row["simulated_time"].get<double>(), 1.0, 1e-9);
   }
-  EXPECT_TRUE(fs::exists(path("T") / "tradeoff.md"));
-  EXPECT_GT(fs::file_size(path("T") / "tradeoff.png"), 1000u);
-  EXPECT_TRUE(fs::exists(path("T") / "steady.h5"));
+  EXPECT_TRUE(fs::exists(fs::path(path("T")) / "tradeoff.md"));
+  EXPECT_GT(fs::file_size(fs::path(path("T")) / "tradeoff.png"), 1000u);
+  EXPECT_TRUE(fs::exists(fs::path(path("T")) / "steady.h5"));
 }
 
 }  // namespace
@@ -370,13 +334,13 @@ TEST_F(Cli, RunOneGrainWithCollisionsIsRefused) {
 }
 
 TEST_F(Cli, RunEventsAndCpuTimeLimits) {
-  const Result e = granular("run '" + kChute + "' --events 5000 -q --summary '" + path("e.json").string() + "'");
+  const Result e = granular("run '" + kChute + "' --events 5000 -q --summary '" + path("e.json") + "'");
   ASSERT_EQ(e.rc, 0) << e.err;
   const auto je = summary("e.json");
   EXPECT_EQ(je["stop_reason"], "events");
   EXPECT_EQ(je["events"], 5000);
   const Result c =
-      granular("run '" + kChute + "' --collisions 1e12 --cpu-time 0.5 -q --summary '" + path("c.json").string() + "'");
+      granular("run '" + kChute + "' --collisions 1e12 --cpu-time 0.5 -q --summary '" + path("c.json") + "'");
   ASSERT_EQ(c.rc, 0) << c.err;
   const auto jc = summary("c.json");
   EXPECT_EQ(jc["stop_reason"], "cpu_time");
@@ -394,7 +358,7 @@ namespace {
 // rate and an ETA; none with 0, and none from a run shorter than the default
 // 30 s interval. A short run with a tiny interval, so the test takes ~1 s.
 TEST_F(Cli, ProgressLinesInALog) {
-  const std::string stream = path("s.h5").string();
+  const std::string stream = path("s.h5");
   const Result r = granular("run '" + kChute + "' --collisions 2e5 --progress-every 0.02 --record '" + stream + "'");
   ASSERT_EQ(r.rc, 0) << r.err;
   bool found = false;
@@ -408,9 +372,8 @@ TEST_F(Cli, ProgressLinesInALog) {
   }
   EXPECT_TRUE(found) << r.err;
   // The offline tools report through the same helper.
-  const Result e =
-      granular("estimate '" + stream + "' --estimators energy --set window=1 --progress-every 0.02 --out '" +
-               path("r.h5").string() + "'");
+  const Result e = granular("estimate '" + stream +
+                            "' --estimators energy --set window=1 --progress-every 0.02 --out '" + path("r.h5") + "'");
   ASSERT_EQ(e.rc, 0) << e.err;
   EXPECT_NE(e.err.find("granular estimate: replay: "), std::string::npos) << e.err;
   EXPECT_NE(e.err.find(" events ("), std::string::npos) << e.err;
@@ -432,9 +395,9 @@ TEST_F(Cli, ProgressLinesInALog) {
 // profile's 18 bytes x 1e8 = 1.8 GB stays below. --cpu-time keeps the runs short.
 TEST_F(Cli, RecordDefaultsToMinimalAndWarnsBeforeALargeFullStream) {
   const Result full = granular("run '" + kChute + "' --collisions 1e8 --cpu-time 0.2 -q --profile full --record '" +
-                               path("f.h5").string() + "' --summary '" + path("f.json").string() + "'");
+                               path("f.h5") + "' --summary '" + path("f.json") + "'");
   ASSERT_EQ(full.rc, 0) << full.err;
-  EXPECT_NE(full.err.find("warning: --record " + path("f.h5").string() +
+  EXPECT_NE(full.err.find("warning: --record " + path("f.h5") +
                           ": the stream will take about 15.5 GB (1e+08 "
                           "events"),
             std::string::npos)
@@ -447,8 +410,8 @@ TEST_F(Cli, RecordDefaultsToMinimalAndWarnsBeforeALargeFullStream) {
   for (const auto& w : fj["warnings"])
     in_summary = in_summary || w.get<std::string>().find("15.5 GB") != std::string::npos;
   EXPECT_TRUE(in_summary);
-  const Result minimal = granular("run '" + kChute + "' --collisions 1e8 --cpu-time 0.2 -q --record '" +
-                                  path("m.h5").string() + "' --summary '" + path("m.json").string() + "'");
+  const Result minimal = granular("run '" + kChute + "' --collisions 1e8 --cpu-time 0.2 -q --record '" + path("m.h5") +
+                                  "' --summary '" + path("m.json") + "'");
   ASSERT_EQ(minimal.rc, 0) << minimal.err;
   EXPECT_EQ(minimal.err.find("--record"), std::string::npos) << minimal.err;
   EXPECT_EQ(summary("m.json")["record_columns"].size(), 5u);  // time, kind, i, j, outcome

@@ -47,6 +47,9 @@ class CliTest : public ::testing::Test {
     const int status = std::system((command + " >'" + o + "' 2>'" + e + "' </dev/null").c_str());
     return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, slurp(o), slurp(e)};
   }
+  // Runs `granular ARGS` with stdout and stderr captured separately (so
+  // stderr is not a terminal and no progress line is printed).
+  Result granular(const std::string& args) const { return sh("'" + kTool + "' " + args); }
   std::filesystem::path dir_;
 
  private:

@@ -3,6 +3,8 @@
 // the refusals with their exit codes (docs/cli.md, docs/estimators.md).
 // Online and offline results files hold identical arrays; merged halves of a
 // resumed run equal one run to rounding.
+#include "cli_test_util.hpp"
+
 #include <gtest/gtest.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -22,6 +24,10 @@ using namespace granular::io;  // NOLINT(google-build-using-namespace): results 
 
 namespace {
 
+using granular::test::kTool;
+using granular::test::Result;
+using granular::test::slurp;
+
 using granular::estimators::test::expect_close_arrays;
 using granular::estimators::test::expect_config_error;
 using granular::estimators::test::expect_same_arrays;
@@ -29,38 +35,12 @@ using granular::estimators::test::expect_same_arrays;
 namespace fs = std::filesystem;
 using namespace granular::estimators;
 
-const std::string kTool = GRANULAR_BINARY_DIR "/tools/granular";
 const std::string kChute = GRANULAR_SOURCE_DIR "/data/scenes/chute-w50-mu0.9-p0.5.toml";
 const std::string kOpts = "--set window=0.5 --set cells=25,75 --set slices=100";
 
-struct Result {
-  int rc = -1;
-  std::string out, err;
-};
-
-std::string slurp(const fs::path& p) {
-  std::ifstream in(p);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
-
-class EstimatorCli : public ::testing::Test {
+class EstimatorCli : public granular::test::CliTest {
  protected:
-  void SetUp() override {
-    dir_ = fs::temp_directory_path() / ("granular-estimator-cli-" + std::to_string(getpid()) + "-" +
-                                        ::testing::UnitTest::GetInstance()->current_test_info()->name());
-    fs::remove_all(dir_);
-    fs::create_directories(dir_);
-  }
-  void TearDown() override { fs::remove_all(dir_); }
-  std::string path(const std::string& n) const { return (dir_ / n).string(); }
-  Result granular(const std::string& args) const {
-    const std::string o = path("stdout.txt"), e = path("stderr.txt");
-    const int status = std::system(("'" + kTool + "' " + args + " >'" + o + "' 2>'" + e + "' </dev/null").c_str());
-    return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, slurp(o), slurp(e)};
-  }
-  fs::path dir_;
+  EstimatorCli() : CliTest("granular-estimator-cli") {}
 };
 
 TEST_F(EstimatorCli, ListNamesEveryEstimator) {

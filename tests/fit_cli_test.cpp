@@ -15,6 +15,8 @@
 //     the stated errors.
 // Plus the refusals: missing file, not HDF5, HDF5 but not a results file,
 // neither estimator, bad options (one line naming the file or option, exit 2).
+#include "cli_test_util.hpp"
+
 #include <gtest/gtest.h>
 #include <hdf5.h>
 #include <sys/wait.h>
@@ -34,22 +36,12 @@
 
 namespace {
 
+using granular::test::kTool;
+using granular::test::Result;
+using granular::test::slurp;
+
 namespace fs = std::filesystem;
 using nlohmann::json;
-
-const std::string kTool = GRANULAR_BINARY_DIR "/tools/granular";
-
-struct Result {
-  int rc = -1;
-  std::string out, err;
-};
-
-std::string slurp(const fs::path& p) {
-  std::ifstream in(p);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
 
 std::size_t lines(const std::string& s) {
   std::size_t n = 0;
@@ -64,23 +56,10 @@ std::size_t lines(const std::string& s) {
 
 namespace {
 
-class FitCli : public ::testing::Test {
+class FitCli : public granular::test::CliTest {
  protected:
-  void SetUp() override {
-    dir_ = fs::temp_directory_path() / ("granular-fit-cli-" + std::to_string(getpid()) + "-" +
-                                        ::testing::UnitTest::GetInstance()->current_test_info()->name());
-    fs::remove_all(dir_);
-    fs::create_directories(dir_);
-  }
-  void TearDown() override { fs::remove_all(dir_); }
-  std::string path(const std::string& n) const { return (dir_ / n).string(); }
-  Result granular(const std::string& args) const {
-    const std::string o = path("stdout.txt"), e = path("stderr.txt");
-    const int status = std::system(("'" + kTool + "' " + args + " >'" + o + "' 2>'" + e + "' </dev/null").c_str());
-    return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, slurp(o), slurp(e)};
-  }
+  FitCli() : CliTest("granular-fit-cli") {}
   json read_json(const std::string& p) const { return json::parse(slurp(p)); }
-  fs::path dir_;
 };
 
 constexpr std::size_t kSamples = 20000;
