@@ -109,7 +109,6 @@ std::vector<double> values_of(const ge::NamedArray& a) {
 
 // --- the power-law tails -------------------------------------------------------------
 
-// Raw values of `name` from the free-times state, with censoring and grains.
 // A stored array the fits read as a list of values: one-dimensional, of the
 // type the estimator writes (forged or damaged files are refused, naming it).
 void require_vector(const ge::NamedArray& a, bool integer, const std::string& where) {
@@ -122,19 +121,18 @@ void require_vector(const ge::NamedArray& a, bool integer, const std::string& wh
   }
 }
 
-void load_raw(TailData& d, const std::vector<ge::NamedArray>& state, const std::string& name, const std::string& file) {
-  const ge::NamedArray* v = find(state, name);
-  if (v == nullptr || v->size() == 0) return;
+// The raw arrays as the fits read them: values finite, one censoring flag and
+// one grain per value (when stored), grains in range. `where` ends in "state/".
+void check_raw(const ge::NamedArray& values, const ge::NamedArray* c, const ge::NamedArray* g, const std::string& name,
+               const std::string& where) {
+  const ge::NamedArray* v = &values;
   const std::size_t n = v->size();
-  const std::string where = file + ": /estimators/free-times/state/";
   require_vector(*v, false, where);
   for (std::size_t i = 0; i < n; ++i) {
     if (!std::isfinite(v->f64[i]))
       throw UsageError(where + name + "[" + std::to_string(i) +
                        "] = " + (std::isnan(v->f64[i]) ? std::string("nan") : g6(v->f64[i])) + ": not finite");
   }
-  const ge::NamedArray* c = find(state, "raw_censored");
-  const ge::NamedArray* g = find(state, "raw_grain");
   if (c != nullptr && c->size() != n)
     throw UsageError(where + "raw_censored has " + std::to_string(c->size()) + " values, " + name + " " +
                      std::to_string(n));
@@ -150,6 +148,17 @@ void load_raw(TailData& d, const std::vector<ge::NamedArray>& state, const std::
       }
     }
   }
+}
+
+// Raw values of `name` from the free-times state, with censoring and grains.
+void load_raw(TailData& d, const std::vector<ge::NamedArray>& state, const std::string& name, const std::string& file) {
+  const ge::NamedArray* v = find(state, name);
+  if (v == nullptr || v->size() == 0) return;
+  const std::size_t n = v->size();
+  const std::string where = file + ": /estimators/free-times/state/";
+  const ge::NamedArray* c = find(state, "raw_censored");
+  const ge::NamedArray* g = find(state, "raw_grain");
+  check_raw(*v, c, g, name, where);
   const std::vector<double> x = values_of(*v);
   d.values.reserve(n);
   if (c != nullptr) d.censored.reserve(n);
@@ -503,80 +512,84 @@ void FitCommand::fit_slices(const std::vector<ge::NamedArray>& er) {
   const auto& Re = *find(er, "slice_rho_nu_err");
   if (ns == 0) {
     energy_missing = "energy: no slices in " + file + " (run the energy estimator with --set slices=100)";
-  } else {
-    const auto check = [&](const ge::NamedArray& a, std::size_t comps) {
-      if (a.size() != ns * nx * comps)
-        throw UsageError(file + ": /estimators/energy/results/" + a.name + " has " + std::to_string(a.size()) +
-                         " values, expected " + std::to_string(ns) + " slices x " + std::to_string(nx) + " cells" +
-                         (comps > 1 ? " x 2" : ""));
-    };
-    check(Q, 2), check(Qe, 2), check(G, 1), check(Ge, 1), check(R, 1), check(Re, 1);
-    if (slice_given) {
-      for (std::size_t k = 1; k < ns; ++k)
-        if (std::abs(ys[k] - o.slice) < std::abs(ys[slice_index] - o.slice)) slice_index = k;
-    }
-    slice_y = ys[slice_index];
-    const std::vector<double> q = values_of(Q), qe = values_of(Qe), gg = values_of(G), ge_ = values_of(Ge),
-                              rr = values_of(R), re = values_of(Re);
-    // The block-averaging flags of the inputs' errors (1: converged); an array
-    // absent from the file leaves its cells' convergence unknown (not converged).
-    const auto flags = [&](const char* name, std::size_t comps) -> std::vector<double> {
-      const ge::NamedArray* a = find(er, name);
-      if (a == nullptr) {
-        inputs_unknown += (inputs_unknown.empty() ? "" : ", ") + std::string(name);
-        return {};
-      }
-      if (a->size() != ns * nx * comps)
-        throw UsageError(file + ": /estimators/energy/results/" + name + " has " + std::to_string(a->size()) +
-                         " values, expected " + std::to_string(ns * nx * comps));
-      return values_of(*a);
-    };
-    const std::vector<double> qc = flags("slice_heat_flux_collisional_converged", 2),
-                              gc = flags("slice_temperature_gradient_x_converged", 1),
-                              rc = flags("slice_rho_nu_converged", 1);
-    std::vector<gf::ConductivityCell> cells;
-    for (std::size_t ix = 0; ix < nx; ++ix) {
-      const std::size_t i = slice_index * nx + ix;
-      gf::ConductivityCell c;
-      c.x = x[ix];
-      c.q = q[2 * i];
-      c.q_err = qe[2 * i];
-      c.grad_t = gg[i];
-      c.grad_t_err = ge_[i];
-      if (!(std::isfinite(c.x) && std::isfinite(c.q) && std::isfinite(c.grad_t) && std::isfinite(c.q_err) &&
-            c.q_err > 0.0 && std::isfinite(c.grad_t_err) && c.grad_t_err >= 0.0)) {
-        ++cells_dropped;
-        continue;
-      }
-      if (std::isfinite(rr[i]) && std::isfinite(re[i]) && re[i] >= 0.0) {
-        c.rho_fc = rr[i];
-        c.rho_fc_err = re[i];
-      } else {
-        ++cells_no_rho;
-      }
-      cells.push_back(c);
-      const bool qg_ok = !qc.empty() && !gc.empty() && qc[2 * i] == 1.0 && gc[i] == 1.0;
-      cell_inputs_converged.push_back(qg_ok);
-      cell_rho_converged.push_back(qg_ok && !rc.empty() && rc[i] == 1.0);
-    }
-    gf::ConductivityOptions co;
-    co.x_lo = kw.first;
-    co.x_hi = kw.second;
-    co.level = o.level;
-    co.bootstrap_replicates = boot;
-    co.seed = o.seed + 5;
-    cond = gf::fit_conductivity(cells, co);
-    kappa_done = true;
-    q_unit = Q.unit, g_unit = G.unit, r_unit = R.unit;
-    if (q_unit == "mass length/time^3" && g_unit == "length/time^2")
-      kappa_unit = "mass/time";
-    else
-      kappa_unit = "(" + q_unit + ")/(" + g_unit + ")";
-    if (kappa_unit == "mass/time" && r_unit == "mass/(length^2 time)")
-      ratio_unit = "length^2";
-    else
-      ratio_unit = "(" + kappa_unit + ")/(" + r_unit + ")";
+    return;
   }
+  const auto check = [&](const ge::NamedArray& a, std::size_t comps) {
+    if (a.size() != ns * nx * comps)
+      throw UsageError(file + ": /estimators/energy/results/" + a.name + " has " + std::to_string(a.size()) +
+                       " values, expected " + std::to_string(ns) + " slices x " + std::to_string(nx) + " cells" +
+                       (comps > 1 ? " x 2" : ""));
+  };
+  check(Q, 2), check(Qe, 2), check(G, 1), check(Ge, 1), check(R, 1), check(Re, 1);
+  if (slice_given) {
+    for (std::size_t k = 1; k < ns; ++k)
+      if (std::abs(ys[k] - o.slice) < std::abs(ys[slice_index] - o.slice)) slice_index = k;
+  }
+  slice_y = ys[slice_index];
+  const std::vector<double> q = values_of(Q), qe = values_of(Qe), gg = values_of(G), ge_ = values_of(Ge),
+                            rr = values_of(R), re = values_of(Re);
+  // The block-averaging flags of the inputs' errors (1: converged); an array
+  // absent from the file leaves its cells' convergence unknown (not converged).
+  const auto flags = [&](const char* name, std::size_t comps) -> std::vector<double> {
+    const ge::NamedArray* a = find(er, name);
+    if (a == nullptr) {
+      inputs_unknown += (inputs_unknown.empty() ? "" : ", ") + std::string(name);
+      return {};
+    }
+    if (a->size() != ns * nx * comps)
+      throw UsageError(file + ": /estimators/energy/results/" + name + " has " + std::to_string(a->size()) +
+                       " values, expected " + std::to_string(ns * nx * comps));
+    return values_of(*a);
+  };
+  const std::vector<double> qc = flags("slice_heat_flux_collisional_converged", 2),
+                            gc = flags("slice_temperature_gradient_x_converged", 1),
+                            rc = flags("slice_rho_nu_converged", 1);
+  std::vector<gf::ConductivityCell> cells;
+  for (std::size_t ix = 0; ix < nx; ++ix) {
+    const std::size_t i = slice_index * nx + ix;
+    gf::ConductivityCell c;
+    c.x = x[ix];
+    c.q = q[2 * i];
+    c.q_err = qe[2 * i];
+    c.grad_t = gg[i];
+    c.grad_t_err = ge_[i];
+    if (!(std::isfinite(c.x) && std::isfinite(c.q) && std::isfinite(c.grad_t) && std::isfinite(c.q_err) &&
+          c.q_err > 0.0 && std::isfinite(c.grad_t_err) && c.grad_t_err >= 0.0)) {
+      ++cells_dropped;
+      continue;
+    }
+    if (std::isfinite(rr[i]) && std::isfinite(re[i]) && re[i] >= 0.0) {
+      c.rho_fc = rr[i];
+      c.rho_fc_err = re[i];
+    } else {
+      ++cells_no_rho;
+    }
+    cells.push_back(c);
+    const bool qg_ok = !qc.empty() && !gc.empty() && qc[2 * i] == 1.0 && gc[i] == 1.0;
+    cell_inputs_converged.push_back(qg_ok);
+    cell_rho_converged.push_back(qg_ok && !rc.empty() && rc[i] == 1.0);
+  }
+  gf::ConductivityOptions co;
+  co.x_lo = kw.first;
+  co.x_hi = kw.second;
+  co.level = o.level;
+  co.bootstrap_replicates = boot;
+  co.seed = o.seed + 5;
+  cond = gf::fit_conductivity(cells, co);
+  kappa_done = true;
+  set_units(Q.unit, G.unit, R.unit);
+}
+
+void FitCommand::set_units(const std::string& q, const std::string& g, const std::string& r) {
+  q_unit = q, g_unit = g, r_unit = r;
+  if (q_unit == "mass length/time^3" && g_unit == "length/time^2")
+    kappa_unit = "mass/time";
+  else
+    kappa_unit = "(" + q_unit + ")/(" + g_unit + ")";
+  if (kappa_unit == "mass/time" && r_unit == "mass/(length^2 time)")
+    ratio_unit = "length^2";
+  else
+    ratio_unit = "(" + kappa_unit + ")/(" + r_unit + ")";
 }
 
 // The convergence of every reported quantity.

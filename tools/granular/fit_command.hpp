@@ -152,6 +152,9 @@ class FitCommand {
   void fit_conductivity();
   // One slice's cells, and the two proportional fits through them.
   void fit_slices(const std::vector<ge::NamedArray>& er);
+  // The units of kappa (Q_x over dT/dx) and of kappa / (rho f_c): named when
+  // the inputs have the energy estimator's units, else written as quotients.
+  void set_units(const std::string& q, const std::string& g, const std::string& r);
   // The convergence of every reported quantity.
   void judge();
   void print_table();

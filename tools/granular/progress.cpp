@@ -64,7 +64,7 @@ std::string short_count(double n) {
 
 std::string clock_time(double seconds) {
   if (!std::isfinite(seconds) || seconds < 0) return "--:--";
-  const auto s = static_cast<long long>(seconds + 0.5);
+  const long long s = std::llround(seconds);
   if (s >= 3600) return format("%lld:%02lld:%02lld", s / 3600, s / 60 % 60, s % 60);
   return format("%lld:%02lld", s / 60, s % 60);
 }
