@@ -25,7 +25,8 @@ if(GRANULAR_SANITIZE)
   add_link_options(-fsanitize=address,undefined)
 endif()
 # libFuzzer targets in tests/fuzz (clang): everything instrumented for
-# coverage, ASan and UBSan; built by run-tests.sh in build-fuzz/.
+# coverage, ASan and UBSan; run-tests.sh builds the sanitizer tests and the
+# fuzzers from one such tree, build-san/.
 option(GRANULAR_FUZZ "Build the libFuzzer targets (clang only)" OFF)
 if(GRANULAR_FUZZ)
   if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")

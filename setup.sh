@@ -15,7 +15,7 @@ PACKAGES=(
   libgtest-dev libgmock-dev libbenchmark-dev libcli11-dev libtomlplusplus-dev nlohmann-json3-dev
   libopenmpi-dev openmpi-bin
   python3-h5py python3-numpy python3-matplotlib
-  clang libclang-rt-14-dev clang-tidy  # libFuzzer targets and static analysis (run-tests.sh, docs/reliability.md)
+  clang libclang-rt-14-dev clang-tidy clang-format  # sanitizer/fuzzer build, static analysis, format check (run-tests.sh)
 )
 
 if [[ "${SKIP_APT:-0}" != 1 ]]; then

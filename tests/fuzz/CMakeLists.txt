@@ -1,8 +1,8 @@
 # libFuzzer targets (clang only; GRANULAR_FUZZ=ON adds the sanitizer flags to
 # every target of the build, so the readers themselves are instrumented).
-# run-tests.sh builds them in build-fuzz/ and runs each for a fixed time on a
-# seed corpus made from the shipped scenes and a small recorded run
-# (docs/reliability.md, "Sanitizers and fuzzing").
+# run-tests.sh builds them in build-san/ (with the sanitizer tests) and runs
+# each for a fixed time on a seed corpus made from the shipped scenes and a
+# small recorded run (docs/reliability.md, "Sanitizers and fuzzing").
 function(granular_fuzzer name)
   add_executable(${name} ${name}.cpp)
   target_link_libraries(${name} PRIVATE granular::granular granular::io hdf5::hdf5 ${ARGN})
