@@ -335,6 +335,21 @@ void write_attr_value(hid_t loc, const char* name, const std::string& text, cons
   }
 }
 
+namespace {
+
+// The `count` values of an integer attribute `a`, read as `memtype` (T), in decimal.
+template <class T>
+std::vector<std::string> integer_attr_items(hid_t a, hid_t memtype, std::size_t count, const char* name,
+                                            const std::string& where) {
+  std::vector<T> v(count);
+  if (count && H5Aread(a, memtype, v.data()) < 0) fail(where, std::string("cannot read attribute ") + name);
+  std::vector<std::string> items;
+  for (const T x : v) items.push_back(std::to_string(x));
+  return items;
+}
+
+}  // namespace
+
 std::string read_attr_text(hid_t loc, const char* name, const std::string& where) {
   if (!has_attr(loc, name)) fail(where, std::string("missing attribute ") + name);
   Handle a(H5Aopen(loc, name, H5P_DEFAULT), H5Aclose);
@@ -367,21 +382,10 @@ std::string read_attr_text(hid_t loc, const char* name, const std::string& where
       }
       return v != 0 ? "true" : "false";
     }
-    case H5T_INTEGER: {
-      std::vector<std::string> items;
-      if (H5Tget_sign(t.get()) == H5T_SGN_NONE) {
-        std::vector<std::uint64_t> v(count);
-        if (count && H5Aread(a.get(), H5T_NATIVE_UINT64, v.data()) < 0)
-          fail(where, std::string("cannot read attribute ") + name);
-        for (const std::uint64_t x : v) items.push_back(std::to_string(x));
-      } else {
-        std::vector<std::int64_t> v(count);
-        if (count && H5Aread(a.get(), H5T_NATIVE_INT64, v.data()) < 0)
-          fail(where, std::string("cannot read attribute ") + name);
-        for (const std::int64_t x : v) items.push_back(std::to_string(x));
-      }
-      return join(items);
-    }
+    case H5T_INTEGER:
+      return join(H5Tget_sign(t.get()) == H5T_SGN_NONE
+                      ? integer_attr_items<std::uint64_t>(a.get(), H5T_NATIVE_UINT64, count, name, where)
+                      : integer_attr_items<std::int64_t>(a.get(), H5T_NATIVE_INT64, count, name, where));
     case H5T_FLOAT: {
       std::vector<double> v(count);
       if (count && H5Aread(a.get(), H5T_NATIVE_DOUBLE, v.data()) < 0)
