@@ -123,30 +123,46 @@ Merged merge_results_files(const std::vector<std::string>& paths, const std::str
   return out;
 }
 
+namespace {
+
+// The results of the estimator `name` in every replica that has it.
+std::vector<const std::vector<es::NamedArray>*> results_named(const std::vector<io::ResultsFile>& replicas,
+                                                              const std::string& name) {
+  std::vector<const std::vector<es::NamedArray>*> rres;
+  for (const io::ResultsFile& r : replicas) {
+    for (const auto& e : r.estimators) {
+      if (e->name() == name) rres.push_back(&e->results());
+    }
+  }
+  return rres;
+}
+
+// Whether every replica's results hold a float array named as `x`, of its size.
+bool in_every_replica(const std::vector<const std::vector<es::NamedArray>*>& rres, const es::NamedArray& x) {
+  bool same_shape = true;
+  for (const auto* rr : rres) {
+    const es::NamedArray* xr = es::find_array_or_null(*rr, x.name);
+    same_shape = same_shape && xr != nullptr && !xr->integer && xr->size() == x.size();
+  }
+  return same_shape;
+}
+
+}  // namespace
+
 Spread replica_spread(const std::vector<io::ResultsFile>& replicas, const io::ResultsFile& merged) {
   Spread s;
   const std::size_t R = replicas.size();
   if (R < 2) return s;
   for (const auto& m : merged.estimators) {
     const std::vector<es::NamedArray>& mres = m->results();
-    std::vector<const std::vector<es::NamedArray>*> rres;
-    for (const io::ResultsFile& r : replicas) {
-      for (const auto& e : r.estimators) {
-        if (e->name() == m->name()) rres.push_back(&e->results());
-      }
-    }
+    const std::vector<const std::vector<es::NamedArray>*> rres = results_named(replicas, m->name());
     if (rres.size() != R) continue;
     std::vector<es::NamedArray>& out = s.arrays[m->name()];
     for (const es::NamedArray& x : mres) {
       if (x.integer) continue;
       const es::NamedArray* err = es::find_array_or_null(mres, x.name + "_err");
       if (err == nullptr || err->size() != x.size()) continue;
-      bool same_shape = true;
-      for (const auto* rr : rres) {
-        const es::NamedArray* xr = es::find_array_or_null(*rr, x.name);
-        same_shape = same_shape && xr != nullptr && !xr->integer && xr->size() == x.size();
-      }
-      if (!same_shape) continue;
+      if (!in_every_replica(rres, x)) continue;
       es::NamedArray mean, rerr;
       mean.name = x.name + "_replica_mean";
       mean.shape = x.shape;
