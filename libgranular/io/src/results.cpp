@@ -280,7 +280,9 @@ void write_estimator(hid_t all, const Estimator& e, const std::string& path) {
   attr_string(g.get(), "name", e.name(), where);
   attr_string(g.get(), "description", description, where);
   nlohmann::json opts = nlohmann::json::object();
-  for (const auto& [k, v] : e.options()) {
+  for (const auto& option : e.options()) {
+    const std::string& k = option.first;  // not a structured binding: clang 14 cannot capture one in a lambda
+    const std::string& v = option.second;
     const auto declared = e.option_types().find(k);
     const detail::ValueType type =
         declared == e.option_types().end() ? detail::value_type(v) : stored_type(declared->second, v);
