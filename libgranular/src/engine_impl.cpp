@@ -29,7 +29,6 @@
 namespace granular {
 namespace {
 
-using detail::Bound;
 using detail::Grain;
 using detail::kInf;
 using detail::Pending;
@@ -790,6 +789,8 @@ class Impl final : public EngineCore {
   void rest_face_rebound(std::uint32_t i, std::uint8_t kind);
   bool hit_resting(std::uint32_t i, std::uint32_t j, double T, RunResult& res);
   bool wedged(std::uint32_t i, std::uint32_t j, double qx, double qy) const;
+  void emit_obstacle_hit(std::uint32_t i, std::uint32_t j, double T, Vec2 v1b, Vec2 q, double dist, double restitution,
+                         double lost);
   bool hit_wedge(std::uint32_t i, std::uint32_t j, double T, double qx, double qy, double s, double dist,
                  RunResult& res);
   void rest_after_pair(std::uint32_t i, std::uint32_t j, double T);

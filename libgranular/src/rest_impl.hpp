@@ -350,23 +350,7 @@ bool Impl<G, P, S>::hit_resting(std::uint32_t i, std::uint32_t j, double T, RunR
   detail::neumaier_add(counters.energy_dissipated, dissipated_comp, lost);
   ++counters.collisions;
   ++counters.rest_bounces;
-  if (observers.wants_pair()) {
-    PairCollision rec;
-    rec.time = t_offset + T;
-    rec.i = grain_id[i];
-    rec.j = grain_id[j];
-    rec.r1 = {a.x, a.y};
-    rec.r2 = {b.x, b.y};
-    rec.v1_before = v1b;
-    rec.v2_before = {0.0, 0.0};
-    rec.v1_after = {a.vx, a.vy};
-    rec.v2_after = {0.0, 0.0};
-    rec.q = {qx, qy};
-    rec.distance = dist;
-    rec.restitution = s > 0.0 ? out / s : 1.0;
-    rec.energy_lost = lost;
-    observers.pair(rec);
-  }
+  emit_obstacle_hit(i, j, T, v1b, {qx, qy}, dist, s > 0.0 ? out / s : 1.0, lost);
   const bool ci = note_collision(i, T);
   predict_all(i);
   try_sleep(i, T, true);
@@ -375,6 +359,30 @@ bool Impl<G, P, S>::hit_resting(std::uint32_t i, std::uint32_t j, double T, RunR
     return false;
   }
   return true;
+}
+
+// The pair record of awake grain i's hit (at T) on resting grain j, whose
+// velocity stays 0: v1b before, i's velocity now after.
+template <bool G, bool P, bool S>
+void Impl<G, P, S>::emit_obstacle_hit(std::uint32_t i, std::uint32_t j, double T, Vec2 v1b, Vec2 q, double dist,
+                                      double restitution, double lost) {
+  if (!observers.wants_pair()) return;
+  const Grain& a = grains[i];
+  PairCollision rec;
+  rec.time = t_offset + T;
+  rec.i = grain_id[i];
+  rec.j = grain_id[j];
+  rec.r1 = {a.x, a.y};
+  rec.r2 = {grains[j].x, grains[j].y};
+  rec.v1_before = v1b;
+  rec.v2_before = {0.0, 0.0};
+  rec.v1_after = {a.vx, a.vy};
+  rec.v2_after = {0.0, 0.0};
+  rec.q = q;
+  rec.distance = dist;
+  rec.restitution = restitution;
+  rec.energy_lost = lost;
+  observers.pair(rec);
 }
 
 // Awake grain i (at T) wedged between resting grain j and a fixed obstacle
@@ -395,23 +403,7 @@ bool Impl<G, P, S>::hit_wedge(std::uint32_t i, std::uint32_t j, double T, double
   detail::neumaier_add(counters.energy_dissipated, dissipated_comp, lost);
   ++counters.collisions;
   ++counters.rest_bounces;
-  if (observers.wants_pair()) {
-    PairCollision rec;
-    rec.time = t_offset + T;
-    rec.i = grain_id[i];
-    rec.j = grain_id[j];
-    rec.r1 = {a.x, a.y};
-    rec.r2 = {grains[j].x, grains[j].y};
-    rec.v1_before = v1b;
-    rec.v2_before = {0.0, 0.0};
-    rec.v1_after = {a.vx, a.vy};
-    rec.v2_after = {0.0, 0.0};
-    rec.q = {qx, qy};
-    rec.distance = dist;
-    rec.restitution = 0.0;
-    rec.energy_lost = lost;
-    observers.pair(rec);
-  }
+  emit_obstacle_hit(i, j, T, v1b, {qx, qy}, dist, 0.0, lost);
   // Counted by the collapse detector like any bounce: a run of wedge stops at
   // one instant ends as `collapse` instead of looping.
   if (note_collision(i, T)) {

@@ -103,6 +103,7 @@ class Sums {
   explicit Sums(const BlockShape& shape) : shape_(shape) {}
   Sums(const Sums& o) : shape_(o.shape_), windows_(o.windows_) {}
   Sums& operator=(const Sums& o) {
+    if (this == &o) return *this;
     shape_ = o.shape_;
     windows_ = o.windows_;
     cached_k_ = kNoWindow;
@@ -111,6 +112,7 @@ class Sums {
   }
   Sums(Sums&& o) noexcept : shape_(o.shape_), windows_(std::move(o.windows_)) { o.invalidate(); }
   Sums& operator=(Sums&& o) noexcept {
+    if (this == &o) return *this;  // a self-move would empty windows_ (and invalidate both views of one object)
     shape_ = o.shape_;
     windows_ = std::move(o.windows_);
     invalidate();
