@@ -94,7 +94,7 @@ stage_done "validation tests against the installed granular::testing"
 # for the known ones of tests/clang-tidy-known.txt (functions still to be
 # split; "FILE: warning: MESSAGE [CHECK]", no line numbers); a known finding
 # that is gone fails too, so that the list stays exact and only shrinks.
-TIDY_DIRS=${TIDY_DIRS:-libgranular/io|tools|testing}
+TIDY_DIRS=${TIDY_DIRS:-libgranular|estimators|tools|testing}
 command -v run-clang-tidy-14 >/dev/null || { echo "run-clang-tidy-14 not found (./setup.sh installs clang-tidy)" >&2; exit 1; }
 TIDY_LOG="$BUILD_DIR/clang-tidy.log"
 run-clang-tidy-14 -p "$BUILD_DIR" -quiet -j "$JOBS" -header-filter="/($TIDY_DIRS)/.*\.hpp$" "/($TIDY_DIRS)/" 2>&1 |
