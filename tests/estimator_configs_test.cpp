@@ -205,6 +205,41 @@ TEST(TypedConfigs, RulesHoldForConfigsBuiltInCode) {
   refused([&] { return make_free_times(s, ft); }, "free-times: tau_range = 2,1: must be two numbers lo,hi");
 }
 
+// validate() says, without building the estimator, what the factory would
+// refuse: "" for every default config, and for a broken one the very message
+// make_<name> throws.
+TEST(TypedConfigs, ValidateSaysWhatTheFactoryWouldRefuse) {
+  const Scene s;
+  EXPECT_EQ(validate(s, ProfilesConfig{}), "");
+  EXPECT_EQ(validate(s, FabricConfig{}), "");
+  EXPECT_EQ(validate(s, StressConfig{}), "");
+  EXPECT_EQ(validate(s, EnergyConfig{}), "");
+  EXPECT_EQ(validate(s, CorrelationConfig{}), "");
+  EXPECT_EQ(validate(s, DiffusionConfig{}), "");
+  EXPECT_EQ(validate(s, FreeTimesConfig{}), "");
+  const auto same = [](const std::string& said, auto make, const std::string& text) {
+    EXPECT_NE(said.find(text), std::string::npos) << said;
+    try {
+      make();
+      ADD_FAILURE() << "the factory accepted what validate refused: " << said;
+    } catch (const ConfigError& e) {
+      EXPECT_EQ(said, e.what());
+    }
+  };
+  StressConfig st;
+  st.window = -1.0;
+  same(
+      validate(s, st), [&] { return make_stress(s, st); }, "stress: window = -1: must be > 0");
+  CorrelationConfig co;
+  co.y0 = 400.0;
+  same(
+      validate(s, co), [&] { return make_correlation(s, co); }, "correlation: origin = 0,400: must lie inside");
+  FreeTimesConfig ft;
+  ft.bins_per_decade = 0;
+  same(
+      validate(s, ft), [&] { return make_free_times(s, ft); }, "free-times: bins_per_decade = 0");
+}
+
 // An estimator of the common keys only (as a plug-in writes one), given a
 // CommonConfig built in code: the base settles it.
 class CommonOnly final : public Estimator {

@@ -267,4 +267,8 @@ std::unique_ptr<Estimator> make_correlation(const Scene& scene, const Correlatio
   return std::make_unique<Correlation>(scene, config);
 }
 
+std::string validate(const Scene& scene, const CorrelationConfig& config) {
+  return rule_violation(own_keys(), kName, scene, config);
+}
+
 }  // namespace granular::estimators

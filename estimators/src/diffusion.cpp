@@ -414,4 +414,8 @@ std::unique_ptr<Estimator> make_diffusion(const Scene& scene, const DiffusionCon
   return std::make_unique<Diffusion>(scene, config);
 }
 
+std::string validate(const Scene& scene, const DiffusionConfig& config) {
+  return rule_violation(own_keys(), kName, scene, config);
+}
+
 }  // namespace granular::estimators

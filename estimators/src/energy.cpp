@@ -327,4 +327,8 @@ std::unique_ptr<Estimator> make_energy(const Scene& scene, const EnergyConfig& c
   return std::make_unique<Energy>(scene, config);
 }
 
+std::string validate(const Scene& scene, const EnergyConfig& config) {
+  return rule_violation(Energy::keys(), "energy", scene, config);
+}
+
 }  // namespace granular::estimators

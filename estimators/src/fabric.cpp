@@ -224,4 +224,8 @@ std::unique_ptr<Estimator> make_fabric(const Scene& scene, const FabricConfig& c
   return std::make_unique<Fabric>(scene, config);
 }
 
+std::string validate(const Scene& scene, const FabricConfig& config) {
+  return rule_violation(Fabric::keys(), "fabric", scene, config);
+}
+
 }  // namespace granular::estimators

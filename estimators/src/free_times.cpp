@@ -935,4 +935,8 @@ std::unique_ptr<Estimator> make_free_times(const Scene& scene, const FreeTimesCo
   return std::make_unique<FreeTimes>(scene, config);
 }
 
+std::string validate(const Scene& scene, const FreeTimesConfig& config) {
+  return rule_violation(own_keys(), kName, scene, config);
+}
+
 }  // namespace granular::estimators

@@ -179,4 +179,8 @@ std::unique_ptr<Estimator> make_profiles(const Scene& scene, const ProfilesConfi
   return std::make_unique<Profiles>(scene, config);
 }
 
+std::string validate(const Scene& scene, const ProfilesConfig& config) {
+  return rule_violation(Profiles::keys(), "profiles", scene, config);
+}
+
 }  // namespace granular::estimators

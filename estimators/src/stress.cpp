@@ -457,4 +457,8 @@ std::unique_ptr<Estimator> make_stress(const Scene& scene, const StressConfig& c
   return std::make_unique<Stress>(scene, config);
 }
 
+std::string validate(const Scene& scene, const StressConfig& config) {
+  return rule_violation(Stress::keys(), "stress", scene, config);
+}
+
 }  // namespace granular::estimators

@@ -17,6 +17,7 @@
 
 #include <cstdint>
 #include <memory>
+#include <string>
 
 #include "granular/estimators/estimator.hpp"
 #include "granular/estimators/grid.hpp"
@@ -61,5 +62,17 @@ std::unique_ptr<Estimator> make_energy(const Scene& scene, const EnergyConfig& c
 std::unique_ptr<Estimator> make_correlation(const Scene& scene, const CorrelationConfig& config = {});
 std::unique_ptr<Estimator> make_diffusion(const Scene& scene, const DiffusionConfig& config = {});
 std::unique_ptr<Estimator> make_free_times(const Scene& scene, const FreeTimesConfig& config = {});
+
+// "" when the config is valid for the scene, else the one-line message
+// "estimator: key = value: rule" that make_<name> would throw (ConfigError):
+// every key's rule, checked without building the estimator (the shape of
+// Ceres's Options::IsValid). make_<name> checks the same rules.
+std::string validate(const Scene& scene, const ProfilesConfig& config);
+std::string validate(const Scene& scene, const FabricConfig& config);
+std::string validate(const Scene& scene, const StressConfig& config);
+std::string validate(const Scene& scene, const EnergyConfig& config);
+std::string validate(const Scene& scene, const CorrelationConfig& config);
+std::string validate(const Scene& scene, const DiffusionConfig& config);
+std::string validate(const Scene& scene, const FreeTimesConfig& config);
 
 }  // namespace granular::estimators

@@ -139,6 +139,19 @@ Config settled(const OptionKeys<Config>& keys, std::string_view estimator, const
   return config;
 }
 
+// "" when every key's rule holds for `config`, else the message of the
+// ConfigError that settling it (and so building the estimator) would throw.
+template <typename Config>
+std::string rule_violation(const OptionKeys<Config>& keys, std::string_view estimator, const Scene& scene,
+                           Config config) {
+  try {
+    keys.settle(estimator, scene, config);
+  } catch (const ConfigError& e) {
+    return e.what();
+  }
+  return {};
+}
+
 // --- keys of the common shapes -------------------------------------------------
 
 // A float; `ok` is the key's rule, `rule` its text ("must be > 0 (length)").
