@@ -32,7 +32,9 @@ if(GRANULAR_FUZZ)
   if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
     message(FATAL_ERROR "GRANULAR_FUZZ=ON needs clang (configure with CXX=clang++ CC=clang)")
   endif()
-  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
+  # Third-party code left uninstrumented, with the reason: tests/fuzz/sanitize-ignore.txt.
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined
+                      -fsanitize-ignorelist=${CMAKE_SOURCE_DIR}/tests/fuzz/sanitize-ignore.txt)
   add_link_options(-fsanitize=address,undefined)
 endif()
 
