@@ -91,12 +91,18 @@ class ChuteWatch : public Observer {
 // block length past which block means are uncorrelated itself; the error
 // counts only if that analysis converged (>= 8 blocks left), so a series too
 // short for its correlation time fails rather than passing on a too-small
-// error.
-gt::Comparison half_difference_check(const std::vector<double>& series, const char* what) {
-  const gt::Measurement d = gt::half_difference(series, what);
+// error. This series is only ~10 of the mass's correlation times long, where
+// blocking converges on a shorter tau (2.7 time units): the error is taken at
+// the reference run's tau (gt::with_reference_tau) when that is longer, so the
+// check does not pass or fail on which ~10 correlation times a trajectory drew.
+gt::Comparison half_difference_check(const std::vector<double>& series, const char* what, double tau_ref_samples) {
+  const gt::Measurement own = gt::half_difference(series, what);
+  const gt::Measurement d = gt::with_reference_tau(own, tau_ref_samples);
   const gt::Comparison c = gt::compare(d, {0.0, 0.0, "no drift"}, gt::Tolerance{.n_sigma = 3.0});
-  std::printf("%s (second half - first half, %zu samples; tau_int %.1f samples = %.2f time units): %s\n", what,
-              series.size(), d.tau, 0.1 * d.tau, c.message.c_str());
+  std::printf(
+      "%s (second half - first half, %zu samples; blocking tau_int %.1f samples = %.2f time units, error at "
+      "tau %.1f): %s\n",
+      what, series.size(), own.tau, 0.1 * own.tau, d.tau, c.message.c_str());
   return c;
 }
 
@@ -144,8 +150,10 @@ TEST(Chute, SieveInjectionAndSteadyFlowW50) {
   // Steady flow: mass below y = 180 and mean v_y there, sampled every 0.1
   // over 4e7 collisions; first and second half agree within 3 sigma.
   ASSERT_GT(watch.mass.size(), 800u);
-  EXPECT_TRUE(half_difference_check(watch.mass, "grains below y = 180").pass);
-  EXPECT_TRUE(half_difference_check(watch.flow, "mean v_y below y = 180").pass);
+  // Reference taus (the 535-unit run above): ~10 time units for the mass, ~2
+  // for v_y, i.e. 100 and 20 samples of 0.1.
+  EXPECT_TRUE(half_difference_check(watch.mass, "grains below y = 180", 100.0).pass);
+  EXPECT_TRUE(half_difference_check(watch.flow, "mean v_y below y = 180", 20.0).pass);
   // Flowing, not jammed or collapsed: grains move down at a finite speed.
   const gt::Measurement vy = gt::block_mean(watch.flow, "mean v_y below y = 180");
   std::printf("%s\n", gt::compare(vy, {0.0, 0.0, "at rest"}).message.c_str());

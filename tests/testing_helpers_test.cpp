@@ -217,6 +217,30 @@ TEST(HalfDifference, StationaryNoisePassesAndAStepFails) {
   EXPECT_FALSE(within_sigma(half_difference(step, "step"), Reference{0.0}, 3.0));
 }
 
+TEST(WithReferenceTau, ScalesTheErrorToTheLongerCorrelationTime) {
+  // err^2 = 2 tau s^2 / n (block_average's tau_int): tau 4 -> 16 doubles the error.
+  const Measurement m{1.0, 0.1, 4.0, true, "m"};
+  const Measurement longer = with_reference_tau(m, 16.0);
+  EXPECT_DOUBLE_EQ(longer.error, 0.2);
+  EXPECT_DOUBLE_EQ(longer.tau, 16.0);
+  EXPECT_EQ(longer.value, 1.0);
+  EXPECT_TRUE(longer.converged);
+  // A reference tau no longer than the series' own changes nothing.
+  const Measurement same = with_reference_tau(m, 2.0);
+  EXPECT_EQ(same.error, 0.1);
+  EXPECT_EQ(same.tau, 4.0);
+  EXPECT_THROW(with_reference_tau(m, 0.0), std::invalid_argument);
+  EXPECT_THROW(with_reference_tau(Measurement{1.0, 0.1, kNaN, false, "m"}, 1.0), std::invalid_argument);
+  // On a series: block_mean's own error scaled by sqrt(tau_ref / tau).
+  std::mt19937_64 gen(5);
+  std::normal_distribution<double> e(0.0, 1.0);
+  std::vector<double> x(4096);
+  for (double& v : x) v = e(gen);
+  const Measurement b = block_mean(x, "white");
+  const Measurement r = with_reference_tau(b, 10.0 * b.tau);
+  EXPECT_NEAR(r.error, b.error * std::sqrt(10.0), 1e-15 * r.error);
+}
+
 // --- the comparison -------------------------------------------------------------------
 
 TEST(Compare, BandsAndConvergence) {

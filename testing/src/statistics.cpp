@@ -82,6 +82,18 @@ Measurement half_difference(std::span<const double> series, std::string what) {
   return m;
 }
 
+Measurement with_reference_tau(Measurement m, double tau_ref) {
+  if (!(tau_ref > 0.0) || !(m.tau > 0.0)) {
+    throw std::invalid_argument("with_reference_tau(" + m.what + "): needs tau_ref > 0 and a measured tau > 0 (got " +
+                                std::to_string(tau_ref) + " and " + std::to_string(m.tau) + ")");
+  }
+  if (m.tau < tau_ref) {
+    m.error *= std::sqrt(tau_ref / m.tau);
+    m.tau = tau_ref;
+  }
+  return m;
+}
+
 Measurement result(const std::vector<estimators::NamedArray>& results, const std::string& name, std::size_t index) {
   const estimators::NamedArray& v = estimators::find_array(results, name);
   if (index >= v.size()) {

@@ -75,6 +75,15 @@ Measurement replica_mean(std::span<const double> replicas, std::string what = ""
 // pooled blocking estimate in place of spectral densities). tau and
 // converged are the pooled analysis'. Compare with 0.
 Measurement half_difference(std::span<const double> series, std::string what = "");
+// A measurement's error with an independently measured integrated
+// autocorrelation time tau_ref (in m.tau's units): the variance of a mean is
+// 2 tau s^2 / n, so when a longer reference run found a longer tau than the
+// series' own blocking did, the error becomes err * sqrt(tau_ref / tau) and
+// tau becomes tau_ref. A series only ~10 times as long as its slowest mode
+// cannot resolve that mode, and its blocking analysis may still pass and
+// converge (docs/testing.md). Unchanged when m.tau >= tau_ref; `converged`
+// is kept. Throws std::invalid_argument unless tau_ref > 0 and m.tau > 0.
+Measurement with_reference_tau(Measurement m, double tau_ref);
 // Element `index` (row-major) of result `name` in an estimator's results:
 // the value, <name>_err, <name>_tau, <name>_converged. Throws
 // std::out_of_range naming what is missing.
