@@ -17,10 +17,12 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
 #include <functional>
+#include <limits>
 #include <numbers>
 #include <random>
 #include <string>
@@ -411,6 +413,127 @@ TEST(Diffusion, ResetAndResultsFileRoundTrip) {
   expect_same_arrays(file.estimators[0]->results(), fresh->results(), "recomputed results");
   EXPECT_GT(count(*file.estimators[0], "exits"), 10);
   std::filesystem::remove(path);
+}
+
+// The per-sample lag histogram (tracers at one lag summed in their cell,
+// then the cell added into the window) against direct summation over the
+// tracers of values computed here from the positions: 4 groups of 32 tracers
+// (8 columns x 2 rows x a mate 0.5 away in x, each the other's partner),
+// group g tagged at the sample 1.5 + 2.5 g, all in window 0, so each
+// (window, lag) sum gets one cell per group and is added in another order
+// than tracer by tracer. x random-walks after the tag (no dyadic values).
+// Counts must be equal; a sum of n terms S_i may differ by rounding only:
+// each way of adding n terms is within (n - 1) eps sum |S_i| of the exact
+// sum, and the estimator's dx = ux(t) - ux(0) accumulates k + 1 sample
+// differences (each within eps of max|x| = X), so
+// |estimator - direct| <= eps (2 n + 2 k + 4) sum_i c_i, with c_i = |S_i| + X
+// for the first powers (X + |S_i| with Y = max|y| for dy) and (|dx_i| + X)^2 for dx^2 (a missed or doubled
+// tracer changes a sum by O(1), many orders above this).
+TEST(Diffusion, LagHistogramEqualsDirectSummationToRounding) {
+  const int groups = 4, cols = 8, rows = 2, per_group = cols * rows * 2, n = groups * per_group;
+  const double V = 4.0, dt = 0.5;
+  const int lags = 21, last = 40;  // samples k = 1 .. 40 (t = 20)
+  Feed f(n);
+  auto d = make_estimator("diffusion", f.scene,
+                          {{"lag_max", "10"}, {"window", "100"}, {"tag_width", "30"}, {"pair_distance", "2.2"}});
+  std::mt19937_64 rng(20261217);
+  std::normal_distribution<double> step(0.0, 0.15);
+  const auto N = static_cast<std::size_t>(n);
+  std::vector<double> x0(N), off(N), cross(N);
+  for (int g = 0; g < groups; ++g) {
+    for (int c = 0; c < cols; ++c) {
+      for (int r = 0; r < rows; ++r) {
+        for (int m = 0; m < 2; ++m) {
+          const std::size_t i = std::size_t(((g * cols + c) * rows + r) * 2 + m);
+          x0[i] = -11.3 + 3.1 * c + 0.5 * m + 0.07 * r;
+          off[i] = 0.9 * r;           // rows 0.9 apart in y: the mate (0.5) is the nearest at the tag
+          cross[i] = 1.25 + 2.5 * g;  // crosses y0 = 180 between the samples 1.0 + 2.5 g and 1.5 + 2.5 g
+        }
+      }
+    }
+  }
+  // Positions at every sample (k = 0: attach): x fixed until the tag sample, then a random walk.
+  std::vector<std::vector<Vec2>> hist(std::size_t(last) + 1, std::vector<Vec2>(N));
+  std::vector<double> x = x0;
+  for (int k = 0; k <= last; ++k) {
+    const double t = k * dt;
+    for (std::size_t i = 0; i < N; ++i) {
+      if (t > cross[i] + 0.3) x[i] += step(rng);
+      hist[std::size_t(k)][i] = {x[i], 180.0 - V * (t - cross[i]) - off[i]};
+    }
+  }
+  for (int k = 0; k <= last; ++k) {
+    f.r = hist[std::size_t(k)];
+    if (k == 0) {
+      f.attach(*d, 0.0);
+    } else {
+      f.sample(*d, k * dt);
+    }
+  }
+  // Direct sums, tracer by tracer, and the bound's scale per field.
+  const double X = 20.0, Y = 300.0;  // > max |x|, max |y| along every path
+  std::vector<std::vector<double>> want(9, std::vector<double>(std::size_t(lags), 0.0));
+  std::vector<std::vector<double>> scale = want;
+  const auto nearest = [&](const std::vector<Vec2>& r, std::size_t i) {
+    std::size_t best = i;
+    double b2 = std::numeric_limits<double>::infinity();
+    for (std::size_t j = 0; j < r.size(); ++j) {
+      const double ex = r[j].x - r[i].x, ey = r[j].y - r[i].y;
+      if (j != i && ex * ex + ey * ey < b2) b2 = ex * ex + ey * ey, best = j;
+    }
+    return best;
+  };
+  for (std::size_t i = 0; i < N; ++i) {
+    const int k0 = static_cast<int>(std::lround((cross[i] + 0.25) / dt));  // the tag sample
+    const std::size_t mate = i ^ 1u;
+    const Vec2 a0 = hist[std::size_t(k0)][i], b0 = hist[std::size_t(k0)][mate];
+    ASSERT_EQ(nearest(hist[std::size_t(k0)], i), mate);
+    const double d0 = std::hypot(b0.x - a0.x, b0.y - a0.y);
+    for (int L = 0; L < lags; ++L) {
+      const std::vector<Vec2>& r = hist[std::size_t(k0 + L)];
+      const double dx = r[i].x - a0.x, dy = r[i].y - a0.y;
+      const double px = r[mate].x - r[i].x, pd = std::hypot(px, r[mate].y - r[i].y);
+      const double v[9] = {
+          1.0, std::abs(dx), dx * dx, dy, 1.0, std::abs(px), pd, pd - d0, nearest(r, i) == mate ? 1.0 : 0.0};
+      const double c[9] = {0.0,
+                           std::abs(dx) + X,
+                           (std::abs(dx) + X) * (std::abs(dx) + X),
+                           std::abs(dy) + Y,
+                           0.0,
+                           std::abs(px) + X,
+                           pd + X,
+                           std::abs(pd - d0) + X,
+                           0.0};
+      for (int q = 0; q < 9; ++q) {
+        want[std::size_t(q)][std::size_t(L)] += v[q];
+        scale[std::size_t(q)][std::size_t(L)] += c[q];
+      }
+    }
+  }
+  const std::vector<NamedArray> st = d->state();
+  ASSERT_EQ(find_array(st, "window_index").i64, std::vector<std::int64_t>{0});
+  const char* names[9] = {"lag_tracers",     "lag_abs_dx",    "lag_dx2",         "lag_dy",          "lag_pairs",
+                          "lag_pair_abs_dx", "lag_pair_dist", "lag_pair_change", "lag_pair_nearest"};
+  const double eps = std::numeric_limits<double>::epsilon();
+  double worst = 0.0;  // largest |difference| / bound seen
+  for (int q = 0; q < 9; ++q) {
+    const NamedArray& a = find_array(st, names[q]);
+    ASSERT_EQ(a.f64.size(), std::size_t(lags)) << names[q];
+    for (int L = 0; L < lags; ++L) {
+      const double got = a.f64[std::size_t(L)], ref = want[std::size_t(q)][std::size_t(L)];
+      const double bound = eps * (2.0 * n + 2.0 * L + 4.0) * scale[std::size_t(q)][std::size_t(L)];
+      if (scale[std::size_t(q)][std::size_t(L)] == 0.0) {
+        EXPECT_EQ(got, ref) << names[q] << "[" << L << "]";  // counts: exact
+      } else {
+        EXPECT_LE(std::abs(got - ref), bound) << names[q] << "[" << L << "] " << got << " vs " << ref;
+        worst = std::max(worst, std::abs(got - ref) / bound);
+      }
+    }
+  }
+  EXPECT_EQ(find_array(st, "lag_tracers").f64[0], double(n));
+  EXPECT_GT(find_array(st, "lag_pair_nearest").f64[std::size_t(lags - 1)], 0.0);
+  EXPECT_LT(find_array(st, "lag_pair_nearest").f64[std::size_t(lags - 1)], double(n));  // some partners changed
+  std::printf("lag histogram vs direct sums: largest difference %.3g of the rounding bound\n", worst);
 }
 
 // Samples at times that are not multiples of sample_interval change nothing

@@ -3,16 +3,20 @@
 // the same edges (the reference: std::upper_bound on the edges, independent
 // of LogAxis's table), for values on, next to and between the edges, and it
 // must work as an axis of a boost::histogram (fill, +=).
-// CentredAxis and VelocitySums (estimators/src/strip_bins.hpp), the
+// CentredAxis and VelocitySums (estimators/src/bins.hpp), the
 // correlation strip's bins: bin k holds [(k - 1/2) w, (k + 1/2) w) (the
 // reference: Boost's regular axis over the same bins, away from the edges
 // where the two roundings may differ), values outside are dropped, and the
 // per-bin raw sums are the sums over the grains filled (`+=` adds them).
+// LagAxis and LagSums (bins.hpp), diffusion's lags: lag k in bin k, values
+// outside 0 .. lags - 1 dropped, each cell the nine sums of the tracers
+// filled at its lag (pair fields only for paired ones), `+=` adds them.
 #include <gtest/gtest.h>
 
 #include <boost/histogram.hpp>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <limits>
 #include <random>
@@ -21,11 +25,14 @@
 #include <vector>
 
 #include "../estimators/src/log_axis.hpp"
-#include "../estimators/src/strip_bins.hpp"
+#include "../estimators/src/bins.hpp"
 
 namespace {
 
 using granular::estimators::detail::CentredAxis;
+using granular::estimators::detail::LagAxis;
+using granular::estimators::detail::LagHistogram;
+using granular::estimators::detail::LagSums;
 using granular::estimators::detail::LogAxis;
 using granular::estimators::detail::StripHistogram;
 using granular::estimators::detail::VelocitySums;
@@ -168,6 +175,56 @@ TEST(CentredAxis, StripHistogramKeepsRawSumsAndAdds) {
   h.reset();
   for (int b = 0; b < nb; ++b) EXPECT_EQ(h.at(b), VelocitySums{}) << b;
   static_assert(std::is_same_v<decltype(h), StripHistogram>);
+}
+
+TEST(LagAxis, LagHistogramKeepsTheNineSumsPerLag) {
+  const int lags = 6;
+  auto h = bh::make_histogram_with(bh::dense_storage<LagSums>(), LagAxis(0, lags));
+  static_assert(std::is_same_v<decltype(h), LagHistogram>);
+  EXPECT_EQ(h.axis().size(), lags);
+  auto even = h, odd = h;
+  std::mt19937_64 gen(12);
+  std::uniform_int_distribution<int> ulag(-1, lags);  // -1 and lags: outside, dropped
+  std::uniform_real_distribution<double> u(-3.0, 3.0);
+  std::vector<LagSums> want(static_cast<std::size_t>(lags)), mag(want);
+  int dropped = 0;
+  for (int n = 0; n < 3000; ++n) {
+    const int k = ulag(gen);
+    const double dx = u(gen), dy = u(gen), px = u(gen), d = std::abs(u(gen)), d0 = std::abs(u(gen));
+    const bool paired = n % 3 != 0, nearest = n % 5 < 3;
+    const auto fill = [&](LagHistogram& g) { g(k, bh::sample(dx, dy, paired, px, d, d0, nearest)); };
+    fill(h);
+    fill(n % 2 == 0 ? even : odd);
+    if (k < 0 || k >= lags) {
+      ++dropped;
+      continue;
+    }
+    std::array<double, 9>& s = want[std::size_t(k)].s;  // the same additions in the same order
+    s[0] += 1.0, s[1] += std::abs(dx), s[2] += dx * dx, s[3] += dy;
+    if (paired) s[4] += 1.0, s[5] += std::abs(px), s[6] += d, s[7] += d - d0, s[8] += nearest ? 1.0 : 0.0;
+    std::array<double, 9>& m = mag[std::size_t(k)].s;  // sum of |term| per field, for the rounding bound
+    m[3] += std::abs(dy);
+    if (paired) m[7] += std::abs(d - d0);
+  }
+  EXPECT_GT(dropped, 0);
+  double total = 0.0;
+  for (int k = 0; k < lags; ++k) {
+    EXPECT_EQ(h.at(k), want[std::size_t(k)]) << k;
+    total += h.at(k).s[0];
+  }
+  EXPECT_EQ(total, 3000.0 - dropped);
+  // += of two partial sums per lag: counts exact; a sum of n terms in another
+  // order within 2 n eps sum |term| (each order within (n - 1) eps sum |term|
+  // of the exact sum; fields of non-negative terms: sum |term| = the sum).
+  even += odd;
+  for (int k = 0; k < lags; ++k) {
+    const LagSums &a = even.at(k), &c = h.at(k);
+    for (std::size_t f : {0u, 4u, 8u}) EXPECT_EQ(a.s[f], c.s[f]) << k << " " << f;
+    for (std::size_t f : {1u, 2u, 3u, 5u, 6u, 7u}) {
+      const double n = f < 4 ? c.s[0] : c.s[4], abs_sum = (f == 3 || f == 7) ? mag[std::size_t(k)].s[f] : c.s[f];
+      EXPECT_NEAR(a.s[f], c.s[f], 2.0 * n * std::numeric_limits<double>::epsilon() * abs_sum) << k << " " << f;
+    }
+  }
 }
 
 }  // namespace

@@ -32,7 +32,7 @@
 
 #include "granular/estimators/configs.hpp"
 #include "granular/estimators/estimator.hpp"
-#include "strip_bins.hpp"
+#include "bins.hpp"
 #include "granular/estimators/option_keys.hpp"
 
 namespace granular::estimators {

@@ -24,6 +24,9 @@
 // window of its tag sample, so the jackknife deletes whole tracer lives and the
 // error bars include the correlation along each track; block averaging over
 // windows handles tracers tagged close in time.
+// Per sample, the tracers are filled into a Boost.Histogram over the lag
+// (bins.hpp: LagAxis, LagSums cells); the tracers at lag L were all tagged at
+// sample k - L, so each lag's cell is then added into that one window.
 //
 // The tracers being followed are transient state, not sums: they are not in
 // state(), do not survive load_state(), and merge() adds the sums only.
@@ -35,11 +38,14 @@
 #include <cstdint>
 #include <limits>
 #include <numbers>
+#include <optional>
 #include <vector>
 
 #include "granular/estimators/configs.hpp"
 #include "granular/estimators/estimator.hpp"
 #include "granular/estimators/option_keys.hpp"
+
+#include "bins.hpp"
 
 namespace granular::estimators {
 namespace {
@@ -88,6 +94,7 @@ enum Lag : int {
   kPairNearest,  // sum [partner is still the tracer's nearest grain]
   kLagFields
 };
+static_assert(kLagFields == detail::LagSums::kFields, "one LagSums field per per-lag array, in the same order");
 // Exit record: count, sum |dx|, sum dx^2, sum lifetime.
 enum Exit : int { kExitCount = 0, kExitAbsDx, kExitDx2, kExitLife, kExitFields };
 
@@ -191,11 +198,12 @@ class Diffusion final : public Estimator {
       m.y = p.y;
     }
     // Book the tracers followed so far at their lag.
+    begin_booking();
     const bool escapes = scene().has_injection();
     for (std::size_t t = 0; t < tracers_.size();) {
       Tracer& tr = tracers_[t];
       const std::int64_t lag = k - tr.k0;
-      if (lag >= 0 && lag < lags_) book(tr, static_cast<int>(lag), s, out);
+      if (lag >= 0 && lag < lags_) book(tr, static_cast<int>(lag), s);
       if (!escapes && lag >= lags_ - 1) {
         drop(t);  // no escape will end it: the track is complete
         continue;
@@ -221,8 +229,9 @@ class Diffusion final : public Estimator {
       }
       tracer_of_[i] = static_cast<std::int32_t>(tracers_.size());
       tracers_.push_back(tr);
-      book(tracers_.back(), 0, s, out);
+      book(tracers_.back(), 0, s);
     }
+    end_booking(out);
   }
 
  protected:
@@ -372,24 +381,45 @@ class Diffusion final : public Estimator {
     return best;
   }
 
-  void book(const Tracer& tr, int lag, const Sample& s, Sums& out) const {
-    double* w = out.window(tr.window);
+  // The sample's lag histogram, emptied (only the lags the last sample used).
+  void begin_booking() {
+    if (!lag_hist_) {
+      lag_hist_.emplace(boost::histogram::make_histogram_with(boost::histogram::dense_storage<detail::LagSums>(),
+                                                              detail::LagAxis(0, lags_)));
+      lag_window_.assign(std::size_t(lags_), 0);
+    }
+    for (int lag : lags_used_) lag_hist_->at(lag) = detail::LagSums{};
+    lags_used_.clear();
+  }
+
+  // Fills tracer tr at its lag into the sample's histogram.
+  void book(const Tracer& tr, int lag, const Sample& s) {
+    detail::LagSums& cell = lag_hist_->at(lag);
+    if (cell.s[std::size_t(kCount)] == 0.0) {  // the lag's first tracer in this sample
+      lags_used_.push_back(lag);
+      lag_window_[std::size_t(lag)] = tr.window;  // every tracer at this lag was tagged at sample k - lag
+    }
     const Memo& m = memo_[tr.id];
     const double dx = m.ux - tr.ux0, dy = m.uy - tr.uy0;
-    w[off_.lag[kCount] + lag] += 1.0;
-    w[off_.lag[kAbsDx] + lag] += std::abs(dx);
-    w[off_.lag[kDx2] + lag] += dx * dx;
-    w[off_.lag[kDy] + lag] += dy;
-    if (tr.partner < 0 || life_[std::size_t(tr.partner)] != tr.partner_life) return;
+    if (tr.partner < 0 || life_[std::size_t(tr.partner)] != tr.partner_life) {
+      (*lag_hist_)(lag, boost::histogram::sample(dx, dy, false, 0.0, 0.0, 0.0, false));
+      return;
+    }
     const std::size_t j = std::size_t(tr.partner);
     const double px = step_x(s.r[j].x - s.r[tr.id].x), py = step_y(s.r[j].y - s.r[tr.id].y);
     const double d = std::sqrt(px * px + py * py);
-    w[off_.lag[kPairCount] + lag] += 1.0;
-    w[off_.lag[kPairAbsDx] + lag] += std::abs(px);
-    w[off_.lag[kPairDist] + lag] += d;
-    w[off_.lag[kPairChange] + lag] += d - tr.d0;
     double dn = 0.0;
-    if (nearest(s, tr.id, &dn) == tr.partner) w[off_.lag[kPairNearest] + lag] += 1.0;
+    const bool still_nearest = nearest(s, tr.id, &dn) == tr.partner;
+    (*lag_hist_)(lag, boost::histogram::sample(dx, dy, true, px, d, tr.d0, still_nearest));
+  }
+
+  // Adds each used lag's cell into the window of its tag sample.
+  void end_booking(Sums& out) const {
+    for (int lag : lags_used_) {
+      const detail::LagSums& cell = lag_hist_->at(lag);
+      double* w = out.window(lag_window_[std::size_t(lag)]);
+      for (int f = 0; f < kLagFields; ++f) w[off_.lag[f] + lag] += cell.s[std::size_t(f)];
+    }
   }
 
   Offsets off_;
@@ -402,6 +432,9 @@ class Diffusion final : public Estimator {
   std::vector<std::int32_t> tracer_of_;
   std::vector<Tracer> tracers_;
   std::vector<std::uint32_t> crossed_;
+  std::optional<detail::LagHistogram> lag_hist_;  // one sample's tracers by lag (built at the first sample)
+  std::vector<std::int64_t> lag_window_;          // per lag: the window of its tag sample, this sample
+  std::vector<int> lags_used_;                    // the lags filled in this sample, in first-fill order
 };
 
 }  // namespace
