@@ -28,17 +28,7 @@ using granular::estimators::test::expect_config_error;
 using granular::estimators::test::expect_same_arrays;
 
 // A small chute with walls, a sieve, escapes and re-injection.
-Scene small_chute() {
-  Scene s;
-  s.width = 20.0;
-  s.height = 80.0;
-  s.grains = 250;
-  s.inject_height = 60.0;
-  s.inject_velocity = {0.0, -3.0};
-  s.collapse_model = CollapseModel::kTC;
-  s.seed = 3;
-  return s;
-}
+Scene small_chute() { return granular::estimators::test::small_chute(3); }
 
 // Runs the two estimators side by side on one engine (same events, same
 // samples) and compares what they give.

@@ -51,18 +51,7 @@ struct SceneCase {
   double t1, t2;            // durations of the two halves
 };
 
-Scene small_chute() {
-  Scene s;  // the W = 50 defaults, scaled down
-  s.name = "small chute";
-  s.width = 20.0;
-  s.height = 80.0;
-  s.grains = 250;
-  s.inject_height = 60.0;
-  s.inject_velocity = {0.0, -3.0};
-  s.collapse_model = CollapseModel::kTC;
-  s.seed = 3;
-  return s;
-}
+Scene small_chute() { return granular::estimators::test::small_chute(3); }
 
 Scene periodic_gas() {
   Scene s;

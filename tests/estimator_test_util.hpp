@@ -1,17 +1,35 @@
-// Helpers shared by the estimator tests: comparing named-array lists and
-// checking that a bad option is refused with the expected message.
+// Helpers shared by the estimator tests: the small chute they run on,
+// comparing named-array lists and checking that a bad option is refused with
+// the expected message.
 #pragma once
 
 #include <gtest/gtest.h>
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <string>
 #include <vector>
 
 #include "granular/estimators/estimator.hpp"
+#include "granular/scene.hpp"
 
 namespace granular::estimators::test {
+
+// A small chute (the W = 50 chute's rules, scaled down): walls, a sieve,
+// escapes and re-injection, 250 grains in 20 x 80, the TC collapse model.
+inline Scene small_chute(std::uint64_t seed) {
+  Scene s;
+  s.name = "small chute";
+  s.width = 20.0;
+  s.height = 80.0;
+  s.grains = 250;
+  s.inject_height = 60.0;
+  s.inject_velocity = {0.0, -3.0};
+  s.collapse_model = CollapseModel::kTC;
+  s.seed = seed;
+  return s;
+}
 
 // Bit-equal lists (names, shapes, integers, doubles; NaN equals NaN).
 inline void expect_same_arrays(const std::vector<NamedArray>& a, const std::vector<NamedArray>& b,

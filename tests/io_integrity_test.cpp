@@ -17,6 +17,7 @@
 #include <string>
 #include <vector>
 
+#include "estimator_test_util.hpp"
 #include "granular/checkpoint.hpp"
 #include "granular/engine.hpp"
 #include "granular/estimators/estimators.hpp"
@@ -30,18 +31,7 @@ using namespace granular;
 using namespace granular::estimators;  // NOLINT(google-build-using-namespace)
 namespace fs = std::filesystem;
 
-Scene small_chute() {
-  Scene s;  // the W = 50 chute's rules, scaled down (as in the estimator tests)
-  s.name = "small chute";
-  s.width = 20.0;
-  s.height = 80.0;
-  s.grains = 250;
-  s.inject_height = 60.0;
-  s.inject_velocity = {0.0, -3.0};
-  s.collapse_model = CollapseModel::kTC;
-  s.seed = 5;
-  return s;
-}
+Scene small_chute() { return granular::estimators::test::small_chute(5); }  // as in the estimator tests, another seed
 
 std::string tmp(const std::string& name) {
   const fs::path dir = fs::path(GRANULAR_BINARY_DIR) / "io_integrity";
