@@ -142,20 +142,32 @@ TEST_F(ResultsFormat, RunAttributesAreStoredWithTheirType) {
   const Scene scene = load_scene(kScene);
   const auto e = estimators::make_estimator("energy", scene, {{"cells", "1,2"}});
   const std::string p = path("typed.h5");
-  const std::map<std::string, std::string> run = {{"collisions", "10000000"},
-                                                  {"seed", "18446744073709551615"},
-                                                  {"negative", "-3"},
-                                                  {"ratio", "0.25"},
-                                                  {"exponent", "1e-3"},
-                                                  {"flag", "true"},
-                                                  {"off", "false"},
-                                                  {"cells", "25,150"},
-                                                  {"region", "-25,25,0.5,300"},
-                                                  {"label", "007"},
-                                                  {"tool", "granular run"},
-                                                  {"empty", ""},
-                                                  {"not_a_list", "1,,2"},
-                                                  {"infinite", "inf"}};
+  // Each attribute as written and as read back as text: integers, booleans
+  // and strings exactly; floats in the shortest form of the same double.
+  struct Attr {
+    const char* key;
+    const char* written;
+    const char* read;
+  };
+  const Attr attrs[] = {{"collisions", "10000000", "10000000"},
+                        {"seed", "18446744073709551615", "18446744073709551615"},
+                        {"negative", "-3", "-3"},
+                        {"ratio", "0.25", "0.25"},
+                        {"exponent", "1e-3", "0.001"},
+                        {"flag", "true", "true"},
+                        {"off", "false", "false"},
+                        {"cells", "25,150", "25,150"},
+                        {"region", "-25,25,0.5,300", "-25,25,0.5,300"},
+                        {"label", "007", "007"},
+                        {"tool", "granular run", "granular run"},
+                        {"empty", "", ""},
+                        {"not_a_list", "1,,2", "1,,2"},
+                        {"infinite", "inf", "inf"}};
+  std::map<std::string, std::string> run, want;
+  for (const Attr& a : attrs) {
+    run[a.key] = a.written;
+    want[a.key] = a.read;
+  }
   io::write_results(p, {e.get()}, run);
 
   EXPECT_EQ(attr_type(p, "/run", "collisions").cls, H5T_INTEGER);
@@ -180,23 +192,8 @@ TEST_F(ResultsFormat, RunAttributesAreStoredWithTheirType) {
     EXPECT_TRUE(t.variable && t.utf8) << s;
   }
 
-  // Read back as text: integers, booleans and strings exactly; floats in the
-  // shortest form of the same double.
+  // Read back as text (the table above).
   const io::ResultsFile f = io::read_results(p);
-  const std::map<std::string, std::string> want = {{"collisions", "10000000"},
-                                                   {"seed", "18446744073709551615"},
-                                                   {"negative", "-3"},
-                                                   {"ratio", "0.25"},
-                                                   {"exponent", "0.001"},
-                                                   {"flag", "true"},
-                                                   {"off", "false"},
-                                                   {"cells", "25,150"},
-                                                   {"region", "-25,25,0.5,300"},
-                                                   {"label", "007"},
-                                                   {"tool", "granular run"},
-                                                   {"empty", ""},
-                                                   {"not_a_list", "1,,2"},
-                                                   {"infinite", "inf"}};
   EXPECT_EQ(f.run, want);
 }
 

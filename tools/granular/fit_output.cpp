@@ -366,24 +366,29 @@ json FitCommand::conductivity_json() const {
 
 // The top-level keys of one power-law tail (prefix p: "alpha", "path_alpha").
 void FitCommand::top_tail(json& j, const TailFit& t, const std::string& p) {
-  const bool ok = t.done;
-  j[p] = ok ? num(t.alpha().value) : json(nullptr);
-  j[p + "_sigma"] = ok ? num(t.alpha().sigma) : json(nullptr);
-  j[p + "_low"] = ok ? num(t.alpha().low) : json(nullptr);
-  j[p + "_high"] = ok ? num(t.alpha().high) : json(nullptr);
+  // Each estimate as <p><name> (its value), <p><name>_sigma (where listed),
+  // _low, _high; null when the fit was not done (then t.data may be unset).
   // p is the density exponent; p_density* repeat it (kept for older readers).
-  j[p + "_density"] = ok ? num(t.alpha().value) : json(nullptr);
-  j[p + "_density_low"] = ok ? num(t.alpha().low) : json(nullptr);
-  j[p + "_density_high"] = ok ? num(t.alpha().high) : json(nullptr);
-  j[p + "_survival"] = ok ? num(t.alpha_survival().value) : json(nullptr);
-  j[p + "_survival_sigma"] = ok ? num(t.alpha_survival().sigma) : json(nullptr);
-  j[p + "_survival_low"] = ok ? num(t.alpha_survival().low) : json(nullptr);
-  j[p + "_survival_high"] = ok ? num(t.alpha_survival().high) : json(nullptr);
-  j[p + "_xmin"] = ok ? num(t.x_min().value) : json(nullptr);
-  j[p + "_xmin_low"] = ok ? num(t.x_min().low) : json(nullptr);
-  j[p + "_xmin_high"] = ok ? num(t.x_min().high) : json(nullptr);
+  using Get = const gf::Estimate& (TailFit::*)() const;
+  struct Row {
+    const char* name;
+    Get get;
+    bool sigma;
+  };
+  static constexpr Row kRows[] = {{"", &TailFit::alpha, true},
+                                  {"_density", &TailFit::alpha, false},
+                                  {"_survival", &TailFit::alpha_survival, true},
+                                  {"_xmin", &TailFit::x_min, false}};
+  for (const Row& r : kRows) {
+    const gf::Estimate* e = t.done ? &(t.*r.get)() : nullptr;
+    const std::string k = p + r.name;
+    j[k] = e ? num(e->value) : json(nullptr);
+    if (r.sigma) j[k + "_sigma"] = e ? num(e->sigma) : json(nullptr);
+    j[k + "_low"] = e ? num(e->low) : json(nullptr);
+    j[k + "_high"] = e ? num(e->high) : json(nullptr);
+  }
   j[p + "_p_value"] = t.gof_done ? num(t.gof.p_value) : json(nullptr);
-  j[p + "_source"] = ok ? json(t.data->source) : json(nullptr);
+  j[p + "_source"] = t.done ? json(t.data->source) : json(nullptr);
 }
 
 // <key>_converged for every reported key, and why each family is not.
