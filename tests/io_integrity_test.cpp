@@ -6,6 +6,7 @@
 // refusal that names the object.
 #include <gtest/gtest.h>
 #include <hdf5.h>
+#include <unistd.h>
 
 #include <cmath>
 #include <cstdint>
@@ -278,9 +279,12 @@ class ResultsIntegrity : public ::testing::Test {
     e.attach(ft.get());
     e.attach(st.get());
     e.run({.duration = 1.0});
-    good_ = tmp("results.h5");
+    // One file per process: ctest runs each test in its own process, in
+    // parallel, and each runs this set-up.
+    good_ = tmp("results-" + std::to_string(getpid()) + ".h5");
     granular::io::write_results(good_, {ft.get(), st.get()});
   }
+  static void TearDownTestSuite() { fs::remove(good_); }
   static std::string good_;
 };
 std::string ResultsIntegrity::good_;
