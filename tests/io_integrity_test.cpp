@@ -6,6 +6,7 @@
 // refusal that names the object.
 #include <gtest/gtest.h>
 #include <hdf5.h>
+#include <unistd.h>
 
 #include <cmath>
 #include <cstdint>
@@ -17,6 +18,7 @@
 #include <string>
 #include <vector>
 
+#include "estimator_test_util.hpp"
 #include "granular/checkpoint.hpp"
 #include "granular/engine.hpp"
 #include "granular/estimators/estimators.hpp"
@@ -30,18 +32,7 @@ using namespace granular;
 using namespace granular::estimators;  // NOLINT(google-build-using-namespace)
 namespace fs = std::filesystem;
 
-Scene small_chute() {
-  Scene s;  // the W = 50 chute's rules, scaled down (as in the estimator tests)
-  s.name = "small chute";
-  s.width = 20.0;
-  s.height = 80.0;
-  s.grains = 250;
-  s.inject_height = 60.0;
-  s.inject_velocity = {0.0, -3.0};
-  s.collapse_model = CollapseModel::kTC;
-  s.seed = 5;
-  return s;
-}
+Scene small_chute() { return granular::estimators::test::small_chute(5); }  // as in the estimator tests, another seed
 
 std::string tmp(const std::string& name) {
   const fs::path dir = fs::path(GRANULAR_BINARY_DIR) / "io_integrity";
@@ -288,9 +279,12 @@ class ResultsIntegrity : public ::testing::Test {
     e.attach(ft.get());
     e.attach(st.get());
     e.run({.duration = 1.0});
-    good_ = tmp("results.h5");
+    // One file per process: ctest runs each test in its own process, in
+    // parallel, and each runs this set-up.
+    good_ = tmp("results-" + std::to_string(getpid()) + ".h5");
     granular::io::write_results(good_, {ft.get(), st.get()});
   }
+  static void TearDownTestSuite() { fs::remove(good_); }
   static std::string good_;
 };
 std::string ResultsIntegrity::good_;
