@@ -29,24 +29,12 @@ namespace {
 using granular::estimators::test::expect_close_arrays;
 using granular::estimators::test::expect_config_error;
 using granular::estimators::test::expect_same_arrays;
+using granular::estimators::test::small_chute;
 
 using namespace granular;
 using namespace granular::estimators;
 
 constexpr double kPi = std::numbers::pi;
-
-Scene small_chute(std::uint64_t seed = 3) {
-  Scene s;  // the W = 50 chute's rules, scaled down (as in the conformance suite)
-  s.name = "small chute";
-  s.width = 20.0;
-  s.height = 80.0;
-  s.grains = 250;
-  s.inject_height = 60.0;
-  s.inject_velocity = {0.0, -3.0};
-  s.collapse_model = CollapseModel::kTC;
-  s.seed = seed;
-  return s;
-}
 
 // Elastic monodisperse disks (diameter 2) in a periodic box at area fraction eta.
 Scene elastic_gas(int n, double eta, std::uint64_t seed) {
@@ -213,7 +201,7 @@ std::string tmp(const std::string& tag) {
 // --- exactness ---------------------------------------------------------------------
 
 TEST(FreeTimes, ChuteEveryFlightEqualsTheIndependentRecomputation) {
-  const Scene s = small_chute();
+  const Scene s = small_chute(3);
   Engine e(s);
   e.run({.collisions = 20000});
   auto est = make_estimator("free-times", s, {{"window", "0.25"}});
@@ -369,7 +357,7 @@ TEST(FreeTimes, DiluteElasticGasMeanFreeTimeAndEnskogMeanFreePath) {
 // every flight kept, and with a sample of 400 of the ~5600 (raw_cap = 400),
 // where the merge must pick the same 400 as the one pass.
 TEST(FreeTimes, MergedHalvesEqualOnePass) {
-  const Scene s = small_chute();
+  const Scene s = small_chute(3);
   for (const char* cap : {"1000000", "400"}) {
     SCOPED_TRACE(std::string("raw_cap = ") + cap);
     const Options o{{"window", "0.25"}, {"raw_cap", cap}};
@@ -466,7 +454,7 @@ TEST(FreeTimes, ReplicasMergeAsTheSampleOfTheUnion) {
 }
 
 TEST(FreeTimes, ResetForgetsRawValues) {
-  const Scene s = small_chute();
+  const Scene s = small_chute(3);
   Engine e(s);
   e.run({.collisions = 20000});
   auto est = make_estimator("free-times", s, {{"window", "0.25"}});
@@ -483,7 +471,7 @@ TEST(FreeTimes, ResetForgetsRawValues) {
 }
 
 TEST(FreeTimes, CapKeepsTheSmallestKeysAndAttribution) {
-  const Scene s = small_chute();
+  const Scene s = small_chute(3);
   Engine e(s);
   e.run({.collisions = 20000});
   const Options base{{"window", "0.25"}};
@@ -583,7 +571,7 @@ TEST(FreeTimes, SampleIsUniformOverTheRun) {
 }
 
 TEST(FreeTimes, OptionsRoundTripAndErrors) {
-  const Scene s = small_chute();
+  const Scene s = small_chute(3);
   const Options o{{"bins_per_decade", "7"}, {"tau_range", "1e-5,10"}, {"raw_cap", "5"}, {"attribute", "end"}};
   auto a = make_estimator("free-times", s, o);
   EXPECT_EQ(a->grid().nx, 1);  // default cells 1,1
@@ -614,7 +602,7 @@ TEST(FreeTimes, OptionsRoundTripAndErrors) {
 // has no sample keys (written before the raw values were a sample), is
 // refused with a message naming the array.
 TEST(FreeTimes, InconsistentStoredSampleIsRefused) {
-  const Scene s = small_chute();
+  const Scene s = small_chute(3);
   Engine e(s);
   e.run({.collisions = 20000});
   auto est = make_estimator("free-times", s, {{"window", "0.25"}, {"raw_cap", "200"}});
