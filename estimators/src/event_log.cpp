@@ -12,6 +12,7 @@ void EventLog::on_attach(const Scene& scene, const Sample& s) {
   state_.v.assign(s.v.begin(), s.v.end());
   state_.radius.assign(s.radius.begin(), s.radius.end());
   state_.mass.assign(s.mass.begin(), s.mass.end());
+  state_.asleep.assign(s.asleep.begin(), s.asleep.end());
   events_.clear();
 }
 
@@ -23,6 +24,7 @@ void EventLog::on_sample(const Sample& s) {
   c.v.assign(s.v.begin(), s.v.end());
   c.radius.assign(s.radius.begin(), s.radius.end());
   c.mass.assign(s.mass.begin(), s.mass.end());
+  c.asleep.assign(s.asleep.begin(), s.asleep.end());
   events_.emplace_back(std::move(c));
 }
 
@@ -38,6 +40,8 @@ void EventLog::replay(Observer& o) const {
       d.sieve(*s);
     } else if (const auto* in = std::get_if<Injection>(&e)) {
       d.injection(*in);
+    } else if (const auto* rc = std::get_if<RestChange>(&e)) {
+      d.rest(*rc);
     } else if (const auto* sn = std::get_if<Snapshot>(&e)) {
       d.sample(sn->view());
     } else {

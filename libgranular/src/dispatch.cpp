@@ -19,7 +19,8 @@ void Dispatch::add(Observer* o, const char* who) {
                {kWallEvents, &wall_},
                {kSieveEvents, &sieve_},
                {kInjectionEvents, &injection_},
-               {kSampleEvents, &sample_}});
+               {kSampleEvents, &sample_},
+               {kRestEvents, &rest_}});
 }
 
 void Dispatch::clear() {
@@ -29,6 +30,7 @@ void Dispatch::clear() {
   sieve_.clear();
   injection_.clear();
   sample_.clear();
+  rest_.clear();
   mask_ = kNone;
 }
 

@@ -56,6 +56,10 @@ Snapshot EngineCore::snapshot_at(double T) const {
     extrapolate(static_cast<std::uint32_t>(i), T, s.r[id], s.v[id]);
     s.radius[id] = grains[i].r;
   }
+  if (!gravity_factor.empty()) {
+    s.asleep.assign(n, 0);
+    for (std::size_t i = 0; i < n; ++i) s.asleep[grain_id[i]] = is_asleep(static_cast<std::uint32_t>(i)) ? 1 : 0;
+  }
   return s;
 }
 

@@ -484,6 +484,7 @@ class Impl final : public EngineCore {
     detail::neumaier_add(counters.energy_dissipated, dissipated_comp, lost);
     ++counters.wall_collisions;
     ++a.ncoll;
+    if (!gravity_factor.empty()) rest_face_rebound(i, kind);  // before the record: v_after is the final velocity
     if (observers.wants_wall()) {
       WallCollision rec;
       rec.time = t_offset + a.t;
@@ -495,7 +496,6 @@ class Impl final : public EngineCore {
       rec.restitution_t = ft;
       observers.wall(rec);
     }
-    if (!gravity_factor.empty()) rest_face_rebound(i, kind);
     predict_all(i);
     if (!gravity_factor.empty() && try_sleep(i, a.t, true)) return true;
     return !resting(i, kind, res);
@@ -575,11 +575,11 @@ class Impl final : public EngineCore {
       a.vy = std::abs(a.vy);
       ++a.ncoll;
       ++counters.sieve_reflections;
+      if (!gravity_factor.empty()) rest_face_rebound(i, detail::kFloor);  // before the record, as for walls
       if (observers.wants_sieve()) {
         SieveEvent rec{t_offset + T, grain_id[i], SieveOutcome::kReflected, {a.x, a.y}, vb, {a.vx, a.vy}};
         observers.sieve(rec);
       }
-      if (!gravity_factor.empty()) rest_face_rebound(i, detail::kFloor);
       predict_all(i);
       if (!gravity_factor.empty() && try_sleep(i, T, true)) return true;
       return !resting(i, detail::kFloor, res);
@@ -789,6 +789,7 @@ class Impl final : public EngineCore {
   void rest_face_rebound(std::uint32_t i, std::uint8_t kind);
   bool hit_resting(std::uint32_t i, std::uint32_t j, double T, RunResult& res);
   bool wedged(std::uint32_t i, std::uint32_t j, double qx, double qy) const;
+  void emit_rest(std::uint32_t i, double T, bool asleep);
   void emit_obstacle_hit(std::uint32_t i, std::uint32_t j, double T, Vec2 v1b, Vec2 q, double dist, double restitution,
                          double lost);
   bool hit_wedge(std::uint32_t i, std::uint32_t j, double T, double qx, double qy, double s, double dist,

@@ -163,6 +163,7 @@ template <bool G, bool P, bool S>
 void Impl<G, P, S>::fall_asleep(std::uint32_t i, double T) {
   Grain& a = grains[i];
   counters.energy_removed_by_rest += 0.5 * scene.mass * (a.vx * a.vx + a.vy * a.vy);
+  emit_rest(i, T, true);
   a.vx = 0.0;
   a.vy = 0.0;
   a.t = T;
@@ -223,6 +224,7 @@ void Impl<G, P, S>::wake(std::uint32_t j, double T) {
     rest_since[k] = kInf;
     grains[k].t = T;
     ++grains[k].ncoll;
+    emit_rest(k, T, false);
   };
   wake_one(j);
   for (std::size_t n = 0; n < woken.size(); ++n) {
@@ -359,6 +361,21 @@ bool Impl<G, P, S>::hit_resting(std::uint32_t i, std::uint32_t j, double T, RunR
     return false;
   }
   return true;
+}
+
+// The record of grain i falling asleep (its velocity, at T, not yet set to
+// 0) or waking at T.
+template <bool G, bool P, bool S>
+void Impl<G, P, S>::emit_rest(std::uint32_t i, double T, bool asleep) {
+  if (!observers.wants_rest()) return;
+  const Grain& a = grains[i];
+  RestChange rec;
+  rec.time = t_offset + T;
+  rec.id = grain_id[i];
+  rec.r = {a.x, a.y};
+  rec.v_before = {a.vx, a.vy};
+  rec.asleep = asleep;
+  observers.rest(rec);
 }
 
 // The pair record of awake grain i's hit (at T) on resting grain j, whose

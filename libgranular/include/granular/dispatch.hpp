@@ -56,6 +56,7 @@ class Dispatch {
   bool wants_sieve() const { return !sieve_.empty(); }
   bool wants_injection() const { return !injection_.empty(); }
   bool wants_sample() const { return !sample_.empty(); }
+  bool wants_rest() const { return !rest_.empty(); }
 
   void attach(const Scene& scene, const Sample& state) const {
     for (Observer* o : all_) o->on_attach(scene, state);
@@ -75,12 +76,15 @@ class Dispatch {
   void sample(const Sample& s) const {
     for (Observer* o : sample_) o->on_sample(s);
   }
+  void rest(const RestChange& e) const {
+    for (Observer* o : rest_) o->on_rest(e);
+  }
   void run_end(double time) const {
     for (Observer* o : all_) o->on_run_end(time);
   }
 
  private:
-  std::vector<Observer*> all_, pair_, wall_, sieve_, injection_, sample_;
+  std::vector<Observer*> all_, pair_, wall_, sieve_, injection_, sample_, rest_;
   std::uint32_t mask_ = kNone;
 };
 

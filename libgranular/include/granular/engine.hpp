@@ -166,7 +166,8 @@ struct Snapshot {
   std::uint64_t collisions = 0;
   std::vector<Vec2> r, v;
   std::vector<double> radius, mass;
-  Sample view() const { return {time, collisions, r, v, radius, mass}; }
+  std::vector<std::uint8_t> asleep;  // empty when the scene has no resting grains
+  Sample view() const { return {time, collisions, r, v, radius, mass, asleep}; }
 };
 
 class EngineCore;       // the scene-specialised implementation (private)

@@ -66,6 +66,22 @@ struct Injection {
   std::uint32_t attempts = 1;  // placements tried before one fitted
 };
 
+// A grain falling asleep or waking (Scene::rest; docs/physics.md "Grains at
+// rest"). Asleep: its velocity is set from v_before to 0 and gravity stops
+// acting on it (a fixed obstacle until woken; the kinetic energy
+// m |v_before|^2 / 2 leaves the system there). Woken: gravity acts on it
+// again and it starts from rest at r (v_before = 0). Emitted in event order
+// with the other records: a sleep after the record of the event that made
+// the grain calm, a wake (and the wakes it cascades to) before the pair
+// record of the hit that woke it.
+struct RestChange {
+  double time = 0.0;  // [time]
+  std::uint32_t id = 0;
+  Vec2 r;              // [length] centre (where it rests)
+  Vec2 v_before;       // [length/time] velocity just before (0 for a wake)
+  bool asleep = true;  // true: fell asleep; false: woken
+};
+
 // A consistent view of every grain at one time (scheduled samples and the
 // initial state). Spans are valid only during the callback.
 struct Sample {
@@ -75,6 +91,9 @@ struct Sample {
   std::span<const Vec2> v;         // [length/time]
   std::span<const double> radius;  // [length]
   std::span<const double> mass;    // [mass]
+  // 1 for a grain at rest (a fixed obstacle: v = 0, no gravity), 0 awake;
+  // empty when the scene has no resting grains (rest.enabled = false).
+  std::span<const std::uint8_t> asleep;
 };
 
 }  // namespace granular

@@ -20,7 +20,8 @@ enum EventMask : std::uint32_t {
   kSieveEvents = 1u << 2,
   kInjectionEvents = 1u << 3,
   kSampleEvents = 1u << 4,
-  kAllEvents = (1u << 5) - 1,
+  kRestEvents = 1u << 5,  // RestChange (only scenes with rest.enabled emit them)
+  kAllEvents = (1u << 6) - 1,
 };
 
 class Observer {
@@ -39,6 +40,7 @@ class Observer {
   virtual void on_sieve(const SieveEvent& /*e*/) {}
   virtual void on_injection(const Injection& /*e*/) {}
   virtual void on_sample(const Sample& /*s*/) {}
+  virtual void on_rest(const RestChange& /*e*/) {}
 
   // Called when a run() call returns (the state is at `time`).
   virtual void on_run_end(double /*time*/) {}

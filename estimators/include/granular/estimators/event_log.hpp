@@ -20,13 +20,14 @@ namespace granular::estimators {
 class EventLog final : public Observer {
  public:
   std::uint32_t wants() const override {
-    return kPairEvents | kWallEvents | kSieveEvents | kInjectionEvents | kSampleEvents;
+    return kPairEvents | kWallEvents | kSieveEvents | kInjectionEvents | kSampleEvents | kRestEvents;
   }
   void on_attach(const Scene& scene, const Sample& state) override;
   void on_pair(const PairCollision& e) override { events_.emplace_back(e); }
   void on_wall(const WallCollision& e) override { events_.emplace_back(e); }
   void on_sieve(const SieveEvent& e) override { events_.emplace_back(e); }
   void on_injection(const Injection& e) override { events_.emplace_back(e); }
+  void on_rest(const RestChange& e) override { events_.emplace_back(e); }
   void on_sample(const Sample& s) override;  // a copy (only if the engine schedules samples)
   void on_run_end(double time) override { events_.emplace_back(RunEnd{time}); }
 
@@ -42,7 +43,7 @@ class EventLog final : public Observer {
   struct RunEnd {
     double time;
   };
-  using Event = std::variant<PairCollision, WallCollision, SieveEvent, Injection, RunEnd, Snapshot>;
+  using Event = std::variant<PairCollision, WallCollision, SieveEvent, Injection, RestChange, RunEnd, Snapshot>;
   Scene scene_;
   Snapshot state_;
   std::vector<Event> events_;
