@@ -36,7 +36,7 @@ constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
 enum : int { kMass = 0, kPx, kPy, kPxx, kPxy, kPyy, kKEx, kKEy, kCxx, kCxy, kCyy, kFx, kFy, kLoss, kW, kCellRecord };
 // Rare-cell record (walls, sieve, injections, escapes).
-enum : int { kWallE = 0, kInjE, kEscE, kRareRecord };
+enum : int { kWallE = 0, kInjE, kEscE, kRestE, kRareRecord };
 enum : int { kFKin = 0, kFColl, kFaceRecord };
 
 Layout energy_layout() {
@@ -53,6 +53,8 @@ Layout energy_layout() {
         "kinetic energy change at walls and sieve reflections");
   l.add("injected_energy", Site::kRareCell, 1, "mass length^2/time^2", "kinetic energy of grains injected");
   l.add("escaped_energy", Site::kRareCell, 1, "mass length^2/time^2", "kinetic energy of grains escaping");
+  l.add("rest_energy", Site::kRareCell, 1, "mass length^2/time^2",
+        "kinetic energy of grains falling asleep (removed by the resting-grain model)", true);
   for (Site s : {Site::kXFace, Site::kYFace}) {
     const std::string pre = s == Site::kXFace ? "xface_" : "yface_";
     l.add(pre + "kinetic", s, 1, "mass length^2/time^2", "sum of dir m |v|^2/2 over grains crossing");
@@ -175,6 +177,11 @@ class Energy final : public Estimator {
       case PointKind::kEscape:
         c[kEscE] += eb;
         break;
+      case PointKind::kSleep:
+        c[kRestE] += eb;
+        break;
+      case PointKind::kWake:  // from rest: no kinetic energy changes
+        break;
     }
   }
 
@@ -189,7 +196,7 @@ class Energy final : public Estimator {
     for (std::size_t c = 0; c < nc; ++c) cells[c] = derive(t.cell(int(c)), at);
     const auto C = [&](int ix, int iy) -> const Cell& { return cells[std::size_t(g.cell(ix, iy))]; };
     std::vector<double> temp(nc), gradT(2 * nc), dis(nc), fc(nc), rhofc(nc), F(2 * nc), Qc(2 * nc), qk(2 * nc),
-        Q(2 * nc), e(nc), fourier(2 * nc), divQ(nc), wg(nc), dsv(nc), deu(nc), wallp(nc), res(nc), rate(nc),
+        Q(2 * nc), e(nc), fourier(2 * nc), divQ(nc), wg(nc), dsv(nc), deu(nc), wallp(nc), res(nc), rate(nc), sink(nc),
         rate_grain(nc), rho_nu(nc);
     for (int iy = 0; iy < ny; ++iy) {
       for (int ix = 0; ix < nx; ++ix) {
@@ -234,7 +241,10 @@ class Energy final : public Estimator {
         const double* ft = t.yface(detail::top_face(g, ix, iy));
         const double in =
             fl[kFKin] - fr[kFKin] + fb[kFKin] - ft[kFKin] + fl[kFColl] - fr[kFColl] + fb[kFColl] - ft[kFColl];
-        rate[c] = (in + grav.x * cl[kPx] + grav.y * cl[kPy] - cl[kLoss] + rc[kWallE] + rc[kInjE] - rc[kEscE]) / at;
+        sink[c] = -rc[kRestE] / at;
+        rate[c] =
+            (in + grav.x * cl[kPx] + grav.y * cl[kPy] - cl[kLoss] + rc[kWallE] + rc[kInjE] - rc[kEscE] - rc[kRestE]) /
+            at;
       }
     }
     std::vector<NamedArray> out = grid_arrays();
@@ -271,9 +281,13 @@ class Energy final : public Estimator {
     out.push_back(make_array(
         "eq7_residual", s1, res, pu,
         "-div Q + rho g.u + div(sigma.u) + I - div(e u) + wall power: zero in a steady state (Eq. 7)", true));
-    out.push_back(make_array(
-        "energy_rate", s1, rate, pu,
-        "inflow + g.P - losses + walls + injected - escaped, / (A T) = (E(end) - E(start)) / (A T) exactly", true));
+    out.push_back(make_array("rest_sink", s1, sink, pu,
+                             "-(kinetic energy of grains falling asleep) per area and time (<= 0; 0 without rest)",
+                             true));
+    out.push_back(make_array("energy_rate", s1, rate, pu,
+                             "inflow + g.P - losses + walls + injected - escaped - put to rest, / (A T) = "
+                             "(E(end) - E(start)) / (A T) exactly",
+                             true));
     const std::size_t ns = config().slices.size();
     std::vector<double> sq(2 * ns * sx), sqc(2 * ns * sx), sf(2 * ns * sx), st(ns * sx), sgt(ns * sx), sd(ns * sx),
         srf(ns * sx);

@@ -298,6 +298,7 @@ void Estimator::load_state(const std::vector<NamedArray>& arrays) {
     }
   }
   for (const Field& f : layout_.fields()) {
+    if (f.optional && find_array_or_null(arrays, f.name) == nullptr) continue;  // an older file: zeros
     const NamedArray& a = find_array(arrays, f.name);
     std::vector<std::size_t> dims = site_dims(config_.grid, f);
     dims.insert(dims.begin(), nw);
@@ -465,7 +466,7 @@ std::uint32_t Estimator::wants() const {
   const std::uint32_t n = needs();
   std::uint32_t w = 0;
   if (n & (kNeedFlights | kNeedBranches | kNeedPairs)) w |= kPairEvents;
-  if (n & (kNeedFlights | kNeedPoints)) w |= kWallEvents | kSieveEvents | kInjectionEvents;
+  if (n & (kNeedFlights | kNeedPoints)) w |= kWallEvents | kSieveEvents | kInjectionEvents | kRestEvents;
   if (n & kNeedSamples) w |= kSampleEvents;
   return w;
 }
@@ -496,6 +497,9 @@ void Estimator::on_sieve(const SieveEvent& e) {
 }
 void Estimator::on_injection(const Injection& e) {
   if (own_) own_->injection(e);
+}
+void Estimator::on_rest(const RestChange& e) {
+  if (own_) own_->rest(e);
 }
 void Estimator::on_sample(const Sample& s) {
   if (own_) own_->sample(s);

@@ -69,6 +69,9 @@ void EstimatorSet::on_sieve(const SieveEvent& e) {
 void EstimatorSet::on_injection(const Injection& e) {
   for (auto& k : kinematics_) k->injection(e);
 }
+void EstimatorSet::on_rest(const RestChange& e) {
+  for (auto& k : kinematics_) k->rest(e);
+}
 void EstimatorSet::on_sample(const Sample& s) {
   for (auto& k : kinematics_) k->sample(s);
 }

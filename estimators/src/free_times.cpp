@@ -86,11 +86,12 @@ double arc_length(Vec2 v, Vec2 g, double S) {
 
 // What is known about a grain slot's current flight.
 enum SlotState : std::int64_t {
-  kNone = 0,   // nothing seen since attach / reset (the flight began before)
-  kPre = 1,    // reflections seen since attach / reset, no pair collision yet (t0 = first event)
-  kKnown = 2,  // the flight began at a pair collision at t0, r0
-  kFresh = 3,  // injected, no pair collision yet (not a free flight)
-  kDead = 4,   // escaped, not yet re-injected
+  kNone = 0,    // nothing seen since attach / reset (the flight began before)
+  kPre = 1,     // reflections seen since attach / reset, no pair collision yet (t0 = first event)
+  kKnown = 2,   // the flight began at a pair collision at t0, r0
+  kFresh = 3,   // injected, no pair collision yet (not a free flight)
+  kDead = 4,    // escaped, not yet re-injected
+  kAsleep = 5,  // at rest (Scene::rest): its flight ended, censored, when it fell asleep
 };
 
 struct Slot {
@@ -251,7 +252,11 @@ class FreeTimes final : public Estimator {
     check_attach();
     const PairCollision& e = *b.event;
     pair_end(e.i, e.time, e.r1, e.v1_before, e.v1_after, b.window, out);
-    pair_end(e.j, e.time, e.r2, e.v2_before, e.v2_after, b.window, out);
+    // A hit on a resting grain (its velocity 0 before and after, exactly: an
+    // impulse between moving grains never leaves one at exactly 0) ends only
+    // the mover's flight; the resting grain has none.
+    const bool resting = e.v2_before.x == 0.0 && e.v2_before.y == 0.0 && e.v2_after.x == 0.0 && e.v2_after.y == 0.0;
+    if (!resting) pair_end(e.j, e.time, e.r2, e.v2_before, e.v2_after, b.window, out);
   }
 
   // Only the engine's own values are used (time, id, v_after; the injection's
@@ -276,6 +281,7 @@ class FreeTimes final : public Estimator {
         }
         break;
       case PointKind::kEscape:
+      case PointKind::kSleep:  // the flight ends censored, as at an escape
         if (s.state == kKnown) {
           const Slot a = advanced(s, g_, p.time);
           censor(a, p.time, p.window, &out, x_.raw, x_.seen);
@@ -294,8 +300,15 @@ class FreeTimes final : public Estimator {
           }
           x_.orphans.push_back(o);
         }
-        s.state = kDead;
+        s.state = p.kind == PointKind::kSleep ? kAsleep : kDead;
         break;
+      case PointKind::kWake: {  // from rest: like an injection, not a free flight until its first collision
+        const std::int64_t life = s.life;
+        s = Slot{};
+        s.state = kFresh;
+        s.life = life;
+        break;
+      }
       case PointKind::kInjection:
         s = Slot{};
         s.state = kFresh;
@@ -387,7 +400,7 @@ class FreeTimes final : public Estimator {
     for (std::size_t k = 0; k < ns; ++k) {
       Slot& s = x.slots[k];
       s.state = i("open_state")[k];
-      if (s.state < kNone || s.state > kDead)
+      if (s.state < kNone || s.state > kAsleep)
         throw std::invalid_argument(std::string(kName) + ": state: open_state out of range");
       s.life = i("open_life")[k];
       s.t0 = f("open_start_time")[k];

@@ -129,7 +129,7 @@ void Kinematics::add(Estimator* m) {
 std::uint32_t Kinematics::wants() const {
   std::uint32_t w = 0;
   if (needs_ & (kNeedFlights | kNeedBranches | kNeedPairs)) w |= kPairEvents;
-  if (needs_ & (kNeedFlights | kNeedPoints)) w |= kWallEvents | kSieveEvents | kInjectionEvents;
+  if (needs_ & (kNeedFlights | kNeedPoints)) w |= kWallEvents | kSieveEvents | kInjectionEvents | kRestEvents;
   if (needs_ & kNeedSamples) w |= kSampleEvents;
   return w;
 }
@@ -210,35 +210,36 @@ void Kinematics::axis_crossings(double p0, double v, double g, double s_lo, doub
 template <class Sink>
 void Kinematics::walk(const Track& g, std::uint32_t id, double t_end, Track& end, Sink&& sink) const {
   end = g;
+  const Vec2 gv = gravity_of(id);  // a resting grain: no gravity (and velocity 0)
   const double S = t_end - g.t;
   if (!(S > 0.0)) return;
-  const double xe = g.x + (g.vx + 0.5 * g_.x * S) * S;
-  const double ye = g.y + (g.vy + 0.5 * g_.y * S) * S;
+  const double xe = g.x + (g.vx + 0.5 * gv.x * S) * S;
+  const double ye = g.y + (g.vy + 0.5 * gv.y * S) * S;
   // The common case: the flight stays in one window and one cell. The test
   // computes exactly the cell indices the general walk below would (at the
   // end, and at the apex of each coordinate's parabola inside the flight), so
   // both paths give the same result.
   if (g.t >= win_lo_ && t_end < win_hi_) {
     bool stays = ifloor((xe - grid_.x0) * inv_hx_) == g.ix && ifloor((ye - grid_.y0) * inv_hy_) == g.iy;
-    if (stays && apex_inside(g.vx, g_.x, S)) {
-      const double apex = -g.vx / g_.x;
+    if (stays && apex_inside(g.vx, gv.x, S)) {
+      const double apex = -g.vx / gv.x;
       if (apex > 0.0 && apex < S)
-        stays = ifloor((g.x + (g.vx + 0.5 * g_.x * apex) * apex - grid_.x0) * inv_hx_) == g.ix;
+        stays = ifloor((g.x + (g.vx + 0.5 * gv.x * apex) * apex - grid_.x0) * inv_hx_) == g.ix;
     }
-    if (stays && apex_inside(g.vy, g_.y, S)) {
-      const double apex = -g.vy / g_.y;
+    if (stays && apex_inside(g.vy, gv.y, S)) {
+      const double apex = -g.vy / gv.y;
       if (apex > 0.0 && apex < S)
-        stays = ifloor((g.y + (g.vy + 0.5 * g_.y * apex) * apex - grid_.y0) * inv_hy_) == g.iy;
+        stays = ifloor((g.y + (g.vy + 0.5 * gv.y * apex) * apex - grid_.y0) * inv_hy_) == g.iy;
     }
     if (stays) {
       const std::int32_t c = flat_cell(g.ix, g.iy);
       if (c >= 0) {
-        one_piece_[0] = make_piece(g.t, S, {g.x, g.y}, {g.vx, g.vy}, c, g_, energy_flux_);
+        one_piece_[0] = make_piece(g.t, S, {g.x, g.y}, {g.vx, g.vy}, c, gv, energy_flux_);
         Flight f;
         f.id = id;
         f.mass = mass_;
         f.radius = g.r;
-        f.g = g_;
+        f.g = gv;
         f.window = win_k_;
         f.pieces = std::span<const FlightPiece>(one_piece_, 1);
         sink(f);
@@ -246,8 +247,8 @@ void Kinematics::walk(const Track& g, std::uint32_t id, double t_end, Track& end
       end.t = t_end;
       end.x = xe;
       end.y = ye;
-      end.vx = g.vx + g_.x * S;
-      end.vy = g.vy + g_.y * S;
+      end.vx = g.vx + gv.x * S;
+      end.vy = g.vy + gv.y * S;
       return;
     }
   }
@@ -262,8 +263,8 @@ void Kinematics::walk(const Track& g, std::uint32_t id, double t_end, Track& end
     if (s_b > s_a) {
       xs_.clear();
       ys_.clear();
-      axis_crossings(g.x, g.vx, g_.x, s_a, s_b, ix, grid_.x0, hx_, inv_hx_, xs_);
-      axis_crossings(g.y, g.vy, g_.y, s_a, s_b, iy, grid_.y0, hy_, inv_hy_, ys_);
+      axis_crossings(g.x, g.vx, gv.x, s_a, s_b, ix, grid_.x0, hx_, inv_hx_, xs_);
+      axis_crossings(g.y, g.vy, gv.y, s_a, s_b, iy, grid_.y0, hy_, inv_hy_, ys_);
       pieces_.clear();
       crossings_.clear();
       double s_prev = s_a;
@@ -273,11 +274,11 @@ void Kinematics::walk(const Track& g, std::uint32_t id, double t_end, Track& end
         if (c < 0) return;
         // The position along the flight, brought into the box in a periodic
         // grid (consistent with the cell).
-        double px = g.x + (g.vx + 0.5 * g_.x * s0) * s0, py = g.y + (g.vy + 0.5 * g_.y * s0) * s0;
+        double px = g.x + (g.vx + 0.5 * gv.x * s0) * s0, py = g.y + (g.vy + 0.5 * gv.y * s0) * s0;
         if (grid_.periodic_x) px -= floor_div(ix, grid_.nx) * (grid_.x1 - grid_.x0);
         if (grid_.periodic_y) py -= floor_div(iy, grid_.ny) * (grid_.y1 - grid_.y0);
         pieces_.push_back(
-            make_piece(g.t + s0, s1 - s0, {px, py}, {g.vx + g_.x * s0, g.vy + g_.y * s0}, c, g_, energy_flux_));
+            make_piece(g.t + s0, s1 - s0, {px, py}, {g.vx + gv.x * s0, g.vy + gv.y * s0}, c, gv, energy_flux_));
       };
       std::size_t a = 0, b = 0;
       while (a < xs_.size() || b < ys_.size()) {
@@ -287,7 +288,7 @@ void Kinematics::walk(const Track& g, std::uint32_t id, double t_end, Track& end
         piece(s_prev, s);
         const std::int32_t f = take_x ? flat_xface(c.line, iy) : flat_yface(ix, c.line);
         if (f >= 0) {
-          crossings_.push_back({g.t + s, {g.vx + g_.x * s, g.vy + g_.y * s}, f, take_x ? Axis::kX : Axis::kY, c.dir});
+          crossings_.push_back({g.t + s, {g.vx + gv.x * s, g.vy + gv.y * s}, f, take_x ? Axis::kX : Axis::kY, c.dir});
         }
         if (take_x) {
           ix += c.dir;
@@ -302,7 +303,7 @@ void Kinematics::walk(const Track& g, std::uint32_t id, double t_end, Track& end
         f.id = id;
         f.mass = mass_;
         f.radius = g.r;
-        f.g = g_;
+        f.g = gv;
         f.window = k;
         f.pieces = pieces_;
         f.crossings = crossings_;
@@ -316,8 +317,8 @@ void Kinematics::walk(const Track& g, std::uint32_t id, double t_end, Track& end
   end.t = t_end;
   end.x = xe;
   end.y = ye;
-  end.vx = g.vx + g_.x * S;
-  end.vy = g.vy + g_.y * S;
+  end.vx = g.vx + gv.x * S;
+  end.vy = g.vy + gv.y * S;
   if (grid_.periodic_x) {
     const std::int32_t shift = floor_div(ix, grid_.nx);
     ix -= shift * grid_.nx;
@@ -395,6 +396,7 @@ void Kinematics::attach(const Sample& s) {
     g.ix = index_x(g.x);
     g.iy = index_y(g.y);
   }
+  asleep_.assign(s.asleep.begin(), s.asleep.end());
   now_ = s.time;
   win_hi_ = -1.0;
   set_now(s.time);
@@ -423,7 +425,7 @@ void Kinematics::flush(std::uint32_t id) {
   f.id = id;
   f.mass = mass_;
   f.radius = gr.track.r;
-  f.g = g_;
+  f.g = gravity_of(id);
   f.window = a.window;
   f.pieces = std::span<const FlightPiece>(&a.p, 1);
   deliver(f);
@@ -685,7 +687,37 @@ void Kinematics::injection(const Injection& e) {
     flush(e.id);  // (flushed at the escape already)
     grains_[e.id].track = g;
   }
+  if (!asleep_.empty()) asleep_[e.id] = 0;
   point(PointKind::kInjection, e.time, e.id, g, {}, e.v);
+}
+
+// A sleep stops the grain's flight where it is (its kinetic energy leaves
+// there: PointKind::kSleep) and walks it on as fixed; a wake restarts it
+// from rest under gravity. The flight so far is delivered first, so that no
+// summed piece mixes the two motions.
+void Kinematics::rest(const RestChange& e) {
+  if (!active_) throw std::logic_error("estimator: a rest event arrived before on_attach");
+  set_now(e.time);
+  const PointKind kind = e.asleep ? PointKind::kSleep : PointKind::kWake;
+  if (asleep_.empty()) asleep_.assign(grains_.size(), 0);
+  if (e.id >= asleep_.size()) throw std::invalid_argument("estimator: a rest event names a grain out of range");
+  if (track_) {
+    advance(e.id, e.time);
+    flush(e.id);
+    Track& g = grains_[e.id].track;
+    snap(g, e.r);
+    point(kind, e.time, e.id, g, {g.vx, g.vy}, {});
+    g.vx = 0.0;
+    g.vy = 0.0;
+  } else {
+    Track g;
+    g.x = e.r.x;
+    g.y = e.r.y;
+    g.ix = index_x(e.r.x);
+    g.iy = index_y(e.r.y);
+    point(kind, e.time, e.id, g, e.v_before, {});
+  }
+  asleep_[e.id] = e.asleep ? 1 : 0;
 }
 
 void Kinematics::sample(const Sample& s) {
@@ -729,7 +761,7 @@ void Kinematics::pending(const Estimator& member, Sums& out) const {
         f.id = i;
         f.mass = mass_;
         f.radius = gr.track.r;
-        f.g = g_;
+        f.g = gravity_of(i);
         f.window = gr.acc.window;
         f.pieces = std::span<const FlightPiece>(&gr.acc.p, 1);
         deliver_to(m, f, out);

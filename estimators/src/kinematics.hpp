@@ -36,6 +36,7 @@ class Kinematics {
   void wall(const WallCollision& e);
   void sieve(const SieveEvent& e);
   void injection(const Injection& e);
+  void rest(const RestChange& e);
   void sample(const Sample& s);
   void run_end(double time);
 
@@ -129,6 +130,10 @@ class Kinematics {
   std::vector<Estimator*> members_, flight_members_, branch_members_, point_members_, sample_members_;
   std::vector<Estimator*> pair_members_;  // kNeedPairs without kNeedBranches: the collision, not its split
   std::vector<Grain> grains_;
+  // 1 for a grain at rest (walked with velocity 0 and no gravity); empty
+  // while no grain has rested (rest.enabled = false: never).
+  std::vector<std::uint8_t> asleep_;
+  Vec2 gravity_of(std::uint32_t id) const { return asleep_.empty() || asleep_[id] == 0 ? g_ : Vec2{}; }
   bool energy_flux_ = false;                                     // compute FlightPiece::ikev
   double max_since_ = -std::numeric_limits<double>::infinity();  // latest member reset
   bool active_ = false;

@@ -166,6 +166,9 @@ class Stress final : public Estimator {
         c[kEscX] -= dp.x;  // dp = -m v_before: store the momentum removed
         c[kEscY] -= dp.y;
         break;
+      case PointKind::kSleep:  // the momentum removed by sleeping is not booked (docs/estimators.md)
+      case PointKind::kWake:
+        break;
     }
   }
 

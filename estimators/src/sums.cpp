@@ -8,8 +8,9 @@
 
 namespace granular::estimators {
 
-int Layout::add(std::string name, Site site, int components, std::string unit, std::string description) {
+int Layout::add(std::string name, Site site, int components, std::string unit, std::string description, bool optional) {
   Field f;
+  f.optional = optional;
   f.name = std::move(name);
   f.site = site;
   f.components = components;

@@ -138,6 +138,7 @@ class Estimator : public Observer {
   void on_wall(const WallCollision& e) final;
   void on_sieve(const SieveEvent& e) final;
   void on_injection(const Injection& e) final;
+  void on_rest(const RestChange& e) final;
   void on_sample(const Sample& s) final;
   void on_run_end(double time) final;
 
@@ -242,6 +243,7 @@ class EstimatorSet : public Observer {
   void on_wall(const WallCollision& e) override;
   void on_sieve(const SieveEvent& e) override;
   void on_injection(const Injection& e) override;
+  void on_rest(const RestChange& e) override;
   void on_sample(const Sample& s) override;
   void on_run_end(double time) override;
   // The smallest sample_interval() > 0 of the members (0: none needs samples).

@@ -42,7 +42,7 @@ namespace granular::estimators {
 enum Need : std::uint32_t {
   kNeedFlights = 1u << 0,     // Flight pieces and face crossings (implies grain tracking)
   kNeedBranches = 1u << 1,    // Branch for every pair collision
-  kNeedPoints = 1u << 2,      // PointEvent for walls, sieve, escapes, injections
+  kNeedPoints = 1u << 2,      // PointEvent for walls, sieve, escapes, injections, sleeps, wakes
   kNeedEnergyFlux = 1u << 3,  // FlightPiece::ikev (int (|v|^2/2) v ds) filled in
   kNeedSamples = 1u << 4,     // the engine's scheduled samples (Estimator::on_state_sample)
   // A Branch for every pair collision without the split: event, window, r12
@@ -105,7 +105,16 @@ struct Branch {
   std::span<const FaceCrossing> crossings;  // t = collision time, v unused
 };
 
-enum class PointKind : std::uint8_t { kWall = 0, kSieveReflection = 1, kEscape = 2, kInjection = 3 };
+// kSleep: a grain falls asleep (v_before its velocity, v_after 0; from then on
+// it rests at r without gravity); kWake: it wakes (both velocities 0).
+enum class PointKind : std::uint8_t {
+  kWall = 0,
+  kSieveReflection = 1,
+  kEscape = 2,
+  kInjection = 3,
+  kSleep = 4,
+  kWake = 5
+};
 
 struct PointEvent {
   PointKind kind = PointKind::kWall;

@@ -33,12 +33,16 @@ struct Field {
   std::string unit;
   std::string description;
   int offset = 0;  // within the site's record
+  // Added after results files were first written: a stored state without it
+  // reads as zeros (the estimator's older files did not book it).
+  bool optional = false;
 };
 
 class Layout {
  public:
   // Appends a field; returns its offset within its site's record.
-  int add(std::string name, Site site, int components, std::string unit, std::string description);
+  int add(std::string name, Site site, int components, std::string unit, std::string description,
+          bool optional = false);
   const std::vector<Field>& fields() const { return fields_; }
   int record(Site site) const { return record_[static_cast<int>(site)]; }
 
