@@ -84,6 +84,14 @@ class Summary final : public Observer {
     mix(e.mass);
     mix(e.attempts);
   }
+  void on_rest(const RestChange& e) override {
+    ++rest_changes;
+    mix(e.time);
+    mix(e.id);
+    mix(e.r);
+    mix(e.v_before);
+    mix(static_cast<std::uint32_t>(e.asleep ? 1 : 0));
+  }
   void on_sample(const Sample& s) override {
     ++samples;
     double ke = 0;
@@ -91,7 +99,7 @@ class Summary final : public Observer {
     last_sample_ke = s.v.empty() ? 0.0 : ke / static_cast<double>(s.v.size());
   }
 
-  std::uint64_t pairs = 0, walls = 0, reflections = 0, escapes = 0, injections = 0, samples = 0;
+  std::uint64_t pairs = 0, walls = 0, reflections = 0, escapes = 0, injections = 0, rest_changes = 0, samples = 0;
   double energy = 0.0, last_sample_ke = 0.0;
   std::uint64_t digest = 1469598103934665603ULL;
 
@@ -228,6 +236,7 @@ int replay_command(const ReplayCommandOptions& o) {
   j["sieve_reflections"] = summary.reflections;
   j["sieve_escapes"] = summary.escapes;
   j["injections"] = summary.injections;
+  if (summary.rest_changes > 0) j["rest_changes"] = summary.rest_changes;  // sleeps and wakes (rest.enabled)
   j["energy_dissipated"] = summary.energy;
   j["samples"] = summary.samples;
   if (summary.samples > 0) j["last_sample_kinetic_energy_per_grain"] = summary.last_sample_ke;
@@ -254,6 +263,7 @@ int replay_command(const ReplayCommandOptions& o) {
   line("sieve reflections", u64(summary.reflections));
   line("sieve escapes", u64(summary.escapes));
   line("injections", u64(summary.injections));
+  if (summary.rest_changes > 0) line("sleeps and wakes", u64(summary.rest_changes));
   line("energy dissipated", format("%.6g", summary.energy));
   line("samples", u64(summary.samples));
   line("event digest", digest);

@@ -15,8 +15,10 @@ namespace granular::detail::stream {
 inline constexpr int kVersionMajor = 1;
 // 1.1: /initial/engine carries a checksum; 1.2: the engine states (initial
 // and keyframes) store each grain's cell_slot instead of the dense cell lists
-// cell_n, cell_m (which earlier streams' states are still read from).
-inline constexpr int kVersionMinor = 2;
+// cell_n, cell_m (which earlier streams' states are still read from); 1.3:
+// rows of kind 4 (a grain falling asleep or waking, RestChange), the
+// keyframes' resting-grain arrays and /initial/asleep in scenes with rest.
+inline constexpr int kVersionMinor = 3;
 inline constexpr const char* kCreatorName = "granular";
 inline constexpr const char* kModule = "granular_events";  // /h5md/modules/<kModule>
 
@@ -53,20 +55,21 @@ struct ColumnSpec {
 };
 
 inline constexpr ColumnSpec kColumns[kNumCols] = {
-    {"time", Type::kF64, 1, "time", "pair,wall,sieve,injection", "absolute simulated time of the event"},
-    {"kind", Type::kU8, 1, "", "pair,wall,sieve,injection", "0 pair, 1 wall, 2 sieve, 3 injection"},
-    {"i", Type::kU32, 1, "", "pair,wall,sieve,injection", "pair: grain i; other kinds: the grain"},
+    {"time", Type::kF64, 1, "time", "pair,wall,sieve,injection,rest", "absolute simulated time of the event"},
+    {"kind", Type::kU8, 1, "", "pair,wall,sieve,injection,rest", "0 pair, 1 wall, 2 sieve, 3 injection, 4 rest"},
+    {"i", Type::kU32, 1, "", "pair,wall,sieve,injection,rest", "pair: grain i; other kinds: the grain"},
     {"j", Type::kU32, 1, "", "pair,injection", "pair: grain j; injection: placements tried; else 0"},
-    {"outcome", Type::kU8, 1, "", "sieve", "sieve: 0 reflected, 1 escaped; else 0"},
+    {"outcome", Type::kU8, 1, "", "sieve,rest", "sieve: 0 reflected, 1 escaped; rest: 1 fell asleep, 0 woken; else 0"},
     {"wall", Type::kU8, 1, "", "wall", "wall: 0 left, 1 right, 2 floor, 3 ceiling; else 0"},
-    {"r1", Type::kReal, 2, "length", "pair,wall,sieve,injection",
-     "pair: centre of i at contact; wall, sieve: centre at contact; injection: new grain's centre"},
+    {"r1", Type::kReal, 2, "length", "pair,wall,sieve,injection,rest",
+     "pair: centre of i at contact; wall, sieve: centre at contact; injection: new grain's centre; rest: centre"},
     {"r2", Type::kReal, 2, "length", "pair", "pair: centre of j at contact (as stored: wrapped); else NaN"},
-    {"v1_before", Type::kReal, 2, "length/time", "pair,wall,sieve",
-     "pair: velocity of i before; wall, sieve: velocity before; injection: NaN"},
+    {"v1_before", Type::kReal, 2, "length/time", "pair,wall,sieve,rest",
+     "pair: velocity of i before; wall, sieve, rest: velocity before; injection: NaN"},
     {"v2_before", Type::kReal, 2, "length/time", "pair", "pair: velocity of j before; else NaN"},
-    {"v1_after", Type::kReal, 2, "length/time", "pair,wall,sieve,injection",
-     "pair: velocity of i after; wall, sieve: velocity after (escape: = before); injection: new grain's velocity"},
+    {"v1_after", Type::kReal, 2, "length/time", "pair,wall,sieve,injection,rest",
+     "pair: velocity of i after; wall, sieve: velocity after (escape: = before); injection: new grain's velocity; "
+     "rest: 0"},
     {"v2_after", Type::kReal, 2, "length/time", "pair", "pair: velocity of j after; else NaN"},
     {"q", Type::kReal, 2, "1", "pair", "pair: unit normal from i to j; else NaN"},
     {"distance", Type::kReal, 1, "length", "pair,injection",

@@ -268,6 +268,12 @@ void ReaderState::read_initial() {
     read("velocity", 2, initial.v.data());
     read("radius", 1, initial.radius.data());
     read("mass", 1, initial.mass.data());
+    if (H5Lexists(ig.get(), "asleep", H5P_DEFAULT) > 0) {  // scenes with rest (format 1.3)
+      std::vector<double> a(n);
+      read("asleep", 1, a.data());
+      initial.asleep.resize(n);
+      for (std::size_t k = 0; k < n; ++k) initial.asleep[k] = a[k] != 0.0 ? 1 : 0;
+    }
     if (H5Lexists(ig.get(), "engine", H5P_DEFAULT) <= 0) fail(where("/initial/engine"), "group missing");
   }
 }
@@ -331,6 +337,8 @@ void ReaderState::read_events(std::uint64_t com[3]) {
       info.sieve_reflections = detail::read_attr_u64(eg.get(), "sieve_reflections", we);
       info.sieve_escapes = detail::read_attr_u64(eg.get(), "sieve_escapes", we);
       info.injections = detail::read_attr_u64(eg.get(), "injections", we);
+      if (detail::has_attr(eg.get(), "rest_changes"))
+        info.rest_changes = detail::read_attr_u64(eg.get(), "rest_changes", we);
     });
     info.counts_known = true;
   }
@@ -674,13 +682,14 @@ std::string ReaderState::check_row(const Block& b, std::size_t k, double prev_ti
        << fmt_time(prev_time);
   } else if (t > time_limit()) {
     os << "event " << row << ": time " << fmt_time(t) << " is after the stream's end time " << fmt_time(time_limit());
-  } else if (kind > 3) {
-    os << "event " << row << ": kind " << static_cast<int>(kind) << " is not 0..3";
+  } else if (kind > 4) {
+    os << "event " << row << ": kind " << static_cast<int>(kind) << " is not 0..4";
   } else if (b.i[k] >= info.grains || kind == 0) {
     os << "event " << row << ": grain ids " << b.i[k] << ", " << b.j[k] << " out of range (grains = " << info.grains
        << ")";
-  } else if (kind == 2) {
-    os << "event " << row << ": sieve outcome " << static_cast<int>(b.outcome[k]) << " is not 0 or 1";
+  } else if (kind == 2 || kind == 4) {
+    os << "event " << row << ": " << (kind == 2 ? "sieve" : "rest") << " outcome " << static_cast<int>(b.outcome[k])
+       << " is not 0 or 1";
   } else {
     os << "event " << row << ": wall " << static_cast<int>(b.wall[k]) << " is not 0..3";
   }
@@ -729,7 +738,8 @@ Engine ReaderState::engine_at(int keyframe) const {
   const StateSizes z = as_stream_error([&] { return state_sizes(info.scene, st.grains); });
   if (st.grains != info.grains) fail(w + "/grains", "keyframe " + std::to_string(k) + " has a different grain count");
   visit_arrays(st, [&](const char* name, auto& v) {
-    if (rest_array(name)) return;  // keyframes never hold resting grains
+    // Resting-grain arrays: in the keyframes of scenes with rest (format 1.3)
+    if (rest_array(name) && H5Lexists(eg.get(), name, H5P_DEFAULT) <= 0) return;
     using T = typename std::decay_t<decltype(v)>::value_type;
     const hid_t mt = std::is_same_v<T, double>          ? H5T_NATIVE_DOUBLE
                      : std::is_same_v<T, std::uint64_t> ? H5T_NATIVE_UINT64
@@ -805,7 +815,7 @@ namespace {
 // the latest time seen and the next index entry to compare.
 struct VerifyTally {
   StreamCheck out;
-  std::uint64_t counts[4] = {0, 0, 0, 0}, escapes = 0;
+  std::uint64_t counts[5] = {0, 0, 0, 0, 0}, escapes = 0;
   double prev = 0.0;
   std::size_t next_index = 0;
 
@@ -821,7 +831,7 @@ void verify_block(const ReaderState& m, const Block& b, VerifyTally& t) {
   for (std::uint64_t k = 0; k < b.count; ++k) {
     if (!m.row_ok(b, k, t.prev)) t.problem(m.where("/events") + ": " + m.check_row(b, k, t.prev));
     const std::uint8_t kind = b.kind[k];
-    if (kind <= 3) ++t.counts[kind];
+    if (kind <= 4) ++t.counts[kind];
     if (kind == 2 && b.outcome[k] == 1) ++t.escapes;
     if (std::isfinite(b.time[k])) t.prev = std::max(t.prev, b.time[k]);
     const std::uint64_t row = b.first + k;
@@ -850,7 +860,8 @@ void verify_totals(ReaderState& m, VerifyTally& t) {
   const std::uint64_t reflections = counts[2] - escapes;
   if (m.info.counts_known &&
       (m.info.pairs != counts[0] || m.info.walls != counts[1] || m.info.sieve_reflections != reflections ||
-       m.info.sieve_escapes != escapes || m.info.injections != counts[3])) {
+       m.info.sieve_escapes != escapes || m.info.injections != counts[3] ||
+       (m.info.version_minor >= 3 && m.info.rest_changes != counts[4]))) {
     t.problem(m.where("/events") + ": the totals recorded at close differ from the rows counted");
   }
   if (escapes != counts[3] && m.info.complete) {
@@ -862,6 +873,7 @@ void verify_totals(ReaderState& m, VerifyTally& t) {
   m.info.sieve_reflections = reflections;
   m.info.sieve_escapes = escapes;
   m.info.injections = counts[3];
+  m.info.rest_changes = counts[4];
   m.info.counts_known = true;
 }
 

@@ -44,6 +44,8 @@ inline const char* kind_name(std::uint8_t k) {
       return "sieve";
     case 3:
       return "injection";
+    case 4:
+      return "rest change";
     default:
       return "unknown kind";
   }
@@ -79,6 +81,7 @@ class Tracker {
     t_.assign(n, s.time);
     r_ = s.r;
     v_ = s.v;
+    asleep_.assign(s.asleep.begin(), s.asleep.end());
     radius_ = s.radius;
     mass_ = s.mass;
     sr_.resize(n);
@@ -91,11 +94,21 @@ class Tracker {
     v_[id] = v;
   }
   void set_radius(std::uint32_t id, double radius) { radius_[id] = radius; }
+  // A grain falling asleep (fixed at its position, no gravity) or waking.
+  void set_asleep(std::uint32_t id, bool asleep) {
+    if (asleep_.empty()) asleep_.assign(t_.size(), 0);
+    asleep_[id] = asleep ? 1 : 0;
+  }
   void count_pair() { ++collisions_; }
   std::uint64_t collisions() const { return collisions_; }
   Sample at(double T) {
     const std::size_t n = t_.size();
     for (std::size_t k = 0; k < n; ++k) {
+      if (!asleep_.empty() && asleep_[k] != 0) {  // a resting grain stays where it fell asleep
+        sr_[k] = r_[k];
+        sv_[k] = {};
+        continue;
+      }
       const double dt = T - t_[k];
       Vec2 r{r_[k].x + (v_[k].x + 0.5 * g_.x * dt) * dt, r_[k].y + (v_[k].y + 0.5 * g_.y * dt) * dt};
       if (periodic_) {
@@ -105,7 +118,7 @@ class Tracker {
       sr_[k] = r;
       sv_[k] = {v_[k].x + g_.x * dt, v_[k].y + g_.y * dt};
     }
-    return {T, collisions_, sr_, sv_, radius_, mass_};
+    return {T, collisions_, sr_, sv_, radius_, mass_, asleep_};
   }
 
  private:
@@ -115,6 +128,7 @@ class Tracker {
   std::vector<double> t_;
   std::vector<Vec2> r_, v_;
   std::vector<double> radius_, mass_;
+  std::vector<std::uint8_t> asleep_;  // empty: every grain awake
   std::vector<Vec2> sr_, sv_;
   std::uint64_t collisions_ = 0;
 };
@@ -173,9 +187,9 @@ struct ReaderState {
   bool row_ok(const Block& b, std::size_t k, double prev_time) const {
     const double t = b.time[k];
     const std::uint8_t kind = b.kind[k];
-    return t >= prev_time && t <= time_limit() && kind <= 3 && b.i[k] < info.grains &&
-           (kind != 0 || (b.j[k] < info.grains && b.j[k] != b.i[k])) && (kind != 2 || b.outcome[k] <= 1) &&
-           (kind != 1 || b.wall.empty() || b.wall[k] <= 3);
+    return t >= prev_time && t <= time_limit() && kind <= 4 && b.i[k] < info.grains &&
+           (kind != 0 || (b.j[k] < info.grains && b.j[k] != b.i[k])) &&
+           ((kind != 2 && kind != 4) || b.outcome[k] <= 1) && (kind != 1 || b.wall.empty() || b.wall[k] <= 3);
   }
   std::string check_row(const Block& b, std::size_t k, double prev_time) const;
   // No event is later than a closed stream's recorded end time (a flipped

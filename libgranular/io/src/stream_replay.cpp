@@ -200,6 +200,10 @@ class ColumnReplay {
       case 2:
         if (b_.outcome[k] == 0) tr_.set(i, b_.time[k], b_.vec[kR1][k], b_.vec[kV1a][k]);
         break;
+      case 4:
+        tr_.set(i, b_.time[k], b_.vec[kR1][k], Vec2{});
+        tr_.set_asleep(i, b_.outcome[k] == 1);
+        break;
       default:
         tr_.set(i, b_.time[k], b_.vec[kR1][k], b_.vec[kV1a][k]);
         tr_.set_radius(i, b_.real[kDistance][k]);
@@ -322,6 +326,16 @@ class ColumnReplay {
           obs.sieve(se_);
         }
         break;
+      case 4:
+        if (obs.wants_rest()) {
+          rc_.time = t;
+          rc_.id = b_.i[k];
+          rc_.r = b_.vec[kR1][k];
+          rc_.v_before = b_.vec[kV1b][k];
+          rc_.asleep = b_.outcome[k] == 1;
+          obs.rest(rc_);
+        }
+        break;
       default:
         if (obs.wants_injection()) {
           ij_.time = t;
@@ -353,6 +367,7 @@ class ColumnReplay {
   WallCollision wc_;
   SieveEvent se_;
   Injection ij_;
+  RestChange rc_;
 };
 
 // ---------------------------------------------------------------------------
@@ -373,7 +388,7 @@ class Gate final : public Observer {
         res_(rp.res),
         row_(rp.sp.kf_row) {}
   std::uint32_t wants() const override {
-    return kPairEvents | kWallEvents | kSieveEvents | kInjectionEvents | (dt_ > 0 ? kSampleEvents : 0u);
+    return kPairEvents | kWallEvents | kSieveEvents | kInjectionEvents | kRestEvents | (dt_ > 0 ? kSampleEvents : 0u);
   }
   void start(const Snapshot& s) {
     if (track_)
@@ -421,6 +436,17 @@ class Gate final : public Observer {
     } else if (track_) {
       tr_.set(e.id, e.time, e.r, e.v);
       tr_.set_radius(e.id, e.radius);
+    }
+    next();
+  }
+  void on_rest(const RestChange& e) override {
+    if (!check(e.time, 4, e.id, 0, e.asleep ? 1 : 0)) return;
+    if (in_range()) {
+      last_ = e.time;
+      guard([&] { obs_.rest(e); });
+    } else if (track_) {
+      tr_.set(e.id, e.time, e.r, Vec2{});
+      tr_.set_asleep(e.id, e.asleep);
     }
     next();
   }
@@ -486,7 +512,7 @@ class Gate final : public Observer {
     const std::size_t k = row_ - b_.first;
     const bool jm = kind == 0 || kind == 3;  // j is recorded for pairs and injections
     if (b_.time[k] != t || b_.kind[k] != kind || b_.i[k] != i || (jm && b_.j[k] != j) ||
-        (kind == 2 && b_.outcome[k] != outcome)) {
+        ((kind == 2 || kind == 4) && b_.outcome[k] != outcome)) {
       std::ostringstream os;
       os << "event " << row_ << ": re-simulation gives " << kind_name(kind) << " " << i;
       if (kind == 0) os << "-" << j;

@@ -173,7 +173,7 @@ struct Recorder::Impl {
 
   double time_start = 0.0, time_end = 0.0, last_time = 0.0;
   std::uint64_t collisions_start = 0;
-  std::uint64_t pairs = 0, walls = 0, reflections = 0, escapes = 0, injections = 0;
+  std::uint64_t pairs = 0, walls = 0, reflections = 0, escapes = 0, injections = 0, rest_changes = 0;
   bool attached = false, closed = false;
 
   std::string where(const char* object) const { return path + ": " + object; }
@@ -320,6 +320,7 @@ void Recorder::Impl::create(const Engine& e) {
     small_dataset(ig.get(), "velocity", H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, v, 2, w);
     small_dataset(ig.get(), "radius", H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, s.radius, 1, w);
     small_dataset(ig.get(), "mass", H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, s.mass, 1, w);
+    if (!s.asleep.empty()) small_dataset(ig.get(), "asleep", H5T_STD_U8LE, H5T_NATIVE_UINT8, s.asleep, 1, w);
     const std::string we = where("/initial/engine");
     Hid eg = make_group(ig.get(), "engine", we);
     as_stream_error([&] { detail::write_engine_group(eg.get(), engine->capture_state(), we); });
@@ -349,7 +350,7 @@ void Recorder::Impl::create(const Engine& e) {
     detail::write_attr_string(eg.get(), "columns", cols, w);
     detail::write_attr_string(eg.get(), "profile", profile, w);
     detail::write_attr_string(eg.get(), "precision", f32 ? "float32" : "float64", w);
-    detail::write_attr_string(eg.get(), "kinds", "0 pair, 1 wall, 2 sieve, 3 injection", w);
+    detail::write_attr_string(eg.get(), "kinds", "0 pair, 1 wall, 2 sieve, 3 injection, 4 rest", w);
     detail::write_attr_u64(eg.get(), "grains", grains, w);
     detail::write_attr_u64(eg.get(), "compression", static_cast<std::uint64_t>(opt.compression), w);
     detail::write_attr_u64(eg.get(), "checksum", opt.checksum ? 1 : 0, w);
@@ -390,7 +391,7 @@ void Recorder::Impl::create(const Engine& e) {
       kf_scalars.push_back(extendible(eg.get(), name, dbl ? H5T_IEEE_F64LE : H5T_STD_U64LE, 0, 64, 0, false, w));
     });
     visit_arrays(probe, [&](const char* name, auto& v) {
-      if (rest_array(name)) return;  // streams refuse resting grains (Recorder's constructor)
+      if (rest_array(name) && !engine->scene().rest) return;  // held only with resting grains
       using T = typename std::decay_t<decltype(v)>::value_type;
       const hid_t ft = std::is_same_v<T, double>          ? H5T_IEEE_F64LE
                        : std::is_same_v<T, std::uint64_t> ? H5T_STD_U64LE
@@ -486,7 +487,7 @@ void Recorder::Impl::write_keyframe() {
   });
   k = 0;
   visit_arrays(st, [&](const char* name, const auto& v) {
-    if (rest_array(name)) return;
+    if (rest_array(name) && !engine->scene().rest) return;  // as in create()
     using T = typename std::decay_t<decltype(v)>::value_type;
     const hid_t mt = std::is_same_v<T, double>          ? H5T_NATIVE_DOUBLE
                      : std::is_same_v<T, std::uint64_t> ? H5T_NATIVE_UINT64
@@ -531,6 +532,7 @@ void Recorder::Impl::close() {
   detail::write_attr_u64(eg.get(), "sieve_reflections", reflections, w);
   detail::write_attr_u64(eg.get(), "sieve_escapes", escapes, w);
   detail::write_attr_u64(eg.get(), "injections", injections, w);
+  detail::write_attr_u64(eg.get(), "rest_changes", rest_changes, w);
   detail::write_attr_u64(eg.get(), "complete", 1, w);
 }
 
@@ -538,12 +540,6 @@ void Recorder::Impl::close() {
 
 Recorder::Recorder(const std::string& path, const Engine& engine, const RecorderOptions& options)
     : impl_(std::make_unique<Impl>()) {
-  // A stream's events do not say when grains fall asleep (their velocity is
-  // set to 0 without an event), so a replay could not follow them.
-  if (engine.scene().rest) {
-    throw StreamError(path + ": " + engine.scene().source +
-                      ": rest.enabled = true: event streams cannot record resting grains (docs/physics.md)");
-  }
   impl_->path = path;
   impl_->opt = options;
   impl_->create(engine);
@@ -556,7 +552,9 @@ Recorder::~Recorder() {
   }
 }
 
-std::uint32_t Recorder::wants() const { return kPairEvents | kWallEvents | kSieveEvents | kInjectionEvents; }
+std::uint32_t Recorder::wants() const {
+  return kPairEvents | kWallEvents | kSieveEvents | kInjectionEvents | kRestEvents;
+}
 
 void Recorder::on_attach(const Scene& /*scene*/, const Sample& state) {
   Impl& m = *impl_;
@@ -641,6 +639,25 @@ void Recorder::on_injection(const Injection& e) {
   m.put(kRestitution, s, kNaN);
   m.put(kEnergyLost, s, kNaN);
   ++m.injections;
+  m.end_row();
+}
+
+void Recorder::on_rest(const RestChange& e) {
+  Impl& m = *impl_;
+  const std::uint64_t s = m.begin_row(e.time, EventKind::kRest, e.id, 0);
+  m.outcome[s] = e.asleep ? 1 : 0;
+  const Vec2 nan{kNaN, kNaN};
+  m.put(kR1, s, e.r);
+  m.put(kR2, s, nan);
+  m.put(kV1b, s, e.v_before);
+  m.put(kV2b, s, nan);
+  m.put(kV1a, s, Vec2{});
+  m.put(kV2a, s, nan);
+  m.put(kQ, s, nan);
+  m.put(kDistance, s, kNaN);
+  m.put(kRestitution, s, kNaN);
+  m.put(kEnergyLost, s, kNaN);
+  ++m.rest_changes;
   m.end_row();
 }
 

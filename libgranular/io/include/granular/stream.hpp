@@ -49,7 +49,7 @@ class StreamError : public std::runtime_error {
 };
 
 // The kind column's values (docs/format.md).
-enum class EventKind : std::uint8_t { kPair = 0, kWall = 1, kSieve = 2, kInjection = 3 };
+enum class EventKind : std::uint8_t { kPair = 0, kWall = 1, kSieve = 2, kInjection = 3, kRest = 4 };
 
 enum class StreamProfile {
   kFull,     // every column
@@ -103,6 +103,7 @@ class Recorder final : public Observer {
   void on_wall(const WallCollision& e) override;
   void on_sieve(const SieveEvent& e) override;
   void on_injection(const Injection& e) override;
+  void on_rest(const RestChange& e) override;
   void on_run_end(double time) override;
 
   void close();  // write and flush every row, record the totals, mark the stream complete; idempotent
@@ -144,6 +145,7 @@ struct StreamInfo {
   // counted when counts_known is set by StreamReader::verify()).
   bool counts_known = false;
   std::uint64_t pairs = 0, walls = 0, sieve_reflections = 0, sieve_escapes = 0, injections = 0;
+  std::uint64_t rest_changes = 0;      // rows of kind 4 (sleeps and wakes; format 1.3)
   double time_start = 0.0;             // [time] the state the recording started from
   double time_end = 0.0;               // [time] engine time at the end (incomplete: last row's time)
   std::uint64_t collisions_start = 0;  // the engine's pair-collision count at time_start
