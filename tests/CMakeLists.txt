@@ -76,6 +76,12 @@ granular_test(rest_test SOURCES rest_test.cpp LIBS Eigen3::Eigen LABEL physics)
 if(TARGET granular_cli)
   add_dependencies(rest_test granular_cli)
 endif()
+# Resting grains seen by observers and estimators, recorded in streams and
+# replayed; runs `granular run --estimators --record` and `granular estimate`.
+granular_test(rest_observer_test SOURCES rest_observer_test.cpp LIBS granular::estimators LABEL physics)
+if(TARGET granular_cli)
+  add_dependencies(rest_observer_test granular_cli)
+endif()
 
 # Estimators: the framework, the conformance suite run on every
 # registered estimator, and the physics checks (docs/estimators.md).

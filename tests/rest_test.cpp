@@ -654,11 +654,6 @@ TEST_F(RestCli, UntilRestNeedsRestingGrains) {
   const test::Result t = sh("'" + test::kTool + "' run '" + kBox + "' --until-rest --events 1000");
   EXPECT_EQ(t.rc, 2);
   EXPECT_NE(t.err.find("--until-rest needs resting grains"), std::string::npos) << t.err;
-  const test::Result u =
-      sh("'" + test::kTool + "' run '" + kBox +
-         "' --scene-set rest.enabled=true --events 1000 --estimators stress --out '" + path("r.h5") + "'");
-  EXPECT_EQ(u.rc, 2);
-  EXPECT_NE(u.err.find("--estimators cannot be used with"), std::string::npos) << u.err;
 }
 
 }  // namespace

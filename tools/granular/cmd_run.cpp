@@ -435,12 +435,6 @@ class RunCommand {
       throw UsageError("--until-rest needs resting grains: " + used.source +
                        " has rest.enabled = false (set it, e.g. --scene-set rest.enabled=true)");
     }
-    if (used.rest && (!o.estimators.empty() || !o.record.empty())) {
-      throw UsageError(std::string(o.estimators.empty() ? "--record" : "--estimators") + " cannot be used with " +
-                       used.source +
-                       ": rest.enabled = true (the estimators and event streams do not follow grains "
-                       "falling asleep, docs/physics.md)");
-    }
     if ((collisions > 0 || transient > 0) && engine.grains() < 2) {
       throw UsageError(used.source + ": grains.count = " + std::to_string(engine.grains()) +
                        ": no pair collision can happen with fewer than 2 grains, so a collision count (--collisions, "
