@@ -78,7 +78,7 @@ if(TARGET granular_cli)
 endif()
 # Resting grains seen by observers and estimators, recorded in streams and
 # replayed; runs `granular run --estimators --record` and `granular estimate`.
-granular_test(rest_observer_test SOURCES rest_observer_test.cpp LIBS granular::estimators LABEL physics)
+granular_test(rest_observer_test SOURCES rest_observer_test.cpp stream_test_util.cpp LIBS granular::estimators LABEL physics)
 if(TARGET granular_cli)
   add_dependencies(rest_observer_test granular_cli)
 endif()

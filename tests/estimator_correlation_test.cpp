@@ -60,7 +60,7 @@ struct Feed {
     radius.assign(r.size(), 1.0);
     mass.assign(r.size(), 1.0);
   }
-  Sample at(double t) const { return {t, 0, r, v, radius, mass}; }
+  Sample at(double t) const { return {t, 0, r, v, radius, mass, {}}; }
 };
 
 const NamedArray& get(const Estimator& e, const std::string& name) { return find_array(e.results(), name); }

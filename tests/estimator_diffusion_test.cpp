@@ -56,7 +56,7 @@ struct Feed {
   std::vector<double> radius, mass;
   explicit Feed(int n)
       : scene(chute(n)), r(std::size_t(n)), v(std::size_t(n)), radius(std::size_t(n), 1.0), mass(std::size_t(n), 1.0) {}
-  Sample at(double t) const { return {t, 0, r, v, radius, mass}; }
+  Sample at(double t) const { return {t, 0, r, v, radius, mass, {}}; }
   void attach(Observer& o, double t) const { o.on_attach(scene, at(t)); }
   void sample(Observer& o, double t) const { o.on_sample(at(t)); }
   void escape(Observer& o, double t, std::uint32_t id) const {

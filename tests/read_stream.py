@@ -40,9 +40,18 @@ def positions_at(f, T):
     order = np.lexsort((row, who))       # by grain, then by row
     last = order[np.r_[who[order][1:] != who[order][:-1], True]]   # each grain's last row
     r[who[last]], v[who[last]], t0[who[last]] = pos[last], vel[last], t[row[last]]
+    # Resting grains (format 1.3): a grain whose last rest row (kind 4) is a
+    # sleep (outcome 1) stays put; until its wake it appears only as j of
+    # hits on it, with velocity 0.
+    rest = np.asarray(f["initial/asleep"][:], bool) if "asleep" in f["initial"] else np.zeros(len(r), bool)
+    k4 = np.flatnonzero(kind == 4)
+    if k4.size:
+        o4 = np.lexsort((k4, i[k4]))
+        last4 = k4[o4[np.r_[i[k4][o4][1:] != i[k4][o4][:-1], True]]]   # each grain's last rest row
+        rest[i[last4]] = out[last4] == 1
     s = f["scene"].attrs
     g = np.array([s["gravity_x"], s["gravity_y"]])
-    tau = (T - t0)[:, None]
+    tau = np.where(rest, 0.0, T - t0)[:, None]
     return r + (v + 0.5 * g * tau) * tau, v + g * tau
 
 

@@ -23,6 +23,7 @@
 #include "granular/granular.hpp"
 #include "granular/io/results.hpp"
 #include "granular/stream.hpp"
+#include "stream_test_util.hpp"
 
 namespace {
 
@@ -280,6 +281,81 @@ TEST(RestObserver, EstimatorsResumedFromACheckpointWithGrainsAsleepFollowTheUnin
         ASSERT_NEAR(vb[i], va[i], 1e-9 * scale) << whole[k]->name() << " " << wa[f].first << "[" << i << "]";
     }
   }
+}
+
+// --- event streams -----------------------------------------------------------------------
+
+// Both replays of a stream of a pile that falls asleep and wakes deliver the
+// online records bit for bit, rest changes included, from the start and from
+// the middle (a keyframe holding resting grains); re-simulation's samples are
+// the engine's, resting flags included.
+TEST(RestObserver, StreamsRecordRestChangesAndBothReplaysDeliverThem) {
+  Engine e(set_scene_keys(load_scene(kBox), {"rest.enabled=true"}));
+  const std::string full = temp_path("full.h5").string(), minimal = temp_path("min.h5").string();
+  stream_test::Capture online;
+  {
+    RecorderOptions of;
+    of.keyframe_every = 5000;
+    Recorder rf(full, e, of);
+    RecorderOptions om;
+    om.profile = StreamProfile::kMinimal;
+    om.keyframe_every = 5000;
+    Recorder rm(minimal, e, om);
+    e.attach(&rf);
+    e.attach(&rm);
+    e.attach(&online);
+    e.set_sample_interval(0.5);
+    RunLimits lim;
+    lim.events = 10'000;
+    for (int k = 0; k < 20; ++k) e.run(lim);  // keyframes at the ends of run() calls
+    rf.close();
+    rm.close();
+  }
+  ASSERT_FALSE(online.rests.empty());
+  const std::uint64_t rows = online.rows.size();
+  StreamReader fr(full), mr(minimal);
+  ASSERT_EQ(fr.info().events, rows);
+  EXPECT_EQ(fr.info().rest_changes, online.rests.size());
+  EXPECT_TRUE(fr.verify().ok);
+  EXPECT_TRUE(mr.verify().ok);
+  // A row of the middle, with grains asleep before it.
+  std::uint64_t mid = rows / 2;
+  for (const stream_test::Row& r : online.rows) {
+    if (r.kind == EventKind::kRest && &r - online.rows.data() >= static_cast<std::ptrdiff_t>(rows / 2)) {
+      mid = static_cast<std::uint64_t>(&r - online.rows.data()) + 1;
+      break;
+    }
+  }
+  for (const std::uint64_t from : {std::uint64_t{0}, mid}) {
+    for (const ReplayMode mode : {ReplayMode::kColumns, ReplayMode::kResimulate}) {
+      stream_test::Capture got;
+      ReplayOptions o;
+      o.mode = mode;
+      o.range.from_event = from;
+      StreamReader& rd = mode == ReplayMode::kColumns ? fr : mr;
+      const ReplayResult res = rd.replay({&got}, o);
+      ASSERT_FALSE(res.stopped_early) << res.warning;
+      ASSERT_EQ(got.rows.size(), rows - from) << replay_mode_name(mode) << " from " << from;
+      EXPECT_EQ(stream_test::compare_events(online, from, got), "") << replay_mode_name(mode) << " from " << from;
+      ASSERT_EQ(got.attach.asleep.size(), got.attach.r.size()) << replay_mode_name(mode) << " from " << from;
+      if (from > 0) {
+        EXPECT_GT(std::count(got.attach.asleep.begin(), got.attach.asleep.end(), 1), 0);
+      }
+    }
+  }
+  {  // re-simulation's samples are the engine's, bit for bit
+    stream_test::Capture got;
+    ReplayOptions o;
+    o.mode = ReplayMode::kResimulate;
+    o.sample_interval = 0.5;
+    mr.replay({&got}, o);
+    ASSERT_EQ(got.samples.size(), online.samples.size());
+    for (std::size_t k = 0; k < got.samples.size(); ++k)
+      ASSERT_TRUE(stream_test::same_snapshot(got.samples[k], online.samples[k])) << "sample " << k;
+    EXPECT_GT(std::count(got.samples.back().asleep.begin(), got.samples.back().asleep.end(), 1), 0);
+  }
+  fs::remove(full);
+  fs::remove(minimal);
 }
 
 // --- granular run --estimators --record with rest on ---------------------------------------

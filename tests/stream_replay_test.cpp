@@ -217,6 +217,9 @@ TEST(Ranges, ByTime) {
       case EventKind::kInjection:
         t = r.online.injections[row.index].time;
         break;
+      case EventKind::kRest:
+        t = r.online.rests[row.index].time;
+        break;
     }
     if (t < t0) from = k + 1;
     if (t <= t1) to = k + 1;

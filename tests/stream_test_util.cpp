@@ -55,6 +55,10 @@ bool same_injection(const Injection& a, const Injection& b) {
          same(a.mass, b.mass) && a.attempts == b.attempts;
 }
 
+bool same_rest(const RestChange& a, const RestChange& b) {
+  return same(a.time, b.time) && a.id == b.id && same(a.r, b.r) && same(a.v_before, b.v_before) && a.asleep == b.asleep;
+}
+
 std::string compare_events(const Capture& want, std::size_t first, const Capture& got) {
   if (first + got.rows.size() > want.rows.size()) return "more events than expected";
   for (std::size_t k = 0; k < got.rows.size(); ++k) {
@@ -73,6 +77,9 @@ std::string compare_events(const Capture& want, std::size_t first, const Capture
           break;
         case EventKind::kInjection:
           ok = same_injection(want.injections[w.index], got.injections[g.index]);
+          break;
+        case EventKind::kRest:
+          ok = same_rest(want.rests[w.index], got.rests[g.index]);
           break;
       }
     }
@@ -94,7 +101,8 @@ double sample_difference(const Snapshot& a, const Snapshot& b) {
 }
 
 bool same_snapshot(const Snapshot& a, const Snapshot& b) {
-  if (!same(a.time, b.time) || a.collisions != b.collisions || a.r.size() != b.r.size()) return false;
+  if (!same(a.time, b.time) || a.collisions != b.collisions || a.r.size() != b.r.size() || a.asleep != b.asleep)
+    return false;
   for (std::size_t k = 0; k < a.r.size(); ++k) {
     if (!same(a.r[k], b.r[k]) || !same(a.v[k], b.v[k]) || !same(a.radius[k], b.radius[k])) return false;
   }

@@ -44,6 +44,7 @@ struct Capture : Observer {
   std::vector<WallCollision> walls;
   std::vector<SieveEvent> sieves;
   std::vector<Injection> injections;
+  std::vector<RestChange> rests;
   std::vector<Row> rows;
   std::vector<Snapshot> samples;
   Snapshot attach;
@@ -71,6 +72,10 @@ struct Capture : Observer {
     rows.push_back({EventKind::kInjection, static_cast<std::uint32_t>(injections.size())});
     injections.push_back(e);
   }
+  void on_rest(const RestChange& e) override {
+    rows.push_back({EventKind::kRest, static_cast<std::uint32_t>(rests.size())});
+    rests.push_back(e);
+  }
   void on_sample(const Sample& s) override { samples.push_back(copy(s)); }
   void on_run_end(double t) override {
     ++run_ends;
@@ -84,6 +89,7 @@ struct Capture : Observer {
     c.v.assign(s.v.begin(), s.v.end());
     c.radius.assign(s.radius.begin(), s.radius.end());
     c.mass.assign(s.mass.begin(), s.mass.end());
+    c.asleep.assign(s.asleep.begin(), s.asleep.end());
     return c;
   }
 };
@@ -92,6 +98,7 @@ bool same_pair(const PairCollision& a, const PairCollision& b);
 bool same_wall(const WallCollision& a, const WallCollision& b);
 bool same_sieve(const SieveEvent& a, const SieveEvent& b);
 bool same_injection(const Injection& a, const Injection& b);
+bool same_rest(const RestChange& a, const RestChange& b);
 
 // Compares `got`'s events with `want`'s rows [first, first + got.rows.size()),
 // bit for bit; returns "" or the first difference.

@@ -140,6 +140,16 @@ TEST(OnlineOffline, EveryColumnReadBackEqualsWhatTheEngineEmitted) {
           dist = e.radius;
           break;
         }
+        case EventKind::kRest: {  // (the shared recording's scene has no resting grains)
+          const RestChange& e = on.rests[row.index];
+          t = e.time;
+          i = e.id;
+          outcome = e.asleep ? 1 : 0;
+          r1 = e.r;
+          v1b = e.v_before;
+          v1a = {0.0, 0.0};
+          break;
+        }
       }
       const bool ints = c.kind[k] == kind && c.i[k] == i && c.j[k] == j && c.outcome[k] == outcome && c.wall[k] == wall;
       if (!(same(c.time[k], t) && ints && same(c.r1[k], r1) && same(c.r2[k], r2) && same(c.v1_before[k], v1b) &&

@@ -258,6 +258,20 @@ void check_stored_array(const std::string& est, const NamedArray& got, const Nam
   }
 }
 
+// The stored array of field f, or for an optional field that an older file
+// lacks, `zeros` filled with zeros of shape dims.
+const NamedArray& field_array(const std::vector<NamedArray>& arrays, const Field& f,
+                              const std::vector<std::size_t>& dims, NamedArray& zeros) {
+  const NamedArray* a = find_array_or_null(arrays, f.name);
+  if (a != nullptr || !f.optional) return a != nullptr ? *a : find_array(arrays, f.name);
+  std::size_t n = 1;
+  for (const std::size_t d : dims) n *= d;
+  zeros.name = f.name;
+  zeros.shape = dims;
+  zeros.f64.assign(n, 0.0);
+  return zeros;
+}
+
 }  // namespace
 
 void Estimator::load_state(const std::vector<NamedArray>& arrays) {
@@ -297,11 +311,11 @@ void Estimator::load_state(const std::vector<NamedArray>& arrays) {
       throw std::invalid_argument(name_ + ": state: window " + std::to_string(index.i64[w]) + " appears twice");
     }
   }
+  NamedArray zeros;
   for (const Field& f : layout_.fields()) {
-    if (f.optional && find_array_or_null(arrays, f.name) == nullptr) continue;  // an older file: zeros
-    const NamedArray& a = find_array(arrays, f.name);
     std::vector<std::size_t> dims = site_dims(config_.grid, f);
     dims.insert(dims.begin(), nw);
+    const NamedArray& a = field_array(arrays, f, dims, zeros);
     if (a.integer || a.shape != dims) {
       throw std::invalid_argument(name_ + ": state: " + f.name + " has the wrong shape for this grid");
     }

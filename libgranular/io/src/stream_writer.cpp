@@ -177,6 +177,9 @@ struct Recorder::Impl {
   bool attached = false, closed = false;
 
   std::string where(const char* object) const { return path + ": " + object; }
+  // Engine-state arrays the keyframes do not hold: the resting-grain ones in a
+  // scene without resting grains (they are empty there).
+  bool skips(const char* name) const { return rest_array(name) && !engine->scene().rest; }
 
   void create(const Engine& engine);
   void compute_trigger() {
@@ -391,7 +394,7 @@ void Recorder::Impl::create(const Engine& e) {
       kf_scalars.push_back(extendible(eg.get(), name, dbl ? H5T_IEEE_F64LE : H5T_STD_U64LE, 0, 64, 0, false, w));
     });
     visit_arrays(probe, [&](const char* name, auto& v) {
-      if (rest_array(name) && !engine->scene().rest) return;  // held only with resting grains
+      if (skips(name)) return;
       using T = typename std::decay_t<decltype(v)>::value_type;
       const hid_t ft = std::is_same_v<T, double>          ? H5T_IEEE_F64LE
                        : std::is_same_v<T, std::uint64_t> ? H5T_STD_U64LE
@@ -487,7 +490,7 @@ void Recorder::Impl::write_keyframe() {
   });
   k = 0;
   visit_arrays(st, [&](const char* name, const auto& v) {
-    if (rest_array(name) && !engine->scene().rest) return;  // as in create()
+    if (skips(name)) return;
     using T = typename std::decay_t<decltype(v)>::value_type;
     const hid_t mt = std::is_same_v<T, double>          ? H5T_NATIVE_DOUBLE
                      : std::is_same_v<T, std::uint64_t> ? H5T_NATIVE_UINT64
