@@ -239,7 +239,7 @@ TEST(BadInput, AnImpossibleValueNamesTheEvent) {
     H5Dclose(d);
     H5Fclose(f);
   }
-  expect_stream_error(path, "/events: event 1234: kind 9 is not 0..3", false);
+  expect_stream_error(path, "/events: event 1234: kind 9 is not 0..4", false);
   StreamReader s(path);
   Capture c;
   const ReplayResult res = s.replay({&c}, {.up_to_last_valid = true});
