@@ -81,6 +81,12 @@ void small_dataset(hid_t loc, const char* name, hid_t file_type, hid_t mem_type,
   }
 }
 
+// /initial/asleep: which grains rest at the start (only in scenes with
+// resting grains, whose snapshots say it).
+void write_asleep(hid_t initial, const Snapshot& s, const std::string& where) {
+  if (!s.asleep.empty()) small_dataset(initial, "asleep", H5T_STD_U8LE, H5T_NATIVE_UINT8, s.asleep, 1, where);
+}
+
 // An extendible dataset of shape (0, width...) growing along its first axis.
 // Filters: `pack` (integer event columns) packs the values into the bits they
 // need (HDF5's scale-offset filter, lossless for integers); `compression` > 0
@@ -323,7 +329,7 @@ void Recorder::Impl::create(const Engine& e) {
     small_dataset(ig.get(), "velocity", H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, v, 2, w);
     small_dataset(ig.get(), "radius", H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, s.radius, 1, w);
     small_dataset(ig.get(), "mass", H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, s.mass, 1, w);
-    if (!s.asleep.empty()) small_dataset(ig.get(), "asleep", H5T_STD_U8LE, H5T_NATIVE_UINT8, s.asleep, 1, w);
+    write_asleep(ig.get(), s, w);
     const std::string we = where("/initial/engine");
     Hid eg = make_group(ig.get(), "engine", we);
     as_stream_error([&] { detail::write_engine_group(eg.get(), engine->capture_state(), we); });
