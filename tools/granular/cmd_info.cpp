@@ -30,6 +30,18 @@ CLI::App* add_info_command(CLI::App& app, InfoOptions& o) {
   return cmd;
 }
 
+namespace {
+
+// Rows of kind 4 (sleeps and wakes, rest.enabled): shown only when there are any.
+void add_rest_changes(nlohmann::json& j, const StreamInfo& in) {
+  if (in.rest_changes > 0) j["rest_changes"] = in.rest_changes;
+}
+std::string rest_changes_text(const StreamInfo& in) {
+  return in.rest_changes > 0 ? format(", rest changes %llu", static_cast<unsigned long long>(in.rest_changes)) : "";
+}
+
+}  // namespace
+
 int info_command(const InfoOptions& o) {
   StreamReader stream(o.stream);
   StreamCheck check;
@@ -73,6 +85,7 @@ int info_command(const InfoOptions& o) {
       j["sieve_reflections"] = in.sieve_reflections;
       j["sieve_escapes"] = in.sieve_escapes;
       j["injections"] = in.injections;
+      add_rest_changes(j, in);
     }
     j["time_start"] = in.time_start;
     j["time_end"] = in.time_end;
@@ -124,11 +137,11 @@ int info_command(const InfoOptions& o) {
     line("grains", u64(in.grains));
     std::string counts = u64(in.events);
     if (in.counts_known) {
-      counts +=
-          format(" (pairs %llu, walls %llu, sieve reflections %llu, sieve escapes %llu, injections %llu)",
-                 static_cast<unsigned long long>(in.pairs), static_cast<unsigned long long>(in.walls),
-                 static_cast<unsigned long long>(in.sieve_reflections),
-                 static_cast<unsigned long long>(in.sieve_escapes), static_cast<unsigned long long>(in.injections));
+      counts += format(" (pairs %llu, walls %llu, sieve reflections %llu, sieve escapes %llu, injections %llu%s)",
+                       static_cast<unsigned long long>(in.pairs), static_cast<unsigned long long>(in.walls),
+                       static_cast<unsigned long long>(in.sieve_reflections),
+                       static_cast<unsigned long long>(in.sieve_escapes),
+                       static_cast<unsigned long long>(in.injections), rest_changes_text(in).c_str());
     }
     line("events", counts);
     line("time span", format("%.9g .. %.9g (%.9g)", in.time_start, in.time_end, in.time_end - in.time_start));
