@@ -258,6 +258,20 @@ void check_stored_array(const std::string& est, const NamedArray& got, const Nam
   }
 }
 
+// The stored array of field f, or for an optional field that an older file
+// lacks, `zeros` filled with zeros of shape dims.
+const NamedArray& field_array(const std::vector<NamedArray>& arrays, const Field& f,
+                              const std::vector<std::size_t>& dims, NamedArray& zeros) {
+  const NamedArray* a = find_array_or_null(arrays, f.name);
+  if (a != nullptr || !f.optional) return a != nullptr ? *a : find_array(arrays, f.name);
+  std::size_t n = 1;
+  for (const std::size_t d : dims) n *= d;
+  zeros.name = f.name;
+  zeros.shape = dims;
+  zeros.f64.assign(n, 0.0);
+  return zeros;
+}
+
 }  // namespace
 
 void Estimator::load_state(const std::vector<NamedArray>& arrays) {
@@ -297,10 +311,11 @@ void Estimator::load_state(const std::vector<NamedArray>& arrays) {
       throw std::invalid_argument(name_ + ": state: window " + std::to_string(index.i64[w]) + " appears twice");
     }
   }
+  NamedArray zeros;
   for (const Field& f : layout_.fields()) {
-    const NamedArray& a = find_array(arrays, f.name);
     std::vector<std::size_t> dims = site_dims(config_.grid, f);
     dims.insert(dims.begin(), nw);
+    const NamedArray& a = field_array(arrays, f, dims, zeros);
     if (a.integer || a.shape != dims) {
       throw std::invalid_argument(name_ + ": state: " + f.name + " has the wrong shape for this grid");
     }
@@ -465,7 +480,7 @@ std::uint32_t Estimator::wants() const {
   const std::uint32_t n = needs();
   std::uint32_t w = 0;
   if (n & (kNeedFlights | kNeedBranches | kNeedPairs)) w |= kPairEvents;
-  if (n & (kNeedFlights | kNeedPoints)) w |= kWallEvents | kSieveEvents | kInjectionEvents;
+  if (n & (kNeedFlights | kNeedPoints)) w |= kWallEvents | kSieveEvents | kInjectionEvents | kRestEvents;
   if (n & kNeedSamples) w |= kSampleEvents;
   return w;
 }
@@ -496,6 +511,9 @@ void Estimator::on_sieve(const SieveEvent& e) {
 }
 void Estimator::on_injection(const Injection& e) {
   if (own_) own_->injection(e);
+}
+void Estimator::on_rest(const RestChange& e) {
+  if (own_) own_->rest(e);
 }
 void Estimator::on_sample(const Sample& s) {
   if (own_) own_->sample(s);
