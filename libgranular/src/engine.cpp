@@ -4,9 +4,11 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdlib>
 #include <numbers>
 #include <sstream>
 #include <stdexcept>
+#include <string>
 
 #include "compress_detail.hpp"
 #include "engine_core.hpp"
@@ -61,12 +63,33 @@ Snapshot EngineCore::snapshot_at(double T) const {
 
 void EngineCore::reorder_spatially() {
   const std::size_t n = grains.size();
-  std::vector<std::uint32_t> order(n);  // new slot -> old slot
-  const std::size_t ncell = cells.cells();
-  if (ncell <= detail::CellLists::kDenseCellsPerGrain * n + detail::CellLists::kDenseCellsAlways) {
-    // A counting sort by cell, stable (slots in their old order within a
-    // cell), grains waiting for injection (cell kParked) last: the order of
-    // the stable comparison sort below, in O(N + cells).
+  // 1. The new ranks: a stable sort by row-major cell of the grains in their
+  // old rank order (grains waiting for injection, cell kParked, last): the
+  // slots the row-major engine gives them.
+  const std::vector<std::uint32_t> old_by_rank = by_rank();
+  std::vector<std::uint32_t> order(n);  // new rank -> old slot
+  const std::size_t nrow = static_cast<std::size_t>(nx) * static_cast<std::size_t>(ny);
+  auto row_key = [&](std::uint32_t i) -> std::size_t {
+    const std::uint32_t c = grains[i].cell;
+    return c == detail::kParked ? nrow : cell_to_rowmajor(c);
+  };
+  if (!cells.sparse()) {
+    // A counting sort (O(N + cells)), the order of the comparison sort below.
+    std::vector<std::uint32_t> start(nrow + 2, 0);
+    for (std::uint32_t i = 0; i < n; ++i) ++start[row_key(i) + 1];
+    for (std::size_t c = 1; c < start.size(); ++c) start[c] += start[c - 1];
+    for (const std::uint32_t i : old_by_rank) order[start[row_key(i)]++] = i;
+  } else {
+    order = old_by_rank;
+    std::stable_sort(order.begin(), order.end(),
+                     [&](std::uint32_t a, std::uint32_t b) { return row_key(a) < row_key(b); });
+  }
+  for (std::uint32_t k = 0; k < n; ++k) rank[order[k]] = k;
+  // 2. The storage order: the rank order itself (row-major cells), or a
+  // stable counting sort of it by the cells' Z-order index, so that within
+  // a cell the slots still run in rank order.
+  if (zorder) {
+    const std::size_t ncell = cells.cells();
     std::vector<std::uint32_t> start(ncell + 2, 0);
     auto key = [&](std::uint32_t i) -> std::size_t {
       const std::uint32_t c = grains[i].cell;
@@ -74,12 +97,39 @@ void EngineCore::reorder_spatially() {
     };
     for (std::uint32_t i = 0; i < n; ++i) ++start[key(i) + 1];
     for (std::size_t c = 1; c < start.size(); ++c) start[c] += start[c - 1];
-    for (std::uint32_t i = 0; i < n; ++i) order[start[key(i)]++] = i;
-  } else {
-    for (std::uint32_t i = 0; i < n; ++i) order[i] = i;
-    std::stable_sort(order.begin(), order.end(),
-                     [this](std::uint32_t a, std::uint32_t b) { return grains[a].cell < grains[b].cell; });
+    std::vector<std::uint32_t> zo(n);
+    for (const std::uint32_t i : order) zo[start[key(i)]++] = i;
+    order.swap(zo);
   }
+  permute_slots(order, false);
+  // The cell lists in slot order, hence in rank order within each cell (the
+  // row-major engine's member order).
+  cells.clear();
+  for (std::uint32_t k = 0; k < n; ++k) {
+    const std::uint32_t c = grains[k].cell;
+    if (c == detail::kParked) continue;  // waiting grains sort last and are in no cell
+    cells.insert(c, k);
+  }
+}
+
+void EngineCore::apply_layout() {
+  if (!zorder) return;
+  const std::size_t n = grains.size();
+  const std::size_t ncell = cells.cells();
+  std::vector<std::uint32_t> start(ncell + 2, 0);
+  auto key = [&](std::uint32_t i) -> std::size_t {
+    const std::uint32_t c = grains[i].cell;
+    return c == detail::kParked ? ncell : c;
+  };
+  for (std::uint32_t i = 0; i < n; ++i) ++start[key(i) + 1];
+  for (std::size_t c = 1; c < start.size(); ++c) start[c] += start[c - 1];
+  std::vector<std::uint32_t> order(n);
+  for (const std::uint32_t i : by_rank()) order[start[key(i)]++] = i;
+  permute_slots(order, true);
+}
+
+void EngineCore::permute_slots(const std::vector<std::uint32_t>& order, bool remap_cells) {
+  const std::size_t n = grains.size();
   std::vector<std::uint32_t> slot(n);  // old slot -> new slot
   for (std::uint32_t k = 0; k < n; ++k) slot[order[k]] = k;
   auto permute = [&](auto& v) {
@@ -89,6 +139,7 @@ void EngineCore::reorder_spatially() {
   permute(grains);
   permute(pending);
   permute(grain_id);
+  permute(rank);
   permute(t_last);
   permute(streak_start);
   permute(streak);
@@ -98,12 +149,7 @@ void EngineCore::reorder_spatially() {
   }
   if (stall_ncoll0.size() == n) permute(stall_ncoll0);
   for (auto& e : pending) e.partner = slot[e.partner];
-  cells.clear();
-  for (std::uint32_t k = 0; k < n; ++k) {
-    const std::uint32_t c = grains[k].cell;
-    if (c == detail::kParked) continue;  // waiting grains sort last and are in no cell
-    cells.insert(c, k);
-  }
+  if (remap_cells) cells.remap(slot);
 }
 
 GridShape grid_shape(const Scene& scene) {
@@ -129,7 +175,20 @@ void EngineCore::init_cells(std::size_t n_grains) {
   cell_w = z.cell_w;
   cell_h = z.cell_h;
   cell_cap = z.cell_cap;
-  const std::size_t ncell = z.cells();
+  std::size_t ncell = z.cells();
+  // The Z order on large dense grids without resting grains (their scan,
+  // rest_impl.hpp, breaks ties by slot); GRANULAR_CELL_ORDER=row|z forces one.
+  const char* force = std::getenv("GRANULAR_CELL_ORDER");
+  const std::string order = force != nullptr ? force : "";
+  const std::size_t tx = (static_cast<std::size_t>(nx) + kTile - 1) / kTile;
+  const std::size_t ty = (static_cast<std::size_t>(ny) + kTile - 1) / kTile;
+  const std::size_t nz = tx * ty * kTile * kTile;
+  zorder = !scene.rest && nz < detail::kParked && detail::CellLists::dense_for(nz, n_grains) &&
+           (order == "z" || (order != "row" && ncell >= kZOrderMinCells));
+  if (zorder) {
+    tiles_x = static_cast<std::uint32_t>(tx);
+    ncell = nz;
+  }
   if (ncell >= detail::kParked) {  // validate() refuses such scenes; kept for states built in code
     std::ostringstream os;
     os << scene.source << ": the cell grid (" << nx << " x " << ny << " cells) exceeds the engine's 32-bit cell index";
@@ -203,7 +262,7 @@ void EngineCore::reset_checks() {
 void EngineCore::rebuild_heap() {
   std::vector<double> keys(pending.size());
   for (std::size_t i = 0; i < pending.size(); ++i) keys[i] = std::min(pending[i].t_pair, pending[i].t_bound);
-  heap.build(keys);
+  heap.build(keys, rank.size() == keys.size() ? rank.data() : nullptr);
 }
 
 // ---------------------------------------------------------------------------
@@ -427,6 +486,7 @@ void load_state(EngineCore& c, std::vector<GrainState> grains, bool draw_sizes) 
   c.t_last.assign(n, -kInf);
   c.streak_start.assign(n, 0.0);
   c.streak.assign(n, 0);
+  c.init_rank();
   c.init_rest();
 }
 
@@ -450,6 +510,7 @@ void check_overlaps(const EngineCore& c) {
 
 void start(EngineCore& c) {
   check_overlaps(c);
+  c.apply_layout();
   c.t_now = 0;
   c.t_offset = 0;
   c.next_sync = c.scene.sync_every;
@@ -606,7 +667,8 @@ std::uint64_t Engine::state_hash() const {
     }
   };
   const auto& c = *core_;
-  for (const auto& a : c.grains) {
+  for (const std::uint32_t i : c.by_rank()) {  // rank order: the same hash whatever the storage order
+    const auto& a = c.grains[i];
     mix(&a.x, sizeof a.x);
     mix(&a.y, sizeof a.y);
     mix(&a.vx, sizeof a.vx);

@@ -213,6 +213,13 @@ class CellLists {
     std::sort(free_.begin(), free_.end(), std::greater<>());  // lowest first again
   }
   std::size_t bytes() const { return (n_.size() + m_.size()) * 4 + table_.size() * 8 + free_.capacity() * 4; }
+  // Renumbers every member i as slot[i], keeping each list's order.
+  void remap(const std::vector<std::uint32_t>& slot) {
+    for (std::size_t b = 0; b < n_.size(); ++b) {
+      std::uint32_t* m = &m_[b * cap_];
+      for (std::uint32_t k = 0; k < n_[b]; ++k) m[k] = slot[m[k]];
+    }
+  }
 
  private:
   struct Slot {
@@ -283,6 +290,21 @@ class EngineCore {
   std::vector<detail::Grain> grains;
   std::vector<detail::Pending> pending;
   std::vector<std::uint32_t> grain_id;
+  // Tie rank of the grain in each slot: the slot the row-major order would
+  // give it (grains sorted stably by row-major cell at every
+  // re-synchronisation, as the engine stored them before the Z order), a
+  // permutation of 0 .. N-1 that does not depend on the storage order. Exact
+  // ties of the heap (EventHeap) and of the pair scan (PairScan::rank) go to
+  // the smaller rank, and checkpoints are written in rank order, so
+  // trajectories and files are those of the row-major engine whatever the
+  // storage order. Equal to the slot while the cells are in row-major order.
+  std::vector<std::uint32_t> rank;
+  // The slots in rank order (the inverse of rank).
+  std::vector<std::uint32_t> by_rank() const {
+    std::vector<std::uint32_t> inv(rank.size());
+    for (std::uint32_t i = 0; i < rank.size(); ++i) inv[rank[i]] = i;
+    return inv;
+  }
   // Collapse detection and the TC model, on the shifted clock (like every
   // time in the state, so their differences keep full resolution however
   // large the absolute time; sync() shifts them with the origin).
@@ -297,6 +319,18 @@ class EngineCore {
   double x0 = 0;  // left edge (-width/2)
   std::uint32_t cell_cap = 8;
   detail::CellLists cells;
+  // The order of the cells' index (and with it of the cell lists' blocks and,
+  // after each re-synchronisation, of the grains' storage): row-major
+  // (c = cy nx + cx) or, on large grids (zorder), tiles of kTile x kTile cells
+  // in row-major order, each tile in Z (Morton) order: c = tile kTile^2 +
+  // z(cx mod kTile, cy mod kTile), so that the 3 x 3 neighbourhood of a cell
+  // lies in a few short runs of memory instead of three rows N^1/2 cells
+  // apart (docs/performance.md, "The engine at large N"). Files always store
+  // row-major cells (cell_to_rowmajor / cell_from_rowmajor).
+  static constexpr int kTileBits = 4;
+  static constexpr int kTile = 1 << kTileBits;
+  bool zorder = false;
+  std::uint32_t tiles_x = 1;  // tiles per row (zorder)
 
   detail::EventHeap heap;
   double t_now = 0;             // current time on the shifted clock
@@ -379,15 +413,68 @@ class EngineCore {
   void init_cells() { init_cells(grains.size()); }
   std::uint32_t cell_of(double x, double y) const;
   std::uint32_t cell_at(int cx, int cy) const {
-    return static_cast<std::uint32_t>(cy) * static_cast<std::uint32_t>(nx) + static_cast<std::uint32_t>(cx);
+    const auto x = static_cast<std::uint32_t>(cx), y = static_cast<std::uint32_t>(cy);
+    if (zorder) {
+      const std::uint32_t tile = (y >> kTileBits) * tiles_x + (x >> kTileBits);
+      return (tile << (2 * kTileBits)) | spread(x & (kTile - 1)) | (spread(y & (kTile - 1)) << 1);
+    }
+    return y * static_cast<std::uint32_t>(nx) + x;
   }
-  int cell_x(std::uint32_t c) const { return static_cast<int>(c % static_cast<std::uint32_t>(nx)); }
-  int cell_y(std::uint32_t c) const { return static_cast<int>(c / static_cast<std::uint32_t>(nx)); }
+  int cell_x(std::uint32_t c) const {
+    if (zorder) return static_cast<int>((c >> (2 * kTileBits)) % tiles_x * kTile + compact(c));
+    return static_cast<int>(c % static_cast<std::uint32_t>(nx));
+  }
+  int cell_y(std::uint32_t c) const {
+    if (zorder) return static_cast<int>((c >> (2 * kTileBits)) / tiles_x * kTile + compact(c >> 1));
+    return static_cast<int>(c / static_cast<std::uint32_t>(nx));
+  }
+  // The row-major index of cell c and back (files store row-major cells).
+  std::uint32_t cell_to_rowmajor(std::uint32_t c) const {
+    if (!zorder || c == detail::kParked) return c;
+    return static_cast<std::uint32_t>(cell_y(c)) * static_cast<std::uint32_t>(nx) +
+           static_cast<std::uint32_t>(cell_x(c));
+  }
+  std::uint32_t cell_from_rowmajor(std::uint32_t r) const {
+    if (!zorder || r == detail::kParked) return r;
+    const auto w = static_cast<std::uint32_t>(nx);
+    return cell_at(static_cast<int>(r % w), static_cast<int>(r / w));
+  }
+  // Bits 0..3 of v to the even bits 0..6 of the result, and back (the even
+  // bits of v to bits 0..3).
+  static std::uint32_t spread(std::uint32_t v) {
+    v = (v | (v << 2)) & 0x33u;
+    return (v | (v << 1)) & 0x55u;
+  }
+  static std::uint32_t compact(std::uint32_t v) {
+    v &= 0x55u;
+    v = (v | (v >> 1)) & 0x33u;
+    return (v | (v >> 2)) & 0x0fu;
+  }
+  // Grids with at least this many cells (and dense cell lists, and no
+  // resting grains) take the Z order; GRANULAR_CELL_ORDER=row or =z in the
+  // environment forces one order (a measurement switch: the order changes
+  // no trajectory).
+  static constexpr std::size_t kZOrderMinCells = std::size_t{1} << 18;
   void cell_insert(std::uint32_t i, std::uint32_t c);
   void cell_remove(std::uint32_t i, std::uint32_t c);
   // Renumbers the storage slots in cell order (grains, pending events,
-  // partners, collapse records, cell lists); the heap must be rebuilt after.
+  // partners, collapse records, cell lists) and gives every grain its new tie
+  // rank (its slot in the row-major order); the heap must be rebuilt after.
   void reorder_spatially();
+  // Moves the grains into the cells' order keeping their ranks and every
+  // cell list's member order (after a start or a restore, whose slots are in
+  // rank order); nothing to do in row-major order. The heap must be rebuilt
+  // after.
+  void apply_layout();
+  // Moves slot order[k] to slot k in every per-grain array (ranks included)
+  // and renumbers the partners; the cell lists' members are renumbered in
+  // place when remap_cells (else the caller rebuilds them).
+  void permute_slots(const std::vector<std::uint32_t>& order, bool remap_cells);
+  // Identity ranks (slots in rank order).
+  void init_rank() {
+    rank.resize(grains.size());
+    for (std::uint32_t i = 0; i < rank.size(); ++i) rank[i] = i;
+  }
 };
 
 // Builds the specialisation of EngineCore that fits the scene.

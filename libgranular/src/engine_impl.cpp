@@ -68,7 +68,10 @@ class Impl final : public EngineCore {
 
   void predict_all_grains() override {
     size_scratch();
-    for (std::uint32_t i = 0; i < grains.size(); ++i) {
+    // In rank order: each grain is advanced to t_now before its scan, so the
+    // order decides which partners are extrapolated and which are already
+    // there (the rounding), as in the row-major engine.
+    for (const std::uint32_t i : by_rank()) {
       if (grains[i].cell == detail::kParked) continue;  // keeps its retry event
       if (is_asleep(i)) continue;                       // resting: no event until woken
       advance(grains[i], t_now);
@@ -138,10 +141,12 @@ class Impl final : public EngineCore {
     if (sleeping > 0) {  // the scalar scan skips resting grains (gravity_factor 0): scan_resting predicts them
       detail::PairScan<kGravity, kPeriodic> k{gx(), gy(), scene.width, scene.height};
       k.gm = gravity_factor.data();
+      k.rank = rank.data();
       k.scan(grains[i], i, grains.data(), cand_.data(), n, best, partner);
       return;
     }
-    const detail::PairScan<kGravity, kPeriodic> k{gx(), gy(), scene.width, scene.height};
+    detail::PairScan<kGravity, kPeriodic> k{gx(), gy(), scene.width, scene.height};
+    k.rank = rank.data();
     const typename detail::PairScan<kGravity, kPeriodic>::Scratch s{sj_.data(), sbb_.data(), sc2_.data(), saa_.data()};
     k.scan_gathered(grains[i], i, grains.data(), cand_.data(), n, s, best, partner);
   }

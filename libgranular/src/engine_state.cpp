@@ -205,38 +205,42 @@ EngineState Engine::capture_state() const {
   s.impulse_rule = c.impulse_rule;
   for (auto* v : {&s.x, &s.y, &s.vx, &s.vy, &s.t, &s.radius, &s.t_pair, &s.t_bound}) v->resize(n);
   for (auto* v : {&s.cell, &s.ncoll, &s.partner, &s.partner_ncoll, &s.bound}) v->resize(n);
-  for (std::size_t i = 0; i < n; ++i) {
+  // Record f holds the grain of rank f, partners are ranks and cells
+  // row-major: the file the row-major engine writes, whatever the storage
+  // order (EngineCore::rank).
+  const std::vector<std::uint32_t> slot_of = c.by_rank();
+  for (auto* v : {&s.id, &s.streak, &s.cell_slot}) v->assign(n, 0);
+  for (auto* v : {&s.t_last, &s.streak_start}) v->assign(n, 0.0);
+  if (c.scene.rest) s.rest_since.assign(n, 0.0);
+  for (std::size_t f = 0; f < n; ++f) {
+    const std::uint32_t i = slot_of[f];
     const auto& a = c.grains[i];
-    s.x[i] = a.x;
-    s.y[i] = a.y;
-    s.vx[i] = a.vx;
-    s.vy[i] = a.vy;
-    s.t[i] = a.t;
-    s.radius[i] = a.r;
-    s.cell[i] = a.cell;
-    s.ncoll[i] = a.ncoll;
+    s.x[f] = a.x;
+    s.y[f] = a.y;
+    s.vx[f] = a.vx;
+    s.vy[f] = a.vy;
+    s.t[f] = a.t;
+    s.radius[f] = a.r;
+    s.cell[f] = c.cell_to_rowmajor(a.cell);
+    s.ncoll[f] = a.ncoll;
     const auto& e = c.pending[i];
-    s.t_pair[i] = e.t_pair;
-    s.t_bound[i] = e.t_bound;
-    s.partner[i] = e.partner;
-    s.partner_ncoll[i] = e.partner_ncoll;
-    s.bound[i] = e.bound;
-  }
-  s.id = c.grain_id;
-  s.t_last = c.t_last;
-  s.streak_start = c.streak_start;
-  s.streak = c.streak;
-  s.cell_slot.assign(n, 0);
-  for (std::uint32_t i = 0; i < n; ++i) {
-    if (c.grains[i].cell == kParked) continue;
-    const std::uint32_t b = c.cells.find(c.grains[i].cell);
-    const std::uint32_t* m = c.cells.block_members(b);
+    s.t_pair[f] = e.t_pair;
+    s.t_bound[f] = e.t_bound;
+    s.partner[f] = c.rank[e.partner];
+    s.partner_ncoll[f] = e.partner_ncoll;
+    s.bound[f] = e.bound;
+    s.id[f] = c.grain_id[i];
+    s.t_last[f] = c.t_last[i];
+    s.streak_start[f] = c.streak_start[i];
+    s.streak[f] = c.streak[i];
+    if (c.scene.rest) s.rest_since[f] = c.rest_since[i];
+    if (a.cell == kParked) continue;
+    const std::uint32_t* m = c.cells.block_members(c.cells.find(a.cell));
     std::uint32_t k = 0;
     while (m[k] != i) ++k;  // every grain not parked is in its cell's list
-    s.cell_slot[i] = k;
+    s.cell_slot[f] = k;
   }
   if (c.scene.rest) {
-    s.rest_since = c.rest_since;
     s.rest_counts = {k.rest_sleeps, k.rest_wakes, k.rest_bounces, k.rest_elastic, k.rest_kicks};
     s.rest_energy = {k.energy_removed_by_rest, k.energy_added_by_rest, k.energy_kept_by_rest, k.rest_load_impulse};
   }
@@ -322,11 +326,11 @@ Engine Engine::restore(const Scene& s, EngineState st, const std::string& where)
     a.vy = st.vy[i];
     a.t = st.t[i];
     a.r = st.radius[i];
-    a.cell = st.cell[i];
+    a.cell = c.cell_from_rowmajor(st.cell[i] < z.cells ? st.cell[i] : kParked);
     a.ncoll = st.ncoll[i];
     const bool parked = st.cell[i] == kParked && st.bound[i] == kInjectWait && s.has_injection();
     const bool asleep = st.bound[i] == detail::kAsleep;
-    if ((st.cell[i] >= c.cells.cells() && !parked) || st.partner[i] >= n || st.bound[i] > detail::kAsleep ||
+    if ((st.cell[i] >= z.cells && !parked) || st.partner[i] >= n || st.bound[i] > detail::kAsleep ||
         (st.bound[i] == kInjectWait && !parked) || c.grain_id[i] >= n ||
         (asleep && (!s.rest || st.rest_since.empty()))) {
       fail(where, "grain " + std::to_string(i) + " has an out-of-range cell, partner or event kind");
@@ -350,7 +354,8 @@ Engine Engine::restore(const Scene& s, EngineState st, const std::string& where)
       if (cnt_c > c.cell_cap) fail(where, "cell " + std::to_string(cc) + " lists more grains than a cell can hold");
       for (std::uint32_t m = 0; m < cnt_c; ++m) {
         const std::uint32_t j = st.legacy_cell_m[cc * c.cell_cap + m];
-        if (j >= n || c.grains[j].cell != cc || st.cell_slot[j] != kParked) {
+        if (j >= n || c.grains[j].cell != c.cell_from_rowmajor(static_cast<std::uint32_t>(cc)) ||
+            st.cell_slot[j] != kParked) {
           fail(where, "cell " + std::to_string(cc) + " lists a grain out of range, of another cell or twice");
         }
         st.cell_slot[j] = m;
@@ -413,6 +418,8 @@ Engine Engine::restore(const Scene& s, EngineState st, const std::string& where)
     }
   }
   validate_restored(c, s, where);
+  c.init_rank();  // records in rank order
+  c.apply_layout();
   c.rebuild_heap();
   c.reset_checks();
   if (st.times_shifted != 0) {  // the stall window was stored: continue it

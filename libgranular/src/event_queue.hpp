@@ -1,5 +1,7 @@
 // granular — the event queue: grains ordered by the time of their pending
-// event, ties broken by slot (a strict total order). Two implementations with
+// event, ties broken by a rank per grain (a strict total order; the engine's
+// tie rank, engine_core.hpp, which does not depend on the storage order, or
+// the slot when no ranks are given). Two implementations with
 // the same pop order: the indexed 4-ary heap the engine uses (EventHeap), and
 // a calendar queue (CalendarQueue), whose instructions per update do not grow
 // with the number of grains but which measured no faster in the engine at 1e5
@@ -18,9 +20,13 @@
 
 namespace granular::detail {
 
-// Indexed 4-ary min-heap of grains keyed by (time, id): a strict total order,
-// so the pop sequence does not depend on the heap's internal layout (which is
-// what makes a restored checkpoint continue bit-identically). Four children
+// Indexed 4-ary min-heap of grains keyed by (time, rank): a strict total order
+// (the ranks are a permutation of the slots; without them rank = slot), so the
+// pop sequence does not depend on the heap's internal layout (which is what
+// makes a restored checkpoint continue bit-identically) nor, with the engine's
+// tie ranks, on the order the grains are stored in. The rank lives in the
+// node's padding (16 bytes either way) and is fixed from build() to the next
+// build(): update() keeps the node's rank. Four children
 // per node halve the depth of a binary heap and keep siblings in one cache line.
 //
 // Times are stored as order-preserving 64-bit integers (ordered(): the sign
@@ -40,13 +46,14 @@ class EventHeap {
   // 512 kB, half a typical L2 cache).
   static constexpr std::uint32_t kSelectMax = 1u << 15;
 
-  void build(const std::vector<double>& keys) {
+  // rank: one per key, a permutation of 0 .. n-1 (nullptr: rank = slot).
+  void build(const std::vector<double>& keys, const std::uint32_t* rank = nullptr) {
     const auto n = static_cast<std::uint32_t>(keys.size());
     layout(n);
     pos_.resize(n);
     select_ = n <= kSelectMax;
     Node* const h = nodes();
-    for (std::uint32_t i = 0; i < n; ++i) h[i] = {ordered(keys[i]), i};
+    for (std::uint32_t i = 0; i < n; ++i) h[i] = {ordered(keys[i]), i, rank != nullptr ? rank[i] : i};
     for (std::int64_t k = n > 1 ? (static_cast<std::int64_t>(n) - 2) / kArity : -1; k >= 0; --k) {
       sift_down(static_cast<std::uint32_t>(k));
     }
@@ -85,9 +92,10 @@ class EventHeap {
  private:
   struct Node {
     std::uint64_t k;
-    std::uint32_t id;
+    std::uint32_t id, rank;
   };
-  static bool less(const Node& a, const Node& b) { return (a.k < b.k) | ((a.k == b.k) & (a.id < b.id)); }
+  static_assert(sizeof(Node) == 16);
+  static bool less(const Node& a, const Node& b) { return (a.k < b.k) | ((a.k == b.k) & (a.rank < b.rank)); }
   // (h: the nodes' base, read once: off_ could alias the pos_ stores.)
   void sift_up(std::uint32_t p) {
     Node* const h = nodes();

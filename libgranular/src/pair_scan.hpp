@@ -15,8 +15,10 @@
 // A candidate counts when it is another grain, approaching (bb < 0), and either
 // overlapping or with a real root whose lower bound c2 / (-2 bb) is earlier
 // than the best so far (the pruning bound; it only removes candidates that
-// cannot win). The minimum is taken with ties broken by the smaller index, so
-// the result does not depend on the members' order except through that bound.
+// cannot win). The minimum is taken with exact ties broken by the smaller tie
+// rank (rank[j], the engine's per-grain rank, engine_core.hpp; the index j
+// itself when rank is null), so the result depends neither on the members'
+// order (except through that bound) nor on the order grains are stored in.
 #pragma once
 
 #include <algorithm>
@@ -39,6 +41,9 @@ struct PairScan {
   // every grain is in flight. Kept beside the grains rather than in Grain, so
   // that scenes without resting grains do not pay for it in memory.
   const double* gm = nullptr;
+  // Tie ranks rank[j] (nullptr: the index j is the rank). Read only at an
+  // exact tie of two finite times.
+  const std::uint32_t* rank = nullptr;
 
   void wrap(double& dx, double& dy) const {
     if constexpr (kPeriodic) {
@@ -119,9 +124,13 @@ struct PairScan {
     tau = c2 / (-bb + std::sqrt(disc));
     return true;
   }
-  // The minimum with exact ties broken by the smaller index.
-  [[gnu::always_inline]] static void keep_earliest(double t, std::uint32_t j, double& best, std::uint32_t& partner) {
-    if (t < best || (t == best && j < partner && t < kInf)) {
+  // Whether candidate j goes before the best's partner at an exact tie.
+  bool ranks_before(std::uint32_t j, std::uint32_t partner) const {
+    return rank == nullptr ? j < partner : rank[j] < rank[partner];
+  }
+  // The minimum with exact ties broken by the smaller rank.
+  [[gnu::always_inline]] void keep_earliest(double t, std::uint32_t j, double& best, std::uint32_t& partner) const {
+    if (t < best || (t == best && t < kInf && ranks_before(j, partner))) {
       best = t;
       partner = j;
     }
@@ -149,7 +158,7 @@ struct PairScan {
       const double tau = overlap ? 0.0 : c2 / (-bb + root);
       const double t = T + tau;
       const bool counts = (j != i) & (bb < 0.0) & (overlap | ((c2 < (bst - T) * (-2.0 * bb)) & (disc >= 0.0)));
-      const bool wins = counts & ((t < bst) | ((t == bst) & (j < who) & (t < kInf)));
+      const bool wins = counts & ((t < bst) | ((t == bst) & (t < kInf) && ranks_before(j, who)));
       bst = wins ? t : bst;
       who = wins ? j : who;
     }
@@ -285,7 +294,7 @@ struct PairScan {
 #endif
 
   // Pass 2 of scan_gathered: the candidates kept by pass 1, in order.
-  static void survivors(double T, const Scratch& s, std::uint32_t kept, double& best, std::uint32_t& partner) {
+  void survivors(double T, const Scratch& s, std::uint32_t kept, double& best, std::uint32_t& partner) const {
     for (std::uint32_t k = 0; k < kept; ++k) {
       double tau;
       if (!contact(
