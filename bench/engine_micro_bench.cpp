@@ -134,6 +134,66 @@ BENCHMARK_TEMPLATE(BM_PairScan9, true, kGathered)->Args({1000, 72});
 BENCHMARK_TEMPLATE(BM_PairScan9, true, kPerCell, false)->Args({1000, 72});
 BENCHMARK_TEMPLATE(BM_PairScan9, true, kGathered, false)->Args({1000, 72});
 
+// The neighbourhood traffic of the event loop at large N: one 9-cell gather
+// and pair scan per iteration for grains drawn at random (events fall all
+// over the box, so nothing of one scan is in cache for the next), with the
+// grains and the cell lists stored in row-major order (arg 1 = 0) or in the
+// engine's Z order (1, detail::z_cell; grains sorted by cell in either).
+void BM_ScanRandom(benchmark::State& state) {
+  const auto n = static_cast<std::uint32_t>(state.range(0));
+  const bool z = state.range(1) != 0;
+  const Gas gas(static_cast<int>(n), 0.72);
+  const auto nx = static_cast<std::uint32_t>(gas.nx), ny = static_cast<std::uint32_t>(gas.ny);
+  const std::uint32_t tiles_x = (nx + granular::detail::kZTile - 1) / granular::detail::kZTile;
+  const std::uint32_t tiles_y = (ny + granular::detail::kZTile - 1) / granular::detail::kZTile;
+  auto key = [&](std::uint32_t cx, std::uint32_t cy) {
+    return z ? granular::detail::z_cell(cx, cy, tiles_x) : cy * nx + cx;
+  };
+  std::vector<std::uint32_t> order(n);
+  for (std::uint32_t k = 0; k < n; ++k) order[k] = k;
+  auto key_of = [&](std::uint32_t k) { return key(gas.grains[k].cell % nx, gas.grains[k].cell / nx); };
+  std::stable_sort(order.begin(), order.end(), [&](std::uint32_t a, std::uint32_t b) { return key_of(a) < key_of(b); });
+  std::vector<Grain> grains(n);
+  std::vector<std::uint32_t> cxs(n), cys(n);
+  CellLists cells;
+  cells.init(
+      z ? std::size_t{tiles_x} * tiles_y * granular::detail::kZTile * granular::detail::kZTile : std::size_t{nx} * ny,
+      n, 8);
+  for (std::uint32_t k = 0; k < n; ++k) {
+    grains[k] = gas.grains[order[k]];
+    cxs[k] = grains[k].cell % nx;
+    cys[k] = grains[k].cell / nx;
+    grains[k].cell = key(cxs[k], cys[k]);
+    cells.insert(grains[k].cell, k);
+  }
+  std::mt19937_64 rng(3);
+  std::vector<std::uint32_t> draw(std::size_t{1} << 16);
+  for (auto& d : draw) d = static_cast<std::uint32_t>(rng() % n);
+  granular::detail::PairScan<false, true> scan{0.0, 0.0, gas.W, gas.H};
+  const std::size_t room = 9 * std::size_t{8} + CellLists::kGatherCopy;
+  std::vector<std::uint32_t> cand(room), sj(room);
+  std::vector<double> sbb(room), sc2(room), saa(room);
+  const granular::detail::PairScan<false, true>::Scratch scratch{sj.data(), sbb.data(), sc2.data(), saa.data()};
+  std::size_t d = 0;
+  for (auto _ : state) {
+    const std::uint32_t i = draw[d];
+    d = (d + 1) & (draw.size() - 1);
+    double best = granular::detail::kInf;
+    std::uint32_t partner = i;
+    std::uint32_t gathered = 0;
+    for (std::uint32_t oy = ny - 1; oy <= ny + 1; ++oy) {
+      const std::uint32_t yy = (cys[i] + oy) % ny;
+      for (std::uint32_t ox = nx - 1; ox <= nx + 1; ++ox) {
+        gathered += cells.gather(key((cxs[i] + ox) % nx, yy), cand.data() + gathered);
+      }
+    }
+    scan.scan_gathered(grains[i], i, grains.data(), cand.data(), gathered, scratch, best, partner);
+    benchmark::DoNotOptimize(best);
+    benchmark::DoNotOptimize(partner);
+  }
+}
+BENCHMARK(BM_ScanRandom)->Args({100000, 0})->Args({100000, 1})->Args({1000000, 0})->Args({1000000, 1});
+
 // The event loop's queue traffic: pop the earliest grain, give it a new key a
 // little later (its next event), and move one other grain (its partner). The
 // 4-ary heap (BM_HeapUpdate) and the calendar queue (BM_CalendarUpdate) on

@@ -92,6 +92,7 @@ TEST(CellOrder, ZOrderIndexIsABijectionInvertedByCellXY) {
     for (int cx = 0; cx < core->nx; ++cx) {
       const std::uint32_t c = core->cell_at(cx, cy);
       ASSERT_LT(c, core->cells.cells());
+      ASSERT_EQ(c, detail::z_cell(static_cast<std::uint32_t>(cx), static_cast<std::uint32_t>(cy), core->tiles_x));
       ASSERT_EQ(core->cell_x(c), cx);
       ASSERT_EQ(core->cell_y(c), cy);
       const std::uint32_t r = static_cast<std::uint32_t>(cy) * static_cast<std::uint32_t>(core->nx) + cx;

@@ -185,9 +185,13 @@ void EngineCore::init_cells(std::size_t n_grains) {
   const std::size_t nz = tx * ty * kTile * kTile;
   zorder = !scene.rest && nz < detail::kParked && detail::CellLists::dense_for(nz, n_grains) &&
            (order == "z" || (order != "row" && ncell >= kZOrderMinCells));
+  z_col.clear();
+  z_row.clear();
   if (zorder) {
     tiles_x = static_cast<std::uint32_t>(tx);
     ncell = nz;
+    for (std::uint32_t x = 0; x < static_cast<std::uint32_t>(nx); ++x) z_col.push_back(detail::z_cell(x, 0, tiles_x));
+    for (std::uint32_t y = 0; y < static_cast<std::uint32_t>(ny); ++y) z_row.push_back(detail::z_cell(0, y, tiles_x));
   }
   if (ncell >= detail::kParked) {  // validate() refuses such scenes; kept for states built in code
     std::ostringstream os;

@@ -53,6 +53,26 @@ enum Bound : std::uint8_t {
 // Grain::cell of a grain waiting for injection.
 inline constexpr std::uint32_t kParked = 0xffffffffu;
 
+// The Z-order cell index (EngineCore::zorder): tiles of kZTile x kZTile cells
+// in row-major order (tiles_x per row), each tile in Morton order.
+// z_spread moves bits 0..3 of v to the even bits 0..6; z_compact the even
+// bits back to bits 0..3.
+inline constexpr int kZTileBits = 4;
+inline constexpr int kZTile = 1 << kZTileBits;
+inline std::uint32_t z_spread(std::uint32_t v) {
+  v = (v | (v << 2)) & 0x33u;
+  return (v | (v << 1)) & 0x55u;
+}
+inline std::uint32_t z_compact(std::uint32_t v) {
+  v &= 0x55u;
+  v = (v | (v >> 1)) & 0x33u;
+  return (v | (v >> 2)) & 0x0fu;
+}
+inline std::uint32_t z_cell(std::uint32_t cx, std::uint32_t cy, std::uint32_t tiles_x) {
+  const std::uint32_t tile = (cy >> kZTileBits) * tiles_x + (cx >> kZTileBits);
+  return (tile << (2 * kZTileBits)) | z_spread(cx & (kZTile - 1)) | (z_spread(cy & (kZTile - 1)) << 1);
+}
+
 // a += x with the rounding error of every addition kept in c (Neumaier's
 // variant of Kahan summation, in the branch-free TwoSum form): a + c is the
 // sum with an error that does not grow with the number of terms.
@@ -321,16 +341,20 @@ class EngineCore {
   detail::CellLists cells;
   // The order of the cells' index (and with it of the cell lists' blocks and,
   // after each re-synchronisation, of the grains' storage): row-major
-  // (c = cy nx + cx) or, on large grids (zorder), tiles of kTile x kTile cells
-  // in row-major order, each tile in Z (Morton) order: c = tile kTile^2 +
-  // z(cx mod kTile, cy mod kTile), so that the 3 x 3 neighbourhood of a cell
-  // lies in a few short runs of memory instead of three rows N^1/2 cells
-  // apart (docs/performance.md, "The engine at large N"). Files always store
-  // row-major cells (cell_to_rowmajor / cell_from_rowmajor).
-  static constexpr int kTileBits = 4;
-  static constexpr int kTile = 1 << kTileBits;
+  // (c = cy nx + cx) or, on large grids (zorder), detail::z_cell: tiles of
+  // 16 x 16 cells in row-major order, each tile in Z (Morton) order, so that
+  // the 3 x 3 neighbourhood of a cell lies in a few short runs of memory
+  // instead of three rows N^1/2 cells apart (docs/performance.md, "The
+  // engine at large N"). Files always store row-major cells
+  // (cell_to_rowmajor / cell_from_rowmajor).
+  static constexpr int kTile = detail::kZTile;
   bool zorder = false;
   std::uint32_t tiles_x = 1;  // tiles per row (zorder)
+  // z_cell(cx, cy) = z_col[cx] + z_row[cy] (the tile's column and the
+  // x bits; the tile's row and the y bits: disjoint bits, so the sum is the
+  // index): two loads from small tables instead of the bit interleaving in
+  // the neighbour walk (13% more instructions per collision measured with it).
+  std::vector<std::uint32_t> z_col, z_row;
 
   detail::EventHeap heap;
   double t_now = 0;             // current time on the shifted clock
@@ -414,18 +438,15 @@ class EngineCore {
   std::uint32_t cell_of(double x, double y) const;
   std::uint32_t cell_at(int cx, int cy) const {
     const auto x = static_cast<std::uint32_t>(cx), y = static_cast<std::uint32_t>(cy);
-    if (zorder) {
-      const std::uint32_t tile = (y >> kTileBits) * tiles_x + (x >> kTileBits);
-      return (tile << (2 * kTileBits)) | spread(x & (kTile - 1)) | (spread(y & (kTile - 1)) << 1);
-    }
+    if (zorder) return z_col[x] + z_row[y];  // = detail::z_cell(x, y, tiles_x): its bits split by coordinate
     return y * static_cast<std::uint32_t>(nx) + x;
   }
   int cell_x(std::uint32_t c) const {
-    if (zorder) return static_cast<int>((c >> (2 * kTileBits)) % tiles_x * kTile + compact(c));
+    if (zorder) return static_cast<int>((c >> (2 * detail::kZTileBits)) % tiles_x * kTile + detail::z_compact(c));
     return static_cast<int>(c % static_cast<std::uint32_t>(nx));
   }
   int cell_y(std::uint32_t c) const {
-    if (zorder) return static_cast<int>((c >> (2 * kTileBits)) / tiles_x * kTile + compact(c >> 1));
+    if (zorder) return static_cast<int>((c >> (2 * detail::kZTileBits)) / tiles_x * kTile + detail::z_compact(c >> 1));
     return static_cast<int>(c / static_cast<std::uint32_t>(nx));
   }
   // The row-major index of cell c and back (files store row-major cells).
@@ -438,17 +459,6 @@ class EngineCore {
     if (!zorder || r == detail::kParked) return r;
     const auto w = static_cast<std::uint32_t>(nx);
     return cell_at(static_cast<int>(r % w), static_cast<int>(r / w));
-  }
-  // Bits 0..3 of v to the even bits 0..6 of the result, and back (the even
-  // bits of v to bits 0..3).
-  static std::uint32_t spread(std::uint32_t v) {
-    v = (v | (v << 2)) & 0x33u;
-    return (v | (v << 1)) & 0x55u;
-  }
-  static std::uint32_t compact(std::uint32_t v) {
-    v &= 0x55u;
-    v = (v | (v >> 1)) & 0x33u;
-    return (v | (v >> 2)) & 0x0fu;
   }
   // Grids with at least this many cells (and dense cell lists, and no
   // resting grains) take the Z order; GRANULAR_CELL_ORDER=row or =z in the

@@ -137,7 +137,10 @@ class Impl final : public EngineCore {
   // Pair prediction of grain i (at local time T == its t) against the n
   // candidates gathered in cand_; keeps the earliest in (best, partner)
   // (pair_scan.hpp).
-  void scan_candidates(std::uint32_t i, std::uint32_t n, double& best, std::uint32_t& partner) {
+  // (Forced inline, like the walk below: left to the inliner, the kernel and
+  // the walk were outlined from predict_pairs once the tie rank and the cell
+  // order were added, 9% more instructions per collision on the chute.)
+  [[gnu::always_inline]] void scan_candidates(std::uint32_t i, std::uint32_t n, double& best, std::uint32_t& partner) {
     if (sleeping > 0) {  // the scalar scan skips resting grains (gravity_factor 0): scan_resting predicts them
       detail::PairScan<kGravity, kPeriodic> k{gx(), gy(), scene.width, scene.height};
       k.gm = gravity_factor.data();
@@ -156,7 +159,7 @@ class Impl final : public EngineCore {
   // move into c in direction (sx, sy) (one of them zero), for the three cells
   // that just became adjacent; wrapped in a periodic domain, clipped at walls.
   template <typename F>
-  void for_cells(std::uint32_t c, int sx, int sy, F&& f) const {
+  [[gnu::always_inline]] void for_cells(std::uint32_t c, int sx, int sy, F&& f) const {
     const int cx = cell_x(c);
     const int cy = cell_y(c);
     if (sx == 0 && sy == 0) {  // passed as constants there: the branch folds once inlined
