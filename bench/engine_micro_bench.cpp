@@ -146,9 +146,12 @@ void BM_ScanRandom(benchmark::State& state) {
   const auto nx = static_cast<std::uint32_t>(gas.nx), ny = static_cast<std::uint32_t>(gas.ny);
   const std::uint32_t tiles_x = (nx + granular::detail::kZTile - 1) / granular::detail::kZTile;
   const std::uint32_t tiles_y = (ny + granular::detail::kZTile - 1) / granular::detail::kZTile;
-  auto key = [&](std::uint32_t cx, std::uint32_t cy) {
-    return z ? granular::detail::z_cell(cx, cy, tiles_x) : cy * nx + cx;
-  };
+  // The cell index as the engine computes it in the walk: two table loads
+  // (EngineCore::z_col, z_row), the same cost for both orders.
+  std::vector<std::uint32_t> col(nx), row(ny);
+  for (std::uint32_t x = 0; x < nx; ++x) col[x] = z ? granular::detail::z_cell(x, 0, tiles_x) : x;
+  for (std::uint32_t y = 0; y < ny; ++y) row[y] = z ? granular::detail::z_cell(0, y, tiles_x) : y * nx;
+  auto key = [&](std::uint32_t cx, std::uint32_t cy) { return col[cx] + row[cy]; };
   std::vector<std::uint32_t> order(n);
   for (std::uint32_t k = 0; k < n; ++k) order[k] = k;
   auto key_of = [&](std::uint32_t k) { return key(gas.grains[k].cell % nx, gas.grains[k].cell / nx); };

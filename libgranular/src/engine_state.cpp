@@ -27,6 +27,12 @@ constexpr std::size_t kCounters = 10;  // Counters' integer fields stored in Eng
 using detail::kInjectWait;
 using detail::kParked;
 
+// The grains' cells, read as row-major indices (checked below the grid's
+// row-major count), in the engine's cell order (EngineCore::zorder).
+void to_engine_cells(EngineCore& c) {
+  for (auto& a : c.grains) a.cell = c.cell_from_rowmajor(a.cell);
+}
+
 // The restored state checked like a scene's initial state (engine.cpp), at the
 // restored time: every value finite (pending event times may be +inf, never
 // NaN), every grain that is not waiting for injection inside the domain with
@@ -326,7 +332,7 @@ Engine Engine::restore(const Scene& s, EngineState st, const std::string& where)
     a.vy = st.vy[i];
     a.t = st.t[i];
     a.r = st.radius[i];
-    a.cell = c.cell_from_rowmajor(st.cell[i] < z.cells ? st.cell[i] : kParked);
+    a.cell = st.cell[i];  // row-major; in the engine's cell order below (to_engine_cells)
     a.ncoll = st.ncoll[i];
     const bool parked = st.cell[i] == kParked && st.bound[i] == kInjectWait && s.has_injection();
     const bool asleep = st.bound[i] == detail::kAsleep;
@@ -354,8 +360,7 @@ Engine Engine::restore(const Scene& s, EngineState st, const std::string& where)
       if (cnt_c > c.cell_cap) fail(where, "cell " + std::to_string(cc) + " lists more grains than a cell can hold");
       for (std::uint32_t m = 0; m < cnt_c; ++m) {
         const std::uint32_t j = st.legacy_cell_m[cc * c.cell_cap + m];
-        if (j >= n || c.grains[j].cell != c.cell_from_rowmajor(static_cast<std::uint32_t>(cc)) ||
-            st.cell_slot[j] != kParked) {
+        if (j >= n || c.grains[j].cell != cc || st.cell_slot[j] != kParked) {
           fail(where, "cell " + std::to_string(cc) + " lists a grain out of range, of another cell or twice");
         }
         st.cell_slot[j] = m;
@@ -368,6 +373,7 @@ Engine Engine::restore(const Scene& s, EngineState st, const std::string& where)
       }
     }
   }
+  to_engine_cells(c);
   // The cell lists, rebuilt in their stored order: grains sorted by (cell,
   // slot) must give each cell the slots 0, 1, 2, ... (at most cell_cap of them).
   {
