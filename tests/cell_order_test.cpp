@@ -109,6 +109,7 @@ TEST(CellOrder, ZOrderIndexIsABijectionInvertedByCellXY) {
 }
 
 TEST(CellOrder, SmallGridsStayRowMajorUnlessForced) {
+  const CellOrder automatic("auto");  // neither "row" nor "z": the engine's choice
   const Scene s = gas(200, 203.0);
   auto core = make_core(s);
   core->scene = s;
