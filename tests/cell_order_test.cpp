@@ -3,7 +3,8 @@
 //   - the Z-order cell index is a bijection of the grid onto indices below the
 //     (padded) cell count, inverted by cell_x / cell_y, and the row-major
 //     conversions are each other's inverse;
-//   - the heap and the pair scan break exact ties by rank, not by slot;
+//   - the heap and the pair scan break exact ties by rank, not by slot (also
+//     the engine's heap after the grains are moved into the Z order);
 //   - a periodic gas and the W = 50 chute, re-synchronised every few thousand
 //     events, run to the same bits in row-major and in Z order (the order
 //     forced through GRANULAR_CELL_ORDER), and capture the same state arrays
@@ -147,6 +148,47 @@ TEST(CellOrder, PairScanBreaksTiesByRank) {
   k.rank = nullptr;  // no ranks: the slot decides
   k.keep_earliest(5.0, 0, best, partner);
   EXPECT_EQ(partner, 0u);
+}
+
+TEST(CellOrder, EngineHeapPopsTiesInRankOrderAfterTheZLayout) {
+  // One grain per cell in row-major order (so grain k has rank k), moved
+  // into the Z order; every pending event at the same time: the heap must
+  // pop them by rank, not by their new slots.
+  const CellOrder z("z");
+  const Scene s = gas(64, 40.0);  // 20 x 20 cells
+  auto core = make_core(s);
+  core->scene = s;
+  const std::uint32_t n = 64;
+  core->grains.assign(n, {});
+  core->init_cells(n);
+  ASSERT_TRUE(core->zorder);
+  for (std::uint32_t k = 0; k < n; ++k) {
+    auto& a = core->grains[k];
+    a.x = core->x0 + (k % 8 + 0.5) * core->cell_w;
+    a.y = (k / 8 + 0.5) * core->cell_h;
+    core->cell_insert(k, core->cell_of(a.x, a.y));
+  }
+  core->pending.assign(n, {});
+  core->grain_id.resize(n);
+  for (std::uint32_t k = 0; k < n; ++k) core->grain_id[k] = k;
+  core->t_last.assign(n, -detail::kInf);
+  core->streak_start.assign(n, 0.0);
+  core->streak.assign(n, 0);
+  core->init_rank();
+  core->init_rest();
+  core->apply_layout();
+  std::uint32_t moved = 0;
+  for (std::uint32_t i = 0; i < n; ++i) moved += core->rank[i] != i;
+  ASSERT_GT(moved, 0u);  // the Z order stores them differently
+  for (auto& e : core->pending) e.t_bound = 1.0;
+  core->rebuild_heap();
+  for (std::uint32_t k = 0; k < n; ++k) {
+    const auto top = core->heap.top();
+    ASSERT_EQ(top.key, 1.0);
+    EXPECT_EQ(core->rank[top.id], k);
+    EXPECT_EQ(core->grain_id[top.id], k);
+    core->heap.update(top.id, 2.0);
+  }
 }
 
 void run_both_orders(const Scene& s, std::uint64_t collisions) {
