@@ -27,6 +27,12 @@ constexpr std::size_t kCounters = 10;  // Counters' integer fields stored in Eng
 using detail::kInjectWait;
 using detail::kParked;
 
+// The grains' cells, read as row-major indices (checked below the grid's
+// row-major count), in the engine's cell order (EngineCore::zorder).
+void to_engine_cells(EngineCore& c) {
+  for (auto& a : c.grains) a.cell = c.cell_from_rowmajor(a.cell);
+}
+
 // The restored state checked like a scene's initial state (engine.cpp), at the
 // restored time: every value finite (pending event times may be +inf, never
 // NaN), every grain that is not waiting for injection inside the domain with
@@ -205,38 +211,42 @@ EngineState Engine::capture_state() const {
   s.impulse_rule = c.impulse_rule;
   for (auto* v : {&s.x, &s.y, &s.vx, &s.vy, &s.t, &s.radius, &s.t_pair, &s.t_bound}) v->resize(n);
   for (auto* v : {&s.cell, &s.ncoll, &s.partner, &s.partner_ncoll, &s.bound}) v->resize(n);
-  for (std::size_t i = 0; i < n; ++i) {
+  // Record f holds the grain of rank f, partners are ranks and cells
+  // row-major: the file the row-major engine writes, whatever the storage
+  // order (EngineCore::rank).
+  const std::vector<std::uint32_t> slot_of = c.by_rank();
+  for (auto* v : {&s.id, &s.streak, &s.cell_slot}) v->assign(n, 0);
+  for (auto* v : {&s.t_last, &s.streak_start}) v->assign(n, 0.0);
+  if (c.scene.rest) s.rest_since.assign(n, 0.0);
+  for (std::size_t f = 0; f < n; ++f) {
+    const std::uint32_t i = slot_of[f];
     const auto& a = c.grains[i];
-    s.x[i] = a.x;
-    s.y[i] = a.y;
-    s.vx[i] = a.vx;
-    s.vy[i] = a.vy;
-    s.t[i] = a.t;
-    s.radius[i] = a.r;
-    s.cell[i] = a.cell;
-    s.ncoll[i] = a.ncoll;
+    s.x[f] = a.x;
+    s.y[f] = a.y;
+    s.vx[f] = a.vx;
+    s.vy[f] = a.vy;
+    s.t[f] = a.t;
+    s.radius[f] = a.r;
+    s.cell[f] = c.cell_to_rowmajor(a.cell);
+    s.ncoll[f] = a.ncoll;
     const auto& e = c.pending[i];
-    s.t_pair[i] = e.t_pair;
-    s.t_bound[i] = e.t_bound;
-    s.partner[i] = e.partner;
-    s.partner_ncoll[i] = e.partner_ncoll;
-    s.bound[i] = e.bound;
-  }
-  s.id = c.grain_id;
-  s.t_last = c.t_last;
-  s.streak_start = c.streak_start;
-  s.streak = c.streak;
-  s.cell_slot.assign(n, 0);
-  for (std::uint32_t i = 0; i < n; ++i) {
-    if (c.grains[i].cell == kParked) continue;
-    const std::uint32_t b = c.cells.find(c.grains[i].cell);
-    const std::uint32_t* m = c.cells.block_members(b);
+    s.t_pair[f] = e.t_pair;
+    s.t_bound[f] = e.t_bound;
+    s.partner[f] = c.rank[e.partner];
+    s.partner_ncoll[f] = e.partner_ncoll;
+    s.bound[f] = e.bound;
+    s.id[f] = c.grain_id[i];
+    s.t_last[f] = c.t_last[i];
+    s.streak_start[f] = c.streak_start[i];
+    s.streak[f] = c.streak[i];
+    if (c.scene.rest) s.rest_since[f] = c.rest_since[i];
+    if (a.cell == kParked) continue;
+    const std::uint32_t* m = c.cells.block_members(c.cells.find(a.cell));
     std::uint32_t k = 0;
     while (m[k] != i) ++k;  // every grain not parked is in its cell's list
-    s.cell_slot[i] = k;
+    s.cell_slot[f] = k;
   }
   if (c.scene.rest) {
-    s.rest_since = c.rest_since;
     s.rest_counts = {k.rest_sleeps, k.rest_wakes, k.rest_bounces, k.rest_elastic, k.rest_kicks};
     s.rest_energy = {k.energy_removed_by_rest, k.energy_added_by_rest, k.energy_kept_by_rest, k.rest_load_impulse};
   }
@@ -322,11 +332,11 @@ Engine Engine::restore(const Scene& s, EngineState st, const std::string& where)
     a.vy = st.vy[i];
     a.t = st.t[i];
     a.r = st.radius[i];
-    a.cell = st.cell[i];
+    a.cell = st.cell[i];  // row-major; in the engine's cell order below (to_engine_cells)
     a.ncoll = st.ncoll[i];
     const bool parked = st.cell[i] == kParked && st.bound[i] == kInjectWait && s.has_injection();
     const bool asleep = st.bound[i] == detail::kAsleep;
-    if ((st.cell[i] >= c.cells.cells() && !parked) || st.partner[i] >= n || st.bound[i] > detail::kAsleep ||
+    if ((st.cell[i] >= z.cells && !parked) || st.partner[i] >= n || st.bound[i] > detail::kAsleep ||
         (st.bound[i] == kInjectWait && !parked) || c.grain_id[i] >= n ||
         (asleep && (!s.rest || st.rest_since.empty()))) {
       fail(where, "grain " + std::to_string(i) + " has an out-of-range cell, partner or event kind");
@@ -363,6 +373,7 @@ Engine Engine::restore(const Scene& s, EngineState st, const std::string& where)
       }
     }
   }
+  to_engine_cells(c);
   // The cell lists, rebuilt in their stored order: grains sorted by (cell,
   // slot) must give each cell the slots 0, 1, 2, ... (at most cell_cap of them).
   {
@@ -413,6 +424,8 @@ Engine Engine::restore(const Scene& s, EngineState st, const std::string& where)
     }
   }
   validate_restored(c, s, where);
+  c.init_rank();  // records in rank order
+  c.apply_layout();
   c.rebuild_heap();
   c.reset_checks();
   if (st.times_shifted != 0) {  // the stall window was stored: continue it
