@@ -23,6 +23,7 @@
 #include "granular/granular.hpp"
 #include "granular/io/results.hpp"
 #include "granular/stream.hpp"
+#include "rest_test_util.hpp"
 #include "stream_test_util.hpp"
 
 namespace {
@@ -41,25 +42,8 @@ fs::path temp_path(const std::string& name) {
 
 // A loose pile of 60 slowly moving grains in a box 20 wide (diameters 1.9 to
 // 2.02: a monodisperse pile makes slots one diameter wide), the pile of
-// tests/rest_test.cpp's dropped-grain test.
-Engine loose_pile() {
-  Scene s;
-  s.domain = DomainKind::kBox;
-  s.sieve = false;
-  s.width = 20;
-  s.height = 40;
-  s.grains = 60;
-  s.collapse_model = CollapseModel::kTC;
-  s.rest = true;
-  std::vector<GrainState> grains;
-  for (int k = 0; k < 60; ++k) {
-    const int row = k / 8, col = k % 8;
-    grains.push_back({{-8.2 + 2.2 * col + 1.1 * (row % 2), 1.05 + 1.91 * row},
-                      {0.05 * std::sin(1.0 + k), 0.05 * std::cos(2.0 + k)},
-                      1.9 + 0.02 * (k % 7)});
-  }
-  return Engine(s, grains);
-}
+// tests/rest_test.cpp's dropped-grain test (tests/rest_test_util.hpp).
+Engine pile_engine() { return Engine(granular::test::pile_box(40, 60), granular::test::loose_pile()); }
 
 RunResult run_to_rest(Engine& e, std::uint64_t max_events) {
   RunLimits lim;
@@ -154,7 +138,7 @@ TEST(RestObserver, RecordsFollowTheEngineInEventOrder) {
 // --- the estimators' view -----------------------------------------------------------------
 
 TEST(RestObserver, ProfilesOfARestedPileHaveZeroVelocityAndTheGrainsDensity) {
-  Engine e = loose_pile();
+  Engine e = pile_engine();
   ASSERT_EQ(run_to_rest(e, 20'000'000).reason, StopReason::kAtRest);
   auto p = make_estimator("profiles", e.scene(), {{"cells", "4,8"}, {"window", "1"}});
   e.attach(p.get());
@@ -190,7 +174,7 @@ TEST(RestObserver, ProfilesOfARestedPileHaveZeroVelocityAndTheGrainsDensity) {
 }
 
 TEST(RestObserver, EnergyBalanceClosesWithTheRestTerm) {
-  Engine e = loose_pile();
+  Engine e = pile_engine();
   const double ke0 = e.kinetic_energy();
   auto en = make_estimator("energy", e.scene(), {{"cells", "4,8"}, {"window", "2"}});
   e.attach(en.get());

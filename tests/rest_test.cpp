@@ -20,6 +20,7 @@
 
 #include "../libgranular/src/rest.hpp"
 #include "cli_test_util.hpp"
+#include "rest_test_util.hpp"
 #include "granular/checkpoint.hpp"
 #include "granular/granular.hpp"
 
@@ -233,24 +234,10 @@ TEST(Rest, ShippedBoxComesToRestInsteadOfCollapsing) {
 TEST(Rest, DroppedGrainWakesThePileWhichSettlesAgain) {
   // A pile of 60 grains in a box, one more grain 2000 radii above it, at rest:
   // it lands after about sqrt(2 * 1990) ~ 63 time units, after the pile rests.
-  Scene s;
-  s.domain = DomainKind::kBox;
-  s.sieve = false;
-  s.width = 20;
-  s.height = 2100;
-  s.grains = 61;
-  s.collapse_model = CollapseModel::kTC;
-  s.rest = true;
-  std::vector<GrainState> grains;
-  for (int k = 0; k < 60; ++k) {  // a loose triangular packing of pitch 2.2, slowly moving
-    const int row = k / 8, col = k % 8;
-    // Diameters 1.9 to 2.02: a monodisperse pile has slots exactly one
-    // diameter wide, where a grain falling in bounces between two fixed
-    // grains at zero gap (infinitely many collisions at one instant).
-    grains.push_back({{-8.2 + 2.2 * col + 1.1 * (row % 2), 1.05 + 1.91 * row},
-                      {0.05 * std::sin(1.0 + k), 0.05 * std::cos(2.0 + k)},
-                      1.9 + 0.02 * (k % 7)});
-  }
+  // Diameters 1.9 to 2.02: in a monodisperse pile a grain falling into a slot
+  // bounces between two fixed grains at zero gap (next test).
+  const Scene s = granular::test::pile_box(2100, 61);
+  std::vector<GrainState> grains = granular::test::loose_pile();
   grains.push_back({{0.7, 2000.0}, {0.0, 0.0}, 2.0});
   Engine e(s, grains);
   bool pile_rested = false;
@@ -290,21 +277,8 @@ TEST(Rest, MonodispersePileWithSlotsOneDiameterWideComesToRest) {
   // (without the wedge rule it bounced between them at one instant until the
   // collapse detector stopped the run, at t = 102.6). With it the grain stops
   // along the slot and rests; the run ends at_rest with no overlap.
-  Scene s;
-  s.domain = DomainKind::kBox;
-  s.sieve = false;
-  s.width = 20;
-  s.height = 2100;
-  s.grains = 61;
-  s.collapse_model = CollapseModel::kTC;
-  s.rest = true;
-  std::vector<GrainState> grains;
-  for (int k = 0; k < 60; ++k) {
-    const int row = k / 8, col = k % 8;
-    grains.push_back({{-8.2 + 2.2 * col + 1.1 * (row % 2), 1.05 + 1.91 * row},
-                      {0.05 * std::sin(1.0 + k), 0.05 * std::cos(2.0 + k)},
-                      2.0});
-  }
+  const Scene s = granular::test::pile_box(2100, 61);
+  std::vector<GrainState> grains = granular::test::loose_pile(true);
   grains.push_back({{0.7, 2000.0}, {0.0, 0.0}, 2.0});
   Engine e(s, grains);
   WedgeCount w;

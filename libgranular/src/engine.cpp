@@ -65,6 +65,31 @@ Snapshot EngineCore::snapshot_at(double T) const {
   return s;
 }
 
+namespace {
+
+// A stable counting sort (O(N + keys)) of the slots in `in` by key(i) in
+// [0, keys]: within each key the slots keep their order in `in`.
+template <typename Key>
+std::vector<std::uint32_t> counting_sort(const std::vector<std::uint32_t>& in, std::size_t keys, Key key) {
+  std::vector<std::uint32_t> start(keys + 2, 0);
+  for (const std::uint32_t i : in) ++start[key(i) + 1];
+  for (std::size_t c = 1; c < start.size(); ++c) start[c] += start[c - 1];
+  std::vector<std::uint32_t> out(in.size());
+  for (const std::uint32_t i : in) out[start[key(i)]++] = i;
+  return out;
+}
+
+// The key of the engine's own cell order (row-major or Z), waiting grains
+// (kParked) last.
+auto cell_key(const EngineCore& c) {
+  return [&c](std::uint32_t i) -> std::size_t {
+    const std::uint32_t cell = c.grains[i].cell;
+    return cell == detail::kParked ? c.cells.cells() : cell;
+  };
+}
+
+}  // namespace
+
 void EngineCore::reorder_spatially() {
   const std::size_t n = grains.size();
   // 1. The new ranks: a stable sort by row-major cell of the grains in their
@@ -78,11 +103,7 @@ void EngineCore::reorder_spatially() {
     return c == detail::kParked ? nrow : cell_to_rowmajor(c);
   };
   if (!cells.sparse()) {
-    // A counting sort (O(N + cells)), the order of the comparison sort below.
-    std::vector<std::uint32_t> start(nrow + 2, 0);
-    for (std::uint32_t i = 0; i < n; ++i) ++start[row_key(i) + 1];
-    for (std::size_t c = 1; c < start.size(); ++c) start[c] += start[c - 1];
-    for (const std::uint32_t i : old_by_rank) order[start[row_key(i)]++] = i;
+    order = counting_sort(old_by_rank, nrow, row_key);  // the order of the comparison sort below
   } else {
     order = old_by_rank;
     std::stable_sort(order.begin(), order.end(),
@@ -93,17 +114,7 @@ void EngineCore::reorder_spatially() {
   // stable counting sort of it by the cells' Z-order index, so that within
   // a cell the slots still run in rank order.
   if (zorder) {
-    const std::size_t ncell = cells.cells();
-    std::vector<std::uint32_t> start(ncell + 2, 0);
-    auto key = [&](std::uint32_t i) -> std::size_t {
-      const std::uint32_t c = grains[i].cell;
-      return c == detail::kParked ? ncell : c;
-    };
-    for (std::uint32_t i = 0; i < n; ++i) ++start[key(i) + 1];
-    for (std::size_t c = 1; c < start.size(); ++c) start[c] += start[c - 1];
-    std::vector<std::uint32_t> zo(n);
-    for (const std::uint32_t i : order) zo[start[key(i)]++] = i;
-    order.swap(zo);
+    order = counting_sort(order, cells.cells(), cell_key(*this));
   }
   permute_slots(order, false);
   // The cell lists in slot order, hence in rank order within each cell (the
@@ -118,18 +129,7 @@ void EngineCore::reorder_spatially() {
 
 void EngineCore::apply_layout() {
   if (!zorder) return;
-  const std::size_t n = grains.size();
-  const std::size_t ncell = cells.cells();
-  std::vector<std::uint32_t> start(ncell + 2, 0);
-  auto key = [&](std::uint32_t i) -> std::size_t {
-    const std::uint32_t c = grains[i].cell;
-    return c == detail::kParked ? ncell : c;
-  };
-  for (std::uint32_t i = 0; i < n; ++i) ++start[key(i) + 1];
-  for (std::size_t c = 1; c < start.size(); ++c) start[c] += start[c - 1];
-  std::vector<std::uint32_t> order(n);
-  for (const std::uint32_t i : by_rank()) order[start[key(i)]++] = i;
-  permute_slots(order, true);
+  permute_slots(counting_sort(by_rank(), cells.cells(), cell_key(*this)), true);
 }
 
 void EngineCore::permute_slots(const std::vector<std::uint32_t>& order, bool remap_cells) {
