@@ -381,4 +381,39 @@ TEST_F(RestObserverCli, OnlineEstimatorsEqualEstimateOnTheRecordedStream) {
   }
 }
 
+// A recording that starts from a checkpoint with grains asleep: the stream's
+// /initial/asleep must carry them, or every estimator run on it would fly the
+// resting grains under gravity from the first event.
+TEST_F(RestObserverCli, RecordingAResumedRunWithGrainsAsleepEqualsTheOnlineEstimates) {
+  granular::test::Result r = granular(
+      "run '" + kBox + "' --scene-set rest.enabled=true --events 1.5e5 -q --checkpoint '" + path("c.h5") + "'");
+  ASSERT_EQ(r.rc, 0) << r.out << r.err;
+  ASSERT_GT(read_checkpoint(path("c.h5")).resting_grains(), 0u) << "the checkpoint must hold resting grains";
+  const std::string est = "--estimators profiles,energy,free-times --set window=2 --set cells=3,6";
+  for (const char* profile : {"full", "minimal"}) {
+    const std::string tag = profile;
+    r = granular("run --resume '" + path("c.h5") + "' --events 1e5 -q " + est + " --out '" +
+                 path("online-" + tag + ".h5") + "' --record '" + path("s-" + tag + ".h5") + "' --profile " + tag);
+    ASSERT_EQ(r.rc, 0) << r.out << r.err;
+    {
+      StreamReader sr(path("s-" + tag + ".h5"));
+      EXPECT_TRUE(sr.verify().ok) << tag;
+      stream_test::Capture got;
+      ReplayOptions o;
+      o.mode = tag == "full" ? ReplayMode::kColumns : ReplayMode::kResimulate;
+      sr.replay({&got}, o);
+      EXPECT_GT(std::count(got.attach.asleep.begin(), got.attach.asleep.end(), 1), 0) << tag << ": /initial/asleep";
+    }
+    const std::string out = path("offline-" + tag + ".h5");
+    r = granular("estimate '" + path("s-" + tag + ".h5") + "' " + est + " --out '" + out + "'");
+    ASSERT_EQ(r.rc, 0) << r.out << r.err;
+    for (const char* n : {"profiles", "energy", "free-times"}) {
+      const std::string g = std::string("/estimators/") + n;
+      granular::estimators::test::expect_close_arrays(io::read_arrays(path("online-" + tag + ".h5"), g + "/results"),
+                                                      io::read_arrays(out, g + "/results"), 0.0,
+                                                      "resumed, online vs offline (" + tag + "): " + n);
+    }
+  }
+}
+
 }  // namespace
