@@ -45,7 +45,9 @@ std::uint64_t state_checksum(const EngineState& st) {
     // checksums of states written before it (which lack it: 0) still match.
     if (std::string_view(name) == "impulse_rule" && v == 0) return;
     // stall_v0 too: hashed only when stored (absent from older states).
-    if (std::string_view(name) == "stall_v0" && v == EngineState::kStallV0Absent) return;
+    if constexpr (std::is_same_v<std::decay_t<decltype(v)>, std::uint64_t>) {
+      if (std::string_view(name) == "stall_v0" && v == EngineState::kStallV0Absent) return;
+    }
     hash_value(h, v);
   });
   const auto hash_array = [&](const auto& v) {
