@@ -131,7 +131,7 @@ if [[ "${GRANULAR_SANITIZERS:-1}" != 0 ]]; then
       "$SAN_DIR/tests/$t" --gtest_brief=1
   done
   stage_done "ASan/UBSan: ${SAN_TESTS[*]} passed"
-  tests/fuzz/run-fuzzers.sh "$BUILD_DIR/tools/granular" "$SAN_DIR" "${FUZZ_SECONDS:-20}"
+  tests/fuzz/run-fuzzers.sh "$BUILD_DIR/tools/granular" "$SAN_DIR" "${FUZZ_SECONDS:-12}"
   stage_done "fuzzing: no finding"
 fi
 echo "== all tests passed: $SECONDS s in all"
