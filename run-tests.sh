@@ -121,8 +121,8 @@ if [[ "${GRANULAR_SANITIZERS:-1}" != 0 ]]; then
   LAUNCHER=()
   if command -v ccache >/dev/null; then LAUNCHER=(-DCMAKE_CXX_COMPILER_LAUNCHER=ccache -DCMAKE_C_COMPILER_LAUNCHER=ccache); fi
   SAN_DIR=${SAN_DIR:-build-san}
-  CC=clang CXX=clang++ cmake -S . -B "$SAN_DIR" -G Ninja -DCMAKE_BUILD_TYPE=Debug -DCMAKE_CXX_FLAGS_DEBUG="-O1 -g" \
-    -DCMAKE_C_FLAGS_DEBUG="-O1 -g" -DGRANULAR_FUZZ=ON "${LAUNCHER[@]}" >/dev/null
+  CC=clang CXX=clang++ cmake -S . -B "$SAN_DIR" -G Ninja -DCMAKE_BUILD_TYPE=Debug -DCMAKE_CXX_FLAGS_DEBUG="-O1 -gline-tables-only" \
+    -DCMAKE_C_FLAGS_DEBUG="-O1 -gline-tables-only" -DGRANULAR_FUZZ=ON "${LAUNCHER[@]}" >/dev/null
   SAN_TESTS=(scene_test engine_edge_test estimator_blocking_test estimator_conformance_test stream_test)
   cmake --build "$SAN_DIR" -j "$JOBS" --target granular_cli fuzzers "${SAN_TESTS[@]}"
   stage_done "sanitizer build (clang, ASan + UBSan + fuzzer coverage) in $SAN_DIR"
