@@ -634,11 +634,7 @@ void Kinematics::wall(const WallCollision& e) {
     g.vx = e.v_after.x;
     g.vy = e.v_after.y;
   } else {
-    Track g;
-    g.x = e.r.x;
-    g.y = e.r.y;
-    g.ix = index_x(e.r.x);
-    g.iy = index_y(e.r.y);
+    const Track g = track_at(e.r);
     point(PointKind::kWall, e.time, e.id, g, e.v_before, e.v_after);
   }
 }
@@ -662,11 +658,7 @@ void Kinematics::sieve(const SieveEvent& e) {
       g.vy = e.v_after.y;
     }
   } else {
-    Track g;
-    g.x = e.r.x;
-    g.y = e.r.y;
-    g.ix = index_x(e.r.x);
-    g.iy = index_y(e.r.y);
+    const Track g = track_at(e.r);
     point(kind, e.time, e.id, g, e.v_before, escaped ? Vec2{} : e.v_after);
   }
 }
@@ -674,15 +666,11 @@ void Kinematics::sieve(const SieveEvent& e) {
 void Kinematics::injection(const Injection& e) {
   if (!active_) throw std::logic_error("estimator: an injection event arrived before on_attach");
   set_now(e.time);
-  Track g;
+  Track g = track_at(e.r);
   g.t = e.time;
-  g.x = e.r.x;
-  g.y = e.r.y;
   g.vx = e.v.x;
   g.vy = e.v.y;
   g.r = e.radius;
-  g.ix = index_x(e.r.x);
-  g.iy = index_y(e.r.y);
   if (track_) {
     flush(e.id);  // (flushed at the escape already)
     grains_[e.id].track = g;
@@ -710,11 +698,7 @@ void Kinematics::rest(const RestChange& e) {
     g.vx = 0.0;
     g.vy = 0.0;
   } else {
-    Track g;
-    g.x = e.r.x;
-    g.y = e.r.y;
-    g.ix = index_x(e.r.x);
-    g.iy = index_y(e.r.y);
+    const Track g = track_at(e.r);
     point(kind, e.time, e.id, g, e.v_before, {});
   }
   asleep_[e.id] = e.asleep ? 1 : 0;

@@ -87,6 +87,16 @@ class Kinematics {
   // Geometric cell indices of a position (-1 / n outside the grid).
   std::int32_t index_x(double x) const;
   std::int32_t index_y(double y) const;
+  // A track standing at r with its cell indices (the rest default: a point
+  // event's position when flights are not tracked).
+  Track track_at(Vec2 r) const {
+    Track g;
+    g.x = r.x;
+    g.y = r.y;
+    g.ix = index_x(r.x);
+    g.iy = index_y(r.y);
+    return g;
+  }
   static std::int32_t wrap(std::int32_t a, std::int32_t n) {
     const std::int32_t r = a % n;
     return r < 0 ? r + n : r;
