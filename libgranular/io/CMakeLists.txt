@@ -8,6 +8,7 @@ add_library(granular_io SHARED
   src/stream_writer.cpp
   src/stream_reader.cpp
   src/stream_replay.cpp
+  src/stream_verify.cpp
   src/results.cpp
   src/file_kind.cpp
 )
