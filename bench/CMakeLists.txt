@@ -17,3 +17,4 @@ target_link_libraries(granular_energy_drift PRIVATE granular::granular)
 # The replica calibration of the error bars at any size (docs/validation.md).
 add_executable(granular_calibration_study calibration_study.cpp)
 target_link_libraries(granular_calibration_study PRIVATE granular::granular granular::estimators GSL::gsl)
+target_compile_definitions(granular_calibration_study PRIVATE GRANULAR_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

@@ -35,14 +35,10 @@ namespace {
 using namespace granular;
 using namespace granular::estimators;
 
+// The calibration test's scene (tests/estimator_planning_test.cpp): the
+// shipped small chute, one seed per replica.
 Scene small_chute(std::uint64_t seed, ImpulseRule rule) {
-  Scene s;  // the W = 50 chute's defaults
-  s.name = "small chute W=20";
-  s.width = 20.0;
-  s.height = 120.0;
-  s.grains = 300;
-  s.inject_height = 90.0;
-  s.collapse_model = CollapseModel::kTC;
+  Scene s = load_scene(GRANULAR_SOURCE_DIR "/data/scenes/small-chute-w20.toml");
   s.seed = seed;
   s.impulse_rule = rule;
   validate(s);

@@ -32,14 +32,10 @@ namespace {
 using namespace granular;
 using namespace granular::estimators;
 
+// The shipped small chute (W = 20, 300 grains; the W = 50 chute's values
+// otherwise), one seed per replica.
 Scene small_chute(std::uint64_t seed) {
-  Scene s;  // the Scene defaults are the W = 50 chute's (data/scenes/chute-w50-mu0.9-p0.5.toml)
-  s.name = "small chute W=20";
-  s.width = 20.0;
-  s.height = 120.0;
-  s.grains = 300;
-  s.inject_height = 90.0;
-  s.collapse_model = CollapseModel::kTC;
+  Scene s = load_scene(GRANULAR_SOURCE_DIR "/data/scenes/small-chute-w20.toml");
   s.seed = seed;
   validate(s);
   return s;
