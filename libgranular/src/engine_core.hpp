@@ -12,6 +12,7 @@
 #include "granular/dispatch.hpp"
 #include "granular/engine.hpp"
 #include "event_queue.hpp"
+#include "large_pages.hpp"
 #include "rng.hpp"
 
 namespace granular {
@@ -274,7 +275,7 @@ class CellLists {
   std::uint32_t empty_ = 0;  // the always-empty block
   std::uint32_t cap_ = 8;
   std::size_t cells_ = 0;
-  std::vector<std::uint32_t> n_, m_;
+  large_vector<std::uint32_t> n_, m_;
   std::vector<Slot> table_;
   std::size_t mask_ = 0;
   std::vector<std::uint32_t> free_;
@@ -307,9 +308,9 @@ class EngineCore {
   // Grains are stored in spatial order (re-sorted by cell at every
   // re-synchronisation) so that neighbours are close in memory; grain_id maps a
   // storage slot to the grain's id (what observers and snapshots see).
-  std::vector<detail::Grain> grains;
-  std::vector<detail::Pending> pending;
-  std::vector<std::uint32_t> grain_id;
+  detail::large_vector<detail::Grain> grains;
+  detail::large_vector<detail::Pending> pending;
+  detail::large_vector<std::uint32_t> grain_id;
   // Tie rank of the grain in each slot: the slot the row-major order would
   // give it (grains sorted stably by row-major cell at every
   // re-synchronisation, as the engine stored them before the Z order), a
@@ -318,7 +319,7 @@ class EngineCore {
   // the smaller rank, and checkpoints are written in rank order, so
   // trajectories and files are those of the row-major engine whatever the
   // storage order. Equal to the slot while the cells are in row-major order.
-  std::vector<std::uint32_t> rank;
+  detail::large_vector<std::uint32_t> rank;
   // The slots in rank order (the inverse of rank).
   std::vector<std::uint32_t> by_rank() const {
     std::vector<std::uint32_t> inv(rank.size());
@@ -328,9 +329,9 @@ class EngineCore {
   // Collapse detection and the TC model, on the shifted clock (like every
   // time in the state, so their differences keep full resolution however
   // large the absolute time; sync() shifts them with the origin).
-  std::vector<double> t_last;         // time of the grain's last collision (-inf: none)
-  std::vector<double> streak_start;   // start of the current run of rapid collisions
-  std::vector<std::uint32_t> streak;  // length of that run
+  detail::large_vector<double> t_last;         // time of the grain's last collision (-inf: none)
+  detail::large_vector<double> streak_start;   // start of the current run of rapid collisions
+  detail::large_vector<std::uint32_t> streak;  // length of that run
 
   // Cell grid: nx * ny cells of size cell_w * cell_h >= d_max (at most 2^32 - 1
   // cells: a 32-bit index); cells holds each cell's grains (at most cell_cap).
@@ -396,8 +397,8 @@ class EngineCore {
   // what PairScan::gm reads. rest_since[i]: for a resting grain the time it
   // fell asleep; for an awake one the start of its current run of calm
   // events (+inf: none); on the shifted clock.
-  std::vector<double> gravity_factor;
-  std::vector<double> rest_since;
+  detail::large_vector<double> gravity_factor;
+  detail::large_vector<double> rest_since;
   std::uint32_t sleeping = 0;  // grains at rest
   bool is_asleep(std::uint32_t i) const { return !gravity_factor.empty() && gravity_factor[i] == 0.0; }
   // Sizes gravity_factor and rest_since for the scene (every grain awake).

@@ -318,10 +318,10 @@ Engine Engine::restore(const Scene& s, EngineState st, const std::string& where)
     for (double& t : st.t_last) t -= st.t_offset;
     for (double& t : st.streak_start) t -= st.t_offset;
   }
-  c.grain_id = std::move(st.id);
-  c.t_last = std::move(st.t_last);
-  c.streak_start = std::move(st.streak_start);
-  c.streak = std::move(st.streak);
+  c.grain_id.assign(st.id.begin(), st.id.end());
+  c.t_last.assign(st.t_last.begin(), st.t_last.end());
+  c.streak_start.assign(st.streak_start.begin(), st.streak_start.end());
+  c.streak.assign(st.streak.begin(), st.streak.end());
   c.grains.resize(n);
   c.pending.resize(n);
   for (std::size_t i = 0; i < n; ++i) {
@@ -402,7 +402,7 @@ Engine Engine::restore(const Scene& s, EngineState st, const std::string& where)
   // arrays (or with rest off) has every grain awake.
   c.init_rest();
   if (s.rest && !st.rest_since.empty()) {
-    c.rest_since = std::move(st.rest_since);
+    c.rest_since.assign(st.rest_since.begin(), st.rest_since.end());
     for (std::size_t i = 0; i < n; ++i) {
       if (c.pending[i].bound == detail::kAsleep) {
         c.gravity_factor[i] = 0.0;

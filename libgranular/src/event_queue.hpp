@@ -18,6 +18,8 @@
 #include <limits>
 #include <vector>
 
+#include "large_pages.hpp"
+
 namespace granular::detail {
 
 // Indexed 4-ary min-heap of grains keyed by (time, rank): a strict total order
@@ -154,9 +156,9 @@ class EventHeap {
   }
   Node* nodes() { return store_.data() + off_; }
   const Node* nodes() const { return store_.data() + off_; }
-  std::vector<Node> store_;
+  large_vector<Node> store_;
   std::uint32_t off_ = 0, n_ = 0;
-  std::vector<std::uint32_t> pos_;
+  large_vector<std::uint32_t> pos_;
   bool select_ = true;
 };
 
