@@ -218,6 +218,23 @@ TEST_F(Cli, BenchComparesWithASavedRun) {
   EXPECT_NE(bad.err.find("bad.jsonl:2: not a JSON object"), std::string::npos) << bad.err;
 }
 
+// The shipped peer reference (bench/peer-skoge-donev-2d.jsonl) reads as a
+// saved run: each gas case's ratio is this run's rate over the peer's, whose
+// figure is the table (Skoge/Donev code in 2-D: 0.916 M collisions per
+// CPU second at N = 1e3, φ = 0.72), and the file holds all eight cases.
+TEST_F(Cli, BenchComparesWithTheShippedPeerReference) {
+  const std::string peer = std::string(GRANULAR_SOURCE_DIR) + "/bench/peer-skoge-donev-2d.jsonl";
+  const Result r = granular("bench --json --case periodic-eta0.72-n1000 --min-time 0.1 --compare '" + peer + "'");
+  ASSERT_EQ(r.rc, 0) << r.err;
+  const nlohmann::json j = nlohmann::json::parse(lines(r.out).at(0));
+  EXPECT_DOUBLE_EQ(j["compare_ratio"].get<double>(), j["collisions_per_cpu_second"].get<double>() / 0.916e6);
+  std::ifstream in(peer);
+  std::string line;
+  int cases = 0;
+  while (std::getline(in, line)) cases += nlohmann::json::parse(line).contains("peer") ? 1 : 0;
+  EXPECT_EQ(cases, 8);
+}
+
 // The collapse model's accounting in the summary: with tc = 1e-3 on the
 // W = 50 chute the TC model makes far more than 5% of the collisions elastic
 // (docs/tradeoffs.md), so the default --guard-warn 0.05 warns, naming the key.
