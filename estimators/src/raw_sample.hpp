@@ -17,6 +17,10 @@
 
 #include "granular/vec.hpp"
 
+#if defined(__linux__)
+#include <sys/mman.h>
+#endif
+
 namespace granular::estimators::detail {
 
 struct RawEntry {
@@ -84,9 +88,29 @@ struct Sample {
     // working set from the caches. Larger samples still grow geometrically.
     if (v.capacity() < limit && v.size() == v.capacity()) {
       v.reserve(std::max(v.size() * 2, std::min<std::size_t>(limit, std::size_t{1} << 21)));
+      huge_pages(v.data() + v.size(), v.capacity() - v.size());
     }
     v.push_back(e);
     if (v.size() >= limit) cut(cap);
+  }
+
+  // Asks the kernel to back the untouched part of the reserved storage with
+  // huge pages (Linux, transparent huge pages in "madvise" mode or "always"):
+  // filling a sample of 10^6 entries (56 MB) then takes a few dozen page
+  // faults instead of ~14000, which cost as much as the rest of the filling.
+  // Only the 2 MiB-aligned interior is advised; a refusal changes nothing.
+  static void huge_pages(RawEntry* from, std::size_t n) {
+#if defined(__linux__) && defined(MADV_HUGEPAGE)
+    constexpr std::uintptr_t kHuge = std::uintptr_t{1} << 21;
+    const auto a = reinterpret_cast<std::uintptr_t>(from), b = a + n * sizeof(RawEntry);
+    const std::uintptr_t lo = (a + kHuge - 1) & ~(kHuge - 1), hi = b & ~(kHuge - 1);
+    if (n * sizeof(RawEntry) >= 4 * kHuge && hi > lo) {
+      madvise(reinterpret_cast<void*>(lo), hi - lo, MADV_HUGEPAGE);  // NOLINT: advice only
+    }
+#else
+    (void)from;
+    (void)n;
+#endif
   }
 
   // The sample cut to its `cap` first entries (in no particular order).
