@@ -737,7 +737,7 @@ class FreeTimes final : public Estimator {
     open_all = std::int64_t(open.size());
     for (const RawEntry& e : open) offer(e, sm);
     cut(sm);
-    std::sort(sm.v.begin(), sm.v.end(), stored_before);
+    std::sort(sm.v.begin(), sm.v.end(), [](const RawEntry& a, const RawEntry& b) { return stored_before(a, b); });
     return std::move(sm.v);
   }
 

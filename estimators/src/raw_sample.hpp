@@ -52,8 +52,9 @@ inline std::uint64_t flight_key(double t0, Vec2 r0) {
 // The sample's order: by key (ties, which need equal 64-bit hashes, broken by
 // the values so that the order stays total).
 inline bool sample_before(const RawEntry& a, const RawEntry& b) {
-  return std::tie(a.key, a.window, a.tau, a.path, a.chord, a.censored, a.life) <
-         std::tie(b.key, b.window, b.tau, b.path, b.chord, b.censored, b.life);
+  if (a.key != b.key) return a.key < b.key;  // (the tuple's first element, decided at once)
+  return std::tie(a.window, a.tau, a.path, a.chord, a.censored, a.life) <
+         std::tie(b.window, b.tau, b.path, b.chord, b.censored, b.life);
 }
 
 // The stored order: committed entries by window, then open ones; then by key.
@@ -116,7 +117,10 @@ struct Sample {
   // The sample cut to its `cap` first entries (in no particular order).
   void cut(std::size_t cap) {
     if (v.size() <= cap) return;
-    std::nth_element(v.begin(), v.begin() + std::ptrdiff_t(cap - 1), v.end(), sample_before);
+    // A lambda, not the function's address: nth_element then inlines the
+    // comparison instead of calling through a pointer per comparison.
+    std::nth_element(v.begin(), v.begin() + std::ptrdiff_t(cap - 1), v.end(),
+                     [](const RawEntry& a, const RawEntry& b) { return sample_before(a, b); });
     threshold = v[cap - 1];
     v.resize(cap);
     full = true;
