@@ -58,6 +58,14 @@ using detail::stored_before;
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 constexpr const char* kName = "free-times";
 
+// Gravity g with |g|^2 and |g| computed once per estimator (the values a
+// per-flight norm2(g) and sqrt(norm2(g)) would give, bit for bit).
+struct Gravity {
+  explicit Gravity(Vec2 g_) : g(g_), a(norm2(g_)), root_a(std::sqrt(a)) {}
+  Vec2 g;
+  double a, root_a;
+};
+
 // int_0^S |v + g s| ds, the arc length of a parabolic flight, in closed form
 // and without cancellation. With a = |g|^2, w = s + (v.g)/a and
 // h = |v x g| / a:  |v + g s| = sqrt(a) sqrt(w^2 + h^2), whose primitive is
@@ -66,9 +74,11 @@ constexpr const char* kName = "free-times";
 // rewritten as products (w1 - w0 = S):
 //   w1 R1 - w0 R0 = S (w1 + w0)(w1^2 + w0^2 + h^2) / (w1 R1 + w0 R0),
 //   asinh(w1/h) - asinh(w0/h) = asinh(S (w1 + w0) / (w1 R0 + w0 R1)).
-double arc_length(Vec2 v, Vec2 g, double S) {
+
+double arc_length(Vec2 v, const Gravity& gr, double S) {
   if (!(S > 0.0)) return 0.0;
-  const double a = norm2(g);
+  const Vec2 g = gr.g;
+  const double a = gr.a;
   if (a == 0.0) return norm(v) * S;
   const double w0 = dot(v, g) / a, w1 = w0 + S;
   const double h = std::abs(v.x * g.y - v.y * g.x) / a, h2 = h * h;
@@ -81,7 +91,7 @@ double arc_length(Vec2 v, Vec2 g, double S) {
     lin = w1 * R1 - w0 * R0;
     if (h > 0.0) log_term = h2 * (std::asinh(w1 / h) - std::asinh(w0 / h));
   }
-  return 0.5 * std::sqrt(a) * (lin + log_term);
+  return 0.5 * gr.root_a * (lin + log_term);
 }
 
 // What is known about a grain slot's current flight.
@@ -106,11 +116,12 @@ struct Slot {
 };
 
 // The slot brought to time t (free flight under gravity g from tv).
-Slot advanced(const Slot& s, Vec2 g, double t) {
+Slot advanced(const Slot& s, const Gravity& gr, double t) {
   Slot a = s;
   const double S = t - s.tv;
   if (!(S > 0.0)) return a;
-  a.arc += arc_length(s.v, g, S);
+  const Vec2 g = gr.g;
+  a.arc += arc_length(s.v, gr, S);
   a.disp += s.v * S + g * (0.5 * S * S);
   a.v = s.v + g * S;
   a.tv = t;
@@ -930,7 +941,7 @@ class FreeTimes final : public Estimator {
 
   Offsets off_;
   Config cfg_;
-  Vec2 g_;
+  Gravity g_;
   std::vector<double> tau_edges_, path_edges_;
   detail::LogAxis tau_axis_, path_axis_;  // the bins of the edges above (exact, no log per value)
   Extra x_;
