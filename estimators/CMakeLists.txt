@@ -19,6 +19,8 @@ add_library(granular_estimators SHARED
   src/stress.cpp
   src/energy.cpp
   src/free_times.cpp
+  src/free_times_merge.cpp
+  src/free_times_results.cpp
   src/diffusion.cpp
   src/correlation.cpp
   src/planning.cpp
