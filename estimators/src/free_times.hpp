@@ -264,9 +264,9 @@ class FreeTimes final : public Estimator {
     return to_arrays(x, kept, open_all);
   }
 
-  void load_extra_state(const std::vector<NamedArray>& a) override;
+  void load_extra_state(const std::vector<NamedArray>& a) override;  // free_times_results.cpp
 
-  void merge_extra(const Estimator& other) override;
+  void merge_extra(const Estimator& other) override;  // free_times_merge.cpp, with continues, join, replica
 
   void reset_extra() override {
     x_ = Extra{};
@@ -277,10 +277,10 @@ class FreeTimes final : public Estimator {
   }
 
  protected:
-  std::vector<NamedArray> evaluate(const Totals& t) const override;
+  std::vector<NamedArray> evaluate(const Totals& t) const override;  // free_times_results.cpp
 
  private:
-  FreeTimes(const Scene& scene, const Config& c, int /*settled*/);
+  FreeTimes(const Scene& scene, const Config& c, int /*settled*/);  // free_times.cpp, with layout_for
   static Layout layout_for(const Config& c);
 
   // --- the per-grain table -----------------------------------------------------
@@ -475,6 +475,7 @@ class FreeTimes final : public Estimator {
     return std::move(sm.v);
   }
 
+  // The state arrays (free_times_results.cpp).
   std::vector<NamedArray> to_arrays(const Extra& x, const std::vector<RawEntry>& raw, std::int64_t open_all) const;
 
   // --- merging ---------------------------------------------------------------------
