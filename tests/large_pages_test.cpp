@@ -1,4 +1,4 @@
-// The engine's allocator for large arrays (libgranular/src/large_pages.hpp):
+// The engine's allocator for large arrays (libgranular/include/granular/large_pages.hpp):
 // arrays of at least 4 MB are 2 MB-aligned mappings advised MADV_HUGEPAGE
 // (the kernel marks such a mapping "hg" in /proc/self/smaps), they hold,
 // copy and grow like any vector, and small arrays come from the standard
@@ -15,7 +15,7 @@
 #include <string>
 #include <vector>
 
-#include "large_pages.hpp"
+#include "granular/large_pages.hpp"
 
 namespace {
 

@@ -57,6 +57,7 @@
 namespace granular::estimators::free_times_detail {
 
 using detail::flight_key;
+using detail::RawEntries;
 using detail::RawEntry;
 using detail::Sample;
 using detail::stored_before;
@@ -260,7 +261,7 @@ class FreeTimes final : public Estimator {
   std::vector<NamedArray> extra_state() const override {
     const Extra x = current();
     std::int64_t open_all = 0;
-    const std::vector<RawEntry> kept = sample_of(x, open_all);
+    const RawEntries kept = sample_of(x, open_all);
     return to_arrays(x, kept, open_all);
   }
 
@@ -465,7 +466,7 @@ class FreeTimes final : public Estimator {
 
   // The sample as read: the committed sample with the open flights offered,
   // in the stored order; open_all: the open flights in the region.
-  std::vector<RawEntry> sample_of(const Extra& x, std::int64_t& open_all) const {
+  RawEntries sample_of(const Extra& x, std::int64_t& open_all) const {
     Sample sm = x.raw;
     const std::vector<RawEntry> open = open_flights(x);
     open_all = std::int64_t(open.size());
@@ -476,7 +477,7 @@ class FreeTimes final : public Estimator {
   }
 
   // The state arrays (free_times_results.cpp).
-  std::vector<NamedArray> to_arrays(const Extra& x, const std::vector<RawEntry>& raw, std::int64_t open_all) const;
+  std::vector<NamedArray> to_arrays(const Extra& x, const RawEntries& raw, std::int64_t open_all) const;
 
   // --- merging ---------------------------------------------------------------------
 

@@ -119,7 +119,7 @@ void FreeTimes::load_extra_state(const std::vector<NamedArray>& a) {
   // entries, must give back the stored sample: the same raw_open of them
   // kept, the same count left out.
   std::int64_t open_all = 0;
-  const std::vector<RawEntry> kept = sample_of(x, open_all);
+  const RawEntries kept = sample_of(x, open_all);
   std::int64_t reopened = 0;
   for (const RawEntry& e : kept) reopened += e.open;
   if (reopened != open || kept.size() != nr) {
@@ -191,8 +191,7 @@ std::vector<NamedArray> FreeTimes::evaluate(const Totals& t) const {
   return out;
 }
 
-std::vector<NamedArray> FreeTimes::to_arrays(const Extra& x, const std::vector<RawEntry>& raw,
-                                             std::int64_t open_all) const {
+std::vector<NamedArray> FreeTimes::to_arrays(const Extra& x, const RawEntries& raw, std::int64_t open_all) const {
   const std::size_t nr = raw.size(), ns = x.slots.size(), no = x.orphans.size();
   std::vector<double> rt(nr), rp(nr), rc(nr);
   std::vector<std::int64_t> rcen(nr), rg(nr), rw(nr), rk(nr);

@@ -15,11 +15,8 @@
 #include <tuple>
 #include <vector>
 
+#include "granular/large_pages.hpp"
 #include "granular/vec.hpp"
-
-#if defined(__linux__)
-#include <sys/mman.h>
-#endif
 
 namespace granular::estimators::detail {
 
@@ -70,8 +67,11 @@ inline bool stored_before(const RawEntry& a, const RawEntry& b) {
 // becomes the threshold that later offers must beat. Cutting a superset of
 // the k first to its k first gives them, so the threshold never drops an
 // entry of the final sample.
+// A sample's entries; storage of >= 4 MB is advised onto huge pages.
+using RawEntries = granular::detail::large_vector<RawEntry>;
+
 struct Sample {
-  std::vector<RawEntry> v;
+  RawEntries v;        // a reserved sample of >= 4 MB is advised onto huge pages
   RawEntry threshold;  // valid when full
   bool full = false;
 
@@ -87,31 +87,14 @@ struct Sample {
     // arrive), so that filling the sample never moves it: growing it by
     // doubling copied every entry about twice over and evicted the engine's
     // working set from the caches. Larger samples still grow geometrically.
+    // The reserved storage is advised onto huge pages (large_vector): filling
+    // a sample of 10^6 entries (56 MB) then takes a few dozen page faults
+    // instead of ~14000, which cost as much as the rest of the filling.
     if (v.capacity() < limit && v.size() == v.capacity()) {
       v.reserve(std::max(v.size() * 2, std::min<std::size_t>(limit, std::size_t{1} << 21)));
-      huge_pages(v.data() + v.size(), v.capacity() - v.size());
     }
     v.push_back(e);
     if (v.size() >= limit) cut(cap);
-  }
-
-  // Asks the kernel to back the untouched part of the reserved storage with
-  // huge pages (Linux, transparent huge pages in "madvise" mode or "always"):
-  // filling a sample of 10^6 entries (56 MB) then takes a few dozen page
-  // faults instead of ~14000, which cost as much as the rest of the filling.
-  // Only the 2 MiB-aligned interior is advised; a refusal changes nothing.
-  static void huge_pages(RawEntry* from, std::size_t n) {
-#if defined(__linux__) && defined(MADV_HUGEPAGE)
-    constexpr std::uintptr_t kHuge = std::uintptr_t{1} << 21;
-    const auto a = reinterpret_cast<std::uintptr_t>(from), b = a + n * sizeof(RawEntry);
-    const std::uintptr_t lo = (a + kHuge - 1) & ~(kHuge - 1), hi = b & ~(kHuge - 1);
-    if (n * sizeof(RawEntry) >= 4 * kHuge && hi > lo) {
-      madvise(reinterpret_cast<void*>(lo), hi - lo, MADV_HUGEPAGE);  // NOLINT: advice only
-    }
-#else
-    (void)from;
-    (void)n;
-#endif
   }
 
   // The sample cut to its `cap` first entries (in no particular order).

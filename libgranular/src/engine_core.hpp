@@ -12,7 +12,7 @@
 #include "granular/dispatch.hpp"
 #include "granular/engine.hpp"
 #include "event_queue.hpp"
-#include "large_pages.hpp"
+#include "granular/large_pages.hpp"
 #include "rng.hpp"
 
 namespace granular {

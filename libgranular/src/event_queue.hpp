@@ -18,7 +18,7 @@
 #include <limits>
 #include <vector>
 
-#include "large_pages.hpp"
+#include "granular/large_pages.hpp"
 
 namespace granular::detail {
 

@@ -1,5 +1,5 @@
-// granular — an allocator for the engine's large per-grain and per-cell
-// arrays that asks the kernel for transparent huge pages.
+// granular — an allocator for large per-grain and per-cell arrays (the
+// engine's, the estimators' raw sample) that asks the kernel for transparent huge pages.
 //
 // At N = 1e6 the event loop touches ~100 MB of records at random (a pair's
 // partners, their pending events, the heap's nodes, the cell lists): with
