@@ -30,6 +30,9 @@ target_include_directories(event_queue_test PRIVATE ${PROJECT_SOURCE_DIR}/libgra
 # The cells' Z order and the tie rank: the same bits in either order (engine_core.hpp, a private header).
 granular_test(cell_order_test SOURCES cell_order_test.cpp)
 target_include_directories(cell_order_test PRIVATE ${PROJECT_SOURCE_DIR}/libgranular/src)
+# The pair-scan kernels agree to the bit (pair_scan.hpp, a private header).
+granular_test(pair_scan_test SOURCES pair_scan_test.cpp)
+target_include_directories(pair_scan_test PRIVATE ${PROJECT_SOURCE_DIR}/libgranular/src)
 if(TARGET granular_cli)  # the `granular` command, run end to end
   granular_test(ensemble_test SOURCES ensemble_test.cpp LIBS granular::estimators granular::io nlohmann_json::nlohmann_json)
   add_dependencies(ensemble_test granular_cli)

@@ -293,15 +293,87 @@ struct PairScan {
   }
 #endif
 
-  // Pass 2 of scan_gathered: the candidates kept by pass 1, in order.
+  // Pass 2 of scan_gathered: the candidates kept by pass 1, in order, in two
+  // steps.
+  // a. Every survivor's contact time t = T + tau, tau = 0 for c2 <= 0, else
+  //    c2 / (-bb + sqrt(bb^2 - |u|^2 c2)): contact()'s operations in the
+  //    same order (two survivors per iteration in SSE2 lanes, no FMA), so the
+  //    same bits; written over s.aa. A miss (negative discriminant) gives
+  //    t = NaN, which keep_earliest never takes (NaN < best and NaN == best
+  //    are false), just as contact() drops it.
+  // b. contact()'s sequential decision on the precomputed t: a survivor
+  //    counts when c2 <= 0 or c2 < (best - T) (-2 bb) (written !(c2 >= ...),
+  //    contact()'s test, so that a NaN decides alike), then keep_earliest.
+  //    The square root and the division are off the chain that carries the
+  //    best from one survivor to the next, and the decision and the minimum
+  //    are selects, so the step has no data-dependent branch except at an
+  //    exact tie of finite times (the rank lookup).
+  // The survivors see the same best as in contact()'s loop, take the same
+  // decisions and give the same result to the bit.
   void survivors(double T, const Scratch& s, std::uint32_t kept, double& best, std::uint32_t& partner) const {
+    contact_times(T, s, kept);
+#if defined(__SSE2__)
+    // The selects in SSE2 registers (left to the compiler, they became
+    // branches). D = best - T is carried beside the best: after a win it is
+    // t - T, the same bits as best - T, one subtraction fewer on the chain.
+    __m128d bst = _mm_set_sd(best);
+    __m128d D = _mm_set_sd(best - T);
+    const __m128d Tv = _mm_set_sd(T);
+    const __m128d zero = _mm_setzero_pd(), m2 = _mm_set_sd(-2.0), inf = _mm_set_sd(kInf);
+    std::uint32_t who = partner;
     for (std::uint32_t k = 0; k < kept; ++k) {
-      double tau;
-      if (!contact(
-              T, best, s.bb[k], s.c2[k], [&] { return s.aa[k]; }, tau))
-        continue;
-      keep_earliest(T + tau, s.j[k], best, partner);
+      const __m128d c2 = _mm_load_sd(s.c2 + k), t = _mm_load_sd(s.aa + k);
+      const __m128d bound = _mm_mul_sd(D, _mm_mul_sd(m2, _mm_load_sd(s.bb + k)));
+      const __m128d counts = _mm_or_pd(_mm_cmple_sd(c2, zero), _mm_cmpnge_sd(c2, bound));
+      __m128d wins = _mm_and_pd(counts, _mm_cmplt_sd(t, bst));
+      const std::uint32_t j = s.j[k];
+      // An exact tie of finite times: the rank decides (rare).
+      const __m128d tie = _mm_and_pd(_mm_and_pd(counts, _mm_cmpeq_sd(t, bst)), _mm_cmplt_sd(t, inf));
+      if (__builtin_expect(_mm_movemask_pd(tie) & 1, 0) && ranks_before(j, who)) wins = tie;
+      const int w = _mm_movemask_pd(wins) & 1;
+      bst = _mm_or_pd(_mm_and_pd(wins, t), _mm_andnot_pd(wins, bst));
+      D = _mm_or_pd(_mm_and_pd(wins, _mm_sub_sd(t, Tv)), _mm_andnot_pd(wins, D));
+      who ^= (who ^ j) & (0u - static_cast<std::uint32_t>(w));
     }
+    best = _mm_cvtsd_f64(bst);
+    partner = who;
+#else
+    double bst = best;
+    std::uint32_t who = partner;
+    for (std::uint32_t k = 0; k < kept; ++k) {
+      const double c2 = s.c2[k], t = s.aa[k];
+      const std::uint32_t j = s.j[k];
+      const bool counts = (c2 <= 0.0) | !(c2 >= (bst - T) * (-2.0 * s.bb[k]));
+      const bool wins = counts & ((t < bst) | ((t == bst) & (t < kInf) && ranks_before(j, who)));
+      bst = wins ? t : bst;
+      who = wins ? j : who;
+    }
+    best = bst;
+    partner = who;
+#endif
+  }
+  // Step a of survivors(): s.aa[k] = t for k < kept (the scratch arrays have
+  // room for one more entry: an odd count computes one entry past it, unused).
+  static void contact_times(double T, const Scratch& s, std::uint32_t kept) {
+#if defined(__SSE2__)
+    const __m128d Tv = _mm_set1_pd(T);
+    const __m128d T0 = _mm_set1_pd(T + 0.0);
+    const __m128d zero = _mm_setzero_pd();
+    const __m128d sign = _mm_set1_pd(-0.0);
+    for (std::uint32_t k = 0; k < kept; k += 2) {
+      const __m128d bb = _mm_loadu_pd(s.bb + k), c2 = _mm_loadu_pd(s.c2 + k), aa = _mm_loadu_pd(s.aa + k);
+      const __m128d disc = _mm_sub_pd(_mm_mul_pd(bb, bb), _mm_mul_pd(aa, c2));
+      const __m128d tau = _mm_div_pd(c2, _mm_add_pd(_mm_xor_pd(bb, sign), _mm_sqrt_pd(disc)));
+      const __m128d t = _mm_add_pd(Tv, tau);
+      const __m128d over = _mm_cmple_pd(c2, zero);
+      _mm_storeu_pd(s.aa + k, _mm_or_pd(_mm_and_pd(over, T0), _mm_andnot_pd(over, t)));
+    }
+#else
+    for (std::uint32_t k = 0; k < kept; ++k) {
+      const double bb = s.bb[k], c2 = s.c2[k];
+      s.aa[k] = c2 <= 0.0 ? T + 0.0 : T + c2 / (-bb + std::sqrt(bb * bb - s.aa[k] * c2));
+    }
+#endif
   }
 
   // The former engine kernel over one cell: early exits for other-than-approaching pairs and for

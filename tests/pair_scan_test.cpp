@@ -1,0 +1,120 @@
+// The engine's pair-scan kernel (PairScan::scan_gathered, pair_scan.hpp)
+// against the per-cell kernel PairScan::scan, written independently (early
+// exits, contact() and keep_earliest one candidate at a time): on random
+// neighbourhoods with gravity or without, walled or periodic, and with the
+// cases that decide at the edges of the arithmetic — exact ties of the contact
+// time (identical copies of a grain, broken by rank), rounding overlaps
+// (c2 <= 0, contact now), misses (negative discriminant), receding pairs and
+// the scanning grain itself among the candidates — both give the same earliest
+// time to the bit and the same partner, from an infinite best and from a
+// finite one (the pruning bound active from the first candidate).
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cstdint>
+#include <cstring>
+#include <random>
+#include <vector>
+
+#include "engine_core.hpp"
+#include "pair_scan.hpp"
+
+namespace {
+
+using granular::detail::Grain;
+using granular::detail::kInf;
+
+std::uint64_t bits(double x) {
+  std::uint64_t b;
+  std::memcpy(&b, &x, sizeof b);
+  return b;
+}
+
+// A neighbourhood of grain 0: n grains within a few diameters of it, with
+// copies of earlier grains (exact ties), a grain overlapping grain 0 by a
+// rounding-sized amount and slow grains that pass by (misses).
+std::vector<Grain> neighbourhood(std::mt19937_64& rng, int n, double box) {
+  std::uniform_real_distribution<double> pos(-box, box), vel(-1.0, 1.0), dt(-0.01, 0.0), rad(0.45, 0.55);
+  std::vector<Grain> g(static_cast<std::size_t>(n));
+  g[0] = Grain{0.0, 0.0, vel(rng), vel(rng), 0.0, 0.5, 0, 0};
+  for (int k = 1; k < n; ++k) {
+    Grain& b = g[static_cast<std::size_t>(k)];
+    b = Grain{pos(rng), pos(rng), vel(rng), vel(rng), dt(rng), rad(rng), 0, 0};
+    if (k % 7 == 3) b = g[static_cast<std::size_t>(k - 2)];  // an exact copy: the same contact time
+    if (k % 11 == 5) {                                       // touching grain 0 (c2 within rounding of 0)
+      b.t = 0.0;
+      b.x = g[0].r + b.r;
+      b.y = 0.0;
+      b.vx = g[0].vx - 0.5;
+    }
+  }
+  return g;
+}
+
+template <bool kGravity, bool kPeriodic>
+void expect_kernels_agree(std::uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  granular::detail::PairScan<kGravity, kPeriodic> k{0.0, kGravity ? -0.7 : 0.0, 9.0, 9.0};
+  int scans = 0, finite = 0, ties = 0;
+  for (int rep = 0; rep < 400; ++rep) {
+    const int n = 2 + rep % 40;
+    const std::vector<Grain> g = neighbourhood(rng, n, rep % 2 ? 2.0 : 4.0);
+    std::vector<std::uint32_t> rank(g.size());
+    for (std::uint32_t j = 0; j < rank.size(); ++j) rank[j] = static_cast<std::uint32_t>(rank.size()) - 1 - j;
+    k.rank = rep % 3 ? rank.data() : nullptr;
+    // The candidates in shuffled order, the scanning grain (0) among them.
+    std::vector<std::uint32_t> m(g.size() + 1);
+    for (std::uint32_t j = 0; j < g.size(); ++j) m[j] = j;
+    std::shuffle(m.begin(), m.end() - 1, rng);
+    std::vector<std::uint32_t> sj(m.size());
+    std::vector<double> sbb(m.size()), sc2(m.size()), saa(m.size());
+    const typename granular::detail::PairScan<kGravity, kPeriodic>::Scratch s{sj.data(), sbb.data(), sc2.data(),
+                                                                              saa.data()};
+    for (const double start : {kInf, 0.3}) {
+      double best_ref = start, best = start;
+      std::uint32_t who_ref = 0, who = 0;
+      k.scan(g[0], 0, g.data(), m.data(), static_cast<std::uint32_t>(g.size()), best_ref, who_ref);
+      k.scan_gathered(g[0], 0, g.data(), m.data(), static_cast<std::uint32_t>(g.size()), s, best, who);
+      ASSERT_EQ(bits(best), bits(best_ref)) << "seed " << seed << " rep " << rep;
+      ASSERT_EQ(who, who_ref) << "seed " << seed << " rep " << rep;
+      ++scans;
+      finite += best_ref < kInf;
+    }
+    // A tie on purpose: the same grain twice under two slots, the earlier
+    // slot with the larger rank; the rank decides, in both kernels.
+    std::vector<Grain> h = g;
+    h.push_back(h[1]);
+    h[1].x = h[0].x + 0.5 * (h[0].r + h[1].r);  // overlapping grain 0 ...
+    h[1].y = h[0].y + 0.5 * (h[0].r + h[1].r);
+    h[1].vx = h[0].vx;
+    h[1].vy = h[0].vy - 1.0;  // ... and approaching it: contact now (c2 <= 0)
+    h[1].t = 0.0;
+    h.back() = h[1];
+    std::vector<std::uint32_t> hr(h.size());
+    for (std::uint32_t j = 0; j < hr.size(); ++j) hr[j] = static_cast<std::uint32_t>(hr.size()) - 1 - j;
+    k.rank = hr.data();
+    std::vector<std::uint32_t> hm(h.size() + 1);
+    for (std::uint32_t j = 0; j < h.size(); ++j) hm[j] = j;
+    std::vector<std::uint32_t> tj(hm.size());
+    std::vector<double> tbb(hm.size()), tc2(hm.size()), taa(hm.size());
+    const typename granular::detail::PairScan<kGravity, kPeriodic>::Scratch ts{tj.data(), tbb.data(), tc2.data(),
+                                                                               taa.data()};
+    double best_ref = kInf, best = kInf;
+    std::uint32_t who_ref = 0, who = 0;
+    k.scan(h[0], 0, h.data(), hm.data(), static_cast<std::uint32_t>(h.size()), best_ref, who_ref);
+    k.scan_gathered(h[0], 0, h.data(), hm.data(), static_cast<std::uint32_t>(h.size()), ts, best, who);
+    ASSERT_EQ(bits(best), bits(best_ref)) << "tie, seed " << seed << " rep " << rep;
+    ASSERT_EQ(who, who_ref) << "tie, seed " << seed << " rep " << rep;
+    ties += who_ref == h.size() - 1;  // the copy in the last slot has the smallest rank
+  }
+  // The cases the test is for did occur: finite results and rank-decided ties.
+  EXPECT_GT(finite, scans / 4);
+  EXPECT_GT(ties, 100);
+}
+
+TEST(PairScan, GatheredKernelMatchesPerCellKernelWalled) { expect_kernels_agree<false, false>(11); }
+TEST(PairScan, GatheredKernelMatchesPerCellKernelWalledGravity) { expect_kernels_agree<true, false>(12); }
+TEST(PairScan, GatheredKernelMatchesPerCellKernelPeriodic) { expect_kernels_agree<false, true>(13); }
+TEST(PairScan, GatheredKernelMatchesPerCellKernelPeriodicGravity) { expect_kernels_agree<true, true>(14); }
+
+}  // namespace
