@@ -7,10 +7,12 @@
 // (c2 <= 0, contact now), misses (negative discriminant), receding pairs and
 // the scanning grain itself among the candidates — both give the same earliest
 // time to the bit and the same partner, from an infinite best and from a
-// finite one (the pruning bound active from the first candidate).
+// finite one (the pruning bound active from the first candidate); pass 1 in
+// each of its forms (scalar, SSE2, AVX2 where the processor has it).
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cstddef>
 #include <cstdint>
 #include <cstring>
 #include <random>
@@ -52,9 +54,10 @@ std::vector<Grain> neighbourhood(std::mt19937_64& rng, int n, double box) {
 }
 
 template <bool kGravity, bool kPeriodic>
-void expect_kernels_agree(std::uint64_t seed) {
+void expect_kernels_agree(std::uint64_t seed, bool avx2) {
   std::mt19937_64 rng(seed);
   granular::detail::PairScan<kGravity, kPeriodic> k{0.0, kGravity ? -0.7 : 0.0, 9.0, 9.0};
+  k.avx2 = avx2;
   int scans = 0, finite = 0, ties = 0;
   for (int rep = 0; rep < 400; ++rep) {
     const int n = 2 + rep % 40;
@@ -63,9 +66,9 @@ void expect_kernels_agree(std::uint64_t seed) {
     for (std::uint32_t j = 0; j < rank.size(); ++j) rank[j] = static_cast<std::uint32_t>(rank.size()) - 1 - j;
     k.rank = rep % 3 ? rank.data() : nullptr;
     // The candidates in shuffled order, the scanning grain (0) among them.
-    std::vector<std::uint32_t> m(g.size() + 1);
+    std::vector<std::uint32_t> m(g.size() + 3);  // the kernels' padding
     for (std::uint32_t j = 0; j < g.size(); ++j) m[j] = j;
-    std::shuffle(m.begin(), m.end() - 1, rng);
+    std::shuffle(m.begin(), m.begin() + static_cast<std::ptrdiff_t>(g.size()), rng);
     std::vector<std::uint32_t> sj(m.size());
     std::vector<double> sbb(m.size()), sc2(m.size()), saa(m.size());
     const typename granular::detail::PairScan<kGravity, kPeriodic>::Scratch s{sj.data(), sbb.data(), sc2.data(),
@@ -93,7 +96,7 @@ void expect_kernels_agree(std::uint64_t seed) {
     std::vector<std::uint32_t> hr(h.size());
     for (std::uint32_t j = 0; j < hr.size(); ++j) hr[j] = static_cast<std::uint32_t>(hr.size()) - 1 - j;
     k.rank = hr.data();
-    std::vector<std::uint32_t> hm(h.size() + 1);
+    std::vector<std::uint32_t> hm(h.size() + 3);
     for (std::uint32_t j = 0; j < h.size(); ++j) hm[j] = j;
     std::vector<std::uint32_t> tj(hm.size());
     std::vector<double> tbb(hm.size()), tc2(hm.size()), taa(hm.size());
@@ -112,9 +115,17 @@ void expect_kernels_agree(std::uint64_t seed) {
   EXPECT_GT(ties, 100);
 }
 
-TEST(PairScan, GatheredKernelMatchesPerCellKernelWalled) { expect_kernels_agree<false, false>(11); }
-TEST(PairScan, GatheredKernelMatchesPerCellKernelWalledGravity) { expect_kernels_agree<true, false>(12); }
-TEST(PairScan, GatheredKernelMatchesPerCellKernelPeriodic) { expect_kernels_agree<false, true>(13); }
-TEST(PairScan, GatheredKernelMatchesPerCellKernelPeriodicGravity) { expect_kernels_agree<true, true>(14); }
+// Pass 1 in SSE2 lanes (walled) or scalar (periodic), and in AVX2 lanes where
+// the processor has them.
+template <bool kGravity, bool kPeriodic>
+void expect_kernels_agree_all(std::uint64_t seed) {
+  expect_kernels_agree<kGravity, kPeriodic>(seed, false);
+  if (granular::detail::kPairScanAvx2) expect_kernels_agree<kGravity, kPeriodic>(seed, true);
+}
+
+TEST(PairScan, GatheredKernelMatchesPerCellKernelWalled) { expect_kernels_agree_all<false, false>(11); }
+TEST(PairScan, GatheredKernelMatchesPerCellKernelWalledGravity) { expect_kernels_agree_all<true, false>(12); }
+TEST(PairScan, GatheredKernelMatchesPerCellKernelPeriodic) { expect_kernels_agree_all<false, true>(13); }
+TEST(PairScan, GatheredKernelMatchesPerCellKernelPeriodicGravity) { expect_kernels_agree_all<true, true>(14); }
 
 }  // namespace

@@ -24,13 +24,35 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <cstdlib>
+#include <cstring>
 #if defined(__SSE2__)
 #include <emmintrin.h>
+#endif
+#if defined(__x86_64__) && defined(__GNUC__)
+// AVX2 kernels compiled for that target only (target attribute) and chosen at
+// run time: the Release build has no -march.
+#define GRANULAR_PAIR_SCAN_AVX2 1
+#include <immintrin.h>
 #endif
 
 #include "engine_core.hpp"
 
 namespace granular::detail {
+
+// Whether the pair scan's pass 1 runs in AVX2 lanes: the processor has AVX2,
+// unless GRANULAR_SIMD=sse2 in the environment (a measurement switch: both
+// give the same bits).
+#if defined(GRANULAR_PAIR_SCAN_AVX2)
+inline const bool kPairScanAvx2 = [] {
+  __builtin_cpu_init();
+  const char* e = std::getenv("GRANULAR_SIMD");
+  if (e != nullptr && std::strcmp(e, "sse2") == 0) return false;
+  return __builtin_cpu_supports("avx2") != 0;
+}();
+#else
+inline const bool kPairScanAvx2 = false;
+#endif
 
 template <bool kGravity, bool kPeriodic>
 struct PairScan {
@@ -44,6 +66,9 @@ struct PairScan {
   // Tie ranks rank[j] (nullptr: the index j is the rank). Read only at an
   // exact tie of two finite times.
   const std::uint32_t* rank = nullptr;
+  // Pass 1 of scan_gathered in AVX2 lanes (pass1_avx2; only where the
+  // processor has them).
+  bool avx2 = kPairScanAvx2;
 
   void wrap(double& dx, double& dy) const {
     if constexpr (kPeriodic) {
@@ -177,21 +202,30 @@ struct PairScan {
   // scan() skips exactly the candidates pass 1 drops (j == i, bb >= 0)
   // without touching the best, so both see the same best at every survivor
   // and give the same result to the bit. m and the scratch arrays have room for
-  // n + 1 entries.
+  // n + 3 entries.
   struct Scratch {
     std::uint32_t* j;
     double* bb;
     double* c2;
     double* aa;
   };
-  void scan_gathered(const Grain& a, std::uint32_t i, const Grain* g, std::uint32_t* m, std::uint32_t n,
-                     const Scratch& s, double& best, std::uint32_t& partner) const {
+  [[gnu::always_inline]] void scan_gathered(const Grain& a, std::uint32_t i, const Grain* g, std::uint32_t* m,
+                                            std::uint32_t n, const Scratch& s, double& best,
+                                            std::uint32_t& partner) const {
     const double T = a.t;
     std::uint32_t kept = 0;
     std::uint32_t k = 0;
+#if defined(GRANULAR_PAIR_SCAN_AVX2)
+    // Pass 1 in AVX2 lanes (out of line: the compiler cannot inline code for
+    // that target into code for the baseline).
+    if (avx2) {
+      scan_gathered_avx2(a, i, g, m, n, s, best, partner);
+      return;
+    }
+#endif
 #if defined(__SSE2__)
-    // Not for periodic boxes: there the lanes measured slower than the
-    // scalar pass (docs/performance.md).
+    // Not for periodic boxes: there the two-lane pass measured slower than
+    // the scalar pass (docs/performance.md).
     if constexpr (!kPeriodic) {
       kept = pass1_sse2(a, i, g, m, n, s);
       k = n;
@@ -215,8 +249,8 @@ struct PairScan {
   // (no FMA: the Release build has no -march), so the same bits. m must have
   // room for one more entry: an odd count is padded with i itself, which the
   // mask drops.
-  std::uint32_t pass1_sse2(const Grain& a, std::uint32_t i, const Grain* g, std::uint32_t* m, std::uint32_t n,
-                           const Scratch& s) const {
+  [[gnu::always_inline]] std::uint32_t pass1_sse2(const Grain& a, std::uint32_t i, const Grain* g, std::uint32_t* m,
+                                                  std::uint32_t n, const Scratch& s) const {
     m[n] = i;
     const __m128d T = _mm_set1_pd(a.t);
     const __m128d ax = _mm_set1_pd(a.x), ay = _mm_set1_pd(a.y);
@@ -293,6 +327,124 @@ struct PairScan {
   }
 #endif
 
+#if defined(GRANULAR_PAIR_SCAN_AVX2)
+  // scan_gathered with pass 1 in AVX2 lanes (pass1_avx2), for walled and
+  // periodic scenes alike; pass 2 is compiled for the baseline target, as
+  // everywhere (valgrind, the project's instruction counter, decodes the
+  // AVX2 pass but not every VEX form the compiler emits for pass 2). Out of
+  // line, called first in scan_gathered: the inlined baseline kernel then
+  // contains no call, across which its constants would have to be spilled.
+  [[gnu::noinline]] void scan_gathered_avx2(const Grain& a, std::uint32_t i, const Grain* g, std::uint32_t* m,
+                                            std::uint32_t n, const Scratch& s, double& best,
+                                            std::uint32_t& partner) const {
+    survivors(a.t, s, pass1_avx2(a, i, g, m, n, s), best, partner);
+  }
+  // Pass 1 four candidates at a time in AVX2 lanes: pass1_sse2's operations
+  // per lane (no FMA: the target is avx2 alone), so the same bits. The
+  // survivors of each group of four are packed in lane order by one
+  // permutation per array (kPack) and stored whole, so the scratch arrays and
+  // m must have room for n + 3 entries: the count is padded with i itself,
+  // which the mask drops.
+  __attribute__((target("avx2"))) std::uint32_t pass1_avx2(const Grain& a, std::uint32_t i, const Grain* g,
+                                                           std::uint32_t* m, std::uint32_t n, const Scratch& s) const {
+    m[n] = i;
+    m[n + 1] = i;
+    m[n + 2] = i;
+    const __m256d T = _mm256_set1_pd(a.t);
+    const __m256d ax = _mm256_set1_pd(a.x), ay = _mm256_set1_pd(a.y);
+    const __m256d avx = _mm256_set1_pd(a.vx), avy = _mm256_set1_pd(a.vy);
+    const __m256d ar = _mm256_set1_pd(a.r);
+    const __m256d zero = _mm256_setzero_pd();
+    const __m128i self = _mm_set1_epi32(static_cast<int>(i));
+    std::uint32_t kept = 0;
+    for (std::uint32_t k = 0; k < n; k += 4) {
+      const __m128i jv = _mm_loadu_si128(reinterpret_cast<const __m128i*>(m + k));
+      const std::uint32_t j0 = m[k], j1 = m[k + 1], j2 = m[k + 2], j3 = m[k + 3];
+      const Grain& b0 = g[j0];
+      const Grain& b1 = g[j1];
+      const Grain& b2 = g[j2];
+      const Grain& b3 = g[j3];
+      // (x, y) of b0 and b2 in one register, of b1 and b3 in another: the
+      // unpacks give x and y of all four in lane order; the same for the
+      // velocities and for (t, r).
+      const __m256d p02 = _mm256_loadu2_m128d(&b2.x, &b0.x), p13 = _mm256_loadu2_m128d(&b3.x, &b1.x);
+      const __m256d v02 = _mm256_loadu2_m128d(&b2.vx, &b0.vx), v13 = _mm256_loadu2_m128d(&b3.vx, &b1.vx);
+      const __m256d q02 = _mm256_loadu2_m128d(&b2.t, &b0.t), q13 = _mm256_loadu2_m128d(&b3.t, &b1.t);
+      const __m256d X = _mm256_unpacklo_pd(p02, p13), Y = _mm256_unpackhi_pd(p02, p13);
+      const __m256d VX = _mm256_unpacklo_pd(v02, v13), VY = _mm256_unpackhi_pd(v02, v13);
+      const __m256d Tb = _mm256_unpacklo_pd(q02, q13), R = _mm256_unpackhi_pd(q02, q13);
+      const __m256d dt = _mm256_sub_pd(T, Tb);
+      __m256d dx, dy, ux, uy;
+      if constexpr (kGravity) {
+        __m256d hgx, hgy, fgx, fgy;  // 0.5 gm g and gm g, as relative() rounds them
+        if (gm == nullptr) {
+          hgx = _mm256_set1_pd(0.5 * gx);
+          hgy = _mm256_set1_pd(0.5 * gy);
+          fgx = _mm256_set1_pd(gx);
+          fgy = _mm256_set1_pd(gy);
+        } else {
+          const __m256d f = _mm256_set_pd(gm[j3], gm[j2], gm[j1], gm[j0]);
+          const __m256d hf = _mm256_mul_pd(_mm256_set1_pd(0.5), f);
+          hgx = _mm256_mul_pd(hf, _mm256_set1_pd(gx));
+          hgy = _mm256_mul_pd(hf, _mm256_set1_pd(gy));
+          fgx = _mm256_mul_pd(f, _mm256_set1_pd(gx));
+          fgy = _mm256_mul_pd(f, _mm256_set1_pd(gy));
+        }
+        dx = _mm256_sub_pd(_mm256_add_pd(X, _mm256_mul_pd(_mm256_add_pd(VX, _mm256_mul_pd(hgx, dt)), dt)), ax);
+        dy = _mm256_sub_pd(_mm256_add_pd(Y, _mm256_mul_pd(_mm256_add_pd(VY, _mm256_mul_pd(hgy, dt)), dt)), ay);
+        ux = _mm256_sub_pd(_mm256_add_pd(VX, _mm256_mul_pd(fgx, dt)), avx);
+        uy = _mm256_sub_pd(_mm256_add_pd(VY, _mm256_mul_pd(fgy, dt)), avy);
+      } else {
+        dx = _mm256_sub_pd(_mm256_add_pd(X, _mm256_mul_pd(VX, dt)), ax);
+        dy = _mm256_sub_pd(_mm256_add_pd(Y, _mm256_mul_pd(VY, dt)), ay);
+        ux = _mm256_sub_pd(VX, avx);
+        uy = _mm256_sub_pd(VY, avy);
+      }
+      if constexpr (kPeriodic) {
+        dx = wrap_lanes4(dx, W);
+        dy = wrap_lanes4(dy, H);
+      }
+      const __m256d bb = _mm256_add_pd(_mm256_mul_pd(dx, ux), _mm256_mul_pd(dy, uy));
+      const __m256d sig = _mm256_add_pd(ar, R);
+      const __m256d c2 =
+          _mm256_sub_pd(_mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)), _mm256_mul_pd(sig, sig));
+      const __m256d aa = _mm256_add_pd(_mm256_mul_pd(ux, ux), _mm256_mul_pd(uy, uy));
+      const int approach = _mm256_movemask_pd(_mm256_cmp_pd(bb, zero, _CMP_LT_OQ));
+      const int other = ~_mm_movemask_ps(_mm_castsi128_ps(_mm_cmpeq_epi32(jv, self)));
+      const unsigned mask = static_cast<unsigned>(approach & other & 0xf);
+      const __m256i perm = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(kPack[mask]));
+      // (No lambda here: it would not inherit the function's target.)
+      _mm256_storeu_pd(s.bb + kept, _mm256_castps_pd(_mm256_permutevar8x32_ps(_mm256_castpd_ps(bb), perm)));
+      _mm256_storeu_pd(s.c2 + kept, _mm256_castps_pd(_mm256_permutevar8x32_ps(_mm256_castpd_ps(c2), perm)));
+      _mm256_storeu_pd(s.aa + kept, _mm256_castps_pd(_mm256_permutevar8x32_ps(_mm256_castpd_ps(aa), perm)));
+      const __m128i pj = _mm_loadu_si128(reinterpret_cast<const __m128i*>(kPackJ[mask]));
+      _mm_storeu_si128(reinterpret_cast<__m128i*>(s.j + kept),
+                       _mm_castps_si128(_mm_permutevar_ps(_mm_castsi128_ps(jv), pj)));
+      kept += static_cast<std::uint32_t>(kPackJ[mask][4]);
+    }
+    return kept;
+  }
+  // wrap() on four lanes by blends: d - L where d > L/2, d + L where d < -L/2.
+  __attribute__((target("avx2"))) static __m256d wrap_lanes4(__m256d d, double L) {
+    const __m256d hi = _mm256_cmp_pd(d, _mm256_set1_pd(0.5 * L), _CMP_GT_OQ);
+    const __m256d lo = _mm256_cmp_pd(d, _mm256_set1_pd(-0.5 * L), _CMP_LT_OQ);
+    const __m256d Lv = _mm256_set1_pd(L);
+    return _mm256_blendv_pd(_mm256_blendv_pd(d, _mm256_add_pd(d, Lv), lo), _mm256_sub_pd(d, Lv), hi);
+  }
+  // For each 4-bit mask of lanes kept: the 32-bit source indices that move
+  // the kept doubles to the front in lane order (kPack), the same for 32-bit
+  // values, followed by the number kept (kPackJ[mask][4]).
+  static constexpr std::int32_t kPack[16][8] = {
+      {0, 1, 0, 1, 0, 1, 0, 1}, {0, 1, 0, 1, 0, 1, 0, 1}, {2, 3, 0, 1, 0, 1, 0, 1}, {0, 1, 2, 3, 0, 1, 0, 1},
+      {4, 5, 0, 1, 0, 1, 0, 1}, {0, 1, 4, 5, 0, 1, 0, 1}, {2, 3, 4, 5, 0, 1, 0, 1}, {0, 1, 2, 3, 4, 5, 0, 1},
+      {6, 7, 0, 1, 0, 1, 0, 1}, {0, 1, 6, 7, 0, 1, 0, 1}, {2, 3, 6, 7, 0, 1, 0, 1}, {0, 1, 2, 3, 6, 7, 0, 1},
+      {4, 5, 6, 7, 0, 1, 0, 1}, {0, 1, 4, 5, 6, 7, 0, 1}, {2, 3, 4, 5, 6, 7, 0, 1}, {0, 1, 2, 3, 4, 5, 6, 7}};
+  static constexpr std::int32_t kPackJ[16][5] = {{0, 0, 0, 0, 0}, {0, 0, 0, 0, 1}, {1, 0, 0, 0, 1}, {0, 1, 0, 0, 2},
+                                                 {2, 0, 0, 0, 1}, {0, 2, 0, 0, 2}, {1, 2, 0, 0, 2}, {0, 1, 2, 0, 3},
+                                                 {3, 0, 0, 0, 1}, {0, 3, 0, 0, 2}, {1, 3, 0, 0, 2}, {0, 1, 3, 0, 3},
+                                                 {2, 3, 0, 0, 2}, {0, 2, 3, 0, 3}, {1, 2, 3, 0, 3}, {0, 1, 2, 3, 4}};
+#endif
+
   // Pass 2 of scan_gathered: the candidates kept by pass 1, in order, in two
   // steps.
   // a. Every survivor's contact time t = T + tau, tau = 0 for c2 <= 0, else
@@ -310,7 +462,8 @@ struct PairScan {
   //    exact tie of finite times (the rank lookup).
   // The survivors see the same best as in contact()'s loop, take the same
   // decisions and give the same result to the bit.
-  void survivors(double T, const Scratch& s, std::uint32_t kept, double& best, std::uint32_t& partner) const {
+  [[gnu::always_inline]] void survivors(double T, const Scratch& s, std::uint32_t kept, double& best,
+                                        std::uint32_t& partner) const {
     contact_times(T, s, kept);
 #if defined(__SSE2__)
     // The selects in SSE2 registers (left to the compiler, they became
@@ -354,7 +507,7 @@ struct PairScan {
   }
   // Step a of survivors(): s.aa[k] = t for k < kept (the scratch arrays have
   // room for one more entry: an odd count computes one entry past it, unused).
-  static void contact_times(double T, const Scratch& s, std::uint32_t kept) {
+  [[gnu::always_inline]] static void contact_times(double T, const Scratch& s, std::uint32_t kept) {
 #if defined(__SSE2__)
     const __m128d Tv = _mm_set1_pd(T);
     const __m128d T0 = _mm_set1_pd(T + 0.0);
