@@ -72,14 +72,19 @@ struct Gas {
 // - kBranchFree: PairScan::scan_branchfree over each cell;
 // - kGathered: the engine's: the 9 cells' members gathered
 //   (CellLists::gather), then PairScan::scan_gathered (a branch-free pass 1,
-//   in SSE2 lanes for walled scenes, then the survivors).
+//   in AVX2 lanes where the processor has them, else in SSE2 lanes for walled
+//   scenes, then the survivors);
+// - kGatheredBaseline: kGathered with the baseline pass 1 (PairScan::avx2
+//   false: SSE2 lanes walled, scalar periodic), what GRANULAR_SIMD=sse2 runs.
 // kPeriodic false runs the walled scenes' kernel on the same (periodic)
 // configuration: the cost of the kernel without the image wrap.
-enum Kernel { kPerCell, kBranchFree, kGathered };
+enum Kernel { kPerCell, kBranchFree, kGathered, kGatheredBaseline };
 template <bool kGravity, Kernel kKernel, bool kPeriodic = true>
 void BM_PairScan9(benchmark::State& state) {
   Gas gas(static_cast<int>(state.range(0)), state.range(1) / 100.0);
   granular::detail::PairScan<kGravity, kPeriodic> scan{0.0, kGravity ? -1e-9 : 0.0, gas.W, gas.H};
+  constexpr bool kGatherFirst = kKernel == kGathered || kKernel == kGatheredBaseline;
+  if constexpr (kKernel == kGatheredBaseline) scan.avx2 = false;
   std::uint32_t i = 0;
   const auto n = static_cast<std::uint32_t>(gas.grains.size());
   std::uint64_t candidates = 0;
@@ -99,7 +104,7 @@ void BM_PairScan9(benchmark::State& state) {
       for (int ox = -1; ox <= 1; ++ox) {
         const int xx = (cx + ox + gas.nx) % gas.nx;
         const auto c = static_cast<std::uint32_t>(yy * gas.nx + xx);
-        if constexpr (kKernel == kGathered) {
+        if constexpr (kGatherFirst) {
           gathered += gas.cells.gather(c, cand.data() + gathered);
           continue;
         }
@@ -114,7 +119,7 @@ void BM_PairScan9(benchmark::State& state) {
         }
       }
     }
-    if constexpr (kKernel == kGathered) {
+    if constexpr (kGatherFirst) {
       candidates += gathered;
       scan.scan_gathered(a, i, gas.grains.data(), cand.data(), gathered, scratch, best, partner);
     }
@@ -128,11 +133,14 @@ void BM_PairScan9(benchmark::State& state) {
 BENCHMARK_TEMPLATE(BM_PairScan9, false, kPerCell)->Args({1000, 72})->Args({1000, 80})->Args({100000, 72});
 BENCHMARK_TEMPLATE(BM_PairScan9, false, kBranchFree)->Args({1000, 72})->Args({1000, 80})->Args({100000, 72});
 BENCHMARK_TEMPLATE(BM_PairScan9, false, kGathered)->Args({1000, 72})->Args({1000, 80})->Args({100000, 72});
+BENCHMARK_TEMPLATE(BM_PairScan9, false, kGatheredBaseline)->Args({1000, 72})->Args({1000, 80})->Args({100000, 72});
 BENCHMARK_TEMPLATE(BM_PairScan9, true, kPerCell)->Args({1000, 72});
 BENCHMARK_TEMPLATE(BM_PairScan9, true, kBranchFree)->Args({1000, 72});
 BENCHMARK_TEMPLATE(BM_PairScan9, true, kGathered)->Args({1000, 72});
+BENCHMARK_TEMPLATE(BM_PairScan9, true, kGatheredBaseline)->Args({1000, 72});
 BENCHMARK_TEMPLATE(BM_PairScan9, true, kPerCell, false)->Args({1000, 72});
 BENCHMARK_TEMPLATE(BM_PairScan9, true, kGathered, false)->Args({1000, 72});
+BENCHMARK_TEMPLATE(BM_PairScan9, true, kGatheredBaseline, false)->Args({1000, 72});
 
 // The neighbourhood traffic of the event loop at large N: one 9-cell gather
 // and pair scan per iteration for grains drawn at random (events fall all
