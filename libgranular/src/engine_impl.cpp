@@ -125,6 +125,11 @@ class Impl final : public EngineCore {
   std::vector<double> sbb_, sc2_, saa_;
 
   void size_scratch() {
+    // The kernels pad the candidates and their scratch to a multiple of four
+    // (pass1_avx2: n + 3 entries) and gather writes kGatherCopy slots past a
+    // cell's members: the kGatherCopy spare entries cover both.
+    static_assert(detail::CellLists::kGatherCopy >= 3,
+                  "the pair scan's AVX2 pass writes 3 entries past the candidates");
     const std::size_t need = 9 * static_cast<std::size_t>(cell_cap) + detail::CellLists::kGatherCopy;
     if (cand_.size() >= need) return;
     cand_.resize(need);
