@@ -15,7 +15,10 @@
 #include <cstddef>
 #include <cstdint>
 #include <cstring>
+#include <numeric>
 #include <random>
+#include <string>
+#include <utility>
 #include <vector>
 
 #include "engine_core.hpp"
@@ -53,6 +56,35 @@ std::vector<Grain> neighbourhood(std::mt19937_64& rng, int n, double box) {
   return g;
 }
 
+// Both kernels on the candidates `order` (indices into g, the scanning grain
+// 0 among them) from the best `start`: the same earliest time to the bit and
+// the same partner. Returns the per-cell kernel's result.
+template <typename Kernel>
+std::pair<double, std::uint32_t> expect_same(const Kernel& k, const std::vector<Grain>& g,
+                                             const std::vector<std::uint32_t>& order, double start,
+                                             const std::string& what) {
+  std::vector<std::uint32_t> m(order.size() + 3);  // the kernels' padding
+  std::copy(order.begin(), order.end(), m.begin());
+  std::vector<std::uint32_t> sj(m.size());
+  std::vector<double> sbb(m.size()), sc2(m.size()), saa(m.size());
+  const typename Kernel::Scratch s{sj.data(), sbb.data(), sc2.data(), saa.data()};
+  const auto n = static_cast<std::uint32_t>(order.size());
+  double best_ref = start, best = start;
+  std::uint32_t who_ref = 0, who = 0;
+  k.scan(g[0], 0, g.data(), m.data(), n, best_ref, who_ref);
+  k.scan_gathered(g[0], 0, g.data(), m.data(), n, s, best, who);
+  EXPECT_EQ(bits(best), bits(best_ref)) << what;
+  EXPECT_EQ(who, who_ref) << what;
+  return {best_ref, who_ref};
+}
+
+// Ranks in reverse slot order (so that the rank, not the slot, decides ties).
+std::vector<std::uint32_t> reverse_ranks(std::size_t n) {
+  std::vector<std::uint32_t> rank(n);
+  for (std::uint32_t j = 0; j < n; ++j) rank[j] = static_cast<std::uint32_t>(n) - 1 - j;
+  return rank;
+}
+
 template <bool kGravity, bool kPeriodic>
 void expect_kernels_agree(std::uint64_t seed, bool avx2) {
   std::mt19937_64 rng(seed);
@@ -60,28 +92,19 @@ void expect_kernels_agree(std::uint64_t seed, bool avx2) {
   k.avx2 = avx2;
   int scans = 0, finite = 0, ties = 0;
   for (int rep = 0; rep < 400; ++rep) {
+    const std::string at = "seed " + std::to_string(seed) + " rep " + std::to_string(rep);
     const int n = 2 + rep % 40;
     const std::vector<Grain> g = neighbourhood(rng, n, rep % 2 ? 2.0 : 4.0);
-    std::vector<std::uint32_t> rank(g.size());
-    for (std::uint32_t j = 0; j < rank.size(); ++j) rank[j] = static_cast<std::uint32_t>(rank.size()) - 1 - j;
+    const std::vector<std::uint32_t> rank = reverse_ranks(g.size());
     k.rank = rep % 3 ? rank.data() : nullptr;
     // The candidates in shuffled order, the scanning grain (0) among them.
-    std::vector<std::uint32_t> m(g.size() + 3);  // the kernels' padding
-    for (std::uint32_t j = 0; j < g.size(); ++j) m[j] = j;
-    std::shuffle(m.begin(), m.begin() + static_cast<std::ptrdiff_t>(g.size()), rng);
-    std::vector<std::uint32_t> sj(m.size());
-    std::vector<double> sbb(m.size()), sc2(m.size()), saa(m.size());
-    const typename granular::detail::PairScan<kGravity, kPeriodic>::Scratch s{sj.data(), sbb.data(), sc2.data(),
-                                                                              saa.data()};
+    std::vector<std::uint32_t> order(g.size());
+    std::iota(order.begin(), order.end(), 0u);
+    std::shuffle(order.begin(), order.end(), rng);
     for (const double start : {kInf, 0.3}) {
-      double best_ref = start, best = start;
-      std::uint32_t who_ref = 0, who = 0;
-      k.scan(g[0], 0, g.data(), m.data(), static_cast<std::uint32_t>(g.size()), best_ref, who_ref);
-      k.scan_gathered(g[0], 0, g.data(), m.data(), static_cast<std::uint32_t>(g.size()), s, best, who);
-      ASSERT_EQ(bits(best), bits(best_ref)) << "seed " << seed << " rep " << rep;
-      ASSERT_EQ(who, who_ref) << "seed " << seed << " rep " << rep;
       ++scans;
-      finite += best_ref < kInf;
+      finite += expect_same(k, g, order, start, at).first < kInf;
+      if (::testing::Test::HasFailure()) return;
     }
     // A tie on purpose: the same grain twice under two slots, the earlier
     // slot with the larger rank; the rank decides, in both kernels.
@@ -93,22 +116,13 @@ void expect_kernels_agree(std::uint64_t seed, bool avx2) {
     h[1].vy = h[0].vy - 1.0;  // ... and approaching it: contact now (c2 <= 0)
     h[1].t = 0.0;
     h.back() = h[1];
-    std::vector<std::uint32_t> hr(h.size());
-    for (std::uint32_t j = 0; j < hr.size(); ++j) hr[j] = static_cast<std::uint32_t>(hr.size()) - 1 - j;
+    const std::vector<std::uint32_t> hr = reverse_ranks(h.size());
     k.rank = hr.data();
-    std::vector<std::uint32_t> hm(h.size() + 3);
-    for (std::uint32_t j = 0; j < h.size(); ++j) hm[j] = j;
-    std::vector<std::uint32_t> tj(hm.size());
-    std::vector<double> tbb(hm.size()), tc2(hm.size()), taa(hm.size());
-    const typename granular::detail::PairScan<kGravity, kPeriodic>::Scratch ts{tj.data(), tbb.data(), tc2.data(),
-                                                                               taa.data()};
-    double best_ref = kInf, best = kInf;
-    std::uint32_t who_ref = 0, who = 0;
-    k.scan(h[0], 0, h.data(), hm.data(), static_cast<std::uint32_t>(h.size()), best_ref, who_ref);
-    k.scan_gathered(h[0], 0, h.data(), hm.data(), static_cast<std::uint32_t>(h.size()), ts, best, who);
-    ASSERT_EQ(bits(best), bits(best_ref)) << "tie, seed " << seed << " rep " << rep;
-    ASSERT_EQ(who, who_ref) << "tie, seed " << seed << " rep " << rep;
-    ties += who_ref == h.size() - 1;  // the copy in the last slot has the smallest rank
+    std::vector<std::uint32_t> in_slot_order(h.size());
+    std::iota(in_slot_order.begin(), in_slot_order.end(), 0u);
+    ties +=
+        expect_same(k, h, in_slot_order, kInf, "tie, " + at).second == h.size() - 1;  // smallest rank: the last slot
+    if (::testing::Test::HasFailure()) return;
   }
   // The cases the test is for did occur: finite results and rank-decided ties.
   EXPECT_GT(finite, scans / 4);
